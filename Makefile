@@ -1,0 +1,26 @@
+# tplat: the two commands of the README. Both bootstrap first (idempotent).
+.PHONY: demo test bootstrap lint pytest bench clean
+
+VENV := .venv
+PY := $(VENV)/bin/python
+
+bootstrap:
+	@bash scripts/bootstrap.sh
+
+demo: bootstrap
+	$(VENV)/bin/tplat demo
+
+test: bootstrap lint pytest
+
+lint:
+	$(VENV)/bin/ruff check .
+	$(VENV)/bin/ruff format --check --quiet src tests benchmarks scripts || { echo "ruff format: run '$(VENV)/bin/ruff format src tests benchmarks scripts'"; exit 1; }
+
+pytest:
+	$(PY) -m pytest
+
+bench: bootstrap
+	$(PY) benchmarks/bench_models.py
+
+clean:
+	rm -rf ros2_ws/build ros2_ws/install ros2_ws/log ros2_ws/log-colcon.txt

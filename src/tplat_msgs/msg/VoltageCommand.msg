@@ -1,0 +1,8 @@
+# Actuation voltage command for the two DEAs of one T-Platform.
+#
+# The amplifier accepts 0..3000 V per channel; values outside are clamped and
+# NaN/Inf values are rejected (reported in AmplifierBlock.status). The 1 kHz
+# sensing injection is added by the amplifier and is not part of the command.
+
+std_msgs/Header header             # stamp: time the command was issued
+float64[2] voltage                 # [V] commanded actuation voltage: [DEA 1 (left), DEA 2 (right)]

@@ -1,0 +1,21 @@
+from setuptools import find_packages, setup
+
+package_name = "tplat_sensing"
+
+setup(
+    name=package_name,
+    version="0.1.0",
+    packages=find_packages(exclude=["test"]),
+    package_data={"tplat_sensing": ["data/*.yaml", "py.typed"]},
+    data_files=[
+        ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
+        ("share/" + package_name, ["package.xml"]),
+    ],
+    install_requires=["setuptools"],
+    zip_safe=False,
+    maintainer="tplat developers",
+    maintainer_email="tplat-dev@example.org",
+    description="T-Platform physics models and self-sensing estimators",
+    license="Apache-2.0",
+    entry_points={"console_scripts": []},
+)

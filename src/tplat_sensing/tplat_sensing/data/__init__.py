@@ -1,0 +1,1 @@
+"""Built-in parameter files (Tables B.1, B.2)."""

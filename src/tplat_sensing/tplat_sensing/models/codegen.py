@@ -1,0 +1,237 @@
+"""Symbolic derivation of the T-Platform model and generation of its compiled kernels.
+
+Run ``python -m tplat_sensing.models.codegen`` to rewrite
+``_generated.py``. The equations are the same as in
+:mod:`tplat_sensing.models.tplatform` (same readings, see that module's
+docstring), written once more in sympy so that gradients, Hessians and the
+state Jacobians A = df/dx (5.7) and C = dh/dx (5.9) are exact derivatives.
+Common subexpressions are eliminated and the result printed as plain scalar
+Python, which :mod:`tplat_sensing.models.kernels` compiles with numba.
+
+Generated functions (p = parameter vector in the order of ``PARAM_NAMES``):
+
+* full model (4.19), x = [q, q_dot]:   full_lengths, full_length_jacobian,
+  full_potential, full_gradient, full_hessian, full_rhs, full_rhs_jacobian
+* reduced model (4.26), xi = [r, r_dot]: reduced_q, reduced_lengths,
+  reduced_length_jacobian, reduced_potential, reduced_gradient,
+  reduced_hessian, reduced_rhs, reduced_rhs_jacobian
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import sys
+from pathlib import Path
+
+import sympy as sp
+from sympy.printing.pycode import PythonCodePrinter
+
+from tplat_sensing.params import PARAM_NAMES
+
+GENERATED = Path(__file__).with_name("_generated.py")
+
+
+def _symbols() -> dict[str, sp.Symbol]:
+    return {name: sp.Symbol(name, real=True) for name in PARAM_NAMES}
+
+
+class _Model:
+    """The T-Platform equations in sympy."""
+
+    def __init__(self) -> None:
+        P = self.P = _symbols()
+        self.qx, self.qy, self.al = sp.symbols("q_x q_y alpha", real=True)
+        self.dqx, self.dqy, self.dal = sp.symbols("dq_x dq_y dalpha", real=True)
+        self.u1, self.u2 = sp.symbols("u_1 u_2", real=True)
+        self.w = sp.symbols("w_x w_y w_a", real=True)
+        q = sp.Matrix([self.qx, self.qy, self.al])
+        self.q = q
+        c, s = sp.cos(self.al), sp.sin(self.al)
+        # (4.8)-(4.9): pivot vectors and lengths (4.7)
+        e1x = self.qx + P["a_1"] - P["w_1"] * c - (P["b_top"] / 2 - P["v_1"]) * s
+        e1y = self.qy - P["b_1"] + P["l_b"] + P["b_top"] / 2 - P["w_1"] * s + (P["b_top"] / 2 - P["v_1"]) * c
+        e2x = self.qx - P["a_2"] + P["w_2"] * c - (P["b_top"] / 2 - P["v_2"]) * s
+        e2y = self.qy - P["b_2"] + P["l_b"] + P["b_top"] / 2 + P["w_2"] * s + (P["b_top"] / 2 - P["v_2"]) * c
+        self.lengths = sp.Matrix([
+            sp.sqrt(e1x**2 + e1y**2) - 2 * P["l_cr1"],
+            sp.sqrt(e2x**2 + e2y**2) - 2 * P["l_cr2"],
+        ])  # fmt: skip
+        # (4.12) beam constraint model
+        lb, bt = P["l_b"], P["b_top"]
+        ux = bt / (2 * lb) * (1 - c) + self.qy / lb
+        nu = sp.Matrix([-bt / (2 * lb) * s - self.qx / lb, self.al])
+        G = sp.Matrix([[12, -6], [-6, 4]])
+        Pm = sp.Matrix([[sp.Rational(6, 5), -sp.Rational(1, 10)], [-sp.Rational(1, 10), sp.Rational(2, 15)]])
+        Q = sp.Matrix([[-sp.Rational(1, 700), sp.Rational(1, 1400)], [sp.Rational(1, 1400), -sp.Rational(11, 6300)]])
+        quad = lambda Mx: (nu.T * Mx * nu)[0, 0]  # noqa: E731
+        V_b = P["E"] * P["I"] / (2 * lb) * (quad(G) + (ux + quad(Pm) / 2) ** 2 / (P["I"] / (P["A"] * lb**2) - quad(Q)))
+        # (4.13) DEA potential, read as (3.62) per DEA
+        u = (self.u1, self.u2)
+        V_de = 0
+        self.visc = []
+        for j, tag in ((0, "1"), (1, "2")):
+            L1, L3 = P[f"L_1_{tag}"], P[f"L_3_{tag}"]
+            area = sp.pi * (P[f"R_o_{tag}"] ** 2 - P[f"R_i_{tag}"] ** 2)
+            lj = self.lengths[j]
+            inv = 2 * L1 / lj + lj**2 / L1**2 - 3
+            yeoh = sum(P[f"C_{tag}{h}"] * inv**h for h in (1, 2, 3))
+            gamma = P["eps_0"] * P["eps_r"] * P["eta_b"] * P[f"alpha_e_{tag}"] * area / (2 * L3**2)
+            V_de += area * L1 * yeoh - gamma * lj * u[j]
+            self.visc.append(P[f"eta_{tag}"] * area / lj)
+        self.V = P["m_H"] * P["g"] * self.qy + V_b + V_de
+        self.grad = sp.Matrix([sp.diff(self.V, v) for v in q])
+        self.J = self.lengths.jacobian(q)
+        qd = sp.Matrix([self.dqx, self.dqy, self.dal])
+        self.qd = qd
+        D = sp.diag(P["d_x"], P["d_y"], P["d_alpha"]) + self.J.T * sp.diag(*self.visc) * self.J
+        self.D = D
+        Minv = sp.diag(1 / P["m_H"], 1 / P["m_H"], 1 / P["J_H"])
+        acc = Minv * (-self.grad - D * qd + sp.Matrix(self.w))
+        self.f_full = sp.Matrix.vstack(qd, acc)
+        self.x_full = sp.Matrix.vstack(q, qd)
+
+        # reduced model (4.21)-(4.26)
+        self.rx, self.ra = sp.symbols("r_x r_a", real=True)
+        self.drx, self.dra = sp.symbols("dr_x dr_a", real=True)
+        cr, sr = sp.cos(self.ra), sp.sin(self.ra)
+        nur = sp.Matrix([-bt / (2 * lb) * sr - self.rx / lb, self.ra])
+        Gam = -lb / 2 * Pm - P["tau_y"] * lb**3 / (P["E"] * P["I"]) * Q
+        qy_r = (nur.T * Gam * nur)[0, 0] + P["tau_y"] * lb / (P["E"] * P["A"]) - bt / 2 * (1 - cr)
+        self.qy_r = qy_r
+        r = sp.Matrix([self.rx, self.ra])
+        self.r = r
+        self.q_r = sp.Matrix([self.rx, qy_r, self.ra])
+        sub = {self.qx: self.rx, self.qy: qy_r, self.al: self.ra}
+        grad_qy = sp.Matrix([sp.diff(qy_r, v) for v in r])
+        hess_qy = sp.hessian(qy_r, r)
+        Jqr = sp.Matrix([[1, 0], [grad_qy[0], grad_qy[1]], [0, 1]])
+        rd = sp.Matrix([self.drx, self.dra])
+        self.rd = rd
+        self.lengths_r = self.lengths.subs(sub)
+        self.V_r = self.V.subs(sub)
+        gradq_at_r = self.grad.subs(sub)
+        self.grad_r = Jqr.T * gradq_at_r
+        D_at_r = D.subs(sub)
+        M = sp.diag(P["m_H"], P["m_H"], P["J_H"])
+        Mr = Jqr.T * M * Jqr
+        Dr = Jqr.T * D_at_r * Jqr
+        coriolis = P["m_H"] * grad_qy * (rd.T * hess_qy * rd)[0, 0]
+        rhs = -self.grad_r - coriolis - Dr * rd + Jqr.T * sp.Matrix(self.w)
+        det = Mr[0, 0] * Mr[1, 1] - Mr[0, 1] * Mr[1, 0]
+        Mr_inv = sp.Matrix([[Mr[1, 1], -Mr[0, 1]], [-Mr[1, 0], Mr[0, 0]]]) / det
+        self.f_red = sp.Matrix.vstack(rd, Mr_inv * rhs)
+        self.x_red = sp.Matrix.vstack(r, rd)
+
+
+class _Emitter:
+    def __init__(self) -> None:
+        self.printer = PythonCodePrinter({"fully_qualified_modules": True, "standard": "python3"})
+        self.chunks: list[str] = []
+
+    def function(
+        self,
+        name: str,
+        doc: str,
+        args: list[tuple[str, list[sp.Symbol]]],
+        outputs: list[tuple[str, sp.Matrix]],
+        scalar: sp.Expr | None = None,
+    ) -> None:
+        exprs: list[sp.Expr] = []
+        for _name, mat in outputs:
+            exprs.extend(list(mat))
+        if scalar is not None:
+            exprs.append(scalar)
+        repl, reduced = sp.cse(exprs, symbols=sp.numbered_symbols("t"), order="none")
+        used = set().union(*(e.free_symbols for e in reduced)) | set().union(*(e.free_symbols for _, e in repl))
+        sig = [a for a, _ in args] + ["p"] + [o for o, _ in outputs]
+        lines = [f"def {name}({', '.join(sig)}):", f'    """{doc}"""']
+        for arg, syms in args:
+            for i, s in enumerate(syms):
+                if s in used:
+                    lines.append(f"    {s.name} = {arg}[{i}]")
+        for i, pname in enumerate(PARAM_NAMES):
+            if sp.Symbol(pname, real=True) in used:
+                lines.append(f"    {pname} = p[{i}]")
+        for sym, e in repl:
+            lines.append(f"    {sym} = {self.printer.doprint(e)}")
+        k = 0
+        for oname, mat in outputs:
+            rows, cols = mat.shape
+            for i in range(rows):
+                for j in range(cols):
+                    idx = f"{i}" if cols == 1 else f"{i}, {j}"
+                    lines.append(f"    {oname}[{idx}] = {self.printer.doprint(reduced[k])}")
+                    k += 1
+        if scalar is not None:
+            lines.append(f"    return {self.printer.doprint(reduced[k])}")
+        self.chunks.append("\n".join(lines) + "\n")
+
+
+def generate() -> str:
+    """Derive all kernels and return the module source."""
+    m = _Model()
+    em = _Emitter()
+    qa = [("q", [m.qx, m.qy, m.al])]
+    ua = [("u", [m.u1, m.u2])]
+    wa = [("w", list(m.w))]
+    xa = [("x", [m.qx, m.qy, m.al, m.dqx, m.dqy, m.dal])]
+    ra = [("r", [m.rx, m.ra])]
+    xia = [("xi", [m.rx, m.ra, m.drx, m.dra])]
+    em.function("full_lengths", "DEA lengths l_DE(q), eq. (4.7).", qa, [("out", m.lengths)])
+    em.function("full_length_jacobian", "J(q) = dl_DE/dq, eq. (4.16); out (2, 3).", qa, [("out", m.J)])
+    em.function("full_potential", "Total potential V(q, u), eq. (4.11).", qa + ua, [], scalar=m.V)
+    em.function("full_gradient", "dV/dq, eqs. (4.17)/(4.27).", qa + ua, [("out", m.grad)])
+    em.function("full_hessian", "H_V = d^2V/dq^2, eq. (4.31); out (3, 3).", qa + ua, [("out", sp.hessian(m.V, m.q))])
+    em.function("full_rhs", "f_x(x, u) + external force w, eq. (4.19); out (6,).", xa + ua + wa, [("out", m.f_full)])
+    em.function(
+        "full_rhs_jacobian",
+        "f_x and A = df_x/dx, eqs. (4.19), (5.7); f (6,), A (6, 6).",
+        xa + ua + wa,
+        [("f_out", m.f_full), ("jac_out", m.f_full.jacobian(m.x_full))],
+    )
+    em.function("reduced_q", "q(r) with q_y from eq. (4.21); out (3,).", ra, [("out", m.q_r)])
+    em.function("reduced_lengths", "zeta = l_DE(q(r)), eq. (4.26); out (2,).", ra, [("out", m.lengths_r)])
+    em.function("reduced_length_jacobian", "d l_DE(q(r)) / dr; out (2, 2).", ra, [("out", m.lengths_r.jacobian(m.r))])
+    em.function("reduced_potential", "V(q(r), u), eq. (4.28).", ra + ua, [], scalar=m.V_r)
+    em.function("reduced_gradient", "dV(q(r))/dr = J_qr^T dV/dq, eq. (4.28); out (2,).", ra + ua, [("out", m.grad_r)])
+    em.function("reduced_hessian", "d^2 V(q(r)) / dr^2; out (2, 2).", ra + ua, [("out", sp.hessian(m.V_r, m.r))])
+    em.function(
+        "reduced_rhs", "f_xi(xi, u) + external force w, eq. (4.26); out (4,).", xia + ua + wa, [("out", m.f_red)]
+    )
+    em.function(
+        "reduced_rhs_jacobian",
+        "f_xi and A = df_xi/dxi, eqs. (4.26), (5.7); f (4,), A (4, 4).",
+        xia + ua + wa,
+        [("f_out", m.f_red), ("jac_out", m.f_red.jacobian(m.x_red))],
+    )
+    body = "\n\n".join(em.chunks)
+    digest = hashlib.sha256(body.encode()).hexdigest()[:16]
+    header = (
+        '"""T-Platform model kernels, GENERATED by tplat_sensing.models.codegen: do not edit.\n\n'
+        "Regenerate with ``python -m tplat_sensing.models.codegen``. Plain scalar Python;\n"
+        "tplat_sensing.models.kernels compiles these functions with numba.\n"
+        f'Body digest: {digest}\n"""\n\n'
+        "# ruff: noqa\n"
+        "import math\n\n\n"
+    )
+    return header + body
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--check", action="store_true", help="exit 1 if the committed file is out of date")
+    ap.add_argument("-o", "--output", type=Path, default=GENERATED)
+    args = ap.parse_args(argv)
+    src = generate()
+    if args.check:
+        same = args.output.is_file() and args.output.read_text() == src
+        print("up to date" if same else f"{args.output} is out of date")
+        return 0 if same else 1
+    args.output.write_text(src)
+    print(f"wrote {args.output} ({len(src.splitlines())} lines)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,138 @@
+"""Compiled T-Platform kernels: the generated exact model functions, jitted with numba.
+
+The functions of :mod:`tplat_sensing.models._generated` (derived symbolically by
+:mod:`tplat_sensing.models.codegen` from eqs. (4.7)-(4.26)) are compiled here
+with ``numba.njit(cache=True)``; they write into caller-provided arrays and
+allocate nothing, so an estimator loop can call them at about a microsecond per
+call. :class:`ModelKernels` wraps them for convenient use from Python with a
+fixed parameter vector.
+
+Set ``TPLAT_NO_JIT=1`` to run the same generated code as plain Python (slow;
+for debugging and for the test that the compiled and interpreted paths agree).
+"""
+
+from __future__ import annotations
+
+import os
+from types import SimpleNamespace
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from tplat_sensing.models import _generated
+from tplat_sensing.params import TPlatformParams
+
+__all__ = ["KERNEL_NAMES", "kernels", "ModelKernels"]
+
+F64 = NDArray[np.float64]
+
+KERNEL_NAMES = (
+    "full_lengths", "full_length_jacobian", "full_potential", "full_gradient", "full_hessian",
+    "full_rhs", "full_rhs_jacobian",
+    "reduced_q", "reduced_lengths", "reduced_length_jacobian", "reduced_potential",
+    "reduced_gradient", "reduced_hessian", "reduced_rhs", "reduced_rhs_jacobian",
+)  # fmt: skip
+
+
+def _compile() -> SimpleNamespace:
+    if os.environ.get("TPLAT_NO_JIT"):
+        return SimpleNamespace(**{n: getattr(_generated, n) for n in KERNEL_NAMES}, jitted=False)
+    import numba
+
+    jit = numba.njit(cache=True, fastmath=False, nogil=True)
+    return SimpleNamespace(**{n: jit(getattr(_generated, n)) for n in KERNEL_NAMES}, jitted=True)
+
+
+#: Namespace of the compiled kernels (numba dispatchers; compiled lazily on first call).
+kernels = _compile()
+
+_ZERO3 = np.zeros(3)
+
+
+class ModelKernels:
+    """The compiled model bound to one parameter set, with numpy-returning helpers.
+
+    Hot loops should call ``kernels.<name>(..., self.p, out)`` directly with
+    preallocated outputs; these helpers allocate and are for analysis code.
+    """
+
+    def __init__(self, params: TPlatformParams) -> None:
+        self.params = params
+        self.p = params.to_vector()
+
+    # full model (4.19)
+    def lengths(self, q: ArrayLike) -> F64:
+        out = np.empty(2)
+        kernels.full_lengths(np.asarray(q, float), self.p, out)
+        return out
+
+    def length_jacobian(self, q: ArrayLike) -> F64:
+        out = np.empty((2, 3))
+        kernels.full_length_jacobian(np.asarray(q, float), self.p, out)
+        return out
+
+    def potential(self, q: ArrayLike, u: ArrayLike) -> float:
+        return float(kernels.full_potential(np.asarray(q, float), np.asarray(u, float), self.p))
+
+    def gradient(self, q: ArrayLike, u: ArrayLike) -> F64:
+        out = np.empty(3)
+        kernels.full_gradient(np.asarray(q, float), np.asarray(u, float), self.p, out)
+        return out
+
+    def hessian(self, q: ArrayLike, u: ArrayLike) -> F64:
+        out = np.empty((3, 3))
+        kernels.full_hessian(np.asarray(q, float), np.asarray(u, float), self.p, out)
+        return out
+
+    def full_rhs(self, x: ArrayLike, u: ArrayLike, w: ArrayLike | None = None) -> F64:
+        out = np.empty(6)
+        kernels.full_rhs(np.asarray(x, float), np.asarray(u, float),
+                         _ZERO3 if w is None else np.asarray(w, float), self.p, out)  # fmt: skip
+        return out
+
+    def full_jacobian(self, x: ArrayLike, u: ArrayLike, w: ArrayLike | None = None) -> F64:
+        f, A = np.empty(6), np.empty((6, 6))
+        kernels.full_rhs_jacobian(np.asarray(x, float), np.asarray(u, float),
+                                  _ZERO3 if w is None else np.asarray(w, float), self.p, f, A)  # fmt: skip
+        return A
+
+    # reduced model (4.26)
+    def q_of_r(self, r: ArrayLike) -> F64:
+        out = np.empty(3)
+        kernels.reduced_q(np.asarray(r, float), self.p, out)
+        return out
+
+    def reduced_lengths(self, r: ArrayLike) -> F64:
+        out = np.empty(2)
+        kernels.reduced_lengths(np.asarray(r, float), self.p, out)
+        return out
+
+    def reduced_length_jacobian(self, r: ArrayLike) -> F64:
+        out = np.empty((2, 2))
+        kernels.reduced_length_jacobian(np.asarray(r, float), self.p, out)
+        return out
+
+    def reduced_potential(self, r: ArrayLike, u: ArrayLike) -> float:
+        return float(kernels.reduced_potential(np.asarray(r, float), np.asarray(u, float), self.p))
+
+    def reduced_gradient(self, r: ArrayLike, u: ArrayLike) -> F64:
+        out = np.empty(2)
+        kernels.reduced_gradient(np.asarray(r, float), np.asarray(u, float), self.p, out)
+        return out
+
+    def reduced_hessian(self, r: ArrayLike, u: ArrayLike) -> F64:
+        out = np.empty((2, 2))
+        kernels.reduced_hessian(np.asarray(r, float), np.asarray(u, float), self.p, out)
+        return out
+
+    def reduced_rhs(self, xi: ArrayLike, u: ArrayLike, w: ArrayLike | None = None) -> F64:
+        out = np.empty(4)
+        kernels.reduced_rhs(np.asarray(xi, float), np.asarray(u, float),
+                            _ZERO3 if w is None else np.asarray(w, float), self.p, out)  # fmt: skip
+        return out
+
+    def reduced_jacobian(self, xi: ArrayLike, u: ArrayLike, w: ArrayLike | None = None) -> F64:
+        f, A = np.empty(4), np.empty((4, 4))
+        kernels.reduced_rhs_jacobian(np.asarray(xi, float), np.asarray(u, float),
+                                     _ZERO3 if w is None else np.asarray(w, float), self.p, f, A)  # fmt: skip
+        return A

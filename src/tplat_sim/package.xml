@@ -1,0 +1,23 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>tplat_sim</name>
+  <version>0.1.0</version>
+  <description>
+    Simulated T-Platform rig and offline analysis tools (the `tplat` command):
+    mechanics integration, bistability and RDEA model analyses.
+  </description>
+  <maintainer email="tplat-dev@example.org">tplat developers</maintainer>
+  <license>Apache-2.0</license>
+
+  <exec_depend>tplat_sensing</exec_depend>
+  <exec_depend>tplat_msgs</exec_depend>
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
+
+  <test_depend>python3-pytest</test_depend>
+
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>

@@ -1,0 +1,21 @@
+from setuptools import find_packages, setup
+
+package_name = "tplat_sim"
+
+setup(
+    name=package_name,
+    version="0.1.0",
+    packages=find_packages(exclude=["test"]),
+    package_data={"tplat_sim": ["py.typed"]},
+    data_files=[
+        ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
+        ("share/" + package_name, ["package.xml"]),
+    ],
+    install_requires=["setuptools"],
+    zip_safe=False,
+    maintainer="tplat developers",
+    maintainer_email="tplat-dev@example.org",
+    description="Simulated T-Platform rig and the tplat command-line tool",
+    license="Apache-2.0",
+    entry_points={"console_scripts": ["tplat = tplat_sim.cli:main"]},
+)

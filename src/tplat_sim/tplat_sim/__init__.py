@@ -1,0 +1,1 @@
+"""tplat_sim: simulated T-Platform rig and offline analysis tools."""

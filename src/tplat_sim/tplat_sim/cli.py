@@ -1,0 +1,219 @@
+"""The ``tplat`` command: the user's entry point to tplat's analyses and tools.
+
+Subcommands (each one appears when it works):
+
+* ``tplat analyze bistability``: equilibria, stability and switching voltages of the
+  T-Platform (thesis sec. 4.2), with the plots of Fig. 4.2-4.4 and 4.6.
+* ``tplat analyze dynamics``: well-switching time under a voltage step and the
+  stiffness ratio (5.11) of the full and reduced models.
+* ``tplat analyze rdea``: 3R / 1R / SU model comparison of Fig. 3.5-3.7.
+* ``tplat demo``: the main job (``make demo``): all of the above for Gen. B.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from tplat_sensing.params import ParameterError, TPlatformParams, load_params
+
+DEFAULT_OUT = Path("out")
+
+
+def _params_from_args(args: argparse.Namespace) -> TPlatformParams:
+    params = load_params(args.params)
+    if args.set:
+        overrides = {}
+        for item in args.set:
+            if "=" not in item:
+                raise ParameterError(f"--set {item!r}: expected NAME=VALUE (e.g. l_cr1=3.425mm)")
+            k, v = item.split("=", 1)
+            overrides[k.strip()] = v.strip()
+        params = params.with_overrides(overrides)
+        params = params.replace(name=f"{params.name}+{','.join(args.set)}")
+    if getattr(args, "symmetric", None):
+        params = params.symmetric(0 if args.symmetric == "left" else 1)
+    return params
+
+
+def _add_param_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--params", default="genb", help="parameter set: gena, genb (default) or a YAML file")
+    p.add_argument("--set", action="append", metavar="NAME=VALUE",
+                   help="override a parameter; SI, or with a unit: l_cr1=3.425mm, C_1h=380,84,-51.7kPa, L_1[0]=0.026")  # fmt: skip
+    p.add_argument("--symmetric", choices=("left", "right"),
+                   help="set both DEA sides to the left or right values (sec. 4.2.1 assumes symmetry)")  # fmt: skip
+
+
+def _json_default(o: Any) -> Any:
+    if hasattr(o, "tolist"):
+        return o.tolist()
+    raise TypeError(f"not JSON serializable: {type(o)}")
+
+
+def cmd_analyze_bistability(args: argparse.Namespace) -> int:
+    from tplat_sim.analysis import bistability as bi
+
+    params = _params_from_args(args)
+    report = bi.bistability_report(params)
+    if not args.no_plots:
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        tag = params.name.replace("/", "_").replace(",", "_").replace("=", "-")[:60]
+        plots = [
+            bi.plot_landscape(params, out / f"landscape_{tag}.png"),
+            bi.plot_equilibrium_map(params, out / f"equilibrium_map_{tag}.png"),
+            bi.plot_hessian_maps(params, out / f"hessian_criterion_{tag}.png", n=args.hessian_grid),
+        ]
+        report["plots"] = [str(p) for p in plots]
+    if args.json:
+        print(json.dumps({"params": params.name, **{k: v for k, v in report.items() if k != "params"}},
+                         default=_json_default))  # fmt: skip
+    else:
+        print(bi.format_table(report))
+        for p in report.get("plots", []):
+            print(f"wrote {p}")
+    return 0
+
+
+def cmd_analyze_dynamics(args: argparse.Namespace) -> int:
+    from tplat_sim.analysis.dynamics import stiffness_ratios, switching_time
+
+    params = _params_from_args(args)
+    res = {"switching": switching_time(params, step_voltage=args.step_kv * 1e3), "stiffness": stiffness_ratios(params)}
+    if args.json:
+        print(json.dumps(res, default=_json_default))
+        return 0
+    print(f"parameter set: {params.name}; full model (4.19) with Radau IIA, exact Jacobian")
+    for r in res["switching"]["responses"]:
+        tz = "n/a" if r["t_zero_crossing_s"] is None else f"{r['t_zero_crossing_s']:.3f} s"
+        t9 = "n/a" if r["t_90_percent_s"] is None else f"{r['t_90_percent_s']:.3f} s"
+        print(f"  {args.step_kv:.1f} kV step on DEA {r['dea_stepped']}: alpha {r['start_alpha_deg']:+.2f} -> "
+              f"{r['final_alpha_deg']:+.2f} deg, zero crossing after {tz}, 90 % after {t9}")  # fmt: skip
+    s = res["stiffness"]
+    print(f"  stiffness ratio (5.11) along {s['trajectory']}:")
+    print(f"    EKF3 (full):    mean {s['ekf3_full_mean']:.0f}, median {s['ekf3_full_median']:.0f}   (thesis ~10600)")
+    print(
+        f"    EKF2 (reduced): mean {s['ekf2_reduced_mean']:.0f}, median {s['ekf2_reduced_median']:.0f}   (thesis ~70)"
+    )
+    return 0
+
+
+def cmd_analyze_rdea(args: argparse.Namespace) -> int:
+    from tplat_sim.analysis.rdea_compare import plot_comparison, rdea_comparison, summary
+
+    data = rdea_comparison()
+    rows = summary(data)
+    paths: list[Path] = []
+    if not args.no_plots:
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        paths = plot_comparison(data, out)
+    if args.json:
+        print(json.dumps({"comparison": rows, "plots": [str(p) for p in paths]}))
+        return 0
+    print("RDEA models vs 3R reference, lambda_1 in [1, 1.75] (thesis sec. 3.1.5):")
+    print(
+        f"  {'geometry':8s} {'v [kV]':>6s} {'max|SU-3R| [MPa]':>17s} {'max|1R-3R| [MPa]':>17s} {'3R range [MPa]':>15s}"
+    )
+    for r in rows:
+        print(f"  {r['geometry']:8s} {r['voltage_kv']:6.1f} {r['max_abs_err_su_mpa']:17.4f} {r['max_abs_err_1r_mpa']:17.4f} "
+              f"{r['sigma_3r_range_mpa']:15.3f}")  # fmt: skip
+    for p in paths:
+        print(f"wrote {p}")
+    return 0
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    """Gen. B physics overview: variants of Table B.2, dynamics, RDEA comparison, plots."""
+    from tplat_sim.analysis import bistability as bi
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    base = load_params("genb")
+    variants = [
+        ("(a) Table B.2 as printed", base),
+        ("(b) both sides = left values", base.symmetric(0)),
+        ("(c) both sides = right values", base.symmetric(1)),
+        ("(d) l_cr1 + 25 % (Fig. 4.3)", base.replace(l_cr1=base.l_cr1 * 1.25, name="genb-lcr1+25%")),
+    ]
+    print("tplat demo: T-Platform Gen. B physics (thesis ch. 3-4)\n")
+    summary = []
+    for title, params in variants:
+        print(f"== {title}")
+        rep = bi.bistability_report(params)
+        print(bi.format_table(rep))
+        print()
+        summary.append((title, rep))
+    print("== thesis (Fig. 4.2-4.3, symmetric system): 0 V: stable +-20 deg, unstable origin; "
+          "one DEA at high voltage: single minimum near -23 / +22 deg; l_cr1 + 25 %: monostable, about +-11 deg\n")  # fmt: skip
+    print("== dynamics")
+    cmd_analyze_dynamics(argparse.Namespace(params="genb", set=None, symmetric=None, step_kv=3.0, json=False))
+    print("\n== RDEA models")
+    cmd_analyze_rdea(argparse.Namespace(json=False, no_plots=False, out=str(out)))
+    print("\n== plots (Gen. B as printed)")
+    for path in (
+        bi.plot_landscape(base, out / "landscape_genb.png"),
+        bi.plot_landscape(variants[3][1], out / "landscape_genb_lcr1+25.png"),
+        bi.plot_equilibrium_map(base, out / "equilibrium_map_genb.png"),
+        bi.plot_hessian_maps(base, out / "hessian_criterion_genb.png"),
+    ):
+        print(f"wrote {path}")
+    with open(out / "bistability_genb.json", "w") as fh:
+        json.dump({t: r for t, r in summary}, fh, indent=1, default=_json_default)
+    print(f"wrote {out / 'bistability_genb.json'}")
+    print(f"\ndone in {time.perf_counter() - t0:.1f} s; plots and JSON are in {out.resolve()}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="tplat", description="tplat: self-sensing T-Platform tools (models, analyses)")
+    sub = ap.add_subparsers(dest="command", required=True)
+
+    an = sub.add_parser("analyze", help="analyses of the physics models")
+    an_sub = an.add_subparsers(dest="analysis", required=True)
+
+    b = an_sub.add_parser("bistability", help="equilibria, stability, switching voltages (sec. 4.2)")
+    _add_param_args(b)
+    b.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
+    b.add_argument("--out", default=str(DEFAULT_OUT), help="directory for the PNG plots (default: out/)")
+    b.add_argument("--no-plots", action="store_true", help="skip the plots (faster)")
+    b.add_argument("--hessian-grid", type=int, default=21, help="grid points per axis of the Fig. 4.6 maps")
+    b.set_defaults(func=cmd_analyze_bistability)
+
+    d = an_sub.add_parser("dynamics", help="well-switching time and stiffness ratio (5.11)")
+    _add_param_args(d)
+    d.add_argument("--step-kv", type=float, default=3.0, help="voltage step [kV] (default 3)")
+    d.add_argument("--json", action="store_true")
+    d.set_defaults(func=cmd_analyze_dynamics)
+
+    r = an_sub.add_parser("rdea", help="3R / 1R / SU comparison (Fig. 3.5-3.7)")
+    r.add_argument("--json", action="store_true")
+    r.add_argument("--out", default=str(DEFAULT_OUT))
+    r.add_argument("--no-plots", action="store_true")
+    r.set_defaults(func=cmd_analyze_rdea)
+
+    demo = sub.add_parser("demo", help="the main job: Gen. B physics overview with plots")
+    demo.add_argument("--out", default=str(DEFAULT_OUT / "demo"))
+    demo.set_defaults(func=cmd_demo)
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.func(args))
+    except ParameterError as exc:
+        print(f"tplat: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("tplat: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
