@@ -19,7 +19,7 @@ from scipy.integrate import solve_ivp
 from tplat_sensing.models.kernels import kernels
 from tplat_sensing.params import TPlatformParams
 
-__all__ = ["Trajectory", "simulate", "voltage_step", "FULL_ATOL", "REDUCED_ATOL"]
+__all__ = ["Trajectory", "simulate", "voltage_step", "undamped_energy_history", "FULL_ATOL", "REDUCED_ATOL"]
 
 F64 = NDArray[np.float64]
 VoltageProgram = Callable[[float], tuple[float, float]]
@@ -135,3 +135,55 @@ def simulate(
     x_all = np.concatenate(xs) if xs else np.empty((0, n))
     volts = np.array([voltage(float(t)) for t in t_all]) if len(t_all) else np.empty((0, 2))
     return Trajectory(model, t_all, x_all, volts, nfev, njev, success, message)
+
+
+_full_rhs = kernels.full_rhs
+_full_potential = kernels.full_potential
+
+
+def _verlet_energy_py(x0: F64, u: F64, p: F64, dt: float, n_steps: int, every: int) -> F64:
+    """Velocity-Verlet (symplectic) run of x_dot = f_x(x, u); total energy every ``every`` steps."""
+    m = np.array([p[36], p[36], p[37]])  # m_H, m_H, J_H (PARAM_NAMES order)
+    x = x0.copy()
+    f = np.empty(6)
+    w = np.zeros(3)
+    out = np.empty(n_steps // every + 1)
+    _full_rhs(x, u, w, p, f)
+    acc = f[3:].copy()
+    k = 0
+    for i in range(n_steps + 1):
+        if i % every == 0:
+            ke = 0.5 * (m[0] * x[3] ** 2 + m[1] * x[4] ** 2 + m[2] * x[5] ** 2)
+            out[k] = ke + _full_potential(x[:3], u, p)
+            k += 1
+        if i == n_steps:
+            break
+        for j in range(3):
+            x[3 + j] += 0.5 * dt * acc[j]
+            x[j] += dt * x[3 + j]
+        _full_rhs(x, u, w, p, f)  # undamped: the acceleration does not depend on the velocity
+        for j in range(3):
+            acc[j] = f[3 + j]
+            x[3 + j] += 0.5 * dt * acc[j]
+    return out
+
+
+if kernels.jitted:
+    import numba
+
+    _verlet_energy = numba.njit(cache=True)(_verlet_energy_py)
+else:
+    _verlet_energy = _verlet_energy_py
+
+
+def undamped_energy_history(
+    params: TPlatformParams, x0: F64, u: F64, dt: float, duration: float, every: int = 1000
+) -> F64:
+    """Total energy (4.10)-(4.11) along a velocity-Verlet run of the full model (4.19) without damping.
+
+    All dissipation (d_x, d_y, d_alpha, eta_j of (4.15)) is set to zero, so the exact
+    flow conserves energy and the drift measures the integration error (O(dt^2)).
+    """
+    undamped = params.replace(d_x=0.0, d_y=0.0, d_alpha=0.0, eta_h=(0.0, 0.0))
+    n = int(round(duration / dt))
+    return _verlet_energy(np.asarray(x0, float), np.asarray(u, float), undamped.to_vector(), dt, n, every)

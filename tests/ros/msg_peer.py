@@ -1,0 +1,79 @@
+"""Helper process for test_msgs_two_process: publishes or receives each tplat_msgs message.
+
+usage: msg_peer.py pub|sub
+The publisher sends fixed AmplifierBlock and VoltageCommand messages until killed;
+the subscriber prints one JSON line with the fields it received, then exits.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+
+import rclpy
+from rclpy.qos import qos_profile_sensor_data
+
+from tplat_msgs.msg import AmplifierBlock, VoltageCommand
+
+
+def make_block() -> AmplifierBlock:
+    m = AmplifierBlock()
+    m.header.stamp.sec, m.header.stamp.nanosec = 12, 345
+    m.header.frame_id = "tplat"
+    m.sequence = 2**40 + 7
+    m.sample_rate = 10000.0
+    m.num_channels = 2
+    m.samples_per_channel = 3
+    m.voltage = [1.0, 2.0, 3.0, 4.0, 5.0, 6.5]
+    m.current = [1e-4, -2e-4, 3e-4, 0.0, 5e-6, -6e-6]
+    m.status = [AmplifierBlock.STATUS_CLAMPED, AmplifierBlock.STATUS_INJECTION_OFF | AmplifierBlock.STATUS_SATURATED]
+    return m
+
+
+def make_command() -> VoltageCommand:
+    m = VoltageCommand()
+    m.header.stamp.sec = 99
+    m.voltage = [2500.0, 0.0]
+    return m
+
+
+def main() -> int:
+    role = sys.argv[1]
+    rclpy.init()
+    node = rclpy.create_node(f"tplat_msg_{role}")
+    if role == "pub":
+        pub_b = node.create_publisher(AmplifierBlock, "amplifier/samples", qos_profile_sensor_data)
+        pub_c = node.create_publisher(VoltageCommand, "voltage_command", 10)
+        try:
+            while rclpy.ok():
+                pub_b.publish(make_block())
+                pub_c.publish(make_command())
+                rclpy.spin_once(node, timeout_sec=0.05)
+        except KeyboardInterrupt:
+            pass
+        return 0
+    got: dict[str, dict] = {}
+
+    def on_block(m: AmplifierBlock) -> None:
+        got["block"] = {
+            "stamp": [m.header.stamp.sec, m.header.stamp.nanosec], "frame_id": m.header.frame_id,
+            "sequence": m.sequence, "sample_rate": m.sample_rate, "num_channels": m.num_channels,
+            "samples_per_channel": m.samples_per_channel, "voltage": [float(v) for v in m.voltage],
+            "current": [float(c) for c in m.current], "status": [int(s) for s in m.status],
+        }  # fmt: skip
+
+    def on_command(m: VoltageCommand) -> None:
+        got["command"] = {"stamp": m.header.stamp.sec, "voltage": [float(v) for v in m.voltage]}
+
+    node.create_subscription(AmplifierBlock, "amplifier/samples", on_block, qos_profile_sensor_data)
+    node.create_subscription(VoltageCommand, "voltage_command", on_command, 10)
+    deadline = time.monotonic() + 20.0
+    while len(got) < 2 and time.monotonic() < deadline:
+        rclpy.spin_once(node, timeout_sec=0.1)
+    print(json.dumps(got), flush=True)
+    return 0 if len(got) == 2 else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
