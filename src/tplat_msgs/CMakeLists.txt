@@ -9,6 +9,8 @@ find_package(builtin_interfaces REQUIRED)
 rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/AmplifierBlock.msg"
   "msg/VoltageCommand.msg"
+  "msg/TrackedLengths.msg"
+  "msg/PlantState.msg"
   DEPENDENCIES std_msgs builtin_interfaces
 )
 

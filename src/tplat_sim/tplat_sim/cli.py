@@ -7,6 +7,10 @@ Subcommands (each one appears when it works):
 * ``tplat analyze dynamics``: well-switching time under a voltage step and the
   stiffness ratio (5.11) of the full and reduced models.
 * ``tplat analyze rdea``: 3R / 1R / SU model comparison of Fig. 3.5-3.7.
+* ``tplat sim``: a scene simulated offline into a rosbag2 MCAP bag.
+* ``tplat bag info``: summary of a bag, including lost sample blocks.
+* ``tplat run``: a scene live (hardware, camera, recorder as separate ROS 2 processes).
+* ``tplat record``: live topics into a bag.
 * ``tplat demo``: the main job (``make demo``): all of the above for Gen. B.
 """
 
@@ -19,7 +23,11 @@ import time
 from pathlib import Path
 from typing import Any
 
+from tplat_sensing.bag.cdr import CdrError
+from tplat_sensing.bag.reader import BagError
+from tplat_sensing.bag.writer import BagWriteError
 from tplat_sensing.params import ParameterError, TPlatformParams, load_params
+from tplat_sim.scene import SceneError
 
 DEFAULT_OUT = Path("out")
 
@@ -127,6 +135,53 @@ def cmd_analyze_rdea(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_sim(args: argparse.Namespace) -> int:
+    from tplat_sim.offline import simulate_to_bag
+    from tplat_sim.scene import load_scene
+
+    scene = load_scene(args.scene)
+    if args.duration is not None:
+        scene = scene.with_duration(args.duration)
+    summary = simulate_to_bag(scene, args.out, seed=args.seed, plant_seed=args.plant_seed, ns=args.ns,
+                              block_size=args.block_size, overwrite=args.force, progress=not args.json)  # fmt: skip
+    if args.json:
+        print(json.dumps(summary, default=_json_default))
+        return 0
+    print(f"wrote {summary['bag']}: scene {scene.name}, {scene.duration:.1f} s simulated in {summary['wall_s']:.2f} s "
+          f"({1 / summary['real_time_factor']:.0f}x faster than real time), seed {args.seed}, plant seed {args.plant_seed}")  # fmt: skip
+    for topic, n in sorted(summary["messages"].items()):
+        print(f"  {topic:34s} {n:7d} messages")
+    return 0
+
+
+def cmd_bag_info(args: argparse.Namespace) -> int:
+    from tplat_sensing.bag.reader import bag_info, format_info
+
+    info = bag_info(args.bag)
+    print(json.dumps(info, default=_json_default) if args.json else format_info(info))
+    return 0
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from tplat_sim.ros.launch import run_scene
+    from tplat_sim.scene import load_scene
+
+    scene = load_scene(args.scene)  # validate before starting any process
+    if args.duration is not None:
+        scene = scene.with_duration(args.duration)
+    return run_scene(args.scene, scene, ns=args.ns, record=args.record, seed=args.seed, plant_seed=args.plant_seed,
+                     duration=args.duration, block_size=args.block_size, command_source=args.commands,
+                     force=args.force)  # fmt: skip
+
+
+def cmd_record(args: argparse.Namespace) -> int:
+    from tplat_sim.ros import recorder
+
+    extra = ["--topics", *args.topics] if args.topics else []
+    return recorder.main([args.out, *extra, *(["--force"] if args.force else []), "--duration", str(args.duration),
+                          "--ros-args", "-r", f"__ns:=/{args.ns.strip('/')}"])  # fmt: skip
+
+
 def cmd_demo(args: argparse.Namespace) -> int:
     """Gen. B physics overview: variants of Table B.2, dynamics, RDEA comparison, plots."""
     from tplat_sim.analysis import bistability as bi
@@ -170,6 +225,12 @@ def cmd_demo(args: argparse.Namespace) -> int:
     return 0
 
 
+def _scene_names() -> tuple[str, ...]:
+    from tplat_sim.scene import builtin_scenes
+
+    return builtin_scenes()
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="tplat", description="tplat: self-sensing T-Platform tools (models, analyses)")
     sub = ap.add_subparsers(dest="command", required=True)
@@ -197,6 +258,46 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--no-plots", action="store_true")
     r.set_defaults(func=cmd_analyze_rdea)
 
+    sim = sub.add_parser("sim", help="simulate a scene offline (faster than real time) into a rosbag2 MCAP bag")
+    sim.add_argument("scene", help=f"built-in scene ({', '.join(_scene_names())}) or a scene YAML file")
+    sim.add_argument("--out", required=True, help="bag directory to write")
+    sim.add_argument("--seed", type=int, default=0, help="noise seed of this run (default 0)")
+    sim.add_argument("--plant-seed", type=int, default=1, help="seed of the plant draw; 1 = the reference robot")
+    sim.add_argument("--duration", type=float, help="override the scene duration [s]")
+    sim.add_argument("--ns", default="tplat", help="namespace of the topics (default tplat)")
+    sim.add_argument("--block-size", type=int, default=20, help="samples per amplifier block (default 20 = 2 ms)")
+    sim.add_argument("--force", action="store_true", help="overwrite an existing bag directory")
+    sim.add_argument("--json", action="store_true", help="print a JSON summary")
+    sim.set_defaults(func=cmd_sim)
+
+    bag = sub.add_parser("bag", help="bag tools")
+    bag_sub = bag.add_subparsers(dest="bag_command", required=True)
+    info = bag_sub.add_parser("info", help="messages per topic, rates, duration, sequence gaps")
+    info.add_argument("bag", help="bag directory or .mcap file")
+    info.add_argument("--json", action="store_true")
+    info.set_defaults(func=cmd_bag_info)
+
+    run = sub.add_parser("run", help="run a scene live: hardware, camera (and recorder) nodes as processes")
+    run.add_argument("scene", help="built-in scene or scene YAML file")
+    run.add_argument("--ns", default="tplat", help="namespace (several platforms side by side: tplat1, tplat2)")
+    run.add_argument("--record", metavar="DIR", help="record all topics of the namespace into this bag")
+    run.add_argument("--seed", type=int, default=0)
+    run.add_argument("--plant-seed", type=int, default=1)
+    run.add_argument("--duration", type=float, help="override the scene duration [s]")
+    run.add_argument("--block-size", type=int, default=20, help="samples per amplifier block")
+    run.add_argument("--commands", choices=("scene", "topic"), default="scene",
+                     help="follow the scene's voltage program or commands on <ns>/voltage_command")  # fmt: skip
+    run.add_argument("--force", action="store_true", help="overwrite the --record bag")
+    run.set_defaults(func=cmd_run)
+
+    rec = sub.add_parser("record", help="record live topics into a rosbag2 MCAP bag (raw, kill-safe)")
+    rec.add_argument("out", help="bag directory to create")
+    rec.add_argument("--topics", nargs="*", help="topics (default: everything under the namespace)")
+    rec.add_argument("--ns", default="tplat")
+    rec.add_argument("--duration", type=float, default=0.0, help="stop after S seconds (0 = until Ctrl-C)")
+    rec.add_argument("--force", action="store_true")
+    rec.set_defaults(func=cmd_record)
+
     demo = sub.add_parser("demo", help="the main job: Gen. B physics overview with plots")
     demo.add_argument("--out", default=str(DEFAULT_OUT / "demo"))
     demo.set_defaults(func=cmd_demo)
@@ -207,7 +308,7 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return int(args.func(args))
-    except ParameterError as exc:
+    except (ParameterError, SceneError, BagError, BagWriteError, CdrError) as exc:
         print(f"tplat: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

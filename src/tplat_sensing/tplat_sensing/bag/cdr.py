@@ -1,0 +1,160 @@
+"""CDR (XCDR1, little endian) encoding of the message types tplat records, without ROS.
+
+The bytes equal what rclpy's ``serialize_message`` produces for the same message
+(``tests/ros/test_cdr_matches_rclpy.py`` checks it), so bags written offline by
+``tplat sim`` and recorded live are interchangeable. Decoding of sample arrays is
+zero-copy (``numpy.frombuffer``), which keeps offline replay fast.
+
+A message is a plain dict: ``header`` is ``{"stamp_ns": int, "frame_id": str}``,
+fixed arrays and sequences are sequences of numbers or numpy arrays.
+"""
+
+from __future__ import annotations
+
+import struct
+from typing import Any
+
+import numpy as np
+
+__all__ = ["TYPES", "encode", "decode", "CdrError"]
+
+ENCAPSULATION = b"\x00\x01\x00\x00"  # CDR_LE, no options
+
+#: Field layout per type: (name, kind) with kind one of header, string, u64, u32, f64, f64[N], f32[], u32[]
+TYPES: dict[str, tuple[tuple[str, str], ...]] = {
+    "tplat_msgs/msg/AmplifierBlock": (
+        ("header", "header"), ("sequence", "u64"), ("sample_rate", "f64"), ("num_channels", "u32"),
+        ("samples_per_channel", "u32"), ("voltage", "f32[]"), ("current", "f32[]"), ("status", "u32[]"),
+    ),
+    "tplat_msgs/msg/VoltageCommand": (("header", "header"), ("voltage", "f64[2]")),
+    "tplat_msgs/msg/TrackedLengths": (("header", "header"), ("pivot_distance", "f64[2]"), ("stddev", "f64")),
+    "tplat_msgs/msg/PlantState": (
+        ("header", "header"), ("q", "f64[3]"), ("q_dot", "f64[3]"), ("dea_length", "f64[2]"),
+        ("capacitance", "f64[2]"), ("actuation_voltage", "f64[2]"), ("external_force", "f64[3]"),
+    ),
+    "std_msgs/msg/String": (("data", "string"),),
+    # geometry_msgs/PoseWithCovariance flattened: Point (x, y, z), Quaternion (x, y, z, w), covariance
+    "geometry_msgs/msg/PoseWithCovarianceStamped": (
+        ("header", "header"), ("position", "f64[3]"), ("orientation", "f64[4]"), ("covariance", "f64[36]"),
+    ),
+}  # fmt: skip
+
+
+class CdrError(ValueError):
+    """A payload cannot be decoded as the named type (truncated or malformed)."""
+
+
+def _pad(buf: bytearray, align: int) -> None:
+    # alignment is relative to the start of the payload, after the 4-byte encapsulation header
+    rem = (len(buf) - 4) % align
+    if rem:
+        buf.extend(b"\x00" * (align - rem))
+
+
+def encode(msgtype: str, msg: dict[str, Any]) -> bytes:
+    """Serialize ``msg`` (a dict, see module docstring) as ``msgtype`` to CDR bytes."""
+    try:
+        layout = TYPES[msgtype]
+    except KeyError:
+        raise CdrError(f"no CDR layout for {msgtype}") from None
+    buf = bytearray(ENCAPSULATION)
+    for name, kind in layout:
+        value = msg[name]
+        if kind == "header":
+            ns = int(value["stamp_ns"])
+            sec, nsec = divmod(ns, 1_000_000_000)
+            frame = str(value.get("frame_id", "")).encode()
+            _pad(buf, 4)
+            buf.extend(struct.pack("<iII", sec, nsec, len(frame) + 1))
+            buf.extend(frame + b"\x00")
+        elif kind == "string":
+            raw = str(value).encode()
+            _pad(buf, 4)
+            buf.extend(struct.pack("<I", len(raw) + 1))
+            buf.extend(raw + b"\x00")
+        elif kind == "u64":
+            _pad(buf, 8)
+            buf.extend(struct.pack("<Q", int(value)))
+        elif kind == "u32":
+            _pad(buf, 4)
+            buf.extend(struct.pack("<I", int(value)))
+        elif kind == "f64":
+            _pad(buf, 8)
+            buf.extend(struct.pack("<d", float(value)))
+        elif kind.startswith("f64["):
+            n = int(kind[4:-1])
+            arr = np.asarray(value, dtype="<f8").reshape(-1)
+            if arr.size != n:
+                raise CdrError(f"{msgtype}.{name}: expected {n} values, got {arr.size}")
+            _pad(buf, 8)
+            buf.extend(arr.tobytes())
+        elif kind in ("f32[]", "u32[]"):
+            arr = np.asarray(value, dtype="<f4" if kind == "f32[]" else "<u4").reshape(-1)
+            _pad(buf, 4)
+            buf.extend(struct.pack("<I", arr.size))
+            buf.extend(arr.tobytes())
+        else:  # pragma: no cover - layout table is static
+            raise CdrError(f"unknown field kind {kind}")
+    return bytes(buf)
+
+
+def decode(msgtype: str, data: bytes | memoryview) -> dict[str, Any]:
+    """Deserialize CDR bytes of ``msgtype``; raises :class:`CdrError` on malformed input."""
+    try:
+        layout = TYPES[msgtype]
+    except KeyError:
+        raise CdrError(f"no CDR layout for {msgtype}") from None
+    mv = memoryview(data)
+    if len(mv) < 4 or bytes(mv[:2]) != b"\x00\x01":
+        raise CdrError(f"{msgtype}: not a little-endian CDR payload")
+    pos = 4
+    out: dict[str, Any] = {}
+
+    def align(a: int) -> None:
+        nonlocal pos
+        rem = (pos - 4) % a
+        if rem:
+            pos += a - rem
+
+    def take(n: int) -> memoryview:
+        nonlocal pos
+        if pos + n > len(mv):
+            raise CdrError(f"{msgtype}: payload truncated at byte {pos} (need {n} more, have {len(mv) - pos})")
+        chunk = mv[pos : pos + n]
+        pos += n
+        return chunk
+
+    for name, kind in layout:
+        if kind == "header":
+            align(4)
+            sec, nsec, slen = struct.unpack("<iII", take(12))
+            if slen == 0 or slen > 4096:
+                raise CdrError(f"{msgtype}: implausible frame_id length {slen}")
+            frame = bytes(take(slen))[:-1].decode(errors="replace")
+            out[name] = {"stamp_ns": sec * 1_000_000_000 + nsec, "frame_id": frame}
+        elif kind == "string":
+            align(4)
+            (slen,) = struct.unpack("<I", take(4))
+            if slen == 0 or slen > 64_000_000:
+                raise CdrError(f"{msgtype}.{name}: implausible string length {slen}")
+            out[name] = bytes(take(slen))[:-1].decode(errors="replace")
+        elif kind == "u64":
+            align(8)
+            out[name] = struct.unpack("<Q", take(8))[0]
+        elif kind == "u32":
+            align(4)
+            out[name] = struct.unpack("<I", take(4))[0]
+        elif kind == "f64":
+            align(8)
+            out[name] = struct.unpack("<d", take(8))[0]
+        elif kind.startswith("f64["):
+            n = int(kind[4:-1])
+            align(8)
+            out[name] = np.frombuffer(take(8 * n), dtype="<f8")
+        else:
+            align(4)
+            (count,) = struct.unpack("<I", take(4))
+            if count > 50_000_000:
+                raise CdrError(f"{msgtype}.{name}: implausible sequence length {count}")
+            out[name] = np.frombuffer(take(4 * count), dtype="<f4" if kind == "f32[]" else "<u4")
+    return out

@@ -1,0 +1,201 @@
+"""Read rosbag2 MCAP bags without ROS, including truncated ones.
+
+The reader streams the MCAP records in file order, so a bag whose writer was
+killed (no summary, last chunk cut off) is read up to the last complete chunk.
+:attr:`BagReader.truncated` tells, and nothing raises. A file that is not an
+MCAP bag at all raises :class:`BagError` with a one-line reason, never a
+traceback.
+
+:func:`bag_info` summarises a bag: messages, rate and duration per topic, and
+the gaps in the sequence counters of amplifier sample blocks.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Iterable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+from mcap.exceptions import McapError
+from mcap.records import Channel, Message, Metadata, Schema
+from mcap.stream_reader import StreamReader
+
+from tplat_sensing.bag import cdr
+
+__all__ = ["BagError", "BagReader", "BagMessage", "bag_info", "format_info"]
+
+
+class BagError(RuntimeError):
+    """The path is not a readable bag; the message says why."""
+
+
+@dataclass(frozen=True)
+class BagMessage:
+    topic: str
+    msgtype: str
+    log_time_ns: int
+    publish_time_ns: int
+    data: bytes
+
+    def decode(self) -> dict[str, Any]:
+        """Decode with tplat's CDR layouts (:mod:`tplat_sensing.bag.cdr`)."""
+        return cdr.decode(self.msgtype, self.data)
+
+
+@dataclass
+class BagReader:
+    """Sequential reader of one bag directory (or a single .mcap file)."""
+
+    path: Path
+    mcap_files: list[Path] = field(default_factory=list)
+    truncated: bool = False
+    problem: str = ""
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+        if not self.path.exists():
+            raise BagError(f"{self.path}: no such bag")
+        if self.path.is_dir():
+            self.mcap_files = sorted(self.path.glob("*.mcap"))
+            if not self.mcap_files:
+                raise BagError(f"{self.path}: no .mcap file in the bag directory")
+        else:
+            self.mcap_files = [self.path]
+        for f in self.mcap_files:
+            with open(f, "rb") as fh:
+                head = fh.read(8)
+            if head != b"\x89MCAP0\r\n":
+                raise BagError(f"{f}: not an MCAP file (bad magic {head[:8]!r})")
+        self.truncated = False
+        self.problem = ""
+        self.metadata: dict[str, str] = {}
+        self.topics: dict[str, str] = {}
+
+    def messages(self, topics: Iterable[str] | None = None) -> Iterator[BagMessage]:
+        """All complete messages in file order (optionally of some topics only)."""
+        wanted = None if topics is None else set(topics)
+        for f in self.mcap_files:
+            schemas: dict[int, Schema] = {}
+            channels: dict[int, Channel] = {}
+            with open(f, "rb") as fh:
+                reader = StreamReader(fh, skip_magic=False, emit_chunks=False, validate_crcs=True)
+                try:
+                    for rec in reader.records:
+                        if isinstance(rec, Schema):
+                            schemas[rec.id] = rec
+                        elif isinstance(rec, Channel):
+                            channels[rec.id] = rec
+                            sch = schemas.get(rec.schema_id)
+                            self.topics[rec.topic] = sch.name if sch else ""
+                        elif isinstance(rec, Metadata):
+                            self.metadata[rec.name] = rec.metadata.get("value", json.dumps(rec.metadata))
+                        elif isinstance(rec, Message):
+                            ch = channels.get(rec.channel_id)
+                            if ch is None:
+                                continue
+                            if wanted is not None and ch.topic not in wanted:
+                                continue
+                            yield BagMessage(ch.topic, self.topics[ch.topic], rec.log_time, rec.publish_time, rec.data)
+                except (McapError, ValueError, EOFError, OSError) as exc:
+                    # a killed writer leaves no summary and possibly half a chunk: stop at the last complete one
+                    self.truncated = True
+                    self.problem = f"{f.name}: stopped at an incomplete or corrupt record ({type(exc).__name__}: {exc})"
+                except Exception as exc:  # zstd errors and struct errors from a cut-off chunk
+                    self.truncated = True
+                    self.problem = f"{f.name}: stopped at an unreadable record ({type(exc).__name__}: {exc})"
+
+    def custom_data(self) -> dict[str, Any]:
+        """tplat's custom data (plant draw, scene) from the MCAP metadata records, parsed as JSON."""
+        if not self.metadata:
+            for _ in self.messages(topics=()):
+                pass
+        out = {}
+        for k, v in self.metadata.items():
+            key = k.removeprefix("tplat.")
+            try:
+                out[key] = json.loads(v)
+            except json.JSONDecodeError:
+                out[key] = v
+        return out
+
+
+def bag_info(path: str | Path) -> dict[str, Any]:
+    """Per topic: type, messages, first/last log time, rate; sequence gaps of sample blocks."""
+    reader = BagReader(path)
+    stats: dict[str, dict[str, Any]] = {}
+    seqs: dict[str, list[int]] = {}
+    for m in reader.messages():
+        s = stats.setdefault(
+            m.topic, {"type": m.msgtype, "count": 0, "first_ns": m.log_time_ns, "last_ns": m.log_time_ns}
+        )
+        s["count"] += 1
+        s["first_ns"] = min(s["first_ns"], m.log_time_ns)
+        s["last_ns"] = max(s["last_ns"], m.log_time_ns)
+        if m.msgtype == "tplat_msgs/msg/AmplifierBlock":
+            try:
+                seqs.setdefault(m.topic, []).append(int(cdr.decode(m.msgtype, m.data)["sequence"]))
+            except cdr.CdrError:
+                s["undecodable"] = s.get("undecodable", 0) + 1
+    for t, s in stats.items():
+        dur = (s["last_ns"] - s["first_ns"]) / 1e9
+        s["duration_s"] = dur
+        s["rate_hz"] = (s["count"] - 1) / dur if dur > 0 else None
+        if t in seqs:
+            q = np.asarray(seqs[t], dtype=np.int64)
+            d = np.diff(q)
+            s["sequence_first"], s["sequence_last"] = int(q[0]), int(q[-1])
+            s["lost_blocks"] = int(np.sum(d[d > 1] - 1))
+            s["duplicated_or_reordered_blocks"] = int(np.sum(d <= 0))
+            s["gaps"] = [[int(q[i]), int(q[i + 1])] for i in np.flatnonzero(d > 1)][:20]
+    all_first = min((s["first_ns"] for s in stats.values()), default=0)
+    all_last = max((s["last_ns"] for s in stats.values()), default=0)
+    meta_file = reader.path / "metadata.yaml" if reader.path.is_dir() else None
+    metadata_ok = False
+    if meta_file is not None and meta_file.is_file():
+        try:
+            meta = yaml.safe_load(meta_file.read_text())
+            metadata_ok = meta["rosbag2_bagfile_information"]["message_count"] == sum(
+                s["count"] for s in stats.values()
+            )
+        except (yaml.YAMLError, KeyError, TypeError):
+            metadata_ok = False
+    return {
+        "path": str(reader.path),
+        "files": [str(f) for f in reader.mcap_files],
+        "size_bytes": sum(f.stat().st_size for f in reader.mcap_files),
+        "duration_s": (all_last - all_first) / 1e9,
+        "start_ns": all_first,
+        "message_count": sum(s["count"] for s in stats.values()),
+        "topics": stats,
+        "truncated": reader.truncated,
+        "problem": reader.problem,
+        "metadata_matches_messages": metadata_ok,
+    }
+
+
+def format_info(info: dict[str, Any]) -> str:
+    """Human-readable summary (like ``ros2 bag info``), with sequence gaps."""
+    lines = [
+        f"bag:        {info['path']}",
+        f"size:       {info['size_bytes'] / 1e6:.2f} MB in {len(info['files'])} file(s)",
+        f"duration:   {info['duration_s']:.3f} s",
+        f"messages:   {info['message_count']}",
+    ]
+    if info["truncated"]:
+        lines.append(f"truncated:  yes - {info['problem']} (all complete messages before it are listed)")
+    if not info["metadata_matches_messages"]:
+        lines.append(
+            "metadata:   metadata.yaml missing or out of date (writer did not close); counts below are from the MCAP data"
+        )
+    lines.append("topics:")
+    for t, s in sorted(info["topics"].items()):
+        rate = "n/a" if s["rate_hz"] is None else f"{s['rate_hz']:.1f} Hz"
+        line = f"  {t:34s} {s['type']:42s} {s['count']:8d} msgs  {rate:>10s}"
+        if "lost_blocks" in s:
+            line += f"  seq {s['sequence_first']}..{s['sequence_last']}, lost {s['lost_blocks']}, dup/reordered {s['duplicated_or_reordered_blocks']}"
+        lines.append(line)
+    return "\n".join(lines)

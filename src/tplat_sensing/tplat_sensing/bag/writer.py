@@ -1,0 +1,187 @@
+"""rosbag2-compatible MCAP bags, written without ROS.
+
+Layout as rosbag2's MCAP storage writes it: a directory holding ``<name>_0.mcap``
+(profile ``ros2``, one ``ros2msg`` schema per type, ``cdr`` channels whose
+metadata carries ``offered_qos_profiles``, zstd-compressed chunks) and a
+``metadata.yaml`` (rosbag2 metadata version 8, readable by Humble through Kilted).
+Log time is the receive (or, offline, publish) time; publish time the send time.
+
+Durability: :meth:`BagWriter.flush` closes the chunk in progress and flushes the
+file, and the writer does so at least every ``flush_interval`` seconds of wall
+time. ``metadata.yaml`` is rewritten at each flush, so a writer killed by SIGKILL
+loses at most the last interval, and the rest stays readable.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import yaml
+from mcap.writer import CompressionType, Writer
+
+from tplat_sensing.bag.schemas import schema_text
+
+__all__ = ["BagWriter", "BagWriteError", "QOS_SENSOR_DATA", "QOS_RELIABLE"]
+
+
+class BagWriteError(RuntimeError):
+    """The bag cannot be written (target exists, unknown topic, ...)."""
+
+
+def _qos_yaml(reliability: int, depth: int, durability: int = 2) -> str:
+    inf = "    sec: 2147483647\n    nsec: 4294967295"
+    return (
+        f"- history: 1\n  depth: {depth}\n  reliability: {reliability}\n  durability: {durability}\n"
+        f"  deadline:\n{inf}\n  lifespan:\n{inf}\n  liveliness: 1\n  liveliness_lease_duration:\n{inf}\n"
+        "  avoid_ros_namespace_conventions: false"
+    )
+
+
+#: rclpy's qos_profile_sensor_data: keep last 5, best effort, volatile.
+QOS_SENSOR_DATA = _qos_yaml(reliability=2, depth=5)
+#: keep last 10, reliable, volatile (rclpy's default).
+QOS_RELIABLE = _qos_yaml(reliability=1, depth=10)
+
+
+@dataclass
+class _Topic:
+    name: str
+    msgtype: str
+    channel_id: int
+    qos: str
+    count: int = 0
+
+
+class BagWriter:
+    """Write a rosbag2 MCAP bag directory.
+
+    >>> with BagWriter("out/bag") as bag:                       # doctest: +SKIP
+    ...     bag.add_topic("/tplat/voltage_command", "tplat_msgs/msg/VoltageCommand")
+    ...     bag.write("/tplat/voltage_command", t_ns, cdr_bytes)
+    """
+
+    def __init__(self, directory: str | Path, *, overwrite: bool = False, chunk_size: int = 1 << 20,
+                 flush_interval: float | None = None) -> None:  # fmt: skip
+        self.dir = Path(directory)
+        if self.dir.exists():
+            if not overwrite:
+                raise BagWriteError(f"{self.dir} exists; not overwriting (use --force / overwrite=True)")
+            if not self.dir.is_dir():
+                raise BagWriteError(f"{self.dir} exists and is not a directory")
+            for old in list(self.dir.glob("*.mcap")) + [self.dir / "metadata.yaml"]:
+                old.unlink(missing_ok=True)
+        self.dir.mkdir(parents=True, exist_ok=True)
+        self.file_name = f"{self.dir.name}_0.mcap"
+        self._fh = open(self.dir / self.file_name, "wb")
+        self._mcap = Writer(self._fh, chunk_size=chunk_size, compression=CompressionType.ZSTD)
+        self._mcap.start(profile="ros2", library="tplat")
+        self._schemas: dict[str, int] = {}
+        self._topics: dict[str, _Topic] = {}
+        self._custom: dict[str, str] = {}
+        self._t_min: int | None = None
+        self._t_max: int | None = None
+        self._flush_interval = flush_interval
+        self._last_flush = time.monotonic()
+        self._closed = False
+        self._write_metadata()
+
+    def add_topic(self, topic: str, msgtype: str, qos: str = QOS_SENSOR_DATA) -> None:
+        """Register a topic of ``pkg/msg/Type`` (idempotent for the same type)."""
+        if topic in self._topics:
+            if self._topics[topic].msgtype != msgtype:
+                raise BagWriteError(f"{topic}: already registered as {self._topics[topic].msgtype}")
+            return
+        if msgtype not in self._schemas:
+            self._schemas[msgtype] = self._mcap.register_schema(msgtype, "ros2msg", schema_text(msgtype).encode())
+        cid = self._mcap.register_channel(topic, "cdr", self._schemas[msgtype], {"offered_qos_profiles": qos})
+        self._topics[topic] = _Topic(topic, msgtype, cid, qos)
+
+    def write(self, topic: str, log_time_ns: int, data: bytes, publish_time_ns: int | None = None) -> None:
+        """Append one serialized (CDR) message."""
+        try:
+            t = self._topics[topic]
+        except KeyError:
+            raise BagWriteError(f"{topic}: not registered (add_topic first)") from None
+        self._mcap.add_message(t.channel_id, log_time=int(log_time_ns), data=data,
+                               publish_time=int(log_time_ns if publish_time_ns is None else publish_time_ns),
+                               sequence=t.count)  # fmt: skip
+        t.count += 1
+        self._t_min = log_time_ns if self._t_min is None else min(self._t_min, log_time_ns)
+        self._t_max = log_time_ns if self._t_max is None else max(self._t_max, log_time_ns)
+        if self._flush_interval is not None and time.monotonic() - self._last_flush >= self._flush_interval:
+            self.flush()
+
+    def set_custom_data(self, key: str, value: str | dict) -> None:
+        """Key/value stored in metadata.yaml's custom_data and as an MCAP metadata record."""
+        text = value if isinstance(value, str) else json.dumps(value, sort_keys=True)
+        self._custom[key] = text
+        self._mcap.add_metadata(f"tplat.{key}", {"value": text})
+
+    def flush(self) -> None:
+        """Close the chunk in progress, flush the file and rewrite metadata.yaml."""
+        self._mcap.flush()
+        self._fh.flush()
+        self._write_metadata()
+        self._last_flush = time.monotonic()
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        self._mcap.finish()
+        self._fh.close()
+        self._write_metadata()
+        self._closed = True
+
+    def __enter__(self) -> BagWriter:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    @property
+    def counts(self) -> dict[str, int]:
+        return {t.name: t.count for t in self._topics.values()}
+
+    def _write_metadata(self) -> None:
+        start = self._t_min or 0
+        duration = (self._t_max - self._t_min) if self._t_min is not None and self._t_max is not None else 0
+        total = sum(t.count for t in self._topics.values())
+        info = {
+            "version": 8,
+            "storage_identifier": "mcap",
+            "relative_file_paths": [self.file_name],
+            "duration": {"nanoseconds": duration},
+            "starting_time": {"nanoseconds_since_epoch": start},
+            "message_count": total,
+            "topics_with_message_count": [
+                {
+                    "topic_metadata": {
+                        "name": t.name,
+                        "type": t.msgtype,
+                        "serialization_format": "cdr",
+                        "offered_qos_profiles": t.qos,
+                        "type_description_hash": "",
+                    },
+                    "message_count": t.count,
+                }  # fmt: skip
+                for t in self._topics.values()
+            ],
+            "compression_format": "",
+            "compression_mode": "",
+            "files": [
+                {
+                    "path": self.file_name,
+                    "starting_time": {"nanoseconds_since_epoch": start},
+                    "duration": {"nanoseconds": duration},
+                    "message_count": total,
+                }
+            ],  # fmt: skip
+            "custom_data": dict(self._custom),
+            "ros_distro": "kilted",
+        }
+        tmp = self.dir / "metadata.yaml.tmp"
+        tmp.write_text(yaml.safe_dump({"rosbag2_bagfile_information": info}, sort_keys=False))
+        tmp.replace(self.dir / "metadata.yaml")

@@ -1,0 +1,136 @@
+"""What the simulated rig publishes: topics, types, and the CDR payloads of each block.
+
+One conversion for both paths: the live nodes publish these bytes (rclpy accepts
+serialized messages), and ``tplat sim`` writes the same bytes to a bag. Topic
+names are relative; the namespace (``--ns``) is prepended by the caller.
+
+Frames (REP 103/105): ``base_link`` is the platform's fixed bottom clamp (the
+robot's base, fixed in the world); the thesis' plane (x right, y up along the
+backbone) is its x-y plane and alpha is the yaw about z. Pose messages describe
+the top plate's centre of mass in ``base_link``.
+"""
+
+from __future__ import annotations
+
+import heapq
+import math
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from tplat_sensing.bag import cdr
+from tplat_sensing.bag.writer import QOS_RELIABLE, QOS_SENSOR_DATA
+from tplat_sim.plant import SIM_EPOCH_NS, Block, RigSimulator
+
+__all__ = ["TOPICS", "Outgoing", "block_messages", "OrderedQueue", "full_topic"]
+
+#: relative topic -> (type, QoS profile, what it is)
+TOPICS: dict[str, tuple[str, str, str]] = {
+    "amplifier/samples": ("tplat_msgs/msg/AmplifierBlock", QOS_SENSOR_DATA, "10 kHz DEA voltage/current blocks"),
+    "camera/pose": ("geometry_msgs/msg/PoseWithCovarianceStamped", QOS_SENSOR_DATA, "tracked top-plate pose, 120 Hz"),
+    "camera/dea_lengths": ("tplat_msgs/msg/TrackedLengths", QOS_SENSOR_DATA, "tracked pivot distances, 120 Hz"),
+    "ground_truth/state": ("tplat_msgs/msg/PlantState", QOS_RELIABLE, "true plant state, 1 kHz (simulator only)"),
+    "voltage_command": ("tplat_msgs/msg/VoltageCommand", QOS_RELIABLE, "commanded DEA voltages (input)"),
+    "rig/info": ("std_msgs/msg/String", QOS_RELIABLE, "JSON: scene, seeds, plant draw (latched)"),
+}
+
+
+def full_topic(ns: str, rel: str) -> str:
+    ns = ns.strip("/")
+    return f"/{ns}/{rel}" if ns else f"/{rel}"
+
+
+@dataclass(order=True)
+class Outgoing:
+    """A message due at ``publish_ns`` (sim time, ns since the epoch)."""
+
+    publish_ns: int
+    order: int
+    topic: str = field(compare=False)
+    stamp_ns: int = field(compare=False)
+    data: bytes = field(compare=False)
+
+
+def _quat_z(alpha: float) -> tuple[float, float, float, float]:
+    return (0.0, 0.0, math.sin(alpha / 2.0), math.cos(alpha / 2.0))
+
+
+def block_messages(sim: RigSimulator, block: Block, seq: int, *, epoch_ns: int = SIM_EPOCH_NS,
+                   frame_prefix: str = "") -> Iterator[tuple[str, int, int, bytes]]:  # fmt: skip
+    """(relative topic, stamp_ns, publish_ns, cdr) of everything ``block`` produced.
+
+    Stamps are sample (or capture) times. Publish time: the end of the block for
+    sample blocks and ground truth, capture + latency for camera frames.
+    """
+    fs = sim.adc.sample_rate
+    to_ns = lambda t: epoch_ns + int(round(t * 1e9))  # noqa: E731
+    block_end_ns = to_ns((block.k0 + block.n) / fs)
+    base = f"{frame_prefix}base_link"
+    if block.voltage is not None:
+        msg = {"header": {"stamp_ns": to_ns(block.k0 / fs), "frame_id": base}, "sequence": seq, "sample_rate": fs,
+               "num_channels": 2, "samples_per_channel": block.n, "voltage": block.voltage.reshape(-1),
+               "current": block.current.reshape(-1), "status": block.status}  # type: ignore[union-attr]  # fmt: skip
+        yield (
+            "amplifier/samples",
+            msg["header"]["stamp_ns"],
+            block_end_ns,
+            cdr.encode(TOPICS["amplifier/samples"][0], msg),
+        )
+    if block.truth:
+        tr = block.truth
+        for i, t in enumerate(block.truth_t):
+            m = {"header": {"stamp_ns": to_ns(float(t)), "frame_id": base}, "q": tr["q"][i], "q_dot": tr["q_dot"][i],
+                 "dea_length": tr["dea_length"][i], "capacitance": tr["capacitance"][i],
+                 "actuation_voltage": tr["actuation_voltage"][i], "external_force": tr["external_force"][i]}  # fmt: skip
+            yield (
+                "ground_truth/state",
+                m["header"]["stamp_ns"],
+                block_end_ns,
+                cdr.encode(TOPICS["ground_truth/state"][0], m),
+            )
+    if len(block.camera_t):
+        yield from camera_messages(sim.cam, block.camera_t, block.camera["q"], block.camera["pivot_distance"],
+                                   epoch_ns=epoch_ns, frame_prefix=frame_prefix)  # fmt: skip
+
+
+def camera_messages(cam, t: np.ndarray, q: np.ndarray, dist: np.ndarray, *, epoch_ns: int,
+                    frame_prefix: str = "") -> Iterator[tuple[str, int, int, bytes]]:  # fmt: skip
+    """(relative topic, stamp_ns, publish_ns, cdr) of camera frames: pose and pivot distances."""
+    base = f"{frame_prefix}base_link"
+    sig = cam.position_sigma
+    sig_a = math.sqrt(2) * sig / cam.dot_baseline
+    cov = np.zeros(36)
+    cov[0], cov[7], cov[35] = sig**2, sig**2, sig_a**2
+    lat = int(round(cam.latency * 1e9))
+    for i, tf in enumerate(t):
+        stamp = epoch_ns + int(round(float(tf) * 1e9))
+        pose = {"header": {"stamp_ns": stamp, "frame_id": base}, "position": [q[i][0], q[i][1], 0.0],
+                "orientation": _quat_z(float(q[i][2])), "covariance": cov}  # fmt: skip
+        yield "camera/pose", stamp, stamp + lat, cdr.encode(TOPICS["camera/pose"][0], pose)
+        lens = {
+            "header": {"stamp_ns": stamp, "frame_id": base},
+            "pivot_distance": dist[i],
+            "stddev": math.sqrt(2) * sig,
+        }
+        yield "camera/dea_lengths", stamp, stamp + lat, cdr.encode(TOPICS["camera/dea_lengths"][0], lens)
+
+
+class OrderedQueue:
+    """Messages released in publish-time order (camera frames arrive after their latency)."""
+
+    def __init__(self) -> None:
+        self._heap: list[Outgoing] = []
+        self._n = 0
+
+    def push(self, topic: str, stamp_ns: int, publish_ns: int, data: bytes) -> None:
+        heapq.heappush(self._heap, Outgoing(publish_ns, self._n, topic, stamp_ns, data))
+        self._n += 1
+
+    def pop_until(self, t_ns: int) -> Iterator[Outgoing]:
+        while self._heap and self._heap[0].publish_ns <= t_ns:
+            yield heapq.heappop(self._heap)
+
+    def drain(self) -> Iterator[Outgoing]:
+        while self._heap:
+            yield heapq.heappop(self._heap)

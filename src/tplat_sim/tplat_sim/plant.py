@@ -1,0 +1,454 @@
+"""The simulated Gen. B rig: HV amplifiers, DEA circuits, ADCs, camera, on the full model.
+
+What the thesis' rig (sec. 4.3.1, 5.1.1, 5.2.1) gives, built from physics rather
+than from the estimators' equations:
+
+* Mechanics: the full 3-DoF model (4.19) of the *true* plant (parameters drawn
+  around the nominal set from ``plant_seed``, see :func:`draw_plant`), advanced one
+  ADC sample (100 us) per step by the L-stable SDIRK3 of :mod:`tplat_sim.stiff`.
+* Amplifier per DEA: command clamped to 0..3 kV, slew-rate limit, first-order
+  bandwidth, plus a 1 kHz, 100 V sine injection at the output.
+* DEA circuit per DEA (Fig. 5.2): series resistance R_s, capacitance
+  C(l, v) = C_0 l / L_1 (1 + kappa(v)) from the SU model (3.57) with a voltage-dependent
+  deviation kappa (sec. 5.2.1), optional leakage R_l. Over each sample interval the
+  circuit ODE d(C v_c)/dt = (v_a - v_c)/R_s - v_c/R_l is solved exactly for the
+  piecewise-linear actuation voltage plus the exact sine (no Tustin formula (5.3)).
+* ADCs: noise, 16-bit quantization, range saturation (flagged).
+* Camera (sec. 4.3.2, :mod:`tplat_sim.camera`): pose and pivot-to-pivot DEA distances
+  at 120 fps from the 1 kHz truth, with noise, latency and dropped frames; ground truth
+  for evaluation and calibration only.
+
+The mechanics see u = v_act^2 + A_inj^2/2: the mean square of the amplifier output
+over an injection period. The 1 kHz ripple of the force averages out against the
+mechanical time constants (>= 10 ms). Only what a scene needs is computed: no RC
+solution or ADC without the amplifier output, no camera without its output, no
+disturbance evaluation without pushes (``calls`` counts what ran).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import Counter
+from dataclasses import asdict, dataclass, field, fields
+from typing import Any
+
+import numba
+import numpy as np
+from numpy.typing import NDArray
+
+from tplat_sensing.models.equilibria import full_critical_points
+from tplat_sensing.params import TPlatformParams, load_params
+from tplat_sim.camera import CameraStub
+from tplat_sim.scene import Scene, SceneError
+from tplat_sim.stiff import STATE_SCALE, advance
+
+F64 = NDArray[np.float64]
+
+# AmplifierBlock status bits (tplat_msgs/msg/AmplifierBlock.msg)
+STATUS_CLAMPED = 1
+STATUS_REJECTED = 2
+STATUS_STALE_COMMAND = 4
+STATUS_INJECTION_OFF = 8
+STATUS_SATURATED = 16
+STATUS_DISCONNECTED = 32
+
+#: Fixed epoch of simulated time 0 (2026-01-01T00:00:00Z), so simulated bags are reproducible [ns].
+SIM_EPOCH_NS = 1_767_225_600 * 1_000_000_000
+
+
+def _from_dict(cls: type, data: dict[str, Any], where: str) -> Any:
+    names = {f.name for f in fields(cls)}
+    unknown = set(data) - names
+    if unknown:
+        raise SceneError(f"{where}: unknown key(s): {', '.join(sorted(unknown))} (known: {', '.join(sorted(names))})")
+    kwargs = {}
+    for k, v in data.items():
+        kwargs[k] = tuple(tuple(x) if isinstance(x, list) else x for x in v) if isinstance(v, list) else v
+    try:
+        return cls(**kwargs)
+    except (TypeError, ValueError) as exc:
+        raise SceneError(f"{where}: {exc}") from None
+
+
+@dataclass(frozen=True)
+class AmplifierConfig:
+    """HV amplifier per channel (Hivolt HA3B3-like; slew rate and bandwidth are assumptions)."""
+
+    v_min: float = 0.0  # [V] lowest accepted command
+    v_max: float = 3000.0  # [V] highest accepted command
+    slew_rate: float = 2.0e5  # [V/s] output slew-rate limit (3 kV in 15 ms)
+    bandwidth_hz: float = 500.0  # [Hz] first-order bandwidth of the actuation path
+    injection_amplitude: float = 100.0  # [V] sensing sine added at the output (sec. 5.2.1)
+    injection_frequency: float = 1000.0  # [Hz]
+    injection_off: tuple[tuple[float, float], ...] = ()  # [s] intervals with the injection switched off
+    command_timeout: float = 0.25  # [s] live commands older than this are stale: ramp to v_min
+
+    def __post_init__(self) -> None:
+        if not 0 <= self.v_min < self.v_max:
+            raise ValueError("need 0 <= v_min < v_max")
+        if self.slew_rate <= 0 or self.bandwidth_hz <= 0 or self.injection_frequency <= 0:
+            raise ValueError("slew_rate, bandwidth_hz and injection_frequency must be positive")
+
+
+@dataclass(frozen=True)
+class ElectricalConfig:
+    """DEA circuit of Fig. 5.2a per channel."""
+
+    series_resistance: tuple[float, float] = (2000.0, 2000.0)  # [Ohm] R_s
+    leakage_resistance: float | None = None  # [Ohm] R_l; None = no leakage
+    # kappa(v) = sum_n c_n (v / v_ref)^n, n = 1..3: relative deviation of C from (3.57)
+    cap_deviation: tuple[float, float, float] = (0.0, 0.02, 0.0)
+    cap_deviation_vref: float = 3000.0  # [V]
+
+    def __post_init__(self) -> None:
+        if min(self.series_resistance) <= 0:
+            raise ValueError("series_resistance must be positive")
+        if self.leakage_resistance is not None and self.leakage_resistance <= 0:
+            raise ValueError("leakage_resistance must be positive or null")
+
+
+@dataclass(frozen=True)
+class AdcConfig:
+    """Voltage and current acquisition (sec. 4.3.1: 10 kHz)."""
+
+    sample_rate: float = 10_000.0  # [Hz]
+    voltage_range: float = 3300.0  # [V] full scale +-
+    voltage_bits: int = 16
+    voltage_noise: float = 0.5  # [V] RMS
+    current_range: float = 5e-3  # [A] full scale +-
+    current_bits: int = 16
+    current_noise: float = 1e-6  # [A] RMS
+
+
+@dataclass(frozen=True)
+class CameraConfig:
+    """Optical tracking stub (sec. 4.3.2): 120 fps, about 0.2 mm per pixel."""
+
+    rate: float = 120.0  # [Hz]
+    mm_per_px: float = 0.2  # [mm/px] image scale
+    noise_px: float = 0.1  # [px] RMS tracking noise of each dot coordinate
+    dot_baseline: float = 19.3e-3  # [m] distance of the two top-plate dots that give alpha
+    latency: float = 0.008  # [s] capture-to-publish delay
+    drop_probability: float = 0.01  # probability that a frame is lost
+
+    @property
+    def position_sigma(self) -> float:
+        return self.noise_px * self.mm_per_px * 1e-3
+
+
+@dataclass(frozen=True)
+class MismatchConfig:
+    """Spread of the true plant around the nominal parameters (uniform draws)."""
+
+    yeoh_rel: float = 0.05  # relative, each Yeoh coefficient of each DEA
+    offset: float = 0.2e-3  # [m] each mounting offset a_j, b_j, v_j, w_j
+    damping_rel: float = 0.10  # relative, d_x, d_y, d_alpha, eta_j
+
+
+def draw_plant(
+    nominal: TPlatformParams, cfg: MismatchConfig, plant_seed: int
+) -> tuple[TPlatformParams, dict[str, Any]]:
+    """The true plant: nominal parameters perturbed by a draw from ``plant_seed``.
+
+    Returns the true parameters and a JSON-able record of the draw (written to
+    bags for evaluation tools only).
+    """
+    rng = np.random.default_rng([plant_seed, 0x7A1])
+    u = lambda n: rng.uniform(-1.0, 1.0, n)  # noqa: E731
+    y1, y2 = 1 + cfg.yeoh_rel * u(3), 1 + cfg.yeoh_rel * u(3)
+    off = cfg.offset * u(8)
+    damp = 1 + cfg.damping_rel * u(5)
+    p = nominal.replace(
+        C_1h=tuple(float(c) for c in np.asarray(nominal.C_1h) * y1),
+        C_2h=tuple(float(c) for c in np.asarray(nominal.C_2h) * y2),
+        a_1=nominal.a_1 + off[0], a_2=nominal.a_2 + off[1], b_1=nominal.b_1 + off[2], b_2=nominal.b_2 + off[3],
+        v_1=nominal.v_1 + off[4], v_2=nominal.v_2 + off[5], w_1=nominal.w_1 + off[6], w_2=nominal.w_2 + off[7],
+        d_x=nominal.d_x * damp[0], d_y=nominal.d_y * damp[1], d_alpha=nominal.d_alpha * damp[2],
+        eta_h=(nominal.eta_h[0] * damp[3], nominal.eta_h[1] * damp[4]),
+        name=f"{nominal.name}-plant{plant_seed}",
+    )  # fmt: skip
+    record = {"plant_seed": plant_seed, "mismatch": asdict(cfg), "true_params_si": p.as_si_dict(),
+              "nominal": nominal.name}  # fmt: skip
+    return p, record
+
+
+# --------------------------------------------------------------------------- numba kernels
+@numba.njit(cache=True)
+def _amplifier(cmd: F64, state: F64, slew_step: float, lpf_alpha: float, out: F64) -> None:
+    """Slew-rate limiter then first-order low-pass, per sample; state = [slewed, output]."""
+    s, y = state[0], state[1]
+    for k in range(cmd.shape[0]):
+        d = cmd[k] - s
+        if d > slew_step:
+            d = slew_step
+        elif d < -slew_step:
+            d = -slew_step
+        s += d
+        y += lpf_alpha * (s - y)
+        out[k] = y
+    state[0], state[1] = s, y
+
+
+@numba.njit(cache=True)
+def rc_block(v_prev: float, v_act: F64, amp: F64, phase0: F64, omega: float, cap: F64, cap_dot: F64,
+             r_s: float, g_l: float, ts: float, vc0: float, v_a: F64, i_s: F64) -> float:  # fmt: skip
+    """Exact solution of the DEA circuit over consecutive sample intervals.
+
+    Interval k ends at sample k. On it the amplifier output is
+    v_a(tau) = c0 + c1 tau + amp_k sin(omega tau + phase0_k), with the actuation voltage
+    linear from v_prev (k = 0) or v_act[k-1] to v_act[k], and C = cap[k],
+    dC/dt = cap_dot[k] held. The capacitor voltage obeys
+    C dv_c/dt = (v_a - v_c)/R_s - g_l v_c - C_dot v_c, i.e. dv_c/dt = -a v_c + b v_a,
+    solved in closed form. Writes v_a and the series current i = (v_a - v_c)/R_s at
+    each sample; returns v_c at the last one.
+    """
+    vc = vc0
+    c_prev = v_prev
+    for k in range(v_act.shape[0]):
+        c0 = c_prev
+        c1 = (v_act[k] - c_prev) / ts
+        a = (1.0 / r_s + g_l + cap_dot[k]) / cap[k]
+        b = 1.0 / (r_s * cap[k])
+        A = amp[k]
+        ph = phase0[k]
+        den = a * a + omega * omega
+        # particular solution at tau = 0 and tau = ts
+        p0 = b / a * c0 - b * c1 / (a * a) + b * A * (a * math.sin(ph) - omega * math.cos(ph)) / den
+        p1 = (
+            b / a * (c0 + c1 * ts)
+            - b * c1 / (a * a)
+            + b * A * (a * math.sin(omega * ts + ph) - omega * math.cos(omega * ts + ph)) / den
+        )
+        vc = p1 + (vc - p0) * math.exp(-a * ts)
+        va = v_act[k] + A * math.sin(omega * ts + ph)
+        v_a[k] = va
+        i_s[k] = (va - vc) / r_s
+        c_prev = v_act[k]
+    return vc
+
+
+def quantize(x: F64, full_scale: float, bits: int) -> tuple[F64, NDArray[np.bool_]]:
+    """Mid-tread ADC: round to the LSB, clip to the range; also return which samples saturated."""
+    lsb = 2 * full_scale / 2**bits
+    codes = np.round(x / lsb)
+    lo, hi = -(2 ** (bits - 1)), 2 ** (bits - 1) - 1
+    sat = (codes <= lo) | (codes >= hi)
+    return np.clip(codes, lo, hi) * lsb, sat
+
+
+# --------------------------------------------------------------------------- simulator
+@dataclass
+class Block:
+    """What one block of samples produced (SI; times in s from scene start)."""
+
+    k0: int  # index of the first sample
+    t0: float  # [s] time of the first sample
+    n: int
+    voltage: NDArray[np.float32] | None  # (2, n) measured amplifier output voltage [V]
+    current: NDArray[np.float32] | None  # (2, n) measured current [A]
+    status: NDArray[np.uint32]  # (2,) OR of the flags over the block
+    truth_t: F64 = field(default_factory=lambda: np.empty(0))  # ground truth at 1 kHz
+    truth: dict[str, F64] = field(default_factory=dict)
+    camera_t: F64 = field(default_factory=lambda: np.empty(0))  # capture times of delivered frames
+    camera: dict[str, F64] = field(default_factory=dict)
+
+
+class RigSimulator:
+    """Deterministic simulation of one scene on one plant, advanced block by block.
+
+    The output depends only on (scene, seed, plant_seed, commands), not on how the
+    samples are grouped into blocks: mechanics step per sample, and each noise
+    source has its own random stream consumed in sample order.
+    """
+
+    def __init__(self, scene: Scene, *, seed: int = 0, plant_seed: int = 1) -> None:
+        self.scene = scene
+        self.seed, self.plant_seed = seed, plant_seed
+        try:
+            self.amp = _from_dict(AmplifierConfig, scene.amplifier, "amplifier")
+            self.elec = _from_dict(ElectricalConfig, scene.electrical, "electrical")
+            self.adc = _from_dict(AdcConfig, scene.adc, "adc")
+            self.cam = _from_dict(CameraConfig, scene.camera, "camera")
+            self.mismatch = _from_dict(MismatchConfig, scene.mismatch, "mismatch")
+        except SceneError as exc:
+            raise SceneError(f"scene {scene.name}: {exc}") from None
+        self.nominal = load_params(scene.params)
+        self.params, self.plant_record = draw_plant(self.nominal, self.mismatch, plant_seed)
+        self.p = self.params.to_vector()
+        self.ts = 1.0 / self.adc.sample_rate
+        self.n_total = int(round(scene.duration * self.adc.sample_rate))
+        self.calls: Counter[str] = Counter()
+        # one stream per noise source, drawn sample-major: the values never depend on the block size
+        self.rng_v = np.random.default_rng([seed, 1])
+        self.rng_i = np.random.default_rng([seed, 3])
+        self.k = 0
+        self._amp_state = np.zeros((2, 2))
+        self._v_prev = np.zeros(2)
+        self._vc = np.zeros(2)
+        self.camera = CameraStub(self.cam, self.params, seed) if scene.needs_camera else None
+        self._cmd: tuple[float, float] | None = None
+        self._cmd_time = -math.inf
+        self._cmd_flags = np.zeros(2, dtype=np.uint32)
+        # start at rest in the chosen zero-voltage well of the true plant
+        wells = [e for e in full_critical_points(self.params, 0.0) if e.stable]
+        if not wells:
+            raise SceneError(f"scene {scene.name}: the plant has no stable zero-voltage equilibrium")
+        well = wells[-1] if scene.initial_well == "positive" else wells[0]
+        self.x = np.array([*well.q, 0.0, 0.0, 0.0])
+        self._lengths = np.empty((1, 2))
+        self._rates = np.zeros((1, 2))
+        from tplat_sensing.models.kernels import kernels
+
+        kernels.full_lengths(self.x[:3], self.p, self._lengths[0])
+        c0 = np.array([self.params.dea_c0(j) for j in range(2)])
+        self._c0_per_len = c0 / np.array(self.params.L_1)
+
+    @staticmethod
+    def plant_params(scene: Scene, plant_seed: int) -> TPlatformParams:
+        """The true plant of ``scene`` for ``plant_seed`` (as the simulator draws it)."""
+        mismatch = _from_dict(MismatchConfig, scene.mismatch, "mismatch")
+        return draw_plant(load_params(scene.params), mismatch, plant_seed)[0]
+
+    # -- live command path ----------------------------------------------------------
+    def set_command(self, voltages: tuple[float, float], t: float) -> int:
+        """Accept a live voltage command issued at scene time t; returns the status bits it caused.
+
+        NaN/Inf is rejected (the last valid command stays); values outside the amplifier's
+        range are clamped. Both are flagged in the next block's status.
+        """
+        v = np.asarray(voltages, float)
+        if v.shape != (2,) or not np.all(np.isfinite(v)):
+            self._cmd_flags |= STATUS_REJECTED
+            return STATUS_REJECTED
+        clamped = np.clip(v, self.amp.v_min, self.amp.v_max)
+        flags = 0
+        for j in range(2):
+            if clamped[j] != v[j]:
+                self._cmd_flags[j] |= STATUS_CLAMPED
+                flags |= STATUS_CLAMPED
+        self._cmd = (float(clamped[0]), float(clamped[1]))
+        self._cmd_time = t
+        return flags
+
+    @property
+    def done(self) -> bool:
+        return self.k >= self.n_total
+
+    @property
+    def time(self) -> float:
+        return self.k * self.ts
+
+    def _commands(self, t: F64, live: bool) -> tuple[F64, NDArray[np.uint32]]:
+        flags = self._cmd_flags.copy()
+        self._cmd_flags[:] = 0
+        if not live:
+            cmd = self.scene.voltages(t)
+        elif self._cmd is None or t[0] - self._cmd_time > self.amp.command_timeout:
+            cmd = np.full((len(t), 2), self.amp.v_min)
+            if self._cmd is not None:
+                flags |= STATUS_STALE_COMMAND
+        else:
+            cmd = np.tile(np.asarray(self._cmd), (len(t), 1))
+        bad = ~np.isfinite(cmd)
+        if bad.any():
+            flags[bad.any(axis=0)] |= STATUS_REJECTED
+            cmd = np.where(bad, self.amp.v_min, cmd)
+        clipped = np.clip(cmd, self.amp.v_min, self.amp.v_max)
+        flags[(clipped != cmd).any(axis=0)] |= STATUS_CLAMPED
+        return clipped, flags
+
+    def step(self, n: int, *, live: bool = False) -> Block:
+        """Simulate the next ``n`` samples (fewer at the scene's end)."""
+        n = min(n, self.n_total - self.k)
+        if n <= 0:
+            raise RuntimeError("scene finished")
+        k0 = self.k
+        t = (k0 + np.arange(n)) * self.ts
+        cmd, status = self._commands(t, live)
+        self.calls["amplifier"] += 1
+        v_act = np.empty((2, n))
+        slew_step = self.amp.slew_rate * self.ts
+        alpha = 1.0 - math.exp(-2 * math.pi * self.amp.bandwidth_hz * self.ts)
+        for j in range(2):
+            _amplifier(np.ascontiguousarray(cmd[:, j]), self._amp_state[j], slew_step, alpha, v_act[j])
+        inj = np.full(n, self.amp.injection_amplitude)
+        for a, b in self.amp.injection_off:
+            off = (t >= a) & (t < b)
+            if off.any():
+                inj[off] = 0.0
+                status |= STATUS_INJECTION_OFF
+        # mechanics: step from sample k to k+1 with the mean-square voltage over the interval
+        u_steps = np.ascontiguousarray((v_act**2).T + (inj**2 / 2.0)[:, None])
+        w_fn = self.scene.external_force(t + 0.5 * self.ts) if self.scene.pushes else None
+        if w_fn is not None:
+            self.calls["disturbance"] += 1
+        w_steps = np.zeros((n, 3)) if w_fn is None else np.ascontiguousarray(w_fn)
+        states = np.empty((n, 6))
+        lens = np.empty((n, 2))
+        rates = np.empty((n, 2))
+        x_first = self.x.copy()
+        retries = advance(self.x, u_steps, w_steps, self.p, self.ts, STATE_SCALE, states, lens, rates)
+        self.calls["mechanics"] += 1
+        if retries < 0:
+            raise RuntimeError(f"mechanics integration failed near t = {t[0]:.4f} s")
+        # values at the block's sample times: the state before each step
+        x_s = np.vstack([x_first, states[:-1]])
+        l_s = np.vstack([self._lengths, lens[:-1]])
+        r_s = np.vstack([self._rates, rates[:-1]])
+        self._lengths, self._rates = lens[-1:].copy(), rates[-1:].copy()
+        cap, cap_dot = self._capacitance(l_s.T, r_s.T, v_act)
+        block = Block(k0=k0, t0=float(t[0]), n=n, voltage=None, current=None, status=status)
+        if self.scene.needs_electrical:
+            block.voltage, block.current, sat = self._electrical(t, v_act, inj, cap, cap_dot)
+            block.status = block.status | np.where(sat, STATUS_SATURATED, 0).astype(np.uint32)
+        if "ground_truth" in self.scene.outputs or self.scene.needs_camera:
+            dec = int(round(self.adc.sample_rate / 1000.0))
+            sel = np.flatnonzero((k0 + np.arange(n)) % dec == 0)
+            block.truth_t = t[sel]
+            block.truth = {"q": x_s[sel, :3], "q_dot": x_s[sel, 3:], "dea_length": l_s[sel], "capacitance": cap.T[sel],
+                           "actuation_voltage": v_act.T[sel], "external_force": w_steps[sel]}  # fmt: skip
+        if self.scene.needs_camera:
+            self._camera(block)
+        self.k += n
+        return block
+
+    def _capacitance(self, l: F64, ldot: F64, v_act: F64) -> tuple[F64, F64]:
+        """C(l, v) = C_0 l / L_1 (1 + kappa(v)) and dC/dt, per channel, shape (2, n)."""
+        c = self.elec.cap_deviation
+        x = v_act / self.elec.cap_deviation_vref
+        kappa = c[0] * x + c[1] * x**2 + c[2] * x**3
+        dkappa_dv = (c[0] + 2 * c[1] * x + 3 * c[2] * x**2) / self.elec.cap_deviation_vref
+        v_dot = np.gradient(v_act, self.ts, axis=1) if v_act.shape[1] > 1 else np.zeros_like(v_act)
+        k = self._c0_per_len[:, None]
+        cap = k * l * (1 + kappa)
+        cap_dot = k * (ldot * (1 + kappa) + l * dkappa_dv * v_dot)
+        return cap, cap_dot
+
+    def _electrical(self, t: F64, v_act: F64, inj: F64, cap: F64, cap_dot: F64):
+        self.calls["electrical"] += 1
+        n = len(t)
+        omega = 2 * math.pi * self.amp.injection_frequency
+        # phase of the injection at the start of each interval (the previous sample time)
+        cycles = ((np.arange(n) + self.k - 1) * self.ts * self.amp.injection_frequency) % 1.0
+        phase0 = 2 * math.pi * cycles
+        g_l = 0.0 if self.elec.leakage_resistance is None else 1.0 / self.elec.leakage_resistance
+        v_a = np.empty((2, n))
+        i_s = np.empty((2, n))
+        for j in range(2):
+            self._vc[j] = rc_block(self._v_prev[j], np.ascontiguousarray(v_act[j]), inj, phase0, omega,
+                                   np.ascontiguousarray(cap[j]), np.ascontiguousarray(cap_dot[j]),
+                                   self.elec.series_resistance[j], g_l, self.ts, self._vc[j], v_a[j], i_s[j])  # fmt: skip
+        self._v_prev = v_act[:, -1].copy()
+        noise_v = self.rng_v.standard_normal((n, 2)).T * self.adc.voltage_noise
+        noise_i = self.rng_i.standard_normal((n, 2)).T * self.adc.current_noise
+        vm, sat_v = quantize(v_a + noise_v, self.adc.voltage_range, self.adc.voltage_bits)
+        im, sat_i = quantize(i_s + noise_i, self.adc.current_range, self.adc.current_bits)
+        sat = (sat_v | sat_i).any(axis=1)
+        return vm.astype(np.float32), im.astype(np.float32), sat
+
+    def _camera(self, block: Block) -> None:
+        """Frames captured during this block, from the 1 kHz truth (see :mod:`tplat_sim.camera`)."""
+        self.calls["camera"] += 1
+        fr = self.camera.feed(block.truth_t, block.truth["q"])
+        block.camera_t = fr.t
+        block.camera = {"q": fr.q, "pivot_distance": fr.pivot_distance, "q_true": fr.q_true, "dropped": fr.dropped}  # type: ignore[dict-item]

@@ -1,0 +1,200 @@
+"""Hardware node: the simulated HV amplifiers of one T-Platform, paced to wall-clock time.
+
+Publishes (relative names, so ``__ns`` runs several platforms side by side):
+
+* ``amplifier/samples`` (tplat_msgs/AmplifierBlock, sensor-data QoS): blocks of
+  ``block_size`` samples of both DEAs' voltage and current at 10 kHz.
+* ``ground_truth/state`` (tplat_msgs/PlantState, reliable): the true plant state at
+  1 kHz, when the scene has ground truth or a camera (the camera node reads it).
+* ``rig/info`` (std_msgs/String, latched): JSON with the scene, seeds and plant draw.
+
+Subscribes ``voltage_command`` (tplat_msgs/VoltageCommand) when
+``command_source`` is ``topic``. Commands outside 0..3 kV are clamped, NaN/Inf
+rejected, and commands older than the amplifier's timeout are stale (the output
+ramps to 0 V). Each case is flagged in the block status and logged once.
+
+The simulator core (:class:`tplat_sim.plant.RigSimulator`) computes each block
+ahead; the block is published when its last sample's time has passed on the
+wall clock. Deadlines are absolute from the start, so the sample clock does not
+drift. Messages are the same CDR bytes that ``tplat sim`` writes to bags.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import threading
+import time
+
+import numpy as np
+import rclpy
+from rcl_interfaces.msg import IntegerRange, ParameterDescriptor
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from std_msgs.msg import String
+
+from tplat_msgs.msg import AmplifierBlock, PlantState, VoltageCommand
+from tplat_sensing.params import ParameterError
+from tplat_sim.offline import DEFAULT_BLOCK_SIZE, run_info
+from tplat_sim.outputs import block_messages
+from tplat_sim.plant import STATUS_CLAMPED, STATUS_REJECTED, STATUS_STALE_COMMAND, RigSimulator
+from tplat_sim.scene import SceneError, load_scene
+
+
+def _desc(text: str, lo: int | None = None, hi: int | None = None) -> ParameterDescriptor:
+    d = ParameterDescriptor(description=text)
+    if lo is not None:
+        d.integer_range = [IntegerRange(from_value=lo, to_value=hi, step=1)]
+    return d
+
+
+class HardwareNode(Node):
+    """Runs the rig simulator in a pacing thread and publishes its blocks."""
+
+    def __init__(self) -> None:
+        super().__init__("hardware")
+        self.declare_parameter("scene", "sine", _desc("built-in scene name or path to a scene YAML"))
+        self.declare_parameter("seed", 0, _desc("noise seed of the run"))
+        self.declare_parameter("plant_seed", 1, _desc("seed of the plant draw (1 = the reference robot)"))
+        self.declare_parameter("duration", 0.0, _desc("override the scene duration [s]; 0 = the scene's own"))
+        self.declare_parameter("block_size", DEFAULT_BLOCK_SIZE, _desc("samples per AmplifierBlock", 1, 10000))
+        self.declare_parameter(
+            "command_source", "scene", _desc("'scene' (voltage program) or 'topic' (voltage_command)")
+        )
+        self.declare_parameter("frame_prefix", "", _desc("prefix of frame ids, e.g. 'tplat1/'"))
+        self.declare_parameter("start_delay", 0.5, _desc("seconds to wait before the first sample"))
+        self.declare_parameter(
+            "wait_for_subscribers",
+            0,
+            _desc("start the clock only when amplifier/samples has this many subscribers", 0, 100),
+        )
+        self.declare_parameter("wait_for_truth_subscribers", 0, _desc("... and ground_truth/state this many", 0, 100))
+        gp = lambda n: self.get_parameter(n).value  # noqa: E731
+        scene = load_scene(gp("scene"))
+        if gp("duration") > 0:
+            scene = scene.with_duration(gp("duration"))
+        self.sim = RigSimulator(scene, seed=gp("seed"), plant_seed=gp("plant_seed"))
+        self.block_size = int(gp("block_size"))
+        self.live_commands = gp("command_source") == "topic"
+        self.frame_prefix = gp("frame_prefix")
+        self.start_delay = float(gp("start_delay"))
+        self.wait_samples = int(gp("wait_for_subscribers"))
+        self.wait_truth = int(gp("wait_for_truth_subscribers"))
+        self.pub_samples = self.create_publisher(AmplifierBlock, "amplifier/samples", qos_profile_sensor_data)
+        self.publish_truth = "ground_truth" in scene.outputs or scene.needs_camera
+        truth_qos = QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE)
+        self.pub_truth = (
+            self.create_publisher(PlantState, "ground_truth/state", truth_qos) if self.publish_truth else None
+        )
+        latched = QoSProfile(
+            depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
+        )
+        self.pub_info = self.create_publisher(String, "rig/info", latched)
+        info = {"run": run_info(self.sim, self.get_namespace(), self.block_size), "plant": self.sim.plant_record}
+        self.pub_info.publish(String(data=json.dumps(info, default=float)))
+        self._lock = threading.Lock()
+        self._logged: set[int] = set()
+        if self.live_commands:
+            self.create_subscription(VoltageCommand, "voltage_command", self._on_command, 10)
+        self.t0_mono = 0.0
+        self.lateness: list[float] = []
+        self.finished = threading.Event()
+        self.failed: str | None = None
+        self._thread = threading.Thread(target=self._run, name="hardware-pacer", daemon=True)
+        self._thread.start()
+
+    def _on_command(self, msg: VoltageCommand) -> None:
+        t = time.monotonic() - self.t0_mono
+        with self._lock:
+            flags = self.sim.set_command((float(msg.voltage[0]), float(msg.voltage[1])), t)
+        for bit, text in ((STATUS_CLAMPED, "outside 0..3 kV: clamped"), (STATUS_REJECTED, "NaN/Inf: rejected")):
+            if flags & bit and bit not in self._logged:
+                self._logged.add(bit)
+                self.get_logger().warning(
+                    f"voltage command {list(msg.voltage)} {text} (reported in block status; logged once)"
+                )
+
+    def _warm_up(self) -> None:
+        """Run one block on a throwaway simulator so that no JIT load happens on the paced clock."""
+        spare = RigSimulator(self.sim.scene, seed=self.sim.seed, plant_seed=self.sim.plant_seed)
+        list(block_messages(spare, spare.step(self.block_size, live=self.live_commands), 0))
+
+    def _run(self) -> None:
+        try:
+            t_ready = time.monotonic() + self.start_delay
+            self._warm_up()
+            deadline = time.monotonic() + 15.0
+            while time.monotonic() < deadline and (
+                self.pub_samples.get_subscription_count() < self.wait_samples
+                or (self.pub_truth is not None and self.pub_truth.get_subscription_count() < self.wait_truth)
+            ):
+                time.sleep(0.02)
+            if time.monotonic() >= deadline:
+                self.get_logger().warning("expected subscribers did not appear within 15 s; starting anyway")
+            time.sleep(max(0.0, t_ready - time.monotonic()))
+            fs = self.sim.adc.sample_rate
+            self.t0_mono = time.monotonic()
+            epoch_ns = time.time_ns()
+            seq = 0
+            while rclpy.ok() and not self.sim.done:
+                with self._lock:
+                    block = self.sim.step(self.block_size, live=self.live_commands)
+                if block.status.any() and STATUS_STALE_COMMAND & int(np.bitwise_or.reduce(block.status)):
+                    if STATUS_STALE_COMMAND not in self._logged:
+                        self._logged.add(STATUS_STALE_COMMAND)
+                        self.get_logger().warning("voltage commands stale: output ramps to 0 V (logged once)")
+                msgs = list(block_messages(self.sim, block, seq, epoch_ns=epoch_ns, frame_prefix=self.frame_prefix))
+                due = self.t0_mono + (block.k0 + block.n) / fs
+                delay = due - time.monotonic()
+                if delay > 0:
+                    time.sleep(delay)
+                self.lateness.append(time.monotonic() - due)
+                for rel, _stamp, _pub, data in msgs:
+                    if rel == "amplifier/samples":
+                        self.pub_samples.publish(data)
+                    elif rel == "ground_truth/state" and self.pub_truth is not None:
+                        self.pub_truth.publish(data)
+                seq += 1
+            late = np.asarray(self.lateness) * 1e3
+            if len(late):
+                self.get_logger().info(
+                    f"scene done: {seq} blocks; publish lateness vs sample clock p50 {np.percentile(late, 50):.3f} ms, "
+                    f"p99 {np.percentile(late, 99):.3f} ms, max {late.max():.3f} ms"
+                )
+        except Exception as exc:  # surface the failure to main()
+            self.failed = f"{type(exc).__name__}: {exc}"
+        finally:
+            self.finished.set()
+
+
+def main(args: list[str] | None = None) -> int:
+    rclpy.init(args=args)
+    node = None
+    code = 0
+    try:
+        node = HardwareNode()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        while rclpy.ok() and not node.finished.is_set():
+            executor.spin_once(timeout_sec=0.05)
+        if node.failed:
+            node.get_logger().error(f"simulation failed: {node.failed}")
+            code = 1
+        else:
+            time.sleep(0.2)  # let the last reliable messages go out
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except (SceneError, ParameterError) as exc:
+        print(f"hardware: error: {exc}", file=sys.stderr)
+        code = 2
+    finally:
+        if node is not None:
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())

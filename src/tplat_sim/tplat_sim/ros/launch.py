@@ -1,0 +1,114 @@
+"""``tplat run``: start the nodes a scene needs as separate processes, and stop them.
+
+There is no ``ros2 launch`` in the PyPI wheels, so this is tplat's own launcher.
+It starts the recorder (with ``--record``) and the camera node (if the scene has
+a camera) first, then the hardware node, whose clock starts after a short delay
+so that subscribers are matched. When the hardware node finishes the scene, the
+others get SIGINT after a grace period. On Ctrl-C, SIGINT/SIGTERM go to every
+node. The exit status is non-zero if a node died or failed.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from tplat_sim.scene import Scene
+
+
+@dataclass
+class Proc:
+    name: str
+    popen: subprocess.Popen
+    expected_to_exit: bool = False
+
+
+def _ros_args(ns: str, params: dict[str, object]) -> list[str]:
+    args = ["--ros-args", "-r", f"__ns:=/{ns.strip('/')}" if ns.strip("/") else "__ns:=/"]
+    for k, v in params.items():
+        args += ["-p", f"{k}:={v}"]
+    return args
+
+
+def run_scene(scene_ref: str, scene: Scene, *, ns: str = "tplat", record: str | None = None, seed: int = 0,
+              plant_seed: int = 1, duration: float | None = None, block_size: int = 20,
+              command_source: str = "scene", force: bool = False, quiet: bool = False) -> int:  # fmt: skip
+    """Run the scene live; returns the exit status (0 = all nodes finished cleanly)."""
+    py = sys.executable
+    scene_arg = scene_ref if not Path(scene_ref).is_file() else str(Path(scene_ref).resolve())
+    common = {"scene": scene_arg, "seed": seed, "plant_seed": plant_seed}
+    procs: list[Proc] = []
+    out = None if not quiet else subprocess.DEVNULL
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+
+    def start(name: str, module: str, extra: list[str], params: dict[str, object]) -> None:
+        cmd = [py, "-m", module, *extra, *_ros_args(ns, params)]
+        procs.append(Proc(name, subprocess.Popen(cmd, stdout=out, stderr=None, env=env)))
+
+    if record:
+        start("recorder", "tplat_sim.ros.recorder", [record, *(["--force"] if force else [])], {})
+    if scene.needs_camera:
+        start("camera", "tplat_sim.ros.camera_node", [], common)
+    hw_params = {**common, "block_size": block_size, "command_source": command_source, "start_delay": 0.5,
+                 "wait_for_subscribers": 1 if record else 0,
+                 "wait_for_truth_subscribers": int(bool(record)) + int(scene.needs_camera)}  # fmt: skip
+    if duration:
+        hw_params["duration"] = float(duration)
+    start("hardware", "tplat_sim.ros.hardware_node", [], hw_params)
+    hardware = procs[-1]
+    status = 0
+    interrupted = False
+
+    def stop_all(sig: int = signal.SIGINT) -> None:
+        for p in procs:
+            if p.popen.poll() is None:
+                p.expected_to_exit = True
+                p.popen.send_signal(sig)
+
+    def on_term(_sig: int, _frame: object) -> None:
+        raise KeyboardInterrupt
+
+    old = signal.signal(signal.SIGTERM, on_term)
+    try:
+        while True:
+            time.sleep(0.1)
+            dead = [p for p in procs if p.popen.poll() is not None and not p.expected_to_exit]
+            if hardware.popen.poll() is not None and hardware.popen.returncode == 0:
+                hardware.expected_to_exit = True
+                time.sleep(1.0)  # camera latency and the recorder's last messages
+                stop_all()
+                break
+            failed = [p for p in dead if p is not hardware or p.popen.returncode != 0]
+            if failed:
+                for p in failed:
+                    print(f"tplat run: node '{p.name}' exited with status {p.popen.returncode}", file=sys.stderr)
+                status = 1
+                stop_all()
+                break
+    except KeyboardInterrupt:
+        interrupted = True
+        stop_all()
+    finally:
+        deadline = time.monotonic() + 10.0
+        for p in procs:
+            try:
+                p.popen.wait(timeout=max(0.1, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                print(f"tplat run: node '{p.name}' did not stop; killing it", file=sys.stderr)
+                p.popen.kill()
+                p.popen.wait()
+                status = 1
+        signal.signal(signal.SIGTERM, old)
+    for p in procs:
+        rc = p.popen.returncode
+        if rc not in (0, -signal.SIGINT, 130) and not (interrupted and rc in (-signal.SIGTERM,)):
+            print(f"tplat run: node '{p.name}' ended with status {rc}", file=sys.stderr)
+            status = status or 1
+    if interrupted and status == 0:
+        return 130
+    return status

@@ -1,0 +1,259 @@
+"""Scenes: what the simulated rig does in one experiment (YAML), and the voltage programs.
+
+A scene names its duration, parameter set, plant mismatch, the voltage program
+of each DEA (or one scalar Delta v program, eq. (4.29)), external disturbances
+on the top plate, the noise of the sensors, and which components and outputs it
+needs. Built-in scenes live in ``tplat_sim/scenes/*.yaml``; every command that
+takes a scene accepts a built-in name or a path.
+
+Program types (all voltages in V, times in s, frequencies in Hz):
+
+* ``constant``: ``value``
+* ``sine``: ``offset + amplitude sin(2 pi frequency t + phase)``
+* ``multisine``: ``offset + sum_k amplitude_k sin(2 pi frequency_k t + phase_k)``
+* ``steps``: piecewise constant, ``times`` (start of each level) and ``values``
+* ``ramp``: piecewise linear through ``times`` / ``values``
+
+A ``dv`` program is a scalar Delta v_DE mapped to the DEAs by (4.29): positive
+values drive DEA 1, negative values DEA 2. Programs are clamped to the amplifier
+range by the amplifier model, not here.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+from numpy.typing import NDArray
+
+F64 = NDArray[np.float64]
+
+__all__ = ["SceneError", "Program", "Push", "Scene", "load_scene", "builtin_scenes"]
+
+
+class SceneError(ValueError):
+    """A scene file is malformed; the message names the entry."""
+
+
+@dataclass(frozen=True)
+class Program:
+    """One voltage program, evaluated vectorized over time."""
+
+    kind: str
+    spec: dict[str, Any]
+
+    def __post_init__(self) -> None:
+        need = {
+            "constant": ("value",),
+            "sine": ("amplitude", "frequency"),
+            "multisine": ("amplitudes", "frequencies"),
+            "steps": ("times", "values"),
+            "ramp": ("times", "values"),
+        }
+        if self.kind not in need:
+            raise SceneError(f"program type {self.kind!r} unknown (known: {', '.join(need)})")
+        missing = [k for k in need[self.kind] if k not in self.spec]
+        if missing:
+            raise SceneError(f"program {self.kind}: missing {', '.join(missing)}")
+        if self.kind in ("steps", "ramp"):
+            t = np.asarray(self.spec["times"], float)
+            if len(t) != len(self.spec["values"]) or len(t) == 0 or np.any(np.diff(t) <= 0):
+                raise SceneError(f"program {self.kind}: times must increase and match values in length")
+
+    def __call__(self, t: F64) -> F64:
+        t = np.asarray(t, float)
+        s = self.spec
+        if self.kind == "constant":
+            return np.full_like(t, float(s["value"]))
+        if self.kind == "sine":
+            return float(s.get("offset", 0.0)) + float(s["amplitude"]) * np.sin(
+                2 * math.pi * float(s["frequency"]) * t + float(s.get("phase", 0.0))
+            )
+        if self.kind == "multisine":
+            out = np.full_like(t, float(s.get("offset", 0.0)))
+            phases = s.get("phases", [0.0] * len(s["amplitudes"]))
+            for a, f, ph in zip(s["amplitudes"], s["frequencies"], phases, strict=True):
+                out += float(a) * np.sin(2 * math.pi * float(f) * t + float(ph))
+            if "clip" in s:
+                out = np.clip(out, -float(s["clip"]), float(s["clip"]))
+            return out
+        times = np.asarray(s["times"], float)
+        values = np.asarray(s["values"], float)
+        if self.kind == "steps":
+            idx = np.searchsorted(times, t, side="right") - 1
+            return np.where(idx >= 0, values[np.clip(idx, 0, None)], 0.0)
+        return np.interp(t, times, values)
+
+
+def _program(entry: Any, where: str) -> Program:
+    if not isinstance(entry, dict) or "type" not in entry:
+        raise SceneError(f"{where}: expected a mapping with 'type'")
+    spec = {k: v for k, v in entry.items() if k != "type"}
+    try:
+        return Program(str(entry["type"]), spec)
+    except SceneError as exc:
+        raise SceneError(f"{where}: {exc}") from None
+
+
+@dataclass(frozen=True)
+class Push:
+    """A tool pushing the top plate: a raised-cosine pulse of force and moment."""
+
+    start: float  # [s]
+    duration: float  # [s]
+    force_x: float  # [N] peak horizontal force at the centre of mass
+    force_y: float = 0.0  # [N]
+    moment: float = 0.0  # [N m] peak moment about z
+
+    def __call__(self, t: F64) -> F64:
+        """Generalized force w(t) = [F_x, F_y, M_z], shape (len(t), 3)."""
+        tau = (np.asarray(t, float) - self.start) / self.duration
+        shape = np.where((tau >= 0) & (tau <= 1), 0.5 * (1 - np.cos(2 * math.pi * tau)), 0.0)
+        return np.column_stack([self.force_x * shape, self.force_y * shape, self.moment * shape])
+
+
+@dataclass(frozen=True)
+class Scene:
+    """A parsed scene (see the module docstring and ``scenes/*.yaml``)."""
+
+    name: str
+    description: str
+    duration: float
+    params: str
+    dea1: Program
+    dea2: Program
+    pushes: tuple[Push, ...] = ()
+    mismatch: dict[str, float] = field(default_factory=dict)
+    amplifier: dict[str, Any] = field(default_factory=dict)
+    electrical: dict[str, Any] = field(default_factory=dict)
+    adc: dict[str, Any] = field(default_factory=dict)
+    camera: dict[str, Any] = field(default_factory=dict)
+    outputs: tuple[str, ...] = ("amplifier", "camera", "ground_truth")
+    initial_well: str = "positive"
+    raw: dict[str, Any] = field(default_factory=dict, compare=False, repr=False)
+
+    def voltages(self, t: F64) -> F64:
+        """Programmed DEA voltages at times t, shape (len(t), 2) [V] (before the amplifier)."""
+        return np.column_stack([self.dea1(t), self.dea2(t)])
+
+    def external_force(self, t: F64) -> F64 | None:
+        """w(t) of all pushes, shape (len(t), 3), or None when the scene has no disturbance."""
+        if not self.pushes:
+            return None
+        return np.sum([p(t) for p in self.pushes], axis=0)
+
+    @property
+    def needs_electrical(self) -> bool:
+        return "amplifier" in self.outputs
+
+    @property
+    def needs_camera(self) -> bool:
+        return "camera" in self.outputs
+
+    def with_duration(self, duration: float) -> Scene:
+        if not duration > 0:
+            raise SceneError(f"duration must be positive, got {duration}")
+        return Scene(**{**self.__dict__, "duration": float(duration)})
+
+
+_KNOWN_KEYS = {"name", "description", "duration", "params", "program", "disturbances", "mismatch", "amplifier",
+               "electrical", "adc", "camera", "outputs", "initial_well"}  # fmt: skip
+_OUTPUTS = {"amplifier", "camera", "ground_truth"}
+
+
+def scene_from_mapping(data: dict[str, Any], source: str = "<scene>") -> Scene:
+    """Validate and build a :class:`Scene` from parsed YAML."""
+    if not isinstance(data, dict):
+        raise SceneError(f"{source}: a scene is a YAML mapping")
+    unknown = set(data) - _KNOWN_KEYS
+    if unknown:
+        raise SceneError(f"{source}: unknown key(s): {', '.join(sorted(unknown))}")
+    for key in ("name", "duration", "program"):
+        if key not in data:
+            raise SceneError(f"{source}: missing '{key}'")
+    try:
+        duration = float(data["duration"])
+    except (TypeError, ValueError):
+        raise SceneError(f"{source}: duration: not a number: {data['duration']!r}") from None
+    if not duration > 0 or not math.isfinite(duration):
+        raise SceneError(f"{source}: duration must be positive, got {duration}")
+    prog = data["program"]
+    if not isinstance(prog, dict):
+        raise SceneError(f"{source}: program: expected a mapping with 'dv' or 'dea1'/'dea2'")
+    if "dv" in prog:
+        dv = _program(prog["dv"], f"{source}: program.dv")
+        dea1 = _DvSide(dv, +1)  # type: ignore[assignment]
+        dea2 = _DvSide(dv, -1)  # type: ignore[assignment]
+    else:
+        zero = {"type": "constant", "value": 0.0}
+        dea1 = _program(prog.get("dea1", zero), f"{source}: program.dea1")
+        dea2 = _program(prog.get("dea2", zero), f"{source}: program.dea2")
+    pushes = []
+    for i, d in enumerate(data.get("disturbances") or []):
+        if not isinstance(d, dict) or d.get("type") != "push":
+            raise SceneError(f"{source}: disturbances[{i}]: only type 'push' is supported")
+        try:
+            pushes.append(Push(float(d["start"]), float(d["duration"]), float(d.get("force_x", 0.0)),
+                               float(d.get("force_y", 0.0)), float(d.get("moment", 0.0))))  # fmt: skip
+        except (KeyError, TypeError, ValueError) as exc:
+            raise SceneError(f"{source}: disturbances[{i}]: {exc}") from None
+    outputs = tuple(data.get("outputs", ("amplifier", "camera", "ground_truth")))
+    bad = set(outputs) - _OUTPUTS
+    if bad:
+        raise SceneError(f"{source}: outputs: unknown {', '.join(sorted(bad))} (known: {', '.join(sorted(_OUTPUTS))})")
+    well = str(data.get("initial_well", "positive"))
+    if well not in ("positive", "negative"):
+        raise SceneError(f"{source}: initial_well must be 'positive' or 'negative'")
+    sections = {}
+    for key in ("mismatch", "amplifier", "electrical", "adc", "camera"):
+        val = data.get(key) or {}
+        if not isinstance(val, dict):
+            raise SceneError(f"{source}: {key}: expected a mapping")
+        sections[key] = dict(val)
+    return Scene(
+        name=str(data["name"]), description=str(data.get("description", "")), duration=duration,
+        params=str(data.get("params", "genb")), dea1=dea1, dea2=dea2, pushes=tuple(pushes),
+        outputs=outputs, initial_well=well, raw=copy.deepcopy(data), **sections,
+    )  # fmt: skip
+
+
+class _DvSide(Program):
+    """One DEA's share of a scalar Delta v program, eq. (4.29)."""
+
+    def __init__(self, dv: Program, sign: int) -> None:
+        object.__setattr__(self, "kind", "dv")
+        object.__setattr__(self, "spec", {"dv": dv, "sign": sign})
+
+    def __call__(self, t: F64) -> F64:
+        v = self.spec["dv"](t) * self.spec["sign"]
+        return np.maximum(v, 0.0)
+
+
+def builtin_scenes() -> tuple[str, ...]:
+    """Names of the built-in scenes."""
+    files = resources.files("tplat_sim.scenes")
+    return tuple(sorted(p.name[:-5] for p in files.iterdir() if p.name.endswith(".yaml")))
+
+
+def load_scene(name_or_path: str | Path) -> Scene:
+    """A built-in scene by name (``sine``, ``steps``, ...) or a scene YAML file."""
+    key = str(name_or_path)
+    if key in builtin_scenes():
+        text = resources.files("tplat_sim.scenes").joinpath(f"{key}.yaml").read_text()
+        source = f"{key}.yaml"
+    else:
+        path = Path(key)
+        if not path.is_file():
+            raise SceneError(f"{key}: neither a built-in scene ({', '.join(builtin_scenes())}) nor a file")
+        text, source = path.read_text(), str(path)
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise SceneError(f"{source}: not valid YAML: {exc}") from None
+    return scene_from_mapping(data, source)

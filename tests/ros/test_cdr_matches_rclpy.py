@@ -1,0 +1,73 @@
+"""tplat's ROS-free CDR codec and rclpy agree on every recorded type, both ways."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from geometry_msgs.msg import PoseWithCovarianceStamped
+from rclpy.serialization import deserialize_message, serialize_message
+from std_msgs.msg import String
+
+from tplat_msgs.msg import AmplifierBlock, PlantState, TrackedLengths, VoltageCommand
+from tplat_sensing.bag import cdr
+
+pytestmark = pytest.mark.ros
+RNG = np.random.default_rng(3)
+
+
+def _header(m, stamp_ns=1_767_225_600_123_456_789, frame="tplat1/base_link"):
+    m.header.stamp.sec, m.header.stamp.nanosec = divmod(stamp_ns, 10**9)
+    m.header.frame_id = frame
+    return {"stamp_ns": stamp_ns, "frame_id": frame}
+
+
+def cases():
+    m = AmplifierBlock()
+    h = _header(m)
+    v, i = RNG.normal(size=40).astype(np.float32) * 1000, RNG.normal(size=40).astype(np.float32) * 1e-3
+    m.sequence, m.sample_rate, m.num_channels, m.samples_per_channel = 2**33 + 1, 10000.0, 2, 20
+    m.voltage, m.current, m.status = v.tolist(), i.tolist(), [1, 24]
+    yield "tplat_msgs/msg/AmplifierBlock", m, {"header": h, "sequence": 2**33 + 1, "sample_rate": 1e4, "num_channels": 2,
+                                               "samples_per_channel": 20, "voltage": v, "current": i, "status": [1, 24]}  # fmt: skip
+    m = VoltageCommand()
+    h = _header(m, frame="")
+    m.voltage = [2999.5, 12.25]
+    yield "tplat_msgs/msg/VoltageCommand", m, {"header": h, "voltage": [2999.5, 12.25]}
+    m = TrackedLengths()
+    h = _header(m)
+    m.pivot_distance, m.stddev = [0.0433, 0.0445], 2.8e-5
+    yield "tplat_msgs/msg/TrackedLengths", m, {"header": h, "pivot_distance": [0.0433, 0.0445], "stddev": 2.8e-5}
+    m = PlantState()
+    h = _header(m)
+    vals = {k: RNG.normal(size=n) for k, n in (("q", 3), ("q_dot", 3), ("dea_length", 2), ("capacitance", 2),
+                                               ("actuation_voltage", 2), ("external_force", 3))}  # fmt: skip
+    for k, val in vals.items():
+        setattr(m, k, val.tolist())
+    yield "tplat_msgs/msg/PlantState", m, {"header": h, **vals}
+    m = PoseWithCovarianceStamped()
+    h = _header(m)
+    cov = RNG.normal(size=36)
+    m.pose.pose.position.x, m.pose.pose.position.y, m.pose.pose.position.z = 1.0, -2.0, 0.5
+    m.pose.pose.orientation.z, m.pose.pose.orientation.w = 0.2, 0.98
+    m.pose.covariance = cov.tolist()
+    yield "geometry_msgs/msg/PoseWithCovarianceStamped", m, {"header": h, "position": [1.0, -2.0, 0.5],
+                                                               "orientation": [0.0, 0.0, 0.2, 0.98], "covariance": cov}  # fmt: skip
+    m = String(data='{"plant_seed": 1}')
+    yield "std_msgs/msg/String", m, {"data": '{"plant_seed": 1}'}
+
+
+def _same(a, b):
+    if isinstance(b, dict):
+        return all(_same(a[k], b[k]) for k in b)
+    if isinstance(b, str):
+        return a == b
+    return np.allclose(np.asarray(a, float), np.asarray(b, float), rtol=0, atol=0)
+
+
+@pytest.mark.parametrize(("msgtype", "ros_msg", "plain"), list(cases()), ids=lambda x: x if isinstance(x, str) else "")
+def test_both_directions(msgtype, ros_msg, plain):
+    ours = cdr.encode(msgtype, plain)
+    theirs = serialize_message(ros_msg)
+    assert len(ours) == len(theirs)  # same layout; padding bytes are unspecified in CDR
+    assert deserialize_message(ours, type(ros_msg)) == ros_msg
+    assert _same(cdr.decode(msgtype, theirs), plain)

@@ -1,0 +1,91 @@
+"""The live rig (tplat run, separate node processes) against the offline simulator; recorder kill-safety."""
+
+from __future__ import annotations
+
+import os
+import random
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from tplat_sensing.bag.reader import BagReader, bag_info
+from tplat_sim.offline import simulate_to_bag
+from tplat_sim.scene import load_scene
+
+pytestmark = pytest.mark.ros
+TPLAT = [sys.executable, "-m", "tplat_sim.cli"]
+
+
+@pytest.fixture
+def ros_env(monkeypatch):
+    monkeypatch.setenv("ROS_DOMAIN_ID", str(random.randint(100, 200)))
+    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    return dict(os.environ)
+
+
+def test_live_run_equals_offline_sim(tmp_path, ros_env):
+    live, offline = tmp_path / "live", tmp_path / "offline"
+    proc = subprocess.run([*TPLAT, "run", "steps", "--duration", "2.5", "--seed", "4", "--record", str(live)],
+                          capture_output=True, text=True, timeout=120, env=ros_env)  # fmt: skip
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    simulate_to_bag(load_scene("steps").with_duration(2.5), offline, seed=4)
+    li, oi = bag_info(live), bag_info(offline)
+    types = lambda info: {t: s["type"] for t, s in info["topics"].items()}  # noqa: E731
+    assert types(oi).items() <= types(li).items()  # the live bag has rig/info in addition
+    assert li["topics"]["/tplat/amplifier/samples"]["lost_blocks"] == 0
+    assert (
+        li["topics"]["/tplat/amplifier/samples"]["count"] == oi["topics"]["/tplat/amplifier/samples"]["count"] == 1250
+    )
+
+    def blocks(bag):
+        return {d["sequence"]: d for d in (m.decode() for m in BagReader(bag).messages(["/tplat/amplifier/samples"]))}
+
+    lb, ob = blocks(live), blocks(offline)
+    for seq in (0, 1, 600, 1249):
+        np.testing.assert_array_equal(lb[seq]["voltage"], ob[seq]["voltage"])
+        np.testing.assert_array_equal(lb[seq]["current"], ob[seq]["current"])
+        assert lb[seq]["status"].tolist() == ob[seq]["status"].tolist()
+    cams = lambda bag: [m.decode()["pivot_distance"] for m in BagReader(bag).messages(["/tplat/camera/dea_lengths"])]  # noqa: E731
+    lc, oc = cams(live), cams(offline)
+    assert len(lc) >= len(oc) - 2  # the live run may lose the frames still in flight at shutdown
+    np.testing.assert_array_equal(np.array(lc[:100]), np.array(oc[:100]))
+    assert BagReader(live).custom_data()["plant"]["plant_seed"] == 1
+
+
+def test_recorder_survives_sigkill(tmp_path, ros_env):
+    bag = tmp_path / "killed"
+    hw = subprocess.Popen([sys.executable, "-m", "tplat_sim.ros.hardware_node", "--ros-args", "-r", "__ns:=/tplat",
+                           "-p", "scene:=sine", "-p", "duration:=8.0", "-p", "wait_for_subscribers:=1"],
+                          stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=ros_env)  # fmt: skip
+    rec = subprocess.Popen(
+        [*TPLAT, "record", str(bag)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=ros_env
+    )
+    try:
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:  # wait until the recorder has flushed some blocks
+            time.sleep(0.5)
+            try:
+                if bag_info(bag)["topics"].get("/tplat/amplifier/samples", {}).get("count", 0) > 800:
+                    break
+            except Exception:
+                pass
+        time.sleep(1.0)
+        rec.send_signal(signal.SIGKILL)
+        rec.wait(timeout=10)
+    finally:
+        hw.send_signal(signal.SIGINT)
+        try:
+            hw.wait(timeout=15)
+        except subprocess.TimeoutExpired:
+            hw.kill()
+    info = bag_info(bag)
+    amp = info["topics"]["/tplat/amplifier/samples"]
+    assert amp["count"] > 800 and amp["lost_blocks"] == 0
+    for m in BagReader(bag).messages():
+        m.decode()  # all complete messages are readable
+    proc = subprocess.run([*TPLAT, "bag", "info", str(bag)], capture_output=True, text=True)
+    assert proc.returncode == 0 and "Traceback" not in proc.stderr
