@@ -1,5 +1,5 @@
 # tplat: the two commands of the README. Both bootstrap first (idempotent).
-.PHONY: demo test bootstrap lint pytest bench clean
+.PHONY: demo test bootstrap lint pytest bench bags soak clean
 
 VENV := .venv
 PY := $(VENV)/bin/python
@@ -21,6 +21,14 @@ pytest:
 
 bench: bootstrap
 	$(PY) benchmarks/bench_models.py
+
+bags: bootstrap
+	bash scripts/make_reference_bags.sh
+
+# 60 s of the live chain in real time; prints lateness, CPU per node and the bag summary (not part of make test)
+soak: bootstrap
+	$(VENV)/bin/tplat run sine --duration 60 --record out/soak60 --force
+	$(VENV)/bin/tplat bag info out/soak60
 
 clean:
 	rm -rf ros2_ws/build ros2_ws/install ros2_ws/log ros2_ws/log-colcon.txt

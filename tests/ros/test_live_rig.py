@@ -49,10 +49,18 @@ def test_live_run_equals_offline_sim(tmp_path, ros_env):
         np.testing.assert_array_equal(lb[seq]["voltage"], ob[seq]["voltage"])
         np.testing.assert_array_equal(lb[seq]["current"], ob[seq]["current"])
         assert lb[seq]["status"].tolist() == ob[seq]["status"].tolist()
-    cams = lambda bag: [m.decode()["pivot_distance"] for m in BagReader(bag).messages(["/tplat/camera/dea_lengths"])]  # noqa: E731
-    lc, oc = cams(live), cams(offline)
-    assert len(lc) >= len(oc) - 2  # the live run may lose the frames still in flight at shutdown
-    np.testing.assert_array_equal(np.array(lc[:100]), np.array(oc[:100]))
+
+    def frames(bag):
+        """Camera frames keyed by capture time relative to the first sample block."""
+        t0 = next(BagReader(bag).messages(["/tplat/amplifier/samples"])).decode()["header"]["stamp_ns"]
+        return {d["header"]["stamp_ns"] - t0: d["pivot_distance"] for d in
+                (m.decode() for m in BagReader(bag).messages(["/tplat/camera/dea_lengths"]))}  # fmt: skip
+
+    lc, oc = frames(live), frames(offline)
+    common = sorted(set(lc) & set(oc))
+    assert len(common) >= 0.95 * len(oc)  # frames may be lost at start-up matching and in flight at shutdown
+    for t in common:
+        np.testing.assert_array_equal(lc[t], oc[t])
     assert BagReader(live).custom_data()["plant"]["plant_seed"] == 1
 
 

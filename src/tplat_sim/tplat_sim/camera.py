@@ -32,6 +32,9 @@ class Frames:
     dropped: int
 
 
+_NO_FRAMES = Frames(np.empty(0), np.empty((0, 3)), np.empty((0, 2)), np.empty((0, 3)), 0)
+
+
 class CameraStub:
     """Feed it consecutive truth samples; it returns the frames captured in between."""
 
@@ -47,6 +50,9 @@ class CameraStub:
         """Truth samples (times t [s], poses q (n, 3)) in increasing time order."""
         t = np.asarray(t, float)
         q = np.asarray(q, float).reshape(-1, 3)
+        if len(t) and self.next_frame / self.cfg.rate > t[-1] + 1e-12:  # no frame due: just remember the sample
+            self._last_t, self._last_q = float(t[-1]), q[-1].copy()
+            return _NO_FRAMES
         if self._last_t is not None:
             t = np.concatenate([[self._last_t], t])
             q = np.vstack([self._last_q, q])

@@ -11,7 +11,10 @@ Subcommands (each one appears when it works):
 * ``tplat bag info``: summary of a bag, including lost sample blocks.
 * ``tplat run``: a scene live (hardware, camera, recorder as separate ROS 2 processes).
 * ``tplat record``: live topics into a bag.
-* ``tplat demo``: the main job (``make demo``): all of the above for Gen. B.
+* ``tplat analyze overview``: all of the above for Gen. B with plots.
+* ``tplat bag plot``: voltages, currents, DEA lengths and pose of a bag as a PNG.
+* ``tplat demo``: the main job (``make demo``): the default scene live, then its
+  bag summary and plot.
 """
 
 from __future__ import annotations
@@ -183,6 +186,38 @@ def cmd_record(args: argparse.Namespace) -> int:
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
+    """The main job: the default scene live (hardware, camera, recorder), then its bag summary and plot."""
+    from tplat_sensing.bag.reader import bag_info, format_info
+    from tplat_sim.analysis.bagplot import plot_bag
+    from tplat_sim.ros.launch import run_scene
+    from tplat_sim.scene import load_scene
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    bag = out / f"live_{args.scene}"
+    scene = load_scene(args.scene).with_duration(args.duration)
+    print(f"tplat demo: scene '{args.scene}' live for {args.duration:.0f} s (hardware + camera + recorder nodes)\n")
+    code = run_scene(args.scene, scene, ns="tplat", record=str(bag), duration=args.duration, force=True)
+    if code != 0:
+        print(f"tplat demo: the live run failed (status {code})", file=sys.stderr)
+        return code
+    print()
+    print(format_info(bag_info(bag)))
+    png = plot_bag(bag, out / f"live_{args.scene}.png")
+    print(f"\nwrote {png}")
+    print(f"bag: {bag} (open with Foxglove / PlotJuggler, or `ros2 bag info` on a ROS 2 machine)")
+    print("physics overview of Gen. B: .venv/bin/tplat analyze overview")
+    return 0
+
+
+def cmd_bag_plot(args: argparse.Namespace) -> int:
+    from tplat_sim.analysis.bagplot import plot_bag
+
+    print(f"wrote {plot_bag(args.bag, args.output, ns=args.ns)}")
+    return 0
+
+
+def cmd_overview(args: argparse.Namespace) -> int:
     """Gen. B physics overview: variants of Table B.2, dynamics, RDEA comparison, plots."""
     from tplat_sim.analysis import bistability as bi
 
@@ -298,7 +333,19 @@ def build_parser() -> argparse.ArgumentParser:
     rec.add_argument("--force", action="store_true")
     rec.set_defaults(func=cmd_record)
 
-    demo = sub.add_parser("demo", help="the main job: Gen. B physics overview with plots")
+    ov = an_sub.add_parser("overview", help="Gen. B physics overview: Table B.2 variants, dynamics, RDEA, plots")
+    ov.add_argument("--out", default=str(DEFAULT_OUT / "overview"))
+    ov.set_defaults(func=cmd_overview)
+
+    plot = bag_sub.add_parser("plot", help="PNG of voltages, currents, DEA lengths and pose over time")
+    plot.add_argument("bag")
+    plot.add_argument("-o", "--output", required=True, help="PNG file to write")
+    plot.add_argument("--ns", default="tplat")
+    plot.set_defaults(func=cmd_bag_plot)
+
+    demo = sub.add_parser("demo", help="the main job: the default scene live, its bag summary and plot")
+    demo.add_argument("--scene", default="sine", help="scene to run (default: sine)")
+    demo.add_argument("--duration", type=float, default=20.0, help="seconds (default 20)")
     demo.add_argument("--out", default=str(DEFAULT_OUT / "demo"))
     demo.set_defaults(func=cmd_demo)
     return ap

@@ -50,17 +50,19 @@ class CameraNode(Node):
         self.stub = CameraStub(self.cfg, plant, gp("seed"))
         self.frame_prefix = gp("frame_prefix")
         self.epoch_ns: int | None = None
+        self.received = 0
         self.pending: list[tuple[float, int, str, bytes]] = []
         self._n = 0
         self.pub_pose = self.create_publisher(PoseWithCovarianceStamped, "camera/pose", qos_profile_sensor_data)
         self.pub_len = self.create_publisher(TrackedLengths, "camera/dea_lengths", qos_profile_sensor_data)
         qos = QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE)
         self.create_subscription(PlantState, "ground_truth/state", self._on_truth, qos, raw=True)
-        self.create_timer(0.001, self._release)
+        self.create_timer(0.005, self._release)  # frames are also released on each truth message
 
     def _on_truth(self, data: bytes) -> None:
         m = cdr.decode("tplat_msgs/msg/PlantState", data)
         stamp = m["header"]["stamp_ns"]
+        self.received += 1
         if self.epoch_ns is None:
             self.epoch_ns = stamp  # the first truth sample is sample 0 of the scene
         t = (stamp - self.epoch_ns) / 1e9

@@ -26,6 +26,29 @@ class Proc:
     name: str
     popen: subprocess.Popen
     expected_to_exit: bool = False
+    started: float = 0.0
+    ended: float | None = None
+    cpu_s: float | None = None
+
+    def poll(self) -> int | None:
+        """Reap the process if it ended, keeping its CPU time (rusage); returns its exit status or None."""
+        if self.popen.returncode is not None:
+            return self.popen.returncode
+        pid, status, usage = os.wait4(self.popen.pid, os.WNOHANG)
+        if pid == 0:
+            return None
+        self.popen.returncode = os.waitstatus_to_exitcode(status)
+        self.ended = time.monotonic()
+        self.cpu_s = usage.ru_utime + usage.ru_stime
+        return self.popen.returncode
+
+    def wait(self, timeout: float) -> int:
+        deadline = time.monotonic() + timeout
+        while self.poll() is None:
+            if time.monotonic() > deadline:
+                raise subprocess.TimeoutExpired(self.popen.args, timeout)
+            time.sleep(0.02)
+        return self.popen.returncode  # type: ignore[return-value]
 
 
 def _ros_args(ns: str, params: dict[str, object]) -> list[str]:
@@ -48,7 +71,7 @@ def run_scene(scene_ref: str, scene: Scene, *, ns: str = "tplat", record: str | 
 
     def start(name: str, module: str, extra: list[str], params: dict[str, object]) -> None:
         cmd = [py, "-m", module, *extra, *_ros_args(ns, params)]
-        procs.append(Proc(name, subprocess.Popen(cmd, stdout=out, stderr=None, env=env)))
+        procs.append(Proc(name, subprocess.Popen(cmd, stdout=out, stderr=None, env=env), started=time.monotonic()))
 
     if record:
         start("recorder", "tplat_sim.ros.recorder", [record, *(["--force"] if force else [])], {})
@@ -66,7 +89,7 @@ def run_scene(scene_ref: str, scene: Scene, *, ns: str = "tplat", record: str | 
 
     def stop_all(sig: int = signal.SIGINT) -> None:
         for p in procs:
-            if p.popen.poll() is None:
+            if p.poll() is None:
                 p.expected_to_exit = True
                 p.popen.send_signal(sig)
 
@@ -77,8 +100,8 @@ def run_scene(scene_ref: str, scene: Scene, *, ns: str = "tplat", record: str | 
     try:
         while True:
             time.sleep(0.1)
-            dead = [p for p in procs if p.popen.poll() is not None and not p.expected_to_exit]
-            if hardware.popen.poll() is not None and hardware.popen.returncode == 0:
+            dead = [p for p in procs if p.poll() is not None and not p.expected_to_exit]
+            if hardware.poll() is not None and hardware.popen.returncode == 0:
                 hardware.expected_to_exit = True
                 time.sleep(1.0)  # camera latency and the recorder's last messages
                 stop_all()
@@ -97,11 +120,11 @@ def run_scene(scene_ref: str, scene: Scene, *, ns: str = "tplat", record: str | 
         deadline = time.monotonic() + 10.0
         for p in procs:
             try:
-                p.popen.wait(timeout=max(0.1, deadline - time.monotonic()))
+                p.wait(timeout=max(0.1, deadline - time.monotonic()))
             except subprocess.TimeoutExpired:
                 print(f"tplat run: node '{p.name}' did not stop; killing it", file=sys.stderr)
                 p.popen.kill()
-                p.popen.wait()
+                p.wait(timeout=10)
                 status = 1
         signal.signal(signal.SIGTERM, old)
     for p in procs:
@@ -109,6 +132,14 @@ def run_scene(scene_ref: str, scene: Scene, *, ns: str = "tplat", record: str | 
         if rc not in (0, -signal.SIGINT, 130) and not (interrupted and rc in (-signal.SIGTERM,)):
             print(f"tplat run: node '{p.name}' ended with status {rc}", file=sys.stderr)
             status = status or 1
+    if not quiet:
+        print("tplat run: CPU per node (user + system over the node's lifetime, including start-up):")
+        for p in procs:
+            if p.cpu_s is not None and p.ended is not None:
+                wall = p.ended - p.started
+                print(
+                    f"  {p.name:9s} {p.cpu_s:7.2f} s CPU in {wall:6.1f} s = {100 * p.cpu_s / wall:5.1f} % of one core"
+                )
     if interrupted and status == 0:
         return 130
     return status

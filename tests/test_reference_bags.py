@@ -1,0 +1,37 @@
+"""The committed reference bags are what the documented command regenerates."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from tplat_sensing.bag.reader import BagReader, bag_info
+from tplat_sim.offline import simulate_to_bag
+from tplat_sim.scene import load_scene
+
+BAGS = Path(__file__).parents[1] / "bags"
+SCENES = ("sine", "modulated_sine", "steps", "stairs", "manual_pushing")
+
+
+def test_reference_bags_present_and_complete():
+    total = 0
+    for name in SCENES:
+        info = bag_info(BAGS / name)
+        amp = info["topics"]["/tplat/amplifier/samples"]
+        assert not info["truncated"] and info["metadata_matches_messages"]
+        assert amp["lost_blocks"] == 0 and 10.0 <= info["duration_s"] <= 30.5
+        assert BagReader(BAGS / name).custom_data()["plant"]["plant_seed"] == 1  # the reference robot
+        total += info["size_bytes"]
+    assert total < 60e6
+
+
+@pytest.mark.slow
+def test_sine_bag_regenerates_identically(tmp_path):
+    """scripts/make_reference_bags.sh: tplat sim sine --seed 0 --plant-seed 1 reproduces bags/sine."""
+    out = tmp_path / "sine"
+    simulate_to_bag(load_scene("sine"), out, seed=0, plant_seed=1)
+    a = ((m.topic, m.log_time_ns, m.data) for m in BagReader(BAGS / "sine").messages())
+    b = ((m.topic, m.log_time_ns, m.data) for m in BagReader(out).messages())
+    for x, y in zip(a, b, strict=True):
+        assert x == y
