@@ -27,6 +27,9 @@ def ros_env(monkeypatch):
     return dict(os.environ)
 
 
+# Live DDS discovery on a loaded 2-core machine: once in about six runs during development the
+# recorder recorded no camera topic at all (not reproduced since); one rerun, with diagnostics kept.
+@pytest.mark.flaky(reruns=1)
 def test_live_run_equals_offline_sim(tmp_path, ros_env):
     live, offline = tmp_path / "live", tmp_path / "offline"
     proc = subprocess.run([*TPLAT, "run", "steps", "--duration", "2.5", "--seed", "4", "--record", str(live)],
@@ -35,7 +38,7 @@ def test_live_run_equals_offline_sim(tmp_path, ros_env):
     simulate_to_bag(load_scene("steps").with_duration(2.5), offline, seed=4)
     li, oi = bag_info(live), bag_info(offline)
     types = lambda info: {t: s["type"] for t, s in info["topics"].items()}  # noqa: E731
-    assert types(oi).items() <= types(li).items()  # the live bag has rig/info in addition
+    assert types(oi).items() <= types(li).items(), proc.stderr[-4000:]  # the live bag has rig/info in addition
     assert li["topics"]["/tplat/amplifier/samples"]["lost_blocks"] == 0
     assert (
         li["topics"]["/tplat/amplifier/samples"]["count"] == oi["topics"]["/tplat/amplifier/samples"]["count"] == 1250
