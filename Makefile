@@ -21,6 +21,8 @@ pytest:
 
 bench: bootstrap
 	$(PY) benchmarks/bench_models.py
+	$(PY) benchmarks/bench_plant.py
+	$(PY) benchmarks/bench_rls.py
 
 bags: bootstrap
 	bash scripts/make_reference_bags.sh

@@ -11,6 +11,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/VoltageCommand.msg"
   "msg/TrackedLengths.msg"
   "msg/PlantState.msg"
+  "msg/DeaEstimate.msg"
   DEPENDENCIES std_msgs builtin_interfaces
 )
 

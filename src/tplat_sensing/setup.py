@@ -6,7 +6,7 @@ setup(
     name=package_name,
     version="0.1.0",
     packages=find_packages(exclude=["test"]),
-    package_data={"tplat_sensing": ["data/*.yaml", "py.typed"]},
+    package_data={"tplat_sensing": ["data/*.yaml", "py.typed", "bag/msgdefs/*/*.msg"]},
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
@@ -17,5 +17,5 @@ setup(
     maintainer_email="tplat-dev@example.org",
     description="T-Platform physics models and self-sensing estimators",
     license="Apache-2.0",
-    entry_points={"console_scripts": []},
+    entry_points={"console_scripts": ["lengths_node = tplat_sensing.ros.lengths_node:main"]},
 )

@@ -17,5 +17,12 @@ setup(
     maintainer_email="tplat-dev@example.org",
     description="Simulated T-Platform rig and the tplat command-line tool",
     license="Apache-2.0",
-    entry_points={"console_scripts": ["tplat = tplat_sim.cli:main"]},
+    entry_points={
+        "console_scripts": [
+            "tplat = tplat_sim.cli:main",
+            "hardware_node = tplat_sim.ros.hardware_node:main",
+            "camera_node = tplat_sim.ros.camera_node:main",
+            "recorder = tplat_sim.ros.recorder:main",
+        ]
+    },
 )

@@ -13,6 +13,10 @@ import numpy as np
 import pytest
 
 from tplat_sensing.bag.reader import BagReader, bag_info
+from tplat_sensing.estimators.actuator import ActuatorEstimator
+from tplat_sensing.estimators.length_map import length_map_from_calibration, load_calibration
+from tplat_sensing.params import load_params
+from tplat_sensing.replay import load_bag, run_actuator_stage
 from tplat_sim.offline import simulate_to_bag
 from tplat_sim.scene import load_scene
 
@@ -65,6 +69,19 @@ def test_live_run_equals_offline_sim(tmp_path, ros_env):
     for t in common:
         np.testing.assert_array_equal(lc[t], oc[t])
     assert BagReader(live).custom_data()["plant"]["plant_seed"] == 1
+    # the live lengths node equals the offline replay of the blocks it received
+    live_est = [m.decode() for m in BagReader(live).messages(["/tplat/dea/estimates"])]
+    assert live_est and live_est[-1]["lost_blocks"] == 0
+    lmap = length_map_from_calibration(load_calibration(), load_params("genb"))
+    replayed, _ = run_actuator_stage(load_bag(live), ActuatorEstimator(lmap), chunked=False)
+    by_stamp = {
+        int(s): (c, ln) for s, c, ln in zip(replayed.stamp_ns, replayed.capacitance, replayed.length, strict=True)
+    }
+    assert len(live_est) >= 0.95 * len(by_stamp)
+    for d in live_est:
+        c, ln = by_stamp[d["header"]["stamp_ns"]]
+        np.testing.assert_array_equal(d["capacitance"], c)
+        np.testing.assert_array_equal(d["length"], ln)
 
 
 def test_recorder_survives_sigkill(tmp_path, ros_env):

@@ -11,6 +11,8 @@ Subcommands (each one appears when it works):
 * ``tplat bag info``: summary of a bag, including lost sample blocks.
 * ``tplat run``: a scene live (hardware, camera, recorder as separate ROS 2 processes).
 * ``tplat record``: live topics into a bag.
+* ``tplat calibrate lengths``: fit the length map (5.10) on a calibration bag.
+* ``tplat replay --stage lengths``: actuator-level self-sensing of a bag, with errors.
 * ``tplat analyze overview``: all of the above for Gen. B with plots.
 * ``tplat bag plot``: voltages, currents, DEA lengths and pose of a bag as a PNG.
 * ``tplat demo``: the main job (``make demo``): the default scene live, then its
@@ -29,6 +31,7 @@ from typing import Any
 from tplat_sensing.bag.cdr import CdrError
 from tplat_sensing.bag.reader import BagError
 from tplat_sensing.bag.writer import BagWriteError
+from tplat_sensing.estimators.length_map import CalibrationError
 from tplat_sensing.params import ParameterError, TPlatformParams, load_params
 from tplat_sim.scene import SceneError
 
@@ -174,7 +177,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         scene = scene.with_duration(args.duration)
     return run_scene(args.scene, scene, ns=args.ns, record=args.record, seed=args.seed, plant_seed=args.plant_seed,
                      duration=args.duration, block_size=args.block_size, command_source=args.commands,
-                     force=args.force)  # fmt: skip
+                     force=args.force, sensing=not args.no_sensing, calib=args.calib)  # fmt: skip
 
 
 def cmd_record(args: argparse.Namespace) -> int:
@@ -183,6 +186,62 @@ def cmd_record(args: argparse.Namespace) -> int:
     extra = ["--topics", *args.topics] if args.topics else []
     return recorder.main([args.out, *extra, *(["--force"] if args.force else []), "--duration", str(args.duration),
                           "--ros-args", "-r", f"__ns:=/{args.ns.strip('/')}"])  # fmt: skip
+
+
+def cmd_calibrate_lengths(args: argparse.Namespace) -> int:
+    import yaml
+
+    from tplat_sensing.replay import calibrate_lengths
+
+    params = load_params(args.params)
+    lmap = calibrate_lengths(args.bag, params=params)
+    out = Path(args.output)
+    doc: dict = {}
+    if out.is_file():  # keep the other stages of an existing calibration file
+        try:
+            doc = yaml.safe_load(out.read_text()) or {}
+        except yaml.YAMLError:
+            doc = {}
+        if doc.get("kind") != "tplat_calibration":
+            doc = {}
+    doc.update({"kind": "tplat_calibration", "version": 1, "params": params.name})
+    doc["length_map"] = lmap.as_dict()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    header = (f"# tplat calibration (written by: tplat calibrate lengths {args.bag} -o {args.output})\n"
+              "# length_map: thesis eq. (5.10) per DEA in scaled form, fitted by least squares against\n"
+              "# camera pivot distances - 2 l_cr (nominal), with the RLS capacitance and actuation voltage.\n")  # fmt: skip
+    out.write_text(header + yaml.safe_dump(doc, sort_keys=False))
+    rms = lmap.info["rms_residual_mm"]
+    if args.json:
+        print(json.dumps({"output": str(out), "length_map": lmap.as_dict()}))
+    else:
+        print(f"wrote {out}: length map (5.10) fitted on {lmap.info['camera_frames']} camera frames, "
+              f"residual RMS {rms[0]:.4f} / {rms[1]:.4f} mm (DEA 1 / 2)")  # fmt: skip
+    return 0
+
+
+def cmd_replay(args: argparse.Namespace) -> int:
+    from tplat_sensing.replay import replay_lengths
+
+    if args.stage != "lengths":
+        raise ParameterError(f"--stage {args.stage}: not available yet (available: lengths)")
+    res = replay_lengths(args.bag, calib=args.calib, params=load_params(args.params), physics_map=args.physics_map)
+    if args.json:
+        print(json.dumps(res, default=_json_default))
+        return 0
+    fmt = lambda xs, f: " / ".join("n/a" if x is None else f.format(x) for x in xs)  # noqa: E731
+    print(f"actuator-level self-sensing of {args.bag} ({res['data_seconds']:.1f} s, length map: {res['length_map']})")
+    if "length_rms_mm" in res:
+        print(f"  DEA length RMS error          {fmt(res['length_rms_mm'], '{:.4f}')} mm   (DEA 1 / 2)")
+        if res.get("physics_map_length_rms_mm"):
+            print(f"    with the physics map (3.57) {fmt(res['physics_map_length_rms_mm'], '{:.4f}')} mm")
+        print(f"  capacitance RMS error, steady {fmt([x * 100 for x in res['capacitance_rms_rel']], '{:.4f}')} %")
+        print(f"  capacitance RMS error, all    {fmt([x * 100 for x in res['capacitance_rms_rel_all']], '{:.4f}')} %")
+    print(
+        f"  real-time factor {res['real_time_factor']:.5f} (estimator), {res['io_real_time_factor']:.4f} (bag reading)"
+    )
+    print(f"  lost blocks {res['lost_blocks']}, low-excitation periods {res['low_excitation_periods']}")
+    return 0
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
@@ -323,6 +382,8 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--commands", choices=("scene", "topic"), default="scene",
                      help="follow the scene's voltage program or commands on <ns>/voltage_command")  # fmt: skip
     run.add_argument("--force", action="store_true", help="overwrite the --record bag")
+    run.add_argument("--no-sensing", action="store_true", help="do not start the self-sensing node(s)")
+    run.add_argument("--calib", help="calibration YAML for the sensing nodes (default: reference robot)")
     run.set_defaults(func=cmd_run)
 
     rec = sub.add_parser("record", help="record live topics into a rosbag2 MCAP bag (raw, kill-safe)")
@@ -343,6 +404,24 @@ def build_parser() -> argparse.ArgumentParser:
     plot.add_argument("--ns", default="tplat")
     plot.set_defaults(func=cmd_bag_plot)
 
+    cal = sub.add_parser("calibrate", help="calibrate estimators on a calibration bag (the sine scene)")
+    cal_sub = cal.add_subparsers(dest="calibration", required=True)
+    cl = cal_sub.add_parser("lengths", help="fit the length map (5.10) against the camera-tracked lengths")
+    cl.add_argument("bag")
+    cl.add_argument("-o", "--output", required=True, help="calibration YAML to write (other stages in it are kept)")
+    cl.add_argument("--params", default="genb")
+    cl.add_argument("--json", action="store_true")
+    cl.set_defaults(func=cmd_calibrate_lengths)
+
+    rp = sub.add_parser("replay", help="replay a bag through the estimators offline (deterministic)")
+    rp.add_argument("bag")
+    rp.add_argument("--stage", default="lengths", help="lengths: actuator-level self-sensing (RLS + length map)")
+    rp.add_argument("--calib", help="calibration YAML (default: the committed reference-robot calibration)")
+    rp.add_argument("--physics-map", action="store_true", help="use the uncalibrated SU map (3.57) instead")
+    rp.add_argument("--params", default="genb")
+    rp.add_argument("--json", action="store_true")
+    rp.set_defaults(func=cmd_replay)
+
     demo = sub.add_parser("demo", help="the main job: the default scene live, its bag summary and plot")
     demo.add_argument("--scene", default="sine", help="scene to run (default: sine)")
     demo.add_argument("--duration", type=float, default=20.0, help="seconds (default 20)")
@@ -355,7 +434,7 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return int(args.func(args))
-    except (ParameterError, SceneError, BagError, BagWriteError, CdrError) as exc:
+    except (ParameterError, SceneError, BagError, BagWriteError, CdrError, CalibrationError) as exc:
         print(f"tplat: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

@@ -20,7 +20,7 @@ __all__ = ["TYPES", "encode", "decode", "CdrError"]
 
 ENCAPSULATION = b"\x00\x01\x00\x00"  # CDR_LE, no options
 
-#: Field layout per type: (name, kind) with kind one of header, string, u64, u32, f64, f64[N], f32[], u32[]
+#: Field layout per type: (name, kind) with kind one of header, string, u64, u32, f64, f64[N], u32[N], f32[], u32[]
 TYPES: dict[str, tuple[tuple[str, str], ...]] = {
     "tplat_msgs/msg/AmplifierBlock": (
         ("header", "header"), ("sequence", "u64"), ("sample_rate", "f64"), ("num_channels", "u32"),
@@ -31,6 +31,11 @@ TYPES: dict[str, tuple[tuple[str, str], ...]] = {
     "tplat_msgs/msg/PlantState": (
         ("header", "header"), ("q", "f64[3]"), ("q_dot", "f64[3]"), ("dea_length", "f64[2]"),
         ("capacitance", "f64[2]"), ("actuation_voltage", "f64[2]"), ("external_force", "f64[3]"),
+    ),
+    "tplat_msgs/msg/DeaEstimate": (
+        ("header", "header"), ("length", "f64[2]"), ("capacitance", "f64[2]"), ("resistance", "f64[2]"),
+        ("actuation_voltage", "f64[2]"), ("excitation", "f64[2]"), ("covariance_trace", "f64[2]"),
+        ("health", "u32[2]"), ("skipped_samples", "u32"), ("lost_blocks", "u64"),
     ),
     "std_msgs/msg/String": (("data", "string"),),
     # geometry_msgs/PoseWithCovariance flattened: Point (x, y, z), Quaternion (x, y, z, w), covariance
@@ -87,6 +92,13 @@ def encode(msgtype: str, msg: dict[str, Any]) -> bytes:
             if arr.size != n:
                 raise CdrError(f"{msgtype}.{name}: expected {n} values, got {arr.size}")
             _pad(buf, 8)
+            buf.extend(arr.tobytes())
+        elif kind.startswith("u32[") and kind != "u32[]":
+            n = int(kind[4:-1])
+            arr = np.asarray(value, dtype="<u4").reshape(-1)
+            if arr.size != n:
+                raise CdrError(f"{msgtype}.{name}: expected {n} values, got {arr.size}")
+            _pad(buf, 4)
             buf.extend(arr.tobytes())
         elif kind in ("f32[]", "u32[]"):
             arr = np.asarray(value, dtype="<f4" if kind == "f32[]" else "<u4").reshape(-1)
@@ -151,6 +163,10 @@ def decode(msgtype: str, data: bytes | memoryview) -> dict[str, Any]:
             n = int(kind[4:-1])
             align(8)
             out[name] = np.frombuffer(take(8 * n), dtype="<f8")
+        elif kind.startswith("u32[") and kind != "u32[]":
+            n = int(kind[4:-1])
+            align(4)
+            out[name] = np.frombuffer(take(4 * n), dtype="<u4")
         else:
             align(4)
             (count,) = struct.unpack("<I", take(4))

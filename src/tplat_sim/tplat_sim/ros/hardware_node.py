@@ -70,6 +70,11 @@ class HardwareNode(Node):
             _desc("start the clock only when amplifier/samples has this many subscribers", 0, 100),
         )
         self.declare_parameter("wait_for_truth_subscribers", 0, _desc("... and ground_truth/state this many", 0, 100))
+        self.declare_parameter(
+            "wait_for_topics",
+            [""],
+            _desc("also wait for these 'topic:count' subscriptions (e.g. the recorder on other nodes' outputs)"),
+        )
         gp = lambda n: self.get_parameter(n).value  # noqa: E731
         scene = load_scene(gp("scene"))
         if gp("duration") > 0:
@@ -81,6 +86,7 @@ class HardwareNode(Node):
         self.start_delay = float(gp("start_delay"))
         self.wait_samples = int(gp("wait_for_subscribers"))
         self.wait_truth = int(gp("wait_for_truth_subscribers"))
+        self.wait_topics = [(t.rsplit(":", 1)[0], int(t.rsplit(":", 1)[1])) for t in gp("wait_for_topics") if ":" in t]
         self.pub_samples = self.create_publisher(AmplifierBlock, "amplifier/samples", qos_profile_sensor_data)
         self.publish_truth = "ground_truth" in scene.outputs or scene.needs_camera
         truth_qos = QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE)
@@ -125,9 +131,11 @@ class HardwareNode(Node):
             t_ready = time.monotonic() + self.start_delay
             self._warm_up()
             deadline = time.monotonic() + 15.0
+            ns = self.get_namespace().rstrip("/")
             while time.monotonic() < deadline and (
                 self.pub_samples.get_subscription_count() < self.wait_samples
                 or (self.pub_truth is not None and self.pub_truth.get_subscription_count() < self.wait_truth)
+                or any(self.count_subscribers(f"{ns}/{t}") < c for t, c in self.wait_topics)
             ):
                 time.sleep(0.02)
             if time.monotonic() >= deadline:

@@ -1,8 +1,9 @@
 """``tplat run``: start the nodes a scene needs as separate processes, and stop them.
 
 There is no ``ros2 launch`` in the PyPI wheels, so this is tplat's own launcher.
-It starts the recorder (with ``--record``) and the camera node (if the scene has
-a camera) first, then the hardware node, whose clock starts after a short delay
+It starts the recorder (with ``--record``), the camera node (if the scene has a
+camera) and the actuator-level self-sensing node ``lengths`` first, then the
+hardware node, whose clock starts after a short delay
 so that subscribers are matched. When the hardware node finishes the scene, the
 others get SIGINT after a grace period. On Ctrl-C, SIGINT/SIGTERM go to every
 node. The exit status is non-zero if a node died or failed.
@@ -60,7 +61,8 @@ def _ros_args(ns: str, params: dict[str, object]) -> list[str]:
 
 def run_scene(scene_ref: str, scene: Scene, *, ns: str = "tplat", record: str | None = None, seed: int = 0,
               plant_seed: int = 1, duration: float | None = None, block_size: int = 20,
-              command_source: str = "scene", force: bool = False, quiet: bool = False) -> int:  # fmt: skip
+              command_source: str = "scene", force: bool = False, quiet: bool = False, sensing: bool = True,
+              calib: str | None = None) -> int:  # fmt: skip
     """Run the scene live; returns the exit status (0 = all nodes finished cleanly)."""
     py = sys.executable
     scene_arg = scene_ref if not Path(scene_ref).is_file() else str(Path(scene_ref).resolve())
@@ -77,9 +79,16 @@ def run_scene(scene_ref: str, scene: Scene, *, ns: str = "tplat", record: str | 
         start("recorder", "tplat_sim.ros.recorder", [record, *(["--force"] if force else [])], {})
     if scene.needs_camera:
         start("camera", "tplat_sim.ros.camera_node", [], common)
+    if scene.needs_electrical and sensing:
+        start("lengths", "tplat_sensing.ros.lengths_node", [], {"calib": calib} if calib else {})
     hw_params = {**common, "block_size": block_size, "command_source": command_source, "start_delay": 0.5,
-                 "wait_for_subscribers": 1 if record else 0,
+                 "wait_for_subscribers": int(bool(record)) + int(scene.needs_electrical and sensing),
                  "wait_for_truth_subscribers": int(bool(record)) + int(scene.needs_camera)}  # fmt: skip
+    if record:  # the recorder must be subscribed to the other nodes' outputs too before the clock starts
+        outputs = (["camera/pose", "camera/dea_lengths"] if scene.needs_camera else []) + (
+            ["dea/estimates"] if scene.needs_electrical and sensing else [])  # fmt: skip
+        if outputs:
+            hw_params["wait_for_topics"] = "[" + ",".join(f"'{t}:1'" for t in outputs) + "]"
     if duration:
         hw_params["duration"] = float(duration)
     start("hardware", "tplat_sim.ros.hardware_node", [], hw_params)

@@ -1,0 +1,1 @@
+"""Estimators: actuator-level (capacitance RLS, length maps) and, later, system-level (EKF)."""

@@ -1,0 +1,111 @@
+"""Actuator-level self-sensing stage (thesis sec. 5.1.1): amplifier blocks in, DEA estimates out.
+
+Feeds both DEAs' samples to the capacitance RLS (:mod:`capacitance_rls`), tracks
+the blocks' sequence counter (a gap restarts the difference regression and is
+flagged), carries the amplifier's saturation flag into the health bits, and maps
+capacitance and actuation voltage to length with the configured length map. The
+ROS node and the offline replay both drive this class.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from tplat_sensing.estimators import capacitance_rls as rls
+from tplat_sensing.estimators.length_map import CalibratedLengthMap, PhysicsLengthMap
+
+F64 = NDArray[np.float64]
+
+AMP_STATUS_SATURATED = 16  # tplat_msgs/AmplifierBlock.STATUS_SATURATED
+
+
+@dataclass
+class DeaEstimates:
+    """Outputs of one or more injection periods; arrays have one row per period."""
+
+    sample_index: NDArray[np.int64]  # index of the period's last sample (since the first block)
+    stamp_ns: NDArray[np.int64]  # its time
+    capacitance: F64  # (n, 2) [F]
+    resistance: F64  # (n, 2) [Ohm]
+    actuation_voltage: F64  # (n, 2) [V]
+    length: F64  # (n, 2) [m]
+    excitation: F64  # (n, 2) [A]
+    covariance_trace: F64  # (n, 2)
+    health: NDArray[np.uint32]  # (n, 2)
+    skipped: NDArray[np.uint32]  # (n,) both DEAs
+    lost_blocks: int
+
+    def __len__(self) -> int:
+        return len(self.sample_index)
+
+
+class ActuatorEstimator:
+    """Two capacitance RLS estimators plus a length map, fed with amplifier blocks."""
+
+    def __init__(self, length_map: PhysicsLengthMap | CalibratedLengthMap, cfg: rls.RlsConfig | None = None,
+                 *, use_kernel: bool = True) -> None:  # fmt: skip
+        self.cfg = cfg or rls.RlsConfig()
+        self.par = self.cfg.params_vector()
+        self.length_map = length_map
+        self.states = [rls.initial_state(self.cfg), rls.initial_state(self.cfg)]
+        self.feed = rls.rls_block if use_kernel else rls.rls_reference
+        self.next_sequence: int | None = None
+        self.lost_blocks = 0
+        self.k_next = 0  # sample index of the next expected sample
+        self.t0_ns: int | None = None
+        self.period_ns = 1e9 / self.cfg.sample_rate
+
+    def process(
+        self, sequence: int, stamp_ns: int, voltage: F64, current: F64, status: NDArray[np.uint32] | None = None
+    ) -> DeaEstimates:
+        """One AmplifierBlock: voltage/current of shape (2, n), stamp of its first sample."""
+        n = voltage.shape[1]
+        if self.t0_ns is None:
+            self.t0_ns = stamp_ns
+        if self.next_sequence is not None and sequence != self.next_sequence:
+            if sequence > self.next_sequence:
+                self.lost_blocks += sequence - self.next_sequence
+            for s in self.states:
+                rls.mark_gap(s)
+        self.next_sequence = sequence + 1
+        # sample index from the stamp, so that lost blocks keep the period timing
+        k0 = int(round((stamp_ns - self.t0_ns) / self.period_ns))
+        if k0 != self.k_next:
+            phase = k0 % self.cfg.period
+            for s in self.states:
+                s[rls.S_PHASE] = float(phase)
+                s[rls.S_ACC_V] = s[rls.S_ACC_EXC] = s[rls.S_ACC_N] = 0.0
+        self.k_next = k0 + n
+        rows = []
+        for j in range(2):
+            if status is not None and int(status[j]) & AMP_STATUS_SATURATED:
+                rls.mark_flags(self.states[j], rls.HEALTH_SATURATED)
+            rows.append(self.feed(self.states[j], voltage[j], current[j], k0, self.par))
+        m = min(len(rows[0]), len(rows[1]))
+        r0, r1 = rows[0][:m], rows[1][:m]
+        idx = r0[:, rls.O_SAMPLE].astype(np.int64)
+        col = lambda c: np.column_stack([r0[:, c], r1[:, c]])  # noqa: E731
+        cap, volt = col(rls.O_C), col(rls.O_VACT)
+        return DeaEstimates(
+            sample_index=idx,
+            stamp_ns=self.t0_ns + np.round(idx * self.period_ns).astype(np.int64),
+            capacitance=cap, resistance=col(rls.O_R), actuation_voltage=volt,
+            length=self.length_map(cap, volt), excitation=col(rls.O_EXC), covariance_trace=col(rls.O_TRACE),
+            health=col(rls.O_FLAGS).astype(np.uint32), skipped=(r0[:, rls.O_SKIPPED] + r1[:, rls.O_SKIPPED]).astype(np.uint32),
+            lost_blocks=self.lost_blocks,
+        )  # fmt: skip
+
+
+def concat(parts: list[DeaEstimates]) -> DeaEstimates:
+    """Join the outputs of many blocks."""
+    if not parts:
+        z2 = np.empty((0, 2))
+        return DeaEstimates(np.empty(0, np.int64), np.empty(0, np.int64), z2, z2, z2, z2, z2, z2,
+                            np.empty((0, 2), np.uint32), np.empty(0, np.uint32), 0)  # fmt: skip
+    cat = lambda name: np.concatenate([getattr(p, name) for p in parts])  # noqa: E731
+    return DeaEstimates(cat("sample_index"), cat("stamp_ns"), cat("capacitance"), cat("resistance"),
+                        cat("actuation_voltage"), cat("length"), cat("excitation"), cat("covariance_trace"),
+                        cat("health"), cat("skipped"), parts[-1].lost_blocks)  # fmt: skip

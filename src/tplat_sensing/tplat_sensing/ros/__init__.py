@@ -1,0 +1,1 @@
+"""ROS 2 nodes of tplat_sensing (thin wrappers over the estimators)."""
