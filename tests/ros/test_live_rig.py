@@ -117,3 +117,21 @@ def test_recorder_survives_sigkill(tmp_path, ros_env):
         m.decode()  # all complete messages are readable
     proc = subprocess.run([*TPLAT, "bag", "info", str(bag)], capture_output=True, text=True)
     assert proc.returncode == 0 and "Traceback" not in proc.stderr
+
+
+def test_nodes_take_yaml_parameters_and_run_reports_a_dead_node(tmp_path, ros_env):
+    """The hardware node reads its parameters from the documented YAML; tplat run fails if a node dies."""
+    from pathlib import Path
+
+    cfg = Path(__file__).parents[2] / "src/tplat_sim/config/hardware.yaml"
+    text = cfg.read_text().replace("duration: 0.0", "duration: 0.3")
+    params = tmp_path / "hw.yaml"
+    params.write_text(text)
+    proc = subprocess.run([sys.executable, "-m", "tplat_sim.ros.hardware_node", "--ros-args", "--params-file", str(params)],
+                          capture_output=True, text=True, timeout=60, env=ros_env)  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    assert "scene done: 150 blocks" in proc.stderr  # 0.3 s at 2 ms per block
+    proc = subprocess.run([*TPLAT, "run", "steps", "--duration", "2", "--calib", str(tmp_path / "missing.yaml")],
+                          capture_output=True, text=True, timeout=120, env=ros_env)  # fmt: skip
+    assert proc.returncode == 1
+    assert "node 'lengths' exited with status 2" in proc.stderr and "no such calibration file" in proc.stderr

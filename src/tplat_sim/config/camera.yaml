@@ -1,0 +1,9 @@
+# Parameters of the camera node (optical tracking stub, 120 fps; evaluation only).
+camera:
+  ros__parameters:
+    # Scene (for its camera settings) and seeds: must match the hardware node's.
+    scene: sine
+    seed: 0
+    plant_seed: 1
+    # Prefix of frame ids, e.g. 'tplat1/'.
+    frame_prefix: ''

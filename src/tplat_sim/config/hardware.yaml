@@ -1,0 +1,25 @@
+# Parameters of the hardware node (simulated HV amplifiers). Use with:
+#   python -m tplat_sim.ros.hardware_node --ros-args -r __ns:=/tplat --params-file src/tplat_sim/config/hardware.yaml
+# Keyed by node name; "/**" would match any node.
+hardware:
+  ros__parameters:
+    # Built-in scene name (sine, modulated_sine, steps, stairs, manual_pushing) or path to a scene YAML.
+    scene: sine
+    # Noise seed of the run (ADC and camera noise). Same scene + seeds = identical samples.
+    seed: 0
+    # Seed of the plant draw around the nominal parameters; 1 is the reference robot of the bags.
+    plant_seed: 1
+    # Override of the scene duration in seconds; 0.0 keeps the scene's own.
+    duration: 0.0
+    # Samples per AmplifierBlock message (10 kHz): 20 = 2 ms, see docs/design-notes.md sec. 6.
+    block_size: 20
+    # 'scene' follows the scene's voltage program; 'topic' follows <ns>/voltage_command
+    # (clamped to 0..3 kV, NaN rejected, stale after 0.25 s: output ramps to 0 V).
+    command_source: scene
+    # Prefix of frame ids, e.g. 'tplat1/' for several platforms.
+    frame_prefix: ''
+    # Seconds to wait before the first sample (after warming up the kernels).
+    start_delay: 0.5
+    # Start the sample clock only once amplifier/samples and ground_truth/state have this many subscribers.
+    wait_for_subscribers: 0
+    wait_for_truth_subscribers: 0
