@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from tplat_sensing.models.equilibria import full_critical_points
+from tplat_sensing.models.stiff import STATE_SCALE, advance
 from tplat_sim.mechanics import simulate, voltage_step
 from tplat_sim.plant import (
     STATUS_CLAMPED,
@@ -21,7 +22,6 @@ from tplat_sim.plant import (
     rc_block,
 )
 from tplat_sim.scene import SceneError, load_scene, scene_from_mapping
-from tplat_sim.stiff import STATE_SCALE, advance
 
 
 def short(name: str, duration: float = 1.0, **changes):

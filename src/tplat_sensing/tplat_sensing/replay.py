@@ -250,3 +250,70 @@ def calibrate_lengths(bag: str | Path, *, params: TPlatformParams | None = None,
     lmap.info.update({"bag": str(bag), "camera_frames": int(inside.sum()),
                       "target": "camera pivot distance - 2 l_cr (nominal)"})  # fmt: skip
     return lmap
+
+
+def params_with_calibration(params: TPlatformParams, calibration: dict[str, Any] | None) -> TPlatformParams:
+    """Nominal parameters with a calibration's identified kinematic offsets applied (sec. 4.3.3)."""
+    if not calibration or "kinematics" not in calibration:
+        return params
+    offsets = calibration["kinematics"].get("offsets_m", {})
+    known = {"a_1", "a_2", "b_1", "b_2", "v_1", "v_2", "w_1", "w_2"}
+    bad = set(offsets) - known
+    if bad:
+        from tplat_sensing.estimators.length_map import CalibrationError
+
+        raise CalibrationError(f"{calibration.get('_source')}: kinematics: unknown offsets {', '.join(sorted(bad))}")
+    return params.replace(**{k: float(v) for k, v in offsets.items()})
+
+
+def replay_pose(bag: str | Path, *, estimator: str = "ekf2", integrator: str = "rk4", rate_hz: float = 1000.0,
+                calib: str | Path | None = None, params: TPlatformParams | None = None) -> tuple[dict[str, Any], Any]:  # fmt: skip
+    """``tplat replay BAG --estimator ...``: actuator stage, then EKF2/EKF3 or a baseline, against the camera."""
+    from tplat_sensing.estimators.pose import EkfConfig, PoseEstimator, kinematic_inversion, pose_errors
+
+    nominal = params or load_params("genb")
+    calibration = load_calibration(calib)
+    p = params_with_calibration(nominal, calibration)
+    data = load_bag(bag)
+    lmap = length_map_from_calibration(calibration, nominal)
+    ActuatorEstimator(lmap).process(0, 0, data.voltage[:, :20], data.current[:, :20])  # load kernels
+    dea, t_rls = run_actuator_stage(data, ActuatorEstimator(lmap))
+    valid = (dea.health == 0).all(axis=1)
+    t0 = time.perf_counter()
+    if estimator in ("ekf2", "ekf3"):
+        cfg = EkfConfig(estimator=estimator, integrator=integrator, rate_hz=rate_hz)
+        pe = PoseEstimator(p, cfg)
+        pe.run(dea.stamp_ns[:50], dea.length[:50], dea.actuation_voltage[:50], valid[:50])  # load kernels
+        t0 = time.perf_counter()
+        track = pe.run(dea.stamp_ns, dea.length, dea.actuation_voltage, valid)
+    elif estimator == "model":
+        cfg = EkfConfig(estimator="ekf3", integrator="sdirk", rate_hz=rate_hz)
+        track = PoseEstimator(p, cfg).run(dea.stamp_ns, dea.length, dea.actuation_voltage, valid, updates=False)
+        integrator = "sdirk"
+    elif estimator == "kinematic":
+        track = kinematic_inversion(p, dea.stamp_ns, dea.length, rate_hz)
+        integrator = "none"
+    else:
+        raise ValueError(f"estimator must be ekf2, ekf3, model or kinematic, got {estimator!r}")
+    t_est = time.perf_counter() - t0
+    if not len(data.camera_stamp):
+        raise ValueError(f"{bag}: no camera/pose messages to evaluate against")
+    err = pose_errors(track, data.camera_stamp, data.camera_q)
+    res = {
+        "estimator": estimator,
+        "integrator": integrator,
+        "rate_hz": rate_hz,
+        **err,
+        "real_time_factor": (t_rls + t_est) / data.duration,
+        "estimator_real_time_factor": t_est / data.duration,
+        "actuator_real_time_factor": t_rls / data.duration,
+        "diverged": track.diverged,
+        "resets": len(track.resets),
+        "rejected_updates": int(np.count_nonzero(track.flags & 1)),
+        "min_p_eigenvalue": track.min_p_eig,
+        "singular_steps": track.singular_steps,
+        "bag": str(bag),
+        "calibration": calibration.get("_source"),
+        "data_seconds": data.duration,
+    }
+    return res, track

@@ -13,6 +13,8 @@ Subcommands (each one appears when it works):
 * ``tplat record``: live topics into a bag.
 * ``tplat calibrate lengths``: fit the length map (5.10) on a calibration bag.
 * ``tplat replay --stage lengths``: actuator-level self-sensing of a bag, with errors.
+* ``tplat calibrate kinematics``: mounting offsets from the camera data (sec. 4.3.3).
+* ``tplat replay`` (``--stage pose``): EKF2/EKF3 or a baseline, errors vs the camera.
 * ``tplat analyze overview``: all of the above for Gen. B with plots.
 * ``tplat bag plot``: voltages, currents, DEA lengths and pose of a bag as a PNG.
 * ``tplat demo``: the main job (``make demo``): the default scene live, then its
@@ -220,11 +222,60 @@ def cmd_calibrate_lengths(args: argparse.Namespace) -> int:
     return 0
 
 
-def cmd_replay(args: argparse.Namespace) -> int:
-    from tplat_sensing.replay import replay_lengths
+def cmd_calibrate_kinematics(args: argparse.Namespace) -> int:
+    import yaml
 
-    if args.stage != "lengths":
-        raise ParameterError(f"--stage {args.stage}: not available yet (available: lengths)")
+    from tplat_sensing.estimators.pose import calibrate_kinematics
+    from tplat_sensing.replay import load_bag
+
+    params = load_params(args.params)
+    data = load_bag(args.bag)
+    if not len(data.camera_stamp):
+        raise ParameterError(f"{args.bag}: no camera messages to calibrate against")
+    n = min(len(data.camera_q), len(data.camera_pivot))
+    _p, info = calibrate_kinematics(params, data.camera_q[:n], data.camera_pivot[:n])
+    out = Path(args.output)
+    doc: dict = {}
+    if out.is_file():
+        doc = yaml.safe_load(out.read_text()) or {}
+        if doc.get("kind") != "tplat_calibration":
+            doc = {}
+    doc.update({"kind": "tplat_calibration", "version": 1, "params": params.name})
+    doc["kinematics"] = {"offsets_m": info["offsets_m"], "fit": {"frames": info["frames"], "rms_residual_mm": info["rms_residual_mm"],
+                         "bag": str(args.bag), "method": "least squares of camera pivot distances (4.5)-(4.7) at camera poses"}}  # fmt: skip
+    text = out.read_text().split("kind:")[0] if out.is_file() else "# tplat calibration\n"
+    out.write_text(text + yaml.safe_dump(doc, sort_keys=False))
+    print(f"wrote {out}: mounting offsets fitted on {info['frames']} frames, residual RMS "
+          f"{info['rms_residual_mm'][0]:.4f} / {info['rms_residual_mm'][1]:.4f} mm")  # fmt: skip
+    return 0
+
+
+def cmd_replay(args: argparse.Namespace) -> int:
+    from tplat_sensing.replay import replay_lengths, replay_pose
+
+    if args.stage not in ("lengths", "pose"):
+        raise ParameterError(f"--stage {args.stage}: unknown (available: pose, lengths)")
+    if args.stage == "pose":
+        try:
+            res, _track = replay_pose(args.bag, estimator=args.estimator, integrator=args.integrator, rate_hz=args.rate,
+                                      calib=args.calib, params=load_params(args.params))  # fmt: skip
+        except ValueError as exc:
+            raise ParameterError(str(exc)) from None
+        if args.json:
+            print(json.dumps(res, default=_json_default))
+            return 0
+        r = res["rms"]
+        print(
+            f"system-level self-sensing of {args.bag}: {res['estimator']} ({res['integrator']}, {res['rate_hz']:g} Hz)"
+        )
+        print(
+            f"  RMS error vs camera   q_x {r['q_x_mm']:.3f} mm   q_y {r['q_y_mm']:.3f} mm   alpha {r['alpha_deg']:.3f} deg"
+        )
+        print(f"  mean |alpha| error    {res['mean_abs_alpha_err_deg']:.3f} deg")
+        print(f"  real-time factor      {res['real_time_factor']:.5f} (RLS {res['actuator_real_time_factor']:.5f} + "
+              f"estimator {res['estimator_real_time_factor']:.5f})")  # fmt: skip
+        print(f"  diverged {res['diverged']} (resets {res['resets']}), rejected updates {res['rejected_updates']}")
+        return 0
     res = replay_lengths(args.bag, calib=args.calib, params=load_params(args.params), physics_map=args.physics_map)
     if args.json:
         print(json.dumps(res, default=_json_default))
@@ -413,9 +464,21 @@ def build_parser() -> argparse.ArgumentParser:
     cl.add_argument("--json", action="store_true")
     cl.set_defaults(func=cmd_calibrate_lengths)
 
+    ck = cal_sub.add_parser("kinematics", help="fit the mounting offsets (w_j, v_j, a_j, b_j) to the camera data")
+    ck.add_argument("bag")
+    ck.add_argument("-o", "--output", required=True, help="calibration YAML to write (other stages in it are kept)")
+    ck.add_argument("--params", default="genb")
+    ck.set_defaults(func=cmd_calibrate_kinematics)
+
     rp = sub.add_parser("replay", help="replay a bag through the estimators offline (deterministic)")
     rp.add_argument("bag")
-    rp.add_argument("--stage", default="lengths", help="lengths: actuator-level self-sensing (RLS + length map)")
+    rp.add_argument(
+        "--stage", default="pose", help="pose (default): the whole chain to the pose; lengths: RLS + length map only"
+    )
+    rp.add_argument("--estimator", default="ekf2", choices=("ekf2", "ekf3", "model", "kinematic"))
+    rp.add_argument("--integrator", default="rk4", choices=("euler", "rk4", "rk45", "sdirk"),
+                    help="prediction integrator; sdirk is the stiff one for EKF3 at 1 kHz")  # fmt: skip
+    rp.add_argument("--rate", type=float, default=1000.0, help="EKF update rate [Hz] (default 1000)")
     rp.add_argument("--calib", help="calibration YAML (default: the committed reference-robot calibration)")
     rp.add_argument("--physics-map", action="store_true", help="use the uncalibrated SU map (3.57) instead")
     rp.add_argument("--params", default="genb")

@@ -5,7 +5,7 @@ than from the estimators' equations:
 
 * Mechanics: the full 3-DoF model (4.19) of the *true* plant (parameters drawn
   around the nominal set from ``plant_seed``, see :func:`draw_plant`), advanced one
-  ADC sample (100 us) per step by the L-stable SDIRK3 of :mod:`tplat_sim.stiff`.
+  ADC sample (100 us) per step by the L-stable SDIRK3 of :mod:`tplat_sensing.models.stiff`.
 * Amplifier per DEA: command clamped to 0..3 kV, slew-rate limit, first-order
   bandwidth, plus a 1 kHz, 100 V sine injection at the output.
 * DEA circuit per DEA (Fig. 5.2): series resistance R_s, capacitance
@@ -37,10 +37,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from tplat_sensing.models.equilibria import full_critical_points
+from tplat_sensing.models.stiff import STATE_SCALE, advance
 from tplat_sensing.params import TPlatformParams, load_params
 from tplat_sim.camera import CameraStub
 from tplat_sim.scene import Scene, SceneError
-from tplat_sim.stiff import STATE_SCALE, advance
 
 F64 = NDArray[np.float64]
 
@@ -173,7 +173,7 @@ def draw_plant(
 
 
 # --------------------------------------------------------------------------- numba kernels
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _amplifier(cmd: F64, state: F64, slew_step: float, lpf_alpha: float, out: F64) -> None:
     """Slew-rate limiter then first-order low-pass, per sample; state = [slewed, output]."""
     s, y = state[0], state[1]
@@ -189,7 +189,7 @@ def _amplifier(cmd: F64, state: F64, slew_step: float, lpf_alpha: float, out: F6
     state[0], state[1] = s, y
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def rc_block(v_prev: float, v_act: F64, amp: F64, phase0: F64, omega: float, cap: F64, cap_dot: F64,
              r_s: float, g_l: float, ts: float, vc0: float, v_a: F64, i_s: F64) -> float:  # fmt: skip
     """Exact solution of the DEA circuit over consecutive sample intervals.

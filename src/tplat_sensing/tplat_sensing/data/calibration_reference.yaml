@@ -44,3 +44,20 @@ length_map:
     bag: bags/sine
     camera_frames: 3540
     target: camera pivot distance - 2 l_cr (nominal)
+kinematics:
+  offsets_m:
+    a_1: 0.005188857651311471
+    b_1: 0.006839770366362494
+    v_1: 0.00819448913117053
+    w_1: 0.009718634512176165
+    a_2: 0.005449123264457925
+    b_2: 0.007159823416812749
+    v_2: 0.008139308543801495
+    w_2: 0.009589099971090958
+  fit:
+    frames: 3565
+    rms_residual_mm:
+    - 0.037374209469577986
+    - 0.03757379752980209
+    bag: bags/sine
+    method: least squares of camera pivot distances (4.5)-(4.7) at camera poses

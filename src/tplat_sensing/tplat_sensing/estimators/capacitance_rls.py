@@ -211,11 +211,11 @@ def _feed(s: F64, v: F64, i: F64, k0: float, par: F64, out: F64) -> int:
     return n_out
 
 
-_step_jit = numba.njit(cache=True)(_step)
-_emit_jit = numba.njit(cache=True)(_emit)
+_step_jit = numba.njit(cache=True, error_model="numpy")(_step)
+_emit_jit = numba.njit(cache=True, error_model="numpy")(_emit)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _feed_jit(s: F64, v: F64, i: F64, k0: float, par: F64, out: F64) -> int:
     period = par[7]
     n_out = 0

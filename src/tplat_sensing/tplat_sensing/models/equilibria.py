@@ -155,8 +155,8 @@ _full_hessian = kernels.full_hessian
 if kernels.jitted:
     import numba
 
-    _condensed = numba.njit(cache=True)(_condensed_py)
-    _condensed_newton = numba.njit(cache=True)(_condensed_newton_py)
+    _condensed = numba.njit(cache=True, error_model="numpy")(_condensed_py)
+    _condensed_newton = numba.njit(cache=True, error_model="numpy")(_condensed_newton_py)
 else:
     _condensed, _condensed_newton = _condensed_py, _condensed_newton_py
 

@@ -39,7 +39,7 @@ def _compile() -> SimpleNamespace:
         return SimpleNamespace(**{n: getattr(_generated, n) for n in KERNEL_NAMES}, jitted=False)
     import numba
 
-    jit = numba.njit(cache=True, fastmath=False, nogil=True)
+    jit = numba.njit(cache=True, fastmath=False, nogil=True, error_model="numpy")  # inf/nan, never an exception
     return SimpleNamespace(**{n: jit(getattr(_generated, n)) for n in KERNEL_NAMES}, jitted=True)
 
 

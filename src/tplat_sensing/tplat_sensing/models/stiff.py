@@ -1,4 +1,4 @@
-"""Fixed-step L-stable integration of the full model (4.19) for the simulated rig.
+"""Fixed-step L-stable integration of the full model (4.19): the simulated rig and the stiff EKF3.
 
 The plant advances exactly one ADC sample (100 us) per step, so its output does
 not depend on how samples are grouped into blocks (offline ``tplat sim`` and the
@@ -37,7 +37,7 @@ _full_length_jacobian = kernels.full_length_jacobian
 STATE_SCALE = np.array([1e-9, 1e-12, 1e-9, 1e-7, 1e-9, 1e-6])
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _lu_factor(a: F64, piv: NDArray[np.int64]) -> bool:
     """In-place LU factorisation with partial pivoting (small dense matrices)."""
     n = a.shape[0]
@@ -62,7 +62,7 @@ def _lu_factor(a: F64, piv: NDArray[np.int64]) -> bool:
     return True
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _lu_solve(lu: F64, piv: NDArray[np.int64], b: F64) -> None:
     """Solve in place with the factors of :func:`_lu_factor`."""
     n = lu.shape[0]
@@ -79,7 +79,7 @@ def _lu_solve(lu: F64, piv: NDArray[np.int64], b: F64) -> None:
         b[i] /= lu[i, i]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _stage(x_base: F64, y: F64, u: F64, w: F64, p: F64, hg: float, lu: F64, piv: NDArray[np.int64],
            f: F64, r: F64, scale: F64) -> int:  # fmt: skip
     """Solve y = x_base + h gamma f(y) by simplified Newton; y holds the start guess. Returns iterations or -1."""
@@ -99,7 +99,7 @@ def _stage(x_base: F64, y: F64, u: F64, w: F64, p: F64, hg: float, lu: F64, piv:
     return -1
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def sdirk3_step(x: F64, u: F64, w: F64, p: F64, h: float, scale: F64) -> int:
     """Advance x (in place) by one step h of x_dot = f_x(x, u) + w. Returns Newton iterations or -1.
 
@@ -142,7 +142,7 @@ def sdirk3_step(x: F64, u: F64, w: F64, p: F64, h: float, scale: F64) -> int:
     return total
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def advance(x: F64, u_steps: F64, w_steps: F64, p: F64, h: float, scale: F64,
             states: F64, lengths: F64, length_rates: F64) -> int:  # fmt: skip
     """Advance over len(u_steps) steps; write the state, DEA lengths and their rates after each step.

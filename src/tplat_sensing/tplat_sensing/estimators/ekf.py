@@ -1,0 +1,401 @@
+"""Continuous-discrete extended Kalman filter of the T-Platform, thesis eqs. (5.5)-(5.9).
+
+EKF2 runs on the reduced model (4.26), state xi = [q_x, alpha, q_x_dot, alpha_dot].
+EKF3 runs on the full model (4.19), state x = [q, q_dot]. Input: u = squared
+actuation voltages (injection removed, from the actuator-level stage).
+Measurement: z = DEA lengths l_DE. The A (5.7) and C (5.9) Jacobians are exact:
+they come from the symbolic kernels.
+
+Prediction (5.6) over one update interval h:
+
+* ``euler``: x += h f; P += h (A P + P A^T + S_f).
+* ``rk4``: classic RK4 on x; P by RK4 with A evaluated once per step, at the prior
+  (its linearisation point). That saves three of the four f + A evaluations.
+* ``rk45``: Dormand-Prince 5(4) with error control on x (``rk45_tol``); P rides on
+  the same stages. Sub-steps are taken as the error estimate demands (sec. 5.2.4).
+* ``sdirk``: for stiff dynamics (EKF3 at 1 kHz, beyond the thesis, which needed
+  RK4 at 25.6 kHz): x by the L-stable SDIRK3 of :mod:`tplat_sensing.models.stiff`
+  (full model only). P by the implicit-Euler transition Phi = (I - h A)^-1, so
+  P+ = Phi (P + h S_f) Phi^T, which is stable for any step.
+
+Update (5.8): Joseph form (5.8c). The innovation is gated by its normalised
+squared value (NIS) against ``gate``: a rejected measurement changes neither x
+nor P. Non-finite measurements or inputs are rejected before use. P is
+symmetrised after every step. Divergence: the mean NIS over the last
+``divergence_window`` updates exceeds ``divergence_nis``, or x leaves the
+platform's physical range (:func:`state_plausible`), or P turns non-finite. The kernel then stops and reports it; the caller resets to the
+model's equilibrium (:class:`tplat_sensing.estimators.pose.PoseEstimator`).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+from numpy.typing import NDArray
+
+from tplat_sensing.models.kernels import kernels
+from tplat_sensing.models.stiff import STATE_SCALE, sdirk3_step
+
+F64 = NDArray[np.float64]
+
+INTEGRATORS = {"euler": 0, "rk4": 1, "rk45": 2, "sdirk": 3}
+MODELS = {"ekf2": 0, "ekf3": 1}
+
+_red_fA = kernels.reduced_rhs_jacobian
+_full_fA = kernels.full_rhs_jacobian
+_red_f = kernels.reduced_rhs
+_full_f = kernels.full_rhs
+_red_h = kernels.reduced_lengths
+_red_C = kernels.reduced_length_jacobian
+_full_h = kernels.full_lengths
+_full_C = kernels.full_length_jacobian
+
+# Dormand-Prince 5(4) tableau
+_DP_C = np.array([0.0, 1 / 5, 3 / 10, 4 / 5, 8 / 9, 1.0, 1.0])
+_DP_A = np.array([
+    [0, 0, 0, 0, 0, 0],
+    [1 / 5, 0, 0, 0, 0, 0],
+    [3 / 40, 9 / 40, 0, 0, 0, 0],
+    [44 / 45, -56 / 15, 32 / 9, 0, 0, 0],
+    [19372 / 6561, -25360 / 2187, 64448 / 6561, -212 / 729, 0, 0],
+    [9017 / 3168, -355 / 33, 46732 / 5247, 49 / 176, -5103 / 18656, 0],
+    [35 / 384, 0, 500 / 1113, 125 / 192, -2187 / 6784, 11 / 84],
+], dtype=np.float64)  # fmt: skip
+_DP_B5 = np.array([35 / 384, 0, 500 / 1113, 125 / 192, -2187 / 6784, 11 / 84, 0])
+_DP_B4 = np.array([5179 / 57600, 0, 7571 / 16695, 393 / 640, -92097 / 339200, 187 / 2100, 1 / 40])
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _fA(model: int, x: F64, u: F64, w: F64, p: F64, f: F64, A: F64) -> None:
+    if model == 0:
+        _red_fA(x, u, w, p, f, A)
+    else:
+        _full_fA(x, u, w, p, f, A)
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _f(model: int, x: F64, u: F64, w: F64, p: F64, f: F64) -> None:
+    if model == 0:
+        _red_f(x, u, w, p, f)
+    else:
+        _full_f(x, u, w, p, f)
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _pdot(A: F64, P: F64, Sf: F64, out: F64) -> None:
+    """out = A P + P A^T + S_f (S_f diagonal), eq. (5.6b)."""
+    n = P.shape[0]
+    for i in range(n):
+        for j in range(n):
+            acc = 0.0
+            for k in range(n):
+                acc += A[i, k] * P[k, j] + P[i, k] * A[j, k]
+            out[i, j] = acc
+        out[i, i] += Sf[i]
+
+
+@numba.njit(cache=True, error_model="numpy")
+def workspace(n: int) -> tuple:
+    """Preallocated buffers of :func:`predict` / :func:`update` (no allocation in the loop)."""
+    return (np.empty(n), np.empty((n, n)), np.empty((7, n)), np.empty((7, n, n)), np.empty(n), np.empty((n, n)),
+            np.empty(n), np.zeros(3), np.empty(2), np.empty((2, n)), np.empty((n, 2)), np.empty((n, n)),
+            np.empty((n, n)))  # fmt: skip
+
+
+@numba.njit(cache=True, error_model="numpy")
+def predict(
+    model: int, integ: int, x: F64, P: F64, u: F64, p: F64, Sf: F64, h: float, rk45_tol: float, ws: tuple
+) -> int:
+    """Integrate (5.6a)-(5.6b) over h in place; returns the number of sub-steps (or -1 on failure)."""
+    n = x.shape[0]
+    f, A, kx, kP, xs, Ps, x5, w = ws[0], ws[1], ws[2], ws[3], ws[4], ws[5], ws[6], ws[7]
+    if integ == 0:  # forward Euler
+        _fA(model, x, u, w, p, f, A)
+        _pdot(A, P, Sf, Ps)
+        for i in range(n):
+            x[i] += h * f[i]
+            for j in range(n):
+                P[i, j] += h * Ps[i, j]
+        return 1
+    if integ == 1:  # RK4 on x; P by RK4 with A frozen at the step's start (the prior's linearisation)
+        for st in range(4):
+            c = 0.0 if st == 0 else (0.5 if st < 3 else 1.0)
+            for i in range(n):
+                xs[i] = x[i] + (h * c * kx[st - 1, i] if st > 0 else 0.0)
+                for j in range(n):
+                    Ps[i, j] = P[i, j] + (h * c * kP[st - 1, i, j] if st > 0 else 0.0)
+            if st == 0:
+                _fA(model, xs, u, w, p, f, A)
+            else:
+                _f(model, xs, u, w, p, f)
+            for i in range(n):
+                kx[st, i] = f[i]
+            _pdot(A, Ps, Sf, kP[st])
+        for i in range(n):
+            x[i] += h / 6.0 * (kx[0, i] + 2 * kx[1, i] + 2 * kx[2, i] + kx[3, i])
+            for j in range(n):
+                P[i, j] += h / 6.0 * (kP[0, i, j] + 2 * kP[1, i, j] + 2 * kP[2, i, j] + kP[3, i, j])
+        return 1
+    if integ == 2:  # RK45 (Dormand-Prince), error control on x
+        t = 0.0
+        dt = h
+        steps = 0
+        while t < h * (1 - 1e-12):
+            if dt > h - t:
+                dt = h - t
+            for st in range(7):
+                for i in range(n):
+                    acc = x[i]
+                    for j in range(st):
+                        acc += dt * _DP_A[st, j] * kx[j, i]
+                    xs[i] = acc
+                    for m in range(n):
+                        accp = P[i, m]
+                        for j in range(st):
+                            accp += dt * _DP_A[st, j] * kP[j, i, m]
+                        Ps[i, m] = accp
+                _fA(model, xs, u, w, p, f, A)
+                for i in range(n):
+                    kx[st, i] = f[i]
+                _pdot(A, Ps, Sf, kP[st])
+            err = 0.0
+            for i in range(n):
+                x5[i] = x[i]
+                e = 0.0
+                for st in range(7):
+                    x5[i] += dt * _DP_B5[st] * kx[st, i]
+                    e += dt * (_DP_B5[st] - _DP_B4[st]) * kx[st, i]
+                sc = rk45_tol * (1e-3 + abs(x[i]))
+                r = abs(e) / sc
+                if r > err:
+                    err = r
+            if err <= 1.0 or dt < h * 1e-6:
+                for i in range(n):
+                    x[i] = x5[i]
+                    for m in range(n):
+                        acc = P[i, m]
+                        for st in range(7):
+                            acc += dt * _DP_B5[st] * kP[st, i, m]
+                        P[i, m] = acc
+                t += dt
+                steps += 1
+                if steps > 10000:
+                    return -1
+            fac = 0.9 * (1.0 / max(err, 1e-10)) ** 0.2
+            dt *= min(5.0, max(0.2, fac))
+        return steps
+    # integ == 3: SDIRK3 for x (full model), implicit-Euler transition for P
+    _fA(model, x, u, w, p, f, A)
+    M = np.eye(n) - h * A
+    if model == 1:
+        if sdirk3_step(x, u, w, p, h, STATE_SCALE) < 0:
+            return -1
+    else:  # the reduced model is not stiff: one linearised backward-Euler step
+        dx = np.linalg.solve(M, h * f)
+        for i in range(n):
+            x[i] += dx[i]
+    Phi = np.linalg.inv(M)
+    for i in range(n):
+        P[i, i] += h * Sf[i]
+    Pn = Phi @ P @ Phi.T
+    for i in range(n):
+        for j in range(n):
+            P[i, j] = Pn[i, j]
+    return 1
+
+
+@numba.njit(cache=True, error_model="numpy")
+def measure(model: int, x: F64, p: F64, z_pred: F64, C: F64) -> None:
+    """h(x) and C = dh/dx, eq. (5.9): lengths of the reduced (4.26) or full (4.19) model."""
+    n = x.shape[0]
+    for i in range(2):
+        for j in range(n):
+            C[i, j] = 0.0
+    if model == 0:
+        _red_h(x[:2], p, z_pred)
+        _red_C(x[:2], p, C[:, :2])
+    else:
+        _full_h(x[:3], p, z_pred)
+        _full_C(x[:3], p, C[:, :3])
+
+
+@numba.njit(cache=True, error_model="numpy")
+def update(model: int, x: F64, P: F64, z: F64, p: F64, Sh: F64, gate: float, ws: tuple) -> float:
+    """Joseph-form update (5.8) in place; returns the NIS (rejected if > gate: x, P untouched)."""
+    n = x.shape[0]
+    zp, C, PCt, T1, T2 = ws[8], ws[9], ws[10], ws[11], ws[12]
+    measure(model, x, p, zp, C)
+    y0, y1 = z[0] - zp[0], z[1] - zp[1]
+    for i in range(n):  # P C^T
+        a0 = 0.0
+        a1 = 0.0
+        for k in range(n):
+            a0 += P[i, k] * C[0, k]
+            a1 += P[i, k] * C[1, k]
+        PCt[i, 0], PCt[i, 1] = a0, a1
+    s00, s01, s11 = Sh[0], 0.0, Sh[1]
+    for k in range(n):
+        s00 += C[0, k] * PCt[k, 0]
+        s01 += C[0, k] * PCt[k, 1]
+        s11 += C[1, k] * PCt[k, 1]
+    det = s00 * s11 - s01 * s01
+    if not det > 0.0:
+        return math.inf
+    i00, i01, i11 = s11 / det, -s01 / det, s00 / det
+    nis = y0 * (i00 * y0 + i01 * y1) + y1 * (i01 * y0 + i11 * y1)
+    if not nis <= gate:  # also rejects a NaN innovation
+        return nis if math.isfinite(nis) else math.inf
+    # K = P C^T S^-1 (stored in PCt), x += K y
+    for i in range(n):
+        k0 = PCt[i, 0] * i00 + PCt[i, 1] * i01
+        k1 = PCt[i, 0] * i01 + PCt[i, 1] * i11
+        PCt[i, 0], PCt[i, 1] = k0, k1
+        x[i] += k0 * y0 + k1 * y1
+    # Joseph form: (I - K C) P (I - K C)^T + K S_h K^T
+    for i in range(n):
+        for j in range(n):
+            T1[i, j] = (1.0 if i == j else 0.0) - PCt[i, 0] * C[0, j] - PCt[i, 1] * C[1, j]
+    for i in range(n):
+        for j in range(n):
+            acc = 0.0
+            for k in range(n):
+                acc += T1[i, k] * P[k, j]
+            T2[i, j] = acc
+    for i in range(n):
+        for j in range(i, n):
+            acc = PCt[i, 0] * Sh[0] * PCt[j, 0] + PCt[i, 1] * Sh[1] * PCt[j, 1]
+            for k in range(n):
+                acc += T2[i, k] * T1[j, k]
+            P[i, j] = acc
+            P[j, i] = acc
+    return nis
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _is_pd(P: F64) -> bool:
+    """Cholesky test of positive definiteness (cheap for n <= 6)."""
+    n = P.shape[0]
+    L = np.zeros((n, n))
+    for i in range(n):
+        for j in range(i + 1):
+            s = P[i, j]
+            for k in range(j):
+                s -= L[i, k] * L[j, k]
+            if i == j:
+                if not s > 0.0:
+                    return False
+                L[i, i] = math.sqrt(s)
+            else:
+                L[i, j] = s / L[j, j]
+    return True
+
+
+@numba.njit(cache=True, error_model="numpy")
+def state_plausible(model: int, x: F64) -> bool:
+    """Inside the platform's physical range (|q_x|, |q_y| < 0.1 m, |alpha| < 1.5 rad, rates < 100 SI)?
+
+    Outside it the filter has diverged; the model is never evaluated there.
+    """
+    n = x.shape[0]
+    half = n // 2
+    for i in range(n):
+        if not math.isfinite(x[i]):
+            return False
+    if model == 0:
+        return abs(x[0]) < 0.1 and abs(x[1]) < 1.5 and abs(x[2]) < 100.0 and abs(x[3]) < 100.0
+    for i in range(half):
+        if abs(x[i]) > (1.5 if i == 2 else 0.1) or abs(x[half + i]) > 100.0:
+            return False
+    return True
+
+
+@numba.njit(cache=True, error_model="numpy")
+def run(model: int, integ: int, x: F64, P: F64, t_upd: F64, z: F64, u: F64, valid: NDArray[np.bool_], p: F64,
+        Sf: F64, Sh: F64, h: float, gate: float, rk45_tol: float, div_window: int, div_nis: float,
+        k_start: int, xs: F64, Ps_diag: F64, nis_out: F64, flags: NDArray[np.uint32], p_cap: F64) -> int:  # fmt: skip
+    """Run the filter over update times t_upd[k_start:]; write the posterior per step.
+
+    Returns the index at which the filter stopped: len(t_upd) when done, or the step
+    where divergence was detected (flags bit 8 set there). Flags per step: 1 rejected
+    by the gate, 2 invalid measurement/input, 4 P not positive definite (reset to
+    diagonal), 8 divergence, 16 integrator failure or implausible state, 32 re-acquired
+    (after 20 consecutive rejections P is inflated, its diagonal at most to ``p_cap``,
+    and the measurement is accepted without the gate:
+    an unmodelled push moves the platform away from the prediction, and the filter
+    must follow the sensor, not the model).
+    """
+    n = x.shape[0]
+    ws = workspace(n)
+    zero2 = np.zeros(2)
+    nis_sum = 0.0
+    nis_count = 0
+    window = np.zeros(div_window)
+    rejected_run = 0
+    for k in range(k_start, t_upd.shape[0]):
+        fl = 0
+        uk = u[k]
+        if not (math.isfinite(uk[0]) and math.isfinite(uk[1])):
+            uk = zero2
+            fl |= 2
+        if not state_plausible(model, x) or predict(model, integ, x, P, uk, p, Sf, h, rk45_tol, ws) < 0:
+            flags[k] = fl | 16 | 8
+            return k
+        ok = valid[k] and math.isfinite(z[k, 0]) and math.isfinite(z[k, 1])
+        nis = math.nan
+        if ok:
+            nis = update(model, x, P, z[k], p, Sh, gate, ws)
+            if not nis <= gate:
+                fl |= 1
+                rejected_run += 1
+                if rejected_run >= 20:  # 20 rejections in a row: the prediction, not the sensor, is off
+                    for i in range(n):  # inflate P (at most to p_cap on the diagonal) and accept
+                        sc = min(10.0, max(1.0, math.sqrt(p_cap[i] / max(P[i, i], 1e-300))))
+                        for j in range(n):
+                            P[i, j] *= sc
+                            P[j, i] *= sc
+                    nis = update(model, x, P, z[k], p, Sh, math.inf, ws)
+                    fl |= 32
+                    rejected_run = 0
+            else:
+                rejected_run = 0
+        else:
+            fl |= 2
+        finite = state_plausible(model, x)
+        if not _is_pd(P):
+            fl |= 4
+            for i in range(n):
+                for j in range(n):
+                    P[i, j] = 0.0 if i != j else max(abs(P[i, i]), 1e-12) if math.isfinite(P[i, i]) else 1e-6
+        if math.isfinite(nis):
+            nis_c = min(nis, 10.0 * gate)  # a burst of rejections must not look like divergence
+            nis_sum += nis_c - window[nis_count % div_window]
+            window[nis_count % div_window] = nis_c
+            nis_count += 1
+        if not finite or (fl & 16) or (nis_count >= div_window and nis_sum / div_window > div_nis):
+            flags[k] = fl | 8
+            return k
+        xs[k] = x
+        for i in range(n):
+            Ps_diag[k, i] = P[i, i]
+        nis_out[k] = nis
+        flags[k] = fl
+    return t_upd.shape[0]
+
+
+_red_q = kernels.reduced_q
+
+
+@numba.njit(cache=True, error_model="numpy")
+def reduced_poses(xs: F64, p: F64, out: F64) -> None:
+    """q(r) of (4.22) for each EKF2 state row (NaN rows stay NaN)."""
+    r = np.empty(2)
+    q = np.empty(3)
+    for k in range(xs.shape[0]):
+        if math.isfinite(xs[k, 0]) and math.isfinite(xs[k, 1]):
+            r[0], r[1] = xs[k, 0], xs[k, 1]
+            _red_q(r, p, q)
+            out[k, 0], out[k, 1], out[k, 2] = q[0], q[1], q[2]
+        else:
+            out[k, 0] = out[k, 1] = out[k, 2] = math.nan

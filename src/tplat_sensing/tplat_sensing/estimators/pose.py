@@ -1,0 +1,281 @@
+"""System-level self-sensing (thesis sec. 5.1.2): pose and twist from DEA lengths and voltages.
+
+:class:`PoseEstimator` drives the numba EKF kernel (:mod:`tplat_sensing.estimators.ekf`)
+over a sequence of actuator-level estimates. The filter updates at ``rate_hz``.
+Lengths and inputs between the 1 kHz measurements are linearly interpolated
+(sec. 5.2.4). The state starts at the model's stable equilibrium whose lengths
+best match the first measurement. After a detected divergence it restarts
+there, with a diagnostic.
+
+Baselines of sec. 5.2.2-5.2.3:
+
+* ``model``: the open-loop full model (4.19) driven by the same voltages from the
+  same start, with no measurement update (the "Model" column of Table 5.1).
+* ``kinematic``: (4.7) with (4.21) solved for r = (q_x, alpha) at every update time by
+  Newton from the previous solution. It fails near the singular curve
+  det(d l_DE / d r) = 0 of Fig. 5.6c; the count of such steps is reported.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from tplat_sensing.estimators import ekf
+from tplat_sensing.models.equilibria import full_critical_points, reduced_critical_points
+from tplat_sensing.models.kernels import kernels
+from tplat_sensing.params import TPlatformParams
+
+F64 = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class EkfConfig:
+    """EKF settings. S_f, S_h are the diagonals of the process and measurement noise (5.5)."""
+
+    estimator: str = "ekf2"  # ekf2 (reduced model 4.26) | ekf3 (full model 4.19)
+    integrator: str = "rk4"  # euler | rk4 | rk45 | sdirk
+    rate_hz: float = 1000.0
+    # process noise spectral densities per state: EKF2 [q_x, alpha, q_x_dot, alpha_dot]
+    s_f2: tuple[float, ...] = (1e-8, 1e-4, 1e-3, 10.0)
+    # EKF3 [q_x, q_y, alpha, q_x_dot, q_y_dot, alpha_dot]
+    s_f3: tuple[float, ...] = (1e-8, 1e-9, 1e-4, 1e-3, 1e-4, 10.0)
+    s_h: tuple[float, float] = (1.2e-9, 1.2e-9)  # [m^2] variance of the lengths (~0.035 mm RMS)
+    gate: float = 50.0  # NIS gate (chi^2 with 2 dof: 99.9 % at 13.8); 20 rejections in a row re-acquire
+    rk45_tol: float = 1e-6
+    divergence_window: int = 500  # updates
+    divergence_nis: float = 400.0  # mean NIS (each clipped at 10 x gate = 500) over the window: sustained rejection
+
+    def __post_init__(self) -> None:
+        if self.estimator not in ekf.MODELS:
+            raise ValueError(f"estimator must be one of {', '.join(ekf.MODELS)}, got {self.estimator!r}")
+        if self.integrator not in ekf.INTEGRATORS:
+            raise ValueError(f"integrator must be one of {', '.join(ekf.INTEGRATORS)}, got {self.integrator!r}")
+        if not 1.0 <= self.rate_hz <= 1e6:
+            raise ValueError(f"rate_hz out of range: {self.rate_hz}")
+
+    @property
+    def n(self) -> int:
+        return 4 if self.estimator == "ekf2" else 6
+
+    @property
+    def s_f(self) -> F64:
+        return np.asarray(self.s_f2 if self.estimator == "ekf2" else self.s_f3, float)
+
+
+@dataclass
+class PoseTrack:
+    """Filter output at the update times."""
+
+    t_ns: NDArray[np.int64]
+    q: F64  # (n, 3) pose [m, m, rad]
+    x: F64  # (n, n_state) full state
+    p_diag: F64  # (n, n_state) diagonal of P
+    nis: F64
+    flags: NDArray[np.uint32]
+    resets: list[int] = field(default_factory=list)
+    min_p_eig: float = math.nan
+    singular_steps: int = 0
+
+    @property
+    def diverged(self) -> bool:
+        return bool(self.resets)
+
+
+def interpolate_inputs(t_meas: NDArray[np.int64], lengths: F64, voltages: F64, valid: NDArray[np.bool_],
+                       t_upd: NDArray[np.int64]) -> tuple[F64, F64, NDArray[np.bool_]]:  # fmt: skip
+    """Lengths, squared voltages and validity at the update times (linear interpolation, sec. 5.2.4)."""
+    tm = (t_meas - t_meas[0]).astype(float)
+    tu = (t_upd - t_meas[0]).astype(float)
+    z = np.column_stack([np.interp(tu, tm, lengths[:, j]) for j in range(2)])
+    v = np.column_stack([np.interp(tu, tm, voltages[:, j]) for j in range(2)])
+    idx = np.clip(np.searchsorted(tm, tu), 1, len(tm) - 1)
+    ok = valid[idx] & valid[idx - 1]
+    return z, v**2, ok
+
+
+def initial_state(params: TPlatformParams, estimator: str, z0: F64, u0: F64, cache: dict | None = None) -> F64:
+    """The stable equilibrium for u0 whose DEA lengths are closest to z0 (state at rest).
+
+    ``cache`` keeps the equilibria per 10 V of input, so that repeated resets stay cheap.
+    """
+    u0 = np.where(np.isfinite(u0), u0, 0.0)
+    dv = math.sqrt(u0[0]) if u0[0] >= u0[1] else -math.sqrt(u0[1])
+    p = params.to_vector()
+    key = (estimator, round(dv, -1))
+    if cache is not None and key in cache:
+        eqs = cache[key]
+    else:
+        find = reduced_critical_points if estimator == "ekf2" else full_critical_points
+        eqs = [e for e in find(p, dv, n_grid=25) if e.stable]
+        if cache is not None:
+            cache[key] = eqs
+    if not np.all(np.isfinite(z0)):
+        z0 = np.array([np.nan, np.nan])
+    if not eqs:
+        return np.zeros(4 if estimator == "ekf2" else 6)
+    lens = np.empty(2)
+
+    def miss(e) -> float:
+        kernels.full_lengths(np.array(e.q), p, lens)
+        d = float(np.sum((lens - z0) ** 2))
+        return d if math.isfinite(d) else 0.0
+
+    best = min(eqs, key=miss)
+    q = np.array(best.q)
+    return np.r_[q[[0, 2]], 0.0, 0.0] if estimator == "ekf2" else np.r_[q, 0.0, 0.0, 0.0]
+
+
+class PoseEstimator:
+    """EKF2/EKF3 on a stream of DEA length estimates (offline: whole arrays at once)."""
+
+    def __init__(self, params: TPlatformParams, cfg: EkfConfig | None = None) -> None:
+        self.params = params
+        self.p = params.to_vector()
+        self.cfg = cfg or EkfConfig()
+
+    def initial_covariance(self) -> F64:
+        d2 = [1e-6, (math.radians(2.0)) ** 2, 1e-4, 0.05]
+        d3 = [1e-6, 1e-8, (math.radians(2.0)) ** 2, 1e-4, 1e-6, 0.05]
+        return np.diag(d2 if self.cfg.estimator == "ekf2" else d3)
+
+    def run(self, t_meas: NDArray[np.int64], lengths: F64, voltages: F64, valid: NDArray[np.bool_] | None = None,
+            *, updates: bool = True) -> PoseTrack:  # fmt: skip
+        """Filter the measurements (stamps [ns], lengths [m], actuation voltages [V]) at ``rate_hz``."""
+        cfg = self.cfg
+        valid = np.ones(len(t_meas), bool) if valid is None else np.asarray(valid, bool)
+        h = 1.0 / cfg.rate_hz
+        n_upd = int(math.floor((t_meas[-1] - t_meas[0]) / 1e9 * cfg.rate_hz)) + 1
+        t_upd = t_meas[0] + np.round(np.arange(n_upd) * h * 1e9).astype(np.int64)
+        z, u, ok = interpolate_inputs(t_meas, lengths, voltages, valid, t_upd)
+        if not updates:
+            ok[:] = False
+        model, integ = ekf.MODELS[cfg.estimator], ekf.INTEGRATORS[cfg.integrator]
+        n = cfg.n
+        cache: dict = {}
+        x = initial_state(self.params, cfg.estimator, z[0], u[0], cache)
+        P = self.initial_covariance()
+        xs = np.full((n_upd, n), np.nan)
+        pd = np.full((n_upd, n), np.nan)
+        nis = np.full(n_upd, np.nan)
+        flags = np.zeros(n_upd, np.uint32)
+        resets: list[int] = []
+        k = 0
+        sf, sh = cfg.s_f, np.asarray(cfg.s_h, float)
+        while k < n_upd:
+            stop = ekf.run(model, integ, x, P, t_upd.astype(np.float64), z, u, ok, self.p, sf, sh, h, cfg.gate,
+                           cfg.rk45_tol, cfg.divergence_window, cfg.divergence_nis, k, xs, pd, nis, flags,
+                           100.0 * np.diag(self.initial_covariance()))  # fmt: skip
+            if stop >= n_upd:
+                break
+            resets.append(int(stop))  # divergence: restart at the equilibrium matching the measurement
+            x = initial_state(self.params, cfg.estimator, z[stop], u[stop], cache)
+            P = self.initial_covariance()
+            xs[stop], pd[stop] = x, np.diag(P)
+            k = stop + 1
+        q = self.pose_of_state(xs)
+        track = PoseTrack(t_upd, q, xs, pd, nis, flags, resets)
+        track.min_p_eig = float(np.min(np.linalg.eigvalsh(P)))
+        return track
+
+    def pose_of_state(self, xs: F64) -> F64:
+        if self.cfg.estimator == "ekf3":
+            return xs[:, :3].copy()
+        q = np.full((len(xs), 3), np.nan)
+        ekf.reduced_poses(np.ascontiguousarray(xs), self.p, q)
+        return q
+
+
+def kinematic_inversion(params: TPlatformParams, t_meas: NDArray[np.int64], lengths: F64, rate_hz: float = 1000.0,
+                        r0: F64 | None = None) -> PoseTrack:  # fmt: skip
+    """Purely kinematic estimate (sec. 5.2.2): solve l_DE(q(r)) = z for r by Newton, warm-started.
+
+    Steps where the Newton iteration hits a near-singular d l_DE / d r (|det| below
+    1e-4 of its typical size) or does not converge are counted in ``singular_steps``.
+    """
+    p = params.to_vector()
+    n_upd = int(math.floor((t_meas[-1] - t_meas[0]) / 1e9 * rate_hz)) + 1
+    t_upd = t_meas[0] + np.round(np.arange(n_upd) / rate_hz * 1e9).astype(np.int64)
+    tm = (t_meas - t_meas[0]).astype(float)
+    tu = (t_upd - t_meas[0]).astype(float)
+    z = np.column_stack([np.interp(tu, tm, lengths[:, j]) for j in range(2)])
+    r = np.zeros(2) if r0 is None else np.asarray(r0, float).copy()
+    lens, J, qo = np.empty(2), np.empty((2, 2)), np.empty(3)
+    q = np.full((n_upd, 3), np.nan)
+    singular = 0
+    kernels.reduced_length_jacobian(np.array([-0.01, 0.35]), p, J)  # a typical well (the origin itself is singular)
+    det_ref = abs(np.linalg.det(J))
+    for k in range(n_upd):
+        bad = False
+        for _ in range(20):
+            kernels.reduced_lengths(r, p, lens)
+            kernels.reduced_length_jacobian(r, p, J)
+            res = lens - z[k]
+            det = J[0, 0] * J[1, 1] - J[0, 1] * J[1, 0]
+            if not abs(det) >= 1e-4 * det_ref:  # also catches NaN
+                bad = True
+                break
+            step = np.array([J[1, 1] * -res[0] - J[0, 1] * -res[1], -J[1, 0] * -res[0] + J[0, 0] * -res[1]]) / det
+            r = r + step
+            if abs(step[0]) < 1e-12 and abs(step[1]) < 1e-10:
+                break
+        else:
+            bad = True
+        if not np.all(np.isfinite(r)) or abs(r[1]) > 1.5:
+            r = np.zeros(2)
+            bad = True
+        singular += bad
+        kernels.reduced_q(r, p, qo)
+        q[k] = qo
+    return PoseTrack(t_upd, q, np.column_stack([q[:, 0], q[:, 2]]), np.zeros((n_upd, 2)), np.full(n_upd, np.nan),
+                     np.zeros(n_upd, np.uint32), singular_steps=singular)  # fmt: skip
+
+
+def pose_errors(track: PoseTrack, cam_t: NDArray[np.int64], cam_q: F64, skip_s: float = 0.5) -> dict[str, Any]:
+    """RMS errors per DoF against the camera poses (Table 5.1 layout) and the mean |alpha| error."""
+    t0 = track.t_ns[0]
+    sel = (cam_t >= t0 + skip_s * 1e9) & (cam_t <= track.t_ns[-1])
+    tc = (cam_t[sel] - t0).astype(float)
+    te = (track.t_ns - t0).astype(float)
+    est = np.column_stack([np.interp(tc, te, track.q[:, j]) for j in range(3)])
+    err = est - cam_q[sel]
+    rms = np.sqrt(np.nanmean(err**2, axis=0))
+    return {
+        "rms": {"q_x_mm": float(rms[0] * 1e3), "q_y_mm": float(rms[1] * 1e3), "alpha_deg": float(np.degrees(rms[2]))},
+        "mean_abs_alpha_err_deg": float(np.degrees(np.nanmean(np.abs(err[:, 2])))),
+        "frames": int(sel.sum()),
+    }
+
+
+def calibrate_kinematics(params: TPlatformParams, cam_q: F64, cam_pivot: F64) -> tuple[TPlatformParams, dict[str, Any]]:
+    """Mounting offsets (a_j, b_j, v_j, w_j) from tracked poses and pivot distances (sec. 4.3.3).
+
+    Nonlinear least squares per DEA of ||p_j(q) - d_j|| (4.5)-(4.6) against the camera's
+    pivot distances at the camera's poses. The camera sees attachment points, so l_crj
+    does not enter (the thesis sets it to zero in this step); it stays at its nominal
+    value. Starts from the nominal offsets.
+    """
+    from scipy.optimize import least_squares
+
+    from tplat_sensing.models import tplatform as tp
+
+    ok = np.all(np.isfinite(cam_q), axis=1) & np.all(np.isfinite(cam_pivot), axis=1)
+    q, d = cam_q[ok], cam_pivot[ok]
+    names = (("a_1", "b_1", "v_1", "w_1"), ("a_2", "b_2", "v_2", "w_2"))
+    fitted: dict[str, float] = {}
+    info: dict[str, Any] = {"frames": int(ok.sum()), "rms_residual_mm": []}
+    for j, keys in enumerate(names):
+        x0 = np.array([getattr(params, k) for k in keys])
+
+        def residual(x: F64, j: int = j, keys: tuple[str, ...] = keys) -> F64:
+            pj = params.replace(**dict(zip(keys, map(float, x), strict=True)))
+            return np.array([np.hypot(*tp.pivot_vectors(qq, pj)[j]) for qq in q]) - d[:, j]
+
+        sol = least_squares(residual, x0, x_scale=1e-3, xtol=1e-12, ftol=1e-12)
+        fitted.update(dict(zip(keys, map(float, sol.x), strict=True)))
+        info["rms_residual_mm"].append(float(np.sqrt(np.mean(sol.fun**2)) * 1e3))
+    return params.replace(**fitted), {"offsets_m": fitted, **info}

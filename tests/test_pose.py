@@ -1,0 +1,129 @@
+"""System-level self-sensing (sec. 5.1.2): continuous-discrete EKF2/EKF3, baselines, replay."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tplat_sensing.estimators import ekf
+from tplat_sensing.estimators.actuator import ActuatorEstimator
+from tplat_sensing.estimators.length_map import length_map_from_calibration, load_calibration
+from tplat_sensing.estimators.pose import (
+    EkfConfig,
+    PoseEstimator,
+    calibrate_kinematics,
+    kinematic_inversion,
+    pose_errors,
+)
+from tplat_sensing.replay import load_bag, params_with_calibration, replay_pose, run_actuator_stage
+
+BAGS = Path(__file__).parents[1] / "bags"
+TPLAT = [sys.executable, "-m", "tplat_sim.cli"]
+
+
+@pytest.fixture(scope="module")
+def chain(genb):
+    """The sine bag through the actuator stage, plus the calibrated parameters."""
+    cal = load_calibration()
+    data = load_bag(BAGS / "sine")
+    dea, _ = run_actuator_stage(data, ActuatorEstimator(length_map_from_calibration(cal, genb)))
+    return data, dea, (dea.health == 0).all(axis=1), params_with_calibration(genb, cal)
+
+
+def test_kinematic_calibration_recovers_offsets(chain, genb):
+    data = chain[0]
+    fitted, info = calibrate_kinematics(genb, data.camera_q, data.camera_pivot[: len(data.camera_q)])
+    true = data.custom["plant"]["true_params_si"]
+    for k in ("a_1", "w_1", "a_2", "w_2", "v_2"):
+        assert abs(getattr(fitted, k) - true[k]) < abs(getattr(genb, k) - true[k]) + 0.05e-3, k
+    assert max(info["rms_residual_mm"]) < 0.05
+
+
+@pytest.mark.parametrize(("estimator", "integrator"), [("ekf2", "rk4"), ("ekf2", "rk45"), ("ekf3", "sdirk")])
+def test_ekf_accuracy_on_sine(chain, estimator, integrator):
+    """Issue targets on the calibration bag at 1 kHz: alpha <= 0.3 deg, q_x <= 0.25 mm, q_y <= 0.1 mm RMS."""
+    data, dea, valid, p = chain
+    track = PoseEstimator(p, EkfConfig(estimator=estimator, integrator=integrator)).run(dea.stamp_ns, dea.length,
+                                                                                         dea.actuation_voltage, valid)  # fmt: skip
+    e = pose_errors(track, data.camera_stamp, data.camera_q)["rms"]
+    assert e["alpha_deg"] <= 0.3 and e["q_x_mm"] <= 0.25 and e["q_y_mm"] <= 0.1, e
+    assert not track.diverged and np.all(np.isfinite(track.q))
+    assert track.min_p_eig > 0
+    assert not np.any(track.flags & 4)  # P stayed positive definite at every step
+
+
+def test_explicit_euler_diverges_at_1khz_but_never_outputs_nan(chain):
+    """Sec. 5.2.4: forward Euler needs several kHz; at 1 kHz the filter diverges, is detected and reset."""
+    data, dea, valid, p = chain
+    track = PoseEstimator(p, EkfConfig(integrator="euler")).run(dea.stamp_ns, dea.length, dea.actuation_voltage, valid)
+    assert track.diverged
+    ok = np.isfinite(track.q).all(axis=1)
+    assert ok.all()  # every step has a finite pose: diverged steps report the reset state
+    assert np.all(np.abs(track.q[ok, 2]) < 1.5)
+
+
+def test_bad_measurements_do_not_touch_the_state(genb):
+    p = genb.to_vector()
+    x = np.array([-0.0098, 0.37, 0.0, 0.0])
+    P = np.diag([1e-8, 1e-6, 1e-6, 1e-4])
+    ws = ekf.workspace(4)
+    z_good = np.empty(2)
+    ekf.measure(0, x, p, z_good, np.empty((2, 4)))
+    for z in (np.array([np.nan, 0.03]), z_good + 0.01):  # NaN is rejected upstream; a 10 mm outlier by the gate
+        x1, P1 = x.copy(), P.copy()
+        nis = ekf.update(0, x1, P1, z, p, np.array([1e-9, 1e-9]), 50.0, ws)
+        assert not nis <= 50.0
+        np.testing.assert_array_equal(x1, x)
+        np.testing.assert_array_equal(P1, P)
+    x1, P1 = x.copy(), P.copy()
+    assert ekf.update(0, x1, P1, z_good + 1e-5, p, np.array([1e-9, 1e-9]), 50.0, ws) < 50.0
+    assert np.all(np.linalg.eigvalsh(P1) > 0) and np.allclose(P1, P1.T)
+
+
+def test_nan_inputs_in_a_run(chain):
+    data, dea, valid, p = chain
+    length = dea.length.copy()
+    volts = dea.actuation_voltage.copy()
+    length[5000:5100] = np.nan
+    volts[8000:8050] = np.inf
+    track = PoseEstimator(p, EkfConfig()).run(dea.stamp_ns, length, volts, valid)
+    assert np.all(np.isfinite(track.q)) and not track.diverged
+    assert np.any(track.flags & 2)
+
+
+def test_baselines_model_and_kinematic(chain):
+    """The open-loop model and the kinematic inversion (sec. 5.2.2) are far worse than EKF2."""
+    data, dea, valid, p = chain
+    ekf2 = pose_errors(
+        PoseEstimator(p).run(dea.stamp_ns, dea.length, dea.actuation_voltage, valid), data.camera_stamp, data.camera_q
+    )
+    model = PoseEstimator(p, EkfConfig(estimator="ekf3", integrator="sdirk")).run(dea.stamp_ns, dea.length, dea.actuation_voltage,
+                                                                                 valid, updates=False)  # fmt: skip
+    kin = kinematic_inversion(p, dea.stamp_ns, dea.length)
+    em, ek = pose_errors(model, data.camera_stamp, data.camera_q), pose_errors(kin, data.camera_stamp, data.camera_q)
+    assert em["rms"]["alpha_deg"] > 10 * ekf2["rms"]["alpha_deg"]
+    assert ek["rms"]["alpha_deg"] > 10 * ekf2["rms"]["alpha_deg"]
+    assert kin.singular_steps > 0  # Newton hits the singular curve det(d l / d r) = 0 (Fig. 5.6c)
+
+
+def test_manual_pushing_beats_the_model(genb):
+    """Pushing without voltage: the EKF follows what the open-loop model cannot see (>= 5x better)."""
+    e, _ = replay_pose(BAGS / "manual_pushing")
+    m, _ = replay_pose(BAGS / "manual_pushing", estimator="model")
+    assert e["rms"]["alpha_deg"] * 5 <= m["rms"]["alpha_deg"]
+    assert not e["diverged"]
+
+
+def test_replay_pose_json_contract():
+    proc = subprocess.run([*TPLAT, "replay", str(BAGS / "sine"), "--estimator", "ekf2", "--integrator", "rk4", "--json"],
+                          capture_output=True, text=True)  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    d = json.loads(proc.stdout)
+    assert d["estimator"] == "ekf2" and d["integrator"] == "rk4" and d["rate_hz"] == 1000.0
+    assert set(d["rms"]) == {"q_x_mm", "q_y_mm", "alpha_deg"}
+    assert d["diverged"] is False and d["real_time_factor"] > 0 and d["mean_abs_alpha_err_deg"] > 0
