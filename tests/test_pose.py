@@ -127,3 +127,24 @@ def test_replay_pose_json_contract():
     assert d["estimator"] == "ekf2" and d["integrator"] == "rk4" and d["rate_hz"] == 1000.0
     assert set(d["rms"]) == {"q_x_mm", "q_y_mm", "alpha_deg"}
     assert d["diverged"] is False and d["real_time_factor"] > 0 and d["mean_abs_alpha_err_deg"] > 0
+
+
+def test_streaming_ekf_follows_the_batch_filter(chain):
+    """The node's one-measurement-at-a-time path tracks as the offline filter does; bad stamps are rejected."""
+    from tplat_sensing.estimators.pose import StreamingEkf
+
+    data, dea, valid, p = chain
+    n = 6000
+    s = StreamingEkf(p, EkfConfig())
+    q = []
+    for k in range(n):
+        out = s.step(int(dea.stamp_ns[k]), dea.length[k], dea.actuation_voltage[k], bool(valid[k]))
+        q.append(s.pose(out[0]))
+    q = np.array(q)
+    assert s.step(int(dea.stamp_ns[n - 10]), dea.length[0], dea.actuation_voltage[0]) is None  # out of order
+    assert s.rejected_order == 1 and s.resets == 0
+    batch = PoseEstimator(p).run(dea.stamp_ns[:n], dea.length[:n], dea.actuation_voltage[:n], valid[:n])
+    assert np.max(np.abs(np.degrees(q[500:, 2] - batch.q[500:n, 2]))) < 0.05
+    # a 0.5 s gap (stale input) restarts the filter instead of predicting blindly
+    t_late = int(dea.stamp_ns[n - 1]) + 500_000_000
+    assert s.step(t_late, dea.length[n], dea.actuation_voltage[n]) is not None and s.resets == 1

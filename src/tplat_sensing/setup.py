@@ -10,7 +10,7 @@ setup(
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
-        ("share/" + package_name + "/config", ["config/lengths.yaml"]),
+        ("share/" + package_name + "/config", ["config/lengths.yaml", "config/pose.yaml"]),
     ],
     install_requires=["setuptools"],
     zip_safe=False,
@@ -18,5 +18,10 @@ setup(
     maintainer_email="tplat-dev@example.org",
     description="T-Platform physics models and self-sensing estimators",
     license="Apache-2.0",
-    entry_points={"console_scripts": ["lengths_node = tplat_sensing.ros.lengths_node:main"]},
+    entry_points={
+        "console_scripts": [
+            "lengths_node = tplat_sensing.ros.lengths_node:main",
+            "pose_node = tplat_sensing.ros.pose_node:main",
+        ]
+    },
 )

@@ -15,6 +15,7 @@ Subcommands (each one appears when it works):
 * ``tplat replay --stage lengths``: actuator-level self-sensing of a bag, with errors.
 * ``tplat calibrate kinematics``: mounting offsets from the camera data (sec. 4.3.3).
 * ``tplat replay`` (``--stage pose``): EKF2/EKF3 or a baseline, errors vs the camera.
+* ``tplat bench estimators``: run time against error per estimator, integrator and rate (Fig. 5.10).
 * ``tplat analyze overview``: all of the above for Gen. B with plots.
 * ``tplat bag plot``: voltages, currents, DEA lengths and pose of a bag as a PNG.
 * ``tplat demo``: the main job (``make demo``): the default scene live, then its
@@ -295,6 +296,16 @@ def cmd_replay(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_bench_estimators(args: argparse.Namespace) -> int:
+    from tplat_sim.analysis.estimator_bench import bench_estimators
+
+    t0 = time.perf_counter()
+    print(f"tplat bench estimators ({'quick' if args.quick else 'full'}) on {args.bag}")
+    bench_estimators(args.bag, args.out, quick=args.quick)
+    print(f"wrote {args.out}/bench_estimators.csv, .json, .png in {time.perf_counter() - t0:.0f} s")
+    return 0
+
+
 def cmd_demo(args: argparse.Namespace) -> int:
     """The main job: the default scene live (hardware, camera, recorder), then its bag summary and plot."""
     from tplat_sensing.bag.reader import bag_info, format_info
@@ -484,6 +495,14 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--params", default="genb")
     rp.add_argument("--json", action="store_true")
     rp.set_defaults(func=cmd_replay)
+
+    bench = sub.add_parser("bench", help="benchmarks")
+    bench_sub = bench.add_subparsers(dest="bench", required=True)
+    be = bench_sub.add_parser("estimators", help="run time vs error of EKF2/EKF3 per integrator and rate (Fig. 5.10)")
+    be.add_argument("--quick", action="store_true", help="3 rates on the first 12 s (under 3 minutes)")
+    be.add_argument("--bag", default="bags/sine", help="reference bag (default bags/sine)")
+    be.add_argument("--out", default=str(DEFAULT_OUT / "bench"), help="output directory")
+    be.set_defaults(func=cmd_bench_estimators)
 
     demo = sub.add_parser("demo", help="the main job: the default scene live, its bag summary and plot")
     demo.add_argument("--scene", default="sine", help="scene to run (default: sine)")

@@ -38,6 +38,11 @@ TYPES: dict[str, tuple[tuple[str, str], ...]] = {
         ("health", "u32[2]"), ("skipped_samples", "u32"), ("lost_blocks", "u64"),
     ),
     "std_msgs/msg/String": (("data", "string"),),
+    # nav_msgs/Odometry flattened: pose (Point, Quaternion, covariance), twist (linear, angular, covariance)
+    "nav_msgs/msg/Odometry": (
+        ("header", "header"), ("child_frame_id", "string"), ("position", "f64[3]"), ("orientation", "f64[4]"),
+        ("pose_covariance", "f64[36]"), ("linear", "f64[3]"), ("angular", "f64[3]"), ("twist_covariance", "f64[36]"),
+    ),
     # geometry_msgs/PoseWithCovariance flattened: Point (x, y, z), Quaternion (x, y, z, w), covariance
     "geometry_msgs/msg/PoseWithCovarianceStamped": (
         ("header", "header"), ("position", "f64[3]"), ("orientation", "f64[4]"), ("covariance", "f64[36]"),

@@ -279,3 +279,74 @@ def calibrate_kinematics(params: TPlatformParams, cam_q: F64, cam_pivot: F64) ->
         fitted.update(dict(zip(keys, map(float, sol.x), strict=True)))
         info["rms_residual_mm"].append(float(np.sqrt(np.mean(sol.fun**2)) * 1e3))
     return params.replace(**fitted), {"offsets_m": fitted, **info}
+
+
+class StreamingEkf:
+    """The EKF fed one actuator-level estimate at a time (the node's path).
+
+    Between consecutive measurements it predicts in ``round(dt * rate_hz)`` sub-steps
+    and updates at the measurement. Out-of-order and duplicate stamps are rejected
+    and counted. A measurement after a gap longer than ``stale_after`` seconds
+    restarts the filter at the matching equilibrium. So does a detected divergence
+    (both counted in ``resets``).
+    """
+
+    def __init__(self, params: TPlatformParams, cfg: EkfConfig | None = None, stale_after: float = 0.1) -> None:
+        self.params = params
+        self.p = params.to_vector()
+        self.cfg = cfg or EkfConfig()
+        self.stale_after = stale_after
+        self.x: F64 | None = None
+        self.P: F64 | None = None
+        self.last_ns: int | None = None
+        self.rejected_order = 0
+        self.resets = 0
+        self.last_nis = math.nan
+        self._cache: dict = {}
+        self._helper = PoseEstimator(params, self.cfg)
+        self._p_cap = 100.0 * np.diag(self._helper.initial_covariance())
+
+    def reset(self) -> None:
+        """Restart at the next measurement (the node's reset service)."""
+        self.x = None
+
+    def step(self, stamp_ns: int, length: F64, voltage: F64, valid: bool = True) -> tuple[F64, F64] | None:
+        """One measurement; returns (state, P) after the update, or None if the stamp was rejected."""
+        cfg = self.cfg
+        u = np.asarray(voltage, float) ** 2
+        z = np.asarray(length, float)
+        if self.last_ns is not None and stamp_ns <= self.last_ns:
+            self.rejected_order += 1
+            return None
+        if self.x is None or self.last_ns is None or (stamp_ns - self.last_ns) / 1e9 > self.stale_after:
+            if self.x is not None:
+                self.resets += 1
+            if not (np.all(np.isfinite(z)) and np.all(np.isfinite(u))):
+                return None
+            self.x = initial_state(self.params, cfg.estimator, z, u, self._cache)
+            self.P = self._helper.initial_covariance()
+            self.last_ns = stamp_ns
+            return self.x.copy(), self.P.copy()
+        dt = (stamp_ns - self.last_ns) / 1e9
+        n_sub = max(1, int(round(dt * cfg.rate_hz)))
+        h = dt / n_sub
+        n = cfg.n
+        zs = np.tile(z, (n_sub, 1))
+        us = np.tile(u, (n_sub, 1))
+        ok = np.zeros(n_sub, bool)
+        ok[-1] = bool(valid)
+        xs, pd = np.empty((n_sub, n)), np.empty((n_sub, n))
+        nis, flags = np.empty(n_sub), np.zeros(n_sub, np.uint32)
+        stop = ekf.run(ekf.MODELS[cfg.estimator], ekf.INTEGRATORS[cfg.integrator], self.x, self.P,
+                       np.zeros(n_sub), zs, us, ok, self.p, cfg.s_f, np.asarray(cfg.s_h, float), h, cfg.gate,
+                       cfg.rk45_tol, cfg.divergence_window, cfg.divergence_nis, 0, xs, pd, nis, flags, self._p_cap)  # fmt: skip
+        self.last_ns = stamp_ns
+        if stop < n_sub:
+            self.resets += 1
+            self.x = initial_state(self.params, cfg.estimator, z, u, self._cache)
+            self.P = self._helper.initial_covariance()
+        self.last_nis = float(nis[-1])
+        return self.x.copy(), self.P.copy()
+
+    def pose(self, x: F64) -> F64:
+        return self._helper.pose_of_state(np.asarray(x, float)[None, :])[0]

@@ -17,9 +17,7 @@ import sys
 import time
 
 import numpy as np
-import rclpy
 from rcl_interfaces.msg import ParameterDescriptor
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
@@ -28,12 +26,12 @@ from tplat_sensing.bag import cdr
 from tplat_sensing.estimators.actuator import ActuatorEstimator
 from tplat_sensing.estimators.capacitance_rls import RlsConfig
 from tplat_sensing.estimators.length_map import (
-    CalibrationError,
     PhysicsLengthMap,
     length_map_from_calibration,
     load_calibration,
 )
-from tplat_sensing.params import ParameterError, load_params
+from tplat_sensing.params import load_params
+from tplat_sensing.ros.spin import run_node
 
 
 class LengthsNode(Node):
@@ -102,23 +100,7 @@ class LengthsNode(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    rclpy.init(args=args)
-    node = None
-    code = 0
-    try:
-        node = LengthsNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (ParameterError, CalibrationError, ValueError) as exc:
-        print(f"lengths: error: {exc}", file=sys.stderr)
-        code = 2
-    finally:
-        if node is not None:
-            node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
-    return code
+    return run_node(LengthsNode, "lengths", args)
 
 
 if __name__ == "__main__":

@@ -17,20 +17,18 @@ import heapq
 import sys
 import time
 
-import rclpy
 from geometry_msgs.msg import PoseWithCovarianceStamped
 from rcl_interfaces.msg import ParameterDescriptor
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 
 from tplat_msgs.msg import PlantState, TrackedLengths
 from tplat_sensing.bag import cdr
-from tplat_sensing.params import ParameterError
+from tplat_sensing.ros.spin import run_node
 from tplat_sim.camera import CameraStub
 from tplat_sim.outputs import camera_messages
 from tplat_sim.plant import CameraConfig, RigSimulator, _from_dict
-from tplat_sim.scene import SceneError, load_scene
+from tplat_sim.scene import load_scene
 
 
 class CameraNode(Node):
@@ -83,23 +81,7 @@ class CameraNode(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    rclpy.init(args=args)
-    node = None
-    code = 0
-    try:
-        node = CameraNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (SceneError, ParameterError) as exc:
-        print(f"camera: error: {exc}", file=sys.stderr)
-        code = 2
-    finally:
-        if node is not None:
-            node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
-    return code
+    return run_node(CameraNode, "camera", args)
 
 
 if __name__ == "__main__":

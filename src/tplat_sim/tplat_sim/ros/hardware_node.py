@@ -29,17 +29,17 @@ import time
 import numpy as np
 import rclpy
 from rcl_interfaces.msg import IntegerRange, ParameterDescriptor
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from std_msgs.msg import String
 
 from tplat_msgs.msg import AmplifierBlock, PlantState, VoltageCommand
-from tplat_sensing.params import ParameterError
+from tplat_sensing.ros.spin import run_node
 from tplat_sim.offline import DEFAULT_BLOCK_SIZE, run_info
 from tplat_sim.outputs import block_messages
 from tplat_sim.plant import STATUS_CLAMPED, STATUS_REJECTED, STATUS_STALE_COMMAND, RigSimulator
-from tplat_sim.scene import SceneError, load_scene
+from tplat_sim.scene import load_scene
 
 
 def _desc(text: str, lo: int | None = None, hi: int | None = None) -> ParameterDescriptor:
@@ -107,6 +107,7 @@ class HardwareNode(Node):
         self.lateness: list[float] = []
         self.finished = threading.Event()
         self.failed: str | None = None
+        self.exit_code = 0
         self._thread = threading.Thread(target=self._run, name="hardware-pacer", daemon=True)
         self._thread.start()
 
@@ -176,32 +177,21 @@ class HardwareNode(Node):
             self.finished.set()
 
 
+def _spin_until_done(node: HardwareNode) -> None:
+    """Spin until the scene has been played; a failed simulation sets the exit status."""
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    while rclpy.ok() and not node.finished.is_set():
+        executor.spin_once(timeout_sec=0.05)
+    if node.failed:
+        node.get_logger().error(f"simulation failed: {node.failed}")
+        node.exit_code = 1
+    else:
+        time.sleep(0.2)  # let the last reliable messages go out
+
+
 def main(args: list[str] | None = None) -> int:
-    rclpy.init(args=args)
-    node = None
-    code = 0
-    try:
-        node = HardwareNode()
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        while rclpy.ok() and not node.finished.is_set():
-            executor.spin_once(timeout_sec=0.05)
-        if node.failed:
-            node.get_logger().error(f"simulation failed: {node.failed}")
-            code = 1
-        else:
-            time.sleep(0.2)  # let the last reliable messages go out
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (SceneError, ParameterError) as exc:
-        print(f"hardware: error: {exc}", file=sys.stderr)
-        code = 2
-    finally:
-        if node is not None:
-            node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
-    return code
+    return run_node(HardwareNode, "hardware", args, spin=_spin_until_done)
 
 
 if __name__ == "__main__":

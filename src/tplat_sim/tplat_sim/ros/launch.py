@@ -2,8 +2,8 @@
 
 There is no ``ros2 launch`` in the PyPI wheels, so this is tplat's own launcher.
 It starts the recorder (with ``--record``), the camera node (if the scene has a
-camera) and the actuator-level self-sensing node ``lengths`` first, then the
-hardware node, whose clock starts after a short delay
+camera) and the self-sensing nodes ``lengths`` (actuator level) and ``pose``
+(EKF) first, then the hardware node, whose clock starts after a short delay
 so that subscribers are matched. When the hardware node finishes the scene, the
 others get SIGINT after a grace period. On Ctrl-C, SIGINT/SIGTERM go to every
 node. The exit status is non-zero if a node died or failed.
@@ -81,12 +81,13 @@ def run_scene(scene_ref: str, scene: Scene, *, ns: str = "tplat", record: str | 
         start("camera", "tplat_sim.ros.camera_node", [], common)
     if scene.needs_electrical and sensing:
         start("lengths", "tplat_sensing.ros.lengths_node", [], {"calib": calib} if calib else {})
+        start("pose", "tplat_sensing.ros.pose_node", [], {"calib": calib} if calib else {})
     hw_params = {**common, "block_size": block_size, "command_source": command_source, "start_delay": 0.5,
                  "wait_for_subscribers": int(bool(record)) + int(scene.needs_electrical and sensing),
                  "wait_for_truth_subscribers": int(bool(record)) + int(scene.needs_camera)}  # fmt: skip
     if record:  # the recorder must be subscribed to the other nodes' outputs too before the clock starts
         outputs = (["camera/pose", "camera/dea_lengths"] if scene.needs_camera else []) + (
-            ["dea/estimates"] if scene.needs_electrical and sensing else [])  # fmt: skip
+            ["dea/estimates", "pose/odometry"] if scene.needs_electrical and sensing else [])  # fmt: skip
         if outputs:
             hw_params["wait_for_topics"] = "[" + ",".join(f"'{t}:1'" for t in outputs) + "]"
     if duration:

@@ -1,0 +1,17 @@
+# Parameters of the pose node (system-level self-sensing, thesis sec. 5.1.2).
+pose:
+  ros__parameters:
+    # ekf2: reduced 2-DoF model (4.26); ekf3: full 3-DoF model (4.19).
+    estimator: ekf2
+    # Prediction integrator: euler, rk4, rk45, or sdirk (L-stable; use it for ekf3 at 1 kHz).
+    integrator: rk4
+    # Integration rate [Hz]; the filter sub-steps between the 1 kHz length estimates.
+    rate_hz: 1000.0
+    # Normalised innovation squared above which an update is rejected (20 in a row re-acquire).
+    gate: 50.0
+    # Nominal parameter set and calibration (mounting offsets); empty calib = reference robot.
+    params: genb
+    calib: ''
+    # Frames (REP 105): fixed platform base and the moving top plate.
+    frame_id: base_link
+    child_frame_id: top_plate

@@ -1,0 +1,118 @@
+"""``tplat bench estimators``: run time against estimation error (thesis Fig. 5.10).
+
+For EKF2 and EKF3, each integrator and update rates from 400 Hz to 25.6 kHz, the
+chain runs on a reference bag: RLS and length map once, then the EKF. The study
+records the mean |alpha| error against the camera and the real-time factor
+(EKF compute seconds per data second, kernel only, best of ``repeats``).
+Diverged configurations are reported as such, as the thesis omits them. The
+noise covariances are the defaults for every configuration; the thesis tuned
+S_f/S_h per configuration (sec. 5.2.4), and that tuning step is not written yet.
+Writes a CSV, a JSON and a PNG with both panels.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import time
+from pathlib import Path
+from typing import Any
+
+from tplat_sensing.estimators.actuator import ActuatorEstimator
+from tplat_sensing.estimators.length_map import length_map_from_calibration, load_calibration
+from tplat_sensing.estimators.pose import EkfConfig, PoseEstimator, pose_errors
+from tplat_sensing.params import load_params
+from tplat_sensing.replay import load_bag, params_with_calibration, run_actuator_stage
+
+FULL_RATES = (400.0, 800.0, 1600.0, 3200.0, 6400.0, 12800.0, 25600.0)
+QUICK_RATES = (400.0, 1000.0, 3200.0)
+INTEGRATORS = ("euler", "rk4", "rk45", "sdirk")
+
+
+def bench_estimators(bag: str | Path, out_dir: str | Path, *, quick: bool = False, repeats: int = 2) -> dict[str, Any]:
+    """Run the study; returns the rows (also written to out_dir)."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    nominal = load_params("genb")
+    cal = load_calibration()
+    params = params_with_calibration(nominal, cal)
+    data = load_bag(bag)
+    if quick:  # the first 12 s: one well switch each way
+        n_blocks = int(12.0 * 10_000 / data.samples_per_block)
+        n = n_blocks * data.samples_per_block
+        data.voltage, data.current = data.voltage[:, :n], data.current[:, :n]
+        data.sequence, data.block_stamp, data.status = (
+            data.sequence[:n_blocks],
+            data.block_stamp[:n_blocks],
+            data.status[:n_blocks],
+        )
+        keep = data.camera_stamp <= data.block_stamp[-1]
+        data.camera_stamp, data.camera_q = data.camera_stamp[keep], data.camera_q[: len(keep)][keep]
+    dea, _ = run_actuator_stage(data, ActuatorEstimator(length_map_from_calibration(cal, nominal)))
+    valid = (dea.health == 0).all(axis=1)
+    seconds = (dea.stamp_ns[-1] - dea.stamp_ns[0]) / 1e9
+    rows = []
+    for est in ("ekf2", "ekf3"):
+        for integ in INTEGRATORS:
+            for rate in QUICK_RATES if quick else FULL_RATES:
+                cfg = EkfConfig(estimator=est, integrator=integ, rate_hz=rate)
+                pe = PoseEstimator(params, cfg)
+                pe.run(dea.stamp_ns[:30], dea.length[:30], dea.actuation_voltage[:30], valid[:30])  # compile / load
+                best, track = math.inf, None
+                for _ in range(repeats):
+                    t0 = time.perf_counter()
+                    track = pe.run(dea.stamp_ns, dea.length, dea.actuation_voltage, valid)
+                    best = min(best, time.perf_counter() - t0)
+                    if track.diverged:
+                        break
+                assert track is not None
+                err = pose_errors(track, data.camera_stamp, data.camera_q)
+                rows.append({"estimator": est, "integrator": integ, "rate_hz": rate,
+                             "mean_abs_alpha_err_deg": err["mean_abs_alpha_err_deg"], "rms_alpha_deg": err["rms"]["alpha_deg"],
+                             "real_time_factor": best / seconds, "diverged": track.diverged, "resets": len(track.resets)})  # fmt: skip
+                print(f"  {est} {integ:5s} {rate:7.0f} Hz: mean |alpha err| {err['mean_abs_alpha_err_deg']:7.3f} deg, "
+                      f"RTF {best / seconds:.5f}{'  DIVERGED (' + str(len(track.resets)) + ' resets)' if track.diverged else ''}",
+                      flush=True)  # fmt: skip
+    result = {
+        "bag": str(bag),
+        "quick": quick,
+        "data_seconds": seconds,
+        "noise": "EkfConfig defaults for all (untuned)",
+        "rows": rows,
+    }
+    (out / "bench_estimators.json").write_text(json.dumps(result, indent=1))
+    with open(out / "bench_estimators.csv", "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+    _plot(rows, out / "bench_estimators.png")
+    return result
+
+
+def _plot(rows: list[dict[str, Any]], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(2, 2, figsize=(11, 7), sharex=True)
+    for col, est in enumerate(("ekf2", "ekf3")):
+        for integ, marker in zip(INTEGRATORS, "osd^", strict=True):
+            sel = [r for r in rows if r["estimator"] == est and r["integrator"] == integ and not r["diverged"]]
+            if not sel:
+                continue
+            rates = [r["rate_hz"] for r in sel]
+            axes[0, col].semilogx(rates, [r["mean_abs_alpha_err_deg"] for r in sel], marker + "-", label=integ)
+            axes[1, col].loglog(rates, [r["real_time_factor"] for r in sel], marker + "-", label=integ)
+        axes[0, col].set_title(f"{est.upper()} (diverged configurations omitted)")
+        axes[0, col].set_ylabel(r"mean $|\alpha|$ error [deg]")
+        axes[1, col].set_ylabel("real-time factor")
+        axes[1, col].set_xlabel("update rate [Hz]")
+        for a in axes[:, col]:
+            a.grid(alpha=0.3, which="both")
+            a.legend(fontsize=8)
+    fig.suptitle("Run time against estimation error (cf. thesis Fig. 5.10), untuned noise")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
