@@ -317,7 +317,8 @@ def cmd_demo(args: argparse.Namespace) -> int:
     out.mkdir(parents=True, exist_ok=True)
     bag = out / f"live_{args.scene}"
     scene = load_scene(args.scene).with_duration(args.duration)
-    print(f"tplat demo: scene '{args.scene}' live for {args.duration:.0f} s (hardware + camera + recorder nodes)\n")
+    print(f"tplat demo: scene '{args.scene}' live for {args.duration:.0f} s "
+          "(hardware, camera, lengths, pose and recorder nodes)\n")  # fmt: skip
     code = run_scene(args.scene, scene, ns="tplat", record=str(bag), duration=args.duration, force=True)
     if code != 0:
         print(f"tplat demo: the live run failed (status {code})", file=sys.stderr)
@@ -433,7 +434,9 @@ def build_parser() -> argparse.ArgumentParser:
     info.add_argument("--json", action="store_true")
     info.set_defaults(func=cmd_bag_info)
 
-    run = sub.add_parser("run", help="run a scene live: hardware, camera (and recorder) nodes as processes")
+    run = sub.add_parser(
+        "run", help="run a scene live: hardware, camera, lengths, pose (and recorder) nodes as processes"
+    )
     run.add_argument("scene", help="built-in scene or scene YAML file")
     run.add_argument("--ns", default="tplat", help="namespace (several platforms side by side: tplat1, tplat2)")
     run.add_argument("--record", metavar="DIR", help="record all topics of the namespace into this bag")

@@ -3,8 +3,9 @@
 There is no ``ros2 launch`` in the PyPI wheels, so this is tplat's own launcher.
 It starts the recorder (with ``--record``), the camera node (if the scene has a
 camera) and the self-sensing nodes ``lengths`` (actuator level) and ``pose``
-(EKF) first, then the hardware node, whose clock starts after a short delay
-so that subscribers are matched. When the hardware node finishes the scene, the
+(EKF) first, then the hardware node. Its sample clock starts only when the
+expected subscribers (including the recorder's, on the other nodes' outputs)
+are matched. When the hardware node finishes the scene, the
 others get SIGINT after a grace period. On Ctrl-C, SIGINT/SIGTERM go to every
 node. The exit status is non-zero if a node died or failed.
 """
