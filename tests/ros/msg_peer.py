@@ -14,7 +14,7 @@ import time
 import rclpy
 from rclpy.qos import qos_profile_sensor_data
 
-from tplat_msgs.msg import AmplifierBlock, VoltageCommand
+from tplat_msgs.msg import AmplifierBlock, DeaEstimate, PlantState, TrackedLengths, VoltageCommand
 
 
 def make_block() -> AmplifierBlock:
@@ -38,6 +38,40 @@ def make_command() -> VoltageCommand:
     return m
 
 
+def make_lengths() -> TrackedLengths:
+    m = TrackedLengths()
+    m.header.stamp.sec = 7
+    m.pivot_distance = [0.0433, 0.0451]
+    m.stddev = 2.8e-5
+    return m
+
+
+def make_state() -> PlantState:
+    m = PlantState()
+    m.header.stamp.sec = 8
+    m.q, m.q_dot = [0.001, -0.002, 0.3], [0.01, 0.0, -0.5]
+    m.dea_length, m.capacitance = [0.0379, 0.0393], [1.7e-9, 1.76e-9]
+    m.actuation_voltage, m.external_force = [2500.0, 0.0], [0.1, 0.0, 0.0]
+    return m
+
+
+def make_estimate() -> DeaEstimate:
+    m = DeaEstimate()
+    m.header.stamp.sec = 9
+    m.length, m.capacitance, m.resistance = [0.038, 0.039], [1.7e-9, 1.8e-9], [2000.0, 2001.0]
+    m.actuation_voltage, m.excitation, m.covariance_trace = [10.0, 20.0], [4e-4, 5e-4], [1e9, 2e9]
+    m.health = [DeaEstimate.HEALTH_LOW_EXCITATION, DeaEstimate.HEALTH_OK]
+    m.skipped_samples, m.lost_blocks = 3, 2**35
+    return m
+
+
+EXTRA = {
+    "lengths": (TrackedLengths, make_lengths),
+    "state": (PlantState, make_state),
+    "estimate": (DeaEstimate, make_estimate),
+}
+
+
 def main() -> int:
     role = sys.argv[1]
     rclpy.init()
@@ -45,10 +79,13 @@ def main() -> int:
     if role == "pub":
         pub_b = node.create_publisher(AmplifierBlock, "amplifier/samples", qos_profile_sensor_data)
         pub_c = node.create_publisher(VoltageCommand, "voltage_command", 10)
+        extra = {k: (node.create_publisher(t, f"test/{k}", 10), make) for k, (t, make) in EXTRA.items()}
         try:
             while rclpy.ok():
                 pub_b.publish(make_block())
                 pub_c.publish(make_command())
+                for pub, make in extra.values():
+                    pub.publish(make())
                 rclpy.spin_once(node, timeout_sec=0.05)
         except KeyboardInterrupt:
             pass
@@ -68,11 +105,19 @@ def main() -> int:
 
     node.create_subscription(AmplifierBlock, "amplifier/samples", on_block, qos_profile_sensor_data)
     node.create_subscription(VoltageCommand, "voltage_command", on_command, 10)
+
+    def on_extra(key: str, m: object) -> None:
+        fields = {f: getattr(m, f) for f in m.get_fields_and_field_types() if f != "header"}
+        got[key] = {f: (v.tolist() if hasattr(v, "tolist") else v) for f, v in fields.items()}
+        got[key]["stamp"] = m.header.stamp.sec
+
+    for key, (t, _make) in EXTRA.items():
+        node.create_subscription(t, f"test/{key}", lambda m, k=key: on_extra(k, m), 10)
     deadline = time.monotonic() + 20.0
-    while len(got) < 2 and time.monotonic() < deadline:
+    while len(got) < 5 and time.monotonic() < deadline:
         rclpy.spin_once(node, timeout_sec=0.1)
     print(json.dumps(got), flush=True)
-    return 0 if len(got) == 2 else 1
+    return 0 if len(got) == 5 else 1
 
 
 if __name__ == "__main__":

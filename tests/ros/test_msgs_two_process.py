@@ -1,4 +1,7 @@
-"""Two real OS processes exchange every tplat_msgs message over rclpy / Fast DDS."""
+"""Two real OS processes exchange every tplat_msgs message over rclpy / Fast DDS.
+
+AmplifierBlock, VoltageCommand, TrackedLengths, PlantState and DeaEstimate.
+"""
 
 from __future__ import annotations
 
@@ -42,3 +45,15 @@ def test_each_message_crosses_processes():
     assert b["current"] == pytest.approx([1e-4, -2e-4, 3e-4, 0.0, 5e-6, -6e-6], rel=1e-6)
     assert b["status"] == [1, 8 | 16]
     assert got["command"] == {"stamp": 99, "voltage": [2500.0, 0.0]}
+    assert got["lengths"] == {"stamp": 7, "pivot_distance": [0.0433, 0.0451], "stddev": 2.8e-5}
+    assert got["state"]["stamp"] == 8 and got["state"]["q"] == [0.001, -0.002, 0.3]
+    assert got["state"]["capacitance"] == [1.7e-9, 1.76e-9] and got["state"]["external_force"] == [0.1, 0.0, 0.0]
+    e = got["estimate"]
+    assert e["stamp"] == 9 and e["health"] == [1, 0] and e["skipped_samples"] == 3 and e["lost_blocks"] == 2**35
+    assert e["resistance"] == [2000.0, 2001.0] and e["covariance_trace"] == [1e9, 2e9]
+
+
+def test_every_message_of_the_package_is_exchanged():
+    """A new .msg in tplat_msgs must be added to msg_peer.py (and to the CDR codec if it is recorded)."""
+    msgs = {p.stem for p in (Path(__file__).parents[2] / "src/tplat_msgs/msg").glob("*.msg")}
+    assert msgs == {"AmplifierBlock", "VoltageCommand", "TrackedLengths", "PlantState", "DeaEstimate"}
