@@ -325,11 +325,46 @@ def cmd_demo(args: argparse.Namespace) -> int:
         return code
     print()
     print(format_info(bag_info(bag)))
+    _print_live_pose_summary(bag)
     png = plot_bag(bag, out / f"live_{args.scene}.png")
     print(f"\nwrote {png}")
     print(f"bag: {bag} (open with Foxglove / PlotJuggler, or `ros2 bag info` on a ROS 2 machine)")
     print("physics overview of Gen. B: .venv/bin/tplat analyze overview")
     return 0
+
+
+def _print_live_pose_summary(bag: Path) -> None:
+    """Table 5.1-style errors of the live pose (EKF2) and of the open-loop model, and latency percentiles."""
+    import numpy as np
+
+    from tplat_sensing.bag.reader import BagReader
+    from tplat_sensing.replay import replay_pose
+
+    odo = [(m.log_time_ns, m.decode()) for m in BagReader(bag).messages(["/tplat/pose/odometry"])]
+    cam = [m.decode() for m in BagReader(bag).messages(["/tplat/camera/pose"])]
+    if not odo or not cam:
+        print("\n(no pose/odometry or camera/pose in the bag: no error table)")
+        return
+    yaw = lambda d: 2 * np.arctan2(d["orientation"][2], d["orientation"][3])  # noqa: E731
+    t = np.array([d["header"]["stamp_ns"] for _, d in odo])
+    q = np.array([[d["position"][0], d["position"][1], yaw(d)] for _, d in odo])
+    tc = np.array([d["header"]["stamp_ns"] for d in cam])
+    qc = np.array([[d["position"][0], d["position"][1], yaw(d)] for d in cam])
+    sel = (tc > t[0] + 500_000_000) & (tc < t[-1])
+    err = np.column_stack([np.interp(tc[sel], t, q[:, j]) for j in range(3)]) - qc[sel]
+    rms = np.sqrt(np.mean(err**2, axis=0))
+    model, _ = replay_pose(bag, estimator="model")
+    mr = model["rms"]
+    print(
+        "\nTable 5.1-style RMS errors vs the camera (live EKF2 from pose/odometry; Model = open-loop full model replay)"
+    )
+    print(f"  {'DoF':12s} {'Model':>9s} {'EKF2':>9s}")
+    print(f"  {'q_x (mm)':12s} {mr['q_x_mm']:9.3f} {rms[0] * 1e3:9.3f}")
+    print(f"  {'q_y (mm)':12s} {mr['q_y_mm']:9.3f} {rms[1] * 1e3:9.3f}")
+    print(f"  {'alpha (deg)':12s} {mr['alpha_deg']:9.3f} {np.degrees(rms[2]):9.3f}")
+    lat = np.array([log - d["header"]["stamp_ns"] for log, d in odo]) / 1e6
+    print(f"sample-to-pose latency (recorder receive time - time of the last sample described): "
+          f"p50 {np.percentile(lat, 50):.2f} ms, p99 {np.percentile(lat, 99):.2f} ms, max {lat.max():.2f} ms")  # fmt: skip
 
 
 def cmd_bag_plot(args: argparse.Namespace) -> int:
