@@ -191,29 +191,36 @@ def cmd_record(args: argparse.Namespace) -> int:
                           "--ros-args", "-r", f"__ns:=/{args.ns.strip('/')}"])  # fmt: skip
 
 
-def cmd_calibrate_lengths(args: argparse.Namespace) -> int:
+def _write_calibration_section(path: Path, params: TPlatformParams, key: str, section: dict, header: str) -> None:
+    """Write one stage (``length_map``, ``kinematics``) of a calibration YAML, keeping the other stages."""
     import yaml
+
+    doc: dict = {}
+    if path.is_file():  # keep the other stages of an existing calibration file
+        try:
+            doc = yaml.safe_load(path.read_text()) or {}
+        except yaml.YAMLError:
+            doc = {}
+        if doc.get("kind") != "tplat_calibration":
+            doc = {}
+    doc.update({"kind": "tplat_calibration", "version": 1, "params": params.name})
+    doc[key] = section
+    path.parent.mkdir(parents=True, exist_ok=True)
+    old_header = path.read_text().split("kind:")[0] if path.is_file() else ""
+    path.write_text((old_header or header) + yaml.safe_dump(doc, sort_keys=False))
+
+
+def cmd_calibrate_lengths(args: argparse.Namespace) -> int:
 
     from tplat_sensing.replay import calibrate_lengths
 
     params = load_params(args.params)
     lmap = calibrate_lengths(args.bag, params=params)
     out = Path(args.output)
-    doc: dict = {}
-    if out.is_file():  # keep the other stages of an existing calibration file
-        try:
-            doc = yaml.safe_load(out.read_text()) or {}
-        except yaml.YAMLError:
-            doc = {}
-        if doc.get("kind") != "tplat_calibration":
-            doc = {}
-    doc.update({"kind": "tplat_calibration", "version": 1, "params": params.name})
-    doc["length_map"] = lmap.as_dict()
-    out.parent.mkdir(parents=True, exist_ok=True)
     header = (f"# tplat calibration (written by: tplat calibrate lengths {args.bag} -o {args.output})\n"
               "# length_map: thesis eq. (5.10) per DEA in scaled form, fitted by least squares against\n"
               "# camera pivot distances - 2 l_cr (nominal), with the RLS capacitance and actuation voltage.\n")  # fmt: skip
-    out.write_text(header + yaml.safe_dump(doc, sort_keys=False))
+    _write_calibration_section(out, params, "length_map", lmap.as_dict(), header)
     rms = lmap.info["rms_residual_mm"]
     if args.json:
         print(json.dumps({"output": str(out), "length_map": lmap.as_dict()}))
@@ -224,7 +231,6 @@ def cmd_calibrate_lengths(args: argparse.Namespace) -> int:
 
 
 def cmd_calibrate_kinematics(args: argparse.Namespace) -> int:
-    import yaml
 
     from tplat_sensing.estimators.pose import calibrate_kinematics
     from tplat_sensing.replay import load_bag
@@ -236,16 +242,9 @@ def cmd_calibrate_kinematics(args: argparse.Namespace) -> int:
     n = min(len(data.camera_q), len(data.camera_pivot))
     _p, info = calibrate_kinematics(params, data.camera_q[:n], data.camera_pivot[:n])
     out = Path(args.output)
-    doc: dict = {}
-    if out.is_file():
-        doc = yaml.safe_load(out.read_text()) or {}
-        if doc.get("kind") != "tplat_calibration":
-            doc = {}
-    doc.update({"kind": "tplat_calibration", "version": 1, "params": params.name})
-    doc["kinematics"] = {"offsets_m": info["offsets_m"], "fit": {"frames": info["frames"], "rms_residual_mm": info["rms_residual_mm"],
-                         "bag": str(args.bag), "method": "least squares of camera pivot distances (4.5)-(4.7) at camera poses"}}  # fmt: skip
-    text = out.read_text().split("kind:")[0] if out.is_file() else "# tplat calibration\n"
-    out.write_text(text + yaml.safe_dump(doc, sort_keys=False))
+    section = {"offsets_m": info["offsets_m"], "fit": {"frames": info["frames"], "rms_residual_mm": info["rms_residual_mm"],
+               "bag": str(args.bag), "method": "least squares of camera pivot distances (4.5)-(4.7) at camera poses"}}  # fmt: skip
+    _write_calibration_section(out, params, "kinematics", section, "# tplat calibration\n")
     print(f"wrote {out}: mounting offsets fitted on {info['frames']} frames, residual RMS "
           f"{info['rms_residual_mm'][0]:.4f} / {info['rms_residual_mm'][1]:.4f} mm")  # fmt: skip
     return 0

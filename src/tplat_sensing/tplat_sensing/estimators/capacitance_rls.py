@@ -24,9 +24,10 @@ Robustness, because these run for hours:
 * **Invalid samples.** NaN/Inf samples (and the sample pair across them, and across
   a lost block) are skipped and counted; they never enter theta or P.
 
-Two implementations with the same arithmetic: :func:`rls_reference` is a plain
-per-sample Python loop (readable; the specification); :func:`rls_block` is the
-numba kernel used by the node and the replay. A test checks that they agree.
+One implementation, run two ways: :func:`rls_reference` interprets the per-sample
+loop (readable; the specification), and :func:`rls_block` is the same loop
+compiled with numba, which the node and the replay use. A test checks that the
+two agree.
 Outputs come once per injection period (``period`` samples). The actuation
 voltage is the mean voltage over the period, in which the injection cancels.
 """
@@ -34,6 +35,7 @@ voltage is the mean voltage over the period, in which the injection cancels.
 from __future__ import annotations
 
 import math
+import types
 from dataclasses import dataclass
 
 import numba
@@ -213,25 +215,11 @@ def _feed(s: F64, v: F64, i: F64, k0: float, par: F64, out: F64) -> int:
 
 _step_jit = numba.njit(cache=True, error_model="numpy")(_step)
 _emit_jit = numba.njit(cache=True, error_model="numpy")(_emit)
-
-
-@numba.njit(cache=True, error_model="numpy")
-def _feed_jit(s: F64, v: F64, i: F64, k0: float, par: F64, out: F64) -> int:
-    period = par[7]
-    n_out = 0
-    last_v = 0.0
-    for k in range(v.shape[0]):
-        vk, ik = v[k], i[k]
-        _step_jit(s, vk, ik, par)
-        if math.isfinite(vk):
-            last_v = vk
-        s[S_ACC_V] += vk if math.isfinite(vk) else last_v
-        s[S_PHASE] += 1.0
-        if s[S_PHASE] >= period:
-            s[S_PHASE] = 0.0
-            _emit_jit(s, par, k0 + k, out[n_out])
-            n_out += 1
-    return n_out
+# The kernel is _feed itself, compiled with its helpers bound to their compiled versions: one source
+# for the reference loop and the kernel.
+_feed_jit = numba.njit(cache=True, error_model="numpy")(
+    types.FunctionType(_feed.__code__, {**globals(), "_step": _step_jit, "_emit": _emit_jit}, "_feed_jit")
+)
 
 
 def mark_gap(state: F64) -> None:
