@@ -47,6 +47,17 @@ if [[ "$(cat "$VENV/.tplat-editable" 2>/dev/null)" != "$ED_HASH" ]]; then
   echo "$ED_HASH" > "$VENV/.tplat-editable"
 fi
 
+# The ament_python setup.cfg puts console scripts in $VENV/lib/<package> (the layout `ros2 run`
+# expects), so the user's `tplat` command is written to $VENV/bin here.
+TPLAT_CMD="$VENV/bin/tplat"
+TPLAT_TEXT="#!/usr/bin/env bash
+# The tplat command, written by scripts/bootstrap.sh.
+exec \"$VENV/bin/python\" -m tplat_sim.cli \"\$@\""
+if [[ ! -x "$TPLAT_CMD" || "$(cat "$TPLAT_CMD" 2>/dev/null)" != "$TPLAT_TEXT" ]]; then
+  printf '%s\n' "$TPLAT_TEXT" > "$TPLAT_CMD"
+  chmod +x "$TPLAT_CMD"
+fi
+
 # --- 4. colcon build of the workspace ------------------------------------------
 BUILD_HASH="$(cd "$ROOT" && find src -type f \( -name '*.msg' -o -name 'CMakeLists.txt' -o -name 'package.xml' \
   -o -name 'setup.py' -o -name 'setup.cfg' \) | sort | xargs cat | sha256sum | cut -c1-32)"
