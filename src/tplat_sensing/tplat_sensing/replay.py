@@ -83,7 +83,7 @@ def load_bag(path: str | Path, ns: str | None = None) -> BagData:
     truth: dict[str, list] = {k: [] for k in ("q", "q_dot", "dea_length", "capacitance", "actuation_voltage")}
     t_stamp, c_stamp, c_piv, c_q = [], [], [], []
     n_per = 0
-    for m in BagReader(path).messages():
+    for m in reader.messages():
         if m.topic == pre + "amplifier/samples":
             d = m.decode()
             n_per = int(d["samples_per_channel"])

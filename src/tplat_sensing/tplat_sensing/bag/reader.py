@@ -74,6 +74,7 @@ class BagReader:
         self.problem = ""
         self.metadata: dict[str, str] = {}
         self.topics: dict[str, str] = {}
+        self._read_all = False  # a full pass has collected all metadata records
 
     def messages(self, topics: Iterable[str] | None = None) -> Iterator[BagMessage]:
         """All complete messages in file order (optionally of some topics only)."""
@@ -107,10 +108,11 @@ class BagReader:
                 except Exception as exc:  # zstd errors and struct errors from a cut-off chunk
                     self.truncated = True
                     self.problem = f"{f.name}: stopped at an unreadable record ({type(exc).__name__}: {exc})"
+        self._read_all = True
 
     def custom_data(self) -> dict[str, Any]:
         """tplat's custom data (plant draw, scene) from the MCAP metadata records, parsed as JSON."""
-        if not self.metadata:
+        if not self._read_all:
             for _ in self.messages(topics=()):
                 pass
         out = {}
