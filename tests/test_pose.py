@@ -119,6 +119,14 @@ def test_manual_pushing_beats_the_model(genb):
     assert not e["diverged"]
 
 
+def test_ekf3_follows_the_pushes_through_the_snap(genb):
+    """EKF3 (sdirk) on pushing: Newton failures near alpha = 0 are retried in sub-steps, not reset."""
+    e3, _ = replay_pose(BAGS / "manual_pushing", estimator="ekf3", integrator="sdirk")
+    e2, _ = replay_pose(BAGS / "manual_pushing")
+    assert e3["resets"] == 0 and not e3["diverged"]
+    assert e3["rms"]["alpha_deg"] <= 1.1 * e2["rms"]["alpha_deg"], (e3["rms"], e2["rms"])
+
+
 def test_replay_pose_json_contract():
     proc = subprocess.run([*TPLAT, "replay", str(BAGS / "sine"), "--estimator", "ekf2", "--integrator", "rk4", "--json"],
                           capture_output=True, text=True)  # fmt: skip

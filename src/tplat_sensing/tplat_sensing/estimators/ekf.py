@@ -105,6 +105,15 @@ def workspace(n: int) -> tuple:
 
 
 @numba.njit(cache=True, error_model="numpy")
+def _substeps(x: F64, u: F64, w: F64, p: F64, h: float, n_sub: int) -> bool:
+    """The remaining n_sub - 1 SDIRK3 sub-steps of h / n_sub (the first one is done)."""
+    for _ in range(n_sub - 1):
+        if sdirk3_step(x, u, w, p, h / n_sub, STATE_SCALE) < 0:
+            return False
+    return True
+
+
+@numba.njit(cache=True, error_model="numpy")
 def predict(
     model: int, integ: int, x: F64, P: F64, u: F64, p: F64, Sf: F64, h: float, rk45_tol: float, ws: tuple
 ) -> int:
@@ -190,8 +199,17 @@ def predict(
     _fA(model, x, u, w, p, f, A)
     M = np.eye(n) - h * A
     if model == 1:
-        if sdirk3_step(x, u, w, p, h, STATE_SCALE) < 0:
-            return -1
+        # a step whose Newton iteration fails (fast snap-through near alpha = 0) is
+        # retried as 4, then 16 sub-steps, as the plant does
+        for i in range(n):
+            x5[i] = x[i]
+        n_sub = 1
+        while sdirk3_step(x, u, w, p, h / n_sub, STATE_SCALE) < 0 or not _substeps(x, u, w, p, h, n_sub):
+            for i in range(n):
+                x[i] = x5[i]
+            n_sub *= 4
+            if n_sub > 16:
+                return -1
     else:  # the reduced model is not stiff: one linearised backward-Euler step
         dx = np.linalg.solve(M, h * f)
         for i in range(n):
@@ -222,8 +240,12 @@ def measure(model: int, x: F64, p: F64, z_pred: F64, C: F64) -> None:
 
 
 @numba.njit(cache=True, error_model="numpy")
-def update(model: int, x: F64, P: F64, z: F64, p: F64, Sh: F64, gate: float, ws: tuple) -> float:
-    """Joseph-form update (5.8) in place; returns the NIS (rejected if > gate: x, P untouched)."""
+def update(model: int, x: F64, P: F64, z: F64, p: F64, Sh: F64, gate: float, ws: tuple, robust: bool = False) -> float:
+    """Joseph-form update (5.8) in place; returns the NIS (rejected if > gate: x, P untouched).
+
+    With ``robust`` a measurement beyond the gate is not rejected but used with S_h
+    scaled by NIS / gate (a bounded correction; re-acquisition after a run of rejections).
+    """
     n = x.shape[0]
     zp, C, PCt, T1, T2 = ws[8], ws[9], ws[10], ws[11], ws[12]
     measure(model, x, p, zp, C)
@@ -245,8 +267,16 @@ def update(model: int, x: F64, P: F64, z: F64, p: F64, Sh: F64, gate: float, ws:
         return math.inf
     i00, i01, i11 = s11 / det, -s01 / det, s00 / det
     nis = y0 * (i00 * y0 + i01 * y1) + y1 * (i01 * y0 + i11 * y1)
+    sh0, sh1 = Sh[0], Sh[1]
     if not nis <= gate:  # also rejects a NaN innovation
-        return nis if math.isfinite(nis) else math.inf
+        if not (robust and math.isfinite(nis)):
+            return nis if math.isfinite(nis) else math.inf
+        sc = nis / gate
+        sh0, sh1 = Sh[0] * sc, Sh[1] * sc
+        s00 += sh0 - Sh[0]
+        s11 += sh1 - Sh[1]
+        det = s00 * s11 - s01 * s01
+        i00, i01, i11 = s11 / det, -s01 / det, s00 / det
     # K = P C^T S^-1 (stored in PCt), x += K y
     for i in range(n):
         k0 = PCt[i, 0] * i00 + PCt[i, 1] * i01
@@ -265,7 +295,7 @@ def update(model: int, x: F64, P: F64, z: F64, p: F64, Sh: F64, gate: float, ws:
             T2[i, j] = acc
     for i in range(n):
         for j in range(i, n):
-            acc = PCt[i, 0] * Sh[0] * PCt[j, 0] + PCt[i, 1] * Sh[1] * PCt[j, 1]
+            acc = PCt[i, 0] * sh0 * PCt[j, 0] + PCt[i, 1] * sh1 * PCt[j, 1]
             for k in range(n):
                 acc += T2[i, k] * T1[j, k]
             P[i, j] = acc
@@ -333,6 +363,8 @@ def run(model: int, integ: int, x: F64, P: F64, t_upd: F64, z: F64, u: F64, vali
     nis_count = 0
     window = np.zeros(div_window)
     rejected_run = 0
+    reacquiring = False
+    reacquire_after = 20
     for k in range(k_start, t_upd.shape[0]):
         fl = 0
         uk = u[k]
@@ -345,21 +377,23 @@ def run(model: int, integ: int, x: F64, P: F64, t_upd: F64, z: F64, u: F64, vali
         ok = valid[k] and math.isfinite(z[k, 0]) and math.isfinite(z[k, 1])
         nis = math.nan
         if ok:
-            nis = update(model, x, P, z[k], p, Sh, gate, ws)
+            nis = update(model, x, P, z[k], p, Sh, gate, ws, reacquiring)
             if not nis <= gate:
-                fl |= 1
+                fl |= 32 if reacquiring else 1
                 rejected_run += 1
-                if rejected_run >= 20:  # 20 rejections in a row: the prediction, not the sensor, is off
-                    for i in range(n):  # inflate P (at most to p_cap on the diagonal) and accept
+                if rejected_run >= reacquire_after and not reacquiring:
+                    # a run of rejections: the prediction, not the sensor, is off (an unmodelled
+                    # push). Inflate P (diagonal at most to p_cap) and follow the sensor with
+                    # bounded corrections until the innovations fit the gate again.
+                    reacquiring = True
+                    for i in range(n):
                         sc = min(10.0, max(1.0, math.sqrt(p_cap[i] / max(P[i, i], 1e-300))))
                         for j in range(n):
                             P[i, j] *= sc
                             P[j, i] *= sc
-                    nis = update(model, x, P, z[k], p, Sh, math.inf, ws)
-                    fl |= 32
-                    rejected_run = 0
             else:
                 rejected_run = 0
+                reacquiring = False
         else:
             fl |= 2
         finite = state_plausible(model, x)
