@@ -248,22 +248,37 @@ def calibrate_lengths(bag: str | Path, *, params: TPlatformParams | None = None,
     target = data.camera_pivot[inside] - 2 * np.array([params.l_cr1, params.l_cr2])
     lmap = fit_length_map(cap, volt, target, (params.dea_c0(0), params.dea_c0(1)))
     lmap.info.update({"bag": str(bag), "camera_frames": int(inside.sum()),
-                      "target": "camera pivot distance - 2 l_cr (nominal)"})  # fmt: skip
+                      "target": f"camera pivot distance - 2 l_cr (l_cr = {params.l_cr1 * 1e3:.4f} / {params.l_cr2 * 1e3:.4f} mm)"})  # fmt: skip
     return lmap
 
 
-def params_with_calibration(params: TPlatformParams, calibration: dict[str, Any] | None) -> TPlatformParams:
-    """Nominal parameters with a calibration's identified kinematic offsets applied (sec. 4.3.3)."""
-    if not calibration or "kinematics" not in calibration:
-        return params
-    offsets = calibration["kinematics"].get("offsets_m", {})
-    known = {"a_1", "a_2", "b_1", "b_2", "v_1", "v_2", "w_1", "w_2"}
-    bad = set(offsets) - known
-    if bad:
-        from tplat_sensing.estimators.length_map import CalibrationError
+def params_with_calibration(params: TPlatformParams, calibration: dict[str, Any] | None, *,
+                            use_dynamics: bool | None = None) -> TPlatformParams:  # fmt: skip
+    """Nominal parameters with a calibration's identified values applied.
 
-        raise CalibrationError(f"{calibration.get('_source')}: kinematics: unknown offsets {', '.join(sorted(bad))}")
-    return params.replace(**{k: float(v) for k, v in offsets.items()})
+    ``kinematics``: the mounting offsets (sec. 4.3.3). ``dynamics``: l_cr1, l_cr2,
+    d_alpha, tau_y identified from the pose trajectory (:mod:`tplat_sensing.tuning`),
+    applied if ``use_dynamics``. ``use_dynamics=None`` follows the section's
+    ``use_in_ekf`` flag (what the estimators use).
+    """
+    from tplat_sensing.estimators.length_map import CalibrationError
+
+    if not calibration:
+        return params
+    sections = [("kinematics", "offsets_m", {"a_1", "a_2", "b_1", "b_2", "v_1", "v_2", "w_1", "w_2"})]
+    if use_dynamics is None:
+        use_dynamics = bool((calibration.get("dynamics") or {}).get("use_in_ekf", True))
+    if use_dynamics:
+        sections.append(("dynamics", "values_si", {"l_cr1", "l_cr2", "d_alpha", "tau_y"}))
+    for section, key, known in sections:
+        if section not in calibration:
+            continue
+        values = (calibration[section] or {}).get(key, {})
+        bad = set(values) - known
+        if bad:
+            raise CalibrationError(f"{calibration.get('_source')}: {section}: unknown {', '.join(sorted(bad))}")
+        params = params.replace(**{k: float(v) for k, v in values.items()})
+    return params
 
 
 def replay_pose(bag: str | Path, *, estimator: str = "ekf2", integrator: str = "rk4", rate_hz: float = 1000.0,
@@ -273,15 +288,23 @@ def replay_pose(bag: str | Path, *, estimator: str = "ekf2", integrator: str = "
 
     nominal = params or load_params("genb")
     calibration = load_calibration(calib)
-    p = params_with_calibration(nominal, calibration)
+    # the open-loop model always takes the identified dynamics; the EKF where calibration found them better
+    p = params_with_calibration(nominal, calibration, use_dynamics=True if estimator == "model" else None)
     data = load_bag(bag)
     lmap = length_map_from_calibration(calibration, nominal)
     ActuatorEstimator(lmap).process(0, 0, data.voltage[:, :20], data.current[:, :20])  # load kernels
     dea, t_rls = run_actuator_stage(data, ActuatorEstimator(lmap))
     valid = (dea.health == 0).all(axis=1)
     t0 = time.perf_counter()
+    noise_used = None
     if estimator in ("ekf2", "ekf3"):
-        cfg = EkfConfig(estimator=estimator, integrator=integrator, rate_hz=rate_hz)
+        from tplat_sensing.tuning import config_with_noise, noise_for
+
+        noise = noise_for(calibration, estimator, integrator, rate_hz)
+        cfg = config_with_noise(EkfConfig(estimator=estimator, integrator=integrator, rate_hz=rate_hz), noise)
+        noise_used = (
+            "default" if noise is None else f"tuned {noise['estimator']}/{noise['integrator']}/{noise['rate_hz']:g} Hz"
+        )
         pe = PoseEstimator(p, cfg)
         pe.run(dea.stamp_ns[:50], dea.length[:50], dea.actuation_voltage[:50], valid[:50])  # load kernels
         t0 = time.perf_counter()
@@ -314,6 +337,7 @@ def replay_pose(bag: str | Path, *, estimator: str = "ekf2", integrator: str = "
         "singular_steps": track.singular_steps,
         "bag": str(bag),
         "calibration": calibration.get("_source"),
+        "noise": noise_used,
         "data_seconds": data.duration,
     }
     return res, track

@@ -1,6 +1,6 @@
-# tplat calibration (written by: tplat calibrate lengths bags/sine -o src/tplat_sensing/tplat_sensing/data/calibration_reference.yaml)
-# length_map: thesis eq. (5.10) per DEA in scaled form, fitted by least squares against
-# camera pivot distances - 2 l_cr (nominal), with the RLS capacitance and actuation voltage.
+# tplat calibration (written by: tplat calibrate all bags/sine -o src/tplat_sensing/tplat_sensing/data/calibration_reference.yaml)
+# length_map (5.10), kinematics (4.5)-(4.7), dynamics (l_cr, d_alpha: multiple shooting of 4.19;
+# tau_y: 4.21) and noise (S_f, S_h of 5.5, tuned per configuration), all from the one bag.
 kind: tplat_calibration
 version: 1
 params: genb
@@ -43,7 +43,7 @@ length_map:
     - 3540
     bag: bags/sine
     camera_frames: 3540
-    target: camera pivot distance - 2 l_cr (nominal)
+    target: camera pivot distance - 2 l_cr (l_cr = 2.7400 / 2.0500 mm)
 kinematics:
   offsets_m:
     a_1: 0.005188857651311471
@@ -61,3 +61,87 @@ kinematics:
     - 0.03757379752980209
     bag: bags/sine
     method: least squares of camera pivot distances (4.5)-(4.7) at camera poses
+dynamics:
+  values_si:
+    l_cr1: 0.002739958193936006
+    l_cr2: 0.0019507592869236353
+    d_alpha: 0.0001533823373247102
+    tau_y: -13.56613555637696
+  use_in_ekf: false
+  fit:
+    method: multiple shooting of (4.19), 120 segments of 0.25 s; tau_y by (4.21)
+    segment_rms_before:
+      q_x_mm: 1.4994031350198158
+      q_y_mm: 0.14902567100435998
+      alpha_deg: 3.1270718385293454
+    segment_rms_after:
+      q_x_mm: 0.15000015155733878
+      q_y_mm: 0.02329471755747424
+      alpha_deg: 0.2543333984630956
+    tau_y_q_y_rms_mm: 0.02265267048589802
+    nominal_si:
+      l_cr1: 0.0027400000000000002
+      l_cr2: 0.0020499999999999997
+      d_alpha: 0.0001
+      tau_y: -13.37
+    seconds: 5.320196800999838
+    ekf2_cost_without_with:
+    - 0.7941632457122223
+    - 2.1211588723144037
+noise:
+  method: Nelder-Mead in log10(S_f, S_h) of the squared camera pose error per DoF
+    target + 0.05 log(mean NIS / 2)^2 (tplat_sensing.tuning)
+  bag: bags/sine
+  configs:
+  - estimator: ekf2
+    integrator: rk4
+    rate_hz: 1000.0
+    s_f:
+    - 6.483564536814584e-09
+    - 6.304750370504719e-05
+    - 0.0048790320210077625
+    - 254.4593049360279
+    s_h:
+    - 8.659540471412558e-10
+    - 7.947279501464032e-10
+    rms_before:
+      q_x_mm: 0.15031783901784213
+      q_y_mm: 0.03494561361288155
+      alpha_deg: 0.1671719982239893
+    rms_after:
+      q_x_mm: 0.06941372775540798
+      q_y_mm: 0.024054931419979123
+      alpha_deg: 0.15558549815245568
+    mean_nis_after: 2.0332408919807365
+    cost_before: 0.795219522907779
+    cost_after: 0.4039347773037527
+    evaluations: 150
+    seconds: 20.614630657000816
+    data_seconds: 30.0
+  - estimator: ekf3
+    integrator: sdirk
+    rate_hz: 1000.0
+    s_f:
+    - 1.3673864631809548e-09
+    - 1.3093712679773086e-09
+    - 0.0001502904532331197
+    - 0.0051178459308412905
+    - 5.599783897600009e-05
+    - 252.13013492503907
+    s_h:
+    - 9.082869618823079e-10
+    - 8.062303611313484e-10
+    rms_before:
+      q_x_mm: 0.10790137170405673
+      q_y_mm: 0.02503995481571157
+      alpha_deg: 0.1810104961991733
+    rms_after:
+      q_x_mm: 0.06807183600032357
+      q_y_mm: 0.023714089844165783
+      alpha_deg: 0.15007990861975726
+    mean_nis_after: 1.991415662591353
+    cost_before: 0.6183772708060359
+    cost_after: 0.3806435615364988
+    evaluations: 150
+    seconds: 30.529558982998424
+    data_seconds: 30.0

@@ -350,3 +350,30 @@ class StreamingEkf:
 
     def pose(self, x: F64) -> F64:
         return self._helper.pose_of_state(np.asarray(x, float)[None, :])[0]
+
+
+def odometry_fields(estimator: str, q: F64, x: F64, P: F64) -> dict[str, Any]:
+    """nav_msgs/Odometry fields (flattened, as :mod:`tplat_sensing.bag.cdr` lays them out) of one estimate.
+
+    REP 103: x right, y up in the platform plane, alpha as yaw about z. The pose
+    covariance holds the state's (q_x, [q_y,] alpha) block at (x, [y,] yaw), the twist
+    covariance the rate block. EKF2 has no q_y state: q_y(r) of (4.22) follows from r.
+    """
+    pc = np.zeros((6, 6))
+    tc = np.zeros((6, 6))
+    if estimator == "ekf2":  # [q_x, alpha, q_x_dot, alpha_dot]
+        idx, off, twist = {0: 0, 5: 1}, 2, (x[2], 0.0, x[3])
+    else:  # [q_x, q_y, alpha, q_x_dot, q_y_dot, alpha_dot]
+        idx, off, twist = {0: 0, 1: 1, 5: 2}, 3, (x[3], x[4], x[5])
+    for a, i in idx.items():
+        for b, j in idx.items():
+            pc[a, b] = P[i, j]
+            tc[a, b] = P[i + off, j + off]
+    return {
+        "position": [float(q[0]), float(q[1]), 0.0],
+        "orientation": [0.0, 0.0, math.sin(q[2] / 2), math.cos(q[2] / 2)],
+        "pose_covariance": pc.reshape(-1),
+        "linear": [float(twist[0]), float(twist[1]), 0.0],
+        "angular": [0.0, 0.0, float(twist[2])],
+        "twist_covariance": tc.reshape(-1),
+    }

@@ -24,6 +24,7 @@ from tplat_sensing.estimators.length_map import length_map_from_calibration, loa
 from tplat_sensing.estimators.pose import EkfConfig, PoseEstimator, pose_errors
 from tplat_sensing.params import load_params
 from tplat_sensing.replay import load_bag, params_with_calibration, run_actuator_stage
+from tplat_sensing.tuning import config_with_noise, noise_for
 
 FULL_RATES = (400.0, 800.0, 1600.0, 3200.0, 6400.0, 12800.0, 25600.0)
 QUICK_RATES = (400.0, 1000.0, 3200.0)
@@ -56,7 +57,9 @@ def bench_estimators(bag: str | Path, out_dir: str | Path, *, quick: bool = Fals
     for est in ("ekf2", "ekf3"):
         for integ in INTEGRATORS:
             for rate in QUICK_RATES if quick else FULL_RATES:
-                cfg = EkfConfig(estimator=est, integrator=integ, rate_hz=rate)
+                cfg = config_with_noise(
+                    EkfConfig(estimator=est, integrator=integ, rate_hz=rate), noise_for(cal, est, integ, rate)
+                )  # tuned per configuration where available
                 pe = PoseEstimator(params, cfg)
                 pe.run(dea.stamp_ns[:30], dea.length[:30], dea.actuation_voltage[:30], valid[:30])  # compile / load
                 best, track = math.inf, None

@@ -1,0 +1,291 @@
+"""Calibration of the system-level stage on a calibration bag (thesis sec. 4.3.3, 5.2.3-5.2.4).
+
+* :func:`identify_dynamics`: the dynamic parameters that matter, from the tracked
+  pose trajectory. tau_y from the reduced model's vertical coupling (4.21), which
+  is linear in tau_y: q_y = nu^T Gamma(tau_y) nu + tau_y l_b/(E A) - b/2 (1 - cos
+  alpha). l_cr1, l_cr2 and d_alpha by multiple shooting of the full model (4.19):
+  short open-loop segments start at the camera's state and follow the recorded
+  actuation voltages. The segment error at the camera frames is minimised by
+  least squares. A long open-loop run would not do: the bistable model switches
+  wells at the wrong moment under a small mismatch, and the error surface is flat
+  or jumps.
+* :func:`tune_noise`: diagonal S_f, S_h (5.5) by Nelder-Mead in log10 space. Cost:
+  the squared pose error against the camera, per DoF relative to its target
+  (0.25 mm, 0.1 mm, 0.3 deg), plus a weak term (log(mean NIS / 2))^2. The pose
+  error depends only on the ratio of S_f to S_h. The NIS term fixes their absolute
+  scale, which the gate needs.
+
+The real rig has no ground truth; like the thesis, everything here uses the
+camera only.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numba
+import numpy as np
+from numpy.typing import NDArray
+
+from tplat_sensing.estimators.pose import EkfConfig, PoseEstimator, pose_errors
+from tplat_sensing.models.kernels import kernels
+from tplat_sensing.models.stiff import STATE_SCALE, sdirk3_step
+from tplat_sensing.params import TPlatformParams
+
+F64 = NDArray[np.float64]
+
+POSE_TARGETS = {"q_x_mm": 0.25, "q_y_mm": 0.1, "alpha_deg": 0.3}  # issue targets: the cost's scale per DoF
+
+
+@dataclass
+class PoseProblem:
+    """A calibration bag after the actuator stage: what the pose-level calibrations fit against."""
+
+    params: TPlatformParams  # nominal + the calibration's kinematics (and dynamics)
+    t_meas: NDArray[np.int64]
+    lengths: F64
+    voltages: F64
+    valid: NDArray[np.bool_]
+    cam_t: NDArray[np.int64]
+    cam_q: F64
+    duration: float
+
+    def window(self, seconds: float | None) -> PoseProblem:
+        """The first ``seconds`` of the data (all if None)."""
+        if seconds is None or seconds >= self.duration:
+            return self
+        t_end = self.t_meas[0] + int(seconds * 1e9)
+        m, c = self.t_meas <= t_end, self.cam_t <= t_end
+        return PoseProblem(self.params, self.t_meas[m], self.lengths[m], self.voltages[m], self.valid[m],
+                           self.cam_t[c], self.cam_q[c], seconds)  # fmt: skip
+
+
+def evaluate_noise(problem: PoseProblem, cfg: EkfConfig) -> tuple[dict[str, Any], Any]:
+    """Run the filter with ``cfg`` and score it against the camera."""
+    track = PoseEstimator(problem.params, cfg).run(problem.t_meas, problem.lengths, problem.voltages, problem.valid)
+    err = pose_errors(track, problem.cam_t, problem.cam_q)
+    nis = track.nis[np.isfinite(track.nis)]
+    err["mean_nis"] = float(np.mean(nis)) if len(nis) else math.nan
+    err["resets"] = len(track.resets)
+    return err, track
+
+
+def pose_cost(err: dict[str, Any], nis_weight: float) -> float:
+    r = err["rms"]
+    c = sum((r[k] / s) ** 2 for k, s in POSE_TARGETS.items())
+    if not math.isfinite(c):
+        return 1e12
+    nis = err["mean_nis"]
+    if math.isfinite(nis) and nis > 0:
+        c += nis_weight * math.log(nis / 2.0) ** 2
+    return c + 10.0 * err["resets"]
+
+
+def tune_noise(problem: PoseProblem, base: EkfConfig, *, max_evals: int = 150, decades: float = 3.0,
+               nis_weight: float = 0.05) -> dict[str, Any]:  # fmt: skip
+    """Diagonal S_f and S_h of ``base``'s estimator minimising the camera pose error (sec. 5.2.4)."""
+    from scipy.optimize import minimize
+
+    sf0 = np.asarray(base.s_f, float)
+    sh0 = np.asarray(base.s_h, float)
+    x0 = np.log10(np.r_[sf0, sh0])
+    n_f = len(sf0)
+
+    def cfg_of(x: F64) -> EkfConfig:
+        v = 10.0 ** np.asarray(x, float)
+        key = "s_f2" if base.estimator == "ekf2" else "s_f3"
+        return EkfConfig(**{**base.__dict__, key: tuple(map(float, v[:n_f])), "s_h": tuple(map(float, v[n_f:]))})
+
+    history: list[float] = []
+
+    def objective(x: F64) -> float:
+        c = pose_cost(evaluate_noise(problem, cfg_of(x))[0], nis_weight)
+        history.append(c)
+        return c
+
+    t0 = time.perf_counter()
+    before, _ = evaluate_noise(problem, base)
+    simplex = np.vstack([x0] + [x0 + np.eye(len(x0))[i] for i in range(len(x0))])
+    bounds = [(v - decades, v + decades) for v in x0]
+    sol = minimize(objective, x0, method="Nelder-Mead", bounds=bounds,
+                   options={"maxfev": max_evals, "initial_simplex": simplex, "xatol": 0.02, "fatol": 1e-4})  # fmt: skip
+    best = cfg_of(sol.x)
+    after, _ = evaluate_noise(problem, best)
+    if pose_cost(after, nis_weight) > pose_cost(before, nis_weight):  # never return something worse than the start
+        best, after = base, before
+    return {
+        "estimator": base.estimator, "integrator": base.integrator, "rate_hz": float(base.rate_hz),
+        "s_f": [float(v) for v in best.s_f], "s_h": [float(v) for v in best.s_h],
+        "rms_before": before["rms"], "rms_after": after["rms"],
+        "mean_nis_after": after["mean_nis"], "cost_before": pose_cost(before, nis_weight),
+        "cost_after": pose_cost(after, nis_weight), "evaluations": len(history),
+        "seconds": time.perf_counter() - t0, "data_seconds": problem.duration,
+    }  # fmt: skip
+
+
+def noise_for(calibration: dict[str, Any] | None, estimator: str, integrator: str, rate_hz: float) -> dict | None:
+    """The tuned S_f/S_h entry that fits a configuration best: exact, same integrator, same estimator."""
+    entries = ((calibration or {}).get("noise") or {}).get("configs") or []
+    same = [e for e in entries if e.get("estimator") == estimator]
+    for pick in (
+        [e for e in same if e.get("integrator") == integrator and float(e.get("rate_hz", 0)) == float(rate_hz)],
+        [e for e in same if e.get("integrator") == integrator],
+        same,
+    ):
+        if pick:
+            return min(pick, key=lambda e: abs(math.log(float(e.get("rate_hz", rate_hz)) / rate_hz)))
+    return None
+
+
+def config_with_noise(cfg: EkfConfig, entry: dict | None) -> EkfConfig:
+    """``cfg`` with a tuned S_f/S_h entry applied (unchanged if None or of the wrong size)."""
+    if not entry:
+        return cfg
+    s_f = tuple(float(v) for v in entry["s_f"])
+    if len(s_f) != cfg.n or len(entry["s_h"]) != 2:
+        raise ValueError(f"noise entry for {entry.get('estimator')}: S_f needs {cfg.n} values, S_h 2")
+    key = "s_f2" if cfg.estimator == "ekf2" else "s_f3"
+    return EkfConfig(**{**cfg.__dict__, key: s_f, "s_h": tuple(float(v) for v in entry["s_h"])})
+
+
+# --------------------------------------------------------------------------- dynamics identification
+def identify_tau_y(params: TPlatformParams, cam_q: F64) -> tuple[float, float]:
+    """tau_y of (4.21) by linear least squares of the camera's q_y on (q_x, alpha); returns (tau_y, RMS [m])."""
+    ok = np.all(np.isfinite(cam_q), axis=1)
+    qx, qy, al = cam_q[ok, 0], cam_q[ok, 1], cam_q[ok, 2]
+    qy_at = np.empty((2, len(qx)))
+    out = np.empty(3)
+    for i, tau in enumerate((0.0, 1.0)):
+        p = params.replace(tau_y=tau).to_vector()
+        for k in range(len(qx)):
+            kernels.reduced_q(np.array([qx[k], al[k]]), p, out)
+            qy_at[i, k] = out[1]
+    slope = qy_at[1] - qy_at[0]  # q_y is affine in tau_y
+    tau = float(np.dot(slope, qy - qy_at[0]) / np.dot(slope, slope))
+    resid = qy - (qy_at[0] + tau * slope)
+    return tau, float(np.sqrt(np.mean(resid**2)))
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _shoot(x0s: F64, k0s: NDArray[np.int64], n_steps: int, u: F64, p: F64, h: float, out_q: F64) -> int:
+    """Open-loop full-model segments from each start state; out_q[s, k] = q after k+1 steps of h."""
+    w = np.zeros(3)
+    x = np.empty(6)
+    fails = 0
+    for s in range(x0s.shape[0]):
+        x[:] = x0s[s]
+        for k in range(n_steps):
+            if sdirk3_step(x, u[k0s[s] + k], w, p, h, STATE_SCALE) < 0:
+                fails += 1
+                for kk in range(k, n_steps):
+                    out_q[s, kk, 0] = out_q[s, kk, 1] = out_q[s, kk, 2] = math.nan
+                break
+            out_q[s, k, 0], out_q[s, k, 1], out_q[s, k, 2] = x[0], x[1], x[2]
+    return fails
+
+
+def _camera_states(cam_t: NDArray[np.int64], cam_q: F64, half: int = 5) -> tuple[F64, F64]:
+    """Smoothed pose and rate at each camera frame (local quadratic fit over +-half frames)."""
+    t = (cam_t - cam_t[0]) / 1e9
+    q = np.full_like(cam_q, np.nan)
+    qd = np.full_like(cam_q, np.nan)
+    for k in range(half, len(t) - half):
+        sl = slice(k - half, k + half + 1)
+        tt = t[sl] - t[k]
+        if not np.all(np.isfinite(cam_q[sl])):
+            continue
+        V = np.column_stack([np.ones_like(tt), tt, tt**2])
+        coef, *_ = np.linalg.lstsq(V, cam_q[sl], rcond=None)
+        q[k], qd[k] = coef[0], coef[1]
+    return q, qd
+
+
+def identify_dynamics(problem: PoseProblem, *, segment_s: float = 0.25, h: float = 1e-3,
+                      max_segments: int = 120) -> dict[str, Any]:  # fmt: skip
+    """l_cr1, l_cr2, d_alpha by multiple shooting of (4.19), and tau_y by (4.21), from the pose trajectory."""
+    from scipy.optimize import least_squares
+
+    t0 = time.perf_counter()
+    p0 = problem.params
+    tau_y, tau_rms = identify_tau_y(p0, problem.cam_q)
+    cq, cqd = _camera_states(problem.cam_t, problem.cam_q)
+    tm = (problem.t_meas - problem.t_meas[0]) / 1e9
+    n_steps = int(round(segment_s / h))
+    t_grid = np.arange(0.0, tm[-1], h)
+    u = np.column_stack([np.interp(t_grid, tm, problem.voltages[:, j]) ** 2 for j in range(2)])
+    tc = (problem.cam_t - problem.t_meas[0]) / 1e9
+    starts = [k for k in range(len(tc)) if tc[k] > 0.5 and tc[k] + segment_s < tm[-1] and np.isfinite(cq[k]).all()]
+    stride = max(1, int(math.ceil(len(starts) / max_segments)))
+    starts = starts[::stride]
+    k0s = np.array([int(round(tc[k] / h)) for k in starts], dtype=np.int64)
+    x0s = np.array([np.r_[cq[k], cqd[k]] for k in starts])
+    # camera frames inside each segment: (segment, step index, frame index)
+    obs = []
+    for s, k in enumerate(starts):
+        for m in range(k + 1, len(tc)):
+            step = int(round((tc[m] - tc[k]) / h)) - 1
+            if step >= n_steps:
+                break
+            if step >= 0 and np.isfinite(problem.cam_q[m]).all():
+                obs.append((s, step, m))
+    obs_arr = np.array(obs, dtype=np.int64)
+    scale = np.array(
+        [POSE_TARGETS["q_x_mm"] * 1e-3, POSE_TARGETS["q_y_mm"] * 1e-3, POSE_TARGETS["alpha_deg"] * math.pi / 180]
+    )
+    out_q = np.empty((len(starts), n_steps, 3))
+
+    def params_of(x: F64) -> TPlatformParams:
+        return p0.replace(l_cr1=p0.l_cr1 + x[0] * 1e-3, l_cr2=p0.l_cr2 + x[1] * 1e-3, d_alpha=p0.d_alpha * 10 ** x[2])
+
+    def residual(x: F64) -> F64:
+        _shoot(x0s, k0s, n_steps, u, params_of(x).to_vector(), h, out_q)
+        pred = out_q[obs_arr[:, 0], obs_arr[:, 1]]
+        r = (pred - problem.cam_q[obs_arr[:, 2]]) / scale
+        return np.nan_to_num(r, nan=100.0).ravel()
+
+    r0 = residual(np.zeros(3))
+    sol = least_squares(residual, np.zeros(3), diff_step=1e-3, x_scale=np.array([0.1, 0.1, 0.3]),
+                        bounds=([-1.0, -1.0, -2.0], [1.0, 1.0, 2.0]), max_nfev=40)  # fmt: skip
+    fitted = params_of(sol.x)
+    rms = lambda r: np.sqrt(np.mean(r.reshape(-1, 3) ** 2, axis=0)) * scale  # noqa: E731
+    before, after = rms(r0), rms(sol.fun)
+    return {
+        "values_si": {"l_cr1": fitted.l_cr1, "l_cr2": fitted.l_cr2, "d_alpha": fitted.d_alpha, "tau_y": tau_y},
+        "use_in_ekf": True,
+        "fit": {
+            "method": f"multiple shooting of (4.19), {len(starts)} segments of {segment_s:g} s; tau_y by (4.21)",
+            "segment_rms_before": {
+                "q_x_mm": float(before[0] * 1e3),
+                "q_y_mm": float(before[1] * 1e3),
+                "alpha_deg": float(np.degrees(before[2])),
+            },
+            "segment_rms_after": {
+                "q_x_mm": float(after[0] * 1e3),
+                "q_y_mm": float(after[1] * 1e3),
+                "alpha_deg": float(np.degrees(after[2])),
+            },
+            "tau_y_q_y_rms_mm": tau_rms * 1e3,
+            "nominal_si": {"l_cr1": p0.l_cr1, "l_cr2": p0.l_cr2, "d_alpha": p0.d_alpha, "tau_y": p0.tau_y},
+            "seconds": time.perf_counter() - t0,
+        },
+    }
+
+
+def prepare_pose_problem(bag: str | Path, calibration: dict[str, Any] | None, nominal: TPlatformParams,
+                         *, use_dynamics: bool | None = None) -> PoseProblem:  # fmt: skip
+    """Actuator stage of a calibration bag with the calibration's length map and parameters."""
+    from tplat_sensing.estimators.actuator import ActuatorEstimator
+    from tplat_sensing.estimators.length_map import length_map_from_calibration
+    from tplat_sensing.replay import load_bag, params_with_calibration, run_actuator_stage
+
+    data = load_bag(bag)
+    if not len(data.camera_stamp):
+        raise ValueError(f"{bag}: no camera/pose messages to calibrate against")
+    dea, _ = run_actuator_stage(data, ActuatorEstimator(length_map_from_calibration(calibration, nominal)))
+    p = params_with_calibration(nominal, calibration, use_dynamics=use_dynamics)
+    return PoseProblem(p, dea.stamp_ns, dea.length, dea.actuation_voltage, (dea.health == 0).all(axis=1),
+                       data.camera_stamp, data.camera_q, data.duration)  # fmt: skip
