@@ -10,7 +10,7 @@ setup(
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
-        ("share/" + package_name + "/config", ["config/lengths.yaml", "config/pose.yaml"]),
+        ("share/" + package_name + "/config", ["config/lengths.yaml", "config/pose.yaml", "config/sensing.yaml"]),
     ],
     install_requires=["setuptools"],
     zip_safe=False,
@@ -22,6 +22,7 @@ setup(
         "console_scripts": [
             "lengths_node = tplat_sensing.ros.lengths_node:main",
             "pose_node = tplat_sensing.ros.pose_node:main",
+            "sensing_node = tplat_sensing.ros.sensing_node:main",
         ]
     },
 )

@@ -152,4 +152,4 @@ def test_nodes_take_yaml_parameters_and_run_reports_a_dead_node(tmp_path, ros_en
     proc = subprocess.run([*TPLAT, "run", "steps", "--duration", "2", "--calib", str(tmp_path / "missing.yaml")],
                           capture_output=True, text=True, timeout=120, env=ros_env)  # fmt: skip
     assert proc.returncode == 1
-    assert "node 'lengths' exited with status 2" in proc.stderr and "no such calibration file" in proc.stderr
+    assert "node 'sensing' exited with status 2" in proc.stderr and "no such calibration file" in proc.stderr

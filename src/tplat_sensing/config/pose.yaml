@@ -9,7 +9,11 @@ pose:
     rate_hz: 1000.0
     # Normalised innovation squared above which an update is rejected (20 in a row re-acquire).
     gate: 50.0
-    # Nominal parameter set and calibration (mounting offsets); empty calib = reference robot.
+    # Noise diagonals S_f (4 values for ekf2, 6 for ekf3) and S_h [m^2] (2 values) of (5.5);
+    # [0.0] takes the values tuned for this configuration in the calibration (tplat tune).
+    s_f: [0.0]
+    s_h: [0.0]
+    # Nominal parameter set and calibration (all stages); empty calib = reference robot.
     params: genb
     calib: ''
     # Frames (REP 105): fixed platform base and the moving top plate.

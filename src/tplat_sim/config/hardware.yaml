@@ -18,6 +18,9 @@ hardware:
     command_source: scene
     # Prefix of frame ids, e.g. 'tplat1/' for several platforms.
     frame_prefix: ''
+    # true: publish camera/pose and camera/dea_lengths from the simulator's own camera stub
+    # (what `tplat run` does); false: a camera node fed by ground_truth/state publishes them.
+    camera: false
     # Seconds to wait before the first sample (after warming up the kernels).
     start_delay: 0.5
     # Start the sample clock only once amplifier/samples and ground_truth/state have this many subscribers.

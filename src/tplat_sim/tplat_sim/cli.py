@@ -180,7 +180,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         scene = scene.with_duration(args.duration)
     return run_scene(args.scene, scene, ns=args.ns, record=args.record, seed=args.seed, plant_seed=args.plant_seed,
                      duration=args.duration, block_size=args.block_size, command_source=args.commands,
-                     force=args.force, sensing=not args.no_sensing, calib=args.calib)  # fmt: skip
+                     force=args.force, sensing=not args.no_sensing, calib=args.calib,
+                     split_sensing=args.split_sensing, camera_node=args.camera_node)  # fmt: skip
 
 
 def cmd_record(args: argparse.Namespace) -> int:
@@ -204,10 +205,30 @@ def _write_calibration_section(path: Path, params: TPlatformParams, key: str, se
         if doc.get("kind") != "tplat_calibration":
             doc = {}
     doc.update({"kind": "tplat_calibration", "version": 1, "params": params.name})
-    doc[key] = section
+    doc[key] = _plain(section)
     path.parent.mkdir(parents=True, exist_ok=True)
     old_header = path.read_text().split("kind:")[0] if path.is_file() else ""
     path.write_text((old_header or header) + yaml.safe_dump(doc, sort_keys=False))
+
+
+def _plain(o: Any) -> Any:
+    """numpy scalars and arrays as plain Python (YAML-safe)."""
+    if isinstance(o, dict):
+        return {k: _plain(v) for k, v in o.items()}
+    if isinstance(o, (list, tuple)):
+        return [_plain(v) for v in o]
+    return o.tolist() if hasattr(o, "tolist") else o
+
+
+def _write_calibration_doc(path: Path, params: TPlatformParams, doc: dict, header: str) -> None:
+    """Write a whole calibration file (all stages)."""
+    import yaml
+
+    doc = _plain(doc)
+    doc = {"kind": "tplat_calibration", "version": 1, "params": params.name,
+           **{k: v for k, v in doc.items() if k not in ("kind", "version", "params", "_source")}}  # fmt: skip
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(header + yaml.safe_dump(doc, sort_keys=False))
 
 
 def cmd_calibrate_lengths(args: argparse.Namespace) -> int:
@@ -250,6 +271,192 @@ def cmd_calibrate_kinematics(args: argparse.Namespace) -> int:
     return 0
 
 
+def _parse_configs(text: str) -> list[tuple[str, str, float]]:
+    out = []
+    for item in text.split(","):
+        parts = item.strip().split(":")
+        if len(parts) != 3:
+            raise ParameterError(f"--configs {item!r}: expected ESTIMATOR:INTEGRATOR:RATE_HZ, e.g. ekf2:rk4:1000")
+        try:
+            out.append((parts[0], parts[1], float(parts[2])))
+        except ValueError:
+            raise ParameterError(f"--configs {item!r}: rate {parts[2]!r} is not a number") from None
+    return out
+
+
+def _tune_configs(problem: Any, configs: list[tuple[str, str, float]], max_evals: int, quiet: bool) -> list[dict]:
+    from tplat_sensing.estimators.pose import EkfConfig
+    from tplat_sensing.tuning import tune_noise
+
+    entries = []
+    for est, integ, rate in configs:
+        try:
+            base = EkfConfig(estimator=est, integrator=integ, rate_hz=rate)
+        except ValueError as exc:
+            raise ParameterError(f"--configs: {exc}") from None
+        e = tune_noise(problem, base, max_evals=max_evals)
+        entries.append(e)
+        if not quiet:
+            b, a = e["rms_before"], e["rms_after"]
+            print(f"  tuned {est}/{integ}/{rate:g} Hz in {e['evaluations']} runs ({e['seconds']:.0f} s): "
+                  f"q_x {b['q_x_mm']:.3f} -> {a['q_x_mm']:.3f} mm, q_y {b['q_y_mm']:.3f} -> {a['q_y_mm']:.3f} mm, "
+                  f"alpha {b['alpha_deg']:.3f} -> {a['alpha_deg']:.3f} deg")  # fmt: skip
+    return entries
+
+
+def _noise_section(bag: str, entries: list[dict]) -> dict:
+    return {"method": "Nelder-Mead in log10(S_f, S_h) of the squared camera pose error per DoF target "
+                      "+ 0.05 log(mean NIS / 2)^2 (tplat_sensing.tuning)",
+            "bag": str(bag), "configs": entries}  # fmt: skip
+
+
+def cmd_tune(args: argparse.Namespace) -> int:
+    """``tplat tune BAG -o FILE``: diagonal S_f, S_h per configuration by numerical optimisation (5.2.4)."""
+    from tplat_sensing.estimators.length_map import load_calibration
+    from tplat_sensing.tuning import prepare_pose_problem
+
+    nominal = load_params(args.params)
+    calibration = load_calibration(args.calib)
+    problem = prepare_pose_problem(args.bag, calibration, nominal).window(args.seconds)
+    print(f"tuning S_f, S_h on {args.bag} ({problem.duration:.1f} s) with {calibration['_source']}")
+    entries = _tune_configs(problem, _parse_configs(args.configs), args.max_evals, args.json)
+    out = Path(args.output)
+    doc = {k: v for k, v in calibration.items() if k != "_source"}
+    doc_header = f"# tplat calibration (noise tuned by: tplat tune {args.bag} -o {args.output})\n"
+    _write_calibration_doc(out, nominal, {**doc, "noise": _noise_section(args.bag, entries)}, doc_header)
+    if args.json:
+        print(json.dumps({"output": str(out), "noise": entries}, default=_json_default))
+    else:
+        print(f"wrote {out}")
+    return 0
+
+
+def cmd_calibrate_dynamics(args: argparse.Namespace) -> int:
+    from tplat_sensing.estimators.length_map import load_calibration
+    from tplat_sensing.tuning import identify_dynamics, prepare_pose_problem
+
+    nominal = load_params(args.params)
+    calibration = load_calibration(args.calib)
+    problem = prepare_pose_problem(args.bag, calibration, nominal, use_dynamics=False)
+    section = identify_dynamics(problem)
+    _write_calibration_section(Path(args.output), nominal, "dynamics", section, "# tplat calibration\n")
+    v, fit = section["values_si"], section["fit"]
+    print(f"wrote {args.output}: l_cr1 {v['l_cr1'] * 1e3:.4f} mm, l_cr2 {v['l_cr2'] * 1e3:.4f} mm, "
+          f"d_alpha {v['d_alpha'] * 1e3:.4f} mN m s/rad, tau_y {v['tau_y']:.3f} N; segment RMS "
+          f"q_x {fit['segment_rms_before']['q_x_mm']:.3f} -> {fit['segment_rms_after']['q_x_mm']:.3f} mm, "
+          f"alpha {fit['segment_rms_before']['alpha_deg']:.3f} -> {fit['segment_rms_after']['alpha_deg']:.3f} deg")  # fmt: skip
+    return 0
+
+
+def cmd_calibrate_all(args: argparse.Namespace) -> int:
+    """Every stage on one calibration bag into one file: lengths, kinematics, dynamics, lengths again, noise."""
+    from tplat_sensing.estimators.pose import calibrate_kinematics
+    from tplat_sensing.replay import calibrate_lengths, load_bag, params_with_calibration
+    from tplat_sensing.tuning import identify_dynamics, prepare_pose_problem
+
+    t0 = time.perf_counter()
+    nominal = load_params(args.params)
+    configs = _parse_configs(args.configs)
+    data = load_bag(args.bag)
+    if not len(data.camera_stamp):
+        raise ParameterError(f"{args.bag}: no camera messages to calibrate against")
+    print(f"calibrating on {args.bag} ({data.duration:.1f} s)")
+    lmap = calibrate_lengths(args.bag, params=nominal)
+    n = min(len(data.camera_q), len(data.camera_pivot))
+    _p, kin = calibrate_kinematics(nominal, data.camera_q[:n], data.camera_pivot[:n])
+    print(f"  1 length map (5.10): residual {lmap.info['rms_residual_mm'][0]:.4f} / "
+          f"{lmap.info['rms_residual_mm'][1]:.4f} mm")  # fmt: skip
+    print(f"  2 kinematics (4.5)-(4.7): residual {kin['rms_residual_mm'][0]:.4f} / {kin['rms_residual_mm'][1]:.4f} mm")
+    doc: dict[str, Any] = {"kind": "tplat_calibration", "version": 1, "params": nominal.name,
+                           "length_map": lmap.as_dict(),
+                           "kinematics": {"offsets_m": kin["offsets_m"], "fit": {
+                               "frames": kin["frames"], "rms_residual_mm": kin["rms_residual_mm"], "bag": str(args.bag),
+                               "method": "least squares of camera pivot distances (4.5)-(4.7) at camera poses"}}}  # fmt: skip
+    if not args.no_dynamics:
+        dyn = identify_dynamics(prepare_pose_problem(args.bag, doc, nominal, use_dynamics=False))
+        doc["dynamics"] = dyn
+        f = dyn["fit"]
+        print(f"  3 dynamics: l_cr {dyn['values_si']['l_cr1'] * 1e3:.4f} / {dyn['values_si']['l_cr2'] * 1e3:.4f} mm, "
+              f"d_alpha x{dyn['values_si']['d_alpha'] / nominal.d_alpha:.3f}, tau_y {dyn['values_si']['tau_y']:.3f} N; "
+              f"segment RMS alpha {f['segment_rms_before']['alpha_deg']:.3f} -> "
+              f"{f['segment_rms_after']['alpha_deg']:.3f} deg")  # fmt: skip
+        # the DEA length is the pivot distance minus 2 l_cr: refit the map with the identified l_cr
+        with_dyn = {
+            **doc,
+            "length_map": calibrate_lengths(args.bag, params=params_with_calibration(nominal, doc)).as_dict(),
+        }
+        # the EKF takes the identified dynamics only where they lower its camera error on this bag
+        from tplat_sensing.estimators.pose import EkfConfig
+        from tplat_sensing.tuning import evaluate_noise, pose_cost
+
+        costs = [pose_cost(evaluate_noise(prepare_pose_problem(args.bag, d, nominal, use_dynamics=u), EkfConfig())[0], 0.0)
+                 for d, u in ((doc, False), (with_dyn, True))]  # fmt: skip
+        use = costs[1] < costs[0]
+        dyn["use_in_ekf"] = use
+        dyn["fit"]["ekf2_cost_without_with"] = costs
+        if use:
+            doc["length_map"] = with_dyn["length_map"]
+        print(f"  4 EKF2 camera cost without / with the identified dynamics: {costs[0]:.3f} / {costs[1]:.3f}: "
+              f"{'the EKF uses them (length map refitted with the identified l_cr)' if use else 'the EKF keeps the nominal dynamics, the open-loop model uses them'}")  # fmt: skip
+    problem = prepare_pose_problem(args.bag, doc, nominal).window(args.seconds)
+    print("  5 noise:")
+    doc["noise"] = _noise_section(args.bag, _tune_configs(problem, configs, args.max_evals, False))
+    header = (f"# tplat calibration (written by: tplat calibrate all {args.bag} -o {args.output})\n"
+              "# length_map (5.10), kinematics (4.5)-(4.7), dynamics (l_cr, d_alpha: multiple shooting of 4.19;\n"
+              "# tau_y: 4.21) and noise (S_f, S_h of 5.5, tuned per configuration), all from the one bag.\n")  # fmt: skip
+    _write_calibration_doc(Path(args.output), nominal, doc, header)
+    print(f"wrote {args.output} in {time.perf_counter() - t0:.0f} s")
+    return 0
+
+
+def _replay_plot(args: argparse.Namespace, res: dict, track: Any) -> Path:
+    from tplat_sensing.replay import load_bag
+    from tplat_sim.analysis.bagplot import plot_pose_estimate
+
+    data = load_bag(args.bag)
+    t0 = track.t_ns[0]
+    r = res["rms"]
+    title = (f"{Path(args.bag).name}: {res['estimator']} ({res['integrator']}, {res['rate_hz']:g} Hz), RMS q_x "
+             f"{r['q_x_mm']:.3f} mm, q_y {r['q_y_mm']:.3f} mm, alpha {r['alpha_deg']:.3f} deg")  # fmt: skip
+    return plot_pose_estimate((track.t_ns - t0) / 1e9, track.q, (data.camera_stamp - t0) / 1e9, data.camera_q,
+                              args.plot, title)  # fmt: skip
+
+
+def _replay_out(args: argparse.Namespace, res: dict, track: Any) -> Path:
+    """The estimates as nav_msgs/Odometry on /<ns>/pose/odometry, plus the camera poses, in a new bag."""
+    import numpy as np
+
+    from tplat_sensing.bag import cdr
+    from tplat_sensing.bag.reader import BagReader
+    from tplat_sensing.bag.writer import QOS_RELIABLE, BagWriter
+    from tplat_sensing.estimators.pose import odometry_fields
+
+    pre = "/tplat/"
+    cam = [m for m in BagReader(args.bag).messages([pre + "camera/pose"])]
+    n = track.x.shape[1]
+    kind = "ekf3" if n == 6 else "ekf2"  # the kinematic baseline's r = (q_x, alpha) is laid out as EKF2's
+    with BagWriter(args.out) as w:
+        w.add_topic(pre + "pose/odometry", "nav_msgs/msg/Odometry", QOS_RELIABLE)
+        w.add_topic(pre + "camera/pose", "geometry_msgs/msg/PoseWithCovarianceStamped")
+        keep = ("estimator", "integrator", "rate_hz", "rms", "bag", "calibration", "noise")
+        w.set_custom_data("tplat_replay", {k: v for k, v in res.items() if k in keep})
+        m_state = 6 if n == 6 else 4
+        for k in range(len(track.t_ns)):
+            if not np.all(np.isfinite(track.q[k])):
+                continue
+            x = np.zeros(m_state)
+            x[:n] = track.x[k]
+            P = np.zeros((m_state, m_state))  # only the diagonal of P is kept per step
+            P[np.arange(n), np.arange(n)] = np.nan_to_num(track.p_diag[k][:n]) if track.p_diag.shape[1] == n else 0.0
+            fields = odometry_fields(kind, track.q[k], x, P)
+            stamp = int(track.t_ns[k])
+            msg = {"header": {"stamp_ns": stamp, "frame_id": "base_link"}, "child_frame_id": "top_plate", **fields}
+            w.write(pre + "pose/odometry", stamp, cdr.encode("nav_msgs/msg/Odometry", msg))
+        for m in cam:
+            w.write(pre + "camera/pose", m.log_time_ns, bytes(m.data))
+    return Path(args.out)
+
+
 def cmd_replay(args: argparse.Namespace) -> int:
     from tplat_sensing.replay import replay_lengths, replay_pose
 
@@ -261,6 +468,10 @@ def cmd_replay(args: argparse.Namespace) -> int:
                                       calib=args.calib, params=load_params(args.params))  # fmt: skip
         except ValueError as exc:
             raise ParameterError(str(exc)) from None
+        if args.plot:
+            res["plot"] = str(_replay_plot(args, res, _track))
+        if args.out:
+            res["out"] = str(_replay_out(args, res, _track))
         if args.json:
             print(json.dumps(res, default=_json_default))
             return 0
@@ -275,6 +486,9 @@ def cmd_replay(args: argparse.Namespace) -> int:
         print(f"  real-time factor      {res['real_time_factor']:.5f} (RLS {res['actuator_real_time_factor']:.5f} + "
               f"estimator {res['estimator_real_time_factor']:.5f})")  # fmt: skip
         print(f"  diverged {res['diverged']} (resets {res['resets']}), rejected updates {res['rejected_updates']}")
+        for key in ("plot", "out"):
+            if key in res:
+                print(f"  wrote {res[key]}")
         return 0
     res = replay_lengths(args.bag, calib=args.calib, params=load_params(args.params), physics_map=args.physics_map)
     if args.json:
@@ -317,7 +531,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
     bag = out / f"live_{args.scene}"
     scene = load_scene(args.scene).with_duration(args.duration)
     print(f"tplat demo: scene '{args.scene}' live for {args.duration:.0f} s "
-          "(hardware, camera, lengths, pose and recorder nodes)\n")  # fmt: skip
+          "(hardware, camera, sensing and recorder nodes)\n")  # fmt: skip
     code = run_scene(args.scene, scene, ns="tplat", record=str(bag), duration=args.duration, force=True)
     if code != 0:
         print(f"tplat demo: the live run failed (status {code})", file=sys.stderr)
@@ -468,9 +682,7 @@ def build_parser() -> argparse.ArgumentParser:
     info.add_argument("--json", action="store_true")
     info.set_defaults(func=cmd_bag_info)
 
-    run = sub.add_parser(
-        "run", help="run a scene live: hardware, camera, lengths, pose (and recorder) nodes as processes"
-    )
+    run = sub.add_parser("run", help="run a scene live: hardware, camera, sensing (and recorder) nodes as processes")
     run.add_argument("scene", help="built-in scene or scene YAML file")
     run.add_argument("--ns", default="tplat", help="namespace (several platforms side by side: tplat1, tplat2)")
     run.add_argument("--record", metavar="DIR", help="record all topics of the namespace into this bag")
@@ -483,6 +695,10 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--force", action="store_true", help="overwrite the --record bag")
     run.add_argument("--no-sensing", action="store_true", help="do not start the self-sensing node(s)")
     run.add_argument("--calib", help="calibration YAML for the sensing nodes (default: reference robot)")
+    run.add_argument("--split-sensing", action="store_true",
+                     help="run the lengths and pose nodes as two processes instead of the one sensing node")  # fmt: skip
+    run.add_argument("--camera-node", action="store_true",
+                     help="run the camera stub as its own node (fed by ground_truth/state) instead of in the hardware node")  # fmt: skip
     run.set_defaults(func=cmd_run)
 
     rec = sub.add_parser("record", help="record live topics into a rosbag2 MCAP bag (raw, kill-safe)")
@@ -518,6 +734,35 @@ def build_parser() -> argparse.ArgumentParser:
     ck.add_argument("--params", default="genb")
     ck.set_defaults(func=cmd_calibrate_kinematics)
 
+    cd = cal_sub.add_parser("dynamics", help="identify l_cr1, l_cr2, d_alpha (multiple shooting) and tau_y (4.21)")
+    cd.add_argument("bag")
+    cd.add_argument("-o", "--output", required=True, help="calibration YAML to write (other stages in it are kept)")
+    cd.add_argument("--calib", help="calibration with the length map and kinematics (default: the committed one)")
+    cd.add_argument("--params", default="genb")
+    cd.set_defaults(func=cmd_calibrate_dynamics)
+
+    configs_help = "comma-separated ESTIMATOR:INTEGRATOR:RATE_HZ to tune (default ekf2:rk4:1000,ekf3:sdirk:1000)"
+    ca = cal_sub.add_parser("all", help="every stage (length map, kinematics, dynamics, noise) into one file")
+    ca.add_argument("bag")
+    ca.add_argument("-o", "--output", required=True, help="calibration YAML to write (replaced)")
+    ca.add_argument("--configs", default="ekf2:rk4:1000,ekf3:sdirk:1000", help=configs_help)
+    ca.add_argument("--max-evals", type=int, default=150, help="filter runs per tuned configuration (default 150)")
+    ca.add_argument("--seconds", type=float, help="tune on the first SECONDS of the bag only")
+    ca.add_argument("--no-dynamics", action="store_true", help="skip the l_cr / d_alpha / tau_y identification")
+    ca.add_argument("--params", default="genb")
+    ca.set_defaults(func=cmd_calibrate_all)
+
+    tu = sub.add_parser("tune", help="tune the EKF noise S_f, S_h by numerical optimisation on a calibration bag")
+    tu.add_argument("bag")
+    tu.add_argument("-o", "--output", required=True, help="calibration YAML to write: --calib plus the noise section")
+    tu.add_argument("--calib", help="calibration to start from (default: the committed one)")
+    tu.add_argument("--configs", default="ekf2:rk4:1000,ekf3:sdirk:1000", help=configs_help)
+    tu.add_argument("--max-evals", type=int, default=150, help="filter runs per configuration (default 150)")
+    tu.add_argument("--seconds", type=float, help="tune on the first SECONDS of the bag only")
+    tu.add_argument("--params", default="genb")
+    tu.add_argument("--json", action="store_true")
+    tu.set_defaults(func=cmd_tune)
+
     rp = sub.add_parser("replay", help="replay a bag through the estimators offline (deterministic)")
     rp.add_argument("bag")
     rp.add_argument(
@@ -530,6 +775,8 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--calib", help="calibration YAML (default: the committed reference-robot calibration)")
     rp.add_argument("--physics-map", action="store_true", help="use the uncalibrated SU map (3.57) instead")
     rp.add_argument("--params", default="genb")
+    rp.add_argument("--plot", metavar="PNG", help="write a Fig. 5.7-style PNG: camera vs estimate per DoF")
+    rp.add_argument("--out", metavar="BAG", help="write the estimates (nav_msgs/Odometry) and camera poses to a bag")
     rp.add_argument("--json", action="store_true")
     rp.set_defaults(func=cmd_replay)
 

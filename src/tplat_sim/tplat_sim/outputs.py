@@ -131,6 +131,9 @@ class OrderedQueue:
         while self._heap and self._heap[0].publish_ns <= t_ns:
             yield heapq.heappop(self._heap)
 
+    def __len__(self) -> int:
+        return len(self._heap)
+
     def drain(self) -> Iterator[Outgoing]:
         while self._heap:
             yield heapq.heappop(self._heap)

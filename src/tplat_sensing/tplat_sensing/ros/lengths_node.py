@@ -16,87 +16,59 @@ from __future__ import annotations
 import sys
 import time
 
-import numpy as np
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
 from tplat_msgs.msg import AmplifierBlock, DeaEstimate
 from tplat_sensing.bag import cdr
-from tplat_sensing.estimators.actuator import ActuatorEstimator
-from tplat_sensing.estimators.capacitance_rls import RlsConfig
-from tplat_sensing.estimators.length_map import (
-    PhysicsLengthMap,
-    length_map_from_calibration,
-    load_calibration,
-)
-from tplat_sensing.params import load_params
 from tplat_sensing.ros.spin import run_node
+from tplat_sensing.ros.stages import dea_estimate_cdr, declare_actuator_stage, declare_common, decode_block
+
+#: best effort like the publisher, but a 400 ms queue: a scheduling stall must not drop blocks
+BLOCK_QOS = QoSProfile(depth=200, reliability=ReliabilityPolicy.BEST_EFFORT)
+
+
+class LostBlockLog:
+    """Logs sequence gaps at most once per second."""
+
+    def __init__(self, node: Node) -> None:
+        self.node, self.logged, self.last = node, 0, 0.0
+
+    def __call__(self, lost_blocks: int) -> None:
+        if lost_blocks > self.logged and time.monotonic() - self.last > 1.0:
+            self.node.get_logger().warning(f"{lost_blocks - self.logged} amplifier block(s) lost (sequence gap); "
+                                           f"{lost_blocks} in total")  # fmt: skip
+            self.logged, self.last = lost_blocks, time.monotonic()
 
 
 class LengthsNode(Node):
     def __init__(self) -> None:
         super().__init__("lengths")
+        calibration = declare_common(self)
+        self.estimator = declare_actuator_stage(self, calibration)
         d = lambda text: ParameterDescriptor(description=text)  # noqa: E731
-        self.declare_parameter("params", "genb", d("nominal parameter set (gena, genb or a YAML file)"))
-        self.declare_parameter("calib", "", d("calibration YAML; empty = the committed reference-robot calibration"))
-        self.declare_parameter("physics_map", False, d("use the uncalibrated SU length map (3.57)"))
-        self.declare_parameter(
-            "forgetting", RlsConfig.forgetting, d("RLS forgetting factor lambda (memory 1/(1-lambda) samples)")
-        )
-        self.declare_parameter(
-            "min_excitation", RlsConfig.min_excitation, d("[A] RMS current difference below which updates freeze")
-        )
         self.declare_parameter("output_decimation", 1, d("publish every n-th injection period (1 = 1 kHz)"))
         self.declare_parameter("frame_id", "base_link", d("frame id of the output header"))
-        gp = lambda n: self.get_parameter(n).value  # noqa: E731
-        params = load_params(gp("params"))
-        lmap = PhysicsLengthMap.from_params(params) if gp("physics_map") else length_map_from_calibration(
-            load_calibration(gp("calib") or None), params)  # fmt: skip
-        cfg = RlsConfig(forgetting=float(gp("forgetting")), min_excitation=float(gp("min_excitation")))
-        self.estimator = ActuatorEstimator(lmap, cfg)
-        ActuatorEstimator(lmap, cfg).process(
-            0, 0, np.zeros((2, 20)), np.zeros((2, 20))
-        )  # load the kernel before data arrives
-        self.decimation = max(1, int(gp("output_decimation")))
-        self.frame_id = gp("frame_id")
+        self.decimation = max(1, int(self.get_parameter("output_decimation").value))
+        self.frame_id = self.get_parameter("frame_id").value
         self.count = 0
-        self._last_gap_log = 0.0
-        self._logged_lost = 0
+        self.log_lost = LostBlockLog(self)
         self.pub = self.create_publisher(DeaEstimate, "dea/estimates", 200)
-        # best effort like the publisher, but a 400 ms queue: a scheduling stall must not drop blocks
-        qos = QoSProfile(depth=200, reliability=ReliabilityPolicy.BEST_EFFORT)
-        self.create_subscription(AmplifierBlock, "amplifier/samples", self._on_block, qos, raw=True)
-        self.get_logger().info(f"length map: {lmap.kind}; RLS lambda {cfg.forgetting}")
+        self.create_subscription(AmplifierBlock, "amplifier/samples", self._on_block, BLOCK_QOS, raw=True)
 
     def _on_block(self, data: bytes) -> None:
         try:
-            m = cdr.decode("tplat_msgs/msg/AmplifierBlock", data)
+            block = decode_block(data)
         except cdr.CdrError as exc:
             self.get_logger().warning(f"undecodable amplifier block skipped: {exc}")
             return
-        n = int(m["samples_per_channel"])
-        if m["voltage"].size != 2 * n or m["current"].size != 2 * n:
-            self.get_logger().warning("amplifier block with inconsistent array sizes skipped")
-            return
-        out = self.estimator.process(int(m["sequence"]), int(m["header"]["stamp_ns"]),
-                                     m["voltage"].reshape(2, n).astype(np.float64), m["current"].reshape(2, n).astype(np.float64),
-                                     m["status"] if m["status"].size == 2 else None)  # fmt: skip
-        if out.lost_blocks > self._logged_lost and time.monotonic() - self._last_gap_log > 1.0:
-            self.get_logger().warning(f"{out.lost_blocks - self._logged_lost} amplifier block(s) lost (sequence gap); "
-                                      f"{out.lost_blocks} in total")  # fmt: skip
-            self._logged_lost = out.lost_blocks
-            self._last_gap_log = time.monotonic()
+        out = self.estimator.process(*block)
+        self.log_lost(out.lost_blocks)
         for r in range(len(out)):
             self.count += 1
-            if self.count % self.decimation:
-                continue
-            msg = {"header": {"stamp_ns": int(out.stamp_ns[r]), "frame_id": self.frame_id},
-                   "length": np.nan_to_num(out.length[r]), "capacitance": out.capacitance[r], "resistance": out.resistance[r],
-                   "actuation_voltage": out.actuation_voltage[r], "excitation": out.excitation[r],
-                   "covariance_trace": out.covariance_trace[r], "health": out.health[r],
-                   "skipped_samples": int(out.skipped[r]), "lost_blocks": int(out.lost_blocks)}  # fmt: skip
-            self.pub.publish(cdr.encode("tplat_msgs/msg/DeaEstimate", msg))
+            if self.count % self.decimation == 0:
+                self.pub.publish(dea_estimate_cdr(out, r, self.frame_id))
 
 
 def main(args: list[str] | None = None) -> int:

@@ -29,34 +29,23 @@ from std_srvs.srv import Trigger
 
 from tplat_msgs.msg import DeaEstimate
 from tplat_sensing.bag import cdr
-from tplat_sensing.estimators.length_map import load_calibration
-from tplat_sensing.estimators.pose import EkfConfig, StreamingEkf
-from tplat_sensing.params import load_params
-from tplat_sensing.replay import params_with_calibration
 from tplat_sensing.ros.spin import run_node
+from tplat_sensing.ros.stages import DEA_ESTIMATE, declare_common, declare_pose_stage, pose_step_cdr
+
+
+def declare_pose_outputs(node: Node) -> tuple[str, str]:
+    """Frames of the pose output (REP 105): fixed base and moving top plate."""
+    d = lambda text: ParameterDescriptor(description=text)  # noqa: E731
+    node.declare_parameter("frame_id", "base_link", d("fixed frame of the pose"))
+    node.declare_parameter("child_frame_id", "top_plate", d("frame of the top plate"))
+    return node.get_parameter("frame_id").value, node.get_parameter("child_frame_id").value
 
 
 class PoseNode(Node):
     def __init__(self) -> None:
         super().__init__("pose")
-        d = lambda text: ParameterDescriptor(description=text)  # noqa: E731
-        self.declare_parameter("estimator", "ekf2", d("ekf2 (reduced model 4.26) or ekf3 (full model 4.19)"))
-        self.declare_parameter("integrator", "rk4", d("euler, rk4, rk45 or sdirk (stiff; for ekf3 at 1 kHz)"))
-        self.declare_parameter("rate_hz", 1000.0, d("EKF integration rate [Hz]; sub-steps between measurements"))
-        self.declare_parameter("gate", EkfConfig.gate, d("NIS gate of the measurement update"))
-        self.declare_parameter("params", "genb", d("nominal parameter set"))
-        self.declare_parameter("calib", "", d("calibration YAML (kinematics); empty = reference-robot calibration"))
-        self.declare_parameter("frame_id", "base_link", d("fixed frame of the pose"))
-        self.declare_parameter("child_frame_id", "top_plate", d("frame of the top plate"))
-        gp = lambda n: self.get_parameter(n).value  # noqa: E731
-        cfg = EkfConfig(estimator=gp("estimator"), integrator=gp("integrator"), rate_hz=float(gp("rate_hz")),
-                        gate=float(gp("gate")))  # fmt: skip
-        params = params_with_calibration(load_params(gp("params")), load_calibration(gp("calib") or None))
-        self.ekf = StreamingEkf(params, cfg)
-        self.ekf.step(0, np.array([0.037, 0.039]), np.zeros(2))  # load the kernels before data arrives
-        self.ekf.step(1_000_000, np.array([0.037, 0.039]), np.zeros(2))
-        self.ekf = StreamingEkf(params, cfg)
-        self.frame_id, self.child_frame_id = gp("frame_id"), gp("child_frame_id")
+        self.ekf = declare_pose_stage(self, declare_common(self))
+        self.frame_id, self.child_frame_id = declare_pose_outputs(self)
         self.pub = self.create_publisher(Odometry, "pose/odometry", 50)
         self.pub_diag = self.create_publisher(String, "pose/diagnostics", 10)
         self.create_subscription(DeaEstimate, "dea/estimates", self._on_estimate,
@@ -73,50 +62,18 @@ class PoseNode(Node):
 
     def _on_estimate(self, data: bytes) -> None:
         try:
-            m = cdr.decode("tplat_msgs/msg/DeaEstimate", data)
+            m = cdr.decode(DEA_ESTIMATE, data)
         except cdr.CdrError as exc:
             self.get_logger().warning(f"undecodable DEA estimate skipped: {exc}")
             return
-        valid = bool(np.all(m["health"] == 0))
-        out = self.ekf.step(int(m["header"]["stamp_ns"]), m["length"], m["actuation_voltage"], valid)
-        if out is None:
-            return
-        x, P = out
-        q = self.ekf.pose(x)
-        if not np.all(np.isfinite(q)):
+        odo, P = pose_step_cdr(self.ekf, int(m["header"]["stamp_ns"]), m["length"], m["actuation_voltage"],
+                               bool(np.all(m["health"] == 0)), self.frame_id, self.child_frame_id)  # fmt: skip
+        if odo is None:
             return
         self.count += 1
         if self.count % 100 == 0:
             self.min_eig = float(np.min(np.linalg.eigvalsh(P)))
-        od = Odometry()
-        od.header.stamp.sec, od.header.stamp.nanosec = divmod(int(m["header"]["stamp_ns"]), 1_000_000_000)
-        od.header.frame_id = self.frame_id
-        od.child_frame_id = self.child_frame_id
-        od.pose.pose.position.x, od.pose.pose.position.y = float(q[0]), float(q[1])
-        od.pose.pose.orientation.z, od.pose.pose.orientation.w = math.sin(q[2] / 2), math.cos(q[2] / 2)
-        pc = np.zeros((6, 6))
-        tc = np.zeros((6, 6))
-        if self.ekf.cfg.estimator == "ekf2":  # state [q_x, alpha, q_x_dot, alpha_dot]
-            idx = {0: 0, 5: 1}
-            for a, i in idx.items():
-                for b, j in idx.items():
-                    pc[a, b] = P[i, j]
-                    tc[a, b] = P[i + 2, j + 2]
-            od.twist.twist.linear.x, od.twist.twist.angular.z = float(x[2]), float(x[3])
-        else:  # [q_x, q_y, alpha, dq_x, dq_y, dalpha]
-            idx = {0: 0, 1: 1, 5: 2}
-            for a, i in idx.items():
-                for b, j in idx.items():
-                    pc[a, b] = P[i, j]
-                    tc[a, b] = P[i + 3, j + 3]
-            od.twist.twist.linear.x, od.twist.twist.linear.y, od.twist.twist.angular.z = (
-                float(x[3]),
-                float(x[4]),
-                float(x[5]),
-            )
-        od.pose.covariance = pc.reshape(-1).tolist()
-        od.twist.covariance = tc.reshape(-1).tolist()
-        self.pub.publish(od)
+        self.pub.publish(odo)
 
     def _diagnostics(self) -> None:
         diag = {"min_p_eigenvalue": self.min_eig, "last_nis": self.ekf.last_nis, "resets": self.ekf.resets,

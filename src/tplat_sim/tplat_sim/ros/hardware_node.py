@@ -7,6 +7,10 @@ Publishes (relative names, so ``__ns`` runs several platforms side by side):
 * ``ground_truth/state`` (tplat_msgs/PlantState, reliable): the true plant state at
   1 kHz, when the scene has ground truth or a camera (the camera node reads it).
 * ``rig/info`` (std_msgs/String, latched): JSON with the scene, seeds and plant draw.
+* with ``camera`` true: ``camera/pose`` and ``camera/dea_lengths`` as the camera node
+  publishes them, from the simulator's own camera stub (the same frames), each
+  released once its capture time + latency has passed. That saves the camera
+  node's process and its 1 kHz ground-truth subscription.
 
 Subscribes ``voltage_command`` (tplat_msgs/VoltageCommand) when
 ``command_source`` is ``topic``. Commands outside 0..3 kV are clamped, NaN/Inf
@@ -28,16 +32,17 @@ import time
 
 import numpy as np
 import rclpy
+from geometry_msgs.msg import PoseWithCovarianceStamped
 from rcl_interfaces.msg import IntegerRange, ParameterDescriptor
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from std_msgs.msg import String
 
-from tplat_msgs.msg import AmplifierBlock, PlantState, VoltageCommand
+from tplat_msgs.msg import AmplifierBlock, PlantState, TrackedLengths, VoltageCommand
 from tplat_sensing.ros.spin import run_node
 from tplat_sim.offline import DEFAULT_BLOCK_SIZE, run_info
-from tplat_sim.outputs import block_messages
+from tplat_sim.outputs import OrderedQueue, block_messages
 from tplat_sim.plant import STATUS_CLAMPED, STATUS_REJECTED, STATUS_STALE_COMMAND, RigSimulator
 from tplat_sim.scene import load_scene
 
@@ -64,6 +69,7 @@ class HardwareNode(Node):
         )
         self.declare_parameter("frame_prefix", "", _desc("prefix of frame ids, e.g. 'tplat1/'"))
         self.declare_parameter("start_delay", 0.5, _desc("seconds to wait before the first sample"))
+        self.declare_parameter("camera", False, _desc("publish the camera topics here (no camera node needed)"))
         self.declare_parameter(
             "wait_for_subscribers",
             0,
@@ -93,6 +99,11 @@ class HardwareNode(Node):
         self.pub_truth = (
             self.create_publisher(PlantState, "ground_truth/state", truth_qos) if self.publish_truth else None
         )
+        self.pub_camera = {}
+        if gp("camera") and scene.needs_camera:
+            self.pub_camera = {rel: self.create_publisher(msg, rel, qos_profile_sensor_data)
+                               for rel, msg in (("camera/pose", PoseWithCovarianceStamped),
+                                                ("camera/dea_lengths", TrackedLengths))}  # fmt: skip
         latched = QoSProfile(
             depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
         )
@@ -127,6 +138,12 @@ class HardwareNode(Node):
         spare = RigSimulator(self.sim.scene, seed=self.sim.seed, plant_seed=self.sim.plant_seed)
         list(block_messages(spare, spare.step(self.block_size, live=self.live_commands), 0))
 
+    def _release_frames(self, frames: OrderedQueue, epoch_ns: int) -> None:
+        """Publish the camera frames whose publish time (capture + latency) has passed on the sample clock."""
+        now_ns = epoch_ns + int((time.monotonic() - self.t0_mono) * 1e9)
+        for m in frames.pop_until(now_ns):
+            self.pub_camera[m.topic].publish(m.data)
+
     def _run(self) -> None:
         try:
             t_ready = time.monotonic() + self.start_delay
@@ -145,6 +162,7 @@ class HardwareNode(Node):
             fs = self.sim.adc.sample_rate
             self.t0_mono = time.monotonic()
             epoch_ns = time.time_ns()
+            frames = OrderedQueue()
             seq = 0
             while rclpy.ok() and not self.sim.done:
                 with self._lock:
@@ -159,12 +177,18 @@ class HardwareNode(Node):
                 if delay > 0:
                     time.sleep(delay)
                 self.lateness.append(time.monotonic() - due)
-                for rel, _stamp, _pub, data in msgs:
+                for rel, stamp, pub, data in msgs:
                     if rel == "amplifier/samples":
                         self.pub_samples.publish(data)
                     elif rel == "ground_truth/state" and self.pub_truth is not None:
                         self.pub_truth.publish(data)
+                    elif rel in self.pub_camera:
+                        frames.push(rel, stamp, pub, data)
+                self._release_frames(frames, epoch_ns)
                 seq += 1
+            while self.pub_camera and rclpy.ok() and len(frames):  # the last frames' latency
+                time.sleep(0.002)
+                self._release_frames(frames, epoch_ns)
             late = np.asarray(self.lateness) * 1e3
             if len(late):
                 self.get_logger().info(

@@ -1,9 +1,11 @@
 """``tplat run``: start the nodes a scene needs as separate processes, and stop them.
 
 There is no ``ros2 launch`` in the PyPI wheels, so this is tplat's own launcher.
-It starts the recorder (with ``--record``), the camera node (if the scene has a
-camera) and the self-sensing nodes ``lengths`` (actuator level) and ``pose``
-(EKF) first, then the hardware node. Its sample clock starts only when the
+It starts the recorder (with ``--record``), the camera node (only with
+``camera_node``; by default the hardware node publishes the camera frames of its
+own stub) and the self-sensing node ``sensing`` (actuator level and EKF in one
+process; ``split_sensing`` runs them as the ``lengths`` and ``pose`` nodes
+instead) first, then the hardware node. Its sample clock starts only when the
 expected subscribers (including the recorder's, on the other nodes' outputs)
 are matched. When the hardware node finishes the scene, the
 others get SIGINT after a grace period. On Ctrl-C, SIGINT/SIGTERM go to every
@@ -63,7 +65,7 @@ def _ros_args(ns: str, params: dict[str, object]) -> list[str]:
 def run_scene(scene_ref: str, scene: Scene, *, ns: str = "tplat", record: str | None = None, seed: int = 0,
               plant_seed: int = 1, duration: float | None = None, block_size: int = 20,
               command_source: str = "scene", force: bool = False, quiet: bool = False, sensing: bool = True,
-              calib: str | None = None) -> int:  # fmt: skip
+              calib: str | None = None, split_sensing: bool = False, camera_node: bool = False) -> int:  # fmt: skip
     """Run the scene live; returns the exit status (0 = all nodes finished cleanly)."""
     py = sys.executable
     scene_arg = scene_ref if not Path(scene_ref).is_file() else str(Path(scene_ref).resolve())
@@ -78,14 +80,19 @@ def run_scene(scene_ref: str, scene: Scene, *, ns: str = "tplat", record: str | 
 
     if record:
         start("recorder", "tplat_sim.ros.recorder", [record, *(["--force"] if force else [])], {})
-    if scene.needs_camera:
+    if scene.needs_camera and camera_node:
         start("camera", "tplat_sim.ros.camera_node", [], common)
     if scene.needs_electrical and sensing:
-        start("lengths", "tplat_sensing.ros.lengths_node", [], {"calib": calib} if calib else {})
-        start("pose", "tplat_sensing.ros.pose_node", [], {"calib": calib} if calib else {})
+        extra = {"calib": calib} if calib else {}
+        if split_sensing:
+            start("lengths", "tplat_sensing.ros.lengths_node", [], extra)
+            start("pose", "tplat_sensing.ros.pose_node", [], extra)
+        else:
+            start("sensing", "tplat_sensing.ros.sensing_node", [], extra)
     hw_params = {**common, "block_size": block_size, "command_source": command_source, "start_delay": 0.5,
                  "wait_for_subscribers": int(bool(record)) + int(scene.needs_electrical and sensing),
-                 "wait_for_truth_subscribers": int(bool(record)) + int(scene.needs_camera)}  # fmt: skip
+                 "wait_for_truth_subscribers": int(bool(record)) + int(scene.needs_camera and camera_node),
+                 "camera": not camera_node}  # fmt: skip
     if record:  # the recorder must be subscribed to the other nodes' outputs too before the clock starts
         outputs = (["camera/pose", "camera/dea_lengths"] if scene.needs_camera else []) + (
             ["dea/estimates", "pose/odometry"] if scene.needs_electrical and sensing else [])  # fmt: skip

@@ -1,0 +1,119 @@
+"""Sensing node: actuator- and system-level self-sensing of one T-Platform in one process.
+
+What ``tplat run`` starts. It is the lengths node and the pose node in one
+callback: each amplifier block goes through the RLS + length map (sec. 5.1.1), and
+each 1 kHz length estimate straight into the EKF (sec. 5.1.2). It publishes
+
+* ``dea/estimates`` (tplat_msgs/DeaEstimate), as the lengths node (``publish_estimates``);
+* ``pose/odometry`` (nav_msgs/Odometry), as the pose node;
+* ``pose/diagnostics`` (std_msgs/String, JSON, 1 Hz): the pose node's fields plus
+  the sample-to-pose latency (publish wall time - stamp of the last sample
+  described) p50/p99/max over the last second, lost blocks, and the node's CPU share.
+
+Service ``pose/reset`` as the pose node. Parameters: those of both nodes
+(``config/sensing.yaml``). Skipping the message hop between the stages saves a
+serialisation, a DDS transfer and an executor wake-up per estimate. That is most
+of the chain's latency and CPU on a loaded machine.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+import time
+
+import numpy as np
+from nav_msgs.msg import Odometry
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.node import Node
+from std_msgs.msg import String
+from std_srvs.srv import Trigger
+
+from tplat_msgs.msg import AmplifierBlock, DeaEstimate
+from tplat_sensing.bag import cdr
+from tplat_sensing.ros.lengths_node import BLOCK_QOS, LostBlockLog
+from tplat_sensing.ros.pose_node import declare_pose_outputs
+from tplat_sensing.ros.spin import run_node
+from tplat_sensing.ros.stages import (
+    dea_estimate_cdr,
+    declare_actuator_stage,
+    declare_common,
+    declare_pose_stage,
+    decode_block,
+    pose_step_cdr,
+)
+
+
+class SensingNode(Node):
+    def __init__(self) -> None:
+        super().__init__("sensing")
+        calibration = declare_common(self)
+        self.actuator = declare_actuator_stage(self, calibration)
+        self.ekf = declare_pose_stage(self, calibration)
+        self.frame_id, self.child_frame_id = declare_pose_outputs(self)
+        self.declare_parameter("publish_estimates", True,
+                               ParameterDescriptor(description="also publish dea/estimates (the actuator stage)"))  # fmt: skip
+        self.publish_estimates = bool(self.get_parameter("publish_estimates").value)
+        self.log_lost = LostBlockLog(self)
+        self.pub_dea = self.create_publisher(DeaEstimate, "dea/estimates", 200) if self.publish_estimates else None
+        self.pub = self.create_publisher(Odometry, "pose/odometry", 50)
+        self.pub_diag = self.create_publisher(String, "pose/diagnostics", 10)
+        self.create_subscription(AmplifierBlock, "amplifier/samples", self._on_block, BLOCK_QOS, raw=True)
+        self.create_service(Trigger, "pose/reset", self._on_reset)
+        self.create_timer(1.0, self._diagnostics)
+        self.min_eig = math.nan
+        self.count = 0
+        self.lost = 0
+        self.latency_ns: list[int] = []
+        self._cpu0, self._wall0 = time.process_time(), time.monotonic()
+
+    def _on_reset(self, _req: Trigger.Request, resp: Trigger.Response) -> Trigger.Response:
+        self.ekf.reset()
+        resp.success, resp.message = True, "EKF restarts at the model equilibrium with the next measurement"
+        return resp
+
+    def _on_block(self, data: bytes) -> None:
+        try:
+            block = decode_block(data)
+        except cdr.CdrError as exc:
+            self.get_logger().warning(f"undecodable amplifier block skipped: {exc}")
+            return
+        out = self.actuator.process(*block)
+        self.lost = out.lost_blocks
+        self.log_lost(out.lost_blocks)
+        valid = (out.health == 0).all(axis=1)
+        for r in range(len(out)):
+            if self.pub_dea is not None:
+                self.pub_dea.publish(dea_estimate_cdr(out, r, self.frame_id))
+            stamp = int(out.stamp_ns[r])
+            odo, P = pose_step_cdr(self.ekf, stamp, np.nan_to_num(out.length[r]), out.actuation_voltage[r],
+                                   bool(valid[r]), self.frame_id, self.child_frame_id)  # fmt: skip
+            if odo is None:
+                continue
+            self.pub.publish(odo)
+            self.latency_ns.append(time.time_ns() - stamp)
+            self.count += 1
+            if self.count % 100 == 0:
+                self.min_eig = float(np.min(np.linalg.eigvalsh(P)))
+
+    def _diagnostics(self) -> None:
+        lat = np.asarray(self.latency_ns, float) / 1e6
+        self.latency_ns = []
+        cpu, wall = time.process_time(), time.monotonic()
+        share = (cpu - self._cpu0) / max(wall - self._wall0, 1e-9)
+        self._cpu0, self._wall0 = cpu, wall
+        diag = {"min_p_eigenvalue": self.min_eig, "last_nis": self.ekf.last_nis, "resets": self.ekf.resets,
+                "rejected_out_of_order": self.ekf.rejected_order, "updates": self.count, "lost_blocks": self.lost,
+                "latency_ms": {"p50": float(np.percentile(lat, 50)), "p99": float(np.percentile(lat, 99)),
+                               "max": float(lat.max()), "n": len(lat)} if len(lat) else None,
+                "cpu_share": share}  # fmt: skip
+        self.pub_diag.publish(String(data=json.dumps(diag)))
+
+
+def main(args: list[str] | None = None) -> int:
+    return run_node(SensingNode, "sensing", args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,121 @@
+"""What the self-sensing nodes share: parameter declaration and message conversion of each stage.
+
+The lengths node runs the actuator stage, the pose node the system stage, and the
+sensing node both in one process (one callback per amplifier block, no message hop
+between the stages). Each builds its stages here, so a parameter means the same in all three.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.node import Node
+
+from tplat_sensing.bag import cdr
+from tplat_sensing.estimators.actuator import ActuatorEstimator, DeaEstimates
+from tplat_sensing.estimators.capacitance_rls import RlsConfig
+from tplat_sensing.estimators.length_map import PhysicsLengthMap, length_map_from_calibration, load_calibration
+from tplat_sensing.estimators.pose import EkfConfig, StreamingEkf, odometry_fields
+from tplat_sensing.params import load_params
+from tplat_sensing.replay import params_with_calibration
+from tplat_sensing.tuning import config_with_noise, noise_for
+
+AMPLIFIER_BLOCK = "tplat_msgs/msg/AmplifierBlock"
+DEA_ESTIMATE = "tplat_msgs/msg/DeaEstimate"
+ODOMETRY = "nav_msgs/msg/Odometry"
+
+
+def _describe(text: str) -> ParameterDescriptor:
+    return ParameterDescriptor(description=text)
+
+
+def declare_common(node: Node) -> dict:
+    """``params`` and ``calib``; returns the loaded calibration (a dict)."""
+    node.declare_parameter("params", "genb", _describe("nominal parameter set (gena, genb or a YAML file)"))
+    node.declare_parameter(
+        "calib", "", _describe("calibration YAML; empty = the committed reference-robot calibration")
+    )
+    return load_calibration(node.get_parameter("calib").value or None)
+
+
+def declare_actuator_stage(node: Node, calibration: dict) -> ActuatorEstimator:
+    """The RLS + length map of sec. 5.1.1 with the node's parameters (kernels loaded)."""
+    d = _describe
+    node.declare_parameter("physics_map", False, d("use the uncalibrated SU length map (3.57)"))
+    node.declare_parameter("forgetting", RlsConfig.forgetting, d("RLS forgetting factor (memory 1/(1-lambda) samples)"))
+    node.declare_parameter(
+        "min_excitation", RlsConfig.min_excitation, d("[A] RMS current difference below which updates freeze")
+    )
+    gp = lambda n: node.get_parameter(n).value  # noqa: E731
+    params = load_params(gp("params"))
+    lmap = (
+        PhysicsLengthMap.from_params(params) if gp("physics_map") else length_map_from_calibration(calibration, params)
+    )
+    cfg = RlsConfig(forgetting=float(gp("forgetting")), min_excitation=float(gp("min_excitation")))
+    ActuatorEstimator(lmap, cfg).process(0, 0, np.zeros((2, 20)), np.zeros((2, 20)))  # load the kernel now
+    node.get_logger().info(f"length map: {lmap.kind}; RLS lambda {cfg.forgetting}")
+    return ActuatorEstimator(lmap, cfg)
+
+
+def declare_pose_stage(node: Node, calibration: dict) -> StreamingEkf:
+    """The EKF of sec. 5.1.2 with the node's parameters; S_f/S_h default to the calibration's tuned ones."""
+    d = _describe
+    node.declare_parameter("estimator", "ekf2", d("ekf2 (reduced model 4.26) or ekf3 (full model 4.19)"))
+    node.declare_parameter("integrator", "rk4", d("euler, rk4, rk45 or sdirk (stiff; for ekf3 at 1 kHz)"))
+    node.declare_parameter("rate_hz", 1000.0, d("EKF integration rate [Hz]; sub-steps between measurements"))
+    node.declare_parameter("gate", EkfConfig.gate, d("NIS gate of the measurement update"))
+    node.declare_parameter("s_f", [0.0], d("process noise diagonal S_f (5.5); [0.0] = tuned value of calib"))
+    node.declare_parameter("s_h", [0.0], d("measurement noise diagonal S_h [m^2]; [0.0] = tuned value of calib"))
+    gp = lambda n: node.get_parameter(n).value  # noqa: E731
+    cfg = EkfConfig(estimator=gp("estimator"), integrator=gp("integrator"), rate_hz=float(gp("rate_hz")),
+                    gate=float(gp("gate")))  # fmt: skip
+    tuned = noise_for(calibration, cfg.estimator, cfg.integrator, cfg.rate_hz) or {"s_f": cfg.s_f, "s_h": cfg.s_h}
+    s_f, s_h = [float(v) for v in gp("s_f")], [float(v) for v in gp("s_h")]
+    cfg = config_with_noise(cfg, {"estimator": cfg.estimator, "s_f": s_f if any(s_f) else list(tuned["s_f"]),
+                                  "s_h": s_h if any(s_h) else list(tuned["s_h"])})  # fmt: skip
+    params = params_with_calibration(load_params(gp("params")), calibration)
+    warm = StreamingEkf(params, cfg)  # load the kernels before data arrives
+    warm.step(0, np.array([0.037, 0.039]), np.zeros(2))
+    warm.step(1_000_000, np.array([0.037, 0.039]), np.zeros(2))
+    g3 = lambda vs: ", ".join(f"{v:.3g}" for v in vs)  # noqa: E731
+    node.get_logger().info(
+        f"EKF: {cfg.estimator} {cfg.integrator} {cfg.rate_hz:g} Hz, S_f [{g3(cfg.s_f)}], S_h [{g3(cfg.s_h)}]"
+    )
+    return StreamingEkf(params, cfg)
+
+
+def decode_block(data: bytes) -> tuple[int, int, np.ndarray, np.ndarray, np.ndarray | None]:
+    """(sequence, stamp_ns, voltage (2, n), current (2, n), status) of an AmplifierBlock; raises CdrError."""
+    m = cdr.decode(AMPLIFIER_BLOCK, data)
+    n = int(m["samples_per_channel"])
+    if m["voltage"].size != 2 * n or m["current"].size != 2 * n:
+        raise cdr.CdrError("amplifier block with inconsistent array sizes")
+    return (int(m["sequence"]), int(m["header"]["stamp_ns"]), m["voltage"].reshape(2, n).astype(np.float64),
+            m["current"].reshape(2, n).astype(np.float64), m["status"] if m["status"].size == 2 else None)  # fmt: skip
+
+
+def dea_estimate_cdr(out: DeaEstimates, r: int, frame_id: str) -> bytes:
+    """Row r of the actuator stage's output as a serialized tplat_msgs/DeaEstimate."""
+    msg = {"header": {"stamp_ns": int(out.stamp_ns[r]), "frame_id": frame_id},
+           "length": np.nan_to_num(out.length[r]), "capacitance": out.capacitance[r], "resistance": out.resistance[r],
+           "actuation_voltage": out.actuation_voltage[r], "excitation": out.excitation[r],
+           "covariance_trace": out.covariance_trace[r], "health": out.health[r],
+           "skipped_samples": int(out.skipped[r]), "lost_blocks": int(out.lost_blocks)}  # fmt: skip
+    return cdr.encode(DEA_ESTIMATE, msg)
+
+
+def pose_step_cdr(ekf: StreamingEkf, stamp_ns: int, length: np.ndarray, voltage: np.ndarray, valid: bool,
+                  frame_id: str, child_frame_id: str) -> tuple[bytes | None, np.ndarray | None]:  # fmt: skip
+    """One EKF step; the serialized nav_msgs/Odometry (None if the stamp was rejected) and P."""
+    out = ekf.step(stamp_ns, length, voltage, valid)
+    if out is None:
+        return None, None
+    x, P = out
+    q = ekf.pose(x)
+    if not (np.all(np.isfinite(q)) and math.isfinite(float(np.sum(P)))):
+        return None, None
+    msg = {"header": {"stamp_ns": stamp_ns, "frame_id": frame_id}, "child_frame_id": child_frame_id,
+           **odometry_fields(ekf.cfg.estimator, q, x, P)}  # fmt: skip
+    return cdr.encode(ODOMETRY, msg), P
