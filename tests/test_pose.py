@@ -137,22 +137,38 @@ def test_replay_pose_json_contract():
     assert d["diverged"] is False and d["real_time_factor"] > 0 and d["mean_abs_alpha_err_deg"] > 0
 
 
-def test_streaming_ekf_follows_the_batch_filter(chain):
-    """The node's one-measurement-at-a-time path tracks as the offline filter does; bad stamps are rejected."""
+def _stream(p, cfg, dea, valid, n):
     from tplat_sensing.estimators.pose import StreamingEkf
 
+    s = StreamingEkf(p, cfg)
+    xs = np.array([s.step(int(dea.stamp_ns[k]), dea.length[k], dea.actuation_voltage[k], bool(valid[k]))[0]
+                   for k in range(n)])  # fmt: skip
+    return s, xs
+
+
+def test_streaming_ekf_equals_the_batch_filter(chain):
+    """The node's one-measurement-at-a-time path is the batch filter, to 1e-12 (same kernel, same state machine)."""
     data, dea, valid, p = chain
     n = 6000
-    s = StreamingEkf(p, EkfConfig())
-    q = []
-    for k in range(n):
-        out = s.step(int(dea.stamp_ns[k]), dea.length[k], dea.actuation_voltage[k], bool(valid[k]))
-        q.append(s.pose(out[0]))
-    q = np.array(q)
+    s, xs = _stream(p, EkfConfig(), dea, valid, n)
+    batch = PoseEstimator(p).run(dea.stamp_ns[:n], dea.length[:n], dea.actuation_voltage[:n], valid[:n])
+    assert np.max(np.abs(xs - batch.x[:n])) < 1e-12
     assert s.step(int(dea.stamp_ns[n - 10]), dea.length[0], dea.actuation_voltage[0]) is None  # out of order
     assert s.rejected_order == 1 and s.resets == 0
-    batch = PoseEstimator(p).run(dea.stamp_ns[:n], dea.length[:n], dea.actuation_voltage[:n], valid[:n])
-    assert np.max(np.abs(np.degrees(q[500:, 2] - batch.q[500:n, 2]))) < 0.05
     # a 0.5 s gap (stale input) restarts the filter instead of predicting blindly
     t_late = int(dea.stamp_ns[n - 1]) + 500_000_000
     assert s.step(t_late, dea.length[n], dea.actuation_voltage[n]) is not None and s.resets == 1
+
+
+def test_streaming_equals_batch_through_rejections_and_reacquisition(genb):
+    """On pushing the gate rejects and re-acquires; the stream carries that state (and the NIS window) as the batch."""
+    cal = load_calibration()
+    data = load_bag(BAGS / "manual_pushing")
+    dea, _ = run_actuator_stage(data, ActuatorEstimator(length_map_from_calibration(cal, genb)))
+    valid = (dea.health == 0).all(axis=1)
+    p = params_with_calibration(genb, cal)
+    n = 9000  # the first two pushes (wells switched twice)
+    batch = PoseEstimator(p).run(dea.stamp_ns[:n], dea.length[:n], dea.actuation_voltage[:n], valid[:n])
+    assert np.any(batch.flags & 1) and np.any(batch.flags & 32)  # rejections and re-acquisition happen
+    _s, xs = _stream(p, EkfConfig(), dea, valid, n)
+    assert np.max(np.abs(xs - batch.x[:n])) < 1e-12

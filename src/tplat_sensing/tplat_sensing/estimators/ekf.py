@@ -341,31 +341,47 @@ def state_plausible(model: int, x: F64) -> bool:
     return True
 
 
-@numba.njit(cache=True, error_model="numpy")
-def run(model: int, integ: int, x: F64, P: F64, t_upd: F64, z: F64, u: F64, valid: NDArray[np.bool_], p: F64,
-        Sf: F64, Sh: F64, h: float, gate: float, rk45_tol: float, div_window: int, div_nis: float,
-        k_start: int, xs: F64, Ps_diag: F64, nis_out: F64, flags: NDArray[np.uint32], p_cap: F64) -> int:  # fmt: skip
-    """Run the filter over update times t_upd[k_start:]; write the posterior per step.
+#: header entries of the filter memory (:func:`new_memory`) before the NIS window
+MEM_REJECTED, MEM_REACQUIRING, MEM_NIS_SUM, MEM_NIS_COUNT, MEM_HEADER = 0, 1, 2, 3, 4
+REACQUIRE_AFTER = 20  # consecutive rejections
 
-    Returns the index at which the filter stopped: len(t_upd) when done, or the step
+
+def new_memory(divergence_window: int) -> F64:
+    """The gate and divergence state carried across :func:`run` calls (rejection run, NIS window)."""
+    return np.zeros(MEM_HEADER + int(divergence_window))
+
+
+@numba.njit(cache=True, error_model="numpy")
+def run(model: int, integ: int, x: F64, P: F64, z: F64, u: F64, valid: NDArray[np.bool_], p: F64,
+        Sf: F64, Sh: F64, h: float, gate: float, rk45_tol: float, div_nis: float, mem: F64,
+        k_start: int, xs: F64, Ps_diag: F64, nis_out: F64, flags: NDArray[np.uint32], p_cap: F64) -> int:  # fmt: skip
+    """Run the filter over the update steps k_start.. of z/u; write the posterior per step.
+
+    Each step predicts over h with u[k], then updates with z[k]. ``mem``
+    (:func:`new_memory`) holds the gate's run of rejections and the NIS window
+    of the divergence test. It persists across calls, so a stream fed one
+    measurement per call runs the same state machine as one call over the batch.
+    Returns the index at which the filter stopped: len(z) when done, or the step
     where divergence was detected (flags bit 8 set there). Flags per step: 1 rejected
     by the gate, 2 invalid measurement/input, 4 P not positive definite (reset to
-    diagonal), 8 divergence, 16 integrator failure or implausible state, 32 re-acquired
-    (after 20 consecutive rejections P is inflated, its diagonal at most to ``p_cap``,
-    and the measurement is accepted without the gate:
-    an unmodelled push moves the platform away from the prediction, and the filter
-    must follow the sensor, not the model).
+    diagonal), 8 divergence, 16 integrator failure or implausible state, 32
+    re-acquiring (after 20 consecutive rejections P is inflated, its diagonal at
+    most to ``p_cap``, and measurements are used with NIS-scaled S_h until they fit
+    the gate again: an unmodelled push moves the platform away from the
+    prediction, and the filter must follow the sensor, not the model).
     """
     n = x.shape[0]
     ws = workspace(n)
     zero2 = np.zeros(2)
-    nis_sum = 0.0
-    nis_count = 0
-    window = np.zeros(div_window)
-    rejected_run = 0
-    reacquiring = False
-    reacquire_after = 20
-    for k in range(k_start, t_upd.shape[0]):
+    div_window = mem.shape[0] - MEM_HEADER
+    window = mem[MEM_HEADER:]
+    nis_sum = mem[MEM_NIS_SUM]
+    nis_count = int(mem[MEM_NIS_COUNT])
+    rejected_run = int(mem[MEM_REJECTED])
+    reacquiring = mem[MEM_REACQUIRING] != 0.0
+    reacquire_after = REACQUIRE_AFTER
+    stop = z.shape[0]
+    for k in range(k_start, z.shape[0]):
         fl = 0
         uk = u[k]
         if not (math.isfinite(uk[0]) and math.isfinite(uk[1])):
@@ -373,7 +389,8 @@ def run(model: int, integ: int, x: F64, P: F64, t_upd: F64, z: F64, u: F64, vali
             fl |= 2
         if not state_plausible(model, x) or predict(model, integ, x, P, uk, p, Sf, h, rk45_tol, ws) < 0:
             flags[k] = fl | 16 | 8
-            return k
+            stop = k
+            break
         ok = valid[k] and math.isfinite(z[k, 0]) and math.isfinite(z[k, 1])
         nis = math.nan
         if ok:
@@ -409,13 +426,18 @@ def run(model: int, integ: int, x: F64, P: F64, t_upd: F64, z: F64, u: F64, vali
             nis_count += 1
         if not finite or (fl & 16) or (nis_count >= div_window and nis_sum / div_window > div_nis):
             flags[k] = fl | 8
-            return k
+            stop = k
+            break
         xs[k] = x
         for i in range(n):
             Ps_diag[k, i] = P[i, i]
         nis_out[k] = nis
         flags[k] = fl
-    return t_upd.shape[0]
+    mem[MEM_NIS_SUM] = nis_sum
+    mem[MEM_NIS_COUNT] = nis_count
+    mem[MEM_REJECTED] = rejected_run
+    mem[MEM_REACQUIRING] = 1.0 if reacquiring else 0.0
+    return stop
 
 
 _red_q = kernels.reduced_q

@@ -94,7 +94,9 @@ def interpolate_inputs(t_meas: NDArray[np.int64], lengths: F64, voltages: F64, v
     z = np.column_stack([np.interp(tu, tm, lengths[:, j]) for j in range(2)])
     v = np.column_stack([np.interp(tu, tm, voltages[:, j]) for j in range(2)])
     idx = np.clip(np.searchsorted(tm, tu), 1, len(tm) - 1)
-    ok = valid[idx] & valid[idx - 1]
+    exact = tm[idx] == tu  # an update at a measurement time uses that measurement alone (as the stream does)
+    ok = valid[idx] & (valid[idx - 1] | exact)
+    ok[0] = valid[0] if tu[0] == tm[0] else ok[0]
     return z, v**2, ok
 
 
@@ -157,24 +159,28 @@ class PoseEstimator:
         model, integ = ekf.MODELS[cfg.estimator], ekf.INTEGRATORS[cfg.integrator]
         n = cfg.n
         cache: dict = {}
-        x = initial_state(self.params, cfg.estimator, z[0], u[0], cache)
-        P = self.initial_covariance()
         xs = np.full((n_upd, n), np.nan)
         pd = np.full((n_upd, n), np.nan)
         nis = np.full(n_upd, np.nan)
         flags = np.zeros(n_upd, np.uint32)
         resets: list[int] = []
-        k = 0
         sf, sh = cfg.s_f, np.asarray(cfg.s_h, float)
+        p_cap = 100.0 * np.diag(self.initial_covariance())
+        # the first update time only places the state (as the streaming filter's first measurement does)
+        x = initial_state(self.params, cfg.estimator, z[0], u[0], cache)
+        P = self.initial_covariance()
+        xs[0], pd[0] = x, np.diag(P)
+        mem = ekf.new_memory(cfg.divergence_window)
+        k = 1
         while k < n_upd:
-            stop = ekf.run(model, integ, x, P, t_upd.astype(np.float64), z, u, ok, self.p, sf, sh, h, cfg.gate,
-                           cfg.rk45_tol, cfg.divergence_window, cfg.divergence_nis, k, xs, pd, nis, flags,
-                           100.0 * np.diag(self.initial_covariance()))  # fmt: skip
+            stop = ekf.run(model, integ, x, P, z, u, ok, self.p, sf, sh, h, cfg.gate, cfg.rk45_tol,
+                           cfg.divergence_nis, mem, k, xs, pd, nis, flags, p_cap)  # fmt: skip
             if stop >= n_upd:
                 break
             resets.append(int(stop))  # divergence: restart at the equilibrium matching the measurement
             x = initial_state(self.params, cfg.estimator, z[stop], u[stop], cache)
             P = self.initial_covariance()
+            mem = ekf.new_memory(cfg.divergence_window)
             xs[stop], pd[stop] = x, np.diag(P)
             k = stop + 1
         q = self.pose_of_state(xs)
@@ -302,13 +308,32 @@ class StreamingEkf:
         self.rejected_order = 0
         self.resets = 0
         self.last_nis = math.nan
+        self.last_flags = 0
         self._cache: dict = {}
         self._helper = PoseEstimator(params, self.cfg)
         self._p_cap = 100.0 * np.diag(self._helper.initial_covariance())
+        self._mem = ekf.new_memory(self.cfg.divergence_window)
+        self._model, self._integ = ekf.MODELS[self.cfg.estimator], ekf.INTEGRATORS[self.cfg.integrator]
+        self._sf, self._sh = self.cfg.s_f, np.asarray(self.cfg.s_h, float)
+        self._buffers: dict[int, tuple] = {}
 
     def reset(self) -> None:
         """Restart at the next measurement (the node's reset service)."""
         self.x = None
+
+    def _restart(self, z: F64, u: F64) -> None:
+        self.x = initial_state(self.params, self.cfg.estimator, z, u, self._cache)
+        self.P = self._helper.initial_covariance()
+        self._mem = ekf.new_memory(self.cfg.divergence_window)
+
+    def _work(self, n_sub: int) -> tuple:
+        """Per-step buffers for n_sub sub-steps (kept: no allocation per measurement)."""
+        if n_sub not in self._buffers:
+            n = self.cfg.n
+            self._buffers[n_sub] = (np.empty((n_sub, 2)), np.empty((n_sub, 2)), np.zeros(n_sub, bool),
+                                    np.empty((n_sub, n)), np.empty((n_sub, n)), np.empty(n_sub),
+                                    np.zeros(n_sub, np.uint32))  # fmt: skip
+        return self._buffers[n_sub]
 
     def step(self, stamp_ns: int, length: F64, voltage: F64, valid: bool = True) -> tuple[F64, F64] | None:
         """One measurement; returns (state, P) after the update, or None if the stamp was rejected."""
@@ -323,28 +348,22 @@ class StreamingEkf:
                 self.resets += 1
             if not (np.all(np.isfinite(z)) and np.all(np.isfinite(u))):
                 return None
-            self.x = initial_state(self.params, cfg.estimator, z, u, self._cache)
-            self.P = self._helper.initial_covariance()
+            self._restart(z, u)
             self.last_ns = stamp_ns
             return self.x.copy(), self.P.copy()
         dt = (stamp_ns - self.last_ns) / 1e9
         n_sub = max(1, int(round(dt * cfg.rate_hz)))
-        h = dt / n_sub
-        n = cfg.n
-        zs = np.tile(z, (n_sub, 1))
-        us = np.tile(u, (n_sub, 1))
-        ok = np.zeros(n_sub, bool)
+        zs, us, ok, xs, pd, nis, flags = self._work(n_sub)
+        zs[:] = z  # lengths and inputs held over the interval; the update is at its end
+        us[:] = u
         ok[-1] = bool(valid)
-        xs, pd = np.empty((n_sub, n)), np.empty((n_sub, n))
-        nis, flags = np.empty(n_sub), np.zeros(n_sub, np.uint32)
-        stop = ekf.run(ekf.MODELS[cfg.estimator], ekf.INTEGRATORS[cfg.integrator], self.x, self.P,
-                       np.zeros(n_sub), zs, us, ok, self.p, cfg.s_f, np.asarray(cfg.s_h, float), h, cfg.gate,
-                       cfg.rk45_tol, cfg.divergence_window, cfg.divergence_nis, 0, xs, pd, nis, flags, self._p_cap)  # fmt: skip
+        stop = ekf.run(self._model, self._integ, self.x, self.P, zs, us, ok, self.p, self._sf, self._sh, dt / n_sub,
+                       cfg.gate, cfg.rk45_tol, cfg.divergence_nis, self._mem, 0, xs, pd, nis, flags, self._p_cap)  # fmt: skip
         self.last_ns = stamp_ns
+        self.last_flags = int(flags[-1])
         if stop < n_sub:
             self.resets += 1
-            self.x = initial_state(self.params, cfg.estimator, z, u, self._cache)
-            self.P = self._helper.initial_covariance()
+            self._restart(z, u)
         self.last_nis = float(nis[-1])
         return self.x.copy(), self.P.copy()
 
