@@ -27,10 +27,9 @@ bench: bootstrap
 bags: bootstrap
 	bash scripts/make_reference_bags.sh
 
-# 60 s of the live chain in real time; prints lateness, CPU per node and the bag summary (not part of make test)
+# 10 min of the live chain (hardware + sensing) in real time against the issue's targets (not part of make test)
 soak: bootstrap
-	$(VENV)/bin/tplat run sine --duration 60 --record out/soak60 --force
-	$(VENV)/bin/tplat bag info out/soak60
+	$(VENV)/bin/tplat soak --duration 600
 
 clean:
 	rm -rf ros2_ws/build ros2_ws/install ros2_ws/log ros2_ws/log-colcon.txt

@@ -16,7 +16,7 @@ from tplat_sensing.bag.reader import BagReader, bag_info
 from tplat_sensing.estimators.actuator import ActuatorEstimator
 from tplat_sensing.estimators.length_map import length_map_from_calibration, load_calibration
 from tplat_sensing.params import load_params
-from tplat_sensing.replay import load_bag, run_actuator_stage
+from tplat_sensing.replay import load_bag, replay_pose, run_actuator_stage
 from tplat_sim.offline import simulate_to_bag
 from tplat_sim.scene import load_scene
 
@@ -86,19 +86,24 @@ def test_live_run_equals_offline_sim(tmp_path, ros_env):
         c, ln = by_stamp[d["header"]["stamp_ns"]]
         np.testing.assert_array_equal(d["capacitance"], c)
         np.testing.assert_array_equal(d["length"], ln)
-    # the live pose node publishes finite poses that follow the camera. This is a sanity check, not
-    # the accuracy figure: five Python nodes on 2 cores lag (design notes sec. 8), the offline tests measure accuracy.
+    # the live sensing node's EKF equals `tplat replay` of the recorded blocks (same kernel, same state machine)
     odo = [m.decode() for m in BagReader(live).messages(["/tplat/pose/odometry"])]
-    assert len(odo) >= 0.3 * len(live_est)
-    t = np.array([d["header"]["stamp_ns"] for d in odo])
-    yaw = np.array([2 * np.arctan2(d["orientation"][2], d["orientation"][3]) for d in odo])
-    assert np.all(np.isfinite(yaw)) and all(d["child_frame_id"] == "top_plate" for d in odo)
-    cam = [m.decode() for m in BagReader(live).messages(["/tplat/camera/pose"])]
-    tc = np.array([d["header"]["stamp_ns"] for d in cam])
-    yc = np.array([2 * np.arctan2(d["orientation"][2], d["orientation"][3]) for d in cam])
-    sel = (tc > t[0] + 300_000_000) & (tc < t[-1])
-    err = np.interp(tc[sel], t, yaw) - yc[sel]
-    assert np.degrees(np.sqrt(np.mean(err**2))) < 3.0
+    assert len(odo) >= 0.9 * len(live_est) and all(d["child_frame_id"] == "top_plate" for d in odo)
+    _res, track = replay_pose(live)
+    k_of = {int(t): k for k, t in enumerate(track.t_ns)}
+    first_gap = min((d["header"]["stamp_ns"] for d in live_est if d["lost_blocks"]), default=None)
+    compared = 0
+    for d in odo:
+        st = d["header"]["stamp_ns"]
+        if first_gap is not None and st >= first_gap:
+            break
+        k = k_of[st]
+        yaw = 2 * np.arctan2(d["orientation"][2], d["orientation"][3])
+        assert abs(d["position"][0] - track.q[k, 0]) < 1e-9 and abs(d["position"][1] - track.q[k, 1]) < 1e-9
+        assert abs(yaw - track.q[k, 2]) < 1e-9
+        assert abs(d["linear"][0] - track.x[k, 2]) < 1e-9 and abs(d["angular"][2] - track.x[k, 3]) < 1e-9
+        compared += 1
+    assert compared >= 300
 
 
 def test_recorder_survives_sigkill(tmp_path, ros_env):

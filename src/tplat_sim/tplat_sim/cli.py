@@ -184,6 +184,57 @@ def cmd_run(args: argparse.Namespace) -> int:
                      split_sensing=args.split_sensing, camera_node=args.camera_node)  # fmt: skip
 
 
+SOAK_TARGETS = {"lost_blocks": 0, "latency_p99_ms": 5.0, "sensing_cpu_share": 0.5}
+
+
+def cmd_soak(args: argparse.Namespace) -> int:
+    """``tplat soak``: the live chain for a long time; latency, CPU per node, dropped blocks, against the targets."""
+    import tempfile
+
+    from tplat_sim.ros.launch import run_scene
+    from tplat_sim.scene import load_scene
+
+    scene = load_scene(args.scene).with_duration(args.duration)
+    with tempfile.TemporaryDirectory() as tmp:
+        summary_file = Path(tmp) / "sensing_summary.json"
+        report: dict = {}
+        print(f"tplat soak: {args.scene} live for {args.duration:g} s "
+              f"(hardware, sensing{', recorder' if args.record else ''}); targets {SOAK_TARGETS}", flush=True)  # fmt: skip
+        code = run_scene(args.scene, scene, record=args.record, duration=args.duration, force=True,
+                         sensing_params={"summary_file": str(summary_file)}, report=report, quiet=False)  # fmt: skip
+        if not summary_file.is_file():
+            print("tplat soak: the sensing node wrote no summary", file=sys.stderr)
+            return 1
+        summary = json.loads(summary_file.read_text())
+    cpu = {name: c["cpu_s"] / c["wall_s"] for name, c in report.get("cpu", {}).items()}
+    lat = summary["latency_ms"]
+    result = {
+        "scene": args.scene, "duration_s": args.duration, "run_status": code,
+        "lost_blocks": summary["lost_blocks"], "updates": summary["updates"], "resets": summary["resets"],
+        "latency_ms": lat, "sensing_cpu_share_running": summary["cpu_share_running"],
+        "cpu_share_lifetime": cpu,
+    }  # fmt: skip
+    checks = {
+        "lost_blocks": summary["lost_blocks"] <= SOAK_TARGETS["lost_blocks"],
+        "latency_p99_ms": lat["p99"] is not None and lat["p99"] <= SOAK_TARGETS["latency_p99_ms"],
+        "sensing_cpu_share": (summary["cpu_share_running"] or 1.0) <= SOAK_TARGETS["sensing_cpu_share"],
+        "updates": summary["updates"] >= 0.99 * args.duration * 1000,
+    }
+    result["checks"] = checks
+    result["passed"] = code == 0 and all(checks.values())
+    if args.json:
+        print(json.dumps(result))
+    else:
+        print(f"sensing node: {summary['updates']} pose updates, {summary['lost_blocks']} lost blocks, "
+              f"{summary['resets']} resets")  # fmt: skip
+        print(f"sample-to-pose latency (publish - last sample): p50 {lat['p50']:.2f} ms, p90 {lat['p90']:.2f} ms, "
+              f"p99 {lat['p99']:.2f} ms, p99.9 {lat['p999']:.2f} ms, max {lat['max']:.2f} ms")  # fmt: skip
+        print(f"sensing node CPU while running: {100 * summary['cpu_share_running']:.1f} % of one core")
+        for k, ok in checks.items():
+            print(f"  {'ok  ' if ok else 'FAIL'} {k}")
+    return 0 if result["passed"] else 1
+
+
 def cmd_record(args: argparse.Namespace) -> int:
     from tplat_sim.ros import recorder
 
@@ -700,6 +751,13 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--camera-node", action="store_true",
                      help="run the camera stub as its own node (fed by ground_truth/state) instead of in the hardware node")  # fmt: skip
     run.set_defaults(func=cmd_run)
+
+    so = sub.add_parser("soak", help="the live chain for minutes: latency, CPU per node, dropped blocks vs targets")
+    so.add_argument("--scene", default="sine")
+    so.add_argument("--duration", type=float, default=600.0, help="seconds (default 600)")
+    so.add_argument("--record", metavar="DIR", help="also record everything (adds the recorder's load)")
+    so.add_argument("--json", action="store_true")
+    so.set_defaults(func=cmd_soak)
 
     rec = sub.add_parser("record", help="record live topics into a rosbag2 MCAP bag (raw, kill-safe)")
     rec.add_argument("out", help="bag directory to create")

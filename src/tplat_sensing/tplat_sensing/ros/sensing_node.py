@@ -55,6 +55,9 @@ class SensingNode(Node):
         self.declare_parameter("publish_estimates", True,
                                ParameterDescriptor(description="also publish dea/estimates (the actuator stage)"))  # fmt: skip
         self.publish_estimates = bool(self.get_parameter("publish_estimates").value)
+        self.declare_parameter("summary_file", "",
+                               ParameterDescriptor(description="write a JSON run summary here at shutdown (soak)"))  # fmt: skip
+        self.summary_file = str(self.get_parameter("summary_file").value)
         self.log_lost = LostBlockLog(self)
         self.pub_dea = self.create_publisher(DeaEstimate, "dea/estimates", 200) if self.publish_estimates else None
         self.pub = self.create_publisher(Odometry, "pose/odometry", 50)
@@ -66,7 +69,9 @@ class SensingNode(Node):
         self.count = 0
         self.lost = 0
         self.latency_ns: list[int] = []
+        self.all_latency_ns: list[int] = []  # the whole run (for the summary)
         self._cpu0, self._wall0 = time.process_time(), time.monotonic()
+        self._cpu_first: tuple[float, float] | None = None  # CPU and wall clock at the first block
 
     def _on_reset(self, _req: Trigger.Request, resp: Trigger.Response) -> Trigger.Response:
         self.ekf.reset()
@@ -79,6 +84,8 @@ class SensingNode(Node):
         except cdr.CdrError as exc:
             self.get_logger().warning(f"undecodable amplifier block skipped: {exc}")
             return
+        if self._cpu_first is None:
+            self._cpu_first = (time.process_time(), time.monotonic())
         out = self.actuator.process(*block)
         self.lost = out.lost_blocks
         self.log_lost(out.lost_blocks)
@@ -87,7 +94,7 @@ class SensingNode(Node):
             if self.pub_dea is not None:
                 self.pub_dea.publish(dea_estimate_cdr(out, r, self.frame_id))
             stamp = int(out.stamp_ns[r])
-            odo, P = pose_step_cdr(self.ekf, stamp, np.nan_to_num(out.length[r]), out.actuation_voltage[r],
+            odo, P = pose_step_cdr(self.ekf, stamp, out.length[r], out.actuation_voltage[r],
                                    bool(valid[r]), self.frame_id, self.child_frame_id)  # fmt: skip
             if odo is None:
                 continue
@@ -99,6 +106,7 @@ class SensingNode(Node):
 
     def _diagnostics(self) -> None:
         lat = np.asarray(self.latency_ns, float) / 1e6
+        self.all_latency_ns.extend(self.latency_ns)
         self.latency_ns = []
         cpu, wall = time.process_time(), time.monotonic()
         share = (cpu - self._cpu0) / max(wall - self._wall0, 1e-9)
@@ -109,6 +117,25 @@ class SensingNode(Node):
                                "max": float(lat.max()), "n": len(lat)} if len(lat) else None,
                 "cpu_share": share}  # fmt: skip
         self.pub_diag.publish(String(data=json.dumps(diag)))
+
+    def summary(self) -> dict:
+        """Whole-run figures: latency percentiles, CPU share from the first block on, counts."""
+        lat = np.asarray(self.all_latency_ns + self.latency_ns, float) / 1e6
+        cpu = None
+        if self._cpu_first is not None:
+            cpu = (time.process_time() - self._cpu_first[0]) / max(time.monotonic() - self._cpu_first[1], 1e-9)
+        pct = lambda q: float(np.percentile(lat, q)) if len(lat) else None  # noqa: E731
+        return {"latency_ms": {"p50": pct(50), "p90": pct(90), "p99": pct(99), "p999": pct(99.9),
+                               "max": float(lat.max()) if len(lat) else None, "n": len(lat)},
+                "cpu_share_running": cpu, "updates": self.count, "lost_blocks": int(self.lost),
+                "resets": self.ekf.resets, "rejected_out_of_order": self.ekf.rejected_order,
+                "estimator": self.ekf.cfg.estimator, "integrator": self.ekf.cfg.integrator}  # fmt: skip
+
+    def destroy_node(self) -> None:
+        if self.summary_file:
+            with open(self.summary_file, "w") as fh:
+                json.dump(self.summary(), fh)
+        super().destroy_node()
 
 
 def main(args: list[str] | None = None) -> int:

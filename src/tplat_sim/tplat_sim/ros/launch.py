@@ -65,8 +65,13 @@ def _ros_args(ns: str, params: dict[str, object]) -> list[str]:
 def run_scene(scene_ref: str, scene: Scene, *, ns: str = "tplat", record: str | None = None, seed: int = 0,
               plant_seed: int = 1, duration: float | None = None, block_size: int = 20,
               command_source: str = "scene", force: bool = False, quiet: bool = False, sensing: bool = True,
-              calib: str | None = None, split_sensing: bool = False, camera_node: bool = False) -> int:  # fmt: skip
-    """Run the scene live; returns the exit status (0 = all nodes finished cleanly)."""
+              calib: str | None = None, split_sensing: bool = False, camera_node: bool = False,
+              sensing_params: dict[str, object] | None = None, report: dict | None = None) -> int:  # fmt: skip
+    """Run the scene live; returns the exit status (0 = all nodes finished cleanly).
+
+    ``sensing_params`` go to the sensing node; ``report`` (a dict) receives each
+    node's CPU seconds and lifetime: ``report["cpu"][name] = {"cpu_s", "wall_s"}``.
+    """
     py = sys.executable
     scene_arg = scene_ref if not Path(scene_ref).is_file() else str(Path(scene_ref).resolve())
     common = {"scene": scene_arg, "seed": seed, "plant_seed": plant_seed}
@@ -84,6 +89,7 @@ def run_scene(scene_ref: str, scene: Scene, *, ns: str = "tplat", record: str | 
         start("camera", "tplat_sim.ros.camera_node", [], common)
     if scene.needs_electrical and sensing:
         extra = {"calib": calib} if calib else {}
+        extra.update(sensing_params or {})
         if split_sensing:
             start("lengths", "tplat_sensing.ros.lengths_node", [], extra)
             start("pose", "tplat_sensing.ros.pose_node", [], extra)
@@ -150,6 +156,9 @@ def run_scene(scene_ref: str, scene: Scene, *, ns: str = "tplat", record: str | 
         if rc not in (0, -signal.SIGINT, 130) and not (interrupted and rc in (-signal.SIGTERM,)):
             print(f"tplat run: node '{p.name}' ended with status {rc}", file=sys.stderr)
             status = status or 1
+    if report is not None:
+        report["cpu"] = {p.name: {"cpu_s": p.cpu_s, "wall_s": p.ended - p.started} for p in procs
+                         if p.cpu_s is not None and p.ended is not None}  # fmt: skip
     if not quiet:
         print("tplat run: CPU per node (user + system over the node's lifetime, including start-up):")
         for p in procs:
