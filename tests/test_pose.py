@@ -172,3 +172,30 @@ def test_streaming_equals_batch_through_rejections_and_reacquisition(genb):
     assert np.any(batch.flags & 1) and np.any(batch.flags & 32)  # rejections and re-acquisition happen
     _s, xs = _stream(p, EkfConfig(), dea, valid, n)
     assert np.max(np.abs(xs - batch.x[:n])) < 1e-12
+
+
+@pytest.mark.parametrize(("estimator", "integrator", "rate"), [("ekf2", "rk4", 1000.0), ("ekf2", "euler", 25600.0),
+                                                                ("ekf3", "rk4", 25600.0)])  # fmt: skip
+def test_compiled_kernel_equals_the_readable_reference(chain, estimator, integrator, rate):
+    """ekf.run (numba) against ReferenceEkf (numpy, readable models (4.19)/(4.26)) on real measurements."""
+    from tplat_sensing.estimators.ekf_reference import ReferenceEkf
+
+    _data, dea, _valid, p = chain
+    cfg = EkfConfig(estimator=estimator, integrator=integrator, rate_hz=rate, gate=1e12)
+    pe = PoseEstimator(p, cfg)
+    n_meas = 200 if rate == 1000.0 else 8  # at 25.6 kHz: 8 ms = 180 steps
+    track = pe.run(dea.stamp_ns[3000 : 3000 + n_meas], dea.length[3000 : 3000 + n_meas],
+                   dea.actuation_voltage[3000 : 3000 + n_meas])  # fmt: skip
+    # the same inputs, interpolated by the batch filter, through the reference from the same start
+    from tplat_sensing.estimators.pose import interpolate_inputs
+
+    z, u, _ok = interpolate_inputs(dea.stamp_ns[3000 : 3000 + n_meas], dea.length[3000 : 3000 + n_meas],
+                                   dea.actuation_voltage[3000 : 3000 + n_meas], np.ones(n_meas, bool), track.t_ns)  # fmt: skip
+    ref = ReferenceEkf(p, estimator, cfg.s_f, np.asarray(cfg.s_h), gate=1e12)
+    xs, Ps = ref.run(track.x[0], pe.initial_covariance(), z[1:], u[1:], 1.0 / rate, integrator)
+    assert len(xs) > 150 and not np.any(track.flags & 4)  # P stayed PD: the kernel did not repair it
+    scale = np.sqrt(np.diag(Ps[-1]))
+    np.testing.assert_allclose(track.x[1:], xs, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(
+        track.p_diag[1:], np.diagonal(Ps, axis1=1, axis2=2), rtol=1e-6, atol=1e-3 * scale.min() ** 2
+    )

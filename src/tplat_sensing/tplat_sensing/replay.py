@@ -322,6 +322,12 @@ def replay_pose(bag: str | Path, *, estimator: str = "ekf2", integrator: str = "
     if not len(data.camera_stamp):
         raise ValueError(f"{bag}: no camera/pose messages to evaluate against")
     err = pose_errors(track, data.camera_stamp, data.camera_q)
+    stability: dict[str, Any] = {"p_not_positive_definite_steps": int(np.count_nonzero(track.flags & 4))}
+    if data.duration >= 180.0:  # long runs: does the error grow? first vs last minute (after the first 0.5 s)
+        t0, t1 = int(track.t_ns[0]), int(track.t_ns[-1])
+        for name, lo, hi in (("first", t0, t0 + 60_000_000_000), ("last", t1 - 60_000_000_000, t1)):
+            sel = (data.camera_stamp >= lo) & (data.camera_stamp <= hi)
+            stability[f"rms_{name}_minute"] = pose_errors(track, data.camera_stamp[sel], data.camera_q[sel])["rms"]
     res = {
         "estimator": estimator,
         "integrator": integrator,
@@ -335,6 +341,7 @@ def replay_pose(bag: str | Path, *, estimator: str = "ekf2", integrator: str = "
         "rejected_updates": int(np.count_nonzero(track.flags & 1)),
         "min_p_eigenvalue": track.min_p_eig,
         "singular_steps": track.singular_steps,
+        **stability,
         "bag": str(bag),
         "calibration": calibration.get("_source"),
         "noise": noise_used,

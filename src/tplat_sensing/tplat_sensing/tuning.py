@@ -64,10 +64,12 @@ class PoseProblem:
                            self.cam_t[c], self.cam_q[c], seconds)  # fmt: skip
 
 
-def evaluate_noise(problem: PoseProblem, cfg: EkfConfig) -> tuple[dict[str, Any], Any]:
+def evaluate_noise(problem: PoseProblem, cfg: EkfConfig, max_resets: int | None = 3) -> tuple[dict[str, Any], Any]:
     """Run the filter with ``cfg`` and score it against the camera."""
-    track = PoseEstimator(problem.params, cfg).run(problem.t_meas, problem.lengths, problem.voltages, problem.valid)
+    track = PoseEstimator(problem.params, cfg).run(problem.t_meas, problem.lengths, problem.voltages, problem.valid,
+                                                   max_resets=max_resets)  # fmt: skip
     err = pose_errors(track, problem.cam_t, problem.cam_q)
+    err["aborted"] = track.aborted
     nis = track.nis[np.isfinite(track.nis)]
     err["mean_nis"] = float(np.mean(nis)) if len(nis) else math.nan
     err["resets"] = len(track.resets)
@@ -77,7 +79,7 @@ def evaluate_noise(problem: PoseProblem, cfg: EkfConfig) -> tuple[dict[str, Any]
 def pose_cost(err: dict[str, Any], nis_weight: float) -> float:
     r = err["rms"]
     c = sum((r[k] / s) ** 2 for k, s in POSE_TARGETS.items())
-    if not math.isfinite(c):
+    if not math.isfinite(c) or err.get("aborted"):
         return 1e12
     nis = err["mean_nis"]
     if math.isfinite(nis) and nis > 0:

@@ -565,7 +565,7 @@ def cmd_bench_estimators(args: argparse.Namespace) -> int:
 
     t0 = time.perf_counter()
     print(f"tplat bench estimators ({'quick' if args.quick else 'full'}) on {args.bag}")
-    bench_estimators(args.bag, args.out, quick=args.quick)
+    bench_estimators(args.bag, args.out, quick=args.quick, tune=not args.no_tune)
     print(f"wrote {args.out}/bench_estimators.csv, .json, .png in {time.perf_counter() - t0:.0f} s")
     return 0
 
@@ -843,6 +843,7 @@ def build_parser() -> argparse.ArgumentParser:
     be = bench_sub.add_parser("estimators", help="run time vs error of EKF2/EKF3 per integrator and rate (Fig. 5.10)")
     be.add_argument("--quick", action="store_true", help="3 rates on the first 12 s (under 3 minutes)")
     be.add_argument("--bag", default="bags/sine", help="reference bag (default bags/sine)")
+    be.add_argument("--no-tune", action="store_true", help="skip the per-configuration S_f/S_h tuning")
     be.add_argument("--out", default=str(DEFAULT_OUT / "bench"), help="output directory")
     be.set_defaults(func=cmd_bench_estimators)
 

@@ -18,6 +18,7 @@ Baselines of sec. 5.2.2-5.2.3:
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 from typing import Any
@@ -80,6 +81,7 @@ class PoseTrack:
     resets: list[int] = field(default_factory=list)
     min_p_eig: float = math.nan
     singular_steps: int = 0
+    aborted: bool = False  # stopped after max_resets divergences
 
     @property
     def diverged(self) -> bool:
@@ -100,6 +102,14 @@ def interpolate_inputs(t_meas: NDArray[np.int64], lengths: F64, voltages: F64, v
     return z, v**2, ok
 
 
+@functools.lru_cache(maxsize=512)
+def _stable_equilibria(p_bytes: bytes, estimator: str, dv: float) -> list:
+    """Stable equilibria at the voltage difference dv (kept across runs: tuning runs the filter many times)."""
+    p = np.frombuffer(p_bytes, dtype=np.float64).copy()
+    find = reduced_critical_points if estimator == "ekf2" else full_critical_points
+    return [e for e in find(p, dv, n_grid=25) if e.stable]
+
+
 def initial_state(params: TPlatformParams, estimator: str, z0: F64, u0: F64, cache: dict | None = None) -> F64:
     """The stable equilibrium for u0 whose DEA lengths are closest to z0 (state at rest).
 
@@ -112,8 +122,7 @@ def initial_state(params: TPlatformParams, estimator: str, z0: F64, u0: F64, cac
     if cache is not None and key in cache:
         eqs = cache[key]
     else:
-        find = reduced_critical_points if estimator == "ekf2" else full_critical_points
-        eqs = [e for e in find(p, dv, n_grid=25) if e.stable]
+        eqs = _stable_equilibria(p.tobytes(), estimator, key[1])
         if cache is not None:
             cache[key] = eqs
     if not np.all(np.isfinite(z0)):
@@ -146,8 +155,13 @@ class PoseEstimator:
         return np.diag(d2 if self.cfg.estimator == "ekf2" else d3)
 
     def run(self, t_meas: NDArray[np.int64], lengths: F64, voltages: F64, valid: NDArray[np.bool_] | None = None,
-            *, updates: bool = True) -> PoseTrack:  # fmt: skip
-        """Filter the measurements (stamps [ns], lengths [m], actuation voltages [V]) at ``rate_hz``."""
+            *, updates: bool = True, max_resets: int | None = None) -> PoseTrack:  # fmt: skip
+        """Filter the measurements (stamps [ns], lengths [m], actuation voltages [V]) at ``rate_hz``.
+
+        ``max_resets``: give up after that many divergence resets (the rest of the track
+        stays NaN and ``track.aborted`` is set). Benchmarks and tuning use it. A
+        configuration that keeps diverging is not worth finishing.
+        """
         cfg = self.cfg
         valid = np.ones(len(t_meas), bool) if valid is None else np.asarray(valid, bool)
         h = 1.0 / cfg.rate_hz
@@ -171,6 +185,7 @@ class PoseEstimator:
         P = self.initial_covariance()
         xs[0], pd[0] = x, np.diag(P)
         mem = ekf.new_memory(cfg.divergence_window)
+        aborted = False
         k = 1
         while k < n_upd:
             stop = ekf.run(model, integ, x, P, z, u, ok, self.p, sf, sh, h, cfg.gate, cfg.rk45_tol,
@@ -178,13 +193,16 @@ class PoseEstimator:
             if stop >= n_upd:
                 break
             resets.append(int(stop))  # divergence: restart at the equilibrium matching the measurement
+            if max_resets is not None and len(resets) > max_resets:
+                aborted = True
+                break
             x = initial_state(self.params, cfg.estimator, z[stop], u[stop], cache)
             P = self.initial_covariance()
             mem = ekf.new_memory(cfg.divergence_window)
             xs[stop], pd[stop] = x, np.diag(P)
             k = stop + 1
         q = self.pose_of_state(xs)
-        track = PoseTrack(t_upd, q, xs, pd, nis, flags, resets)
+        track = PoseTrack(t_upd, q, xs, pd, nis, flags, resets, aborted=aborted)
         track.min_p_eig = float(np.min(np.linalg.eigvalsh(P)))
         return track
 
@@ -249,10 +267,15 @@ def pose_errors(track: PoseTrack, cam_t: NDArray[np.int64], cam_q: F64, skip_s: 
     te = (track.t_ns - t0).astype(float)
     est = np.column_stack([np.interp(tc, te, track.q[:, j]) for j in range(3)])
     err = est - cam_q[sel]
-    rms = np.sqrt(np.nanmean(err**2, axis=0))
+    if not np.isfinite(err).any():  # nothing to compare (an aborted track, or no frames)
+        err = np.full((1, 3), np.nan)
+    with np.errstate(invalid="ignore"):
+        rms = np.sqrt(np.nanmean(err**2, axis=0)) if np.isfinite(err).any() else np.full(3, np.nan)
     return {
         "rms": {"q_x_mm": float(rms[0] * 1e3), "q_y_mm": float(rms[1] * 1e3), "alpha_deg": float(np.degrees(rms[2]))},
-        "mean_abs_alpha_err_deg": float(np.degrees(np.nanmean(np.abs(err[:, 2])))),
+        "mean_abs_alpha_err_deg": float(np.degrees(np.nanmean(np.abs(err[:, 2]))))
+        if np.isfinite(err[:, 2]).any()
+        else math.nan,
         "frames": int(sel.sum()),
     }
 

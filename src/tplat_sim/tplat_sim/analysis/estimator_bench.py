@@ -4,9 +4,10 @@ For EKF2 and EKF3, each integrator and update rates from 400 Hz to 25.6 kHz, the
 chain runs on a reference bag: RLS and length map once, then the EKF. The study
 records the mean |alpha| error against the camera and the real-time factor
 (EKF compute seconds per data second, kernel only, best of ``repeats``).
-Diverged configurations are reported as such, as the thesis omits them. The
-noise covariances are the defaults for every configuration; the thesis tuned
-S_f/S_h per configuration (sec. 5.2.4), and that tuning step is not written yet.
+Diverged configurations are reported as such, as the thesis omits them. As in
+sec. 5.2.4, S_f/S_h are tuned per configuration (:func:`tplat_sensing.tuning.tune_noise`
+on the first ``tune_seconds`` of the bag, starting from the committed calibration's
+entry for the estimator); ``tune=False`` uses the calibration's entries as they are.
 Writes a CSV, a JSON and a PNG with both panels.
 """
 
@@ -24,14 +25,15 @@ from tplat_sensing.estimators.length_map import length_map_from_calibration, loa
 from tplat_sensing.estimators.pose import EkfConfig, PoseEstimator, pose_errors
 from tplat_sensing.params import load_params
 from tplat_sensing.replay import load_bag, params_with_calibration, run_actuator_stage
-from tplat_sensing.tuning import config_with_noise, noise_for
+from tplat_sensing.tuning import PoseProblem, config_with_noise, evaluate_noise, noise_for, tune_noise
 
 FULL_RATES = (400.0, 800.0, 1600.0, 3200.0, 6400.0, 12800.0, 25600.0)
 QUICK_RATES = (400.0, 1000.0, 3200.0)
 INTEGRATORS = ("euler", "rk4", "rk45", "sdirk")
 
 
-def bench_estimators(bag: str | Path, out_dir: str | Path, *, quick: bool = False, repeats: int = 2) -> dict[str, Any]:
+def bench_estimators(bag: str | Path, out_dir: str | Path, *, quick: bool = False, repeats: int = 2, tune: bool = True,
+                     tune_seconds: float = 8.0, tune_evals: int | None = None) -> dict[str, Any]:  # fmt: skip
     """Run the study; returns the rows (also written to out_dir)."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -53,19 +55,29 @@ def bench_estimators(bag: str | Path, out_dir: str | Path, *, quick: bool = Fals
     dea, _ = run_actuator_stage(data, ActuatorEstimator(length_map_from_calibration(cal, nominal)))
     valid = (dea.health == 0).all(axis=1)
     seconds = (dea.stamp_ns[-1] - dea.stamp_ns[0]) / 1e9
+    problem = PoseProblem(params, dea.stamp_ns, dea.length, dea.actuation_voltage, valid, data.camera_stamp,
+                          data.camera_q, seconds).window(tune_seconds)  # fmt: skip
+    evals = tune_evals or (30 if quick else 60)
     rows = []
     for est in ("ekf2", "ekf3"):
         for integ in INTEGRATORS:
             for rate in QUICK_RATES if quick else FULL_RATES:
                 cfg = config_with_noise(
                     EkfConfig(estimator=est, integrator=integ, rate_hz=rate), noise_for(cal, est, integ, rate)
-                )  # tuned per configuration where available
+                )  # the calibration's entry for this estimator: the start of the tuning
+                t_tune = 0.0
+                t0 = time.perf_counter()
+                # a configuration that diverges on the tuning window from the calibrated noise is reported
+                # as diverged, untuned (an explicit integrator beyond its stability limit; noise cannot fix it)
+                if tune and not evaluate_noise(problem, cfg, max_resets=2)[0]["aborted"]:
+                    cfg = config_with_noise(cfg, tune_noise(problem, cfg, max_evals=evals))
+                t_tune = time.perf_counter() - t0
                 pe = PoseEstimator(params, cfg)
                 pe.run(dea.stamp_ns[:30], dea.length[:30], dea.actuation_voltage[:30], valid[:30])  # compile / load
                 best, track = math.inf, None
                 for _ in range(repeats):
                     t0 = time.perf_counter()
-                    track = pe.run(dea.stamp_ns, dea.length, dea.actuation_voltage, valid)
+                    track = pe.run(dea.stamp_ns, dea.length, dea.actuation_voltage, valid, max_resets=3)
                     best = min(best, time.perf_counter() - t0)
                     if track.diverged:
                         break
@@ -73,7 +85,10 @@ def bench_estimators(bag: str | Path, out_dir: str | Path, *, quick: bool = Fals
                 err = pose_errors(track, data.camera_stamp, data.camera_q)
                 rows.append({"estimator": est, "integrator": integ, "rate_hz": rate,
                              "mean_abs_alpha_err_deg": err["mean_abs_alpha_err_deg"], "rms_alpha_deg": err["rms"]["alpha_deg"],
-                             "real_time_factor": best / seconds, "diverged": track.diverged, "resets": len(track.resets)})  # fmt: skip
+                             "real_time_factor": best / seconds, "diverged": track.diverged, "resets": len(track.resets),
+                             "rms_q_x_mm": err["rms"]["q_x_mm"], "rms_q_y_mm": err["rms"]["q_y_mm"],
+                             "s_f": " ".join(f"{v:.3g}" for v in cfg.s_f), "s_h": " ".join(f"{v:.3g}" for v in cfg.s_h),
+                             "tune_seconds": t_tune})  # fmt: skip
                 print(f"  {est} {integ:5s} {rate:7.0f} Hz: mean |alpha err| {err['mean_abs_alpha_err_deg']:7.3f} deg, "
                       f"RTF {best / seconds:.5f}{'  DIVERGED (' + str(len(track.resets)) + ' resets)' if track.diverged else ''}",
                       flush=True)  # fmt: skip
@@ -81,7 +96,11 @@ def bench_estimators(bag: str | Path, out_dir: str | Path, *, quick: bool = Fals
         "bag": str(bag),
         "quick": quick,
         "data_seconds": seconds,
-        "noise": "EkfConfig defaults for all (untuned)",
+        "noise": (
+            f"tuned per configuration on the first {tune_seconds:g} s ({evals} filter runs each)"
+            if tune
+            else "the committed calibration's entries, untuned per configuration"
+        ),
         "rows": rows,
     }
     (out / "bench_estimators.json").write_text(json.dumps(result, indent=1))
@@ -115,7 +134,7 @@ def _plot(rows: list[dict[str, Any]], path: Path) -> None:
         for a in axes[:, col]:
             a.grid(alpha=0.3, which="both")
             a.legend(fontsize=8)
-    fig.suptitle("Run time against estimation error (cf. thesis Fig. 5.10), untuned noise")
+    fig.suptitle("Run time against estimation error (cf. thesis Fig. 5.10), S_f/S_h tuned per configuration")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

@@ -1,0 +1,93 @@
+"""Readable reference of the continuous-discrete EKF (5.5)-(5.9), for checking the compiled kernel.
+
+Plain numpy, one step at a time, on the readable models of
+:mod:`tplat_sensing.models.tplatform`: f from ``reduced_rhs`` (4.26) or ``full_rhs``
+(4.19), h from ``reduced_lengths`` / ``dea_lengths`` (4.7). The exact Jacobians A (5.7)
+and C (5.9) come from the symbolic derivation (:mod:`tplat_sensing.models._generated`,
+run as plain Python here). ``tests/test_pose.py`` checks that
+:func:`tplat_sensing.estimators.ekf.run` gives the same states and covariances.
+About 1000 times slower than the kernel. Euler and RK4 (A frozen at the step's
+start, as in the kernel) only.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from tplat_sensing.models import _generated as gen
+from tplat_sensing.models import tplatform as tp
+from tplat_sensing.params import TPlatformParams
+
+F64 = NDArray[np.float64]
+
+
+class ReferenceEkf:
+    """x, P of EKF2 (state [q_x, alpha, q_x_dot, alpha_dot]) or EKF3 (state [q, q_dot])."""
+
+    def __init__(self, params: TPlatformParams, estimator: str, s_f: F64, s_h: F64, gate: float = np.inf) -> None:
+        self.params, self.p = params, params.to_vector()
+        self.reduced = estimator == "ekf2"
+        self.n = 4 if self.reduced else 6
+        self.S_f, self.S_h = np.diag(np.asarray(s_f, float)), np.diag(np.asarray(s_h, float))
+        self.gate = gate
+
+    def f(self, x: F64, u: F64) -> F64:
+        """State derivative (5.6a): the reduced (4.26) or full (4.19) model."""
+        return tp.reduced_rhs(x, u, self.params) if self.reduced else tp.full_rhs(x, u, self.params)
+
+    def A(self, x: F64, u: F64) -> F64:
+        """A = df/dx (5.7), exact."""
+        f, A = np.empty(self.n), np.empty((self.n, self.n))
+        (gen.reduced_rhs_jacobian if self.reduced else gen.full_rhs_jacobian)(x, u, np.zeros(3), self.p, f, A)
+        return A
+
+    def h(self, x: F64) -> F64:
+        """Measurement model: DEA lengths (4.7) at q(r) (4.22) or q."""
+        return tp.reduced_lengths(x[:2], self.params) if self.reduced else tp.dea_lengths(x[:3], self.params)
+
+    def C(self, x: F64) -> F64:
+        """C = dh/dx (5.9), exact; zero on the rates."""
+        C = np.zeros((2, self.n))
+        if self.reduced:
+            J = np.empty((2, 2))
+            gen.reduced_length_jacobian(x[:2], self.p, J)
+            C[:, :2] = J
+        else:
+            C[:, :3] = tp.dea_length_jacobian(x[:3], self.params)
+        return C
+
+    def pdot(self, A: F64, P: F64) -> F64:
+        """Covariance derivative (5.6b): A P + P A^T + S_f."""
+        return A @ P + P @ A.T + self.S_f
+
+    def predict(self, x: F64, P: F64, u: F64, h: float, integrator: str) -> tuple[F64, F64]:
+        A = self.A(x, u)
+        if integrator == "euler":
+            return x + h * self.f(x, u), P + h * self.pdot(A, P)
+        k1, m1 = self.f(x, u), self.pdot(A, P)
+        k2, m2 = self.f(x + h / 2 * k1, u), self.pdot(A, P + h / 2 * m1)
+        k3, m3 = self.f(x + h / 2 * k2, u), self.pdot(A, P + h / 2 * m2)
+        k4, m4 = self.f(x + h * k3, u), self.pdot(A, P + h * m3)
+        return x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4), P + h / 6 * (m1 + 2 * m2 + 2 * m3 + m4)
+
+    def update(self, x: F64, P: F64, z: F64) -> tuple[F64, F64, float]:
+        """Kalman gain (5.8a-b) and the Joseph form (5.8c); a measurement beyond the gate changes nothing."""
+        C = self.C(x)
+        y = z - self.h(x)
+        S = C @ P @ C.T + self.S_h
+        nis = float(y @ np.linalg.solve(S, y))
+        if not nis <= self.gate:
+            return x, P, nis
+        K = P @ C.T @ np.linalg.inv(S)
+        IKC = np.eye(self.n) - K @ C
+        return x + K @ y, IKC @ P @ IKC.T + K @ self.S_h @ K.T, nis
+
+    def run(self, x: F64, P: F64, z: F64, u: F64, h: float, integrator: str) -> tuple[F64, F64]:
+        """Predict then update at each step; returns the posterior states and covariances."""
+        xs, Ps = np.empty((len(z), self.n)), np.empty((len(z), self.n, self.n))
+        for k in range(len(z)):
+            x, P = self.predict(x, P, u[k], h, integrator)
+            x, P, _nis = self.update(x, P, z[k])
+            xs[k], Ps[k] = x, P
+        return xs, Ps
