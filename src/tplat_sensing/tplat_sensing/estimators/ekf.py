@@ -9,8 +9,10 @@ they come from the symbolic kernels.
 Prediction (5.6) over one update interval h:
 
 * ``euler``: x += h f; P += h (A P + P A^T + S_f).
-* ``rk4``: classic RK4 on x; P by RK4 with A evaluated once per step, at the prior
-  (its linearisation point). That saves three of the four f + A evaluations.
+* ``rk4``: classic RK4 on x; P through the RK4 transition Phi of the linearisation
+  at the prior, P+ = Phi P Phi^T + Q_d (:func:`_rk4_covariance`: RK4 on the
+  variational equation; RK4 on (5.6b) itself loses definiteness at 1 kHz). One
+  f + A and three f evaluations per step.
 * ``rk45``: Dormand-Prince 5(4) with error control on x (``rk45_tol``); P rides on
   the same stages. Sub-steps are taken as the error estimate demands (sec. 5.2.4).
 * ``sdirk``: for stiff dynamics (EKF3 at 1 kHz, beyond the thesis, which needed
@@ -97,6 +99,58 @@ def _pdot(A: F64, P: F64, Sf: F64, out: F64) -> None:
 
 
 @numba.njit(cache=True, error_model="numpy")
+def _matmul(X: F64, Y: F64, out: F64) -> None:
+    n = X.shape[0]
+    for i in range(n):
+        for j in range(n):
+            acc = 0.0
+            for k in range(n):
+                acc += X[i, k] * Y[k, j]
+            out[i, j] = acc
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _rk4_covariance(A: F64, P: F64, Sf: F64, h: float, scratch: F64) -> None:
+    """P+ = Phi P Phi^T + Q_d with Phi = the RK4 transition of x_dot = A x over h.
+
+    RK4 is exact for a linear ODE up to its stability polynomial, so Phi =
+    I + hA + (hA)^2/2 + (hA)^3/6 + (hA)^4/24 is RK4 applied to the variational
+    equation of (5.6a). Q_d = int_0^h Phi(s) S_f Phi(s)^T ds by Simpson's rule, with
+    Phi(h/2) from the same polynomial. Every term is positive semi-definite.
+    RK4 applied to the Lyapunov equation (5.6b) itself is not. Its growth factor for
+    the pair (lambda_i, lambda_j) is R(h (lambda_i + lambda_j)). With the reduced
+    model's stiff mode (-1468 1/s) at 1 kHz that is R(-2.94) = 1.25 > 1: P grows and
+    loses definiteness between updates, although x itself is stable (R(-1.47) = 0.28).
+    """
+    n = P.shape[0]
+    B, B2, B3, Phi, Phh, T = scratch[0], scratch[1], scratch[2], scratch[3], scratch[4], scratch[5]
+    for i in range(n):
+        for j in range(n):
+            B[i, j] = h * A[i, j]
+    _matmul(B, B, B2)
+    _matmul(B2, B, B3)
+    _matmul(B3, B, T)  # B^4
+    for i in range(n):
+        for j in range(n):
+            e = 1.0 if i == j else 0.0
+            Phi[i, j] = e + B[i, j] + B2[i, j] / 2.0 + B3[i, j] / 6.0 + T[i, j] / 24.0
+            Phh[i, j] = e + B[i, j] / 2.0 + B2[i, j] / 8.0 + B3[i, j] / 48.0 + T[i, j] / 384.0
+    _matmul(Phi, P, T)
+    for i in range(n):
+        for j in range(i, n):
+            acc = 0.0
+            q = 0.0
+            for k in range(n):
+                acc += T[i, k] * Phi[j, k]
+                q += Sf[k] * (4.0 * Phh[i, k] * Phh[j, k] + Phi[i, k] * Phi[j, k])
+            if i == j:
+                q += Sf[i]
+            v = acc + h / 6.0 * q
+            P[i, j] = v
+            P[j, i] = v
+
+
+@numba.njit(cache=True, error_model="numpy")
 def workspace(n: int) -> tuple:
     """Preallocated buffers of :func:`predict` / :func:`update` (no allocation in the loop)."""
     return (np.empty(n), np.empty((n, n)), np.empty((7, n)), np.empty((7, n, n)), np.empty(n), np.empty((n, n)),
@@ -128,24 +182,20 @@ def predict(
             for j in range(n):
                 P[i, j] += h * Ps[i, j]
         return 1
-    if integ == 1:  # RK4 on x; P by RK4 with A frozen at the step's start (the prior's linearisation)
+    if integ == 1:  # RK4 on x; P through the RK4 transition of the linearisation at the step's start
         for st in range(4):
             c = 0.0 if st == 0 else (0.5 if st < 3 else 1.0)
             for i in range(n):
                 xs[i] = x[i] + (h * c * kx[st - 1, i] if st > 0 else 0.0)
-                for j in range(n):
-                    Ps[i, j] = P[i, j] + (h * c * kP[st - 1, i, j] if st > 0 else 0.0)
             if st == 0:
                 _fA(model, xs, u, w, p, f, A)
             else:
                 _f(model, xs, u, w, p, f)
             for i in range(n):
                 kx[st, i] = f[i]
-            _pdot(A, Ps, Sf, kP[st])
         for i in range(n):
             x[i] += h / 6.0 * (kx[0, i] + 2 * kx[1, i] + 2 * kx[2, i] + kx[3, i])
-            for j in range(n):
-                P[i, j] += h / 6.0 * (kP[0, i, j] + 2 * kP[1, i, j] + 2 * kP[2, i, j] + kP[3, i, j])
+        _rk4_covariance(A, P, Sf, h, kP)
         return 1
     if integ == 2:  # RK45 (Dormand-Prince), error control on x
         t = 0.0
@@ -304,10 +354,9 @@ def update(model: int, x: F64, P: F64, z: F64, p: F64, Sh: F64, gate: float, ws:
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _is_pd(P: F64) -> bool:
-    """Cholesky test of positive definiteness (cheap for n <= 6)."""
+def _is_pd(P: F64, L: F64) -> bool:
+    """Cholesky test of positive definiteness (cheap for n <= 6); L is scratch space."""
     n = P.shape[0]
-    L = np.zeros((n, n))
     for i in range(n):
         for j in range(i + 1):
             s = P[i, j]
@@ -414,7 +463,7 @@ def run(model: int, integ: int, x: F64, P: F64, z: F64, u: F64, valid: NDArray[n
         else:
             fl |= 2
         finite = state_plausible(model, x)
-        if not _is_pd(P):
+        if not _is_pd(P, ws[11]):
             fl |= 4
             for i in range(n):
                 for j in range(n):

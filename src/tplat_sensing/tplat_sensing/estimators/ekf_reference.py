@@ -6,11 +6,13 @@ Plain numpy, one step at a time, on the readable models of
 and C (5.9) come from the symbolic derivation (:mod:`tplat_sensing.models._generated`,
 run as plain Python here). ``tests/test_pose.py`` checks that
 :func:`tplat_sensing.estimators.ekf.run` gives the same states and covariances.
-About 1000 times slower than the kernel. Euler and RK4 (A frozen at the step's
-start, as in the kernel) only.
+About 1000 times slower than the kernel. Euler and RK4 (P through the RK4
+transition of the linearisation at the step's start, as in the kernel) only.
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 from numpy.typing import NDArray
@@ -65,11 +67,19 @@ class ReferenceEkf:
         A = self.A(x, u)
         if integrator == "euler":
             return x + h * self.f(x, u), P + h * self.pdot(A, P)
-        k1, m1 = self.f(x, u), self.pdot(A, P)
-        k2, m2 = self.f(x + h / 2 * k1, u), self.pdot(A, P + h / 2 * m1)
-        k3, m3 = self.f(x + h / 2 * k2, u), self.pdot(A, P + h / 2 * m2)
-        k4, m4 = self.f(x + h * k3, u), self.pdot(A, P + h * m3)
-        return x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4), P + h / 6 * (m1 + 2 * m2 + 2 * m3 + m4)
+        k1 = self.f(x, u)
+        k2 = self.f(x + h / 2 * k1, u)
+        k3 = self.f(x + h / 2 * k2, u)
+        k4 = self.f(x + h * k3, u)
+        # P through the RK4 transition of the linearisation: Phi = R(hA), R the RK4 polynomial;
+        # Q_d = int Phi(s) S_f Phi(s)^T ds by Simpson's rule
+        def transition(t: float) -> F64:
+            B = t * A
+            return sum(np.linalg.matrix_power(B, k) / math.factorial(k) for k in range(5))
+
+        Phi, Phh = transition(h), transition(h / 2)
+        Q = h / 6 * (self.S_f + 4 * Phh @ self.S_f @ Phh.T + Phi @ self.S_f @ Phi.T)
+        return x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4), Phi @ P @ Phi.T + Q
 
     def update(self, x: F64, P: F64, z: F64) -> tuple[F64, F64, float]:
         """Kalman gain (5.8a-b) and the Joseph form (5.8c); a measurement beyond the gate changes nothing."""

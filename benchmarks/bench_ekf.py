@@ -1,0 +1,100 @@
+"""System-level self-sensing cost: the CD-EKF kernel (5.5)-(5.9), and the whole offline chain.
+
+usage: python benchmarks/bench_ekf.py [--bag bags/sine] [--repeats 5]
+Side by side in one run, on the bag's actuator-stage lengths (computed once):
+microseconds per update and the real-time factor (compute s / data s) of the
+kernel alone (``ekf.run``, the prediction and update of every step) for EKF2 RK4 and
+EKF3 SDIRK at 1 kHz. Also the whole ``PoseEstimator.run`` (interpolation, start
+state, pose of the state), the RLS + length map stage, and the chain RLS + EKF2.
+Also the readable numpy reference EKF on a few steps, for scale. Targets of
+the issue: EKF2 RK4 at 1 kHz <= 0.001, RLS + length map + EKF2 <= 0.0033,
+EKF3 at 1 kHz <= 0.01. Best of ``repeats``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+from tplat_sensing.estimators import ekf
+from tplat_sensing.estimators.actuator import ActuatorEstimator
+from tplat_sensing.estimators.ekf_reference import ReferenceEkf
+from tplat_sensing.estimators.length_map import length_map_from_calibration, load_calibration
+from tplat_sensing.estimators.pose import EkfConfig, PoseEstimator, initial_state, interpolate_inputs
+from tplat_sensing.params import load_params
+from tplat_sensing.replay import load_bag, params_with_calibration, run_actuator_stage
+from tplat_sensing.tuning import config_with_noise, noise_for
+
+
+def best_of(fn, repeats: int) -> float:
+    best = np.inf
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--bag", default="bags/sine")
+    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--out", default="out/bench/bench_ekf.json")
+    args = ap.parse_args()
+    cal, nominal = load_calibration(), load_params("genb")
+    params = params_with_calibration(nominal, cal)
+    data = load_bag(args.bag)
+    lmap = length_map_from_calibration(cal, nominal)
+    run_actuator_stage(data, ActuatorEstimator(lmap))  # load kernels
+    rls_s = best_of(lambda: run_actuator_stage(data, ActuatorEstimator(lmap)), args.repeats)
+    dea, _ = run_actuator_stage(data, ActuatorEstimator(lmap))
+    valid = (dea.health == 0).all(axis=1)
+    seconds = data.duration
+    res: dict = {"bag": args.bag, "data_seconds": seconds, "rls_length_map_rtf": rls_s / seconds}
+    print(f"{args.bag}: {seconds:.1f} s of data; RLS + length map: RTF {rls_s / seconds:.5f}")
+    for est, integ in (("ekf2", "rk4"), ("ekf3", "sdirk")):
+        cfg = config_with_noise(EkfConfig(estimator=est, integrator=integ), noise_for(cal, est, integ, 1000.0))
+        pe = PoseEstimator(params, cfg)
+        n_upd = len(dea.stamp_ns)
+        t_upd = dea.stamp_ns
+        z, u, ok = interpolate_inputs(dea.stamp_ns, dea.length, dea.actuation_voltage, valid, t_upd)
+        x0 = initial_state(params, est, z[0], u[0])
+        p, sf, sh = params.to_vector(), cfg.s_f, np.asarray(cfg.s_h, float)
+        n = cfg.n
+        xs, pd, nis, fl = np.empty((n_upd, n)), np.empty((n_upd, n)), np.empty(n_upd), np.zeros(n_upd, np.uint32)
+        cap = 100 * np.diag(pe.initial_covariance())
+
+        def kernel(x0=x0, z=z, u=u, ok=ok, p=p, sf=sf, sh=sh, cfg=cfg, xs=xs, pd=pd, nis=nis, fl=fl, cap=cap, pe=pe):
+            return ekf.run(ekf.MODELS[cfg.estimator], ekf.INTEGRATORS[cfg.integrator], x0.copy(),
+                           pe.initial_covariance(), z, u, ok, p, sf, sh, 1e-3, cfg.gate, cfg.rk45_tol,
+                           cfg.divergence_nis, ekf.new_memory(cfg.divergence_window), 1, xs, pd, nis, fl, cap)  # fmt: skip
+
+        assert kernel() == n_upd  # compiled, and no divergence
+        k_s = best_of(kernel, args.repeats)
+        full_s = best_of(lambda pe=pe: pe.run(dea.stamp_ns, dea.length, dea.actuation_voltage, valid), args.repeats)
+        ref = ReferenceEkf(params, est, sf, sh)
+        m = 30 if integ == "rk4" else 0
+        ref_us = np.nan
+        if m:  # the reference has Euler and RK4 only
+            t0 = time.perf_counter()
+            ref.run(x0.copy(), pe.initial_covariance(), z[1 : m + 1], u[1 : m + 1], 1e-3, integ)
+            ref_us = (time.perf_counter() - t0) / m * 1e6
+        row = {"kernel_us_per_update": k_s / n_upd * 1e6, "kernel_rtf": k_s / seconds,
+               "pose_estimator_rtf": full_s / seconds, "reference_us_per_update": ref_us}  # fmt: skip
+        res[f"{est}_{integ}_1khz"] = row
+        print(f"{est} {integ} @ 1 kHz: kernel {row['kernel_us_per_update']:.3f} us/update, RTF {row['kernel_rtf']:.5f}; "
+              f"PoseEstimator.run RTF {row['pose_estimator_rtf']:.5f}"
+              + (f"; numpy reference {ref_us:.0f} us/update" if m else ""))  # fmt: skip
+    chain = res["rls_length_map_rtf"] + res["ekf2_rk4_1khz"]["kernel_rtf"]
+    res["chain_rls_ekf2_rtf"] = chain
+    print(f"chain RLS + length map + EKF2 RK4 kernel: RTF {chain:.5f}")
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+    Path(args.out).write_text(json.dumps(res, indent=1))
+
+
+if __name__ == "__main__":
+    main()
