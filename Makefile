@@ -23,6 +23,7 @@ bench: bootstrap
 	$(PY) benchmarks/bench_models.py
 	$(PY) benchmarks/bench_plant.py
 	$(PY) benchmarks/bench_rls.py
+	$(PY) benchmarks/bench_ekf.py
 
 bags: bootstrap
 	bash scripts/make_reference_bags.sh

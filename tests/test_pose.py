@@ -199,3 +199,18 @@ def test_compiled_kernel_equals_the_readable_reference(chain, estimator, integra
     np.testing.assert_allclose(
         track.p_diag[1:], np.diagonal(Ps, axis1=1, axis2=2), rtol=1e-6, atol=1e-3 * scale.min() ** 2
     )
+
+
+def test_tuned_filter_stays_positive_definite_and_does_not_drift(chain):
+    """Short form of the 1-hour run: no reset, P PD at every step, the last third no worse than the first."""
+    from tplat_sensing.tuning import config_with_noise, noise_for
+
+    data, dea, valid, p = chain
+    cfg = config_with_noise(EkfConfig(), noise_for(load_calibration(), "ekf2", "rk4", 1000.0))
+    track = PoseEstimator(p, cfg).run(dea.stamp_ns, dea.length, dea.actuation_voltage, valid)
+    assert not track.diverged and not np.any(track.flags & 4) and track.min_p_eig > 0
+    t = data.camera_stamp
+    third = (t[-1] - t[0]) // 3
+    first = pose_errors(track, t[t < t[0] + third], data.camera_q[t < t[0] + third])["rms"]["alpha_deg"]
+    last = pose_errors(track, t[t > t[-1] - third], data.camera_q[t > t[-1] - third])["rms"]["alpha_deg"]
+    assert last <= 1.2 * first, (first, last)
