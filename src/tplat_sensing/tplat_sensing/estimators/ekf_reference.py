@@ -24,6 +24,11 @@ from tplat_sensing.params import TPlatformParams
 F64 = NDArray[np.float64]
 
 
+def rk4_transition(A: F64, t: float) -> F64:
+    """Phi = R(tA), R the RK4 stability polynomial: RK4 applied to Phi_dot = A Phi over t."""
+    return sum(np.linalg.matrix_power(t * A, k) / math.factorial(k) for k in range(5))
+
+
 class ReferenceEkf:
     """x, P of EKF2 (state [q_x, alpha, q_x_dot, alpha_dot]) or EKF3 (state [q, q_dot])."""
 
@@ -71,13 +76,8 @@ class ReferenceEkf:
         k2 = self.f(x + h / 2 * k1, u)
         k3 = self.f(x + h / 2 * k2, u)
         k4 = self.f(x + h * k3, u)
-        # P through the RK4 transition of the linearisation: Phi = R(hA), R the RK4 polynomial;
-        # Q_d = int Phi(s) S_f Phi(s)^T ds by Simpson's rule
-        def transition(t: float) -> F64:
-            B = t * A
-            return sum(np.linalg.matrix_power(B, k) / math.factorial(k) for k in range(5))
-
-        Phi, Phh = transition(h), transition(h / 2)
+        # P through the RK4 transition of the linearisation; Q_d = int Phi(s) S_f Phi(s)^T ds by Simpson's rule
+        Phi, Phh = rk4_transition(A, h), rk4_transition(A, h / 2)
         Q = h / 6 * (self.S_f + 4 * Phh @ self.S_f @ Phh.T + Phi @ self.S_f @ Phi.T)
         return x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4), Phi @ P @ Phi.T + Q
 
