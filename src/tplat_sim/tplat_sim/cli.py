@@ -211,7 +211,8 @@ def cmd_soak(args: argparse.Namespace) -> int:
     result = {
         "scene": args.scene, "duration_s": args.duration, "run_status": code,
         "lost_blocks": summary["lost_blocks"], "updates": summary["updates"], "resets": summary["resets"],
-        "latency_ms": lat, "sensing_cpu_share_running": summary["cpu_share_running"],
+        "latency_ms": lat, "processing_ms": summary["processing_ms"],
+        "sensing_cpu_share_running": summary["cpu_share_running"],
         "cpu_share_lifetime": cpu,
     }  # fmt: skip
     checks = {
@@ -229,6 +230,9 @@ def cmd_soak(args: argparse.Namespace) -> int:
               f"{summary['resets']} resets")  # fmt: skip
         print(f"sample-to-pose latency (publish - last sample): p50 {lat['p50']:.2f} ms, p90 {lat['p90']:.2f} ms, "
               f"p99 {lat['p99']:.2f} ms, p99.9 {lat['p999']:.2f} ms, max {lat['max']:.2f} ms")  # fmt: skip
+        pr = summary["processing_ms"]
+        print(f"  of which in the sensing node (block callback start -> pose published): p50 {pr['p50']:.3f} ms, "
+              f"p99 {pr['p99']:.3f} ms, max {pr['max']:.2f} ms; the rest is the block's wait for delivery")  # fmt: skip
         print(f"sensing node CPU while running: {100 * summary['cpu_share_running']:.1f} % of one core")
         for k, ok in checks.items():
             print(f"  {'ok  ' if ok else 'FAIL'} {k}")

@@ -8,7 +8,9 @@ each 1 kHz length estimate straight into the EKF (sec. 5.1.2). It publishes
 * ``pose/odometry`` (nav_msgs/Odometry), as the pose node;
 * ``pose/diagnostics`` (std_msgs/String, JSON, 1 Hz): the pose node's fields plus
   the sample-to-pose latency (publish wall time - stamp of the last sample
-  described) p50/p99/max over the last second, lost blocks, and the node's CPU share.
+  described) p50/p99/max over the last second, lost blocks, and the node's CPU
+  share. With ``summary_file`` it writes whole-run figures at shutdown, including
+  the node's own share of the latency (block callback start to pose published).
 
 Service ``pose/reset`` as the pose node. Parameters: those of both nodes
 (``config/sensing.yaml``). Skipping the message hop between the stages saves a
@@ -70,6 +72,7 @@ class SensingNode(Node):
         self.lost = 0
         self.latency_ns: list[int] = []
         self.all_latency_ns: list[int] = []  # the whole run (for the summary)
+        self.processing_ns: list[int] = []  # block callback start -> pose published (this node's own share)
         self._cpu0, self._wall0 = time.process_time(), time.monotonic()
         self._cpu_first: tuple[float, float] | None = None  # CPU and wall clock at the first block
 
@@ -84,6 +87,7 @@ class SensingNode(Node):
         except cdr.CdrError as exc:
             self.get_logger().warning(f"undecodable amplifier block skipped: {exc}")
             return
+        t_cb = time.time_ns()
         if self._cpu_first is None:
             self._cpu_first = (time.process_time(), time.monotonic())
         out = self.actuator.process(*block)
@@ -99,7 +103,9 @@ class SensingNode(Node):
             if odo is None:
                 continue
             self.pub.publish(odo)
-            self.latency_ns.append(time.time_ns() - stamp)
+            now = time.time_ns()
+            self.latency_ns.append(now - stamp)
+            self.processing_ns.append(now - t_cb)
             self.count += 1
             if self.count % 100 == 0:
                 self.min_eig = float(np.min(np.linalg.eigvalsh(P)))
@@ -125,8 +131,11 @@ class SensingNode(Node):
         if self._cpu_first is not None:
             cpu = (time.process_time() - self._cpu_first[0]) / max(time.monotonic() - self._cpu_first[1], 1e-9)
         pct = lambda q: float(np.percentile(lat, q)) if len(lat) else None  # noqa: E731
+        proc = np.asarray(self.processing_ns, float) / 1e6
+        pp = lambda q: float(np.percentile(proc, q)) if len(proc) else None  # noqa: E731
         return {"latency_ms": {"p50": pct(50), "p90": pct(90), "p99": pct(99), "p999": pct(99.9),
                                "max": float(lat.max()) if len(lat) else None, "n": len(lat)},
+                "processing_ms": {"p50": pp(50), "p99": pp(99), "max": float(proc.max()) if len(proc) else None},
                 "cpu_share_running": cpu, "updates": self.count, "lost_blocks": int(self.lost),
                 "resets": self.ekf.resets, "rejected_out_of_order": self.ekf.rejected_order,
                 "estimator": self.ekf.cfg.estimator, "integrator": self.ekf.cfg.integrator}  # fmt: skip
