@@ -267,16 +267,12 @@ def pose_errors(track: PoseTrack, cam_t: NDArray[np.int64], cam_q: F64, skip_s: 
     te = (track.t_ns - t0).astype(float)
     est = np.column_stack([np.interp(tc, te, track.q[:, j]) for j in range(3)])
     err = est - cam_q[sel]
-    if not np.isfinite(err).any():  # nothing to compare (an aborted track, or no frames)
-        err = np.full((1, 3), np.nan)
-    with np.errstate(invalid="ignore"):
-        rms = np.sqrt(np.nanmean(err**2, axis=0)) if np.isfinite(err).any() else np.full(3, np.nan)
+    err = err[np.isfinite(err).all(axis=1)]  # an aborted track has NaN poses after it stopped
+    rms = np.sqrt(np.mean(err**2, axis=0)) if len(err) else np.full(3, np.nan)
     return {
         "rms": {"q_x_mm": float(rms[0] * 1e3), "q_y_mm": float(rms[1] * 1e3), "alpha_deg": float(np.degrees(rms[2]))},
-        "mean_abs_alpha_err_deg": float(np.degrees(np.nanmean(np.abs(err[:, 2]))))
-        if np.isfinite(err[:, 2]).any()
-        else math.nan,
-        "frames": int(sel.sum()),
+        "mean_abs_alpha_err_deg": float(np.degrees(np.mean(np.abs(err[:, 2])))) if len(err) else math.nan,
+        "frames": len(err),
     }
 
 
