@@ -161,13 +161,15 @@ def test_nodes_take_yaml_parameters_and_run_reports_a_dead_node(tmp_path, ros_en
 
 
 def test_split_sensing_and_camera_node_variant(tmp_path, ros_env):
-    """--split-sensing (lengths + pose nodes) and --camera-node (camera fed by ground truth) give the same topics."""
+    """--split-sensing (lengths + pose nodes), --camera-node (camera fed by ground truth), --estimator both."""
     bag = tmp_path / "split"
     proc = subprocess.run([*TPLAT, "run", "steps", "--duration", "1.5", "--split-sensing", "--camera-node",
-                           "--record", str(bag)], capture_output=True, text=True, timeout=120, env=ros_env)  # fmt: skip
+                           "--estimator", "both", "--record", str(bag)], capture_output=True, text=True, timeout=120,
+                          env=ros_env)  # fmt: skip
     assert proc.returncode == 0, proc.stderr[-3000:]
-    for name in ("lengths", "pose", "camera", "hardware"):
+    for name in ("lengths", "pose", "pose_ekf3", "camera", "hardware"):
         assert f"  {name} " in proc.stdout
     info = bag_info(bag)["topics"]
     assert info["/tplat/pose/odometry"]["count"] >= 1000 and info["/tplat/dea/estimates"]["count"] >= 1000
     assert info["/tplat/camera/pose"]["count"] >= 120
+    assert info["/tplat/pose_ekf3/odometry"]["count"] >= 1000  # EKF3 (sdirk) on the same length estimates

@@ -178,10 +178,14 @@ def cmd_run(args: argparse.Namespace) -> int:
     scene = load_scene(args.scene)  # validate before starting any process
     if args.duration is not None:
         scene = scene.with_duration(args.duration)
+    main_est = "ekf3" if args.estimator == "ekf3" else "ekf2"
+    integ = args.integrator or ("sdirk" if main_est == "ekf3" else "rk4")
     return run_scene(args.scene, scene, ns=args.ns, record=args.record, seed=args.seed, plant_seed=args.plant_seed,
                      duration=args.duration, block_size=args.block_size, command_source=args.commands,
                      force=args.force, sensing=not args.no_sensing, calib=args.calib,
-                     split_sensing=args.split_sensing, camera_node=args.camera_node)  # fmt: skip
+                     split_sensing=args.split_sensing, camera_node=args.camera_node,
+                     sensing_params={"estimator": main_est, "integrator": integ},
+                     extra_estimators=("ekf3",) if args.estimator == "both" else ())  # fmt: skip
 
 
 SOAK_TARGETS = {"lost_blocks": 0, "latency_p99_ms": 5.0, "sensing_cpu_share": 0.5}
@@ -586,23 +590,41 @@ def cmd_demo(args: argparse.Namespace) -> int:
     bag = out / f"live_{args.scene}"
     scene = load_scene(args.scene).with_duration(args.duration)
     print(f"tplat demo: scene '{args.scene}' live for {args.duration:.0f} s "
-          "(hardware, camera, sensing and recorder nodes)\n")  # fmt: skip
-    code = run_scene(args.scene, scene, ns="tplat", record=str(bag), duration=args.duration, force=True)
+          "(hardware with the camera stub, sensing (RLS + EKF2) and recorder nodes)\n")  # fmt: skip
+    summary_file = out / f"live_{args.scene}_sensing.json"
+    summary_file.unlink(missing_ok=True)
+    report: dict = {}
+    code = run_scene(args.scene, scene, ns="tplat", record=str(bag), duration=args.duration, force=True,
+                     sensing_params={"summary_file": str(summary_file.resolve())}, report=report)  # fmt: skip
     if code != 0:
         print(f"tplat demo: the live run failed (status {code})", file=sys.stderr)
         return code
     print()
     print(format_info(bag_info(bag)))
-    _print_live_pose_summary(bag)
+    print("\nlive real-time factor of each node (CPU seconds per second of its lifetime):")
+    for name, c in report.get("cpu", {}).items():
+        print(f"  {name:9s} {c['cpu_s'] / c['wall_s']:.3f}")
+    pose_png = _print_live_pose_summary(bag, out / f"live_{args.scene}_pose.png")
+    if summary_file.is_file():
+        sm = json.loads(summary_file.read_text())
+        lat, pr = sm["latency_ms"], sm["processing_ms"]
+        print(f"sensing node: {sm['updates']} pose updates, {sm['lost_blocks']} dropped blocks, {sm['resets']} resets; "
+              f"sample-to-pose latency at publication p50 {lat['p50']:.2f} ms, p99 {lat['p99']:.2f} ms, "
+              f"max {lat['max']:.1f} ms (in the node: p50 {pr['p50']:.2f} ms, p99 {pr['p99']:.2f} ms)")  # fmt: skip
     png = plot_bag(bag, out / f"live_{args.scene}.png")
     print(f"\nwrote {png}")
+    if pose_png:
+        print(f"wrote {pose_png} (Fig. 5.7 style: camera vs live EKF2 per DoF)")
     print(f"bag: {bag} (open with Foxglove / PlotJuggler, or `ros2 bag info` on a ROS 2 machine)")
     print("physics overview of Gen. B: .venv/bin/tplat analyze overview")
     return 0
 
 
-def _print_live_pose_summary(bag: Path) -> None:
-    """Table 5.1-style errors of the live pose (EKF2) and of the open-loop model, and latency percentiles."""
+def _print_live_pose_summary(bag: Path, png: Path | None = None) -> Path | None:
+    """Table 5.1-style errors of the live pose (EKF2) and of the open-loop model, and latency percentiles.
+
+    With ``png``, also the Fig. 5.7-style plot of the live estimate against the camera; returns its path.
+    """
     import numpy as np
 
     from tplat_sensing.bag.reader import BagReader
@@ -612,7 +634,7 @@ def _print_live_pose_summary(bag: Path) -> None:
     cam = [m.decode() for m in BagReader(bag).messages(["/tplat/camera/pose"])]
     if not odo or not cam:
         print("\n(no pose/odometry or camera/pose in the bag: no error table)")
-        return
+        return None
     yaw = lambda d: 2 * np.arctan2(d["orientation"][2], d["orientation"][3])  # noqa: E731
     t = np.array([d["header"]["stamp_ns"] for _, d in odo])
     q = np.array([[d["position"][0], d["position"][1], yaw(d)] for _, d in odo])
@@ -633,6 +655,13 @@ def _print_live_pose_summary(bag: Path) -> None:
     lat = np.array([log - d["header"]["stamp_ns"] for log, d in odo]) / 1e6
     print(f"sample-to-pose latency (recorder receive time - time of the last sample described): "
           f"p50 {np.percentile(lat, 50):.2f} ms, p99 {np.percentile(lat, 99):.2f} ms, max {lat.max():.2f} ms")  # fmt: skip
+    if png is None:
+        return None
+    from tplat_sim.analysis.bagplot import plot_pose_estimate
+
+    title = (f"{bag.name}: live EKF2, RMS q_x {rms[0] * 1e3:.3f} mm, q_y {rms[1] * 1e3:.3f} mm, "
+             f"alpha {np.degrees(rms[2]):.3f} deg")  # fmt: skip
+    return plot_pose_estimate((t - t[0]) / 1e9, q, (tc - t[0]) / 1e9, qc, png, title)
 
 
 def cmd_bag_plot(args: argparse.Namespace) -> int:
@@ -750,6 +779,10 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--force", action="store_true", help="overwrite the --record bag")
     run.add_argument("--no-sensing", action="store_true", help="do not start the self-sensing node(s)")
     run.add_argument("--calib", help="calibration YAML for the sensing nodes (default: reference robot)")
+    run.add_argument("--estimator", choices=("ekf2", "ekf3", "both"), default="ekf2",
+                     help="EKF of the sensing node; both: EKF3 (sdirk) also, as a pose node under pose_ekf3/")  # fmt: skip
+    run.add_argument("--integrator", choices=("euler", "rk4", "rk45", "sdirk"),
+                     help="integrator of the sensing node's EKF (default rk4 for ekf2, sdirk for ekf3)")  # fmt: skip
     run.add_argument("--split-sensing", action="store_true",
                      help="run the lengths and pose nodes as two processes instead of the one sensing node")  # fmt: skip
     run.add_argument("--camera-node", action="store_true",

@@ -66,10 +66,13 @@ def run_scene(scene_ref: str, scene: Scene, *, ns: str = "tplat", record: str | 
               plant_seed: int = 1, duration: float | None = None, block_size: int = 20,
               command_source: str = "scene", force: bool = False, quiet: bool = False, sensing: bool = True,
               calib: str | None = None, split_sensing: bool = False, camera_node: bool = False,
-              sensing_params: dict[str, object] | None = None, report: dict | None = None) -> int:  # fmt: skip
+              sensing_params: dict[str, object] | None = None, report: dict | None = None,
+              extra_estimators: tuple[str, ...] = ()) -> int:  # fmt: skip
     """Run the scene live; returns the exit status (0 = all nodes finished cleanly).
 
-    ``sensing_params`` go to the sensing node; ``report`` (a dict) receives each
+    ``sensing_params`` go to the sensing node; ``extra_estimators`` (e.g. ``("ekf3",)``)
+    run as pose nodes on the same ``dea/estimates``, publishing under ``pose_<name>/``.
+    ``report`` (a dict) receives each
     node's CPU seconds and lifetime: ``report["cpu"][name] = {"cpu_s", "wall_s"}``.
     """
     py = sys.executable
@@ -79,8 +82,11 @@ def run_scene(scene_ref: str, scene: Scene, *, ns: str = "tplat", record: str | 
     out = None if not quiet else subprocess.DEVNULL
     env = dict(os.environ, PYTHONUNBUFFERED="1")
 
-    def start(name: str, module: str, extra: list[str], params: dict[str, object]) -> None:
+    def start(name: str, module: str, extra: list[str], params: dict[str, object],
+              remaps: dict[str, str] | None = None) -> None:  # fmt: skip
         cmd = [py, "-m", module, *extra, *_ros_args(ns, params)]
+        for a, b in (remaps or {}).items():
+            cmd += ["-r", f"{a}:={b}"]
         procs.append(Proc(name, subprocess.Popen(cmd, stdout=out, stderr=None, env=env), started=time.monotonic()))
 
     if record:
@@ -95,13 +101,20 @@ def run_scene(scene_ref: str, scene: Scene, *, ns: str = "tplat", record: str | 
             start("pose", "tplat_sensing.ros.pose_node", [], extra)
         else:
             start("sensing", "tplat_sensing.ros.sensing_node", [], extra)
+        for est in extra_estimators:  # a second filter on the same length estimates, under pose_<est>/
+            node = f"pose_{est}"
+            start(node, "tplat_sensing.ros.pose_node", [],
+                  {**({"calib": calib} if calib else {}), "estimator": est, "integrator": "sdirk" if est == "ekf3" else "rk4"},
+                  {"__node": node, "pose/odometry": f"{node}/odometry", "pose/diagnostics": f"{node}/diagnostics",
+                   "pose/reset": f"{node}/reset"})  # fmt: skip
     hw_params = {**common, "block_size": block_size, "command_source": command_source, "start_delay": 0.5,
                  "wait_for_subscribers": int(bool(record)) + int(scene.needs_electrical and sensing),
                  "wait_for_truth_subscribers": int(bool(record)) + int(scene.needs_camera and camera_node),
                  "camera": not camera_node}  # fmt: skip
     if record:  # the recorder must be subscribed to the other nodes' outputs too before the clock starts
         outputs = (["camera/pose", "camera/dea_lengths"] if scene.needs_camera else []) + (
-            ["dea/estimates", "pose/odometry"] if scene.needs_electrical and sensing else [])  # fmt: skip
+            ["dea/estimates", "pose/odometry", *(f"pose_{e}/odometry" for e in extra_estimators)]
+            if scene.needs_electrical and sensing else [])  # fmt: skip
         if outputs:
             hw_params["wait_for_topics"] = "[" + ",".join(f"'{t}:1'" for t in outputs) + "]"
     if duration:
