@@ -85,12 +85,14 @@ def bench_estimators(bag: str | Path, out_dir: str | Path, *, quick: bool = Fals
                 err = pose_errors(track, data.camera_stamp, data.camera_q)
                 rows.append({"estimator": est, "integrator": integ, "rate_hz": rate,
                              "mean_abs_alpha_err_deg": err["mean_abs_alpha_err_deg"], "rms_alpha_deg": err["rms"]["alpha_deg"],
-                             "real_time_factor": best / seconds, "diverged": track.diverged, "resets": len(track.resets),
+                             "real_time_factor": math.nan if track.aborted else best / seconds,
+                             "diverged": track.diverged, "resets": len(track.resets),
                              "rms_q_x_mm": err["rms"]["q_x_mm"], "rms_q_y_mm": err["rms"]["q_y_mm"],
                              "s_f": " ".join(f"{v:.3g}" for v in cfg.s_f), "s_h": " ".join(f"{v:.3g}" for v in cfg.s_h),
                              "tune_seconds": t_tune})  # fmt: skip
                 print(f"  {est} {integ:5s} {rate:7.0f} Hz: mean |alpha err| {err['mean_abs_alpha_err_deg']:7.3f} deg, "
-                      f"RTF {best / seconds:.5f}{'  DIVERGED (' + str(len(track.resets)) + ' resets)' if track.diverged else ''}",
+                      f"RTF {math.nan if track.aborted else best / seconds:.5f}"
+                      f"{'  DIVERGED (' + str(len(track.resets)) + ' resets)' if track.diverged else ''}",
                       flush=True)  # fmt: skip
     result = {
         "bag": str(bag),
