@@ -38,6 +38,7 @@ from tplat_sensing.ros.lengths_node import BLOCK_QOS, LostBlockLog
 from tplat_sensing.ros.pose_node import declare_pose_outputs
 from tplat_sensing.ros.spin import run_node
 from tplat_sensing.ros.stages import (
+    LatencyHistogram,
     dea_estimate_cdr,
     declare_actuator_stage,
     declare_common,
@@ -70,9 +71,9 @@ class SensingNode(Node):
         self.min_eig = math.nan
         self.count = 0
         self.lost = 0
-        self.latency_ns: list[int] = []
-        self.all_latency_ns: list[int] = []  # the whole run (for the summary)
+        self.latency_ns: list[int] = []  # the current diagnostics period
         self.processing_ns: list[int] = []  # block callback start -> pose published (this node's own share)
+        self.latency_hist, self.processing_hist = LatencyHistogram(), LatencyHistogram()  # the whole run
         self._cpu0, self._wall0 = time.process_time(), time.monotonic()
         self._cpu_first: tuple[float, float] | None = None  # CPU and wall clock at the first block
 
@@ -82,12 +83,12 @@ class SensingNode(Node):
         return resp
 
     def _on_block(self, data: bytes) -> None:
+        t_cb = time.time_ns()
         try:
             block = decode_block(data)
         except cdr.CdrError as exc:
             self.get_logger().warning(f"undecodable amplifier block skipped: {exc}")
             return
-        t_cb = time.time_ns()
         if self._cpu_first is None:
             self._cpu_first = (time.process_time(), time.monotonic())
         out = self.actuator.process(*block)
@@ -112,8 +113,9 @@ class SensingNode(Node):
 
     def _diagnostics(self) -> None:
         lat = np.asarray(self.latency_ns, float) / 1e6
-        self.all_latency_ns.extend(self.latency_ns)
-        self.latency_ns = []
+        self.latency_hist.add(lat)
+        self.processing_hist.add(np.asarray(self.processing_ns, float) / 1e6)
+        self.latency_ns, self.processing_ns = [], []
         cpu, wall = time.process_time(), time.monotonic()
         share = (cpu - self._cpu0) / max(wall - self._wall0, 1e-9)
         self._cpu0, self._wall0 = cpu, wall
@@ -126,16 +128,14 @@ class SensingNode(Node):
 
     def summary(self) -> dict:
         """Whole-run figures: latency percentiles, CPU share from the first block on, counts."""
-        lat = np.asarray(self.all_latency_ns + self.latency_ns, float) / 1e6
+        self._diagnostics()  # fold in the current period
         cpu = None
         if self._cpu_first is not None:
             cpu = (time.process_time() - self._cpu_first[0]) / max(time.monotonic() - self._cpu_first[1], 1e-9)
-        pct = lambda q: float(np.percentile(lat, q)) if len(lat) else None  # noqa: E731
-        proc = np.asarray(self.processing_ns, float) / 1e6
-        pp = lambda q: float(np.percentile(proc, q)) if len(proc) else None  # noqa: E731
-        return {"latency_ms": {"p50": pct(50), "p90": pct(90), "p99": pct(99), "p999": pct(99.9),
-                               "max": float(lat.max()) if len(lat) else None, "n": len(lat)},
-                "processing_ms": {"p50": pp(50), "p99": pp(99), "max": float(proc.max()) if len(proc) else None},
+        lh, ph = self.latency_hist, self.processing_hist
+        return {"latency_ms": {"p50": lh.percentile(50), "p90": lh.percentile(90), "p99": lh.percentile(99),
+                               "p999": lh.percentile(99.9), "max": lh.max_ms, "n": lh.n},
+                "processing_ms": {"p50": ph.percentile(50), "p99": ph.percentile(99), "max": ph.max_ms},
                 "cpu_share_running": cpu, "updates": self.count, "lost_blocks": int(self.lost),
                 "resets": self.ekf.resets, "rejected_out_of_order": self.ekf.rejected_order,
                 "estimator": self.ekf.cfg.estimator, "integrator": self.ekf.cfg.integrator}  # fmt: skip

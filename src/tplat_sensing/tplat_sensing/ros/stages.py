@@ -27,6 +27,31 @@ DEA_ESTIMATE = "tplat_msgs/msg/DeaEstimate"
 ODOMETRY = "nav_msgs/msg/Odometry"
 
 
+class LatencyHistogram:
+    """Latencies in log-spaced bins (1 us .. 100 s, 0.5 % wide): percentiles in bounded memory for any run length."""
+
+    def __init__(self) -> None:
+        self.edges_ms = np.geomspace(1e-3, 1e5, 3700)
+        self.counts = np.zeros(len(self.edges_ms) + 1, np.int64)
+        self.max_ms = 0.0
+
+    def add(self, values_ms: np.ndarray) -> None:
+        if len(values_ms):
+            np.add.at(self.counts, np.searchsorted(self.edges_ms, values_ms), 1)
+            self.max_ms = max(self.max_ms, float(np.max(values_ms)))
+
+    @property
+    def n(self) -> int:
+        return int(self.counts.sum())
+
+    def percentile(self, q: float) -> float | None:
+        """Upper edge of the bin holding the q-th percentile (0.5 % resolution); None if empty."""
+        if not self.n:
+            return None
+        k = int(np.searchsorted(np.cumsum(self.counts), q / 100.0 * self.n))
+        return float(self.edges_ms[min(k, len(self.edges_ms) - 1)]) if k < len(self.edges_ms) else self.max_ms
+
+
 def _describe(text: str) -> ParameterDescriptor:
     return ParameterDescriptor(description=text)
 
