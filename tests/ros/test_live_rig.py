@@ -173,3 +173,19 @@ def test_split_sensing_and_camera_node_variant(tmp_path, ros_env):
     assert info["/tplat/pose/odometry"]["count"] >= 1000 and info["/tplat/dea/estimates"]["count"] >= 1000
     assert info["/tplat/camera/pose"]["count"] >= 120
     assert info["/tplat/pose_ekf3/odometry"]["count"] >= 1000  # EKF3 (sdirk) on the same length estimates
+
+
+def test_soak_reports_the_chain_against_its_targets(ros_env):
+    """tplat soak (short): the sensing node's whole-run summary arrives; exit status follows the checks."""
+    import json
+
+    proc = subprocess.run([*TPLAT, "soak", "--duration", "3", "--json"], capture_output=True, text=True, timeout=120,
+                          env=ros_env)  # fmt: skip
+    res = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert res["run_status"] == 0, proc.stderr[-3000:]
+    assert res["updates"] >= 2900 and res["lost_blocks"] == 0
+    lat = res["latency_ms"]
+    assert 0 < lat["p50"] <= lat["p99"] <= lat["max"] and res["processing_ms"]["p50"] <= lat["p50"]
+    assert set(res["checks"]) == {"lost_blocks", "latency_p99_ms", "sensing_cpu_share", "updates"}
+    assert proc.returncode == (0 if res["passed"] else 1)
+    assert {"sensing", "hardware"} <= set(res["cpu_share_lifetime"])

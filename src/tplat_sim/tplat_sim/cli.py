@@ -209,7 +209,12 @@ def cmd_soak(args: argparse.Namespace) -> int:
         if not summary_file.is_file():
             print("tplat soak: the sensing node wrote no summary", file=sys.stderr)
             return 1
-        summary = json.loads(summary_file.read_text())
+        try:
+            summary = json.loads(summary_file.read_text())
+        except json.JSONDecodeError:
+            print(f"tplat soak: the sensing node's summary is unreadable: {summary_file.read_text()[:200]!r}",
+                  file=sys.stderr)  # fmt: skip
+            return 1
     cpu = {name: c["cpu_s"] / c["wall_s"] for name, c in report.get("cpu", {}).items()}
     lat = summary["latency_ms"]
     result = {

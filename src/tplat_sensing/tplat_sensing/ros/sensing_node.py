@@ -111,11 +111,16 @@ class SensingNode(Node):
             if self.count % 100 == 0:
                 self.min_eig = float(np.min(np.linalg.eigvalsh(P)))
 
-    def _diagnostics(self) -> None:
+    def _fold_period(self) -> np.ndarray:
+        """Move the current period's latencies into the whole-run histograms; returns them [ms]."""
         lat = np.asarray(self.latency_ns, float) / 1e6
         self.latency_hist.add(lat)
         self.processing_hist.add(np.asarray(self.processing_ns, float) / 1e6)
         self.latency_ns, self.processing_ns = [], []
+        return lat
+
+    def _diagnostics(self) -> None:
+        lat = self._fold_period()
         cpu, wall = time.process_time(), time.monotonic()
         share = (cpu - self._cpu0) / max(wall - self._wall0, 1e-9)
         self._cpu0, self._wall0 = cpu, wall
@@ -128,7 +133,7 @@ class SensingNode(Node):
 
     def summary(self) -> dict:
         """Whole-run figures: latency percentiles, CPU share from the first block on, counts."""
-        self._diagnostics()  # fold in the current period
+        self._fold_period()
         cpu = None
         if self._cpu_first is not None:
             cpu = (time.process_time() - self._cpu_first[0]) / max(time.monotonic() - self._cpu_first[1], 1e-9)
@@ -142,8 +147,9 @@ class SensingNode(Node):
 
     def destroy_node(self) -> None:
         if self.summary_file:
+            summary = json.dumps(self.summary())
             with open(self.summary_file, "w") as fh:
-                json.dump(self.summary(), fh)
+                fh.write(summary)
         super().destroy_node()
 
 
