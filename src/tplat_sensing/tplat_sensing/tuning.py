@@ -77,6 +77,7 @@ def evaluate_noise(problem: PoseProblem, cfg: EkfConfig, max_resets: int | None 
 
 
 def pose_cost(err: dict[str, Any], nis_weight: float) -> float:
+    """sum_DoF (RMS / target)^2 + nis_weight (log(mean NIS / 2))^2 + 10 per reset; 1e12 if the run aborted."""
     r = err["rms"]
     c = sum((r[k] / s) ** 2 for k, s in POSE_TARGETS.items())
     if not math.isfinite(c) or err.get("aborted"):

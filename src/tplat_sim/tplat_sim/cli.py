@@ -204,7 +204,7 @@ def cmd_soak(args: argparse.Namespace) -> int:
         report: dict = {}
         print(f"tplat soak: {args.scene} live for {args.duration:g} s "
               f"(hardware, sensing{', recorder' if args.record else ''}); targets {SOAK_TARGETS}", flush=True)  # fmt: skip
-        code = run_scene(args.scene, scene, record=args.record, duration=args.duration, force=True,
+        code = run_scene(args.scene, scene, record=args.record, duration=args.duration, force=False,
                          sensing_params={"summary_file": str(summary_file)}, report=report, quiet=False)  # fmt: skip
         if not summary_file.is_file():
             print("tplat soak: the sensing node wrote no summary", file=sys.stderr)
