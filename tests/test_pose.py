@@ -214,3 +214,13 @@ def test_tuned_filter_stays_positive_definite_and_does_not_drift(chain):
     first = pose_errors(track, t[t < t[0] + third], data.camera_q[t < t[0] + third])["rms"]["alpha_deg"]
     last = pose_errors(track, t[t > t[-1] - third], data.camera_q[t > t[-1] - third])["rms"]["alpha_deg"]
     assert last <= 1.2 * first, (first, last)
+
+
+def test_replay_reports_progress_by_stage():
+    calls = []
+    res, _ = replay_pose(BAGS / "stairs", progress=lambda stage, f: calls.append((stage, f)))
+    stages = [s for s, _f in calls]
+    assert stages[0] == "reading the bag" and stages[-1].startswith("ekf2")
+    fr = [f for s, f in calls if s == "reading the bag"]
+    assert fr == sorted(fr) and 0 <= fr[0] and fr[-1] <= 1.0 and len(fr) > 3
+    assert not res["diverged"]

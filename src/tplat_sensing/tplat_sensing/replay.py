@@ -15,6 +15,7 @@ the bag is reported separately as ``io_real_time_factor``.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -74,8 +75,11 @@ def _ns_prefix(reader: BagReader, ns: str | None) -> str:
     return "/tplat/"
 
 
-def load_bag(path: str | Path, ns: str | None = None) -> BagData:
-    """Read the amplifier blocks, ground truth and camera frames of a bag."""
+def load_bag(path: str | Path, ns: str | None = None, progress: Callable[[str, float], None] | None = None) -> BagData:
+    """Read the amplifier blocks, ground truth and camera frames of a bag.
+
+    ``progress(stage, fraction)`` is called now and then while reading (a progress bar).
+    """
     t0 = time.perf_counter()
     reader = BagReader(path)
     pre = _ns_prefix(reader, ns)
@@ -83,7 +87,9 @@ def load_bag(path: str | Path, ns: str | None = None) -> BagData:
     truth: dict[str, list] = {k: [] for k in ("q", "q_dot", "dea_length", "capacitance", "actuation_voltage")}
     t_stamp, c_stamp, c_piv, c_q = [], [], [], []
     n_per = 0
-    for m in reader.messages():
+    for i, m in enumerate(reader.messages()):
+        if progress is not None and i % 5000 == 0:
+            progress("reading the bag", reader.fraction_read)
         if m.topic == pre + "amplifier/samples":
             d = m.decode()
             n_per = int(d["samples_per_channel"])
@@ -282,7 +288,8 @@ def params_with_calibration(params: TPlatformParams, calibration: dict[str, Any]
 
 
 def replay_pose(bag: str | Path, *, estimator: str = "ekf2", integrator: str = "rk4", rate_hz: float = 1000.0,
-                calib: str | Path | None = None, params: TPlatformParams | None = None) -> tuple[dict[str, Any], Any]:  # fmt: skip
+                calib: str | Path | None = None, params: TPlatformParams | None = None,
+                progress: Callable[[str, float], None] | None = None) -> tuple[dict[str, Any], Any]:  # fmt: skip
     """``tplat replay BAG --estimator ...``: actuator stage, then EKF2/EKF3 or a baseline, against the camera."""
     from tplat_sensing.estimators.pose import EkfConfig, PoseEstimator, kinematic_inversion, pose_errors
 
@@ -290,11 +297,15 @@ def replay_pose(bag: str | Path, *, estimator: str = "ekf2", integrator: str = "
     calibration = load_calibration(calib)
     # the open-loop model always takes the identified dynamics; the EKF where calibration found them better
     p = params_with_calibration(nominal, calibration, use_dynamics=True if estimator == "model" else None)
-    data = load_bag(bag)
+    data = load_bag(bag, progress=progress)
+    if progress is not None:
+        progress("actuator stage (RLS + length map)", 1.0)
     lmap = length_map_from_calibration(calibration, nominal)
     ActuatorEstimator(lmap).process(0, 0, data.voltage[:, :20], data.current[:, :20])  # load kernels
     dea, t_rls = run_actuator_stage(data, ActuatorEstimator(lmap))
     valid = (dea.health == 0).all(axis=1)
+    if progress is not None:
+        progress(f"{estimator} ({integrator})", 1.0)
     t0 = time.perf_counter()
     noise_used = None
     if estimator in ("ekf2", "ekf3"):

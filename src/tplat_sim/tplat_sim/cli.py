@@ -521,17 +521,43 @@ def _replay_out(args: argparse.Namespace, res: dict, track: Any) -> Path:
     return Path(args.out)
 
 
+class _ProgressBar:
+    """One status line on stderr (a TTY): stage and percentage, shown after 2 s, redrawn at most 5 times a second."""
+
+    def __init__(self) -> None:
+        self.t0 = time.monotonic()
+        self.last = 0.0
+        self.shown = False
+
+    def __call__(self, stage: str, fraction: float) -> None:
+        now = time.monotonic()
+        if now - self.t0 < 2.0 or now - self.last < 0.2:
+            return
+        self.last, self.shown = now, True
+        n = int(30 * fraction)
+        print(f"\r  [{'#' * n}{'.' * (30 - n)}] {100 * fraction:3.0f} %  {stage:40s}", end="", file=sys.stderr,
+              flush=True)  # fmt: skip
+
+    def close(self) -> None:
+        if self.shown:
+            print("\r" + " " * 80 + "\r", end="", file=sys.stderr, flush=True)
+
+
 def cmd_replay(args: argparse.Namespace) -> int:
     from tplat_sensing.replay import replay_lengths, replay_pose
 
     if args.stage not in ("lengths", "pose"):
         raise ParameterError(f"--stage {args.stage}: unknown (available: pose, lengths)")
     if args.stage == "pose":
+        bar = _ProgressBar() if sys.stderr.isatty() and not args.no_progress else None
         try:
             res, _track = replay_pose(args.bag, estimator=args.estimator, integrator=args.integrator, rate_hz=args.rate,
-                                      calib=args.calib, params=load_params(args.params))  # fmt: skip
+                                      calib=args.calib, params=load_params(args.params), progress=bar)  # fmt: skip
         except ValueError as exc:
             raise ParameterError(str(exc)) from None
+        finally:
+            if bar is not None:
+                bar.close()
         if args.plot:
             res["plot"] = str(_replay_plot(args, res, _track))
         if args.out:
@@ -878,6 +904,7 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--plot", metavar="PNG", help="write a Fig. 5.7-style PNG: camera vs estimate per DoF")
     rp.add_argument("--out", metavar="BAG", help="write the estimates (nav_msgs/Odometry) and camera poses to a bag")
     rp.add_argument("--json", action="store_true")
+    rp.add_argument("--no-progress", action="store_true", help="no progress line on stderr (shown on a terminal)")
     rp.set_defaults(func=cmd_replay)
 
     bench = sub.add_parser("bench", help="benchmarks")

@@ -75,14 +75,25 @@ class BagReader:
         self.metadata: dict[str, str] = {}
         self.topics: dict[str, str] = {}
         self._read_all = False  # a full pass has collected all metadata records
+        self._total_bytes = sum(f.stat().st_size for f in self.mcap_files)
+        self._done_bytes = 0
+        self._fh = None
+
+    @property
+    def fraction_read(self) -> float:
+        """How far :meth:`messages` has got through the bag's files (0..1, by bytes)."""
+        pos = self._done_bytes + (self._fh.tell() if self._fh is not None and not self._fh.closed else 0)
+        return min(1.0, pos / self._total_bytes) if self._total_bytes else 1.0
 
     def messages(self, topics: Iterable[str] | None = None) -> Iterator[BagMessage]:
         """All complete messages in file order (optionally of some topics only)."""
         wanted = None if topics is None else set(topics)
+        self._done_bytes = 0
         for f in self.mcap_files:
             schemas: dict[int, Schema] = {}
             channels: dict[int, Channel] = {}
             with open(f, "rb") as fh:
+                self._fh = fh
                 reader = StreamReader(fh, skip_magic=False, emit_chunks=False, validate_crcs=True)
                 try:
                     for rec in reader.records:
@@ -108,6 +119,8 @@ class BagReader:
                 except Exception as exc:  # zstd errors and struct errors from a cut-off chunk
                     self.truncated = True
                     self.problem = f"{f.name}: stopped at an unreadable record ({type(exc).__name__}: {exc})"
+            self._done_bytes += f.stat().st_size
+            self._fh = None
         self._read_all = True
 
     def custom_data(self) -> dict[str, Any]:
