@@ -337,12 +337,7 @@ def update(model: int, x: F64, P: F64, z: F64, p: F64, Sh: F64, gate: float, ws:
     for i in range(n):
         for j in range(n):
             T1[i, j] = (1.0 if i == j else 0.0) - PCt[i, 0] * C[0, j] - PCt[i, 1] * C[1, j]
-    for i in range(n):
-        for j in range(n):
-            acc = 0.0
-            for k in range(n):
-                acc += T1[i, k] * P[k, j]
-            T2[i, j] = acc
+    _matmul(T1, P, T2)
     for i in range(n):
         for j in range(i, n):
             acc = PCt[i, 0] * sh0 * PCt[j, 0] + PCt[i, 1] * sh1 * PCt[j, 1]
