@@ -19,6 +19,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from bench_models import best_of  # benchmarks/ is the script's directory
 
 from tplat_sensing.estimators import ekf
 from tplat_sensing.estimators.actuator import ActuatorEstimator
@@ -28,15 +29,6 @@ from tplat_sensing.estimators.pose import EkfConfig, PoseEstimator, initial_stat
 from tplat_sensing.params import load_params
 from tplat_sensing.replay import load_bag, params_with_calibration, run_actuator_stage
 from tplat_sensing.tuning import config_with_noise, noise_for
-
-
-def best_of(fn, repeats: int) -> float:
-    best = np.inf
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        best = min(best, time.perf_counter() - t0)
-    return best
 
 
 def main() -> None:
