@@ -231,14 +231,15 @@ def replay_lengths(bag: str | Path, *, calib: str | Path | None = None, params: 
 
 
 def calibrate_lengths(bag: str | Path, *, params: TPlatformParams | None = None, cfg: rls.RlsConfig | None = None,
-                      skip_s: float = 0.2) -> CalibratedLengthMap:  # fmt: skip
+                      skip_s: float = 0.2, data: BagData | None = None) -> CalibratedLengthMap:  # fmt: skip
     """Fit the length map (5.10) of each DEA on a calibration bag (the ``sine`` scene).
 
     Targets: camera pivot distances minus 2 l_crj (nominal) at the frame capture times.
     Inputs: the RLS capacitance and actuation voltage, interpolated to those times.
+    ``data``: the bag already loaded (``bag`` then only names it).
     """
     params = params or load_params("genb")
-    data = load_bag(bag)
+    data = data if data is not None else load_bag(bag)
     if not len(data.camera_stamp):
         raise ValueError(f"{bag}: no camera/dea_lengths messages to calibrate against")
     est = ActuatorEstimator(PhysicsLengthMap.from_params(params), cfg)

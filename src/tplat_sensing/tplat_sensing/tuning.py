@@ -279,13 +279,16 @@ def identify_dynamics(problem: PoseProblem, *, segment_s: float = 0.25, h: float
 
 
 def prepare_pose_problem(bag: str | Path, calibration: dict[str, Any] | None, nominal: TPlatformParams,
-                         *, use_dynamics: bool | None = None) -> PoseProblem:  # fmt: skip
-    """Actuator stage of a calibration bag with the calibration's length map and parameters."""
+                         *, use_dynamics: bool | None = None, data: Any = None) -> PoseProblem:  # fmt: skip
+    """Actuator stage of a calibration bag with the calibration's length map and parameters.
+
+    ``data``: the bag already loaded (:func:`tplat_sensing.replay.load_bag`); ``bag`` then only names it.
+    """
     from tplat_sensing.estimators.actuator import ActuatorEstimator
     from tplat_sensing.estimators.length_map import length_map_from_calibration
     from tplat_sensing.replay import load_bag, params_with_calibration, run_actuator_stage
 
-    data = load_bag(bag)
+    data = data if data is not None else load_bag(bag)
     if not len(data.camera_stamp):
         raise ValueError(f"{bag}: no camera/pose messages to calibrate against")
     dea, _ = run_actuator_stage(data, ActuatorEstimator(length_map_from_calibration(calibration, nominal)))

@@ -315,20 +315,25 @@ def cmd_calibrate_lengths(args: argparse.Namespace) -> int:
     return 0
 
 
-def cmd_calibrate_kinematics(args: argparse.Namespace) -> int:
-
+def _kinematics_section(data: Any, params: TPlatformParams, bag: str) -> tuple[dict, dict]:
+    """The ``kinematics`` calibration section fitted on a loaded bag's camera data, and the fit's info."""
     from tplat_sensing.estimators.pose import calibrate_kinematics
+
+    if not len(data.camera_stamp):
+        raise ParameterError(f"{bag}: no camera messages to calibrate against")
+    n = min(len(data.camera_q), len(data.camera_pivot))
+    _p, info = calibrate_kinematics(params, data.camera_q[:n], data.camera_pivot[:n])
+    section = {"offsets_m": info["offsets_m"], "fit": {"frames": info["frames"], "rms_residual_mm": info["rms_residual_mm"],
+               "bag": str(bag), "method": "least squares of camera pivot distances (4.5)-(4.7) at camera poses"}}  # fmt: skip
+    return section, info
+
+
+def cmd_calibrate_kinematics(args: argparse.Namespace) -> int:
     from tplat_sensing.replay import load_bag
 
     params = load_params(args.params)
-    data = load_bag(args.bag)
-    if not len(data.camera_stamp):
-        raise ParameterError(f"{args.bag}: no camera messages to calibrate against")
-    n = min(len(data.camera_q), len(data.camera_pivot))
-    _p, info = calibrate_kinematics(params, data.camera_q[:n], data.camera_pivot[:n])
+    section, info = _kinematics_section(load_bag(args.bag), params, args.bag)
     out = Path(args.output)
-    section = {"offsets_m": info["offsets_m"], "fit": {"frames": info["frames"], "rms_residual_mm": info["rms_residual_mm"],
-               "bag": str(args.bag), "method": "least squares of camera pivot distances (4.5)-(4.7) at camera poses"}}  # fmt: skip
     _write_calibration_section(out, params, "kinematics", section, "# tplat calibration\n")
     print(f"wrote {out}: mounting offsets fitted on {info['frames']} frames, residual RMS "
           f"{info['rms_residual_mm'][0]:.4f} / {info['rms_residual_mm'][1]:.4f} mm")  # fmt: skip
@@ -414,30 +419,23 @@ def cmd_calibrate_dynamics(args: argparse.Namespace) -> int:
 
 def cmd_calibrate_all(args: argparse.Namespace) -> int:
     """Every stage on one calibration bag into one file: lengths, kinematics, dynamics, lengths again, noise."""
-    from tplat_sensing.estimators.pose import calibrate_kinematics
     from tplat_sensing.replay import calibrate_lengths, load_bag, params_with_calibration
     from tplat_sensing.tuning import identify_dynamics, prepare_pose_problem
 
     t0 = time.perf_counter()
     nominal = load_params(args.params)
     configs = _parse_configs(args.configs)
-    data = load_bag(args.bag)
-    if not len(data.camera_stamp):
-        raise ParameterError(f"{args.bag}: no camera messages to calibrate against")
+    data = load_bag(args.bag)  # read once; every stage below works on it
+    kin_section, kin = _kinematics_section(data, nominal, args.bag)
     print(f"calibrating on {args.bag} ({data.duration:.1f} s)")
-    lmap = calibrate_lengths(args.bag, params=nominal)
-    n = min(len(data.camera_q), len(data.camera_pivot))
-    _p, kin = calibrate_kinematics(nominal, data.camera_q[:n], data.camera_pivot[:n])
+    lmap = calibrate_lengths(args.bag, params=nominal, data=data)
     print(f"  1 length map (5.10): residual {lmap.info['rms_residual_mm'][0]:.4f} / "
           f"{lmap.info['rms_residual_mm'][1]:.4f} mm")  # fmt: skip
     print(f"  2 kinematics (4.5)-(4.7): residual {kin['rms_residual_mm'][0]:.4f} / {kin['rms_residual_mm'][1]:.4f} mm")
     doc: dict[str, Any] = {"kind": "tplat_calibration", "version": 1, "params": nominal.name,
-                           "length_map": lmap.as_dict(),
-                           "kinematics": {"offsets_m": kin["offsets_m"], "fit": {
-                               "frames": kin["frames"], "rms_residual_mm": kin["rms_residual_mm"], "bag": str(args.bag),
-                               "method": "least squares of camera pivot distances (4.5)-(4.7) at camera poses"}}}  # fmt: skip
+                           "length_map": lmap.as_dict(), "kinematics": kin_section}  # fmt: skip
     if not args.no_dynamics:
-        dyn = identify_dynamics(prepare_pose_problem(args.bag, doc, nominal, use_dynamics=False))
+        dyn = identify_dynamics(prepare_pose_problem(args.bag, doc, nominal, use_dynamics=False, data=data))
         doc["dynamics"] = dyn
         f = dyn["fit"]
         print(f"  3 dynamics: l_cr {dyn['values_si']['l_cr1'] * 1e3:.4f} / {dyn['values_si']['l_cr2'] * 1e3:.4f} mm, "
@@ -447,13 +445,16 @@ def cmd_calibrate_all(args: argparse.Namespace) -> int:
         # the DEA length is the pivot distance minus 2 l_cr: refit the map with the identified l_cr
         with_dyn = {
             **doc,
-            "length_map": calibrate_lengths(args.bag, params=params_with_calibration(nominal, doc)).as_dict(),
+            "length_map": calibrate_lengths(
+                args.bag, params=params_with_calibration(nominal, doc), data=data
+            ).as_dict(),
         }
         # the EKF takes the identified dynamics only where they lower its camera error on this bag
         from tplat_sensing.estimators.pose import EkfConfig
         from tplat_sensing.tuning import evaluate_noise, pose_cost
 
-        costs = [pose_cost(evaluate_noise(prepare_pose_problem(args.bag, d, nominal, use_dynamics=u), EkfConfig())[0], 0.0)
+        costs = [pose_cost(evaluate_noise(prepare_pose_problem(args.bag, d, nominal, use_dynamics=u, data=data),
+                                          EkfConfig())[0], 0.0)
                  for d, u in ((doc, False), (with_dyn, True))]  # fmt: skip
         use = costs[1] < costs[0]
         dyn["use_in_ekf"] = use
@@ -462,7 +463,7 @@ def cmd_calibrate_all(args: argparse.Namespace) -> int:
             doc["length_map"] = with_dyn["length_map"]
         print(f"  4 EKF2 camera cost without / with the identified dynamics: {costs[0]:.3f} / {costs[1]:.3f}: "
               f"{'the EKF uses them (length map refitted with the identified l_cr)' if use else 'the EKF keeps the nominal dynamics, the open-loop model uses them'}")  # fmt: skip
-    problem = prepare_pose_problem(args.bag, doc, nominal).window(args.seconds)
+    problem = prepare_pose_problem(args.bag, doc, nominal, data=data).window(args.seconds)
     print("  5 noise:")
     doc["noise"] = _noise_section(args.bag, _tune_configs(problem, configs, args.max_evals, False))
     header = (f"# tplat calibration (written by: tplat calibrate all {args.bag} -o {args.output})\n"
