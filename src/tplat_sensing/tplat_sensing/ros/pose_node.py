@@ -16,7 +16,6 @@ equilibrium. The filter is :class:`tplat_sensing.estimators.pose.StreamingEkf`.
 from __future__ import annotations
 
 import json
-import math
 import sys
 
 import numpy as np
@@ -30,7 +29,7 @@ from std_srvs.srv import Trigger
 from tplat_msgs.msg import DeaEstimate
 from tplat_sensing.bag import cdr
 from tplat_sensing.ros.spin import run_node
-from tplat_sensing.ros.stages import DEA_ESTIMATE, declare_common, declare_pose_stage, pose_step_cdr
+from tplat_sensing.ros.stages import DEA_ESTIMATE, PoseStats, declare_common, declare_pose_stage, pose_step_cdr
 
 
 def declare_pose_outputs(node: Node) -> tuple[str, str]:
@@ -52,8 +51,7 @@ class PoseNode(Node):
                                  QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE), raw=True)  # fmt: skip
         self.create_service(Trigger, "pose/reset", self._on_reset)
         self.create_timer(0.1, self._diagnostics)
-        self.min_eig = math.nan
-        self.count = 0
+        self.stats = PoseStats(self.ekf)
 
     def _on_reset(self, _req: Trigger.Request, resp: Trigger.Response) -> Trigger.Response:
         self.ekf.reset()
@@ -70,15 +68,11 @@ class PoseNode(Node):
                                bool(np.all(m["health"] == 0)), self.frame_id, self.child_frame_id)  # fmt: skip
         if odo is None:
             return
-        self.count += 1
-        if self.count % 100 == 0:
-            self.min_eig = float(np.min(np.linalg.eigvalsh(P)))
+        self.stats.record(P)
         self.pub.publish(odo)
 
     def _diagnostics(self) -> None:
-        diag = {"min_p_eigenvalue": self.min_eig, "last_nis": self.ekf.last_nis, "resets": self.ekf.resets,
-                "rejected_out_of_order": self.ekf.rejected_order, "updates": self.count}  # fmt: skip
-        self.pub_diag.publish(String(data=json.dumps(diag)))
+        self.pub_diag.publish(String(data=json.dumps(self.stats.fields())))
 
 
 def main(args: list[str] | None = None) -> int:

@@ -21,7 +21,6 @@ of the chain's latency and CPU on a loaded machine.
 from __future__ import annotations
 
 import json
-import math
 import sys
 import time
 
@@ -39,6 +38,7 @@ from tplat_sensing.ros.pose_node import declare_pose_outputs
 from tplat_sensing.ros.spin import run_node
 from tplat_sensing.ros.stages import (
     LatencyHistogram,
+    PoseStats,
     dea_estimate_cdr,
     declare_actuator_stage,
     declare_common,
@@ -68,8 +68,7 @@ class SensingNode(Node):
         self.create_subscription(AmplifierBlock, "amplifier/samples", self._on_block, BLOCK_QOS, raw=True)
         self.create_service(Trigger, "pose/reset", self._on_reset)
         self.create_timer(1.0, self._diagnostics)
-        self.min_eig = math.nan
-        self.count = 0
+        self.stats = PoseStats(self.ekf)
         self.lost = 0
         self.latency_ns: list[int] = []  # the current diagnostics period
         self.processing_ns: list[int] = []  # block callback start -> pose published (this node's own share)
@@ -107,9 +106,7 @@ class SensingNode(Node):
             now = time.time_ns()
             self.latency_ns.append(now - stamp)
             self.processing_ns.append(now - t_cb)
-            self.count += 1
-            if self.count % 100 == 0:
-                self.min_eig = float(np.min(np.linalg.eigvalsh(P)))
+            self.stats.record(P)
 
     def _fold_period(self) -> np.ndarray:
         """Move the current period's latencies into the whole-run histograms; returns them [ms]."""
@@ -124,8 +121,7 @@ class SensingNode(Node):
         cpu, wall = time.process_time(), time.monotonic()
         share = (cpu - self._cpu0) / max(wall - self._wall0, 1e-9)
         self._cpu0, self._wall0 = cpu, wall
-        diag = {"min_p_eigenvalue": self.min_eig, "last_nis": self.ekf.last_nis, "resets": self.ekf.resets,
-                "rejected_out_of_order": self.ekf.rejected_order, "updates": self.count, "lost_blocks": self.lost,
+        diag = {**self.stats.fields(), "lost_blocks": self.lost,
                 "latency_ms": {"p50": float(np.percentile(lat, 50)), "p99": float(np.percentile(lat, 99)),
                                "max": float(lat.max()), "n": len(lat)} if len(lat) else None,
                 "cpu_share": share}  # fmt: skip
@@ -141,7 +137,7 @@ class SensingNode(Node):
         return {"latency_ms": {"p50": lh.percentile(50), "p90": lh.percentile(90), "p99": lh.percentile(99),
                                "p999": lh.percentile(99.9), "max": lh.max_ms, "n": lh.n},
                 "processing_ms": {"p50": ph.percentile(50), "p99": ph.percentile(99), "max": ph.max_ms},
-                "cpu_share_running": cpu, "updates": self.count, "lost_blocks": int(self.lost),
+                "cpu_share_running": cpu, "updates": self.stats.updates, "lost_blocks": int(self.lost),
                 "resets": self.ekf.resets, "rejected_out_of_order": self.ekf.rejected_order,
                 "estimator": self.ekf.cfg.estimator, "integrator": self.ekf.cfg.integrator}  # fmt: skip
 

@@ -27,6 +27,22 @@ DEA_ESTIMATE = "tplat_msgs/msg/DeaEstimate"
 ODOMETRY = "nav_msgs/msg/Odometry"
 
 
+class PoseStats:
+    """What both pose-publishing nodes report about their EKF: updates, smallest eigenvalue of P (every 100th)."""
+
+    def __init__(self, ekf: StreamingEkf) -> None:
+        self.ekf, self.updates, self.min_eig = ekf, 0, math.nan
+
+    def record(self, P: np.ndarray) -> None:
+        self.updates += 1
+        if self.updates % 100 == 0:
+            self.min_eig = float(np.min(np.linalg.eigvalsh(P)))
+
+    def fields(self) -> dict:
+        return {"min_p_eigenvalue": self.min_eig, "last_nis": self.ekf.last_nis, "resets": self.ekf.resets,
+                "rejected_out_of_order": self.ekf.rejected_order, "updates": self.updates}  # fmt: skip
+
+
 class LatencyHistogram:
     """Latencies in log-spaced bins (1 us .. 100 s, 0.5 % wide): percentiles in bounded memory for any run length."""
 
