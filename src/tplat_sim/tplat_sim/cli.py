@@ -268,11 +268,8 @@ def _write_calibration_section(path: Path, params: TPlatformParams, key: str, se
             doc = {}
         if doc.get("kind") != "tplat_calibration":
             doc = {}
-    doc.update({"kind": "tplat_calibration", "version": 1, "params": params.name})
-    doc[key] = _plain(section)
-    path.parent.mkdir(parents=True, exist_ok=True)
     old_header = path.read_text().split("kind:")[0] if path.is_file() else ""
-    path.write_text((old_header or header) + yaml.safe_dump(doc, sort_keys=False))
+    _write_calibration_doc(path, params, {**doc, key: section}, old_header or header)
 
 
 def _plain(o: Any) -> Any:
