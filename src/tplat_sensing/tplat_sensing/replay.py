@@ -290,7 +290,8 @@ def params_with_calibration(params: TPlatformParams, calibration: dict[str, Any]
 
 def replay_pose(bag: str | Path, *, estimator: str = "ekf2", integrator: str = "rk4", rate_hz: float = 1000.0,
                 calib: str | Path | None = None, params: TPlatformParams | None = None,
-                progress: Callable[[str, float], None] | None = None) -> tuple[dict[str, Any], Any]:  # fmt: skip
+                progress: Callable[[str, float], None] | None = None,
+                data: BagData | None = None) -> tuple[dict[str, Any], Any]:  # fmt: skip
     """``tplat replay BAG --estimator ...``: actuator stage, then EKF2/EKF3 or a baseline, against the camera."""
     from tplat_sensing.estimators.pose import EkfConfig, PoseEstimator, kinematic_inversion, pose_errors
 
@@ -298,7 +299,7 @@ def replay_pose(bag: str | Path, *, estimator: str = "ekf2", integrator: str = "
     calibration = load_calibration(calib)
     # the open-loop model always takes the identified dynamics; the EKF where calibration found them better
     p = params_with_calibration(nominal, calibration, use_dynamics=True if estimator == "model" else None)
-    data = load_bag(bag, progress=progress)
+    data = data if data is not None else load_bag(bag, progress=progress)  # data: the bag already loaded
     if progress is not None:
         progress("actuator stage (RLS + length map)", 1.0)
     lmap = length_map_from_calibration(calibration, nominal)

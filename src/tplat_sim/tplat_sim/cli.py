@@ -471,11 +471,9 @@ def cmd_calibrate_all(args: argparse.Namespace) -> int:
     return 0
 
 
-def _replay_plot(args: argparse.Namespace, res: dict, track: Any) -> Path:
-    from tplat_sensing.replay import load_bag
+def _replay_plot(args: argparse.Namespace, res: dict, track: Any, data: Any) -> Path:
     from tplat_sim.analysis.bagplot import plot_pose_estimate
 
-    data = load_bag(args.bag)
     t0 = track.t_ns[0]
     r = res["rms"]
     title = (f"{Path(args.bag).name}: {res['estimator']} ({res['integrator']}, {res['rate_hz']:g} Hz), RMS q_x "
@@ -542,22 +540,23 @@ class _ProgressBar:
 
 
 def cmd_replay(args: argparse.Namespace) -> int:
-    from tplat_sensing.replay import replay_lengths, replay_pose
+    from tplat_sensing.replay import load_bag, replay_lengths, replay_pose
 
     if args.stage not in ("lengths", "pose"):
         raise ParameterError(f"--stage {args.stage}: unknown (available: pose, lengths)")
     if args.stage == "pose":
         bar = _ProgressBar() if sys.stderr.isatty() and not args.no_progress else None
         try:
+            data = load_bag(args.bag, progress=bar)  # read once: the replay and --plot use it
             res, _track = replay_pose(args.bag, estimator=args.estimator, integrator=args.integrator, rate_hz=args.rate,
-                                      calib=args.calib, params=load_params(args.params), progress=bar)  # fmt: skip
+                                      calib=args.calib, params=load_params(args.params), progress=bar, data=data)  # fmt: skip
         except ValueError as exc:
             raise ParameterError(str(exc)) from None
         finally:
             if bar is not None:
                 bar.close()
         if args.plot:
-            res["plot"] = str(_replay_plot(args, res, _track))
+            res["plot"] = str(_replay_plot(args, res, _track, data))
         if args.out:
             res["out"] = str(_replay_out(args, res, _track))
         if args.json:
