@@ -21,14 +21,13 @@ from pathlib import Path
 import numpy as np
 from bench_models import best_of  # benchmarks/ is the script's directory
 
+from tplat_sensing.calibration import Calibration
 from tplat_sensing.estimators import ekf
 from tplat_sensing.estimators.actuator import ActuatorEstimator
 from tplat_sensing.estimators.ekf_reference import ReferenceEkf
-from tplat_sensing.estimators.length_map import length_map_from_calibration, load_calibration
 from tplat_sensing.estimators.pose import EkfConfig, PoseEstimator, initial_state, interpolate_inputs
 from tplat_sensing.params import load_params
-from tplat_sensing.replay import load_bag, params_with_calibration, run_actuator_stage
-from tplat_sensing.tuning import config_with_noise, noise_for
+from tplat_sensing.replay import load_bag, run_actuator_stage
 
 
 def main() -> None:
@@ -37,10 +36,10 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--out", default="out/bench/bench_ekf.json")
     args = ap.parse_args()
-    cal, nominal = load_calibration(), load_params("genb")
-    params = params_with_calibration(nominal, cal)
+    cal, nominal = Calibration.load(), load_params("genb")
+    params = cal.apply_to(nominal)
     data = load_bag(args.bag)
-    lmap = length_map_from_calibration(cal, nominal)
+    lmap = cal.length_map_for(nominal)
     run_actuator_stage(data, ActuatorEstimator(lmap))  # load kernels
     rls_s = best_of(lambda: run_actuator_stage(data, ActuatorEstimator(lmap)), args.repeats)
     dea, _ = run_actuator_stage(data, ActuatorEstimator(lmap))
@@ -49,7 +48,7 @@ def main() -> None:
     res: dict = {"bag": args.bag, "data_seconds": seconds, "rls_length_map_rtf": rls_s / seconds}
     print(f"{args.bag}: {seconds:.1f} s of data; RLS + length map: RTF {rls_s / seconds:.5f}")
     for est, integ in (("ekf2", "rk4"), ("ekf3", "sdirk")):
-        cfg = config_with_noise(EkfConfig(estimator=est, integrator=integ), noise_for(cal, est, integ, 1000.0))
+        cfg = cal.config_with_noise(EkfConfig(estimator=est, integrator=integ))
         pe = PoseEstimator(params, cfg)
         n_upd = len(dea.stamp_ns)
         t_upd = dea.stamp_ns

@@ -13,9 +13,9 @@ import time
 
 import numpy as np
 
+from tplat_sensing.calibration import Calibration
 from tplat_sensing.estimators import capacitance_rls as rls
 from tplat_sensing.estimators.actuator import ActuatorEstimator
-from tplat_sensing.estimators.length_map import length_map_from_calibration, load_calibration
 from tplat_sensing.params import load_params
 from tplat_sensing.replay import load_bag, run_actuator_stage
 
@@ -25,7 +25,7 @@ def main() -> None:
     ap.add_argument("--bag", default="bags/sine")
     args = ap.parse_args()
     data = load_bag(args.bag)
-    lmap = length_map_from_calibration(load_calibration(), load_params("genb"))
+    lmap = Calibration.load().length_map_for(load_params("genb"))
     cfg = rls.RlsConfig()
     par = cfg.params_vector()
     v, i = data.voltage[0], data.current[0]

@@ -78,4 +78,14 @@ if [[ ! -d "$WS/install/tplat_msgs" || "$(cat "$WS/install/.tplat-build" 2>/dev/
   for so in "$WS"/install/tplat_msgs/lib/*.so; do ln -sfn "$so" "$VENV/lib/$(basename "$so")"; done
   echo "$BUILD_HASH" > "$WS/install/.tplat-build"
 fi
+# --- 5. numba's on-disk kernel cache ---------------------------------------------
+# Compiling from cold takes over a minute of CPU; a node that compiled on its first data
+# would stall its callbacks or outlast the hardware node's wait for subscribers. Numba keeps
+# the cache beside the sources (__pycache__) and reloads it in well under a second.
+KERN_HASH="$(cd "$ROOT" && find src -name '*.py' -not -path '*/ros/*' | sort | xargs cat scripts/warm_kernels.py | sha256sum | cut -c1-32)"
+if [[ "$(cat "$VENV/.tplat-kernels" 2>/dev/null)" != "$KERN_HASH" ]]; then
+  log "compiling the numba kernels into their cache (first run: ~1 min)"
+  "$VENV/bin/python" "$ROOT/scripts/warm_kernels.py"
+  echo "$KERN_HASH" > "$VENV/.tplat-kernels"
+fi
 log "ready ($VENV, $WS/install)"

@@ -11,15 +11,10 @@ import numpy as np
 import pytest
 import yaml
 
+from tplat_sensing.calibration import Calibration, CalibrationError
 from tplat_sensing.estimators import capacitance_rls as rls
 from tplat_sensing.estimators.actuator import ActuatorEstimator
-from tplat_sensing.estimators.length_map import (
-    CalibratedLengthMap,
-    CalibrationError,
-    PhysicsLengthMap,
-    fit_length_map,
-    load_calibration,
-)
+from tplat_sensing.estimators.length_map import CalibratedLengthMap, PhysicsLengthMap, fit_length_map
 from tplat_sensing.replay import evaluate_lengths, load_bag, replay_lengths, run_actuator_stage
 from tplat_sim.offline import simulate_to_bag
 from tplat_sim.scene import load_scene, scene_from_mapping
@@ -35,9 +30,7 @@ def steps_bag():
 
 @pytest.fixture(scope="module")
 def lmap(genb):
-    from tplat_sensing.estimators.length_map import length_map_from_calibration
-
-    return length_map_from_calibration(load_calibration(), genb)
+    return Calibration.load().length_map_for(genb)
 
 
 def test_kernel_equals_per_sample_reference(steps_bag):
@@ -184,10 +177,10 @@ def test_bad_calibration_files(tmp_path):
     bad = tmp_path / "bad.yaml"
     bad.write_text("kind: something_else\n")
     with pytest.raises(CalibrationError, match="not a tplat calibration"):
-        load_calibration(bad)
+        Calibration.load(bad)
     with pytest.raises(CalibrationError, match="no such calibration file"):
-        load_calibration(tmp_path / "missing.yaml")
-    with pytest.raises(CalibrationError, match="p must be 2 x 4"):
+        Calibration.load(tmp_path / "missing.yaml")
+    with pytest.raises(ValueError, match="p must be 2 x 4"):
         CalibratedLengthMap.from_dict({"dea1": {"c_ref": 1e-9, "p": [[1, 2]]}, "dea2": {"c_ref": 1e-9, "p": [[1, 2]]}})
 
 
@@ -204,15 +197,16 @@ def test_replay_json_contract():
 
 def test_calibrate_lengths_cli_keeps_other_stages(tmp_path):
     out = tmp_path / "cal.yaml"
-    out.write_text(yaml.safe_dump({"kind": "tplat_calibration", "version": 1, "kinematics": {"a_1": 0.005}}))
+    kin = {"offsets_m": {"a_1": 0.005}, "fit": {"note": "kept"}}
+    out.write_text(yaml.safe_dump({"kind": "tplat_calibration", "version": 1, "params": "genb", "kinematics": kin}))
     proc = subprocess.run(
         [*TPLAT, "calibrate", "lengths", str(BAGS / "sine"), "-o", str(out)], capture_output=True, text=True
     )
     assert proc.returncode == 0, proc.stderr
     doc = yaml.safe_load(out.read_text())
-    assert doc["kinematics"] == {"a_1": 0.005} and "length_map" in doc
-    committed = load_calibration()
-    np.testing.assert_allclose(doc["length_map"]["dea1"]["p"], committed["length_map"]["dea1"]["p"], rtol=1e-9)
+    assert doc["kinematics"] == kin and "length_map" in doc
+    committed = Calibration.load()
+    np.testing.assert_allclose(doc["length_map"]["dea1"]["p"], committed.length_map.coefficients[0], rtol=1e-9)
     proc = subprocess.run(
         [*TPLAT, "replay", str(BAGS / "sine"), "--calib", str(tmp_path / "nope.yaml")], capture_output=True, text=True
     )

@@ -10,9 +10,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from tplat_sensing.calibration import Calibration
 from tplat_sensing.estimators import ekf
 from tplat_sensing.estimators.actuator import ActuatorEstimator
-from tplat_sensing.estimators.length_map import length_map_from_calibration, load_calibration
 from tplat_sensing.estimators.pose import (
     EkfConfig,
     PoseEstimator,
@@ -20,7 +20,7 @@ from tplat_sensing.estimators.pose import (
     kinematic_inversion,
     pose_errors,
 )
-from tplat_sensing.replay import load_bag, params_with_calibration, replay_pose, run_actuator_stage
+from tplat_sensing.replay import load_bag, replay_pose, run_actuator_stage
 
 BAGS = Path(__file__).parents[1] / "bags"
 TPLAT = [sys.executable, "-m", "tplat_sim.cli"]
@@ -29,10 +29,10 @@ TPLAT = [sys.executable, "-m", "tplat_sim.cli"]
 @pytest.fixture(scope="module")
 def chain(genb):
     """The sine bag through the actuator stage, plus the calibrated parameters."""
-    cal = load_calibration()
+    cal = Calibration.load()
     data = load_bag(BAGS / "sine")
-    dea, _ = run_actuator_stage(data, ActuatorEstimator(length_map_from_calibration(cal, genb)))
-    return data, dea, (dea.health == 0).all(axis=1), params_with_calibration(genb, cal)
+    dea, _ = run_actuator_stage(data, ActuatorEstimator(cal.length_map_for(genb)))
+    return data, dea, (dea.health == 0).all(axis=1), cal.apply_to(genb)
 
 
 def test_kinematic_calibration_recovers_offsets(chain, genb):
@@ -162,11 +162,11 @@ def test_streaming_ekf_equals_the_batch_filter(chain):
 
 def test_streaming_equals_batch_through_rejections_and_reacquisition(genb):
     """On pushing the gate rejects and re-acquires; the stream carries that state (and the NIS window) as the batch."""
-    cal = load_calibration()
+    cal = Calibration.load()
     data = load_bag(BAGS / "manual_pushing")
-    dea, _ = run_actuator_stage(data, ActuatorEstimator(length_map_from_calibration(cal, genb)))
+    dea, _ = run_actuator_stage(data, ActuatorEstimator(cal.length_map_for(genb)))
     valid = (dea.health == 0).all(axis=1)
-    p = params_with_calibration(genb, cal)
+    p = cal.apply_to(genb)
     n = 9000  # the first two pushes (wells switched twice)
     batch = PoseEstimator(p).run(dea.stamp_ns[:n], dea.length[:n], dea.actuation_voltage[:n], valid[:n])
     assert np.any(batch.flags & 1) and np.any(batch.flags & 32)  # rejections and re-acquisition happen
@@ -203,10 +203,8 @@ def test_compiled_kernel_equals_the_readable_reference(chain, estimator, integra
 
 def test_tuned_filter_stays_positive_definite_and_does_not_drift(chain):
     """Short form of the 1-hour run: no reset, P PD at every step, the last third no worse than the first."""
-    from tplat_sensing.tuning import config_with_noise, noise_for
-
     data, dea, valid, p = chain
-    cfg = config_with_noise(EkfConfig(), noise_for(load_calibration(), "ekf2", "rk4", 1000.0))
+    cfg = Calibration.load().config_with_noise(EkfConfig())
     track = PoseEstimator(p, cfg).run(dea.stamp_ns, dea.length, dea.actuation_voltage, valid)
     assert not track.diverged and not np.any(track.flags & 4) and track.min_p_eig > 0
     t = data.camera_stamp

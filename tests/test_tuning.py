@@ -11,18 +11,11 @@ import numpy as np
 import pytest
 import yaml
 
-from tplat_sensing.estimators.length_map import load_calibration
+from tplat_sensing.calibration import Calibration, CalibrationError, actuator_outputs, pose_problem, with_noise
 from tplat_sensing.estimators.pose import EkfConfig
 from tplat_sensing.models.kernels import kernels
-from tplat_sensing.tuning import (
-    config_with_noise,
-    identify_dynamics,
-    identify_tau_y,
-    noise_for,
-    pose_cost,
-    prepare_pose_problem,
-    tune_noise,
-)
+from tplat_sensing.replay import load_bag
+from tplat_sensing.tuning import identify_dynamics, identify_tau_y, pose_cost, tune_noise
 
 BAGS = Path(__file__).parents[1] / "bags"
 TPLAT = [sys.executable, "-m", "tplat_sim.cli"]
@@ -30,7 +23,8 @@ TPLAT = [sys.executable, "-m", "tplat_sim.cli"]
 
 @pytest.fixture(scope="module")
 def problem(genb):
-    return prepare_pose_problem(BAGS / "sine", load_calibration(), genb).window(8.0)
+    data = load_bag(BAGS / "sine")
+    return pose_problem(data, actuator_outputs(data, genb), Calibration.load(), genb).window(8.0)
 
 
 def test_tau_y_is_recovered_from_the_vertical_coupling(genb):
@@ -66,25 +60,25 @@ def test_tuning_lowers_the_cost_and_never_returns_worse(problem):
 
 
 def test_noise_lookup_prefers_the_exact_configuration():
-    cal = {"noise": {"configs": [
+    cal = Calibration.from_dict({"kind": "tplat_calibration", "version": 1, "noise": {"configs": [
         {"estimator": "ekf2", "integrator": "rk4", "rate_hz": 1000.0, "s_f": [1, 2, 3, 4], "s_h": [5, 6]},
         {"estimator": "ekf2", "integrator": "rk4", "rate_hz": 3200.0, "s_f": [7, 8, 9, 10], "s_h": [5, 6]},
         {"estimator": "ekf3", "integrator": "sdirk", "rate_hz": 1000.0, "s_f": [1] * 6, "s_h": [5, 6]},
-    ]}}  # fmt: skip
-    assert noise_for(cal, "ekf2", "rk4", 3200.0)["s_f"][0] == 7
-    assert noise_for(cal, "ekf2", "rk4", 2000.0)["s_f"][0] == 7  # nearest rate (log scale)
-    assert noise_for(cal, "ekf2", "euler", 1000.0)["estimator"] == "ekf2"  # same estimator
-    assert noise_for(cal, "ekf3", "rk4", 1000.0)["integrator"] == "sdirk"
-    assert noise_for({}, "ekf2", "rk4", 1000.0) is None
-    cfg = config_with_noise(EkfConfig(), noise_for(cal, "ekf2", "rk4", 1000.0))
+    ]}})  # fmt: skip
+    assert cal.noise_for("ekf2", "rk4", 3200.0).s_f[0] == 7
+    assert cal.noise_for("ekf2", "rk4", 2000.0).s_f[0] == 7  # nearest rate (log scale)
+    assert cal.noise_for("ekf2", "euler", 1000.0).estimator == "ekf2"  # same estimator
+    assert cal.noise_for("ekf3", "rk4", 1000.0).integrator == "sdirk"
+    assert Calibration().noise_for("ekf2", "rk4", 1000.0) is None
+    cfg = cal.config_with_noise(EkfConfig())
     assert cfg.s_f2 == (1.0, 2.0, 3.0, 4.0) and cfg.s_h == (5.0, 6.0)
-    with pytest.raises(ValueError, match="S_f needs 4"):
-        config_with_noise(EkfConfig(), cal["noise"]["configs"][2])
+    with pytest.raises(CalibrationError, match="S_f needs 4"):
+        with_noise(EkfConfig(), cal.noise[2])
 
 
 def test_committed_calibration_has_every_stage_and_replay_uses_its_noise():
-    cal = load_calibration()
-    assert {"length_map", "kinematics", "dynamics", "noise"} <= set(cal)
+    cal = Calibration.load()
+    assert cal.length_map and cal.kinematics and cal.dynamics and cal.noise
     proc = subprocess.run([*TPLAT, "replay", str(BAGS / "stairs"), "--json"], capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
     assert json.loads(proc.stdout)["noise"].startswith("tuned ekf2/rk4/1000")

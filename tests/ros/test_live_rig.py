@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 
 from tplat_sensing.bag.reader import BagReader, bag_info
+from tplat_sensing.calibration import Calibration
 from tplat_sensing.estimators.actuator import ActuatorEstimator
-from tplat_sensing.estimators.length_map import length_map_from_calibration, load_calibration
 from tplat_sensing.params import load_params
 from tplat_sensing.replay import load_bag, replay_pose, run_actuator_stage
 from tplat_sim.offline import simulate_to_bag
@@ -31,9 +31,6 @@ def ros_env(monkeypatch):
     return dict(os.environ)
 
 
-# Live DDS discovery on a loaded 2-core machine: once in about six runs during development the
-# recorder recorded no camera topic at all (not reproduced since); one rerun, with diagnostics kept.
-@pytest.mark.flaky(reruns=1)
 def test_live_run_equals_offline_sim(tmp_path, ros_env):
     live, offline = tmp_path / "live", tmp_path / "offline"
     proc = subprocess.run([*TPLAT, "run", "steps", "--duration", "2.5", "--seed", "4", "--record", str(live)],
@@ -72,17 +69,16 @@ def test_live_run_equals_offline_sim(tmp_path, ros_env):
     # the live lengths node equals the offline replay of the blocks it received
     live_est = [m.decode() for m in BagReader(live).messages(["/tplat/dea/estimates"])]
     assert live_est
-    # best-effort delivery (sensor-data QoS) may drop a block on a loaded machine; the node flags it and its
-    # outputs then differ from a replay of the complete recording, so compare up to its first gap
-    before_gap = [d for d in live_est if d["lost_blocks"] == 0]
-    assert len(before_gap) >= 300
-    lmap = length_map_from_calibration(load_calibration(), load_params("genb"))
+    # the sensing node loads its kernels before it subscribes and queues 2 s of blocks: it loses none, even on a
+    # loaded machine (it lost ~36 right after its first block when a kernel loaded in the first callback)
+    assert max(d["lost_blocks"] for d in live_est) == 0, proc.stderr[-3000:]
+    lmap = Calibration.load().length_map_for(load_params("genb"))
     replayed, _ = run_actuator_stage(load_bag(live), ActuatorEstimator(lmap), chunked=False)
     by_stamp = {
         int(s): (c, ln) for s, c, ln in zip(replayed.stamp_ns, replayed.capacitance, replayed.length, strict=True)
     }
     assert len(live_est) >= 0.9 * len(by_stamp)
-    for d in before_gap:
+    for d in live_est:
         c, ln = by_stamp[d["header"]["stamp_ns"]]
         np.testing.assert_array_equal(d["capacitance"], c)
         np.testing.assert_array_equal(d["length"], ln)
@@ -91,19 +87,15 @@ def test_live_run_equals_offline_sim(tmp_path, ros_env):
     assert len(odo) >= 0.9 * len(live_est) and all(d["child_frame_id"] == "top_plate" for d in odo)
     _res, track = replay_pose(live)
     k_of = {int(t): k for k, t in enumerate(track.t_ns)}
-    first_gap = min((d["header"]["stamp_ns"] for d in live_est if d["lost_blocks"]), default=None)
     compared = 0
     for d in odo:
-        st = d["header"]["stamp_ns"]
-        if first_gap is not None and st >= first_gap:
-            break
-        k = k_of[st]
+        k = k_of[d["header"]["stamp_ns"]]
         yaw = 2 * np.arctan2(d["orientation"][2], d["orientation"][3])
         assert abs(d["position"][0] - track.q[k, 0]) < 1e-9 and abs(d["position"][1] - track.q[k, 1]) < 1e-9
         assert abs(yaw - track.q[k, 2]) < 1e-9
         assert abs(d["linear"][0] - track.x[k, 2]) < 1e-9 and abs(d["angular"][2] - track.x[k, 3]) < 1e-9
         compared += 1
-    assert compared >= 300
+    assert compared >= 0.9 * len(live_est)
 
 
 def test_recorder_survives_sigkill(tmp_path, ros_env):
@@ -154,6 +146,12 @@ def test_nodes_take_yaml_parameters_and_run_reports_a_dead_node(tmp_path, ros_en
                           capture_output=True, text=True, timeout=60, env=ros_env)  # fmt: skip
     assert proc.returncode == 0, proc.stderr
     assert "scene done: 150 blocks" in proc.stderr  # 0.3 s at 2 ms per block
+    # expected subscribers that never come: a clear failure, not a run without its consumers
+    proc = subprocess.run([sys.executable, "-m", "tplat_sim.ros.hardware_node", "--ros-args", "--params-file", str(params),
+                           "-p", "wait_for_subscribers:=1", "-p", "subscriber_timeout:=1.0"],
+                          capture_output=True, text=True, timeout=60, env=ros_env)  # fmt: skip
+    assert proc.returncode == 1
+    assert "expected subscribers did not appear within 1 s (amplifier/samples: 0 of 1); not starting" in proc.stderr
     proc = subprocess.run([*TPLAT, "run", "steps", "--duration", "2", "--calib", str(tmp_path / "missing.yaml")],
                           capture_output=True, text=True, timeout=120, env=ros_env)  # fmt: skip
     assert proc.returncode == 1

@@ -16,140 +16,20 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from tplat_sensing.bag.reader import BagReader
+from tplat_sensing.bag.data import BagData, load_bag
+from tplat_sensing.calibration import Calibration, actuator_outputs, fit_lengths
 from tplat_sensing.estimators import capacitance_rls as rls
-from tplat_sensing.estimators.actuator import ActuatorEstimator, DeaEstimates, concat
-from tplat_sensing.estimators.length_map import (
-    CalibratedLengthMap,
-    PhysicsLengthMap,
-    fit_length_map,
-    length_map_from_calibration,
-    load_calibration,
-)
+from tplat_sensing.estimators.actuator import ActuatorEstimator, DeaEstimates, run_actuator_stage
+from tplat_sensing.estimators.length_map import CalibratedLengthMap, PhysicsLengthMap
 from tplat_sensing.params import TPlatformParams, load_params
 
 F64 = NDArray[np.float64]
-
-
-@dataclass
-class BagData:
-    """The parts of a rig bag the estimators and their evaluation use (all SI, stamps in ns)."""
-
-    sequence: NDArray[np.int64]
-    block_stamp: NDArray[np.int64]
-    samples_per_block: int
-    voltage: F64  # (2, N) all samples, in block order
-    current: F64  # (2, N)
-    status: NDArray[np.uint32]  # (n_blocks, 2)
-    truth_stamp: NDArray[np.int64]
-    truth: dict[str, F64]
-    camera_stamp: NDArray[np.int64]
-    camera_pivot: F64  # (m, 2)
-    camera_q: F64  # (m, 3)
-    custom: dict[str, Any]
-    read_seconds: float
-
-    @property
-    def duration(self) -> float:
-        n = self.voltage.shape[1]
-        return n / 10_000.0 if n else 0.0
-
-
-def _ns_prefix(reader: BagReader, ns: str | None) -> str:
-    if ns is not None:
-        return f"/{ns.strip('/')}/" if ns.strip("/") else "/"
-    for m in reader.messages():
-        if m.topic.endswith("/amplifier/samples"):
-            return m.topic[: -len("amplifier/samples")]
-        break
-    for topic in reader.topics:
-        if topic.endswith("/amplifier/samples"):
-            return topic[: -len("amplifier/samples")]
-    return "/tplat/"
-
-
-def load_bag(path: str | Path, ns: str | None = None, progress: Callable[[str, float], None] | None = None) -> BagData:
-    """Read the amplifier blocks, ground truth and camera frames of a bag.
-
-    ``progress(stage, fraction)`` is called now and then while reading (a progress bar).
-    """
-    t0 = time.perf_counter()
-    reader = BagReader(path)
-    pre = _ns_prefix(reader, ns)
-    seq, stamps, volts, currs, status = [], [], [], [], []
-    truth: dict[str, list] = {k: [] for k in ("q", "q_dot", "dea_length", "capacitance", "actuation_voltage")}
-    t_stamp, c_stamp, c_piv, c_q = [], [], [], []
-    n_per = 0
-    for i, m in enumerate(reader.messages()):
-        if progress is not None and i % 5000 == 0:
-            progress("reading the bag", reader.fraction_read)
-        if m.topic == pre + "amplifier/samples":
-            d = m.decode()
-            n_per = int(d["samples_per_channel"])
-            seq.append(int(d["sequence"]))
-            stamps.append(d["header"]["stamp_ns"])
-            volts.append(d["voltage"].reshape(2, n_per))
-            currs.append(d["current"].reshape(2, n_per))
-            status.append(d["status"])
-        elif m.topic == pre + "ground_truth/state":
-            d = m.decode()
-            t_stamp.append(d["header"]["stamp_ns"])
-            for k in truth:
-                truth[k].append(d[k])
-        elif m.topic == pre + "camera/dea_lengths":
-            d = m.decode()
-            c_stamp.append(d["header"]["stamp_ns"])
-            c_piv.append(d["pivot_distance"])
-        elif m.topic == pre + "camera/pose":
-            d = m.decode()
-            o = d["orientation"]
-            c_q.append((d["position"][0], d["position"][1], 2 * np.arctan2(o[2], o[3])))
-    if not seq:
-        raise ValueError(f"{path}: no {pre}amplifier/samples messages")
-    order = np.argsort(np.asarray(seq), kind="stable")
-    cat = lambda a: np.concatenate([a[i] for i in order], axis=1).astype(np.float64)  # noqa: E731
-    return BagData(
-        sequence=np.asarray(seq)[order], block_stamp=np.asarray(stamps, dtype=np.int64)[order], samples_per_block=n_per,
-        voltage=cat(volts), current=cat(currs), status=np.asarray(status, dtype=np.uint32)[order],
-        truth_stamp=np.asarray(t_stamp, dtype=np.int64), truth={k: np.asarray(v, float) for k, v in truth.items()},
-        camera_stamp=np.asarray(c_stamp, dtype=np.int64), camera_pivot=np.asarray(c_piv, float).reshape(-1, 2),
-        camera_q=np.asarray(c_q, float).reshape(-1, 3), custom=reader.custom_data(), read_seconds=time.perf_counter() - t0,
-    )  # fmt: skip
-
-
-def run_actuator_stage(
-    data: BagData, estimator: ActuatorEstimator, *, chunked: bool = True
-) -> tuple[DeaEstimates, float]:
-    """Feed all blocks; returns the estimates and the compute time [s]."""
-    n = data.samples_per_block
-    t0 = time.perf_counter()
-    if not chunked:
-        parts = [estimator.process(int(data.sequence[b]), int(data.block_stamp[b]), data.voltage[:, b * n:(b + 1) * n],
-                                   data.current[:, b * n:(b + 1) * n], data.status[b]) for b in range(len(data.sequence))]  # fmt: skip
-        return concat(parts), time.perf_counter() - t0
-    # runs of consecutive sequence numbers, split also where the amplifier flagged saturation
-    breaks = (
-        np.flatnonzero(
-            (np.diff(data.sequence) != 1) | (data.status[1:] & 16).any(axis=1) | (data.status[:-1] & 16).any(axis=1)
-        )
-        + 1
-    )
-    starts = np.r_[0, breaks]
-    ends = np.r_[breaks, len(data.sequence)]
-    parts = []
-    for a, b in zip(starts, ends, strict=True):
-        run = slice(a * n, b * n)
-        parts.append(estimator.process(int(data.sequence[a]), int(data.block_stamp[a]), data.voltage[:, run],
-                                       data.current[:, run], np.bitwise_or.reduce(data.status[a:b], axis=0)))  # fmt: skip
-        estimator.next_sequence = int(data.sequence[b - 1]) + 1
-    return concat(parts), time.perf_counter() - t0
 
 
 def _interp_truth(data: BagData, key: str, stamps: NDArray[np.int64]) -> F64:
@@ -201,18 +81,17 @@ def replay_lengths(bag: str | Path, *, calib: str | Path | None = None, params: 
                    cfg: rls.RlsConfig | None = None, physics_map: bool = False) -> dict[str, Any]:  # fmt: skip
     """``tplat replay BAG --stage lengths``: run, evaluate, time."""
     params = params or load_params("genb")
-    calibration = None if physics_map else load_calibration(calib)
-    lmap = length_map_from_calibration(calibration, params)
+    calibration = None if physics_map else Calibration.load(calib)
+    lmap = PhysicsLengthMap.from_params(params) if calibration is None else calibration.length_map_for(params)
     data = load_bag(bag)
     est = ActuatorEstimator(lmap, cfg)
-    # warm-up: compile/load the kernel outside the timed run
-    ActuatorEstimator(lmap, cfg).process(0, 0, data.voltage[:, :20], data.current[:, :20])
+    est.warm_up()  # compile/load the kernels outside the timed run
     out, compute_s = run_actuator_stage(data, est)
     res = {
         "bag": str(bag),
         "stage": "lengths",
         "length_map": lmap.kind,
-        "calibration": None if calibration is None else calibration.get("_source"),
+        "calibration": None if calibration is None else calibration.source,
         **evaluate_lengths(data, out),
         "real_time_factor": compute_s / data.duration,
         "io_real_time_factor": data.read_seconds / data.duration,
@@ -230,8 +109,8 @@ def replay_lengths(bag: str | Path, *, calib: str | Path | None = None, params: 
     return res
 
 
-def calibrate_lengths(bag: str | Path, *, params: TPlatformParams | None = None, cfg: rls.RlsConfig | None = None,
-                      skip_s: float = 0.2, data: BagData | None = None) -> CalibratedLengthMap:  # fmt: skip
+def calibrate_lengths(bag: str | Path, *, params: TPlatformParams | None = None,
+                      data: BagData | None = None) -> CalibratedLengthMap:  # fmt: skip
     """Fit the length map (5.10) of each DEA on a calibration bag (the ``sine`` scene).
 
     Targets: camera pivot distances minus 2 l_crj (nominal) at the frame capture times.
@@ -240,52 +119,7 @@ def calibrate_lengths(bag: str | Path, *, params: TPlatformParams | None = None,
     """
     params = params or load_params("genb")
     data = data if data is not None else load_bag(bag)
-    if not len(data.camera_stamp):
-        raise ValueError(f"{bag}: no camera/dea_lengths messages to calibrate against")
-    est = ActuatorEstimator(PhysicsLengthMap.from_params(params), cfg)
-    out, _ = run_actuator_stage(data, est)
-    good = (out.health == 0).all(axis=1) & np.isfinite(out.capacitance).all(axis=1)
-    good &= (out.stamp_ns - data.block_stamp[0]) / 1e9 > skip_s
-    ts = out.stamp_ns[good]
-    tc = data.camera_stamp
-    inside = (tc >= ts[0]) & (tc <= ts[-1])
-    tc = tc[inside]
-    cap = np.column_stack([np.interp(tc, ts, out.capacitance[good, j]) for j in range(2)])
-    volt = np.column_stack([np.interp(tc, ts, out.actuation_voltage[good, j]) for j in range(2)])
-    target = data.camera_pivot[inside] - 2 * np.array([params.l_cr1, params.l_cr2])
-    lmap = fit_length_map(cap, volt, target, (params.dea_c0(0), params.dea_c0(1)))
-    lmap.info.update({"bag": str(bag), "camera_frames": int(inside.sum()),
-                      "target": f"camera pivot distance - 2 l_cr (l_cr = {params.l_cr1 * 1e3:.4f} / {params.l_cr2 * 1e3:.4f} mm)"})  # fmt: skip
-    return lmap
-
-
-def params_with_calibration(params: TPlatformParams, calibration: dict[str, Any] | None, *,
-                            use_dynamics: bool | None = None) -> TPlatformParams:  # fmt: skip
-    """Nominal parameters with a calibration's identified values applied.
-
-    ``kinematics``: the mounting offsets (sec. 4.3.3). ``dynamics``: l_cr1, l_cr2,
-    d_alpha, tau_y identified from the pose trajectory (:mod:`tplat_sensing.tuning`),
-    applied if ``use_dynamics``. ``use_dynamics=None`` follows the section's
-    ``use_in_ekf`` flag (what the estimators use).
-    """
-    from tplat_sensing.estimators.length_map import CalibrationError
-
-    if not calibration:
-        return params
-    sections = [("kinematics", "offsets_m", {"a_1", "a_2", "b_1", "b_2", "v_1", "v_2", "w_1", "w_2"})]
-    if use_dynamics is None:
-        use_dynamics = bool((calibration.get("dynamics") or {}).get("use_in_ekf", True))
-    if use_dynamics:
-        sections.append(("dynamics", "values_si", {"l_cr1", "l_cr2", "d_alpha", "tau_y"}))
-    for section, key, known in sections:
-        if section not in calibration:
-            continue
-        values = (calibration[section] or {}).get(key, {})
-        bad = set(values) - known
-        if bad:
-            raise CalibrationError(f"{calibration.get('_source')}: {section}: unknown {', '.join(sorted(bad))}")
-        params = params.replace(**{k: float(v) for k, v in values.items()})
-    return params
+    return fit_lengths(data, actuator_outputs(data, params), params, str(bag))
 
 
 def replay_pose(bag: str | Path, *, estimator: str = "ekf2", integrator: str = "rk4", rate_hz: float = 1000.0,
@@ -296,28 +130,25 @@ def replay_pose(bag: str | Path, *, estimator: str = "ekf2", integrator: str = "
     from tplat_sensing.estimators.pose import EkfConfig, PoseEstimator, kinematic_inversion, pose_errors
 
     nominal = params or load_params("genb")
-    calibration = load_calibration(calib)
+    calibration = Calibration.load(calib)
     # the open-loop model always takes the identified dynamics; the EKF where calibration found them better
-    p = params_with_calibration(nominal, calibration, use_dynamics=True if estimator == "model" else None)
+    p = calibration.apply_to(nominal, use_dynamics=True if estimator == "model" else None)
     data = data if data is not None else load_bag(bag, progress=progress)  # data: the bag already loaded
     if progress is not None:
         progress("actuator stage (RLS + length map)", 1.0)
-    lmap = length_map_from_calibration(calibration, nominal)
-    ActuatorEstimator(lmap).process(0, 0, data.voltage[:, :20], data.current[:, :20])  # load kernels
-    dea, t_rls = run_actuator_stage(data, ActuatorEstimator(lmap))
+    actuator = ActuatorEstimator(calibration.length_map_for(nominal))
+    actuator.warm_up()
+    dea, t_rls = run_actuator_stage(data, actuator)
     valid = (dea.health == 0).all(axis=1)
     if progress is not None:
         progress(f"{estimator} ({integrator})", 1.0)
     t0 = time.perf_counter()
     noise_used = None
     if estimator in ("ekf2", "ekf3"):
-        from tplat_sensing.tuning import config_with_noise, noise_for
-
-        noise = noise_for(calibration, estimator, integrator, rate_hz)
-        cfg = config_with_noise(EkfConfig(estimator=estimator, integrator=integrator, rate_hz=rate_hz), noise)
-        noise_used = (
-            "default" if noise is None else f"tuned {noise['estimator']}/{noise['integrator']}/{noise['rate_hz']:g} Hz"
-        )
+        cfg = EkfConfig(estimator=estimator, integrator=integrator, rate_hz=rate_hz)
+        noise = calibration.noise_for(estimator, integrator, rate_hz)
+        cfg = calibration.config_with_noise(cfg)
+        noise_used = "default" if noise is None else f"tuned {noise.label}"
         pe = PoseEstimator(p, cfg)
         pe.run(dea.stamp_ns[:50], dea.length[:50], dea.actuation_voltage[:50], valid[:50])  # load kernels
         t0 = time.perf_counter()
@@ -356,7 +187,7 @@ def replay_pose(bag: str | Path, *, estimator: str = "ekf2", integrator: str = "
         "singular_steps": track.singular_steps,
         **stability,
         "bag": str(bag),
-        "calibration": calibration.get("_source"),
+        "calibration": calibration.source,
         "noise": noise_used,
         "data_seconds": data.duration,
     }

@@ -24,7 +24,6 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import numba
@@ -128,31 +127,6 @@ def tune_noise(problem: PoseProblem, base: EkfConfig, *, max_evals: int = 150, d
         "cost_after": pose_cost(after, nis_weight), "evaluations": len(history),
         "seconds": time.perf_counter() - t0, "data_seconds": problem.duration,
     }  # fmt: skip
-
-
-def noise_for(calibration: dict[str, Any] | None, estimator: str, integrator: str, rate_hz: float) -> dict | None:
-    """The tuned S_f/S_h entry that fits a configuration best: exact, same integrator, same estimator."""
-    entries = ((calibration or {}).get("noise") or {}).get("configs") or []
-    same = [e for e in entries if e.get("estimator") == estimator]
-    for pick in (
-        [e for e in same if e.get("integrator") == integrator and float(e.get("rate_hz", 0)) == float(rate_hz)],
-        [e for e in same if e.get("integrator") == integrator],
-        same,
-    ):
-        if pick:
-            return min(pick, key=lambda e: abs(math.log(float(e.get("rate_hz", rate_hz)) / rate_hz)))
-    return None
-
-
-def config_with_noise(cfg: EkfConfig, entry: dict | None) -> EkfConfig:
-    """``cfg`` with a tuned S_f/S_h entry applied (unchanged if None or of the wrong size)."""
-    if not entry:
-        return cfg
-    s_f = tuple(float(v) for v in entry["s_f"])
-    if len(s_f) != cfg.n or len(entry["s_h"]) != 2:
-        raise ValueError(f"noise entry for {entry.get('estimator')}: S_f needs {cfg.n} values, S_h 2")
-    key = "s_f2" if cfg.estimator == "ekf2" else "s_f3"
-    return EkfConfig(**{**cfg.__dict__, key: s_f, "s_h": tuple(float(v) for v in entry["s_h"])})
 
 
 # --------------------------------------------------------------------------- dynamics identification
@@ -276,22 +250,3 @@ def identify_dynamics(problem: PoseProblem, *, segment_s: float = 0.25, h: float
             "seconds": time.perf_counter() - t0,
         },
     }
-
-
-def prepare_pose_problem(bag: str | Path, calibration: dict[str, Any] | None, nominal: TPlatformParams,
-                         *, use_dynamics: bool | None = None, data: Any = None) -> PoseProblem:  # fmt: skip
-    """Actuator stage of a calibration bag with the calibration's length map and parameters.
-
-    ``data``: the bag already loaded (:func:`tplat_sensing.replay.load_bag`); ``bag`` then only names it.
-    """
-    from tplat_sensing.estimators.actuator import ActuatorEstimator
-    from tplat_sensing.estimators.length_map import length_map_from_calibration
-    from tplat_sensing.replay import load_bag, params_with_calibration, run_actuator_stage
-
-    data = data if data is not None else load_bag(bag)
-    if not len(data.camera_stamp):
-        raise ValueError(f"{bag}: no camera/pose messages to calibrate against")
-    dea, _ = run_actuator_stage(data, ActuatorEstimator(length_map_from_calibration(calibration, nominal)))
-    p = params_with_calibration(nominal, calibration, use_dynamics=use_dynamics)
-    return PoseProblem(p, dea.stamp_ns, dea.length, dea.actuation_voltage, (dea.health == 0).all(axis=1),
-                       data.camera_stamp, data.camera_q, data.duration)  # fmt: skip

@@ -26,3 +26,6 @@ hardware:
     # Start the sample clock only once amplifier/samples and ground_truth/state have this many subscribers.
     wait_for_subscribers: 0
     wait_for_truth_subscribers: 0
+    # Seconds to wait for those subscribers; if they are still missing then, the node exits
+    # with status 1 instead of starting a run without its consumers (tplat run passes 120).
+    subscriber_timeout: 15.0

@@ -34,7 +34,7 @@ from typing import Any
 from tplat_sensing.bag.cdr import CdrError
 from tplat_sensing.bag.reader import BagError
 from tplat_sensing.bag.writer import BagWriteError
-from tplat_sensing.estimators.length_map import CalibrationError
+from tplat_sensing.calibration import Calibration, CalibrationError
 from tplat_sensing.params import ParameterError, TPlatformParams, load_params
 from tplat_sim.scene import SceneError
 
@@ -256,44 +256,19 @@ def cmd_record(args: argparse.Namespace) -> int:
                           "--ros-args", "-r", f"__ns:=/{args.ns.strip('/')}"])  # fmt: skip
 
 
-def _write_calibration_section(path: Path, params: TPlatformParams, key: str, section: dict, header: str) -> None:
-    """Write one stage (``length_map``, ``kinematics``) of a calibration YAML, keeping the other stages."""
-    import yaml
-
-    doc: dict = {}
-    if path.is_file():  # keep the other stages of an existing calibration file
+def _stage_into(path: Path, params: TPlatformParams, header: str, **section: Any) -> Calibration:
+    """``path``'s calibration (validated; its other stages kept) with one stage replaced, or a new one."""
+    if path.exists():
         try:
-            doc = yaml.safe_load(path.read_text()) or {}
-        except yaml.YAMLError:
-            doc = {}
-        if doc.get("kind") != "tplat_calibration":
-            doc = {}
-    old_header = path.read_text().split("kind:")[0] if path.is_file() else ""
-    _write_calibration_doc(path, params, {**doc, key: section}, old_header or header)
-
-
-def _plain(o: Any) -> Any:
-    """numpy scalars and arrays as plain Python (YAML-safe)."""
-    if isinstance(o, dict):
-        return {k: _plain(v) for k, v in o.items()}
-    if isinstance(o, (list, tuple)):
-        return [_plain(v) for v in o]
-    return o.tolist() if hasattr(o, "tolist") else o
-
-
-def _write_calibration_doc(path: Path, params: TPlatformParams, doc: dict, header: str) -> None:
-    """Write a whole calibration file (all stages)."""
-    import yaml
-
-    doc = _plain(doc)
-    doc = {"kind": "tplat_calibration", "version": 1, "params": params.name,
-           **{k: v for k, v in doc.items() if k not in ("kind", "version", "params", "_source")}}  # fmt: skip
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(header + yaml.safe_dump(doc, sort_keys=False))
+            base = Calibration.load(path)
+        except CalibrationError as exc:
+            raise CalibrationError(f"{exc}; refusing to overwrite it (choose another -o)") from None
+        base.check_params(params)
+        return base.with_sections(**section)
+    return Calibration(params=params.name, header=header).with_sections(**section)
 
 
 def cmd_calibrate_lengths(args: argparse.Namespace) -> int:
-
     from tplat_sensing.replay import calibrate_lengths
 
     params = load_params(args.params)
@@ -302,7 +277,7 @@ def cmd_calibrate_lengths(args: argparse.Namespace) -> int:
     header = (f"# tplat calibration (written by: tplat calibrate lengths {args.bag} -o {args.output})\n"
               "# length_map: thesis eq. (5.10) per DEA in scaled form, fitted by least squares against\n"
               "# camera pivot distances - 2 l_cr (nominal), with the RLS capacitance and actuation voltage.\n")  # fmt: skip
-    _write_calibration_section(out, params, "length_map", lmap.as_dict(), header)
+    _stage_into(out, params, header, length_map=lmap).save(out)
     rms = lmap.info["rms_residual_mm"]
     if args.json:
         print(json.dumps({"output": str(out), "length_map": lmap.as_dict()}))
@@ -312,101 +287,73 @@ def cmd_calibrate_lengths(args: argparse.Namespace) -> int:
     return 0
 
 
-def _kinematics_section(data: Any, params: TPlatformParams, bag: str) -> tuple[dict, dict]:
-    """The ``kinematics`` calibration section fitted on a loaded bag's camera data, and the fit's info."""
-    from tplat_sensing.estimators.pose import calibrate_kinematics
-
-    if not len(data.camera_stamp):
-        raise ParameterError(f"{bag}: no camera messages to calibrate against")
-    n = min(len(data.camera_q), len(data.camera_pivot))
-    _p, info = calibrate_kinematics(params, data.camera_q[:n], data.camera_pivot[:n])
-    section = {"offsets_m": info["offsets_m"], "fit": {"frames": info["frames"], "rms_residual_mm": info["rms_residual_mm"],
-               "bag": str(bag), "method": "least squares of camera pivot distances (4.5)-(4.7) at camera poses"}}  # fmt: skip
-    return section, info
-
-
 def cmd_calibrate_kinematics(args: argparse.Namespace) -> int:
+    from tplat_sensing.calibration import fit_kinematics
     from tplat_sensing.replay import load_bag
 
     params = load_params(args.params)
-    section, info = _kinematics_section(load_bag(args.bag), params, args.bag)
+    kin = fit_kinematics(load_bag(args.bag), params, args.bag)
     out = Path(args.output)
-    _write_calibration_section(out, params, "kinematics", section, "# tplat calibration\n")
-    print(f"wrote {out}: mounting offsets fitted on {info['frames']} frames, residual RMS "
-          f"{info['rms_residual_mm'][0]:.4f} / {info['rms_residual_mm'][1]:.4f} mm")  # fmt: skip
+    _stage_into(out, params, "# tplat calibration\n", kinematics=kin).save(out)
+    rms = kin.fit["rms_residual_mm"]
+    print(f"wrote {out}: mounting offsets fitted on {kin.fit['frames']} frames, residual RMS "
+          f"{rms[0]:.4f} / {rms[1]:.4f} mm")  # fmt: skip
     return 0
 
 
-def _parse_configs(text: str) -> list[tuple[str, str, float]]:
+def _parse_configs(text: str) -> list[Any]:
+    """``ekf2:rk4:1000,ekf3:sdirk:1000`` as EKF configurations."""
+    from tplat_sensing.estimators.pose import EkfConfig
+
     out = []
     for item in text.split(","):
         parts = item.strip().split(":")
         if len(parts) != 3:
             raise ParameterError(f"--configs {item!r}: expected ESTIMATOR:INTEGRATOR:RATE_HZ, e.g. ekf2:rk4:1000")
         try:
-            out.append((parts[0], parts[1], float(parts[2])))
-        except ValueError:
-            raise ParameterError(f"--configs {item!r}: rate {parts[2]!r} is not a number") from None
-    return out
-
-
-def _tune_configs(problem: Any, configs: list[tuple[str, str, float]], max_evals: int, quiet: bool) -> list[dict]:
-    from tplat_sensing.estimators.pose import EkfConfig
-    from tplat_sensing.tuning import tune_noise
-
-    entries = []
-    for est, integ, rate in configs:
-        try:
-            base = EkfConfig(estimator=est, integrator=integ, rate_hz=rate)
+            out.append(EkfConfig(estimator=parts[0], integrator=parts[1], rate_hz=float(parts[2])))
         except ValueError as exc:
-            raise ParameterError(f"--configs: {exc}") from None
-        e = tune_noise(problem, base, max_evals=max_evals)
-        entries.append(e)
-        if not quiet:
-            b, a = e["rms_before"], e["rms_after"]
-            print(f"  tuned {est}/{integ}/{rate:g} Hz in {e['evaluations']} runs ({e['seconds']:.0f} s): "
-                  f"q_x {b['q_x_mm']:.3f} -> {a['q_x_mm']:.3f} mm, q_y {b['q_y_mm']:.3f} -> {a['q_y_mm']:.3f} mm, "
-                  f"alpha {b['alpha_deg']:.3f} -> {a['alpha_deg']:.3f} deg")  # fmt: skip
-    return entries
-
-
-def _noise_section(bag: str, entries: list[dict]) -> dict:
-    return {"method": "Nelder-Mead in log10(S_f, S_h) of the squared camera pose error per DoF target "
-                      "+ 0.05 log(mean NIS / 2)^2 (tplat_sensing.tuning)",
-            "bag": str(bag), "configs": entries}  # fmt: skip
+            raise ParameterError(f"--configs {item!r}: {exc}") from None
+    return out
 
 
 def cmd_tune(args: argparse.Namespace) -> int:
     """``tplat tune BAG -o FILE``: diagonal S_f, S_h per configuration by numerical optimisation (5.2.4)."""
-    from tplat_sensing.estimators.length_map import load_calibration
-    from tplat_sensing.tuning import prepare_pose_problem
+    from tplat_sensing.calibration import NOISE_METHOD, actuator_outputs, pose_problem, tune_configs
+    from tplat_sensing.replay import load_bag
 
     nominal = load_params(args.params)
-    calibration = load_calibration(args.calib)
-    problem = prepare_pose_problem(args.bag, calibration, nominal).window(args.seconds)
-    print(f"tuning S_f, S_h on {args.bag} ({problem.duration:.1f} s) with {calibration['_source']}")
-    entries = _tune_configs(problem, _parse_configs(args.configs), args.max_evals, args.json)
+    configs = _parse_configs(args.configs)
+    calibration = Calibration.load(args.calib)
+    data = load_bag(args.bag)
+    problem = pose_problem(data, actuator_outputs(data, nominal), calibration, nominal).window(args.seconds)
+    print(f"tuning S_f, S_h on {args.bag} ({problem.duration:.1f} s) with {calibration.source}")
+    entries = tune_configs(problem, configs, max_evals=args.max_evals, log=(lambda _m: None) if args.json else print)
     out = Path(args.output)
-    doc = {k: v for k, v in calibration.items() if k != "_source"}
-    doc_header = f"# tplat calibration (noise tuned by: tplat tune {args.bag} -o {args.output})\n"
-    _write_calibration_doc(out, nominal, {**doc, "noise": _noise_section(args.bag, entries)}, doc_header)
+    header = f"# tplat calibration (noise tuned by: tplat tune {args.bag} -o {args.output})\n"
+    calibration.with_sections(noise=entries, noise_info={"method": NOISE_METHOD, "bag": str(args.bag)},
+                              header=header).save(out)  # fmt: skip
     if args.json:
-        print(json.dumps({"output": str(out), "noise": entries}, default=_json_default))
+        print(json.dumps({"output": str(out), "noise": [e.as_dict() for e in entries]}, default=_json_default))
     else:
         print(f"wrote {out}")
     return 0
 
 
 def cmd_calibrate_dynamics(args: argparse.Namespace) -> int:
-    from tplat_sensing.estimators.length_map import load_calibration
-    from tplat_sensing.tuning import identify_dynamics, prepare_pose_problem
+    from tplat_sensing.calibration import DynamicsCalibration, actuator_outputs, pose_problem
+    from tplat_sensing.replay import load_bag
+    from tplat_sensing.tuning import identify_dynamics
 
     nominal = load_params(args.params)
-    calibration = load_calibration(args.calib)
-    problem = prepare_pose_problem(args.bag, calibration, nominal, use_dynamics=False)
-    section = identify_dynamics(problem)
-    _write_calibration_section(Path(args.output), nominal, "dynamics", section, "# tplat calibration\n")
-    v, fit = section["values_si"], section["fit"]
+    calibration = Calibration.load(args.calib)
+    data = load_bag(args.bag)
+    raw = identify_dynamics(pose_problem(data, actuator_outputs(data, nominal), calibration, nominal,
+                                         use_dynamics=False))  # fmt: skip
+    section = DynamicsCalibration(dict(raw["values_si"]), bool(raw["use_in_ekf"]), dict(raw["fit"]))
+    out = Path(args.output)
+    _stage_into(out, nominal, "# tplat calibration\n", dynamics=section).save(out)
+    v, fit = section.values_si, section.fit
     print(f"wrote {args.output}: l_cr1 {v['l_cr1'] * 1e3:.4f} mm, l_cr2 {v['l_cr2'] * 1e3:.4f} mm, "
           f"d_alpha {v['d_alpha'] * 1e3:.4f} mN m s/rad, tau_y {v['tau_y']:.3f} N; segment RMS "
           f"q_x {fit['segment_rms_before']['q_x_mm']:.3f} -> {fit['segment_rms_after']['q_x_mm']:.3f} mm, "
@@ -415,58 +362,21 @@ def cmd_calibrate_dynamics(args: argparse.Namespace) -> int:
 
 
 def cmd_calibrate_all(args: argparse.Namespace) -> int:
-    """Every stage on one calibration bag into one file: lengths, kinematics, dynamics, lengths again, noise."""
-    from tplat_sensing.replay import calibrate_lengths, load_bag, params_with_calibration
-    from tplat_sensing.tuning import identify_dynamics, prepare_pose_problem
+    """Every stage on one calibration bag into one file (:func:`tplat_sensing.calibration.calibrate_all`)."""
+    from tplat_sensing.calibration import calibrate_all
+    from tplat_sensing.replay import load_bag
 
     t0 = time.perf_counter()
     nominal = load_params(args.params)
     configs = _parse_configs(args.configs)
     data = load_bag(args.bag)  # read once; every stage below works on it
-    kin_section, kin = _kinematics_section(data, nominal, args.bag)
     print(f"calibrating on {args.bag} ({data.duration:.1f} s)")
-    lmap = calibrate_lengths(args.bag, params=nominal, data=data)
-    print(f"  1 length map (5.10): residual {lmap.info['rms_residual_mm'][0]:.4f} / "
-          f"{lmap.info['rms_residual_mm'][1]:.4f} mm")  # fmt: skip
-    print(f"  2 kinematics (4.5)-(4.7): residual {kin['rms_residual_mm'][0]:.4f} / {kin['rms_residual_mm'][1]:.4f} mm")
-    doc: dict[str, Any] = {"kind": "tplat_calibration", "version": 1, "params": nominal.name,
-                           "length_map": lmap.as_dict(), "kinematics": kin_section}  # fmt: skip
-    if not args.no_dynamics:
-        dyn = identify_dynamics(prepare_pose_problem(args.bag, doc, nominal, use_dynamics=False, data=data))
-        doc["dynamics"] = dyn
-        f = dyn["fit"]
-        print(f"  3 dynamics: l_cr {dyn['values_si']['l_cr1'] * 1e3:.4f} / {dyn['values_si']['l_cr2'] * 1e3:.4f} mm, "
-              f"d_alpha x{dyn['values_si']['d_alpha'] / nominal.d_alpha:.3f}, tau_y {dyn['values_si']['tau_y']:.3f} N; "
-              f"segment RMS alpha {f['segment_rms_before']['alpha_deg']:.3f} -> "
-              f"{f['segment_rms_after']['alpha_deg']:.3f} deg")  # fmt: skip
-        # the DEA length is the pivot distance minus 2 l_cr: refit the map with the identified l_cr
-        with_dyn = {
-            **doc,
-            "length_map": calibrate_lengths(
-                args.bag, params=params_with_calibration(nominal, doc), data=data
-            ).as_dict(),
-        }
-        # the EKF takes the identified dynamics only where they lower its camera error on this bag
-        from tplat_sensing.estimators.pose import EkfConfig
-        from tplat_sensing.tuning import evaluate_noise, pose_cost
-
-        costs = [pose_cost(evaluate_noise(prepare_pose_problem(args.bag, d, nominal, use_dynamics=u, data=data),
-                                          EkfConfig())[0], 0.0)
-                 for d, u in ((doc, False), (with_dyn, True))]  # fmt: skip
-        use = costs[1] < costs[0]
-        dyn["use_in_ekf"] = use
-        dyn["fit"]["ekf2_cost_without_with"] = costs
-        if use:
-            doc["length_map"] = with_dyn["length_map"]
-        print(f"  4 EKF2 camera cost without / with the identified dynamics: {costs[0]:.3f} / {costs[1]:.3f}: "
-              f"{'the EKF uses them (length map refitted with the identified l_cr)' if use else 'the EKF keeps the nominal dynamics, the open-loop model uses them'}")  # fmt: skip
-    problem = prepare_pose_problem(args.bag, doc, nominal, data=data).window(args.seconds)
-    print("  5 noise:")
-    doc["noise"] = _noise_section(args.bag, _tune_configs(problem, configs, args.max_evals, False))
+    calib = calibrate_all(data, nominal, configs, bag=str(args.bag), dynamics=not args.no_dynamics,
+                          max_evals=args.max_evals, seconds=args.seconds)  # fmt: skip
     header = (f"# tplat calibration (written by: tplat calibrate all {args.bag} -o {args.output})\n"
               "# length_map (5.10), kinematics (4.5)-(4.7), dynamics (l_cr, d_alpha: multiple shooting of 4.19;\n"
               "# tau_y: 4.21) and noise (S_f, S_h of 5.5, tuned per configuration), all from the one bag.\n")  # fmt: skip
-    _write_calibration_doc(Path(args.output), nominal, doc, header)
+    calib.with_sections(header=header).save(args.output)
     print(f"wrote {args.output} in {time.perf_counter() - t0:.0f} s")
     return 0
 

@@ -9,13 +9,18 @@ ROS node and the offline replay both drive this class.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import time
+from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
 
 from tplat_sensing.estimators import capacitance_rls as rls
 from tplat_sensing.estimators.length_map import CalibratedLengthMap, PhysicsLengthMap
+
+if TYPE_CHECKING:
+    from tplat_sensing.bag.data import BagData
 
 F64 = NDArray[np.float64]
 
@@ -41,6 +46,10 @@ class DeaEstimates:
     def __len__(self) -> int:
         return len(self.sample_index)
 
+    def remapped(self, length_map: PhysicsLengthMap | CalibratedLengthMap) -> DeaEstimates:
+        """The same estimates with the lengths of another map (the RLS outputs do not depend on it)."""
+        return replace(self, length=length_map(self.capacitance, self.actuation_voltage))
+
 
 class ActuatorEstimator:
     """Two capacitance RLS estimators plus a length map, fed with amplifier blocks."""
@@ -57,6 +66,17 @@ class ActuatorEstimator:
         self.k_next = 0  # sample index of the next expected sample
         self.t0_ns: int | None = None
         self.period_ns = 1e9 / self.cfg.sample_rate
+
+    def warm_up(self) -> None:
+        """Load (or compile) every kernel :meth:`process` uses, on a throwaway copy: this one's state is untouched.
+
+        Nodes call it before they subscribe: a kernel loaded in the first callback stalls it
+        for 0.4-0.7 s, longer than the subscription queue holds blocks.
+        """
+        spare = ActuatorEstimator(self.length_map, self.cfg, use_kernel=self.feed is rls.rls_block)
+        n = self.cfg.period
+        spare.process(0, 0, np.zeros((2, 2 * n)), np.zeros((2, 2 * n)))
+        spare.process(2, 4 * n * int(spare.period_ns), np.zeros((2, 2 * n)), np.zeros((2, 2 * n)))  # the gap path
 
     def process(
         self, sequence: int, stamp_ns: int, voltage: F64, current: F64, status: NDArray[np.uint32] | None = None
@@ -109,3 +129,31 @@ def concat(parts: list[DeaEstimates]) -> DeaEstimates:
     return DeaEstimates(cat("sample_index"), cat("stamp_ns"), cat("capacitance"), cat("resistance"),
                         cat("actuation_voltage"), cat("length"), cat("excitation"), cat("covariance_trace"),
                         cat("health"), cat("skipped"), parts[-1].lost_blocks)  # fmt: skip
+
+
+def run_actuator_stage(
+    data: BagData, estimator: ActuatorEstimator, *, chunked: bool = True
+) -> tuple[DeaEstimates, float]:
+    """Feed all blocks; returns the estimates and the compute time [s]."""
+    n = data.samples_per_block
+    t0 = time.perf_counter()
+    if not chunked:
+        parts = [estimator.process(int(data.sequence[b]), int(data.block_stamp[b]), data.voltage[:, b * n:(b + 1) * n],
+                                   data.current[:, b * n:(b + 1) * n], data.status[b]) for b in range(len(data.sequence))]  # fmt: skip
+        return concat(parts), time.perf_counter() - t0
+    # runs of consecutive sequence numbers, split also where the amplifier flagged saturation
+    breaks = (
+        np.flatnonzero(
+            (np.diff(data.sequence) != 1) | (data.status[1:] & 16).any(axis=1) | (data.status[:-1] & 16).any(axis=1)
+        )
+        + 1
+    )
+    starts = np.r_[0, breaks]
+    ends = np.r_[breaks, len(data.sequence)]
+    parts = []
+    for a, b in zip(starts, ends, strict=True):
+        run = slice(a * n, b * n)
+        parts.append(estimator.process(int(data.sequence[a]), int(data.block_stamp[a]), data.voltage[:, run],
+                                       data.current[:, run], np.bitwise_or.reduce(data.status[a:b], axis=0)))  # fmt: skip
+        estimator.next_sequence = int(data.sequence[b - 1]) + 1
+    return concat(parts), time.perf_counter() - t0

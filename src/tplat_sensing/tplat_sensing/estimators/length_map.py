@@ -10,19 +10,17 @@
 :func:`fit_length_map` fits (5.10) by linear least squares to camera-derived
 lengths. The camera sees pivot-to-pivot distances, so the target is
 ``pivot_distance - 2 l_crj`` with the nominal clamp lengths, the same l_DE the
-kinematic model (4.7) uses. Calibration files are YAML (see
-``data/calibration_reference.yaml``).
+kinematic model (4.7) uses. The calibration file that holds the map is read and
+written by :mod:`tplat_sensing.calibration`.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
-from importlib import resources
-from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 from numpy.typing import NDArray
 
 from tplat_sensing.params import TPlatformParams
@@ -30,10 +28,6 @@ from tplat_sensing.params import TPlatformParams
 F64 = NDArray[np.float64]
 
 V_REF = 3000.0  # [V] voltage scale of the calibrated map
-
-
-class CalibrationError(ValueError):
-    """A calibration file is malformed or does not fit the parameters."""
 
 
 @dataclass(frozen=True)
@@ -86,17 +80,18 @@ class CalibratedLengthMap:
         }
 
     @classmethod
-    def from_dict(cls, d: dict[str, Any], source: str = "<calibration>") -> CalibratedLengthMap:
+    def from_dict(cls, d: dict[str, Any]) -> CalibratedLengthMap:
+        """From a calibration file's ``length_map`` section; ValueError says what is wrong."""
         try:
             coeffs = np.array([d["dea1"]["p"], d["dea2"]["p"]], dtype=float)
             c_ref = (float(d["dea1"]["c_ref"]), float(d["dea2"]["c_ref"]))
             v_ref = float(d.get("v_ref", V_REF))
         except (KeyError, TypeError, ValueError) as exc:
-            raise CalibrationError(f"{source}: length_map: expected dea1/dea2 with c_ref and p ({exc})") from None
+            raise ValueError(f"expected dea1/dea2 with c_ref and p ({exc})") from None
         if coeffs.shape != (2, 2, 4) or not np.all(np.isfinite(coeffs)):
-            raise CalibrationError(f"{source}: length_map: p must be 2 x 4 finite numbers per DEA, got {coeffs.shape}")
-        if min(c_ref) <= 0 or v_ref <= 0:
-            raise CalibrationError(f"{source}: length_map: c_ref and v_ref must be positive")
+            raise ValueError(f"p must be 2 x 4 finite numbers per DEA, got shape {coeffs.shape}")
+        if not all(math.isfinite(v) and v > 0 for v in (*c_ref, v_ref)):
+            raise ValueError(f"c_ref and v_ref must be positive and finite, got {c_ref}, {v_ref}")
         return cls(coeffs, c_ref, v_ref, info=dict(d.get("fit", {})))
 
 
@@ -117,32 +112,3 @@ def fit_length_map(capacitance: F64, voltage: F64, length: F64, c_ref: tuple[flo
         info["rms_residual_mm"].append(float(np.sqrt(np.mean((X @ sol - y[ok]) ** 2)) * 1e3))
         info["samples"].append(int(ok.sum()))
     return CalibratedLengthMap(coeffs, c_ref, v_ref, info=info)
-
-
-def load_calibration(path: str | Path | None = None) -> dict[str, Any]:
-    """A calibration file as a dict (default: the committed reference-robot calibration)."""
-    if path is None:
-        text = resources.files("tplat_sensing.data").joinpath("calibration_reference.yaml").read_text()
-        source = "calibration_reference.yaml"
-    else:
-        p = Path(path)
-        if not p.is_file():
-            raise CalibrationError(f"{path}: no such calibration file")
-        text, source = p.read_text(), str(p)
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        raise CalibrationError(f"{source}: not valid YAML: {exc}") from None
-    if not isinstance(data, dict) or data.get("kind") != "tplat_calibration":
-        raise CalibrationError(f"{source}: not a tplat calibration file (kind: tplat_calibration)")
-    data["_source"] = source
-    return data
-
-
-def length_map_from_calibration(
-    calib: dict[str, Any] | None, params: TPlatformParams
-) -> PhysicsLengthMap | CalibratedLengthMap:
-    """The calibrated map of a calibration dict, or the physics map if it has none."""
-    if calib and "length_map" in calib:
-        return CalibratedLengthMap.from_dict(calib["length_map"], calib.get("_source", "<calibration>"))
-    return PhysicsLengthMap.from_params(params)

@@ -389,6 +389,21 @@ class StreamingEkf:
     def pose(self, x: F64) -> F64:
         return self._helper.pose_of_state(np.asarray(x, float)[None, :])[0]
 
+    def warm_up(self) -> None:
+        """Load (or compile) every kernel of the node's path on a throwaway filter: step, pose, restart.
+
+        Nodes call it before they subscribe. A kernel first loaded in a callback stalls it for
+        0.4-0.7 s (numba cache load or compile), longer than the subscription queue holds.
+        """
+        spare = StreamingEkf(self.params, self.cfg, self.stale_after)
+        z, u = np.array([0.037, 0.039]), np.zeros(2)
+        for k in range(3):
+            out = spare.step(k * 1_000_000, z, u)
+        spare.step(4_000_000, z, u, valid=False)  # prediction only
+        if out is not None:
+            spare.pose(out[0])
+        spare.step(4_000_000 + int(2e9 * self.stale_after), z, u)  # the stale-gap restart
+
 
 def odometry_fields(estimator: str, q: F64, x: F64, P: F64) -> dict[str, Any]:
     """nav_msgs/Odometry fields (flattened, as :mod:`tplat_sensing.bag.cdr` lays them out) of one estimate.

@@ -9,7 +9,7 @@ import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 
-from tplat_sensing.estimators.length_map import CalibrationError
+from tplat_sensing.calibration import CalibrationError
 from tplat_sensing.params import ParameterError
 
 #: Configuration errors a node reports in one line (exit status 2) instead of a traceback.

@@ -8,19 +8,18 @@ between the stages). Each builds its stages here, so a parameter means the same 
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 
 from tplat_sensing.bag import cdr
+from tplat_sensing.calibration import Calibration
 from tplat_sensing.estimators.actuator import ActuatorEstimator, DeaEstimates
 from tplat_sensing.estimators.capacitance_rls import RlsConfig
-from tplat_sensing.estimators.length_map import PhysicsLengthMap, length_map_from_calibration, load_calibration
 from tplat_sensing.estimators.pose import EkfConfig, StreamingEkf, odometry_fields
 from tplat_sensing.params import load_params
-from tplat_sensing.replay import params_with_calibration
-from tplat_sensing.tuning import config_with_noise, noise_for
 
 AMPLIFIER_BLOCK = "tplat_msgs/msg/AmplifierBlock"
 DEA_ESTIMATE = "tplat_msgs/msg/DeaEstimate"
@@ -72,16 +71,16 @@ def _describe(text: str) -> ParameterDescriptor:
     return ParameterDescriptor(description=text)
 
 
-def declare_common(node: Node) -> dict:
-    """``params`` and ``calib``; returns the loaded calibration (a dict)."""
+def declare_common(node: Node) -> Calibration:
+    """``params`` and ``calib``; returns the loaded, validated calibration."""
     node.declare_parameter("params", "genb", _describe("nominal parameter set (gena, genb or a YAML file)"))
     node.declare_parameter(
         "calib", "", _describe("calibration YAML; empty = the committed reference-robot calibration")
     )
-    return load_calibration(node.get_parameter("calib").value or None)
+    return Calibration.load(node.get_parameter("calib").value or None)
 
 
-def declare_actuator_stage(node: Node, calibration: dict) -> ActuatorEstimator:
+def declare_actuator_stage(node: Node, calibration: Calibration) -> ActuatorEstimator:
     """The RLS + length map of sec. 5.1.1 with the node's parameters (kernels loaded)."""
     d = _describe
     node.declare_parameter("physics_map", False, d("use the uncalibrated SU length map (3.57)"))
@@ -91,16 +90,15 @@ def declare_actuator_stage(node: Node, calibration: dict) -> ActuatorEstimator:
     )
     gp = lambda n: node.get_parameter(n).value  # noqa: E731
     params = load_params(gp("params"))
-    lmap = (
-        PhysicsLengthMap.from_params(params) if gp("physics_map") else length_map_from_calibration(calibration, params)
-    )
+    lmap = calibration.length_map_for(params, physics=bool(gp("physics_map")))
     cfg = RlsConfig(forgetting=float(gp("forgetting")), min_excitation=float(gp("min_excitation")))
-    ActuatorEstimator(lmap, cfg).process(0, 0, np.zeros((2, 20)), np.zeros((2, 20)))  # load the kernel now
+    stage = ActuatorEstimator(lmap, cfg)
+    stage.warm_up()  # every kernel loaded before the node subscribes
     node.get_logger().info(f"length map: {lmap.kind}; RLS lambda {cfg.forgetting}")
-    return ActuatorEstimator(lmap, cfg)
+    return stage
 
 
-def declare_pose_stage(node: Node, calibration: dict) -> StreamingEkf:
+def declare_pose_stage(node: Node, calibration: Calibration) -> StreamingEkf:
     """The EKF of sec. 5.1.2 with the node's parameters; S_f/S_h default to the calibration's tuned ones."""
     d = _describe
     node.declare_parameter("estimator", "ekf2", d("ekf2 (reduced model 4.26) or ekf3 (full model 4.19)"))
@@ -112,19 +110,23 @@ def declare_pose_stage(node: Node, calibration: dict) -> StreamingEkf:
     gp = lambda n: node.get_parameter(n).value  # noqa: E731
     cfg = EkfConfig(estimator=gp("estimator"), integrator=gp("integrator"), rate_hz=float(gp("rate_hz")),
                     gate=float(gp("gate")))  # fmt: skip
-    tuned = noise_for(calibration, cfg.estimator, cfg.integrator, cfg.rate_hz) or {"s_f": cfg.s_f, "s_h": cfg.s_h}
+    cfg = calibration.config_with_noise(cfg)  # the tuned S_f/S_h, unless the parameters name their own
     s_f, s_h = [float(v) for v in gp("s_f")], [float(v) for v in gp("s_h")]
-    cfg = config_with_noise(cfg, {"estimator": cfg.estimator, "s_f": s_f if any(s_f) else list(tuned["s_f"]),
-                                  "s_h": s_h if any(s_h) else list(tuned["s_h"])})  # fmt: skip
-    params = params_with_calibration(load_params(gp("params")), calibration)
-    warm = StreamingEkf(params, cfg)  # load the kernels before data arrives
-    warm.step(0, np.array([0.037, 0.039]), np.zeros(2))
-    warm.step(1_000_000, np.array([0.037, 0.039]), np.zeros(2))
+    if any(s_f) or any(s_h):
+        if (any(s_f) and len(s_f) != cfg.n) or (any(s_h) and len(s_h) != 2):
+            raise ValueError(f"s_f needs {cfg.n} values for {cfg.estimator} and s_h 2, got {s_f} and {s_h}")
+        if not all(math.isfinite(v) and v > 0 for v in (s_f if any(s_f) else []) + (s_h if any(s_h) else [])):
+            raise ValueError(f"s_f and s_h must be positive and finite, got {s_f} and {s_h}")
+        key = "s_f2" if cfg.estimator == "ekf2" else "s_f3"
+        cfg = replace(cfg, **({key: tuple(s_f)} if any(s_f) else {}), **({"s_h": tuple(s_h)} if any(s_h) else {}))
+    params = calibration.apply_to(load_params(gp("params")))
+    stage = StreamingEkf(params, cfg)
+    stage.warm_up()  # every kernel loaded before the node subscribes
     g3 = lambda vs: ", ".join(f"{v:.3g}" for v in vs)  # noqa: E731
     node.get_logger().info(
         f"EKF: {cfg.estimator} {cfg.integrator} {cfg.rate_hz:g} Hz, S_f [{g3(cfg.s_f)}], S_h [{g3(cfg.s_h)}]"
     )
-    return StreamingEkf(params, cfg)
+    return stage
 
 
 def decode_block(data: bytes) -> tuple[int, int, np.ndarray, np.ndarray, np.ndarray | None]:

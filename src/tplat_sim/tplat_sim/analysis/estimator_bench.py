@@ -20,12 +20,12 @@ import time
 from pathlib import Path
 from typing import Any
 
+from tplat_sensing.calibration import Calibration, NoiseEntry, with_noise
 from tplat_sensing.estimators.actuator import ActuatorEstimator
-from tplat_sensing.estimators.length_map import length_map_from_calibration, load_calibration
 from tplat_sensing.estimators.pose import EkfConfig, PoseEstimator, pose_errors
 from tplat_sensing.params import load_params
-from tplat_sensing.replay import load_bag, params_with_calibration, run_actuator_stage
-from tplat_sensing.tuning import PoseProblem, config_with_noise, evaluate_noise, noise_for, tune_noise
+from tplat_sensing.replay import load_bag, run_actuator_stage
+from tplat_sensing.tuning import PoseProblem, evaluate_noise, tune_noise
 
 FULL_RATES = (400.0, 800.0, 1600.0, 3200.0, 6400.0, 12800.0, 25600.0)
 QUICK_RATES = (400.0, 1000.0, 3200.0)
@@ -38,8 +38,8 @@ def bench_estimators(bag: str | Path, out_dir: str | Path, *, quick: bool = Fals
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     nominal = load_params("genb")
-    cal = load_calibration()
-    params = params_with_calibration(nominal, cal)
+    cal = Calibration.load()
+    params = cal.apply_to(nominal)
     data = load_bag(bag)
     if quick:  # the first 12 s: one well switch each way
         n_blocks = int(12.0 * 10_000 / data.samples_per_block)
@@ -52,7 +52,7 @@ def bench_estimators(bag: str | Path, out_dir: str | Path, *, quick: bool = Fals
         )
         keep = data.camera_stamp <= data.block_stamp[-1]
         data.camera_stamp, data.camera_q = data.camera_stamp[keep], data.camera_q[: len(keep)][keep]
-    dea, _ = run_actuator_stage(data, ActuatorEstimator(length_map_from_calibration(cal, nominal)))
+    dea, _ = run_actuator_stage(data, ActuatorEstimator(cal.length_map_for(nominal)))
     valid = (dea.health == 0).all(axis=1)
     seconds = (dea.stamp_ns[-1] - dea.stamp_ns[0]) / 1e9
     problem = PoseProblem(params, dea.stamp_ns, dea.length, dea.actuation_voltage, valid, data.camera_stamp,
@@ -62,15 +62,14 @@ def bench_estimators(bag: str | Path, out_dir: str | Path, *, quick: bool = Fals
     for est in ("ekf2", "ekf3"):
         for integ in INTEGRATORS:
             for rate in QUICK_RATES if quick else FULL_RATES:
-                cfg = config_with_noise(
-                    EkfConfig(estimator=est, integrator=integ, rate_hz=rate), noise_for(cal, est, integ, rate)
-                )  # the calibration's entry for this estimator: the start of the tuning
+                # the calibration's entry for this estimator: the start of the tuning
+                cfg = cal.config_with_noise(EkfConfig(estimator=est, integrator=integ, rate_hz=rate))
                 t_tune = 0.0
                 t0 = time.perf_counter()
                 # a configuration that diverges on the tuning window from the calibrated noise is reported
                 # as diverged, untuned (an explicit integrator beyond its stability limit; noise cannot fix it)
                 if tune and not evaluate_noise(problem, cfg, max_resets=2)[0]["aborted"]:
-                    cfg = config_with_noise(cfg, tune_noise(problem, cfg, max_evals=evals))
+                    cfg = with_noise(cfg, NoiseEntry.from_tuning(tune_noise(problem, cfg, max_evals=evals)))
                 t_tune = time.perf_counter() - t0
                 pe = PoseEstimator(params, cfg)
                 pe.run(dea.stamp_ns[:30], dea.length[:30], dea.actuation_voltage[:30], valid[:30])  # compile / load

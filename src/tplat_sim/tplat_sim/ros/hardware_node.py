@@ -81,6 +81,11 @@ class HardwareNode(Node):
             [""],
             _desc("also wait for these 'topic:count' subscriptions (e.g. the recorder on other nodes' outputs)"),
         )
+        self.declare_parameter(
+            "subscriber_timeout",
+            15.0,
+            _desc("[s] give up (exit status 1) if the expected subscribers are not there by then"),
+        )
         gp = lambda n: self.get_parameter(n).value  # noqa: E731
         scene = load_scene(gp("scene"))
         if gp("duration") > 0:
@@ -93,6 +98,7 @@ class HardwareNode(Node):
         self.wait_samples = int(gp("wait_for_subscribers"))
         self.wait_truth = int(gp("wait_for_truth_subscribers"))
         self.wait_topics = [(t.rsplit(":", 1)[0], int(t.rsplit(":", 1)[1])) for t in gp("wait_for_topics") if ":" in t]
+        self.subscriber_timeout = float(gp("subscriber_timeout"))
         self.pub_samples = self.create_publisher(AmplifierBlock, "amplifier/samples", qos_profile_sensor_data)
         self.publish_truth = "ground_truth" in scene.outputs or scene.needs_camera
         truth_qos = QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE)
@@ -144,20 +150,28 @@ class HardwareNode(Node):
         for m in frames.pop_until(now_ns):
             self.pub_camera[m.topic].publish(m.data)
 
+    def _wait_for_subscribers(self, deadline: float) -> list[str]:
+        """Wait until the expected subscriptions are matched; returns what is still missing at the deadline."""
+        ns = self.get_namespace().rstrip("/")
+        while True:
+            have = [("amplifier/samples", self.pub_samples.get_subscription_count(), self.wait_samples)]
+            if self.pub_truth is not None:
+                have.append(("ground_truth/state", self.pub_truth.get_subscription_count(), self.wait_truth))
+            have += [(t, self.count_subscribers(f"{ns}/{t}"), c) for t, c in self.wait_topics]
+            missing = [f"{t}: {n} of {c}" for t, n, c in have if n < c]
+            if not missing or time.monotonic() >= deadline:
+                return missing
+            time.sleep(0.02)
+
     def _run(self) -> None:
         try:
             t_ready = time.monotonic() + self.start_delay
             self._warm_up()
-            deadline = time.monotonic() + 15.0
-            ns = self.get_namespace().rstrip("/")
-            while time.monotonic() < deadline and (
-                self.pub_samples.get_subscription_count() < self.wait_samples
-                or (self.pub_truth is not None and self.pub_truth.get_subscription_count() < self.wait_truth)
-                or any(self.count_subscribers(f"{ns}/{t}") < c for t, c in self.wait_topics)
-            ):
-                time.sleep(0.02)
-            if time.monotonic() >= deadline:
-                self.get_logger().warning("expected subscribers did not appear within 15 s; starting anyway")
+            missing = self._wait_for_subscribers(time.monotonic() + self.subscriber_timeout)
+            if missing:  # a run without its consumers records or estimates nothing useful: say so, do not start
+                self.failed = (f"expected subscribers did not appear within {self.subscriber_timeout:g} s "
+                               f"({'; '.join(missing)}); not starting")  # fmt: skip
+                return
             time.sleep(max(0.0, t_ready - time.monotonic()))
             fs = self.sim.adc.sample_rate
             self.t0_mono = time.monotonic()

@@ -67,12 +67,13 @@ def run_scene(scene_ref: str, scene: Scene, *, ns: str = "tplat", record: str | 
               command_source: str = "scene", force: bool = False, quiet: bool = False, sensing: bool = True,
               calib: str | None = None, split_sensing: bool = False, camera_node: bool = False,
               sensing_params: dict[str, object] | None = None, report: dict | None = None,
-              extra_estimators: tuple[str, ...] = ()) -> int:  # fmt: skip
+              extra_estimators: tuple[str, ...] = (), subscriber_timeout: float = 120.0) -> int:  # fmt: skip
     """Run the scene live; returns the exit status (0 = all nodes finished cleanly).
 
     ``sensing_params`` go to the sensing node; ``extra_estimators`` (e.g. ``("ekf3",)``)
     run as pose nodes on the same ``dea/estimates``, publishing under ``pose_<name>/``.
-    ``report`` (a dict) receives each
+    ``subscriber_timeout``: how long the hardware node waits for the other nodes to subscribe
+    (they load their kernels first) before it fails the run. ``report`` (a dict) receives each
     node's CPU seconds and lifetime: ``report["cpu"][name] = {"cpu_s", "wall_s"}``.
     """
     py = sys.executable
@@ -110,7 +111,7 @@ def run_scene(scene_ref: str, scene: Scene, *, ns: str = "tplat", record: str | 
     hw_params = {**common, "block_size": block_size, "command_source": command_source, "start_delay": 0.5,
                  "wait_for_subscribers": int(bool(record)) + int(scene.needs_electrical and sensing),
                  "wait_for_truth_subscribers": int(bool(record)) + int(scene.needs_camera and camera_node),
-                 "camera": not camera_node}  # fmt: skip
+                 "camera": not camera_node, "subscriber_timeout": subscriber_timeout}  # fmt: skip
     if record:  # the recorder must be subscribed to the other nodes' outputs too before the clock starts
         outputs = (["camera/pose", "camera/dea_lengths"] if scene.needs_camera else []) + (
             ["dea/estimates", "pose/odometry", *(f"pose_{e}/odometry" for e in extra_estimators)]

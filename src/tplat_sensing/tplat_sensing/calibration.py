@@ -1,0 +1,471 @@
+"""The calibration of one robot: a typed file with load, validation, save, and what it does to the estimators.
+
+A calibration file (YAML, ``kind: tplat_calibration``, ``version: 1``) holds up to four
+sections, each fitted on a calibration bag of the robot (thesis sec. 4.3.3, 5.2.3-5.2.4):
+
+* ``length_map``: the calibrated capacitance -> length map (5.10) per DEA
+  (:class:`~tplat_sensing.estimators.length_map.CalibratedLengthMap`);
+* ``kinematics``: the mounting offsets a_j, b_j, v_j, w_j of (4.5)-(4.7);
+* ``dynamics``: l_cr1, l_cr2, d_alpha (multiple shooting of 4.19) and tau_y (4.21), with
+  ``use_in_ekf`` (the open-loop model always takes them);
+* ``noise``: S_f, S_h of (5.5) tuned per estimator configuration.
+
+:class:`Calibration` is the one reader and writer of that file: every value is checked
+(finite, in range, of the right length; unknown keys rejected) when a file is loaded, with
+a :class:`CalibrationError` naming the file and field. :meth:`Calibration.apply_to` gives
+the estimators' parameters, :meth:`Calibration.length_map_for` the length map and
+:meth:`Calibration.config_with_noise` the tuned EKF configuration. :func:`calibrate_all`
+is the whole ``tplat calibrate all`` pipeline. It runs the RLS once per bag and re-maps the
+lengths for each stage, because the RLS outputs (capacitance, actuation voltage) do not
+depend on the length map.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import tempfile
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field, replace
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from tplat_sensing.bag.data import BagData
+from tplat_sensing.estimators.actuator import ActuatorEstimator, DeaEstimates, run_actuator_stage
+from tplat_sensing.estimators.ekf import INTEGRATORS, MODELS
+from tplat_sensing.estimators.length_map import CalibratedLengthMap, PhysicsLengthMap, fit_length_map
+from tplat_sensing.estimators.pose import EkfConfig, calibrate_kinematics
+from tplat_sensing.params import TPlatformParams
+from tplat_sensing.tuning import PoseProblem, evaluate_noise, identify_dynamics, pose_cost, tune_noise
+
+KIND = "tplat_calibration"
+VERSION = 1
+OFFSET_NAMES = ("a_1", "b_1", "v_1", "w_1", "a_2", "b_2", "v_2", "w_2")
+DYNAMICS_NAMES = ("l_cr1", "l_cr2", "d_alpha", "tau_y")
+REFERENCE = "calibration_reference.yaml"
+#: The sections' order in a written file.
+SECTIONS = ("length_map", "kinematics", "dynamics", "noise")
+
+
+class CalibrationError(ValueError):
+    """A calibration file is malformed, out of range, or does not fit the parameters; the message says where."""
+
+
+# --------------------------------------------------------------------------- checked readers of plain values
+def _number(value: Any, where: str, *, lo: float = -math.inf, hi: float = math.inf, positive: bool = False) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise CalibrationError(f"{where}: expected a number, got {type(value).__name__} {value!r}")
+    v = float(value)
+    if not math.isfinite(v):
+        raise CalibrationError(f"{where}: must be finite, got {v}")
+    if positive and v <= 0:
+        raise CalibrationError(f"{where}: must be positive, got {v:g}")
+    if not lo <= v <= hi:
+        raise CalibrationError(f"{where}: {v:g} is outside {lo:g} .. {hi:g}")
+    return v
+
+
+def _mapping(value: Any, where: str, known: Sequence[str] | None = None) -> dict[str, Any]:
+    if not isinstance(value, dict):
+        raise CalibrationError(f"{where}: expected a mapping, got {type(value).__name__}")
+    if known is not None:
+        unknown = sorted(set(value) - set(known))
+        if unknown:
+            raise CalibrationError(f"{where}: unknown {', '.join(map(str, unknown))} (known: {', '.join(known)})")
+    return value
+
+
+def _vector(value: Any, where: str, n: int, *, positive: bool = False) -> tuple[float, ...]:
+    if not isinstance(value, (list, tuple)) or len(value) != n:
+        raise CalibrationError(f"{where}: expected a list of {n} numbers, got {value!r}")
+    return tuple(_number(v, f"{where}[{i}]", positive=positive) for i, v in enumerate(value))
+
+
+def _info(value: Any, where: str) -> dict[str, Any]:
+    """A free-form ``fit`` record (reported figures, never used by an estimator)."""
+    return dict(_mapping(value, where)) if value is not None else {}
+
+
+# --------------------------------------------------------------------------- the sections
+@dataclass(frozen=True)
+class KinematicsCalibration:
+    """Mounting offsets a_j, b_j, v_j, w_j [m] of (4.5)-(4.7), fitted on camera data (sec. 4.3.3)."""
+
+    offsets_m: dict[str, float]
+    fit: dict[str, Any] = field(default_factory=dict, compare=False)
+
+    @classmethod
+    def from_dict(cls, d: Any, where: str) -> KinematicsCalibration:
+        d = _mapping(d, where, ("offsets_m", "fit"))
+        offsets = _mapping(d.get("offsets_m"), f"{where}.offsets_m", OFFSET_NAMES)
+        values = {k: _number(v, f"{where}.offsets_m.{k}", lo=0.0, hi=0.1, positive=True) for k, v in offsets.items()}
+        return cls(values, _info(d.get("fit"), f"{where}.fit"))
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"offsets_m": dict(self.offsets_m), **({"fit": self.fit} if self.fit else {})}
+
+
+@dataclass(frozen=True)
+class DynamicsCalibration:
+    """l_cr1, l_cr2 [m], d_alpha [N m s/rad] (multiple shooting of 4.19) and tau_y [N] (4.21)."""
+
+    values_si: dict[str, float]
+    use_in_ekf: bool
+    fit: dict[str, Any] = field(default_factory=dict, compare=False)
+
+    @classmethod
+    def from_dict(cls, d: Any, where: str) -> DynamicsCalibration:
+        d = _mapping(d, where, ("values_si", "use_in_ekf", "fit"))
+        raw = _mapping(d.get("values_si"), f"{where}.values_si", DYNAMICS_NAMES)
+        limits = {"l_cr1": (0.0, 0.02), "l_cr2": (0.0, 0.02), "d_alpha": (0.0, 1.0), "tau_y": (-1e3, 1e3)}
+        values = {k: _number(v, f"{where}.values_si.{k}", lo=limits[k][0], hi=limits[k][1], positive=k != "tau_y")
+                  for k, v in raw.items()}  # fmt: skip
+        use = d.get("use_in_ekf", True)
+        if not isinstance(use, bool):
+            raise CalibrationError(f"{where}.use_in_ekf: expected true or false, got {use!r}")
+        return cls(values, use, _info(d.get("fit"), f"{where}.fit"))
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "values_si": dict(self.values_si),
+            "use_in_ekf": self.use_in_ekf,
+            **({"fit": self.fit} if self.fit else {}),
+        }
+
+
+@dataclass(frozen=True)
+class NoiseEntry:
+    """Tuned S_f (diagonal, per state) and S_h (per DEA, [m^2]) of (5.5) for one EKF configuration."""
+
+    estimator: str
+    integrator: str
+    rate_hz: float
+    s_f: tuple[float, ...]
+    s_h: tuple[float, float]
+    info: dict[str, Any] = field(default_factory=dict, compare=False)  # rms_before/after, cost, evaluations, ...
+
+    @classmethod
+    def from_dict(cls, d: Any, where: str) -> NoiseEntry:
+        d = _mapping(d, where)
+        est, integ = d.get("estimator"), d.get("integrator")
+        if est not in MODELS:
+            raise CalibrationError(f"{where}.estimator: must be one of {', '.join(MODELS)}, got {est!r}")
+        if integ not in INTEGRATORS:
+            raise CalibrationError(f"{where}.integrator: must be one of {', '.join(INTEGRATORS)}, got {integ!r}")
+        rate = _number(d.get("rate_hz"), f"{where}.rate_hz", lo=1.0, hi=1e6)
+        s_f = _vector(d.get("s_f"), f"{where}.s_f", 4 if est == "ekf2" else 6, positive=True)
+        s_h = _vector(d.get("s_h"), f"{where}.s_h", 2, positive=True)
+        info = {k: v for k, v in d.items() if k not in ("estimator", "integrator", "rate_hz", "s_f", "s_h")}
+        return cls(est, integ, rate, s_f, (s_h[0], s_h[1]), info)
+
+    @classmethod
+    def from_tuning(cls, result: dict[str, Any]) -> NoiseEntry:
+        """From :func:`tplat_sensing.tuning.tune_noise`'s result."""
+        return cls.from_dict(result, "tuning result")
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"estimator": self.estimator, "integrator": self.integrator, "rate_hz": self.rate_hz,
+                "s_f": list(self.s_f), "s_h": list(self.s_h), **self.info}  # fmt: skip
+
+    @property
+    def label(self) -> str:
+        return f"{self.estimator}/{self.integrator}/{self.rate_hz:g} Hz"
+
+
+# --------------------------------------------------------------------------- the file
+@dataclass(frozen=True)
+class Calibration:
+    """One robot's calibration: every section optional; see the module docstring."""
+
+    params: str = "genb"  # the nominal parameter set the values were fitted against
+    length_map: CalibratedLengthMap | None = None
+    kinematics: KinematicsCalibration | None = None
+    dynamics: DynamicsCalibration | None = None
+    noise: tuple[NoiseEntry, ...] = ()
+    noise_info: dict[str, Any] = field(default_factory=dict, compare=False)  # method, bag
+    source: str = "<calibration>"
+    header: str = ""  # comment lines written above the YAML
+
+    # ----------------------------------------------------------------- reading
+    @classmethod
+    def load(cls, path: str | Path | None = None) -> Calibration:
+        """A calibration file; ``None`` is the committed reference-robot calibration."""
+        if path is None:
+            text, source = resources.files("tplat_sensing.data").joinpath(REFERENCE).read_text(), REFERENCE
+        else:
+            p = Path(path)
+            if not p.is_file():
+                raise CalibrationError(f"{path}: no such calibration file")
+            try:
+                text = p.read_text()
+            except (OSError, UnicodeDecodeError) as exc:
+                raise CalibrationError(f"{path}: cannot be read as text ({exc})") from None
+            source = str(p)
+        try:
+            doc = yaml.safe_load(text)
+        except yaml.YAMLError as exc:
+            raise CalibrationError(f"{source}: not valid YAML: {str(exc).splitlines()[0]}") from None
+        header = "".join(line + "\n" for line in text.splitlines() if line.startswith("#"))
+        return cls.from_dict(doc, source, header=header)
+
+    @classmethod
+    def from_dict(cls, doc: Any, source: str = "<calibration>", header: str = "") -> Calibration:
+        if not isinstance(doc, dict) or doc.get("kind") != KIND:
+            raise CalibrationError(f"{source}: not a tplat calibration file (kind: {KIND})")
+        _mapping(doc, source, ("kind", "version", "params", *SECTIONS))
+        version = doc.get("version")
+        if version != VERSION:
+            raise CalibrationError(f"{source}: version {version!r} is not supported (this tplat reads {VERSION})")
+        params = doc.get("params", "genb")
+        if not isinstance(params, str) or not params:
+            raise CalibrationError(f"{source}: params: expected the name of a parameter set, got {params!r}")
+        where = lambda s: f"{source}: {s}"  # noqa: E731
+        lmap = None
+        if doc.get("length_map") is not None:
+            try:
+                lmap = CalibratedLengthMap.from_dict(_mapping(doc["length_map"], where("length_map")))
+            except (ValueError, TypeError) as exc:
+                raise CalibrationError(f"{where('length_map')}: {exc}") from None
+        kin = doc.get("kinematics")
+        dyn = doc.get("dynamics")
+        noise_doc = _mapping(doc["noise"], where("noise")) if doc.get("noise") is not None else {}
+        configs = noise_doc.get("configs") or []
+        if not isinstance(configs, list):
+            raise CalibrationError(f"{where('noise.configs')}: expected a list of entries")
+        return cls(
+            params=params,
+            length_map=lmap,
+            kinematics=None if kin is None else KinematicsCalibration.from_dict(kin, where("kinematics")),
+            dynamics=None if dyn is None else DynamicsCalibration.from_dict(dyn, where("dynamics")),
+            noise=tuple(NoiseEntry.from_dict(e, where(f"noise.configs[{i}]")) for i, e in enumerate(configs)),
+            noise_info={k: v for k, v in noise_doc.items() if k != "configs"},
+            source=source,
+            header=header,
+        )
+
+    # ----------------------------------------------------------------- writing
+    def as_dict(self) -> dict[str, Any]:
+        doc: dict[str, Any] = {"kind": KIND, "version": VERSION, "params": self.params}
+        if self.length_map is not None:
+            doc["length_map"] = self.length_map.as_dict()
+        if self.kinematics is not None:
+            doc["kinematics"] = self.kinematics.as_dict()
+        if self.dynamics is not None:
+            doc["dynamics"] = self.dynamics.as_dict()
+        if self.noise:
+            doc["noise"] = {**self.noise_info, "configs": [e.as_dict() for e in self.noise]}
+        return _plain(doc)
+
+    def save(self, path: str | Path) -> Path:
+        """Write the file atomically (a temporary file renamed over it): a killed writer leaves the old file."""
+        path = Path(path)
+        if path.is_dir():
+            raise CalibrationError(f"{path}: is a directory")
+        text = self.header + yaml.safe_dump(self.as_dict(), sort_keys=False)
+        Calibration.from_dict(yaml.safe_load(text), str(path))  # never write what could not be read back
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+        try:
+            with os.fdopen(fd, "w") as fh:
+                fh.write(text)
+                fh.flush()
+                os.fsync(fh.fileno())
+            os.replace(tmp, path)
+        except BaseException:
+            Path(tmp).unlink(missing_ok=True)
+            raise
+        return path
+
+    def with_sections(self, **sections: Any) -> Calibration:
+        """A copy with sections replaced (``length_map=``, ``kinematics=``, ``dynamics=``, ``noise=``, ...)."""
+        return replace(self, **sections)
+
+    # ----------------------------------------------------------------- what it does to the estimators
+    def check_params(self, params: TPlatformParams) -> None:
+        if params.name != self.params:
+            raise CalibrationError(f"{self.source}: fitted against the parameter set {self.params!r}, "
+                                   f"not {params.name!r}")  # fmt: skip
+
+    def apply_to(self, params: TPlatformParams, *, use_dynamics: bool | None = None) -> TPlatformParams:
+        """Nominal parameters with the identified mounting offsets and, where they apply, dynamics.
+
+        ``use_dynamics=None`` follows the dynamics section's ``use_in_ekf`` (what the EKF uses);
+        the open-loop model passes True.
+        """
+        self.check_params(params)
+        if self.kinematics is not None:
+            params = params.replace(**self.kinematics.offsets_m)
+        if self.dynamics is not None and (self.dynamics.use_in_ekf if use_dynamics is None else use_dynamics):
+            params = params.replace(**self.dynamics.values_si)
+        return params
+
+    def length_map_for(
+        self, params: TPlatformParams, *, physics: bool = False
+    ) -> PhysicsLengthMap | CalibratedLengthMap:
+        """The calibrated map (5.10); with ``physics``, the SU map (3.57). No map in the file is an error."""
+        if physics:
+            return PhysicsLengthMap.from_params(params)
+        self.check_params(params)
+        if self.length_map is None:
+            raise CalibrationError(f"{self.source}: has no length_map section (calibrate lengths first, "
+                                   "or use the physics map)")  # fmt: skip
+        return self.length_map
+
+    def noise_for(self, estimator: str, integrator: str, rate_hz: float) -> NoiseEntry | None:
+        """The tuned entry that fits a configuration best: exact, then same integrator, then same estimator.
+
+        Among several, the nearest rate on a log scale.
+        """
+        same = [e for e in self.noise if e.estimator == estimator]
+        for pick in ([e for e in same if e.integrator == integrator and e.rate_hz == float(rate_hz)],
+                     [e for e in same if e.integrator == integrator], same):  # fmt: skip
+            if pick:
+                return min(pick, key=lambda e: abs(math.log(e.rate_hz / rate_hz)))
+        return None
+
+    def config_with_noise(self, cfg: EkfConfig) -> EkfConfig:
+        """``cfg`` with the best-fitting tuned S_f/S_h (unchanged if the file has none for its estimator)."""
+        return with_noise(cfg, self.noise_for(cfg.estimator, cfg.integrator, cfg.rate_hz))
+
+
+def with_noise(cfg: EkfConfig, entry: NoiseEntry | None) -> EkfConfig:
+    """``cfg`` with S_f/S_h of ``entry`` (unchanged if None)."""
+    if entry is None:
+        return cfg
+    if entry.estimator != cfg.estimator or len(entry.s_f) != cfg.n:
+        raise CalibrationError(f"noise entry {entry.label}: S_f needs {cfg.n} values for {cfg.estimator}")
+    key = "s_f2" if cfg.estimator == "ekf2" else "s_f3"
+    return replace(cfg, **{key: tuple(entry.s_f), "s_h": tuple(entry.s_h)})
+
+
+def _plain(o: Any) -> Any:
+    """numpy scalars and arrays as plain Python (YAML-safe)."""
+    if isinstance(o, dict):
+        return {k: _plain(v) for k, v in o.items()}
+    if isinstance(o, (list, tuple)):
+        return [_plain(v) for v in o]
+    return o.tolist() if hasattr(o, "tolist") else o
+
+
+# --------------------------------------------------------------------------- fitting on a calibration bag
+def length_targets(data: BagData, dea: DeaEstimates, params: TPlatformParams, *,
+                   skip_s: float = 0.2) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:  # fmt: skip
+    """The RLS capacitance and actuation voltage at the camera frames, and the target DEA lengths there.
+
+    Target: the camera's pivot distance - 2 l_crj (the l_DE of 4.7). Returns (C, v, l, frames).
+    """
+    if not len(data.camera_stamp):
+        raise CalibrationError("the bag has no camera/dea_lengths messages to calibrate against")
+    good = (dea.health == 0).all(axis=1) & np.isfinite(dea.capacitance).all(axis=1)
+    good &= (dea.stamp_ns - data.block_stamp[0]) / 1e9 > skip_s
+    if good.sum() < 2:
+        raise CalibrationError("the bag has too few valid capacitance estimates to calibrate on")
+    ts = dea.stamp_ns[good]
+    inside = (data.camera_stamp >= ts[0]) & (data.camera_stamp <= ts[-1])
+    tc = data.camera_stamp[inside]
+    cap = np.column_stack([np.interp(tc, ts, dea.capacitance[good, j]) for j in range(2)])
+    volt = np.column_stack([np.interp(tc, ts, dea.actuation_voltage[good, j]) for j in range(2)])
+    target = data.camera_pivot[inside] - 2 * np.array([params.l_cr1, params.l_cr2])
+    return cap, volt, target, int(inside.sum())
+
+
+def fit_lengths(data: BagData, dea: DeaEstimates, params: TPlatformParams, bag: str) -> CalibratedLengthMap:
+    """The length map (5.10) per DEA by least squares against the camera (:func:`length_targets`)."""
+    cap, volt, target, frames = length_targets(data, dea, params)
+    lmap = fit_length_map(cap, volt, target, (params.dea_c0(0), params.dea_c0(1)))
+    lmap.info.update({"bag": bag, "camera_frames": frames,
+                      "target": f"camera pivot distance - 2 l_cr (l_cr = {params.l_cr1 * 1e3:.4f} / "
+                                f"{params.l_cr2 * 1e3:.4f} mm)"})  # fmt: skip
+    return lmap
+
+
+def fit_kinematics(data: BagData, params: TPlatformParams, bag: str) -> KinematicsCalibration:
+    """Mounting offsets from the camera's poses and pivot distances (sec. 4.3.3)."""
+    if not len(data.camera_stamp):
+        raise CalibrationError(f"{bag}: no camera messages to calibrate against")
+    n = min(len(data.camera_q), len(data.camera_pivot))
+    _p, info = calibrate_kinematics(params, data.camera_q[:n], data.camera_pivot[:n])
+    return KinematicsCalibration(dict(info["offsets_m"]), {
+        "frames": info["frames"], "rms_residual_mm": info["rms_residual_mm"], "bag": bag,
+        "method": "least squares of camera pivot distances (4.5)-(4.7) at camera poses"})  # fmt: skip
+
+
+def actuator_outputs(data: BagData, params: TPlatformParams) -> DeaEstimates:
+    """The RLS over the whole bag, once; the lengths of any map follow by :meth:`DeaEstimates.remapped`."""
+    return run_actuator_stage(data, ActuatorEstimator(PhysicsLengthMap.from_params(params)))[0]
+
+
+def pose_problem(data: BagData, dea: DeaEstimates, calib: Calibration, nominal: TPlatformParams, *,
+                 use_dynamics: bool | None = None) -> PoseProblem:  # fmt: skip
+    """What the pose-level fits work on: the bag's lengths under ``calib``'s map, its parameters, the camera."""
+    if not len(data.camera_stamp):
+        raise CalibrationError("the bag has no camera/pose messages to calibrate against")
+    d = dea.remapped(calib.length_map_for(nominal))
+    return PoseProblem(calib.apply_to(nominal, use_dynamics=use_dynamics), d.stamp_ns, d.length,
+                       d.actuation_voltage, (d.health == 0).all(axis=1), data.camera_stamp, data.camera_q,
+                       data.duration)  # fmt: skip
+
+
+def tune_configs(problem: PoseProblem, configs: Sequence[EkfConfig], *, max_evals: int = 150,
+                 log: Callable[[str], None] = print) -> tuple[NoiseEntry, ...]:  # fmt: skip
+    """S_f/S_h tuned per configuration (:func:`tplat_sensing.tuning.tune_noise`)."""
+    entries = []
+    for base in configs:
+        e = NoiseEntry.from_tuning(tune_noise(problem, base, max_evals=max_evals))
+        b, a = e.info["rms_before"], e.info["rms_after"]
+        log(f"  tuned {e.label} in {e.info['evaluations']} runs ({e.info['seconds']:.0f} s): "
+            f"q_x {b['q_x_mm']:.3f} -> {a['q_x_mm']:.3f} mm, q_y {b['q_y_mm']:.3f} -> {a['q_y_mm']:.3f} mm, "
+            f"alpha {b['alpha_deg']:.3f} -> {a['alpha_deg']:.3f} deg")  # fmt: skip
+        entries.append(e)
+    return tuple(entries)
+
+
+NOISE_METHOD = ("Nelder-Mead in log10(S_f, S_h) of the squared camera pose error per DoF target "
+                "+ 0.05 log(mean NIS / 2)^2 (tplat_sensing.tuning)")  # fmt: skip
+
+
+def calibrate_all(data: BagData, nominal: TPlatformParams, configs: Sequence[EkfConfig], *, bag: str,
+                  dynamics: bool = True, max_evals: int = 150, seconds: float | None = None,
+                  log: Callable[[str], None] = print) -> Calibration:  # fmt: skip
+    """Every stage on one calibration bag: length map, kinematics, dynamics, length map again, noise.
+
+    The RLS runs once; each stage re-maps its lengths. The EKF takes the identified dynamics
+    only where they lower its camera error on this bag (``dynamics.use_in_ekf``).
+    """
+    t0 = time.perf_counter()
+    dea = actuator_outputs(data, nominal)
+    lmap = fit_lengths(data, dea, nominal, bag)
+    kin = fit_kinematics(data, nominal, bag)
+    r_l, r_k = lmap.info["rms_residual_mm"], kin.fit["rms_residual_mm"]
+    log(f"  1 length map (5.10): residual {r_l[0]:.4f} / {r_l[1]:.4f} mm")
+    log(f"  2 kinematics (4.5)-(4.7): residual {r_k[0]:.4f} / {r_k[1]:.4f} mm")
+    calib = Calibration(params=nominal.name, length_map=lmap, kinematics=kin, source=bag)
+    if dynamics:
+        raw = identify_dynamics(pose_problem(data, dea, calib, nominal, use_dynamics=False))
+        dyn = DynamicsCalibration(dict(raw["values_si"]), True, dict(raw["fit"]))
+        v, f = dyn.values_si, dyn.fit
+        log(f"  3 dynamics: l_cr {v['l_cr1'] * 1e3:.4f} / {v['l_cr2'] * 1e3:.4f} mm, "
+            f"d_alpha x{v['d_alpha'] / nominal.d_alpha:.3f}, tau_y {v['tau_y']:.3f} N; segment RMS alpha "
+            f"{f['segment_rms_before']['alpha_deg']:.3f} -> {f['segment_rms_after']['alpha_deg']:.3f} deg")  # fmt: skip
+        calib = calib.with_sections(dynamics=dyn)
+        # the DEA length is the pivot distance minus 2 l_cr: the map refitted with the identified l_cr
+        with_dyn = calib.with_sections(length_map=fit_lengths(data, dea, calib.apply_to(nominal), bag))
+        costs = [pose_cost(evaluate_noise(pose_problem(data, dea, c, nominal, use_dynamics=u), EkfConfig())[0], 0.0)
+                 for c, u in ((calib, False), (with_dyn, True))]  # fmt: skip
+        use = costs[1] < costs[0]
+        dyn = replace(dyn, use_in_ekf=use, fit={**dyn.fit, "ekf2_cost_without_with": costs})
+        calib = (with_dyn if use else calib).with_sections(dynamics=dyn)
+        log(f"  4 EKF2 camera cost without / with the identified dynamics: {costs[0]:.3f} / {costs[1]:.3f}: "
+            + ("the EKF uses them (length map refitted with the identified l_cr)" if use
+               else "the EKF keeps the nominal dynamics, the open-loop model uses them"))  # fmt: skip
+    log("  5 noise:")
+    problem = pose_problem(data, dea, calib, nominal).window(seconds)
+    noise = tune_configs(problem, configs, max_evals=max_evals, log=log)
+    calib = calib.with_sections(noise=noise, noise_info={"method": NOISE_METHOD, "bag": bag})
+    log(f"  calibrated in {time.perf_counter() - t0:.0f} s")
+    return calib

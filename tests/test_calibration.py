@@ -1,0 +1,154 @@
+"""The typed calibration file: load, validation with clear errors, atomic save, and its effect on the estimators."""
+
+from __future__ import annotations
+
+import copy
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from tplat_sensing import calibration as calmod
+from tplat_sensing.calibration import Calibration, CalibrationError, NoiseEntry
+from tplat_sensing.estimators.length_map import PhysicsLengthMap
+from tplat_sensing.estimators.pose import EkfConfig
+from tplat_sensing.params import load_params
+
+BAGS = Path(__file__).parents[1] / "bags"
+
+
+@pytest.fixture(scope="module")
+def reference_doc() -> dict:
+    return Calibration.load().as_dict()
+
+
+def test_reference_round_trips_through_save(tmp_path, genb):
+    ref = Calibration.load()
+    out = ref.save(tmp_path / "cal.yaml")
+    back = Calibration.load(out)
+    assert back.as_dict() == ref.as_dict() and back.source == str(out)
+    assert out.read_text().startswith("# tplat calibration")  # the header survives
+    np.testing.assert_array_equal(back.length_map.coefficients, ref.length_map.coefficients)
+    assert back.apply_to(genb) == ref.apply_to(genb)
+
+
+def test_apply_to_uses_offsets_and_dynamics_only_where_they_apply(genb):
+    cal = Calibration.load()
+    assert cal.dynamics is not None and not cal.dynamics.use_in_ekf  # the reference robot keeps nominal dynamics
+    ekf = cal.apply_to(genb)
+    model = cal.apply_to(genb, use_dynamics=True)
+    assert ekf.a_1 == cal.kinematics.offsets_m["a_1"] != genb.a_1
+    assert ekf.l_cr1 == genb.l_cr1 and model.l_cr1 == cal.dynamics.values_si["l_cr1"] != genb.l_cr1
+    with pytest.raises(CalibrationError, match="parameter set 'genb', not 'gena'"):
+        cal.apply_to(load_params("gena"))
+
+
+def test_noise_entry_applies_to_the_config():
+    cal = Calibration.load()
+    cfg = cal.config_with_noise(EkfConfig(estimator="ekf3", integrator="sdirk"))
+    entry = cal.noise_for("ekf3", "sdirk", 1000.0)
+    assert isinstance(entry, NoiseEntry) and cfg.s_f3 == entry.s_f and cfg.s_h == entry.s_h
+
+
+def _broken(doc: dict, path: tuple, value) -> dict:
+    d = copy.deepcopy(doc)
+    node = d
+    for k in path[:-1]:
+        node = node[k]
+    if value is KeyError:
+        del node[path[-1]]
+    else:
+        node[path[-1]] = value
+    return d
+
+
+@pytest.mark.parametrize(
+    ("path", "value", "message"),
+    [
+        (("length_map", "dea1", "c_ref"), float("nan"), "c_ref and v_ref must be positive and finite"),
+        (("length_map", "v_ref"), -1.0, "c_ref and v_ref must be positive"),
+        (("length_map", "dea2", "p"), [[1, 2]], "expected dea1/dea2 with c_ref and p"),
+        (("length_map", "dea1", "p"), [[float("nan"), 0, 0, 0], [0, 0, 0, 0]], "p must be 2 x 4 finite numbers"),
+        (("noise", "configs", 0, "s_f"), [float("nan"), 1, 1, 1], r"noise.configs\[0\].s_f\[0\]: must be finite"),
+        (("noise", "configs", 0, "s_f"), 1e-9, "expected a list of 4 numbers"),
+        (("noise", "configs", 0, "s_f"), [-1, 1, 1, 1], "must be positive"),
+        (("noise", "configs", 0, "s_h"), [0.0, 1e-9], r"s_h\[0\]: must be positive"),
+        (("noise", "configs", 1, "s_f"), [1, 1, 1, 1], "expected a list of 6 numbers"),  # EKF3 has 6 states
+        (("noise", "configs", 0, "estimator"), "ekf9", "estimator: must be one of"),
+        (("noise", "configs", 0, "rate_hz"), 0, "rate_hz: 0 is outside"),
+        (("kinematics", "offsets_m", "a_1"), [0.005, 0.006], "kinematics.offsets_m.a_1: expected a number"),
+        (("kinematics", "offsets_m", "a_1"), 5.0, "outside 0 .. 0.1"),
+        (("kinematics", "offsets_m", "z_9"), 0.005, "unknown z_9"),
+        (("dynamics", "values_si", "l_cr1"), float("inf"), "must be finite"),
+        (("dynamics", "use_in_ekf"), "yes", "expected true or false"),
+        (("version",), 2, "version 2 is not supported"),
+        (("kind",), "something", "not a tplat calibration"),
+        (("extra_section",), {}, "unknown extra_section"),
+    ],
+)
+def test_invalid_values_are_refused_naming_the_field(tmp_path, reference_doc, path, value, message):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(yaml.safe_dump(_broken(reference_doc, path, value)))
+    with pytest.raises(CalibrationError, match=message) as exc:
+        Calibration.load(bad)
+    assert str(bad) in str(exc.value)
+
+
+def test_missing_length_map_is_an_error_not_a_silent_physics_map(tmp_path, reference_doc, genb):
+    path = tmp_path / "no_map.yaml"
+    path.write_text(yaml.safe_dump(_broken(reference_doc, ("length_map",), KeyError)))
+    cal = Calibration.load(path)
+    with pytest.raises(CalibrationError, match="has no length_map section"):
+        cal.length_map_for(genb)
+    assert isinstance(cal.length_map_for(genb, physics=True), PhysicsLengthMap)  # asked for explicitly
+
+
+def test_unreadable_files_give_one_line_errors(tmp_path):
+    (tmp_path / "bin.yaml").write_bytes(b"\xff\xfe\x00\x81 not text")
+    (tmp_path / "bad.yaml").write_text("kind: [unclosed\n")
+    for name, message in (("bin.yaml", "cannot be read as text"), ("bad.yaml", "not valid YAML")):
+        with pytest.raises(CalibrationError, match=message) as exc:
+            Calibration.load(tmp_path / name)
+        assert "\n" not in str(exc.value)
+    with pytest.raises(CalibrationError, match="is a directory"):
+        Calibration.load().save(tmp_path)
+
+
+def test_save_is_atomic_a_failed_write_keeps_the_old_file(tmp_path, monkeypatch):
+    out = tmp_path / "cal.yaml"
+    Calibration.load().save(out)
+    before = out.read_bytes()
+
+    def broken_replace(src, dst):
+        raise OSError("disk full")
+
+    monkeypatch.setattr(calmod.os, "replace", broken_replace)
+    with pytest.raises(OSError, match="disk full"):
+        Calibration.load().with_sections(noise=()).save(out)
+    assert out.read_bytes() == before
+    assert [p.name for p in tmp_path.iterdir()] == ["cal.yaml"]  # no temporary left behind
+    monkeypatch.setattr(calmod.os, "replace", os.replace)
+
+
+def test_calibrate_all_runs_the_rls_once(monkeypatch, genb):
+    """The pipeline re-maps the lengths for every stage instead of re-running the RLS."""
+    from tplat_sensing.replay import load_bag
+
+    data = load_bag(BAGS / "sine")
+    calls = []
+    real = calmod.run_actuator_stage
+
+    def counting(*args, **kwargs):
+        calls.append(1)
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(calmod, "run_actuator_stage", counting)
+    cal = calmod.calibrate_all(data, genb, [EkfConfig()], bag="sine", max_evals=3, seconds=3.0, log=lambda _m: None)
+    assert len(calls) == 1
+    assert cal.length_map is not None and cal.kinematics is not None and cal.dynamics is not None
+    assert len(cal.noise) == 1 and cal.noise[0].estimator == "ekf2"
+    # the fitted map reproduces the committed reference calibration's (same bag, same pipeline)
+    ref = Calibration.load()
+    np.testing.assert_allclose(cal.kinematics.offsets_m["a_1"], ref.kinematics.offsets_m["a_1"], rtol=1e-6)
