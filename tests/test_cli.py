@@ -87,3 +87,16 @@ def test_dynamics_json():
     assert len(times) == 2 and 0.2 < times[0] < times[1] < 3.0
     s = d["stiffness"]
     assert s["ekf3_full_median"] > 1000 > s["ekf2_reduced_median"]
+
+
+def test_live_commands_keep_discovery_on_this_host_unless_told():
+    """tplat run/demo/soak/record: ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST by default; the user's setting wins."""
+    from tplat_sim.ros.launch import ros_network_env
+
+    env = ros_network_env(None, base={})
+    assert env["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST" and "ROS_DOMAIN_ID" not in env
+    env = ros_network_env(7, base={"ROS_AUTOMATIC_DISCOVERY_RANGE": "SUBNET", "ROS_DOMAIN_ID": "3"})
+    assert env == {"ROS_AUTOMATIC_DISCOVERY_RANGE": "SUBNET", "ROS_DOMAIN_ID": "7"}
+    for cmd in (["run", "sine"], ["demo"], ["soak"], ["record", "out/x"]):
+        proc = subprocess.run([*TPLAT, *cmd, "--domain-id", "999"], capture_output=True, text=True)
+        assert proc.returncode == 2 and "outside the ROS domain ids 0..232" in proc.stderr, cmd

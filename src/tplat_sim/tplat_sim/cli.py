@@ -185,7 +185,8 @@ def cmd_run(args: argparse.Namespace) -> int:
                      force=args.force, sensing=not args.no_sensing, calib=args.calib,
                      split_sensing=args.split_sensing, camera_node=args.camera_node,
                      sensing_params={"estimator": main_est, "integrator": integ},
-                     extra_estimators=("ekf3",) if args.estimator == "both" else ())  # fmt: skip
+                     extra_estimators=("ekf3",) if args.estimator == "both" else (),
+                     domain_id=args.domain_id)  # fmt: skip
 
 
 SOAK_TARGETS = {"lost_blocks": 0, "latency_p99_ms": 5.0, "sensing_cpu_share": 0.5}
@@ -205,7 +206,8 @@ def cmd_soak(args: argparse.Namespace) -> int:
         print(f"tplat soak: {args.scene} live for {args.duration:g} s "
               f"(hardware, sensing{', recorder' if args.record else ''}); targets {SOAK_TARGETS}", flush=True)  # fmt: skip
         code = run_scene(args.scene, scene, record=args.record, duration=args.duration, force=False,
-                         sensing_params={"summary_file": str(summary_file)}, report=report, quiet=False)  # fmt: skip
+                         sensing_params={"summary_file": str(summary_file)}, report=report, quiet=False,
+                         domain_id=args.domain_id)  # fmt: skip
         if not summary_file.is_file():
             print("tplat soak: the sensing node wrote no summary", file=sys.stderr)
             return 1
@@ -249,7 +251,12 @@ def cmd_soak(args: argparse.Namespace) -> int:
 
 
 def cmd_record(args: argparse.Namespace) -> int:
+    import os
+
     from tplat_sim.ros import recorder
+    from tplat_sim.ros.launch import ros_network_env
+
+    os.environ.update(ros_network_env(args.domain_id))  # read by rclpy.init in this process
 
     extra = ["--topics", *args.topics] if args.topics else []
     return recorder.main([args.out, *extra, *(["--force"] if args.force else []), "--duration", str(args.duration),
@@ -533,7 +540,8 @@ def cmd_demo(args: argparse.Namespace) -> int:
     summary_file.unlink(missing_ok=True)
     report: dict = {}
     code = run_scene(args.scene, scene, ns="tplat", record=str(bag), duration=args.duration, force=True,
-                     sensing_params={"summary_file": str(summary_file.resolve())}, report=report)  # fmt: skip
+                     sensing_params={"summary_file": str(summary_file.resolve())}, report=report,
+                     domain_id=args.domain_id)  # fmt: skip
     if code != 0:
         print(f"tplat demo: the live run failed (status {code})", file=sys.stderr)
         return code
@@ -658,6 +666,23 @@ def _scene_names() -> tuple[str, ...]:
     return builtin_scenes()
 
 
+def _domain_id(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if not 0 <= v <= 232:
+        raise argparse.ArgumentTypeError(f"{v} is outside the ROS domain ids 0..232")
+    return v
+
+
+def _add_network_args(p: argparse.ArgumentParser) -> None:
+    """The options of every command that starts nodes: they talk on this host only unless the environment opens it."""
+    p.add_argument("--domain-id", type=_domain_id, metavar="N",
+                   help="ROS_DOMAIN_ID of the nodes (default: the environment's, else 0); discovery stays on "
+                        "localhost unless ROS_AUTOMATIC_DISCOVERY_RANGE is set (README, Network)")  # fmt: skip
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="tplat", description="tplat: self-sensing T-Platform tools (models, analyses)")
     sub = ap.add_subparsers(dest="command", required=True)
@@ -725,6 +750,7 @@ def build_parser() -> argparse.ArgumentParser:
                      help="run the lengths and pose nodes as two processes instead of the one sensing node")  # fmt: skip
     run.add_argument("--camera-node", action="store_true",
                      help="run the camera stub as its own node (fed by ground_truth/state) instead of in the hardware node")  # fmt: skip
+    _add_network_args(run)
     run.set_defaults(func=cmd_run)
 
     so = sub.add_parser("soak", help="the live chain for minutes: latency, CPU per node, dropped blocks vs targets")
@@ -732,6 +758,7 @@ def build_parser() -> argparse.ArgumentParser:
     so.add_argument("--duration", type=float, default=600.0, help="seconds (default 600)")
     so.add_argument("--record", metavar="DIR", help="also record everything (adds the recorder's load)")
     so.add_argument("--json", action="store_true")
+    _add_network_args(so)
     so.set_defaults(func=cmd_soak)
 
     rec = sub.add_parser("record", help="record live topics into a rosbag2 MCAP bag (raw, kill-safe)")
@@ -740,6 +767,7 @@ def build_parser() -> argparse.ArgumentParser:
     rec.add_argument("--ns", default="tplat")
     rec.add_argument("--duration", type=float, default=0.0, help="stop after S seconds (0 = until Ctrl-C)")
     rec.add_argument("--force", action="store_true")
+    _add_network_args(rec)
     rec.set_defaults(func=cmd_record)
 
     ov = an_sub.add_parser("overview", help="Gen. B physics overview: Table B.2 variants, dynamics, RDEA, plots")
@@ -827,6 +855,7 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--scene", default="sine", help="scene to run (default: sine)")
     demo.add_argument("--duration", type=float, default=20.0, help="seconds (default 20)")
     demo.add_argument("--out", default=str(DEFAULT_OUT / "demo"))
+    _add_network_args(demo)
     demo.set_defaults(func=cmd_demo)
     return ap
 

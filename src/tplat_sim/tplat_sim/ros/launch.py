@@ -55,6 +55,23 @@ class Proc:
         return self.popen.returncode  # type: ignore[return-value]
 
 
+#: ROS 2's default discovery reaches the whole subnet on domain 0: any host on the LAN could then
+#: publish voltage_command to the amplifiers. tplat's launchers keep discovery on this host unless the
+#: user's environment says otherwise (README, "Network").
+DISCOVERY_DEFAULT = "LOCALHOST"
+
+
+def ros_network_env(domain_id: int | None = None, base: dict[str, str] | None = None) -> dict[str, str]:
+    """The environment for tplat's nodes: discovery on localhost unless set, and the DDS domain if given."""
+    env = dict(os.environ if base is None else base)
+    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", DISCOVERY_DEFAULT)
+    if domain_id is not None:
+        if not 0 <= int(domain_id) <= 232:
+            raise ValueError(f"ROS domain id must be 0..232, got {domain_id}")
+        env["ROS_DOMAIN_ID"] = str(int(domain_id))
+    return env
+
+
 def _ros_args(ns: str, params: dict[str, object]) -> list[str]:
     args = ["--ros-args", "-r", f"__ns:=/{ns.strip('/')}" if ns.strip("/") else "__ns:=/"]
     for k, v in params.items():
@@ -67,13 +84,16 @@ def run_scene(scene_ref: str, scene: Scene, *, ns: str = "tplat", record: str | 
               command_source: str = "scene", force: bool = False, quiet: bool = False, sensing: bool = True,
               calib: str | None = None, split_sensing: bool = False, camera_node: bool = False,
               sensing_params: dict[str, object] | None = None, report: dict | None = None,
-              extra_estimators: tuple[str, ...] = (), subscriber_timeout: float = 120.0) -> int:  # fmt: skip
+              extra_estimators: tuple[str, ...] = (), subscriber_timeout: float = 120.0,
+              domain_id: int | None = None) -> int:  # fmt: skip
     """Run the scene live; returns the exit status (0 = all nodes finished cleanly).
 
     ``sensing_params`` go to the sensing node; ``extra_estimators`` (e.g. ``("ekf3",)``)
     run as pose nodes on the same ``dea/estimates``, publishing under ``pose_<name>/``.
     ``subscriber_timeout``: how long the hardware node waits for the other nodes to subscribe
-    (they load their kernels first) before it fails the run. ``report`` (a dict) receives each
+    (they load their kernels first) before it fails the run. ``domain_id``: the DDS domain (else the
+    environment's); discovery stays on this host unless ROS_AUTOMATIC_DISCOVERY_RANGE says otherwise.
+    ``report`` (a dict) receives each
     node's CPU seconds and lifetime: ``report["cpu"][name] = {"cpu_s", "wall_s"}``.
     """
     py = sys.executable
@@ -81,7 +101,7 @@ def run_scene(scene_ref: str, scene: Scene, *, ns: str = "tplat", record: str | 
     common = {"scene": scene_arg, "seed": seed, "plant_seed": plant_seed}
     procs: list[Proc] = []
     out = None if not quiet else subprocess.DEVNULL
-    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    env = {**ros_network_env(domain_id), "PYTHONUNBUFFERED": "1"}
 
     def start(name: str, module: str, extra: list[str], params: dict[str, object],
               remaps: dict[str, str] | None = None) -> None:  # fmt: skip
