@@ -133,11 +133,14 @@ def run_scene(scene_ref: str, scene: Scene, *, ns: str = "tplat", record: str | 
                  "wait_for_truth_subscribers": int(bool(record)) + int(scene.needs_camera and camera_node),
                  "camera": not camera_node, "subscriber_timeout": subscriber_timeout}  # fmt: skip
     if record:  # the recorder must be subscribed to the other nodes' outputs too before the clock starts
-        outputs = (["camera/pose", "camera/dea_lengths"] if scene.needs_camera else []) + (
-            ["dea/estimates", "pose/odometry", *(f"pose_{e}/odometry" for e in extra_estimators)]
+        # dea/estimates has the pose nodes as subscribers besides the recorder: counting only one let the clock
+        # start before the recorder had subscribed, and it missed the first second (seen under load)
+        estimate_readers = 1 + int(split_sensing) + len(extra_estimators)
+        outputs = ([("camera/pose", 1), ("camera/dea_lengths", 1)] if scene.needs_camera else []) + (
+            [("dea/estimates", estimate_readers), ("pose/odometry", 1), *((f"pose_{e}/odometry", 1) for e in extra_estimators)]
             if scene.needs_electrical and sensing else [])  # fmt: skip
         if outputs:
-            hw_params["wait_for_topics"] = "[" + ",".join(f"'{t}:1'" for t in outputs) + "]"
+            hw_params["wait_for_topics"] = "[" + ",".join(f"'{t}:{n}'" for t, n in outputs) + "]"
     if duration:
         hw_params["duration"] = float(duration)
     start("hardware", "tplat_sim.ros.hardware_node", [], hw_params)

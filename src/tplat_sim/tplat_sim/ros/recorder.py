@@ -16,6 +16,7 @@ import importlib
 import json
 import signal
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -23,6 +24,7 @@ import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
 
 from tplat_sensing.bag import cdr
 from tplat_sensing.bag.schemas import schema_text
@@ -104,17 +106,24 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--duration", type=float, default=0.0, help="stop after this many seconds (0 = until interrupted)")
     args = ap.parse_args(own)
 
-    def _stop(_sig: int, _frame: object) -> None:
-        raise KeyboardInterrupt
+    stop = threading.Event()
 
+    def _stop(_sig: int, _frame: object) -> None:
+        stop.set()
+
+    # SIGINT and SIGTERM end the loop between two callbacks: the bag is closed cleanly and no write is
+    # cut in half. rclpy's own SIGINT handler is off: it shut the context down at any point, and a
+    # shutdown between the rclpy.ok() check and spin_once made the wait set fail (RCLError, exit 1)
+    # instead of a clean close (seen under load in the live tests).
     signal.signal(signal.SIGTERM, _stop)
-    rclpy.init(args=["recorder", *ros_args])
+    signal.signal(signal.SIGINT, _stop)
+    rclpy.init(args=["recorder", *ros_args], signal_handler_options=SignalHandlerOptions.NO)
     node = None
     try:
         node = Recorder(Path(args.out), topics=args.topics, overwrite=args.force)
         t_end = time.monotonic() + args.duration if args.duration > 0 else None
         print(f"recorder: writing {args.out}", flush=True)
-        while rclpy.ok() and (t_end is None or time.monotonic() < t_end):
+        while not stop.is_set() and rclpy.ok() and (t_end is None or time.monotonic() < t_end):
             rclpy.spin_once(node, timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
