@@ -1,13 +1,22 @@
-"""The ``main`` of every tplat node: init, spin, clean shutdown, clear errors (ros2/examples style)."""
+"""The ``main`` of every tplat node: init, spin, clean shutdown, clear errors (ros2/examples style).
+
+SIGINT and SIGTERM set a stop flag that the spin loop checks between callbacks; rclpy's own
+signal handler is off. That handler shut the context down at any moment, and a shutdown
+between the executor's ``ok()`` check and building its wait set raised ``RCLError`` (exit 1)
+instead of a clean stop. Seen under load in the live tests, in ``rclpy.spin`` itself.
+"""
 
 from __future__ import annotations
 
+import signal
 import sys
+import threading
 from collections.abc import Callable
 
 import rclpy
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
 
 from tplat_sensing.calibration import CalibrationError
 from tplat_sensing.params import ParameterError
@@ -16,15 +25,29 @@ from tplat_sensing.params import ParameterError
 CONFIG_ERRORS: tuple[type[BaseException], ...] = (ParameterError, CalibrationError, ValueError)
 
 
+def spin_until_stopped(node: Node, stop: threading.Event, done: Callable[[], bool] = lambda: False) -> None:
+    """Run the node's callbacks until ``stop`` is set (a signal), ``done()`` or the context ends."""
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    try:
+        while not stop.is_set() and not done() and rclpy.ok():
+            executor.spin_once(timeout_sec=0.05)
+    finally:
+        executor.remove_node(node)
+
+
 def run_node(factory: Callable[[], Node], name: str, args: list[str] | None = None,
-             spin: Callable[[Node], None] = rclpy.spin) -> int:  # fmt: skip
+             spin: Callable[[Node, threading.Event], None] = spin_until_stopped) -> int:  # fmt: skip
     """Create the node with ``factory`` and spin it until Ctrl-C/SIGTERM; returns the exit status."""
-    rclpy.init(args=args)
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda _s, _f: stop.set())
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     node = None
     code = 0
     try:
         node = factory()
-        spin(node)
+        spin(node, stop)
         code = getattr(node, "exit_code", 0)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass

@@ -34,13 +34,12 @@ import numpy as np
 import rclpy
 from geometry_msgs.msg import PoseWithCovarianceStamped
 from rcl_interfaces.msg import IntegerRange, ParameterDescriptor
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from std_msgs.msg import String
 
 from tplat_msgs.msg import AmplifierBlock, PlantState, TrackedLengths, VoltageCommand
-from tplat_sensing.ros.spin import run_node
+from tplat_sensing.ros.spin import run_node, spin_until_stopped
 from tplat_sim.offline import DEFAULT_BLOCK_SIZE, run_info
 from tplat_sim.outputs import OrderedQueue, block_messages
 from tplat_sim.plant import STATUS_CLAMPED, STATUS_REJECTED, STATUS_STALE_COMMAND, RigSimulator
@@ -123,6 +122,7 @@ class HardwareNode(Node):
         self.t0_mono = 0.0
         self.lateness: list[float] = []
         self.finished = threading.Event()
+        self.stopping = threading.Event()
         self.failed: str | None = None
         self.exit_code = 0
         self._thread = threading.Thread(target=self._run, name="hardware-pacer", daemon=True)
@@ -159,7 +159,7 @@ class HardwareNode(Node):
                 have.append(("ground_truth/state", self.pub_truth.get_subscription_count(), self.wait_truth))
             have += [(t, self.count_subscribers(f"{ns}/{t}"), c) for t, c in self.wait_topics]
             missing = [f"{t}: {n} of {c}" for t, n, c in have if n < c]
-            if not missing or time.monotonic() >= deadline:
+            if not missing or time.monotonic() >= deadline or self.stopping.is_set():
                 return missing
             time.sleep(0.02)
 
@@ -178,7 +178,7 @@ class HardwareNode(Node):
             epoch_ns = time.time_ns()
             frames = OrderedQueue()
             seq = 0
-            while rclpy.ok() and not self.sim.done:
+            while rclpy.ok() and not self.stopping.is_set() and not self.sim.done:
                 with self._lock:
                     block = self.sim.step(self.block_size, live=self.live_commands)
                 if block.status.any() and STATUS_STALE_COMMAND & int(np.bitwise_or.reduce(block.status)):
@@ -215,12 +215,13 @@ class HardwareNode(Node):
             self.finished.set()
 
 
-def _spin_until_done(node: HardwareNode) -> None:
-    """Spin until the scene has been played; a failed simulation sets the exit status."""
-    executor = SingleThreadedExecutor()
-    executor.add_node(node)
-    while rclpy.ok() and not node.finished.is_set():
-        executor.spin_once(timeout_sec=0.05)
+def _spin_until_done(node: HardwareNode, stop: threading.Event) -> None:
+    """Spin until the scene has been played or a signal stops it; a failed simulation sets the exit status."""
+    spin_until_stopped(node, stop, done=node.finished.is_set)
+    if stop.is_set():
+        node.stopping.set()  # the pacing thread ends after its current block
+        node.finished.wait(timeout=1.0)
+        return
     if node.failed:
         node.get_logger().error(f"simulation failed: {node.failed}")
         node.exit_code = 1
