@@ -200,7 +200,7 @@ def test_calibrate_lengths_cli_keeps_other_stages(tmp_path):
     kin = {"offsets_m": {"a_1": 0.005}, "fit": {"note": "kept"}}
     out.write_text(yaml.safe_dump({"kind": "tplat_calibration", "version": 1, "params": "genb", "kinematics": kin}))
     proc = subprocess.run(
-        [*TPLAT, "calibrate", "lengths", str(BAGS / "sine"), "-o", str(out)], capture_output=True, text=True
+        [*TPLAT, "calibrate", "lengths", str(BAGS / "sine"), "-o", str(out), "--force"], capture_output=True, text=True
     )
     assert proc.returncode == 0, proc.stderr
     doc = yaml.safe_load(out.read_text())

@@ -142,18 +142,18 @@ def test_corrupt_or_missing_bag_is_a_clear_error(tmp_path, kind):
         target = tmp_path / "g"
         target.mkdir()
         (target / "g_0.mcap").write_bytes(b"this is not an mcap file at all" * 10)
-        expect = "not an MCAP file"
+        expect, status = "not an MCAP file", 1  # damaged data
     elif kind == "missing":
         target = tmp_path / "nothing"
-        expect = "no such bag"
+        expect, status = "no such bag", 2  # not a bag at all: a usage error
     else:
         target = tmp_path / "e"
         target.mkdir()
-        expect = "no .mcap file"
+        expect, status = "no .mcap file", 2
     with pytest.raises(BagError, match=expect):
         bag_info(target)
     proc = subprocess.run([*TPLAT, "bag", "info", str(target)], capture_output=True, text=True)
-    assert proc.returncode == 2 and expect in proc.stderr and "Traceback" not in proc.stderr
+    assert proc.returncode == status and expect in proc.stderr and "Traceback" not in proc.stderr
 
 
 def test_writer_refuses_to_overwrite(tmp_path):
@@ -182,3 +182,81 @@ def test_tplat_sim_cli_json(tmp_path):
     assert proc.returncode == 2 and "exists; not overwriting" in proc.stderr
     proc = subprocess.run([*TPLAT, "sim", "nope", "--out", str(tmp_path / "x")], capture_output=True, text=True)
     assert proc.returncode == 2 and "neither a built-in scene" in proc.stderr
+
+
+def _small_chunk_copy(src, dst):
+    """A copy of a bag written in 16 kB chunks, so that a cut or a flipped byte spares most of it."""
+    with BagWriter(dst, chunk_size=16 * 1024) as w:
+        for m in BagReader(src).messages():
+            w.add_topic(m.topic, m.msgtype)
+            w.write(m.topic, m.log_time_ns, m.data)
+    return dst
+
+
+@pytest.mark.parametrize("damage", ["cut", "flip"])
+def test_replay_and_calibration_refuse_a_damaged_bag_unless_allowed(sim_bag, tmp_path, damage):
+    out, _ = sim_bag
+    bag = _small_chunk_copy(out, tmp_path / "bag")
+    f = bag / "bag_0.mcap"
+    raw = bytearray(f.read_bytes())
+    if damage == "cut":  # a killed writer: half the file, metadata from an earlier flush
+        f.write_bytes(raw[: len(raw) // 2])
+    else:  # 100 flipped bytes in the middle of the data
+        rng = np.random.default_rng(5)
+        for i in rng.integers(len(raw) // 3, len(raw) // 2, 100):
+            raw[i] ^= 0xFF
+        f.write_bytes(bytes(raw))
+    for cmd in (["replay", str(bag), "--json"], ["replay", str(bag), "--stage", "lengths", "--json"],
+                ["calibrate", "lengths", str(bag), "-o", str(tmp_path / "cal.yaml")]):  # fmt: skip
+        proc = subprocess.run([*TPLAT, *cmd], capture_output=True, text=True, timeout=300)
+        assert proc.returncode == 1, (cmd, proc.stderr)
+        assert "truncated or damaged" in proc.stderr and "--allow-truncated" in proc.stderr
+        assert "Traceback" not in proc.stderr
+    assert not (tmp_path / "cal.yaml").exists()
+    proc = subprocess.run([*TPLAT, "replay", str(bag), "--stage", "lengths", "--json", "--allow-truncated"],
+                          capture_output=True, text=True, timeout=300)  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    res = json.loads(proc.stdout)
+    assert res["truncated"] is True and 0 < res["data_seconds"] < 1.9 and "WARNING" in proc.stderr
+
+
+def test_only_the_files_that_metadata_names_are_the_bag(sim_bag, tmp_path):
+    out, _ = sim_bag
+    bag = _small_chunk_copy(out, tmp_path / "bag")
+    stray = bag / "unrelated_0.mcap"
+    _small_chunk_copy(out, tmp_path / "other")
+    stray.write_bytes((tmp_path / "other" / "other_0.mcap").read_bytes())
+    info = bag_info(bag)
+    assert info["message_count"] == bag_info(out)["message_count"] and info["ignored_files"] == [str(stray)]
+    assert info["metadata_matches_messages"]
+    # --force replaces the bag's own files only
+    BagWriter(bag, overwrite=True).close()
+    assert stray.is_file() and bag_info(bag)["message_count"] == 0
+    # metadata naming a missing file is an error, and so is a directory that is not a bag
+    meta = yaml.safe_load((bag / "metadata.yaml").read_text())
+    meta["rosbag2_bagfile_information"]["relative_file_paths"] = ["gone_0.mcap"]
+    (bag / "metadata.yaml").write_text(yaml.safe_dump(meta))
+    with pytest.raises(BagError, match="metadata.yaml names gone_0.mcap, which is missing"):
+        BagReader(bag)
+    notabag = tmp_path / "notabag"
+    notabag.mkdir()
+    (notabag / "precious.txt").write_text("keep me")
+    with pytest.raises(BagWriteError, match="is not a bag"):
+        BagWriter(notabag, overwrite=True)
+    assert (notabag / "precious.txt").read_text() == "keep me"
+
+
+def test_an_atomic_writer_that_fails_leaves_the_old_bag(sim_bag, tmp_path):
+    out, _ = sim_bag
+    bag = _small_chunk_copy(out, tmp_path / "bag")
+    before = {p.name: p.read_bytes() for p in bag.iterdir()}
+    with pytest.raises(RuntimeError, match="killed"), BagWriter(bag, overwrite=True, atomic=True) as w:
+        w.add_topic("/x", "std_msgs/msg/String")
+        w.write("/x", 1, cdr.encode("std_msgs/msg/String", {"data": "new"}))
+        raise RuntimeError("killed")
+    assert {p.name: p.read_bytes() for p in bag.iterdir()} == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["bag"]  # no staging directory left
+    with BagWriter(bag, overwrite=True, atomic=True) as w:  # a writer that finishes replaces it
+        w.add_topic("/x", "std_msgs/msg/String")
+        w.write("/x", 1, cdr.encode("std_msgs/msg/String", {"data": "new"}))
+    assert bag_info(bag)["message_count"] == 1 and sorted(p.name for p in tmp_path.iterdir()) == ["bag"]

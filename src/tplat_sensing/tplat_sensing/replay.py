@@ -78,12 +78,13 @@ def evaluate_lengths(data: BagData, est: DeaEstimates, *, skip_s: float = 0.1) -
 
 
 def replay_lengths(bag: str | Path, *, calib: str | Path | None = None, params: TPlatformParams | None = None,
-                   cfg: rls.RlsConfig | None = None, physics_map: bool = False) -> dict[str, Any]:  # fmt: skip
+                   cfg: rls.RlsConfig | None = None, physics_map: bool = False,
+                   data: BagData | None = None) -> dict[str, Any]:  # fmt: skip
     """``tplat replay BAG --stage lengths``: run, evaluate, time."""
     params = params or load_params("genb")
     calibration = None if physics_map else Calibration.load(calib)
     lmap = PhysicsLengthMap.from_params(params) if calibration is None else calibration.length_map_for(params)
-    data = load_bag(bag)
+    data = data if data is not None else load_bag(bag)
     est = ActuatorEstimator(lmap, cfg)
     est.warm_up()  # compile/load the kernels outside the timed run
     out, compute_s = run_actuator_stage(data, est)
@@ -96,6 +97,8 @@ def replay_lengths(bag: str | Path, *, calib: str | Path | None = None, params: 
         "real_time_factor": compute_s / data.duration,
         "io_real_time_factor": data.read_seconds / data.duration,
         "data_seconds": data.duration,
+        "truncated": data.truncated,
+        **({"problem": data.problem} if data.truncated else {}),
         "outputs": len(out),
         "lost_blocks": out.lost_blocks,
         "low_excitation_periods": int(np.count_nonzero(out.health & rls.HEALTH_LOW_EXCITATION)),
@@ -190,5 +193,7 @@ def replay_pose(bag: str | Path, *, estimator: str = "ekf2", integrator: str = "
         "calibration": calibration.source,
         "noise": noise_used,
         "data_seconds": data.duration,
+        "truncated": data.truncated,
+        **({"problem": data.problem} if data.truncated else {}),
     }
     return res, track

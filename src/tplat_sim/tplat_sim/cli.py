@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 import time
 from pathlib import Path
@@ -65,10 +66,21 @@ def _add_param_args(p: argparse.ArgumentParser) -> None:
                    help="set both DEA sides to the left or right values (sec. 4.2.1 assumes symmetry)")  # fmt: skip
 
 
-def _json_default(o: Any) -> Any:
+def _plain_json(o: Any) -> Any:
+    """numpy values as Python ones, and NaN/Inf as null: the JSON we print is always valid JSON."""
+    if isinstance(o, dict):
+        return {k: _plain_json(v) for k, v in o.items()}
+    if isinstance(o, (list, tuple)):
+        return [_plain_json(v) for v in o]
     if hasattr(o, "tolist"):
-        return o.tolist()
-    raise TypeError(f"not JSON serializable: {type(o)}")
+        return _plain_json(o.tolist())
+    if isinstance(o, float) and not math.isfinite(o):
+        return None
+    return o
+
+
+def _dumps(o: Any) -> str:
+    return json.dumps(_plain_json(o), allow_nan=False)
 
 
 def cmd_analyze_bistability(args: argparse.Namespace) -> int:
@@ -87,8 +99,7 @@ def cmd_analyze_bistability(args: argparse.Namespace) -> int:
         ]
         report["plots"] = [str(p) for p in plots]
     if args.json:
-        print(json.dumps({"params": params.name, **{k: v for k, v in report.items() if k != "params"}},
-                         default=_json_default))  # fmt: skip
+        print(_dumps({"params": params.name, **{k: v for k, v in report.items() if k != "params"}}))
     else:
         print(bi.format_table(report))
         for p in report.get("plots", []):
@@ -102,7 +113,7 @@ def cmd_analyze_dynamics(args: argparse.Namespace) -> int:
     params = _params_from_args(args)
     res = {"switching": switching_time(params, step_voltage=args.step_kv * 1e3), "stiffness": stiffness_ratios(params)}
     if args.json:
-        print(json.dumps(res, default=_json_default))
+        print(_dumps(res))
         return 0
     print(f"parameter set: {params.name}; full model (4.19) with Radau IIA, exact Jacobian")
     for r in res["switching"]["responses"]:
@@ -130,7 +141,7 @@ def cmd_analyze_rdea(args: argparse.Namespace) -> int:
         out.mkdir(parents=True, exist_ok=True)
         paths = plot_comparison(data, out)
     if args.json:
-        print(json.dumps({"comparison": rows, "plots": [str(p) for p in paths]}))
+        print(_dumps({"comparison": rows, "plots": [str(p) for p in paths]}))
         return 0
     print("RDEA models vs 3R reference, lambda_1 in [1, 1.75] (thesis sec. 3.1.5):")
     print(
@@ -154,7 +165,7 @@ def cmd_sim(args: argparse.Namespace) -> int:
     summary = simulate_to_bag(scene, args.out, seed=args.seed, plant_seed=args.plant_seed, ns=args.ns,
                               block_size=args.block_size, overwrite=args.force, progress=not args.json)  # fmt: skip
     if args.json:
-        print(json.dumps(summary, default=_json_default))
+        print(_dumps(summary))
         return 0
     print(f"wrote {summary['bag']}: scene {scene.name}, {scene.duration:.1f} s simulated in {summary['wall_s']:.2f} s "
           f"({1 / summary['real_time_factor']:.0f}x faster than real time), seed {args.seed}, plant seed {args.plant_seed}")  # fmt: skip
@@ -167,7 +178,7 @@ def cmd_bag_info(args: argparse.Namespace) -> int:
     from tplat_sensing.bag.reader import bag_info, format_info
 
     info = bag_info(args.bag)
-    print(json.dumps(info, default=_json_default) if args.json else format_info(info))
+    print(_dumps(info) if args.json else format_info(info))
     return 0
 
 
@@ -235,7 +246,7 @@ def cmd_soak(args: argparse.Namespace) -> int:
     result["checks"] = checks
     result["passed"] = code == 0 and all(checks.values())
     if args.json:
-        print(json.dumps(result))
+        print(_dumps(result))
     else:
         print(f"sensing node: {summary['updates']} pose updates, {summary['lost_blocks']} lost blocks, "
               f"{summary['resets']} resets")  # fmt: skip
@@ -278,8 +289,9 @@ def _stage_into(path: Path, params: TPlatformParams, header: str, **section: Any
 def cmd_calibrate_lengths(args: argparse.Namespace) -> int:
     from tplat_sensing.replay import calibrate_lengths
 
+    _check_outputs(args, args.output)
     params = load_params(args.params)
-    lmap = calibrate_lengths(args.bag, params=params)
+    lmap = calibrate_lengths(args.bag, params=params, data=_load_bag(args))
     out = Path(args.output)
     header = (f"# tplat calibration (written by: tplat calibrate lengths {args.bag} -o {args.output})\n"
               "# length_map: thesis eq. (5.10) per DEA in scaled form, fitted by least squares against\n"
@@ -287,7 +299,7 @@ def cmd_calibrate_lengths(args: argparse.Namespace) -> int:
     _stage_into(out, params, header, length_map=lmap).save(out)
     rms = lmap.info["rms_residual_mm"]
     if args.json:
-        print(json.dumps({"output": str(out), "length_map": lmap.as_dict()}))
+        print(_dumps({"output": str(out), "length_map": lmap.as_dict()}))
     else:
         print(f"wrote {out}: length map (5.10) fitted on {lmap.info['camera_frames']} camera frames, "
               f"residual RMS {rms[0]:.4f} / {rms[1]:.4f} mm (DEA 1 / 2)")  # fmt: skip
@@ -296,10 +308,10 @@ def cmd_calibrate_lengths(args: argparse.Namespace) -> int:
 
 def cmd_calibrate_kinematics(args: argparse.Namespace) -> int:
     from tplat_sensing.calibration import fit_kinematics
-    from tplat_sensing.replay import load_bag
 
+    _check_outputs(args, args.output)
     params = load_params(args.params)
-    kin = fit_kinematics(load_bag(args.bag), params, args.bag)
+    kin = fit_kinematics(_load_bag(args), params, args.bag)
     out = Path(args.output)
     _stage_into(out, params, "# tplat calibration\n", kinematics=kin).save(out)
     rms = kin.fit["rms_residual_mm"]
@@ -327,12 +339,12 @@ def _parse_configs(text: str) -> list[Any]:
 def cmd_tune(args: argparse.Namespace) -> int:
     """``tplat tune BAG -o FILE``: diagonal S_f, S_h per configuration by numerical optimisation (5.2.4)."""
     from tplat_sensing.calibration import NOISE_METHOD, actuator_outputs, pose_problem, tune_configs
-    from tplat_sensing.replay import load_bag
 
+    _check_outputs(args, args.output)
     nominal = load_params(args.params)
     configs = _parse_configs(args.configs)
     calibration = Calibration.load(args.calib)
-    data = load_bag(args.bag)
+    data = _load_bag(args)
     problem = pose_problem(data, actuator_outputs(data, nominal), calibration, nominal).window(args.seconds)
     print(f"tuning S_f, S_h on {args.bag} ({problem.duration:.1f} s) with {calibration.source}")
     entries = tune_configs(problem, configs, max_evals=args.max_evals, log=(lambda _m: None) if args.json else print)
@@ -341,7 +353,7 @@ def cmd_tune(args: argparse.Namespace) -> int:
     calibration.with_sections(noise=entries, noise_info={"method": NOISE_METHOD, "bag": str(args.bag)},
                               header=header).save(out)  # fmt: skip
     if args.json:
-        print(json.dumps({"output": str(out), "noise": [e.as_dict() for e in entries]}, default=_json_default))
+        print(_dumps({"output": str(out), "noise": [e.as_dict() for e in entries]}))
     else:
         print(f"wrote {out}")
     return 0
@@ -349,12 +361,12 @@ def cmd_tune(args: argparse.Namespace) -> int:
 
 def cmd_calibrate_dynamics(args: argparse.Namespace) -> int:
     from tplat_sensing.calibration import DynamicsCalibration, actuator_outputs, pose_problem
-    from tplat_sensing.replay import load_bag
     from tplat_sensing.tuning import identify_dynamics
 
+    _check_outputs(args, args.output)
     nominal = load_params(args.params)
     calibration = Calibration.load(args.calib)
-    data = load_bag(args.bag)
+    data = _load_bag(args)
     raw = identify_dynamics(pose_problem(data, actuator_outputs(data, nominal), calibration, nominal,
                                          use_dynamics=False))  # fmt: skip
     section = DynamicsCalibration(dict(raw["values_si"]), bool(raw["use_in_ekf"]), dict(raw["fit"]))
@@ -371,12 +383,12 @@ def cmd_calibrate_dynamics(args: argparse.Namespace) -> int:
 def cmd_calibrate_all(args: argparse.Namespace) -> int:
     """Every stage on one calibration bag into one file (:func:`tplat_sensing.calibration.calibrate_all`)."""
     from tplat_sensing.calibration import calibrate_all
-    from tplat_sensing.replay import load_bag
 
+    _check_outputs(args, args.output)
     t0 = time.perf_counter()
     nominal = load_params(args.params)
     configs = _parse_configs(args.configs)
-    data = load_bag(args.bag)  # read once; every stage below works on it
+    data = _load_bag(args)  # read once; every stage below works on it
     print(f"calibrating on {args.bag} ({data.duration:.1f} s)")
     calib = calibrate_all(data, nominal, configs, bag=str(args.bag), dynamics=not args.no_dynamics,
                           max_evals=args.max_evals, seconds=args.seconds)  # fmt: skip
@@ -412,7 +424,7 @@ def _replay_out(args: argparse.Namespace, res: dict, track: Any) -> Path:
     cam = [m for m in BagReader(args.bag).messages([pre + "camera/pose"])]
     n = track.x.shape[1]
     kind = "ekf3" if n == 6 else "ekf2"  # the kinematic baseline's r = (q_x, alpha) is laid out as EKF2's
-    with BagWriter(args.out) as w:
+    with BagWriter(args.out, overwrite=args.force, atomic=True) as w:
         w.add_topic(pre + "pose/odometry", "nav_msgs/msg/Odometry", QOS_RELIABLE)
         w.add_topic(pre + "camera/pose", "geometry_msgs/msg/PoseWithCovarianceStamped")
         keep = ("estimator", "integrator", "rate_hz", "rms", "bag", "calibration", "noise")
@@ -457,14 +469,15 @@ class _ProgressBar:
 
 
 def cmd_replay(args: argparse.Namespace) -> int:
-    from tplat_sensing.replay import load_bag, replay_lengths, replay_pose
+    from tplat_sensing.replay import replay_lengths, replay_pose
 
     if args.stage not in ("lengths", "pose"):
         raise ParameterError(f"--stage {args.stage}: unknown (available: pose, lengths)")
+    _check_outputs(args, args.plot, args.out)
     if args.stage == "pose":
         bar = _ProgressBar() if sys.stderr.isatty() and not args.no_progress else None
         try:
-            data = load_bag(args.bag, progress=bar)  # read once: the replay and --plot use it
+            data = _load_bag(args, progress=bar)  # read once: the replay and --plot use it
             res, _track = replay_pose(args.bag, estimator=args.estimator, integrator=args.integrator, rate_hz=args.rate,
                                       calib=args.calib, params=load_params(args.params), progress=bar, data=data)  # fmt: skip
         except ValueError as exc:
@@ -477,7 +490,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
         if args.out:
             res["out"] = str(_replay_out(args, res, _track))
         if args.json:
-            print(json.dumps(res, default=_json_default))
+            print(_dumps(res))
             return 0
         r = res["rms"]
         print(
@@ -494,9 +507,10 @@ def cmd_replay(args: argparse.Namespace) -> int:
             if key in res:
                 print(f"  wrote {res[key]}")
         return 0
-    res = replay_lengths(args.bag, calib=args.calib, params=load_params(args.params), physics_map=args.physics_map)
+    res = replay_lengths(args.bag, calib=args.calib, params=load_params(args.params), physics_map=args.physics_map,
+                         data=_load_bag(args))  # fmt: skip
     if args.json:
-        print(json.dumps(res, default=_json_default))
+        print(_dumps(res))
         return 0
     fmt = lambda xs, f: " / ".join("n/a" if x is None else f.format(x) for x in xs)  # noqa: E731
     print(f"actuator-level self-sensing of {args.bag} ({res['data_seconds']:.1f} s, length map: {res['length_map']})")
@@ -654,7 +668,7 @@ def cmd_overview(args: argparse.Namespace) -> int:
     ):
         print(f"wrote {path}")
     with open(out / "bistability_genb.json", "w") as fh:
-        json.dump({t: r for t, r in summary}, fh, indent=1, default=_json_default)
+        fh.write(json.dumps(_plain_json({t: r for t, r in summary}), indent=1, allow_nan=False))
     print(f"wrote {out / 'bistability_genb.json'}")
     print(f"\ndone in {time.perf_counter() - t0:.1f} s; plots and JSON are in {out.resolve()}")
     return 0
@@ -664,6 +678,59 @@ def _scene_names() -> tuple[str, ...]:
     from tplat_sim.scene import builtin_scenes
 
     return builtin_scenes()
+
+
+def _number(lo: float, hi: float, *, integer: bool = False, unit: str = "") -> Any:
+    """An argparse type: a finite number in [lo, hi] (one-line usage error otherwise, exit status 2)."""
+
+    def parse(text: str) -> float | int:
+        try:
+            v = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+        if integer and (not v.is_integer() or "." in text or "e" in text.lower()):
+            raise argparse.ArgumentTypeError(f"{text!r} is not an integer")
+        if not math.isfinite(v) or not lo <= v <= hi:
+            raise argparse.ArgumentTypeError(f"{text} is outside {lo:g} .. {hi:g}{unit}")
+        return int(v) if integer else v
+
+    return parse
+
+
+#: longest scene a command simulates or runs (a day; a 1e9 s request would be about 240 TB of bag)
+MAX_DURATION_S = 86400.0
+DURATION = _number(0.01, MAX_DURATION_S, unit=" s")
+SEED = _number(0, 2**32 - 1, integer=True)
+BLOCK_SIZE = _number(1, 10000, integer=True)
+MAX_EVALS = _number(1, 100000, integer=True)
+
+
+def _check_outputs(args: argparse.Namespace, *paths: str | None) -> None:
+    """Before any work: an output that exists is replaced only with --force (one-line error otherwise)."""
+    for p in paths:
+        if p is None:
+            continue
+        if Path(p).is_dir() and not Path(p, "metadata.yaml").is_file():
+            raise ParameterError(f"{p}: is a directory")
+        if Path(p).exists() and not args.force:
+            raise ParameterError(f"{p} exists; --force replaces it")
+
+
+def _add_truncation_arg(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--allow-truncated", action="store_true",
+                   help="use what a truncated or damaged bag holds before the damage (a loud warning; JSON "
+                        "'truncated': true) instead of refusing it")  # fmt: skip
+
+
+def _load_bag(args: argparse.Namespace, progress: Any = None) -> Any:
+    """The bag of ``args.bag``, read once; a truncated one only with --allow-truncated, and then loudly."""
+    from tplat_sensing.bag.data import load_bag
+
+    data = load_bag(args.bag, progress=progress, allow_truncated=args.allow_truncated)
+    if data.truncated:
+        print(f"tplat: WARNING: {args.bag} is truncated or damaged ({data.problem}); using the "
+              f"{data.duration:.1f} s of samples before it", file=sys.stderr)  # fmt: skip
+    return data
 
 
 def _domain_id(text: str) -> int:
@@ -695,12 +762,22 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
     b.add_argument("--out", default=str(DEFAULT_OUT), help="directory for the PNG plots (default: out/)")
     b.add_argument("--no-plots", action="store_true", help="skip the plots (faster)")
-    b.add_argument("--hessian-grid", type=int, default=21, help="grid points per axis of the Fig. 4.6 maps")
+    b.add_argument(
+        "--hessian-grid",
+        type=_number(3, 401, integer=True),
+        default=21,
+        help="grid points per axis of the Fig. 4.6 maps",
+    )
     b.set_defaults(func=cmd_analyze_bistability)
 
     d = an_sub.add_parser("dynamics", help="well-switching time and stiffness ratio (5.11)")
     _add_param_args(d)
-    d.add_argument("--step-kv", type=float, default=3.0, help="voltage step [kV] (default 3)")
+    d.add_argument(
+        "--step-kv",
+        type=_number(0.01, 3.0, unit=" kV (the amplifier range)"),
+        default=3.0,
+        help="voltage step [kV] (default 3)",
+    )
     d.add_argument("--json", action="store_true")
     d.set_defaults(func=cmd_analyze_dynamics)
 
@@ -713,11 +790,13 @@ def build_parser() -> argparse.ArgumentParser:
     sim = sub.add_parser("sim", help="simulate a scene offline (faster than real time) into a rosbag2 MCAP bag")
     sim.add_argument("scene", help=f"built-in scene ({', '.join(_scene_names())}) or a scene YAML file")
     sim.add_argument("--out", required=True, help="bag directory to write")
-    sim.add_argument("--seed", type=int, default=0, help="noise seed of this run (default 0)")
-    sim.add_argument("--plant-seed", type=int, default=1, help="seed of the plant draw; 1 = the reference robot")
-    sim.add_argument("--duration", type=float, help="override the scene duration [s]")
+    sim.add_argument("--seed", type=SEED, default=0, help="noise seed of this run (default 0)")
+    sim.add_argument("--plant-seed", type=SEED, default=1, help="seed of the plant draw; 1 = the reference robot")
+    sim.add_argument("--duration", type=DURATION, help="override the scene duration [s]")
     sim.add_argument("--ns", default="tplat", help="namespace of the topics (default tplat)")
-    sim.add_argument("--block-size", type=int, default=20, help="samples per amplifier block (default 20 = 2 ms)")
+    sim.add_argument(
+        "--block-size", type=BLOCK_SIZE, default=20, help="samples per amplifier block (default 20 = 2 ms)"
+    )
     sim.add_argument("--force", action="store_true", help="overwrite an existing bag directory")
     sim.add_argument("--json", action="store_true", help="print a JSON summary")
     sim.set_defaults(func=cmd_sim)
@@ -733,10 +812,10 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("scene", help="built-in scene or scene YAML file")
     run.add_argument("--ns", default="tplat", help="namespace (several platforms side by side: tplat1, tplat2)")
     run.add_argument("--record", metavar="DIR", help="record all topics of the namespace into this bag")
-    run.add_argument("--seed", type=int, default=0)
-    run.add_argument("--plant-seed", type=int, default=1)
-    run.add_argument("--duration", type=float, help="override the scene duration [s]")
-    run.add_argument("--block-size", type=int, default=20, help="samples per amplifier block")
+    run.add_argument("--seed", type=SEED, default=0)
+    run.add_argument("--plant-seed", type=SEED, default=1)
+    run.add_argument("--duration", type=DURATION, help="override the scene duration [s]")
+    run.add_argument("--block-size", type=BLOCK_SIZE, default=20, help="samples per amplifier block")
     run.add_argument("--commands", choices=("scene", "topic"), default="scene",
                      help="follow the scene's voltage program or commands on <ns>/voltage_command")  # fmt: skip
     run.add_argument("--force", action="store_true", help="overwrite the --record bag")
@@ -755,7 +834,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     so = sub.add_parser("soak", help="the live chain for minutes: latency, CPU per node, dropped blocks vs targets")
     so.add_argument("--scene", default="sine")
-    so.add_argument("--duration", type=float, default=600.0, help="seconds (default 600)")
+    so.add_argument("--duration", type=DURATION, default=600.0, help="seconds (default 600)")
     so.add_argument("--record", metavar="DIR", help="also record everything (adds the recorder's load)")
     so.add_argument("--json", action="store_true")
     _add_network_args(so)
@@ -765,7 +844,12 @@ def build_parser() -> argparse.ArgumentParser:
     rec.add_argument("out", help="bag directory to create")
     rec.add_argument("--topics", nargs="*", help="topics (default: everything under the namespace)")
     rec.add_argument("--ns", default="tplat")
-    rec.add_argument("--duration", type=float, default=0.0, help="stop after S seconds (0 = until Ctrl-C)")
+    rec.add_argument(
+        "--duration",
+        type=_number(0.0, MAX_DURATION_S, unit=" s"),
+        default=0.0,
+        help="stop after S seconds (0 = until Ctrl-C)",
+    )
     rec.add_argument("--force", action="store_true")
     _add_network_args(rec)
     rec.set_defaults(func=cmd_record)
@@ -787,12 +871,16 @@ def build_parser() -> argparse.ArgumentParser:
     cl.add_argument("-o", "--output", required=True, help="calibration YAML to write (other stages in it are kept)")
     cl.add_argument("--params", default="genb")
     cl.add_argument("--json", action="store_true")
+    _add_truncation_arg(cl)
+    cl.add_argument("--force", action="store_true", help="replace an existing -o (its other stages are kept)")
     cl.set_defaults(func=cmd_calibrate_lengths)
 
     ck = cal_sub.add_parser("kinematics", help="fit the mounting offsets (w_j, v_j, a_j, b_j) to the camera data")
     ck.add_argument("bag")
     ck.add_argument("-o", "--output", required=True, help="calibration YAML to write (other stages in it are kept)")
     ck.add_argument("--params", default="genb")
+    _add_truncation_arg(ck)
+    ck.add_argument("--force", action="store_true", help="replace an existing -o (its other stages are kept)")
     ck.set_defaults(func=cmd_calibrate_kinematics)
 
     cd = cal_sub.add_parser("dynamics", help="identify l_cr1, l_cr2, d_alpha (multiple shooting) and tau_y (4.21)")
@@ -800,6 +888,8 @@ def build_parser() -> argparse.ArgumentParser:
     cd.add_argument("-o", "--output", required=True, help="calibration YAML to write (other stages in it are kept)")
     cd.add_argument("--calib", help="calibration with the length map and kinematics (default: the committed one)")
     cd.add_argument("--params", default="genb")
+    _add_truncation_arg(cd)
+    cd.add_argument("--force", action="store_true", help="replace an existing -o (its other stages are kept)")
     cd.set_defaults(func=cmd_calibrate_dynamics)
 
     configs_help = "comma-separated ESTIMATOR:INTEGRATOR:RATE_HZ to tune (default ekf2:rk4:1000,ekf3:sdirk:1000)"
@@ -807,10 +897,14 @@ def build_parser() -> argparse.ArgumentParser:
     ca.add_argument("bag")
     ca.add_argument("-o", "--output", required=True, help="calibration YAML to write (replaced)")
     ca.add_argument("--configs", default="ekf2:rk4:1000,ekf3:sdirk:1000", help=configs_help)
-    ca.add_argument("--max-evals", type=int, default=150, help="filter runs per tuned configuration (default 150)")
-    ca.add_argument("--seconds", type=float, help="tune on the first SECONDS of the bag only")
+    ca.add_argument(
+        "--max-evals", type=MAX_EVALS, default=150, help="filter runs per tuned configuration (default 150)"
+    )
+    ca.add_argument("--seconds", type=DURATION, help="tune on the first SECONDS of the bag only")
     ca.add_argument("--no-dynamics", action="store_true", help="skip the l_cr / d_alpha / tau_y identification")
     ca.add_argument("--params", default="genb")
+    _add_truncation_arg(ca)
+    ca.add_argument("--force", action="store_true", help="replace an existing -o")
     ca.set_defaults(func=cmd_calibrate_all)
 
     tu = sub.add_parser("tune", help="tune the EKF noise S_f, S_h by numerical optimisation on a calibration bag")
@@ -818,10 +912,12 @@ def build_parser() -> argparse.ArgumentParser:
     tu.add_argument("-o", "--output", required=True, help="calibration YAML to write: --calib plus the noise section")
     tu.add_argument("--calib", help="calibration to start from (default: the committed one)")
     tu.add_argument("--configs", default="ekf2:rk4:1000,ekf3:sdirk:1000", help=configs_help)
-    tu.add_argument("--max-evals", type=int, default=150, help="filter runs per configuration (default 150)")
-    tu.add_argument("--seconds", type=float, help="tune on the first SECONDS of the bag only")
+    tu.add_argument("--max-evals", type=MAX_EVALS, default=150, help="filter runs per configuration (default 150)")
+    tu.add_argument("--seconds", type=DURATION, help="tune on the first SECONDS of the bag only")
     tu.add_argument("--params", default="genb")
     tu.add_argument("--json", action="store_true")
+    _add_truncation_arg(tu)
+    tu.add_argument("--force", action="store_true", help="replace an existing -o")
     tu.set_defaults(func=cmd_tune)
 
     rp = sub.add_parser("replay", help="replay a bag through the estimators offline (deterministic)")
@@ -832,7 +928,9 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--estimator", default="ekf2", choices=("ekf2", "ekf3", "model", "kinematic"))
     rp.add_argument("--integrator", default="rk4", choices=("euler", "rk4", "rk45", "sdirk"),
                     help="prediction integrator; sdirk is the stiff one for EKF3 at 1 kHz")  # fmt: skip
-    rp.add_argument("--rate", type=float, default=1000.0, help="EKF update rate [Hz] (default 1000)")
+    rp.add_argument(
+        "--rate", type=_number(10.0, 1e6, unit=" Hz"), default=1000.0, help="EKF update rate [Hz] (default 1000)"
+    )
     rp.add_argument("--calib", help="calibration YAML (default: the committed reference-robot calibration)")
     rp.add_argument("--physics-map", action="store_true", help="use the uncalibrated SU map (3.57) instead")
     rp.add_argument("--params", default="genb")
@@ -840,6 +938,8 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--out", metavar="BAG", help="write the estimates (nav_msgs/Odometry) and camera poses to a bag")
     rp.add_argument("--json", action="store_true")
     rp.add_argument("--no-progress", action="store_true", help="no progress line on stderr (shown on a terminal)")
+    _add_truncation_arg(rp)
+    rp.add_argument("--force", action="store_true", help="replace existing --plot / --out files")
     rp.set_defaults(func=cmd_replay)
 
     bench = sub.add_parser("bench", help="benchmarks")
@@ -853,7 +953,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     demo = sub.add_parser("demo", help="the main job: the default scene live, its bag summary and plot")
     demo.add_argument("--scene", default="sine", help="scene to run (default: sine)")
-    demo.add_argument("--duration", type=float, default=20.0, help="seconds (default 20)")
+    demo.add_argument("--duration", type=DURATION, default=20.0, help="seconds (default 20)")
     demo.add_argument("--out", default=str(DEFAULT_OUT / "demo"))
     _add_network_args(demo)
     demo.set_defaults(func=cmd_demo)
@@ -864,7 +964,10 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return int(args.func(args))
-    except (ParameterError, SceneError, BagError, BagWriteError, CdrError, CalibrationError) as exc:
+    except BagError as exc:  # damaged data: 1; a path that is no bag: 2
+        print(f"tplat: error: {exc}", file=sys.stderr)
+        return exc.exit_status
+    except (ParameterError, SceneError, BagWriteError, CdrError, CalibrationError) as exc:
         print(f"tplat: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

@@ -10,6 +10,7 @@ evaluation tools.
 from __future__ import annotations
 
 import json
+import sys
 import time
 from dataclasses import asdict
 from pathlib import Path
@@ -51,7 +52,7 @@ def simulate_to_bag(scene: Scene, out: str | Path, *, seed: int = 0, plant_seed:
     if "ground_truth" in scene.outputs:
         outputs.add("ground_truth/state")
     queue = OrderedQueue()
-    with BagWriter(out, overwrite=overwrite) as bag:
+    with BagWriter(out, overwrite=overwrite, atomic=True) as bag:  # a killed run leaves the old bag intact
         for rel in sorted(outputs):
             bag.add_topic(full_topic(ns, rel), TOPICS[rel][0], TOPICS[rel][1])
         bag.set_custom_data("plant", sim.plant_record)
@@ -68,12 +69,12 @@ def simulate_to_bag(scene: Scene, out: str | Path, *, seed: int = 0, plant_seed:
                 bag.write(m.topic, m.publish_ns, m.data, m.publish_ns)
             if progress and time.perf_counter() - last_report > 1.0:
                 last_report = time.perf_counter()
-                print(f"\r  simulated {sim.time:6.1f} / {scene.duration:.1f} s", end="", flush=True)
+                print(f"\r  simulated {sim.time:6.1f} / {scene.duration:.1f} s", end="", file=sys.stderr, flush=True)
         for m in queue.drain():
             bag.write(m.topic, m.publish_ns, m.data, m.publish_ns)
         counts = bag.counts
     if progress:
-        print("\r" + " " * 40 + "\r", end="")
+        print("\r" + " " * 40 + "\r", end="", file=sys.stderr)
     wall = time.perf_counter() - t_wall
     return {"bag": str(out), "scene": scene.name, "duration_s": scene.duration, "seed": seed, "plant_seed": plant_seed,
             "blocks": seq, "messages": counts, "wall_s": wall, "real_time_factor": wall / scene.duration,

@@ -15,7 +15,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from tplat_sensing.bag.reader import BagReader
+from tplat_sensing.bag.cdr import CdrError
+from tplat_sensing.bag.reader import BagError, BagReader
 
 F64 = NDArray[np.float64]
 
@@ -37,6 +38,8 @@ class BagData:
     camera_q: F64  # (m, 3)
     custom: dict[str, Any]
     read_seconds: float
+    truncated: bool = False  # the bag is cut off or damaged; only what precedes the damage is here
+    problem: str = ""  # what is wrong with it, if truncated
 
     @property
     def duration(self) -> float:
@@ -57,10 +60,14 @@ def _ns_prefix(reader: BagReader, ns: str | None) -> str:
     return "/tplat/"
 
 
-def load_bag(path: str | Path, ns: str | None = None, progress: Callable[[str, float], None] | None = None) -> BagData:
+def load_bag(path: str | Path, ns: str | None = None, progress: Callable[[str, float], None] | None = None, *,
+             allow_truncated: bool = False) -> BagData:  # fmt: skip
     """Read the amplifier blocks, ground truth and camera frames of a bag.
 
-    ``progress(stage, fraction)`` is called now and then while reading (a progress bar).
+    A bag that is cut off (a killed writer), damaged (a CRC or decoding error) or that
+    disagrees with its metadata.yaml raises :class:`BagError`, unless ``allow_truncated``:
+    then the data before the damage is returned with ``truncated`` set and ``problem`` saying
+    what is wrong. ``progress(stage, fraction)`` is called now and then while reading.
     """
     t0 = time.perf_counter()
     reader = BagReader(path)
@@ -68,39 +75,61 @@ def load_bag(path: str | Path, ns: str | None = None, progress: Callable[[str, f
     seq, stamps, volts, currs, status = [], [], [], [], []
     truth: dict[str, list] = {k: [] for k in ("q", "q_dot", "dea_length", "capacitance", "actuation_voltage")}
     t_stamp, c_stamp, c_piv, c_q = [], [], [], []
+    counts: dict[str, int] = {}
+    undecodable: list[str] = []
     n_per = 0
     for i, m in enumerate(reader.messages()):
+        counts[m.topic] = counts.get(m.topic, 0) + 1
         if progress is not None and i % 5000 == 0:
             progress("reading the bag", reader.fraction_read)
-        if m.topic == pre + "amplifier/samples":
-            d = m.decode()
-            n_per = int(d["samples_per_channel"])
-            seq.append(int(d["sequence"]))
-            stamps.append(d["header"]["stamp_ns"])
-            volts.append(d["voltage"].reshape(2, n_per))
-            currs.append(d["current"].reshape(2, n_per))
-            status.append(d["status"])
-        elif m.topic == pre + "ground_truth/state":
-            d = m.decode()
-            t_stamp.append(d["header"]["stamp_ns"])
-            for k in truth:
-                truth[k].append(d[k])
-        elif m.topic == pre + "camera/dea_lengths":
-            d = m.decode()
-            c_stamp.append(d["header"]["stamp_ns"])
-            c_piv.append(d["pivot_distance"])
-        elif m.topic == pre + "camera/pose":
-            d = m.decode()
-            o = d["orientation"]
-            c_q.append((d["position"][0], d["position"][1], 2 * np.arctan2(o[2], o[3])))
+        try:
+            if m.topic == pre + "amplifier/samples":
+                d = m.decode()
+                n = int(d["samples_per_channel"])
+                if n_per and n != n_per:
+                    raise CdrError(f"{n} samples per channel after {n_per}")
+                n_per = n
+                v, c = d["voltage"].reshape(2, n), d["current"].reshape(2, n)
+                seq.append(int(d["sequence"]))
+                stamps.append(d["header"]["stamp_ns"])
+                volts.append(v)
+                currs.append(c)
+                status.append(d["status"].reshape(2))
+            elif m.topic == pre + "ground_truth/state":
+                d = m.decode()
+                row = {k: np.asarray(d[k], float).reshape(3 if k in ("q", "q_dot") else 2) for k in truth}
+                t_stamp.append(d["header"]["stamp_ns"])
+                for k in truth:
+                    truth[k].append(row[k])
+            elif m.topic == pre + "camera/dea_lengths":
+                d = m.decode()
+                piv = np.asarray(d["pivot_distance"], float).reshape(2)
+                c_stamp.append(d["header"]["stamp_ns"])
+                c_piv.append(piv)
+            elif m.topic == pre + "camera/pose":
+                d = m.decode()
+                o = d["orientation"]
+                c_q.append((d["position"][0], d["position"][1], 2 * np.arctan2(o[2], o[3])))
+        except (CdrError, ValueError, KeyError, IndexError) as exc:
+            undecodable.append(f"{m.topic} message {counts[m.topic]}: {exc}")
+    problems = [reader.problem] if reader.truncated else []
+    if undecodable:
+        problems.append(f"{len(undecodable)} undecodable message(s), first {undecodable[0]}")
+    if not reader.truncated:  # a cut-off bag is reported as such; its metadata may be from the last flush
+        problems += [p for p in [reader.check_counts(counts)] if p]
     if not seq:
-        raise ValueError(f"{path}: no {pre}amplifier/samples messages")
+        raise BagError(f"{path}: no {pre}amplifier/samples messages" + (f" ({problems[0]})" if problems else ""))
     order = np.argsort(np.asarray(seq), kind="stable")
     cat = lambda a: np.concatenate([a[i] for i in order], axis=1).astype(np.float64)  # noqa: E731
-    return BagData(
+    data = BagData(
         sequence=np.asarray(seq)[order], block_stamp=np.asarray(stamps, dtype=np.int64)[order], samples_per_block=n_per,
         voltage=cat(volts), current=cat(currs), status=np.asarray(status, dtype=np.uint32)[order],
         truth_stamp=np.asarray(t_stamp, dtype=np.int64), truth={k: np.asarray(v, float) for k, v in truth.items()},
         camera_stamp=np.asarray(c_stamp, dtype=np.int64), camera_pivot=np.asarray(c_piv, float).reshape(-1, 2),
         camera_q=np.asarray(c_q, float).reshape(-1, 3), custom=reader.custom_data(), read_seconds=time.perf_counter() - t0,
+        truncated=bool(problems), problem="; ".join(problems),
     )  # fmt: skip
+    if data.truncated and not allow_truncated:
+        raise BagError(f"{path}: truncated or damaged ({data.problem}); {data.duration:.1f} s of samples are "
+                       "readable before it. --allow-truncated uses them")  # fmt: skip
+    return data

@@ -26,11 +26,54 @@ from mcap.stream_reader import StreamReader
 
 from tplat_sensing.bag import cdr
 
-__all__ = ["BagError", "BagReader", "BagMessage", "bag_info", "format_info"]
+__all__ = ["BagError", "NotABagError", "BagReader", "BagMessage", "bag_info", "format_info"]
 
 
 class BagError(RuntimeError):
-    """The path is not a readable bag; the message says why."""
+    """The bag's content is damaged or inconsistent; the message says why (command-line exit status 1)."""
+
+    exit_status = 1
+
+
+class NotABagError(BagError):
+    """The path is not a bag at all: missing, or a directory with no bag in it (exit status 2, a usage error)."""
+
+    exit_status = 2
+
+
+def _bag_files(path: Path) -> tuple[list[Path], dict[str, Any] | None, list[Path]]:
+    """The .mcap files of a bag directory, its metadata and the .mcap files that are not the bag's.
+
+    With a ``metadata.yaml`` (rosbag2), exactly the files it names, each of which must exist;
+    without one, the directory's only .mcap file.
+    """
+    meta_file = path / "metadata.yaml"
+    present = sorted(path.glob("*.mcap"))
+    if not meta_file.is_file():
+        if not present:
+            raise NotABagError(f"{path}: no .mcap file in the bag directory")
+        if len(present) > 1:
+            raise BagError(f"{path}: no metadata.yaml and {len(present)} .mcap files: which of them are the bag "
+                           "is unknown")  # fmt: skip
+        return present, None, []
+    try:
+        info = yaml.safe_load(meta_file.read_text())["rosbag2_bagfile_information"]
+        names = [str(n) for n in info["relative_file_paths"]]
+    except (yaml.YAMLError, KeyError, TypeError, UnicodeDecodeError, OSError) as exc:
+        raise BagError(f"{meta_file}: not a rosbag2 metadata file ({type(exc).__name__}: {exc})") from None
+    if info.get("storage_identifier", "mcap") != "mcap":
+        raise BagError(f"{path}: storage {info.get('storage_identifier')!r}; tplat reads MCAP bags only")
+    files = []
+    for name in names:
+        f = path / name
+        if Path(name).is_absolute() or ".." in Path(name).parts:
+            raise BagError(f"{meta_file}: file {name!r} is outside the bag directory")
+        if not f.is_file():
+            raise BagError(f"{path}: metadata.yaml names {name}, which is missing")
+        files.append(f)
+    if not files:
+        raise BagError(f"{meta_file}: names no data file")
+    return files, info, [f for f in present if f not in files]
 
 
 @dataclass(frozen=True)
@@ -58,11 +101,11 @@ class BagReader:
     def __init__(self, path: str | Path) -> None:
         self.path = Path(path)
         if not self.path.exists():
-            raise BagError(f"{self.path}: no such bag")
+            raise NotABagError(f"{self.path}: no such bag")
+        self.bag_metadata: dict[str, Any] | None = None  # rosbag2's metadata.yaml, if the bag has one
+        self.ignored_files: list[Path] = []  # .mcap files in the directory that metadata.yaml does not name
         if self.path.is_dir():
-            self.mcap_files = sorted(self.path.glob("*.mcap"))
-            if not self.mcap_files:
-                raise BagError(f"{self.path}: no .mcap file in the bag directory")
+            self.mcap_files, self.bag_metadata, self.ignored_files = _bag_files(self.path)
         else:
             self.mcap_files = [self.path]
         for f in self.mcap_files:
@@ -123,6 +166,26 @@ class BagReader:
             self._fh = None
         self._read_all = True
 
+    @property
+    def expected_counts(self) -> dict[str, int] | None:
+        """Messages per topic as metadata.yaml records them (None without metadata)."""
+        if self.bag_metadata is None:
+            return None
+        try:
+            return {t["topic_metadata"]["name"]: int(t["message_count"])
+                    for t in self.bag_metadata.get("topics_with_message_count") or []}  # fmt: skip
+        except (KeyError, TypeError, ValueError):
+            return None
+
+    def check_counts(self, counts: dict[str, int]) -> str:
+        """After a full read: '' if the messages read match metadata.yaml, else what differs."""
+        expected = self.expected_counts
+        if expected is None:
+            return ""
+        diff = [f"{t}: {counts.get(t, 0)} of {n}" for t, n in sorted(expected.items()) if counts.get(t, 0) != n]
+        diff += [f"{t}: {n}, not in metadata.yaml" for t, n in sorted(counts.items()) if t not in expected]
+        return "messages read differ from metadata.yaml (" + "; ".join(diff[:4]) + ")" if diff else ""
+
     def custom_data(self) -> dict[str, Any]:
         """tplat's custom data (plant draw, scene) from the MCAP metadata records, parsed as JSON."""
         if not self._read_all:
@@ -168,16 +231,8 @@ def bag_info(path: str | Path) -> dict[str, Any]:
             s["gaps"] = [[int(q[i]), int(q[i + 1])] for i in np.flatnonzero(d > 1)][:20]
     all_first = min((s["first_ns"] for s in stats.values()), default=0)
     all_last = max((s["last_ns"] for s in stats.values()), default=0)
-    meta_file = reader.path / "metadata.yaml" if reader.path.is_dir() else None
-    metadata_ok = False
-    if meta_file is not None and meta_file.is_file():
-        try:
-            meta = yaml.safe_load(meta_file.read_text())
-            metadata_ok = meta["rosbag2_bagfile_information"]["message_count"] == sum(
-                s["count"] for s in stats.values()
-            )
-        except (yaml.YAMLError, KeyError, TypeError):
-            metadata_ok = False
+    counts = {t: s["count"] for t, s in stats.items()}
+    mismatch = reader.check_counts(counts)
     return {
         "path": str(reader.path),
         "files": [str(f) for f in reader.mcap_files],
@@ -188,7 +243,9 @@ def bag_info(path: str | Path) -> dict[str, Any]:
         "topics": stats,
         "truncated": reader.truncated,
         "problem": reader.problem,
-        "metadata_matches_messages": metadata_ok,
+        "metadata_matches_messages": reader.bag_metadata is not None and not mismatch,
+        "metadata_problem": mismatch if reader.bag_metadata is not None else "no metadata.yaml",
+        "ignored_files": [str(f) for f in reader.ignored_files],
     }
 
 
@@ -203,9 +260,12 @@ def format_info(info: dict[str, Any]) -> str:
     if info["truncated"]:
         lines.append(f"truncated:  yes - {info['problem']} (all complete messages before it are listed)")
     if not info["metadata_matches_messages"]:
-        lines.append(
-            "metadata:   metadata.yaml missing or out of date (writer did not close); counts below are from the MCAP data"
-        )
+        lines.append(f"metadata:   {info['metadata_problem']}; counts below are from the MCAP data")
+    elif info["truncated"]:
+        lines.append("metadata:   matches the messages read: the writer did not close (killed), the data up to its "
+                     "last flush is complete")  # fmt: skip
+    for f in info.get("ignored_files", []):
+        lines.append(f"ignored:    {f} (not named by metadata.yaml)")
     lines.append("topics:")
     for t, s in sorted(info["topics"].items()):
         rate = "n/a" if s["rate_hz"] is None else f"{s['rate_hz']:.1f} Hz"

@@ -15,6 +15,9 @@ loses at most the last interval, and the rest stays readable.
 from __future__ import annotations
 
 import json
+import os
+import shutil
+import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -64,18 +67,27 @@ class BagWriter:
     """
 
     def __init__(self, directory: str | Path, *, overwrite: bool = False, chunk_size: int = 1 << 20,
-                 flush_interval: float | None = None) -> None:  # fmt: skip
+                 flush_interval: float | None = None, atomic: bool = False) -> None:  # fmt: skip
+        """``overwrite`` replaces an existing bag (only its own files: those its metadata.yaml names).
+
+        ``atomic``: write into a hidden staging directory beside the target and move the files in
+        at :meth:`close`, so that a killed writer leaves an existing bag as it was (offline
+        writers). Without it the bag grows in place and stays readable up to the last flush
+        (the recorder).
+        """
         self.dir = Path(directory)
-        if self.dir.exists():
-            if not overwrite:
-                raise BagWriteError(f"{self.dir} exists; not overwriting (use --force / overwrite=True)")
-            if not self.dir.is_dir():
-                raise BagWriteError(f"{self.dir} exists and is not a directory")
-            for old in list(self.dir.glob("*.mcap")) + [self.dir / "metadata.yaml"]:
-                old.unlink(missing_ok=True)
-        self.dir.mkdir(parents=True, exist_ok=True)
+        self._old_files = self._existing_bag_files(overwrite)
         self.file_name = f"{self.dir.name}_0.mcap"
-        self._fh = open(self.dir / self.file_name, "wb")
+        self._atomic = atomic
+        if atomic:
+            self.dir.parent.mkdir(parents=True, exist_ok=True)
+            self._stage = Path(tempfile.mkdtemp(prefix=f".{self.dir.name}.partial-", dir=self.dir.parent))
+        else:
+            for old in self._old_files:
+                old.unlink(missing_ok=True)
+            self.dir.mkdir(parents=True, exist_ok=True)
+            self._stage = self.dir
+        self._fh = open(self._stage / self.file_name, "wb")
         self._mcap = Writer(self._fh, chunk_size=chunk_size, compression=CompressionType.ZSTD)
         self._mcap.start(profile="ros2", library="tplat")
         self._schemas: dict[str, int] = {}
@@ -87,6 +99,26 @@ class BagWriter:
         self._last_flush = time.monotonic()
         self._closed = False
         self._write_metadata()
+
+    def _existing_bag_files(self, overwrite: bool) -> list[Path]:
+        """The files of the bag already at the target that ``overwrite`` may remove; refuses anything else."""
+        if not self.dir.exists():
+            return []
+        if not overwrite:
+            raise BagWriteError(f"{self.dir} exists; not overwriting (use --force / overwrite=True)")
+        if not self.dir.is_dir():
+            raise BagWriteError(f"{self.dir} exists and is not a directory")
+        meta = self.dir / "metadata.yaml"
+        if not meta.is_file():
+            if any(self.dir.iterdir()):
+                raise BagWriteError(f"{self.dir} exists and is not a bag (no metadata.yaml); not deleting anything")
+            return []
+        try:
+            names = yaml.safe_load(meta.read_text())["rosbag2_bagfile_information"]["relative_file_paths"]
+        except (yaml.YAMLError, KeyError, TypeError, OSError, UnicodeDecodeError):
+            raise BagWriteError(f"{meta}: unreadable; not deleting anything in {self.dir}") from None
+        own = [self.dir / str(n) for n in names if not Path(str(n)).is_absolute() and ".." not in Path(str(n)).parts]
+        return [*own, meta]
 
     def add_topic(self, topic: str, msgtype: str, qos: str = QOS_SENSOR_DATA) -> None:
         """Register a topic of ``pkg/msg/Type`` (idempotent for the same type)."""
@@ -133,13 +165,34 @@ class BagWriter:
         self._mcap.finish()
         self._fh.close()
         self._write_metadata()
+        if self._atomic:  # the new bag is complete: only now does it replace the old one
+            self.dir.mkdir(parents=True, exist_ok=True)
+            keep = {self.dir / self.file_name, self.dir / "metadata.yaml"}
+            for old in self._old_files:
+                if old not in keep:
+                    old.unlink(missing_ok=True)
+            os.replace(self._stage / self.file_name, self.dir / self.file_name)
+            os.replace(self._stage / "metadata.yaml", self.dir / "metadata.yaml")  # last: it makes the bag
+            shutil.rmtree(self._stage, ignore_errors=True)
+        self._closed = True
+
+    def abort(self) -> None:
+        """Stop without finishing: an atomic writer removes its staging directory, the old bag stays."""
+        if self._closed:
+            return
+        self._fh.close()
+        if self._atomic:
+            shutil.rmtree(self._stage, ignore_errors=True)
         self._closed = True
 
     def __enter__(self) -> BagWriter:
         return self
 
-    def __exit__(self, *exc: object) -> None:
-        self.close()
+    def __exit__(self, exc_type: object, *exc: object) -> None:
+        if exc_type is None or not self._atomic:
+            self.close()  # in place: keep what was written (the recorder's kill safety)
+        else:
+            self.abort()
 
     @property
     def counts(self) -> dict[str, int]:
@@ -182,6 +235,6 @@ class BagWriter:
             "custom_data": dict(self._custom),
             "ros_distro": "kilted",
         }
-        tmp = self.dir / "metadata.yaml.tmp"
+        tmp = self._stage / "metadata.yaml.tmp"
         tmp.write_text(yaml.safe_dump({"rosbag2_bagfile_information": info}, sort_keys=False))
-        tmp.replace(self.dir / "metadata.yaml")
+        tmp.replace(self._stage / "metadata.yaml")
