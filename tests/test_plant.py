@@ -3,9 +3,12 @@
 from __future__ import annotations
 
 import math
+import subprocess
+import sys
 
 import numpy as np
 import pytest
+import yaml
 
 from tplat_sensing.models.equilibria import full_critical_points
 from tplat_sensing.models.stiff import STATE_SCALE, advance
@@ -213,3 +216,42 @@ def test_builtin_scenes_switch_wells_as_documented():
         sim = RigSimulator(short(name, load_scene(name).duration, outputs=["ground_truth"]))
         alpha = np.degrees(np.concatenate([b.truth["q"][:, 2] for b in run(sim, 500)]))
         assert alpha.min() < -10 and alpha.max() > 15, name
+
+
+@pytest.mark.parametrize(
+    ("changes", "message"),
+    [
+        ({"amplifier": {"v_max": 10000}}, r"amplifier.v_max: 10000 is outside \(0, 3000\]"),
+        ({"amplifier": {"v_max": float("inf")}}, "amplifier.v_max: inf is outside"),
+        ({"amplifier": {"slew_rate": float("nan")}}, "amplifier.slew_rate: nan is outside"),
+        ({"amplifier": {"bandwidth_hz": float("nan")}}, "amplifier.bandwidth_hz: nan is outside"),
+        ({"amplifier": {"bandwidth_hz": 20000}}, r"bandwidth_hz: 20000 is outside \(0, 5000\]"),
+        ({"amplifier": {"v_min": "low"}}, "amplifier.v_min: expected a number"),
+        ({"adc": {"sample_rate": 0}}, "adc.sample_rate: must be 10000 Hz"),
+        ({"camera": {"drop_probability": 1.5}}, "camera.drop_probability"),
+        ({"mismatch": {"yeoh_rel": -0.1}}, "mismatch.yeoh_rel"),
+        ({"electrical": {"series_resistance": [0, 2000]}}, r"series_resistance\[0\]"),
+        (
+            {"disturbances": [{"type": "push", "start": 0.1, "duration": 0.1, "force_x": 1e6}]},
+            r"disturbances\[0\].force_x: 1e\+06 is outside \[-2, 2\]",
+        ),  # fmt: skip
+        ({"disturbances": [{"type": "push", "start": 0.1, "duration": 0.1, "force_x": float("nan")}]}, "force_x: nan"),
+        ({"program": {"dv": {"type": "constant", "value": "lots"}}}, "program constant: value: expected a number"),
+        ({"program": {"dea1": {"type": "sine", "amplitude": 100, "frequency": float("nan")}}}, "frequency: nan"),
+    ],
+)
+def test_no_scene_can_lift_the_hardware_limits_or_pass_a_non_number(changes, message):
+    """The amplifier's 0..3 kV and the sanity bounds are constants of the rig; checked when the scene loads."""
+    with pytest.raises(SceneError, match=message):
+        short("sine", 0.1, **changes)
+
+
+def test_bad_scene_leaves_no_partial_bag(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    raw = {**load_scene("sine").raw, "program": {"dv": {"type": "constant", "value": "lots"}}}
+    bad.write_text(yaml.safe_dump(raw))
+    out = tmp_path / "out"
+    proc = subprocess.run([sys.executable, "-m", "tplat_sim.cli", "sim", str(bad), "--out", str(out)],
+                          capture_output=True, text=True)  # fmt: skip
+    assert proc.returncode == 2 and "value: expected a number" in proc.stderr and "Traceback" not in proc.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.yaml"]

@@ -227,7 +227,10 @@ class TPlatformParams:
             name, index = key, None
             if key.endswith("]") and "[" in key:
                 name, idx = key[:-1].split("[", 1)
-                index = int(idx)
+                try:
+                    index = int(idx)
+                except ValueError:
+                    raise ParameterError(f"{key}: the index must be an integer (e.g. {name}[0])") from None
             if name not in _FIELDS:
                 raise ParameterError(f"{name}: unknown parameter (known: {', '.join(_FIELDS)})")
             _dim, shape, _c = _FIELDS[name]
@@ -310,9 +313,23 @@ def _parse_override_values(name: str, raw: str | float) -> list[float]:
         raise ParameterError(f"{name}: cannot read {raw!r} as number(s)") from exc
 
 
+#: Largest magnitude a value of each dimension may have: far beyond any soft robot of this kind,
+#: but small enough that the models stay finite (``--set l_cr1=1e300`` is refused here, not by LAPACK).
+_MAGNITUDE: dict[str, float] = {
+    "length": 1.0, "area": 1e-2, "second_moment": 1e-6, "pressure": 1e12, "dimensionless": 1e3,
+    "permittivity": 1e-6, "viscosity": 1e6, "mass": 100.0, "inertia": 10.0, "force": 1e4, "acceleration": 100.0,
+    "linear_damping": 1e4, "angular_damping": 1e2,
+}  # fmt: skip
+
+
 def _check_constraint(field: str, value: float, constraint: str) -> None:
     if not math.isfinite(value):
         raise ParameterError(f"{field}: value {value!r} is not finite")
+    dim = _FIELDS[field][0]
+    if abs(value) > _MAGNITUDE.get(dim, math.inf):
+        raise ParameterError(
+            f"{field}: {value:g} is beyond the plausible range of a {dim} (|x| <= {_MAGNITUDE[dim]:g} SI)"
+        )
     if constraint == "positive" and value <= 0:
         raise ParameterError(f"{field}: must be positive, got {value}")
     if constraint == "nonneg" and value < 0:

@@ -27,6 +27,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import re
 import sys
 import time
 from pathlib import Path
@@ -733,6 +734,14 @@ def _load_bag(args: argparse.Namespace, progress: Any = None) -> Any:
     return data
 
 
+def _namespace(text: str) -> str:
+    """A ROS 2 namespace: tokens of letters, digits and '_', not starting with a digit, separated by '/'."""
+    tokens = text.strip("/").split("/")
+    if not text.strip("/") or not all(re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*", t) for t in tokens) or "__" in text:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a valid ROS namespace (e.g. tplat, tplat1, lab/tplat2)")
+    return text.strip("/")
+
+
 def _domain_id(text: str) -> int:
     try:
         v = int(text)
@@ -793,7 +802,7 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--seed", type=SEED, default=0, help="noise seed of this run (default 0)")
     sim.add_argument("--plant-seed", type=SEED, default=1, help="seed of the plant draw; 1 = the reference robot")
     sim.add_argument("--duration", type=DURATION, help="override the scene duration [s]")
-    sim.add_argument("--ns", default="tplat", help="namespace of the topics (default tplat)")
+    sim.add_argument("--ns", type=_namespace, default="tplat", help="namespace of the topics (default tplat)")
     sim.add_argument(
         "--block-size", type=BLOCK_SIZE, default=20, help="samples per amplifier block (default 20 = 2 ms)"
     )
@@ -810,7 +819,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     run = sub.add_parser("run", help="run a scene live: hardware, camera, sensing (and recorder) nodes as processes")
     run.add_argument("scene", help="built-in scene or scene YAML file")
-    run.add_argument("--ns", default="tplat", help="namespace (several platforms side by side: tplat1, tplat2)")
+    run.add_argument(
+        "--ns", type=_namespace, default="tplat", help="namespace (several platforms side by side: tplat1, tplat2)"
+    )
     run.add_argument("--record", metavar="DIR", help="record all topics of the namespace into this bag")
     run.add_argument("--seed", type=SEED, default=0)
     run.add_argument("--plant-seed", type=SEED, default=1)
@@ -843,7 +854,7 @@ def build_parser() -> argparse.ArgumentParser:
     rec = sub.add_parser("record", help="record live topics into a rosbag2 MCAP bag (raw, kill-safe)")
     rec.add_argument("out", help="bag directory to create")
     rec.add_argument("--topics", nargs="*", help="topics (default: everything under the namespace)")
-    rec.add_argument("--ns", default="tplat")
+    rec.add_argument("--ns", type=_namespace, default="tplat")
     rec.add_argument(
         "--duration",
         type=_number(0.0, MAX_DURATION_S, unit=" s"),
@@ -861,7 +872,7 @@ def build_parser() -> argparse.ArgumentParser:
     plot = bag_sub.add_parser("plot", help="PNG of voltages, currents, DEA lengths and pose over time")
     plot.add_argument("bag")
     plot.add_argument("-o", "--output", required=True, help="PNG file to write")
-    plot.add_argument("--ns", default="tplat")
+    plot.add_argument("--ns", type=_namespace, default="tplat")
     plot.set_defaults(func=cmd_bag_plot)
 
     cal = sub.add_parser("calibrate", help="calibrate estimators on a calibration bag (the sine scene)")

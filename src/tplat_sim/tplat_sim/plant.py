@@ -29,7 +29,7 @@ from __future__ import annotations
 
 import math
 from collections import Counter
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field
 from typing import Any
 
 import numba
@@ -40,7 +40,16 @@ from tplat_sensing.models.equilibria import full_critical_points
 from tplat_sensing.models.stiff import STATE_SCALE, advance
 from tplat_sensing.params import TPlatformParams, load_params
 from tplat_sim.camera import CameraStub
-from tplat_sim.scene import Scene, SceneError
+from tplat_sim.rig_config import (
+    AdcConfig,
+    AmplifierConfig,
+    CameraConfig,
+    ElectricalConfig,
+    MismatchConfig,
+    SceneError,
+)
+from tplat_sim.rig_config import from_dict as _from_dict
+from tplat_sim.scene import Scene
 
 F64 = NDArray[np.float64]
 
@@ -54,95 +63,6 @@ STATUS_DISCONNECTED = 32
 
 #: Fixed epoch of simulated time 0 (2026-01-01T00:00:00Z), so simulated bags are reproducible [ns].
 SIM_EPOCH_NS = 1_767_225_600 * 1_000_000_000
-
-
-def _from_dict(cls: type, data: dict[str, Any], where: str) -> Any:
-    names = {f.name for f in fields(cls)}
-    unknown = set(data) - names
-    if unknown:
-        raise SceneError(f"{where}: unknown key(s): {', '.join(sorted(unknown))} (known: {', '.join(sorted(names))})")
-    kwargs = {}
-    for k, v in data.items():
-        kwargs[k] = tuple(tuple(x) if isinstance(x, list) else x for x in v) if isinstance(v, list) else v
-    try:
-        return cls(**kwargs)
-    except (TypeError, ValueError) as exc:
-        raise SceneError(f"{where}: {exc}") from None
-
-
-@dataclass(frozen=True)
-class AmplifierConfig:
-    """HV amplifier per channel (Hivolt HA3B3-like; slew rate and bandwidth are assumptions)."""
-
-    v_min: float = 0.0  # [V] lowest accepted command
-    v_max: float = 3000.0  # [V] highest accepted command
-    slew_rate: float = 2.0e5  # [V/s] output slew-rate limit (3 kV in 15 ms)
-    bandwidth_hz: float = 500.0  # [Hz] first-order bandwidth of the actuation path
-    injection_amplitude: float = 100.0  # [V] sensing sine added at the output (sec. 5.2.1)
-    injection_frequency: float = 1000.0  # [Hz]
-    injection_off: tuple[tuple[float, float], ...] = ()  # [s] intervals with the injection switched off
-    command_timeout: float = 0.25  # [s] live commands older than this are stale: ramp to v_min
-
-    def __post_init__(self) -> None:
-        if not 0 <= self.v_min < self.v_max:
-            raise ValueError("need 0 <= v_min < v_max")
-        if self.slew_rate <= 0 or self.bandwidth_hz <= 0 or self.injection_frequency <= 0:
-            raise ValueError("slew_rate, bandwidth_hz and injection_frequency must be positive")
-
-
-@dataclass(frozen=True)
-class ElectricalConfig:
-    """DEA circuit of Fig. 5.2a per channel."""
-
-    series_resistance: tuple[float, float] = (2000.0, 2000.0)  # [Ohm] R_s
-    leakage_resistance: float | None = None  # [Ohm] R_l; None = no leakage
-    # kappa(v) = sum_n c_n (v / v_ref)^n, n = 1..3: relative deviation of C from (3.57)
-    cap_deviation: tuple[float, float, float] = (0.0, 0.02, 0.0)
-    cap_deviation_vref: float = 3000.0  # [V]
-
-    def __post_init__(self) -> None:
-        if min(self.series_resistance) <= 0:
-            raise ValueError("series_resistance must be positive")
-        if self.leakage_resistance is not None and self.leakage_resistance <= 0:
-            raise ValueError("leakage_resistance must be positive or null")
-
-
-@dataclass(frozen=True)
-class AdcConfig:
-    """Voltage and current acquisition (sec. 4.3.1: 10 kHz)."""
-
-    sample_rate: float = 10_000.0  # [Hz]
-    voltage_range: float = 3300.0  # [V] full scale +-
-    voltage_bits: int = 16
-    voltage_noise: float = 0.5  # [V] RMS
-    current_range: float = 5e-3  # [A] full scale +-
-    current_bits: int = 16
-    current_noise: float = 1e-6  # [A] RMS
-
-
-@dataclass(frozen=True)
-class CameraConfig:
-    """Optical tracking stub (sec. 4.3.2): 120 fps, about 0.2 mm per pixel."""
-
-    rate: float = 120.0  # [Hz]
-    mm_per_px: float = 0.2  # [mm/px] image scale
-    noise_px: float = 0.1  # [px] RMS tracking noise of each dot coordinate
-    dot_baseline: float = 19.3e-3  # [m] distance of the two top-plate dots that give alpha
-    latency: float = 0.008  # [s] capture-to-publish delay
-    drop_probability: float = 0.01  # probability that a frame is lost
-
-    @property
-    def position_sigma(self) -> float:
-        return self.noise_px * self.mm_per_px * 1e-3
-
-
-@dataclass(frozen=True)
-class MismatchConfig:
-    """Spread of the true plant around the nominal parameters (uniform draws)."""
-
-    yeoh_rel: float = 0.05  # relative, each Yeoh coefficient of each DEA
-    offset: float = 0.2e-3  # [m] each mounting offset a_j, b_j, v_j, w_j
-    damping_rel: float = 0.10  # relative, d_x, d_y, d_alpha, eta_j
 
 
 def draw_plant(

@@ -32,13 +32,12 @@ import numpy as np
 import yaml
 from numpy.typing import NDArray
 
+from tplat_sim import rig_config
+from tplat_sim.rig_config import PUSH_FORCE_LIMIT, PUSH_MOMENT_LIMIT, SceneError, check_range
+
 F64 = NDArray[np.float64]
 
 __all__ = ["SceneError", "Program", "Push", "Scene", "load_scene", "builtin_scenes"]
-
-
-class SceneError(ValueError):
-    """A scene file is malformed; the message names the entry."""
 
 
 @dataclass(frozen=True)
@@ -61,6 +60,13 @@ class Program:
         missing = [k for k in need[self.kind] if k not in self.spec]
         if missing:
             raise SceneError(f"program {self.kind}: missing {', '.join(missing)}")
+        for key, val in self.spec.items():  # every number finite: 'value: lots' fails here, not mid-run
+            for i, x in enumerate(val if isinstance(val, (list, tuple)) else [val]):
+                check_range(f"program {self.kind}: {key}" + (f"[{i}]" if isinstance(val, (list, tuple)) else ""),
+                            x, -1e6, 1e6)  # fmt: skip
+        lists = [k for k in ("amplitudes", "frequencies", "phases") if k in self.spec]
+        if len({len(self.spec[k]) for k in lists if isinstance(self.spec[k], (list, tuple))}) > 1:
+            raise SceneError(f"program {self.kind}: {', '.join(lists)} must have the same length")
         if self.kind in ("steps", "ramp"):
             t = np.asarray(self.spec["times"], float)
             if len(t) != len(self.spec["values"]) or len(t) == 0 or np.any(np.diff(t) <= 0):
@@ -198,11 +204,17 @@ def scene_from_mapping(data: dict[str, Any], source: str = "<scene>") -> Scene:
     for i, d in enumerate(data.get("disturbances") or []):
         if not isinstance(d, dict) or d.get("type") != "push":
             raise SceneError(f"{source}: disturbances[{i}]: only type 'push' is supported")
-        try:
-            pushes.append(Push(float(d["start"]), float(d["duration"]), float(d.get("force_x", 0.0)),
-                               float(d.get("force_y", 0.0)), float(d.get("moment", 0.0))))  # fmt: skip
-        except (KeyError, TypeError, ValueError) as exc:
-            raise SceneError(f"{source}: disturbances[{i}]: {exc}") from None
+        where = f"{source}: disturbances[{i}]"
+        unknown = set(d) - {"type", "start", "duration", "force_x", "force_y", "moment"}
+        if unknown or "start" not in d or "duration" not in d:
+            raise SceneError(f"{where}: a push takes start, duration, force_x, force_y, moment"
+                             + (f" (unknown: {', '.join(sorted(unknown))})" if unknown else ""))  # fmt: skip
+        pushes.append(Push(check_range(f"{where}.start", d["start"], 0.0, 1e6),
+                           check_range(f"{where}.duration", d["duration"], 0.0, 1e6, lo_open=True),
+                           check_range(f"{where}.force_x", d.get("force_x", 0.0), -PUSH_FORCE_LIMIT, PUSH_FORCE_LIMIT),
+                           check_range(f"{where}.force_y", d.get("force_y", 0.0), -PUSH_FORCE_LIMIT, PUSH_FORCE_LIMIT),
+                           check_range(f"{where}.moment", d.get("moment", 0.0), -PUSH_MOMENT_LIMIT,
+                                       PUSH_MOMENT_LIMIT)))  # fmt: skip
     outputs = tuple(data.get("outputs", ("amplifier", "camera", "ground_truth")))
     bad = set(outputs) - _OUTPUTS
     if bad:
@@ -216,6 +228,11 @@ def scene_from_mapping(data: dict[str, Any], source: str = "<scene>") -> Scene:
         if not isinstance(val, dict):
             raise SceneError(f"{source}: {key}: expected a mapping")
         sections[key] = dict(val)
+    # the hardware sections are checked now, against the rig's hard limits, before any work starts
+    for key, cls in (("amplifier", rig_config.AmplifierConfig), ("electrical", rig_config.ElectricalConfig),
+                     ("adc", rig_config.AdcConfig), ("camera", rig_config.CameraConfig),
+                     ("mismatch", rig_config.MismatchConfig)):  # fmt: skip
+        rig_config.from_dict(cls, sections[key], f"{source}: {key}")
     return Scene(
         name=str(data["name"]), description=str(data.get("description", "")), duration=duration,
         params=str(data.get("params", "genb")), dea1=dea1, dea2=dea2, pushes=tuple(pushes),
