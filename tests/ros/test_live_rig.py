@@ -187,3 +187,44 @@ def test_soak_reports_the_chain_against_its_targets(ros_env):
     assert set(res["checks"]) == {"lost_blocks", "latency_p99_ms", "sensing_cpu_share", "updates"}
     assert proc.returncode == (0 if res["passed"] else 1)
     assert {"sensing", "hardware"} <= set(res["cpu_share_lifetime"])
+
+
+def test_command_rate_limit_token_bucket():
+    from tplat_sim.ros.hardware_node import CommandRateLimit
+
+    lim = CommandRateLimit(1000.0, burst=10)
+    assert sum(lim.admit(0.0) for _ in range(100)) == 10 and lim.dropped == 90  # a burst, then nothing
+    assert sum(lim.admit(0.005 + k * 1e-5) for k in range(100)) == 5  # 5 ms refill 5 tokens
+    assert sum(lim.admit(1.0 + k * 1e-3) for k in range(1000)) == 1000  # at the rate: all pass
+    with pytest.raises(ValueError, match="positive"):
+        CommandRateLimit(float("nan"))
+
+
+def test_a_command_flood_costs_no_sample_block(tmp_path, ros_env):
+    """10000 voltage commands as fast as one process can publish: the rig keeps its blocks, the run succeeds."""
+    import rclpy
+
+    from tplat_msgs.msg import VoltageCommand
+
+    bag = tmp_path / "flood"
+    run = subprocess.Popen([*TPLAT, "run", "steps", "--duration", "5", "--commands", "topic", "--record", str(bag),
+                            "--no-sensing"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ros_env)  # fmt: skip
+    rclpy.init()
+    try:
+        node = rclpy.create_node("flooder")
+        pub = node.create_publisher(VoltageCommand, "/tplat/voltage_command", 10)
+        deadline = time.monotonic() + 60
+        while pub.get_subscription_count() < 1 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        time.sleep(1.5)  # the clock has started
+        msg = VoltageCommand()
+        msg.voltage = [1500.0, 0.0]
+        for _ in range(10000):
+            pub.publish(msg)
+        node.destroy_node()
+    finally:
+        rclpy.shutdown()
+    _out, err = run.communicate(timeout=120)
+    assert run.returncode == 0, err[-3000:]
+    amp = bag_info(bag)["topics"]["/tplat/amplifier/samples"]
+    assert amp["count"] == 2500 and amp["lost_blocks"] == 0

@@ -29,3 +29,6 @@ hardware:
     # Seconds to wait for those subscribers; if they are still missing then, the node exits
     # with status 1 instead of starting a run without its consumers (tplat run passes 120).
     subscriber_timeout: 15.0
+    # Voltage commands accepted per second (plus a burst of 50); a flood beyond it is dropped,
+    # counted and logged once, so that it cannot delay the sample blocks.
+    max_command_rate: 2000.0

@@ -26,6 +26,7 @@ drift. Messages are the same CDR bytes that ``tplat sim`` writes to bags.
 from __future__ import annotations
 
 import json
+import math
 import sys
 import threading
 import time
@@ -39,6 +40,7 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profi
 from std_msgs.msg import String
 
 from tplat_msgs.msg import AmplifierBlock, PlantState, TrackedLengths, VoltageCommand
+from tplat_sensing.bag import cdr
 from tplat_sensing.ros.spin import run_node, spin_until_stopped
 from tplat_sim.offline import DEFAULT_BLOCK_SIZE, run_info
 from tplat_sim.outputs import OrderedQueue, block_messages
@@ -51,6 +53,27 @@ def _desc(text: str, lo: int | None = None, hi: int | None = None) -> ParameterD
     if lo is not None:
         d.integer_range = [IntegerRange(from_value=lo, to_value=hi, step=1)]
     return d
+
+
+class CommandRateLimit:
+    """Token bucket: at most ``rate`` commands per second on average, bursts of ``burst``; counts the rest."""
+
+    def __init__(self, rate: float, burst: int = 50) -> None:
+        if not (math.isfinite(rate) and rate > 0):
+            raise ValueError(f"max_command_rate must be positive, got {rate}")
+        self.rate, self.burst = rate, float(burst)
+        self.tokens, self.last, self.dropped = float(burst), -math.inf, 0
+
+    def admit(self, now: float) -> bool:
+        self.tokens = (
+            min(self.burst, self.tokens + (now - self.last) * self.rate) if self.last > -math.inf else self.tokens
+        )
+        self.last = now
+        if self.tokens >= 1.0:
+            self.tokens -= 1.0
+            return True
+        self.dropped += 1
+        return False
 
 
 class HardwareNode(Node):
@@ -117,8 +140,13 @@ class HardwareNode(Node):
         self.pub_info.publish(String(data=json.dumps(info, default=float)))
         self._lock = threading.Lock()
         self._logged: set[int] = set()
-        if self.live_commands:
-            self.create_subscription(VoltageCommand, "voltage_command", self._on_command, 10)
+        self.declare_parameter(
+            "max_command_rate", 2000.0, _desc("[1/s] voltage commands accepted per second (a burst of 50 more); "
+                                              "the rest are dropped, counted and logged once")
+        )  # fmt: skip
+        self.command_limit = CommandRateLimit(float(self.get_parameter("max_command_rate").value))
+        if self.live_commands:  # raw: a flood costs a time check per message, not a deserialisation
+            self.create_subscription(VoltageCommand, "voltage_command", self._on_command, 10, raw=True)
         self.t0_mono = 0.0
         self.lateness: list[float] = []
         self.finished = threading.Event()
@@ -128,15 +156,25 @@ class HardwareNode(Node):
         self._thread = threading.Thread(target=self._run, name="hardware-pacer", daemon=True)
         self._thread.start()
 
-    def _on_command(self, msg: VoltageCommand) -> None:
-        t = time.monotonic() - self.t0_mono
+    def _on_command(self, data: bytes) -> None:
+        now = time.monotonic()
+        if not self.command_limit.admit(now):
+            if self.command_limit.dropped == 1:
+                self.get_logger().warning(f"voltage commands above {self.command_limit.rate:g}/s: dropping the "
+                                          "excess (counted; logged once)")  # fmt: skip
+            return
+        try:
+            voltage = cdr.decode("tplat_msgs/msg/VoltageCommand", data)["voltage"]
+        except cdr.CdrError as exc:
+            self.get_logger().warning(f"undecodable voltage command ignored: {exc}")
+            return
         with self._lock:
-            flags = self.sim.set_command((float(msg.voltage[0]), float(msg.voltage[1])), t)
+            flags = self.sim.set_command((float(voltage[0]), float(voltage[1])), now - self.t0_mono)
         for bit, text in ((STATUS_CLAMPED, "outside 0..3 kV: clamped"), (STATUS_REJECTED, "NaN/Inf: rejected")):
             if flags & bit and bit not in self._logged:
                 self._logged.add(bit)
                 self.get_logger().warning(
-                    f"voltage command {list(msg.voltage)} {text} (reported in block status; logged once)"
+                    f"voltage command {list(voltage)} {text} (reported in block status; logged once)"
                 )
 
     def _warm_up(self) -> None:
@@ -208,7 +246,9 @@ class HardwareNode(Node):
                 self.get_logger().info(
                     f"scene done: {seq} blocks; publish lateness vs sample clock p50 {np.percentile(late, 50):.3f} ms, "
                     f"p99 {np.percentile(late, 99):.3f} ms, max {late.max():.3f} ms"
-                )
+                    + (f"; {self.command_limit.dropped} voltage commands dropped (rate limit)"
+                       if self.command_limit.dropped else "")
+                )  # fmt: skip
         except Exception as exc:  # surface the failure to main()
             self.failed = f"{type(exc).__name__}: {exc}"
         finally:
