@@ -32,6 +32,7 @@ import numpy as np
 import yaml
 from numpy.typing import NDArray
 
+from tplat_sensing.params import ParameterError, load_params
 from tplat_sim import rig_config
 from tplat_sim.rig_config import PUSH_FORCE_LIMIT, PUSH_MOMENT_LIMIT, SceneError, check_range
 
@@ -60,10 +61,16 @@ class Program:
         missing = [k for k in need[self.kind] if k not in self.spec]
         if missing:
             raise SceneError(f"program {self.kind}: missing {', '.join(missing)}")
+        lists = {"multisine": ("amplitudes", "frequencies", "phases"), "steps": ("times", "values"),
+                 "ramp": ("times", "values")}.get(self.kind, ())  # fmt: skip
         for key, val in self.spec.items():  # every number finite: 'value: lots' fails here, not mid-run
-            for i, x in enumerate(val if isinstance(val, (list, tuple)) else [val]):
-                check_range(f"program {self.kind}: {key}" + (f"[{i}]" if isinstance(val, (list, tuple)) else ""),
-                            x, -1e6, 1e6)  # fmt: skip
+            if key in lists:
+                if not isinstance(val, (list, tuple)):
+                    raise SceneError(f"program {self.kind}: {key}: expected a list of numbers, got {val!r}")
+                for i, x in enumerate(val):
+                    check_range(f"program {self.kind}: {key}[{i}]", x, -1e6, 1e6)
+            else:
+                check_range(f"program {self.kind}: {key}", val, -1e6, 1e6)
         lists = [k for k in ("amplitudes", "frequencies", "phases") if k in self.spec]
         if len({len(self.spec[k]) for k in lists if isinstance(self.spec[k], (list, tuple))}) > 1:
             raise SceneError(f"program {self.kind}: {', '.join(lists)} must have the same length")
@@ -215,10 +222,18 @@ def scene_from_mapping(data: dict[str, Any], source: str = "<scene>") -> Scene:
                            check_range(f"{where}.force_y", d.get("force_y", 0.0), -PUSH_FORCE_LIMIT, PUSH_FORCE_LIMIT),
                            check_range(f"{where}.moment", d.get("moment", 0.0), -PUSH_MOMENT_LIMIT,
                                        PUSH_MOMENT_LIMIT)))  # fmt: skip
-    outputs = tuple(data.get("outputs", ("amplifier", "camera", "ground_truth")))
+    outputs = data.get("outputs", ("amplifier", "camera", "ground_truth"))
+    if not isinstance(outputs, (list, tuple)) or not all(isinstance(o, str) for o in outputs):
+        raise SceneError(f"{source}: outputs: expected a list of names ({', '.join(sorted(_OUTPUTS))})")
+    outputs = tuple(outputs)
     bad = set(outputs) - _OUTPUTS
     if bad:
         raise SceneError(f"{source}: outputs: unknown {', '.join(sorted(bad))} (known: {', '.join(sorted(_OUTPUTS))})")
+    params = data.get("params", "genb")
+    try:  # the parameter set must load now, not when the simulator starts
+        load_params(str(params))
+    except ParameterError as exc:
+        raise SceneError(f"{source}: params: {exc}") from None
     well = str(data.get("initial_well", "positive"))
     if well not in ("positive", "negative"):
         raise SceneError(f"{source}: initial_well must be 'positive' or 'negative'")
@@ -235,7 +250,7 @@ def scene_from_mapping(data: dict[str, Any], source: str = "<scene>") -> Scene:
         rig_config.from_dict(cls, sections[key], f"{source}: {key}")
     return Scene(
         name=str(data["name"]), description=str(data.get("description", "")), duration=duration,
-        params=str(data.get("params", "genb")), dea1=dea1, dea2=dea2, pushes=tuple(pushes),
+        params=str(params), dea1=dea1, dea2=dea2, pushes=tuple(pushes),
         outputs=outputs, initial_well=well, raw=copy.deepcopy(data), **sections,
     )  # fmt: skip
 
