@@ -186,6 +186,7 @@ def reference_calibration() -> dict:
 
 @given(_mutations())
 @example([(0, float("nan"))])
+@example([(269, [])])  # noise.configs[1].estimator: [] (found by the long run: TypeError, unhashable list)
 def test_a_mutated_calibration_loads_or_names_its_error(reference_calibration, mutations):
     doc = _mutate(reference_calibration, mutations)
     try:
@@ -267,13 +268,15 @@ def live_sim():
 @given(st.lists(st.tuples(any_float, any_float), min_size=1, max_size=5))
 @example([(float("nan"), 1e308)])
 @example([(1e4, -1e4)])
+@example([(8.988465674311579e307, 8.98846567431158e307)])  # found by the long run (the test summed them to inf)
 def test_no_command_leaves_the_amplifier_range(live_sim, commands):
     flags = 0
     for v in commands:
         flags |= live_sim.set_command(v, live_sim.time)
     b = live_sim.step(20, live=True)
     bad = [not (math.isfinite(a) and math.isfinite(c)) for a, c in commands]
-    out_of_range = [not (0 <= a <= V_LIMIT and 0 <= c <= V_LIMIT) for a, c in commands if math.isfinite(a + c)]
+    out_of_range = [not (0 <= a <= V_LIMIT and 0 <= c <= V_LIMIT) for a, c in commands
+                    if math.isfinite(a) and math.isfinite(c)]  # fmt: skip
     assert bool(flags & STATUS_REJECTED) == any(bad)
     assert bool(flags & STATUS_CLAMPED) == any(out_of_range)
     assert np.all(np.isfinite(b.voltage)) and np.all(np.isfinite(live_sim.x))

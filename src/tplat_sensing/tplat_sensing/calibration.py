@@ -153,9 +153,9 @@ class NoiseEntry:
     def from_dict(cls, d: Any, where: str) -> NoiseEntry:
         d = _mapping(d, where)
         est, integ = d.get("estimator"), d.get("integrator")
-        if est not in MODELS:
+        if not isinstance(est, str) or est not in MODELS:
             raise CalibrationError(f"{where}.estimator: must be one of {', '.join(MODELS)}, got {est!r}")
-        if integ not in INTEGRATORS:
+        if not isinstance(integ, str) or integ not in INTEGRATORS:
             raise CalibrationError(f"{where}.integrator: must be one of {', '.join(INTEGRATORS)}, got {integ!r}")
         rate = _number(d.get("rate_hz"), f"{where}.rate_hz", lo=1.0, hi=1e6)
         s_f = _vector(d.get("s_f"), f"{where}.s_f", 4 if est == "ekf2" else 6, positive=True)

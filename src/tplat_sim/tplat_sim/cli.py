@@ -538,6 +538,57 @@ def cmd_bench_estimators(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_stress_estimators(args: argparse.Namespace) -> int:
+    """``tplat stress estimators``: the streaming EKFs under bad starts, bad noise, rates and input faults."""
+    import tempfile
+
+    from tplat_sensing.bag.data import load_bag
+    from tplat_sensing.stress import format_table, stress_estimators
+    from tplat_sim.offline import simulate_to_bag
+    from tplat_sim.scene import load_scene, scene_from_mapping
+
+    t0 = time.perf_counter()
+    calib = Calibration.load(args.calib)
+    nominal = load_params("genb")
+    data = load_bag(args.bag)
+    if not len(data.truth_stamp):
+        raise ParameterError(f"{args.bag}: needs ground truth (a simulator bag)")
+    if args.quick:  # the first 8 s: the settled filter, faults at 3 s, re-acquisition
+        data = _first_seconds(data, 8.0)
+    clamp_s = 5.0 if args.quick else 120.0
+    base = load_scene("steps").raw
+    clamp_scene = scene_from_mapping({**base, "name": "clamp", "duration": clamp_s,
+                                      "program": {"dea1": {"type": "constant", "value": 3000.0}}})  # fmt: skip
+    log = (lambda _m: None) if args.json else (lambda m: print("  " + m, flush=True))
+    with tempfile.TemporaryDirectory() as tmp:
+        simulate_to_bag(clamp_scene, Path(tmp) / "clamp", seed=11)
+        clamp = load_bag(Path(tmp) / "clamp")
+    res = stress_estimators(data, calib, nominal, quick=args.quick, clamp_data=clamp, progress=log)
+    res["seconds"] = time.perf_counter() - t0
+    if args.json:
+        print(_dumps(res))
+    else:
+        print(format_table(res))
+        print(f"{'all invariants held' if res['all_ok'] else 'INVARIANTS VIOLATED'} "
+              f"({len(res['runs'])} runs, {res['seconds']:.0f} s)")  # fmt: skip
+    return 0 if res["all_ok"] else 1
+
+
+def _first_seconds(data: Any, seconds: float) -> Any:
+    """A BagData cut to its first ``seconds`` (blocks, camera and truth)."""
+    from dataclasses import replace
+
+    n_blocks = int(seconds * 10_000 / data.samples_per_block)
+    n = n_blocks * data.samples_per_block
+    t_end = data.block_stamp[0] + int(seconds * 1e9)
+    keep_c, keep_t = data.camera_stamp <= t_end, data.truth_stamp <= t_end
+    return replace(data, sequence=data.sequence[:n_blocks], block_stamp=data.block_stamp[:n_blocks],
+                   voltage=data.voltage[:, :n], current=data.current[:, :n], status=data.status[:n_blocks],
+                   camera_stamp=data.camera_stamp[keep_c], camera_q=data.camera_q[keep_c[: len(data.camera_q)]],
+                   camera_pivot=data.camera_pivot[keep_c[: len(data.camera_pivot)]],
+                   truth_stamp=data.truth_stamp[keep_t], truth={k: v[keep_t] for k, v in data.truth.items()})  # fmt: skip
+
+
 def cmd_demo(args: argparse.Namespace) -> int:
     """The main job: the default scene live (hardware, camera, recorder), then its bag summary and plot."""
     from tplat_sensing.bag.reader import bag_info, format_info
@@ -952,6 +1003,15 @@ def build_parser() -> argparse.ArgumentParser:
     _add_truncation_arg(rp)
     rp.add_argument("--force", action="store_true", help="replace existing --plot / --out files")
     rp.set_defaults(func=cmd_replay)
+
+    st = sub.add_parser("stress", help="numerical stress tests")
+    st_sub = st.add_subparsers(dest="stress", required=True)
+    se = st_sub.add_parser("estimators", help="EKF2/EKF3 per integrator under bad starts, noise, rates, input faults")
+    se.add_argument("--quick", action="store_true", help="EKF2 rk4 and EKF3 sdirk on the first 8 s (about a minute)")
+    se.add_argument("--bag", default="bags/steps", help="simulator bag with ground truth (default bags/steps)")
+    se.add_argument("--calib", help="calibration YAML (default: the committed reference-robot calibration)")
+    se.add_argument("--json", action="store_true")
+    se.set_defaults(func=cmd_stress_estimators)
 
     bench = sub.add_parser("bench", help="benchmarks")
     bench_sub = bench.add_subparsers(dest="bench", required=True)
