@@ -152,3 +152,45 @@ def test_calibrate_all_runs_the_rls_once(monkeypatch, genb):
     # the fitted map reproduces the committed reference calibration's (same bag, same pipeline)
     ref = Calibration.load()
     np.testing.assert_allclose(cal.kinematics.offsets_m["a_1"], ref.kinematics.offsets_m["a_1"], rtol=1e-6)
+
+
+def test_identifiability_of_a_linear_fit_matches_the_textbook():
+    """y = a + b x with known noise: the Gauss-Newton std and the condition number, and collinearity shows."""
+    from tplat_sensing.estimators.identifiability import identifiability
+
+    rng = np.random.default_rng(3)
+    x = np.linspace(0, 1, 2000)
+    J = np.column_stack([np.ones_like(x), x])
+    sol, *_ = np.linalg.lstsq(J, 1.0 + 2.0 * x + 0.01 * rng.standard_normal(len(x)), rcond=None)
+    r = J @ sol - (1.0 + 2.0 * x + 0.01 * rng.standard_normal(len(x)) * 0)  # residual of the noisy fit
+    ident = identifiability(J, r, ("a", "b"), ("m", "m/s"))
+    expected = np.sqrt(np.diag(np.linalg.inv(J.T @ J)) * (r @ r) / (len(x) - 2))
+    np.testing.assert_allclose([ident["std"]["a"], ident["std"]["b"]], expected, rtol=1e-9)
+    assert ident["units"] == {"a": "m", "b": "m/s"} and 1 < ident["condition_number"] < 10
+    collinear = identifiability(np.column_stack([x, x * (1 + 1e-7)]), r, ("a", "b"), "m")
+    assert collinear["condition_number"] > 1e6 and abs(collinear["max_correlation"]["value"]) > 0.999
+
+
+def test_a_calibration_the_data_do_not_identify_is_refused(tmp_path):
+    """Robot 777 is monostable: on sine it never switches, the dynamics fit runs to its bounds. Exit 1, no file."""
+    import subprocess
+    import sys
+
+    tplat = [sys.executable, "-m", "tplat_sim.cli"]
+    bag, out = tmp_path / "sine777", tmp_path / "cal.yaml"
+    sim = subprocess.run([*tplat, "sim", "sine", "--out", str(bag), "--plant-seed", "777", "--duration", "12"],
+                         capture_output=True, text=True)  # fmt: skip
+    assert sim.returncode == 0, sim.stderr
+    cmd = [*tplat, "calibrate", "all", str(bag), "-o", str(out), "--configs", "ekf2:rk4:1000", "--max-evals", "8"]
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    assert proc.returncode == 1 and "calibration refused" in proc.stderr, proc.stderr
+    assert "hit its bounds" in proc.stderr or "implausible" in proc.stderr
+    assert "Traceback" not in proc.stderr and not out.exists()
+    assert "identifiability" in proc.stdout and "cond" in proc.stdout
+    proc = subprocess.run([*cmd, "--write-invalid"], capture_output=True, text=True)
+    assert proc.returncode == 1 and "MARKED INVALID" in proc.stderr and out.is_file()
+    assert yaml.safe_load(out.read_text())["invalid"]
+    with pytest.raises(CalibrationError, match="marked invalid|must be positive"):
+        Calibration.load(out).apply_to(load_params("genb"))
+    rp = subprocess.run([*tplat, "replay", str(bag), "--calib", str(out)], capture_output=True, text=True)
+    assert rp.returncode in (1, 2) and "Traceback" not in rp.stderr and str(out) in rp.stderr

@@ -227,6 +227,8 @@ def sine_scene() -> dict:
 @example([(29, None)])  # params: None (found by this test: it failed when the simulator started)
 @example([(36, [])])  # outputs: [[]] (found: TypeError)
 @example([(33, [])])  # a sine amplitude that is a list (found: TypeError mid-run)
+@example([(81, "\n")])  # params: a newline (found by the long run: a two-line error)
+@example([(10, "\n")])  # outputs: [newline] (found by the long run: a two-line error)
 def test_a_mutated_scene_loads_or_names_its_error(sine_scene, mutations):
     doc = _mutate({**sine_scene, "duration": 0.05}, mutations)
     try:

@@ -55,6 +55,14 @@ SECTIONS = ("length_map", "kinematics", "dynamics", "noise")
 class CalibrationError(ValueError):
     """A calibration file is malformed, out of range, or does not fit the parameters; the message says where."""
 
+    exit_status = 2
+
+
+class CalibrationFailed(CalibrationError):
+    """The data do not identify the robot (a fit at its bounds, a NaN, a filter that diverges on its own bag)."""
+
+    exit_status = 1
+
 
 # --------------------------------------------------------------------------- checked readers of plain values
 def _number(value: Any, where: str, *, lo: float = -math.inf, hi: float = math.inf, positive: bool = False) -> float:
@@ -190,6 +198,7 @@ class Calibration:
     noise_info: dict[str, Any] = field(default_factory=dict, compare=False)  # method, bag
     source: str = "<calibration>"
     header: str = ""  # comment lines written above the YAML
+    invalid: tuple[str, ...] = ()  # why calibrate all refused it (written only with --write-invalid)
 
     # ----------------------------------------------------------------- reading
     @classmethod
@@ -209,7 +218,7 @@ class Calibration:
         try:
             doc = yaml.safe_load(text)
         except yaml.YAMLError as exc:
-            raise CalibrationError(f"{source}: not valid YAML: {str(exc).splitlines()[0]}") from None
+            raise CalibrationError(f"{source}: not valid YAML: {' '.join(str(exc).split())}") from None
         header = "".join(line + "\n" for line in text.splitlines() if line.startswith("#"))
         return cls.from_dict(doc, source, header=header)
 
@@ -217,7 +226,7 @@ class Calibration:
     def from_dict(cls, doc: Any, source: str = "<calibration>", header: str = "") -> Calibration:
         if not isinstance(doc, dict) or doc.get("kind") != KIND:
             raise CalibrationError(f"{source}: not a tplat calibration file (kind: {KIND})")
-        _mapping(doc, source, ("kind", "version", "params", *SECTIONS))
+        _mapping(doc, source, ("kind", "version", "params", "invalid", *SECTIONS))
         version = doc.get("version")
         if version != VERSION:
             raise CalibrationError(f"{source}: version {version!r} is not supported (this tplat reads {VERSION})")
@@ -237,7 +246,11 @@ class Calibration:
         configs = noise_doc.get("configs") or []
         if not isinstance(configs, list):
             raise CalibrationError(f"{where('noise.configs')}: expected a list of entries")
+        invalid = doc.get("invalid") or ()
+        if not isinstance(invalid, (list, tuple)):
+            raise CalibrationError(f"{source}: invalid: expected a list of reasons")
         return cls(
+            invalid=tuple(str(r) for r in invalid),
             params=params,
             length_map=lmap,
             kinematics=None if kin is None else KinematicsCalibration.from_dict(kin, where("kinematics")),
@@ -251,6 +264,8 @@ class Calibration:
     # ----------------------------------------------------------------- writing
     def as_dict(self) -> dict[str, Any]:
         doc: dict[str, Any] = {"kind": KIND, "version": VERSION, "params": self.params}
+        if self.invalid:
+            doc["invalid"] = list(self.invalid)
         if self.length_map is not None:
             doc["length_map"] = self.length_map.as_dict()
         if self.kinematics is not None:
@@ -267,7 +282,8 @@ class Calibration:
         if path.is_dir():
             raise CalibrationError(f"{path}: is a directory")
         text = self.header + yaml.safe_dump(self.as_dict(), sort_keys=False)
-        Calibration.from_dict(yaml.safe_load(text), str(path))  # never write what could not be read back
+        if not self.invalid:  # never write what could not be read back (an invalid one is for inspection)
+            Calibration.from_dict(yaml.safe_load(text), str(path))
         path.parent.mkdir(parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
         try:
@@ -286,7 +302,13 @@ class Calibration:
         return replace(self, **sections)
 
     # ----------------------------------------------------------------- what it does to the estimators
+    def check_usable(self) -> None:
+        if self.invalid:
+            raise CalibrationFailed(f"{self.source}: marked invalid by calibrate all ({'; '.join(self.invalid)}); "
+                                    "it is for inspection only")  # fmt: skip
+
     def check_params(self, params: TPlatformParams) -> None:
+        self.check_usable()
         if params.name != self.params:
             raise CalibrationError(f"{self.source}: fitted against the parameter set {self.params!r}, "
                                    f"not {params.name!r}")  # fmt: skip
@@ -392,6 +414,7 @@ def fit_kinematics(data: BagData, params: TPlatformParams, bag: str) -> Kinemati
     _p, info = calibrate_kinematics(params, data.camera_q[:n], data.camera_pivot[:n])
     return KinematicsCalibration(dict(info["offsets_m"]), {
         "frames": info["frames"], "rms_residual_mm": info["rms_residual_mm"], "bag": bag,
+        "identifiability": info["identifiability"],
         "method": "least squares of camera pivot distances (4.5)-(4.7) at camera poses"})  # fmt: skip
 
 
@@ -467,5 +490,62 @@ def calibrate_all(data: BagData, nominal: TPlatformParams, configs: Sequence[Ekf
     problem = pose_problem(data, dea, calib, nominal).window(seconds)
     noise = tune_configs(problem, configs, max_evals=max_evals, log=log)
     calib = calib.with_sections(noise=noise, noise_info={"method": NOISE_METHOD, "bag": bag})
+    log("  identifiability (cond of the fit's Jacobian; standard deviations):")
+    for line in identifiability_summary(calib):
+        log("    " + line)
+    reasons = refusal_reasons(calib, data, dea, nominal)
     log(f"  calibrated in {time.perf_counter() - t0:.0f} s")
-    return calib
+    return calib.with_sections(invalid=tuple(reasons))
+
+
+def identifiability_summary(calib: Calibration) -> list[str]:
+    """One line per fitted stage: the condition number and the worst-determined parameter."""
+    out = []
+    stages = []
+    if calib.length_map is not None:
+        stages += [
+            (f"length map DEA {j + 1}", i) for j, i in enumerate(calib.length_map.info.get("identifiability", []))
+        ]
+    if calib.kinematics is not None:
+        stages += [(f"offsets DEA {j + 1}", i) for j, i in enumerate(calib.kinematics.fit.get("identifiability", []))]
+    if calib.dynamics is not None and "identifiability" in calib.dynamics.fit:
+        stages.append(("dynamics", calib.dynamics.fit["identifiability"]))
+    for name, i in stages:
+        worst = max(i["std"], key=lambda k: i["std"][k])
+        mc = i["max_correlation"]
+        out.append(f"{name:18s} cond {i['condition_number']:9.3g}; largest std {worst} {i['std'][worst]:.3g} "
+                   f"{i['units'][worst]}; correlation {mc['between'][0]}-{mc['between'][1]} {mc['value']:+.4f}")  # fmt: skip
+    return out
+
+
+def refusal_reasons(calib: Calibration, data: BagData, dea: DeaEstimates, nominal: TPlatformParams) -> list[str]:
+    """Why a calibration must not be used: a fit at its bounds, a non-finite figure, a filter that diverges.
+
+    Each tuned configuration is run over the whole calibration bag; a reset, an abort or a
+    non-finite error there means the calibration cannot be trusted on any other bag.
+    """
+    reasons = []
+    try:  # every fitted value in its plausible range (the loader's checks)
+        Calibration.from_dict(calib.as_dict(), "the fitted calibration")
+    except CalibrationError as exc:
+        return [f"a fitted value is implausible ({exc})"]
+    if calib.dynamics is not None and calib.dynamics.fit.get("at_bounds"):
+        reasons.append(f"the dynamics fit hit its bounds ({', '.join(calib.dynamics.fit['at_bounds'])}): the data "
+                       "do not identify them")  # fmt: skip
+    figures = [*(calib.length_map.info.get("rms_residual_mm", []) if calib.length_map else []),
+               *(calib.kinematics.fit.get("rms_residual_mm", []) if calib.kinematics else [])]  # fmt: skip
+    if not all(isinstance(v, (int, float)) and math.isfinite(v) for v in figures):
+        reasons.append("a fit residual is not finite")
+    problem = pose_problem(data, dea, calib, nominal)
+    for e in calib.noise:
+        cost = e.info.get("cost_after")
+        if not (isinstance(cost, (int, float)) and math.isfinite(cost) and cost < 1e11):
+            reasons.append(f"tuning {e.label} found no finite cost ({cost})")
+            continue
+        err, _track = evaluate_noise(problem, calib.config_with_noise(EkfConfig(estimator=e.estimator,
+                                     integrator=e.integrator, rate_hz=e.rate_hz)), max_resets=3)  # fmt: skip
+        rms = err["rms"]
+        if err["aborted"] or err["resets"] or not all(math.isfinite(v) for v in rms.values()):
+            reasons.append(f"the tuned {e.label} filter diverges on its own calibration bag "
+                           f"({err['resets']} resets, alpha RMS {rms['alpha_deg']:.3g} deg)")  # fmt: skip
+    return reasons

@@ -30,6 +30,7 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
+from tplat_sensing.estimators.identifiability import identifiability
 from tplat_sensing.estimators.pose import EkfConfig, PoseEstimator, pose_errors
 from tplat_sensing.models.kernels import kernels
 from tplat_sensing.models.stiff import STATE_SCALE, sdirk3_step
@@ -228,6 +229,10 @@ def identify_dynamics(problem: PoseProblem, *, segment_s: float = 0.25, h: float
     sol = least_squares(residual, np.zeros(3), diff_step=1e-3, x_scale=np.array([0.1, 0.1, 0.3]),
                         bounds=([-1.0, -1.0, -2.0], [1.0, 1.0, 2.0]), max_nfev=40)  # fmt: skip
     fitted = params_of(sol.x)
+    # the residual is scaled by the DoF targets; J per optimiser unit: l_cr in mm, d_alpha in log10
+    ident = identifiability(sol.jac, sol.fun, ("l_cr1", "l_cr2", "log10_d_alpha"), ("mm", "mm", "decades"))
+    at_bounds = [n for n, v, lo, hi in zip(("l_cr1", "l_cr2", "d_alpha"), sol.x, (-1.0, -1.0, -2.0), (1.0, 1.0, 2.0),
+                                           strict=True) if min(v - lo, hi - v) < 1e-3 * (hi - lo)]  # fmt: skip
     rms = lambda r: np.sqrt(np.mean(r.reshape(-1, 3) ** 2, axis=0)) * scale  # noqa: E731
     before, after = rms(r0), rms(sol.fun)
     return {
@@ -246,6 +251,8 @@ def identify_dynamics(problem: PoseProblem, *, segment_s: float = 0.25, h: float
                 "alpha_deg": float(np.degrees(after[2])),
             },
             "tau_y_q_y_rms_mm": tau_rms * 1e3,
+            "identifiability": ident,
+            "at_bounds": at_bounds,
             "nominal_si": {"l_cr1": p0.l_cr1, "l_cr2": p0.l_cr2, "d_alpha": p0.d_alpha, "tau_y": p0.tau_y},
             "seconds": time.perf_counter() - t0,
         },

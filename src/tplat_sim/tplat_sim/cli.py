@@ -36,7 +36,7 @@ from typing import Any
 from tplat_sensing.bag.cdr import CdrError
 from tplat_sensing.bag.reader import BagError
 from tplat_sensing.bag.writer import BagWriteError
-from tplat_sensing.calibration import Calibration, CalibrationError
+from tplat_sensing.calibration import Calibration, CalibrationError, CalibrationFailed
 from tplat_sensing.params import ParameterError, TPlatformParams, load_params
 from tplat_sim.scene import SceneError
 
@@ -341,9 +341,9 @@ def cmd_tune(args: argparse.Namespace) -> int:
     """``tplat tune BAG -o FILE``: diagonal S_f, S_h per configuration by numerical optimisation (5.2.4)."""
     from tplat_sensing.calibration import NOISE_METHOD, actuator_outputs, pose_problem, tune_configs
 
-    _check_outputs(args, args.output)
     nominal = load_params(args.params)
     configs = _parse_configs(args.configs)
+    _check_outputs(args, args.output)
     calibration = Calibration.load(args.calib)
     data = _load_bag(args)
     problem = pose_problem(data, actuator_outputs(data, nominal), calibration, nominal).window(args.seconds)
@@ -385,10 +385,10 @@ def cmd_calibrate_all(args: argparse.Namespace) -> int:
     """Every stage on one calibration bag into one file (:func:`tplat_sensing.calibration.calibrate_all`)."""
     from tplat_sensing.calibration import calibrate_all
 
+    configs = _parse_configs(args.configs)  # the arguments first, then the files
     _check_outputs(args, args.output)
     t0 = time.perf_counter()
     nominal = load_params(args.params)
-    configs = _parse_configs(args.configs)
     data = _load_bag(args)  # read once; every stage below works on it
     print(f"calibrating on {args.bag} ({data.duration:.1f} s)")
     calib = calibrate_all(data, nominal, configs, bag=str(args.bag), dynamics=not args.no_dynamics,
@@ -396,6 +396,14 @@ def cmd_calibrate_all(args: argparse.Namespace) -> int:
     header = (f"# tplat calibration (written by: tplat calibrate all {args.bag} -o {args.output})\n"
               "# length_map (5.10), kinematics (4.5)-(4.7), dynamics (l_cr, d_alpha: multiple shooting of 4.19;\n"
               "# tau_y: 4.21) and noise (S_f, S_h of 5.5, tuned per configuration), all from the one bag.\n")  # fmt: skip
+    if calib.invalid:
+        why = "; ".join(calib.invalid)
+        if not args.write_invalid:
+            raise CalibrationFailed(f"{args.bag}: calibration refused: {why}. No file written "
+                                    "(--write-invalid writes it, marked invalid, for inspection)")  # fmt: skip
+        calib.with_sections(header=header).save(args.output)
+        print(f"tplat: wrote {args.output} MARKED INVALID ({why}); the estimators refuse it", file=sys.stderr)
+        return 1
     calib.with_sections(header=header).save(args.output)
     print(f"wrote {args.output} in {time.perf_counter() - t0:.0f} s")
     return 0
@@ -732,6 +740,11 @@ def _scene_names() -> tuple[str, ...]:
     return builtin_scenes()
 
 
+def _one_line(exc: BaseException) -> str:
+    """An error message on one line, whatever the user's input put into it."""
+    return " ".join(str(exc).split("\n"))
+
+
 def _number(lo: float, hi: float, *, integer: bool = False, unit: str = "") -> Any:
     """An argparse type: a finite number in [lo, hi] (one-line usage error otherwise, exit status 2)."""
 
@@ -964,6 +977,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     ca.add_argument("--seconds", type=DURATION, help="tune on the first SECONDS of the bag only")
     ca.add_argument("--no-dynamics", action="store_true", help="skip the l_cr / d_alpha / tau_y identification")
+    ca.add_argument("--write-invalid", action="store_true",
+                    help="write a calibration that failed its checks anyway, marked invalid (exit status 1)")  # fmt: skip
     ca.add_argument("--params", default="genb")
     _add_truncation_arg(ca)
     ca.add_argument("--force", action="store_true", help="replace an existing -o")
@@ -1036,10 +1051,13 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return int(args.func(args))
     except BagError as exc:  # damaged data: 1; a path that is no bag: 2
-        print(f"tplat: error: {exc}", file=sys.stderr)
+        print(f"tplat: error: {_one_line(exc)}", file=sys.stderr)
         return exc.exit_status
-    except (ParameterError, SceneError, BagWriteError, CdrError, CalibrationError) as exc:
-        print(f"tplat: error: {exc}", file=sys.stderr)
+    except CalibrationError as exc:  # a file or value that is wrong: 2; a calibration the data do not support: 1
+        print(f"tplat: error: {_one_line(exc)}", file=sys.stderr)
+        return exc.exit_status
+    except (ParameterError, SceneError, BagWriteError, CdrError) as exc:
+        print(f"tplat: error: {_one_line(exc)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("tplat: interrupted", file=sys.stderr)

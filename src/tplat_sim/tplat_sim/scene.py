@@ -228,12 +228,15 @@ def scene_from_mapping(data: dict[str, Any], source: str = "<scene>") -> Scene:
     outputs = tuple(outputs)
     bad = set(outputs) - _OUTPUTS
     if bad:
-        raise SceneError(f"{source}: outputs: unknown {', '.join(sorted(bad))} (known: {', '.join(sorted(_OUTPUTS))})")
+        raise SceneError(
+            f"{source}: outputs: unknown {', '.join(map(repr, sorted(bad)))} (known: {', '.join(sorted(_OUTPUTS))})"
+        )
     params = data.get("params", "genb")
     try:  # the parameter set must load now, not when the simulator starts
         load_params(str(params))
-    except ParameterError as exc:
-        raise SceneError(f"{source}: params: {exc}") from None
+    except ParameterError:
+        raise SceneError(f"{source}: params: {str(params)!r} is neither a built-in parameter set nor a "
+                         "loadable parameter file") from None  # fmt: skip
     well = str(data.get("initial_well", "positive"))
     if well not in ("positive", "negative"):
         raise SceneError(f"{source}: initial_well must be 'positive' or 'negative'")
@@ -287,5 +290,5 @@ def load_scene(name_or_path: str | Path) -> Scene:
     try:
         data = yaml.safe_load(text)
     except yaml.YAMLError as exc:
-        raise SceneError(f"{source}: not valid YAML: {exc}") from None
+        raise SceneError(f"{source}: not valid YAML: {' '.join(str(exc).split())}") from None
     return scene_from_mapping(data, source)

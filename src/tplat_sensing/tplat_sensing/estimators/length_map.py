@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from tplat_sensing.estimators.identifiability import identifiability
 from tplat_sensing.params import TPlatformParams
 
 F64 = NDArray[np.float64]
@@ -111,4 +112,6 @@ def fit_length_map(capacitance: F64, voltage: F64, length: F64, c_ref: tuple[flo
         coeffs[j, 0], coeffs[j, 1] = sol[:4], sol[4:]
         info["rms_residual_mm"].append(float(np.sqrt(np.mean((X @ sol - y[ok]) ** 2)) * 1e3))
         info["samples"].append(int(ok.sum()))
+        names = [f"p{m}{n}" for m in range(2) for n in range(4)]  # p[m][n] of (5.10), scaled variables
+        info.setdefault("identifiability", []).append(identifiability(X, X @ sol - y[ok], names, "m"))
     return CalibratedLengthMap(coeffs, c_ref, v_ref, info=info)

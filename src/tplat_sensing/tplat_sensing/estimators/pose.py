@@ -27,6 +27,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from tplat_sensing.estimators import ekf
+from tplat_sensing.estimators.identifiability import identifiability
 from tplat_sensing.models.equilibria import full_critical_points, reduced_critical_points
 from tplat_sensing.models.kernels import kernels
 from tplat_sensing.params import TPlatformParams
@@ -303,6 +304,7 @@ def calibrate_kinematics(params: TPlatformParams, cam_q: F64, cam_pivot: F64) ->
         sol = least_squares(residual, x0, x_scale=1e-3, xtol=1e-12, ftol=1e-12)
         fitted.update(dict(zip(keys, map(float, sol.x), strict=True)))
         info["rms_residual_mm"].append(float(np.sqrt(np.mean(sol.fun**2)) * 1e3))
+        info.setdefault("identifiability", []).append(identifiability(sol.jac, sol.fun, keys, "m"))
     return params.replace(**fitted), {"offsets_m": fitted, **info}
 
 
