@@ -12,7 +12,8 @@ on the actuator-level outputs of a simulated bag, once per scenario:
 * one DEA at the 3 kV clamp for the whole run (a simulated scene, ``clamp``).
 
 Per run: whether it converged (RMS error against the ground truth over the last second: alpha
-within 1 deg and q_x within 1 mm; the tuned filter has 0.15 deg and 0.07 mm), the time to
+within 3 deg and q_x within 3 mm; the tuned filter has 0.15 deg and 0.07 mm, a filter with 100x
+the tuned S_f 1.5 deg and 2.8 mm, a diverged one is tens of degrees off; and no reset in the last 2 s), the time to
 re-acquire after the fault (from then on the error within 0.25 deg / 0.25 mm of the nominal
 run's at the same time), the smallest
 eigenvalue and the largest condition number of P's correlation matrix (see :func:`p_health`),
@@ -42,8 +43,8 @@ F64 = NDArray[np.float64]
 
 CONFIGS_FULL = tuple((e, i) for e in ("ekf2", "ekf3") for i in ("euler", "rk4", "rk45", "sdirk"))
 CONFIGS_QUICK = (("ekf2", "rk4"), ("ekf3", "sdirk"))
-CONVERGED_ALPHA_DEG = 1.0
-CONVERGED_QX_MM = 1.0
+CONVERGED_ALPHA_DEG = 3.0
+CONVERGED_QX_MM = 3.0
 REACQUIRED = (0.25, 0.25)  # [deg, mm] error above the nominal run's that counts as re-acquired
 RESET_BOUND_S = 2.0  # a run that does not converge must have reset within this long after the fault
 FAULT_AT_S = 3.0  # faults start here (the filter has settled)
@@ -216,7 +217,8 @@ def run_scenario(params: TPlatformParams, cfg: EkfConfig, stream: Stream, sc: Sc
     rms = lambda e: float(np.sqrt(np.mean(e**2)))  # noqa: E731
     alpha_last = float(np.degrees(rms(err[last, 2]))) if last.any() else math.inf
     qx_last = rms(err[last, 0]) * 1e3 if last.any() else math.inf
-    converged = alpha_last <= CONVERGED_ALPHA_DEG and qx_last <= CONVERGED_QX_MM
+    late_resets = [r for r in reset_steps if t_rel[r] >= t_rel[-1] - 2.0]  # a filter that keeps restarting has not
+    converged = alpha_last <= CONVERGED_ALPHA_DEG and qx_last <= CONVERGED_QX_MM and not late_resets
     # re-acquisition: from the fault on, the first time after which the errors stay within the bounds
     reacquire = None
     if k_fault < n and converged:
