@@ -230,8 +230,11 @@ def run_scenario(params: TPlatformParams, cfg: EkfConfig, stream: Stream, sc: Sc
         bad_after = np.flatnonzero(~good[k_fault:] & accepted[k_fault:])
         k_ok = k_fault + (int(bad_after[-1]) + 1 if len(bad_after) else 0)
         reacquire = float(max(0.0, (s.t[min(k_ok, n - 1)] - s.t[k_fault]) / 1e9))
-    fault_t = s.t[min(k_fault, n - 1)]
-    reset_in_bound = any(0 <= (s.t[r] - fault_t) / 1e9 <= RESET_BOUND_S for r in reset_steps)
+    if k_fault < n:  # a fault: the divergence it causes must be reported (a reset) within RESET_BOUND_S
+        fault_t = s.t[k_fault]
+        reset_in_bound = any(0 <= (s.t[r] - fault_t) / 1e9 <= RESET_BOUND_S for r in reset_steps)
+    else:  # a setting (noise, rate): a filter that does not converge must at least say so by resetting
+        reset_in_bound = bool(reset_steps)
     return {
         "estimator": cfg.estimator, "integrator": cfg.integrator, "rate_hz": cfg.rate_hz, "scenario": sc.name,
         "converged": converged, "final_rms_error": {"alpha_deg": alpha_last, "q_x_mm": qx_last},
