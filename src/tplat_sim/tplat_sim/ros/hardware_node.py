@@ -62,12 +62,12 @@ class CommandRateLimit:
         if not (math.isfinite(rate) and rate > 0):
             raise ValueError(f"max_command_rate must be positive, got {rate}")
         self.rate, self.burst = rate, float(burst)
-        self.tokens, self.last, self.dropped = float(burst), -math.inf, 0
+        self.tokens, self.dropped = float(burst), 0
+        self.last: float | None = None
 
     def admit(self, now: float) -> bool:
-        self.tokens = (
-            min(self.burst, self.tokens + (now - self.last) * self.rate) if self.last > -math.inf else self.tokens
-        )
+        if self.last is not None:
+            self.tokens = min(self.burst, self.tokens + (now - self.last) * self.rate)
         self.last = now
         if self.tokens >= 1.0:
             self.tokens -= 1.0
