@@ -562,7 +562,7 @@ def cmd_stress_estimators(args: argparse.Namespace) -> int:
     if not len(data.truth_stamp):
         raise ParameterError(f"{args.bag}: needs ground truth (a simulator bag)")
     if args.quick:  # the first 8 s: the settled filter, faults at 3 s, re-acquisition
-        data = _first_seconds(data, 8.0)
+        data = data.first_seconds(8.0)
     clamp_s = 5.0 if args.quick else 120.0
     base = load_scene("steps").raw
     clamp_scene = scene_from_mapping({**base, "name": "clamp", "duration": clamp_s,
@@ -580,21 +580,6 @@ def cmd_stress_estimators(args: argparse.Namespace) -> int:
         print(f"{'all invariants held' if res['all_ok'] else 'INVARIANTS VIOLATED'} "
               f"({len(res['runs'])} runs, {res['seconds']:.0f} s)")  # fmt: skip
     return 0 if res["all_ok"] else 1
-
-
-def _first_seconds(data: Any, seconds: float) -> Any:
-    """A BagData cut to its first ``seconds`` (blocks, camera and truth)."""
-    from dataclasses import replace
-
-    n_blocks = int(seconds * 10_000 / data.samples_per_block)
-    n = n_blocks * data.samples_per_block
-    t_end = data.block_stamp[0] + int(seconds * 1e9)
-    keep_c, keep_t = data.camera_stamp <= t_end, data.truth_stamp <= t_end
-    return replace(data, sequence=data.sequence[:n_blocks], block_stamp=data.block_stamp[:n_blocks],
-                   voltage=data.voltage[:, :n], current=data.current[:, :n], status=data.status[:n_blocks],
-                   camera_stamp=data.camera_stamp[keep_c], camera_q=data.camera_q[keep_c[: len(data.camera_q)]],
-                   camera_pivot=data.camera_pivot[keep_c[: len(data.camera_pivot)]],
-                   truth_stamp=data.truth_stamp[keep_t], truth={k: v[keep_t] for k, v in data.truth.items()})  # fmt: skip
 
 
 def cmd_demo(args: argparse.Namespace) -> int:

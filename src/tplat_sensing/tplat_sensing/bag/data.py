@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -40,6 +40,18 @@ class BagData:
     read_seconds: float
     truncated: bool = False  # the bag is cut off or damaged; only what precedes the damage is here
     problem: str = ""  # what is wrong with it, if truncated
+
+    def first_seconds(self, seconds: float) -> BagData:
+        """The first ``seconds`` of blocks; camera frames up to the last kept block's stamp, ground truth to its end."""
+        n_blocks = int(seconds * 10_000 / self.samples_per_block)
+        n = n_blocks * self.samples_per_block
+        t_end = self.block_stamp[0] + int(seconds * 1e9)
+        keep_c, keep_t = self.camera_stamp <= self.block_stamp[n_blocks - 1], self.truth_stamp <= t_end
+        return replace(self, sequence=self.sequence[:n_blocks], block_stamp=self.block_stamp[:n_blocks],
+                       voltage=self.voltage[:, :n], current=self.current[:, :n], status=self.status[:n_blocks],
+                       camera_stamp=self.camera_stamp[keep_c], camera_q=self.camera_q[keep_c[: len(self.camera_q)]],
+                       camera_pivot=self.camera_pivot[keep_c[: len(self.camera_pivot)]],
+                       truth_stamp=self.truth_stamp[keep_t], truth={k: v[keep_t] for k, v in self.truth.items()})  # fmt: skip
 
     @property
     def duration(self) -> float:

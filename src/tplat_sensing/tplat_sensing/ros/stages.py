@@ -8,14 +8,13 @@ between the stages). Each builds its stages here, so a parameter means the same 
 from __future__ import annotations
 
 import math
-from dataclasses import replace
 
 import numpy as np
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 
 from tplat_sensing.bag import cdr
-from tplat_sensing.calibration import Calibration
+from tplat_sensing.calibration import Calibration, NoiseEntry, with_noise
 from tplat_sensing.estimators.actuator import ActuatorEstimator, DeaEstimates
 from tplat_sensing.estimators.capacitance_rls import RlsConfig
 from tplat_sensing.estimators.pose import EkfConfig, StreamingEkf, odometry_fields
@@ -112,13 +111,10 @@ def declare_pose_stage(node: Node, calibration: Calibration) -> StreamingEkf:
                     gate=float(gp("gate")))  # fmt: skip
     cfg = calibration.config_with_noise(cfg)  # the tuned S_f/S_h, unless the parameters name their own
     s_f, s_h = [float(v) for v in gp("s_f")], [float(v) for v in gp("s_h")]
-    if any(s_f) or any(s_h):
-        if (any(s_f) and len(s_f) != cfg.n) or (any(s_h) and len(s_h) != 2):
-            raise ValueError(f"s_f needs {cfg.n} values for {cfg.estimator} and s_h 2, got {s_f} and {s_h}")
-        if not all(math.isfinite(v) and v > 0 for v in (s_f if any(s_f) else []) + (s_h if any(s_h) else [])):
-            raise ValueError(f"s_f and s_h must be positive and finite, got {s_f} and {s_h}")
-        key = "s_f2" if cfg.estimator == "ekf2" else "s_f3"
-        cfg = replace(cfg, **({key: tuple(s_f)} if any(s_f) else {}), **({"s_h": tuple(s_h)} if any(s_h) else {}))
+    if any(s_f) or any(s_h):  # checked as a calibration's noise entry is (length, finite, positive)
+        entry = {"estimator": cfg.estimator, "integrator": cfg.integrator, "rate_hz": cfg.rate_hz,
+                 "s_f": s_f if any(s_f) else list(cfg.s_f), "s_h": s_h if any(s_h) else list(cfg.s_h)}  # fmt: skip
+        cfg = with_noise(cfg, NoiseEntry.from_dict(entry, "node parameters s_f/s_h"))
     params = calibration.apply_to(load_params(gp("params")))
     stage = StreamingEkf(params, cfg)
     stage.warm_up()  # every kernel loaded before the node subscribes

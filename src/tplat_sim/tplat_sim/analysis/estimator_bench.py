@@ -42,16 +42,7 @@ def bench_estimators(bag: str | Path, out_dir: str | Path, *, quick: bool = Fals
     params = cal.apply_to(nominal)
     data = load_bag(bag)
     if quick:  # the first 12 s: one well switch each way
-        n_blocks = int(12.0 * 10_000 / data.samples_per_block)
-        n = n_blocks * data.samples_per_block
-        data.voltage, data.current = data.voltage[:, :n], data.current[:, :n]
-        data.sequence, data.block_stamp, data.status = (
-            data.sequence[:n_blocks],
-            data.block_stamp[:n_blocks],
-            data.status[:n_blocks],
-        )
-        keep = data.camera_stamp <= data.block_stamp[-1]
-        data.camera_stamp, data.camera_q = data.camera_stamp[keep], data.camera_q[: len(keep)][keep]
+        data = data.first_seconds(12.0)
     dea, _ = run_actuator_stage(data, ActuatorEstimator(cal.length_map_for(nominal)))
     valid = (dea.health == 0).all(axis=1)
     seconds = (dea.stamp_ns[-1] - dea.stamp_ns[0]) / 1e9
