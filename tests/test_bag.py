@@ -78,6 +78,14 @@ def test_sim_bag_layout(sim_bag):
         assert {ch.message_encoding for ch in s.channels.values()} == {"cdr"}
         assert all("offered_qos_profiles" in ch.metadata for ch in s.channels.values())
         assert {c.compression for c in s.chunk_indexes} == {"zstd"}
+    # every summary offset points at a group that is there (an empty attachment-index group was
+    # reported by MCAP validators as SUMMARY_OFFSET_WITHOUT_GROUP)
+    from mcap.records import SummaryOffset
+    from mcap.stream_reader import StreamReader
+
+    with open(out / "steps_0.mcap", "rb") as fh:
+        offsets = [r for r in StreamReader(fh, skip_magic=False).records if isinstance(r, SummaryOffset)]
+    assert offsets and all(o.group_length > 0 for o in offsets), offsets
 
 
 def test_sim_bag_contents(sim_bag):

@@ -24,7 +24,13 @@ def test_quick_stress_suite_holds_every_invariant():
     names = {sc.name for sc in SCENARIOS} | {"one DEA at 3 kV"}
     for cfg in ("ekf2/rk4", "ekf3/sdirk"):
         assert {r["scenario"] for r in res["runs"] if f"{r['estimator']}/{r['integrator']}" == cfg} == names
-        assert res["by_config"][cfg]["convergence_rate"] == 1.0
+        unconverged = {r["scenario"] for r in res["runs"]
+                       if f"{r['estimator']}/{r['integrator']}" == cfg and not r["converged"]}  # fmt: skip
+        # EKF2's stiff mode (about -1470 1/s) puts 100 Hz (h = 10 ms) beyond RK4's stability limit
+        # (h |lambda| < 2.8): the filter cannot converge there and must say so by resetting. SDIRK can.
+        assert unconverged == ({"rate 100 Hz"} if cfg == "ekf2/rk4" else set()), unconverged
+    slow = next(r for r in res["runs"] if r["scenario"] == "rate 100 Hz" and r["integrator"] == "rk4")
+    assert slow["resets"] > 10 and slow["reset_within_bound"]
     assert all(r["nonfinite_outputs"] == 0 and r["non_spd_steps"] == 0 for r in res["runs"])
     stale = next(r for r in res["runs"] if r["scenario"] == "stamp +0.5 s")
     assert stale["resets"] == 1 and stale["reacquire_s"] < 1.0  # the stale gap restarts the filter, it re-acquires
@@ -41,3 +47,41 @@ def test_p_health_detects_what_is_not_spd():
     indefinite[0, 1] = indefinite[1, 0] = 1.5  # correlation beyond 1
     min_eig, cond, bad = p_health(np.array([good, asym, neg, indefinite]))
     assert bad == 3 and min_eig > 0 and 1 < cond < 100
+
+
+def test_ekf3_explicit_integrators_keep_p_definite_at_1khz():
+    """RK45 controls P's error too (P went from 1e-6 to 1e71 in 30 steps when only x was controlled).
+
+    RK4 is unstable for EKF3 at 1 kHz: every step it cannot integrate is reported as divergence
+    and restarts the filter, and no P that lost definiteness is ever returned.
+    """
+    from tplat_sensing.bag.data import load_bag
+    from tplat_sensing.calibration import Calibration
+    from tplat_sensing.estimators.pose import EkfConfig
+    from tplat_sensing.params import load_params
+    from tplat_sensing.stress import Scenario, measurements, run_scenario
+
+    calib, nominal = Calibration.load(), load_params("genb")
+    data = load_bag("bags/steps").first_seconds(2.0)
+    stream = measurements(data, calib, nominal)
+    params = calib.apply_to(nominal)
+    for integ, converges in (("rk45", True), ("rk4", False)):
+        cfg = calib.config_with_noise(EkfConfig(estimator="ekf3", integrator=integ))
+        r = run_scenario(params, cfg, stream, Scenario("nominal", "none"), data.truth_stamp, data.truth["q"])
+        assert r["nonfinite_outputs"] == 0 and r["non_spd_steps"] == 0, (integ, r)
+        assert r["converged"] is converges and (converges or r["resets"] > 100), (integ, r["resets"])
+
+
+def test_long_haul_short_form_and_its_failure():
+    """``tplat stress long-haul`` (8 h in the docs): 20 s here. EKF3/rk4 at 1 kHz must fail it (exit 1)."""
+    proc = subprocess.run([*TPLAT, "stress", "long-haul", "--hours", str(20 / 3600), "--window", "10", "--json"],
+                          capture_output=True, text=True, timeout=300)  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    res = json.loads(proc.stdout)
+    assert res["ok"] and res["divergences"] == 0 and res["non_pd_flagged"] == 0 and res["non_spd_returned"] == 0
+    assert res["steps"] >= 19_900 and len(res["windows"]) == 2
+    assert all(w["alpha_rms_deg"] < 0.3 and w["q_x_rms_mm"] < 0.25 for w in res["windows"]), res["windows"]
+    bad = subprocess.run([*TPLAT, "stress", "long-haul", "--hours", "0.001", "--estimator", "ekf3",
+                          "--integrator", "rk4", "--json"], capture_output=True, text=True, timeout=300)  # fmt: skip
+    res = json.loads(bad.stdout)
+    assert bad.returncode == 1 and not res["ok"] and res["divergences"] > 100 and res["non_spd_returned"] == 0

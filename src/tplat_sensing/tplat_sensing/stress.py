@@ -114,6 +114,12 @@ def _perturbed_stream(s: Stream, sc: Scenario) -> tuple[Stream, int]:
         pairs = idx[k0:-1:10]  # every 10th measurement swapped with its successor
         idx[pairs], idx[pairs + 1] = idx[pairs + 1], idx[pairs].copy()
         t, z, v, ok, t_true = t[idx], z[idx], v[idx], ok[idx], t_true[idx]
+    elif sc.kind == "rate" and len(t) > 1:
+        # below the measurement rate the streaming filter updates at every measurement it gets
+        # (it predicts in round(dt * rate) >= 1 sub-steps): feed it every k-th one
+        k = int(round(1e9 / np.median(np.diff(t)) / sc.value))
+        if k > 1:
+            t, z, v, ok, t_true = t[::k], z[::k], v[::k], ok[::k], t_true[::k]
     elif sc.kind == "float32":
         z, v = z.astype(np.float32).astype(float), v.astype(np.float32).astype(float)
         k0 = 0
@@ -156,11 +162,14 @@ def p_health(Ps: F64) -> tuple[float, float, int]:
     R = Ps / (sd[:, :, None] * sd[:, None, :])
     R = 0.5 * (R + np.transpose(R, (0, 2, 1)))
     eig_r = np.linalg.eigvalsh(R)
-    for k in np.flatnonzero(~bad):
-        try:
-            np.linalg.cholesky(R[k])
-        except np.linalg.LinAlgError:
-            bad[k] = True
+    try:  # one stacked factorisation; per matrix only if some matrix has no factor
+        np.linalg.cholesky(R[~bad])
+    except np.linalg.LinAlgError:
+        for k in np.flatnonzero(~bad):
+            try:
+                np.linalg.cholesky(R[k])
+            except np.linalg.LinAlgError:
+                bad[k] = True
     good = ~bad
     cond = float(np.max(eig_r[good, -1] / eig_r[good, 0])) if good.any() else math.inf
     min_eig = float(np.min(eig_r[good, 0])) if good.any() else math.nan
@@ -248,12 +257,16 @@ def run_scenario(params: TPlatformParams, cfg: EkfConfig, stream: Stream, sc: Sc
 
 
 def stress_estimators(data: BagData, calib: Calibration, nominal: TPlatformParams, *, quick: bool = False,
-                      clamp_data: BagData | None = None,
-                      progress: Callable[[str], None] | None = None) -> dict[str, Any]:  # fmt: skip
-    """The whole sweep; ``clamp_data``: a bag with one DEA at the clamp (the ``clamp`` scenario)."""
+                      clamp_data: BagData | None = None, progress: Callable[[str], None] | None = None,
+                      configs: tuple[tuple[str, str], ...] | None = None) -> dict[str, Any]:  # fmt: skip
+    """The whole sweep; ``clamp_data``: a bag with one DEA at the clamp (the ``clamp`` scenario).
+
+    ``configs``: (estimator, integrator) pairs to run (default: all, or EKF2/rk4 and EKF3/sdirk if ``quick``).
+    """
     params = calib.apply_to(nominal)
     stream = measurements(data, calib, nominal)
-    configs = CONFIGS_QUICK if quick else CONFIGS_FULL
+    if configs is None:
+        configs = CONFIGS_QUICK if quick else CONFIGS_FULL
     runs = []
     for est, integ in configs:
         base = calib.config_with_noise(EkfConfig(estimator=est, integrator=integ))

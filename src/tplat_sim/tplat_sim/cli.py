@@ -546,6 +546,17 @@ def cmd_bench_estimators(args: argparse.Namespace) -> int:
     return 0
 
 
+def _stress_config(text: str) -> tuple[str, str]:
+    """``EST/INTEG`` of ``stress estimators --config``, e.g. ``ekf3/rk45``."""
+    from tplat_sensing.stress import CONFIGS_FULL
+
+    est, _, integ = text.lower().partition("/")
+    if (est, integ) not in CONFIGS_FULL:
+        choices = ", ".join(f"{e}/{i}" for e, i in CONFIGS_FULL)
+        raise argparse.ArgumentTypeError(f"{text!r} is not one of {choices}")
+    return est, integ
+
+
 def cmd_stress_estimators(args: argparse.Namespace) -> int:
     """``tplat stress estimators``: the streaming EKFs under bad starts, bad noise, rates and input faults."""
     import tempfile
@@ -571,7 +582,15 @@ def cmd_stress_estimators(args: argparse.Namespace) -> int:
     with tempfile.TemporaryDirectory() as tmp:
         simulate_to_bag(clamp_scene, Path(tmp) / "clamp", seed=11)
         clamp = load_bag(Path(tmp) / "clamp")
-    res = stress_estimators(data, calib, nominal, quick=args.quick, clamp_data=clamp, progress=log)
+    res = stress_estimators(
+        data,
+        calib,
+        nominal,
+        quick=args.quick,
+        clamp_data=clamp,
+        progress=log,
+        configs=tuple(args.config) if args.config else None,
+    )
     res["seconds"] = time.perf_counter() - t0
     if args.json:
         print(_dumps(res))
@@ -580,6 +599,21 @@ def cmd_stress_estimators(args: argparse.Namespace) -> int:
         print(f"{'all invariants held' if res['all_ok'] else 'INVARIANTS VIOLATED'} "
               f"({len(res['runs'])} runs, {res['seconds']:.0f} s)")  # fmt: skip
     return 0 if res["all_ok"] else 1
+
+
+def cmd_stress_long_haul(args: argparse.Namespace) -> int:
+    """``tplat stress long-haul``: no divergence, no non-SPD P, no NaN over hours of a scene."""
+    from tplat_sensing.estimators.pose import EkfConfig
+    from tplat_sim.analysis.long_haul import format_report, long_haul
+    from tplat_sim.scene import load_scene
+
+    calib = Calibration.load(args.calib)
+    log = (lambda _m: None) if args.json else (lambda m: print("  " + m, flush=True))
+    res = long_haul(load_scene(args.scene), args.hours, calib,
+                    EkfConfig(estimator=args.estimator, integrator=args.integrator), seed=args.seed,
+                    plant_seed=args.plant_seed, window_s=args.window, progress=log)  # fmt: skip
+    print(_dumps(res) if args.json else format_report(res))
+    return 0 if res["ok"] else 1
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
@@ -1010,8 +1044,30 @@ def build_parser() -> argparse.ArgumentParser:
     se.add_argument("--quick", action="store_true", help="EKF2 rk4 and EKF3 sdirk on the first 8 s (about a minute)")
     se.add_argument("--bag", default="bags/steps", help="simulator bag with ground truth (default bags/steps)")
     se.add_argument("--calib", help="calibration YAML (default: the committed reference-robot calibration)")
+    se.add_argument(
+        "--config",
+        action="append",
+        metavar="EST/INTEG",
+        type=_stress_config,
+        help="only this estimator/integrator, e.g. ekf3/rk45 (repeatable; overrides --quick's choice)",
+    )
     se.add_argument("--json", action="store_true")
     se.set_defaults(func=cmd_stress_estimators)
+    lh = st_sub.add_parser(
+        "long-haul", help="hours of a simulated scene through the streaming estimators (bounded memory)"
+    )
+    lh.add_argument("--hours", type=_number(1e-3, 24.0, unit=" h"), default=8.0, help="simulated hours (default 8)")
+    lh.add_argument("--scene", default="sine", help="scene whose program repeats (default sine)")
+    lh.add_argument("--estimator", choices=("ekf2", "ekf3"), default="ekf2")
+    lh.add_argument("--integrator", choices=("euler", "rk4", "rk45", "sdirk"), default="rk4")
+    lh.add_argument(
+        "--window", type=_number(1.0, 86400.0, unit=" s"), default=600.0, help="report window [s] (default 600)"
+    )
+    lh.add_argument("--seed", type=SEED, default=0)
+    lh.add_argument("--plant-seed", type=SEED, default=1)
+    lh.add_argument("--calib", help="calibration YAML (default: the committed reference-robot calibration)")
+    lh.add_argument("--json", action="store_true")
+    lh.set_defaults(func=cmd_stress_long_haul)
 
     bench = sub.add_parser("bench", help="benchmarks")
     bench_sub = bench.add_subparsers(dest="bench", required=True)

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import yaml
-from mcap.writer import CompressionType, Writer
+from mcap.writer import CompressionType, IndexType, Writer
 
 from tplat_sensing.bag.schemas import schema_text
 
@@ -88,7 +88,14 @@ class BagWriter:
             self.dir.mkdir(parents=True, exist_ok=True)
             self._stage = self.dir
         self._fh = open(self._stage / self.file_name, "wb")
-        self._mcap = Writer(self._fh, chunk_size=chunk_size, compression=CompressionType.ZSTD)
+        # no attachment index: a bag has no attachments, and an empty index group leaves a summary
+        # offset pointing at nothing (validators report SUMMARY_OFFSET_WITHOUT_GROUP)
+        self._mcap = Writer(
+            self._fh,
+            chunk_size=chunk_size,
+            compression=CompressionType.ZSTD,
+            index_types=IndexType.CHUNK | IndexType.MESSAGE | IndexType.METADATA,
+        )
         self._mcap.start(profile="ros2", library="tplat")
         self._schemas: dict[str, int] = {}
         self._topics: dict[str, _Topic] = {}

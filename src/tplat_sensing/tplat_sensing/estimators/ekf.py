@@ -8,13 +8,18 @@ they come from the symbolic kernels.
 
 Prediction (5.6) over one update interval h:
 
-* ``euler``: x += h f; P += h (A P + P A^T + S_f).
+* ``euler``: x += h f; P += h (A P + P A^T + S_f), the thesis' FWE. For P it is
+  unstable wherever h |lambda_i + lambda_j| > 2: EKF2's stiff mode (-1468 1/s) gets
+  there below about 1.5 kHz although x is stable down to 740 Hz. P then loses
+  definiteness, which :func:`run` reports as divergence (sec. 5.2.4: FWE "starts to
+  produce reasonable estimates only at 3.2 kHz").
 * ``rk4``: classic RK4 on x; P through the RK4 transition Phi of the linearisation
   at the prior, P+ = Phi P Phi^T + Q_d (:func:`_rk4_covariance`: RK4 on the
   variational equation; RK4 on (5.6b) itself loses definiteness at 1 kHz). One
   f + A and three f evaluations per step.
-* ``rk45``: Dormand-Prince 5(4) with error control on x (``rk45_tol``); P rides on
-  the same stages. Sub-steps are taken as the error estimate demands (sec. 5.2.4).
+* ``rk45``: Dormand-Prince 5(4) on x and P together (P rides on the same stages),
+  with error control on both (``rk45_tol``; P's error relative to sqrt(P_ii P_mm)).
+  Sub-steps are taken as the error estimate demands (sec. 5.2.4).
 * ``sdirk``: for stiff dynamics (EKF3 at 1 kHz, beyond the thesis, which needed
   RK4 at 25.6 kHz): x by the L-stable SDIRK3 of :mod:`tplat_sensing.models.stiff`
   (full model only). P by the implicit-Euler transition Phi = (I - h A)^-1, so
@@ -197,7 +202,7 @@ def predict(
             x[i] += h / 6.0 * (kx[0, i] + 2 * kx[1, i] + 2 * kx[2, i] + kx[3, i])
         _rk4_covariance(A, P, Sf, h, kP)
         return 1
-    if integ == 2:  # RK45 (Dormand-Prince), error control on x
+    if integ == 2:  # RK45 (Dormand-Prince), error control on x and P
         t = 0.0
         dt = h
         steps = 0
@@ -230,6 +235,19 @@ def predict(
                 r = abs(e) / sc
                 if r > err:
                     err = r
+            # P is part of the integrated system (5.6): its error, relative to sqrt(P_ii P_mm),
+            # enters the step-size control too. The Lyapunov equation's modes are the sums of
+            # two of x's (twice the stiffest one), so a step that x alone accepts can be
+            # unstable for P: EKF3 at 1 kHz took P from 1e-6 to 1e71 in 30 steps this way.
+            for i in range(n):
+                for m in range(i, n):
+                    e = 0.0
+                    for st in range(7):
+                        e += dt * (_DP_B5[st] - _DP_B4[st]) * kP[st, i, m]
+                    sc = rk45_tol * math.sqrt(abs(P[i, i] * P[m, m])) + 1e-300
+                    r = abs(e) / sc
+                    if not r <= err:  # also catches a NaN error estimate
+                        err = r if math.isfinite(r) else 1e10
             if err <= 1.0 or dt < h * 1e-6:
                 for i in range(n):
                     x[i] = x5[i]
@@ -348,17 +366,34 @@ def update(model: int, x: F64, P: F64, z: F64, p: F64, Sh: F64, gate: float, ws:
     return nis
 
 
+#: smallest Cholesky pivot of P's correlation matrix that counts as definite: below it P is
+#: numerically singular (cond > ~1e13); healthy runs of the stress suite stay above 1e-9
+PD_PIVOT_MIN = 1e-13
+
+
 @numba.njit(cache=True, error_model="numpy")
 def _is_pd(P: F64, L: F64) -> bool:
-    """Cholesky test of positive definiteness (cheap for n <= 6); L is scratch space."""
+    """Is P symmetric positive definite, judged on its correlation matrix D^-1/2 P D^-1/2?
+
+    Cholesky of the correlation matrix (cheap for n <= 6; L is scratch space), every
+    pivot above :data:`PD_PIVOT_MIN`. On P in SI units a test would depend on the states'
+    units (variances span 1e-14 m^2 to 0.2 rad^2/s^2); on the correlation matrix it does
+    not, and it agrees with :func:`tplat_sensing.stress.p_health`.
+    """
     n = P.shape[0]
     for i in range(n):
+        if not (P[i, i] > 0.0 and math.isfinite(P[i, i])):
+            return False
+    for i in range(n):
         for j in range(i + 1):
-            s = P[i, j]
+            d = math.sqrt(P[i, i] * P[j, j])
+            if not abs(P[i, j] - P[j, i]) <= 1e-12 * d:
+                return False
+            s = P[i, j] / d
             for k in range(j):
                 s -= L[i, k] * L[j, k]
             if i == j:
-                if not s > 0.0:
+                if not s > PD_PIVOT_MIN:
                     return False
                 L[i, i] = math.sqrt(s)
             else:
@@ -407,8 +442,8 @@ def run(model: int, integ: int, x: F64, P: F64, z: F64, u: F64, valid: NDArray[n
     measurement per call runs the same state machine as one call over the batch.
     Returns the index at which the filter stopped: len(z) when done, or the step
     where divergence was detected (flags bit 8 set there). Flags per step: 1 rejected
-    by the gate, 2 invalid measurement/input, 4 P not positive definite (reset to
-    diagonal), 8 divergence, 16 integrator failure or implausible state, 32
+    by the gate, 2 invalid measurement/input, 4 P not positive definite (reported as
+    divergence: 4 | 16 | 8), 8 divergence, 16 integrator failure or implausible state, 32
     re-acquiring (after 20 consecutive rejections P is inflated, its diagonal at
     most to ``p_cap``, and measurements are used with NIS-scaled S_h until they fit
     the gate again: an unmodelled push moves the platform away from the
@@ -459,10 +494,10 @@ def run(model: int, integ: int, x: F64, P: F64, z: F64, u: F64, valid: NDArray[n
             fl |= 2
         finite = state_plausible(model, x)
         if not _is_pd(P, ws[11]):
-            fl |= 4
-            for i in range(n):
-                for j in range(n):
-                    P[i, j] = 0.0 if i != j else max(abs(P[i, i]), 1e-12) if math.isfinite(P[i, i]) else 1e-6
+            # P lost definiteness: the prediction failed numerically (an explicit integrator
+            # past its stability limit, e.g. EKF3 with rk4 at 1 kHz). Nothing of this step is
+            # published; the caller restarts the filter, as on divergence.
+            fl |= 4 | 16
         if math.isfinite(nis):
             nis_c = min(nis, 10.0 * gate)  # a burst of rejections must not look like divergence
             nis_sum += nis_c - window[nis_count % div_window]
