@@ -5,6 +5,8 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
+from mcap.records import SummaryOffset
+from mcap.stream_reader import StreamReader
 
 from tplat_sensing.bag.reader import BagReader, bag_info
 from tplat_sim.offline import simulate_to_bag
@@ -22,6 +24,9 @@ def test_reference_bags_present_and_complete():
         assert not info["truncated"] and info["metadata_matches_messages"]
         assert amp["lost_blocks"] == 0 and 10.0 <= info["duration_s"] <= 30.5
         assert BagReader(BAGS / name).custom_data()["plant"]["plant_seed"] == 1  # the reference robot
+        with open(BAGS / name / f"{name}_0.mcap", "rb") as fh:  # no summary offset to an empty group
+            offsets = [r for r in StreamReader(fh, skip_magic=False).records if isinstance(r, SummaryOffset)]
+        assert offsets and all(o.group_length > 0 for o in offsets), name
         total += info["size_bytes"]
     assert total < 60e6
 
