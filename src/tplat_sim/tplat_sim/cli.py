@@ -37,6 +37,7 @@ from tplat_sensing.bag.cdr import CdrError
 from tplat_sensing.bag.reader import BagError
 from tplat_sensing.bag.writer import BagWriteError
 from tplat_sensing.calibration import Calibration, CalibrationError, CalibrationFailed
+from tplat_sensing.hysteresis_id import TensileDataError
 from tplat_sensing.params import ParameterError, TPlatformParams, load_params
 from tplat_sim.scene import SceneError
 
@@ -156,10 +157,52 @@ def cmd_analyze_rdea(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_sim_tensile(args: argparse.Namespace) -> int:
+    """``tplat sim tensile``: the tensile campaign of sec. 3.2.2 (Table 3.5 specimen, Table 3.6 Maxwell-Lion)."""
+    from tplat_sensing.models.rdea import MaxwellLion
+    from tplat_sim.tensile import TensileCampaign, simulate_campaign, write_campaign
+
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise ParameterError(f"{out}: is not a directory")
+    if (out / "tensile.csv").exists() and not args.force:
+        raise ParameterError(f"{out / 'tensile.csv'} exists; --force replaces it")
+    campaign = (
+        TensileCampaign() if args.load_cell_noise is None else TensileCampaign(force_noise_n=args.load_cell_noise)
+    )
+    model = MaxwellLion()
+    t0 = time.perf_counter()
+    summary = write_campaign(out, simulate_campaign(model, campaign, seed=args.seed), model=model,
+                             campaign=campaign, seed=args.seed)  # fmt: skip
+    summary["wall_s"] = time.perf_counter() - t0
+    if args.json:
+        print(_dumps(summary))
+    else:
+        print(f"wrote {out}/tensile.csv and specimen.yaml: {len(summary['experiments'])} tests "
+              f"({', '.join(summary['experiments'])}), {summary['samples']} samples at 1 kHz")  # fmt: skip
+    return 0
+
+
+def cmd_identify_hysteresis(args: argparse.Namespace) -> int:
+    """``tplat identify hysteresis``: the five configurations of Table 3.7 on tensile tests."""
+    from tplat_sensing.hysteresis_id import format_table, identify, plot_fit
+
+    _check_outputs(args, args.plot)
+    res = identify(args.data)
+    if args.plot:
+        plot_fit(res, args.data, args.plot)
+    print(_dumps(res) if args.json else format_table(res))
+    return 0
+
+
 def cmd_sim(args: argparse.Namespace) -> int:
     from tplat_sim.offline import simulate_to_bag
     from tplat_sim.scene import load_scene
 
+    if args.scene == "tensile" and not Path(args.scene).exists():
+        return cmd_sim_tensile(args)
+    if args.load_cell_noise is not None:
+        raise ParameterError("--load-cell-noise is for 'tplat sim tensile' only")
     scene = load_scene(args.scene)
     if args.duration is not None:
         scene = scene.with_duration(args.duration)
@@ -880,7 +923,11 @@ def build_parser() -> argparse.ArgumentParser:
     r.set_defaults(func=cmd_analyze_rdea)
 
     sim = sub.add_parser("sim", help="simulate a scene offline (faster than real time) into a rosbag2 MCAP bag")
-    sim.add_argument("scene", help=f"built-in scene ({', '.join(_scene_names())}) or a scene YAML file")
+    sim.add_argument(
+        "scene",
+        help=f"built-in scene ({', '.join(_scene_names())}), a scene YAML file, or 'tensile' "
+        "(the tensile campaign of sec. 3.2.2 as CSV)",
+    )
     sim.add_argument("--out", required=True, help="bag directory to write")
     sim.add_argument("--seed", type=SEED, default=0, help="noise seed of this run (default 0)")
     sim.add_argument("--plant-seed", type=SEED, default=1, help="seed of the plant draw; 1 = the reference robot")
@@ -891,7 +938,18 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sim.add_argument("--force", action="store_true", help="overwrite an existing bag directory")
     sim.add_argument("--json", action="store_true", help="print a JSON summary")
+    sim.add_argument("--load-cell-noise", type=_number(0.0, 1.0, unit=" N"), metavar="N",
+                     help="tensile only: RMS force noise of the load cell [N] (default 0.005)")  # fmt: skip
     sim.set_defaults(func=cmd_sim)
+
+    ident = sub.add_parser("identify", help="identify material models from test data")
+    ident_sub = ident.add_subparsers(dest="identify", required=True)
+    hy = ident_sub.add_parser("hysteresis", help="Table 3.7: five SU hysteresis configurations fitted on tensile tests")
+    hy.add_argument("data", help="directory with tensile.csv (and specimen.yaml), or a CSV file (see README)")
+    hy.add_argument("--json", action="store_true")
+    hy.add_argument("--plot", metavar="PNG", help="stress over stretch, last cycle of each test (Fig. 3.21/3.22)")
+    hy.add_argument("--force", action="store_true", help="replace an existing --plot file")
+    hy.set_defaults(func=cmd_identify_hysteresis)
 
     bag = sub.add_parser("bag", help="bag tools")
     bag_sub = bag.add_subparsers(dest="bag_command", required=True)
@@ -1100,6 +1158,9 @@ def main(argv: list[str] | None = None) -> int:
     except (ParameterError, SceneError, BagWriteError, CdrError) as exc:
         print(f"tplat: error: {_one_line(exc)}", file=sys.stderr)
         return 2
+    except TensileDataError as exc:
+        print(f"tplat: error: {_one_line(exc)}", file=sys.stderr)
+        return exc.exit_status
     except KeyboardInterrupt:
         print("tplat: interrupted", file=sys.stderr)
         return 130

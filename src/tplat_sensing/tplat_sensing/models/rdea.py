@@ -24,6 +24,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import optimize
@@ -32,6 +33,7 @@ __all__ = [
     "EPS_0",
     "RDEAGeometry",
     "MaxwellLion",
+    "branch_states",
     "yeoh_density",
     "su_invariant",
     "su_stress",
@@ -454,38 +456,63 @@ class MaxwellLion:
         maxw = np.sum(kv**2 / ev * (lam - xi_v) * np.log(lam / xi_v))
         return float(lion + maxw + self.eta_v0 * lam_dot**2 / lam)
 
+    def rates(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """The branches' relaxation constants of (3.68): k_p / eta_p (per unit stretch), k_v / eta_v [1/s]."""
+        return np.asarray(self.k_p, float) / np.asarray(self.eta_p, float), np.asarray(self.k_v, float) / np.asarray(
+            self.eta_v, float
+        )
+
     def simulate(
         self, t: NDArray[np.float64], lam: NDArray[np.float64], voltage: float | NDArray[np.float64] = 0.0
     ) -> dict[str, NDArray[np.float64]]:
         """Stress response to a prescribed stretch history lam(t) (Fig. 3.10).
 
-        The stretch is taken piecewise linear between samples; the internal states
-        are advanced exactly over each interval (their laws are linear in xi for a
-        constant stretch rate, evaluated at the interval midpoint stretch).
-        Returns sigma and its components sigma_p, sigma_v, sigma_v0 and the states.
+        The internal states come from :func:`branch_states` (each interval advanced exactly
+        for the interval's mean stretch). Returns sigma and its components sigma_p,
+        sigma_v, sigma_v0, the first branch's states and the dissipation rate (3.71).
         """
+        t = np.asarray(t, float)
+        lam = np.asarray(lam, float)
         n = len(t)
         volts = np.broadcast_to(np.asarray(voltage, float), (n,))
-        xi_p = np.full(len(self.k_p), lam[0])
-        xi_v = np.full(len(self.k_v), lam[0])
-        kp, ep = np.asarray(self.k_p), np.asarray(self.eta_p)
-        kv, ev = np.asarray(self.k_v), np.asarray(self.eta_v)
-        out = {k: np.zeros(n) for k in ("sigma", "sigma_p", "sigma_v", "sigma_v0", "xi_p", "xi_v", "dissipation")}
+        a_p, a_v = self.rates()
+        xi_p = np.empty((n, len(a_p)))
+        xi_v = np.empty((n, len(a_v)))
+        branch_states(t, lam, a_p, a_v, np.full(len(a_p), lam[0]), np.full(len(a_v), lam[0]), xi_p, xi_v)
+        kp, ep = np.asarray(self.k_p, float), np.asarray(self.eta_p, float)
+        kv, ev = np.asarray(self.k_v, float), np.asarray(self.eta_v, float)
         lam_dot = np.gradient(lam, t)
-        for i in range(n):
-            if i > 0:
-                dt = t[i] - t[i - 1]
-                rate = (lam[i] - lam[i - 1]) / dt
-                lam_mid = 0.5 * (lam[i] + lam[i - 1])
-                a_p = abs(rate) * kp / ep
-                a_v = kv / ev
-                xi_p = lam_mid + (xi_p - lam_mid) * np.exp(-a_p * dt)
-                xi_v = lam_mid + (xi_v - lam_mid) * np.exp(-a_v * dt)
-            out["sigma"][i] = self.stress(lam[i], lam_dot[i], volts[i], xi_p, xi_v)
-            out["sigma_p"][i] = float(np.sum(kp * (lam[i] - xi_p)))
-            out["sigma_v"][i] = float(np.sum(kv * (lam[i] - xi_v)))
-            out["sigma_v0"][i] = self.eta_v0 * lam_dot[i]
-            out["xi_p"][i] = xi_p[0] if len(xi_p) else np.nan
-            out["xi_v"][i] = xi_v[0] if len(xi_v) else np.nan
-            out["dissipation"][i] = self.dissipation_rate(lam[i], lam_dot[i], xi_p, xi_v)
-        return out
+        sigma_p = (lam[:, None] - xi_p) @ kp
+        sigma_v = (lam[:, None] - xi_v) @ kv
+        sigma_v0 = self.eta_v0 * lam_dot
+        sigma_me = su_stress(lam, volts, self.yeoh, L_3=self.L_3, alpha_e=self.alpha_e, eta_b=self.eta_b,
+                             eps_r=self.eps_r, eps_0=self.eps_0)  # fmt: skip
+        lion = np.abs(lam_dot) * (((lam[:, None] - xi_p) * np.log(lam[:, None] / xi_p)) @ (kp**2 / ep))
+        maxw = ((lam[:, None] - xi_v) * np.log(lam[:, None] / xi_v)) @ (kv**2 / ev)
+        nan = np.full(n, np.nan)
+        return {"sigma": sigma_me + sigma_p + sigma_v + sigma_v0, "sigma_p": sigma_p, "sigma_v": sigma_v,
+                "sigma_v0": sigma_v0, "xi_p": xi_p[:, 0] if len(kp) else nan, "xi_v": xi_v[:, 0] if len(kv) else nan,
+                "dissipation": lion + maxw + self.eta_v0 * lam_dot**2 / lam}  # fmt: skip
+
+
+@numba.njit(cache=True)
+def branch_states(t: NDArray[np.float64], lam: NDArray[np.float64], a_p: NDArray[np.float64],
+                  a_v: NDArray[np.float64], xi_p0: NDArray[np.float64], xi_v0: NDArray[np.float64],
+                  xi_p: NDArray[np.float64], xi_v: NDArray[np.float64]) -> None:  # fmt: skip
+    """Internal states of the Lion (xi_p) and Maxwell (xi_v) branches along lam(t), eq. (3.68).
+
+    Over each sample interval the stretch is taken linear and the laws are linear in xi
+    at its mean stretch lam_m: xi_p relaxes towards lam_m by exp(-a_p |d lam|) (rate-
+    independent: it depends on the stretch travelled, not on time), xi_v by exp(-a_v dt).
+    a_p = k_p / eta_p, a_v = k_v / eta_v (:meth:`MaxwellLion.rates`). Rows of xi_p, xi_v: samples.
+    """
+    xi_p[0, :] = xi_p0
+    xi_v[0, :] = xi_v0
+    for i in range(1, len(t)):
+        lam_m = 0.5 * (lam[i] + lam[i - 1])
+        dl = abs(lam[i] - lam[i - 1])
+        dt = t[i] - t[i - 1]
+        for j in range(len(a_p)):
+            xi_p[i, j] = lam_m + (xi_p[i - 1, j] - lam_m) * math.exp(-a_p[j] * dl)
+        for j in range(len(a_v)):
+            xi_v[i, j] = lam_m + (xi_v[i - 1, j] - lam_m) * math.exp(-a_v[j] * dt)
