@@ -58,7 +58,7 @@ def test_rc_circuit_matches_analytic_sine_response(leak):
         2 * math.pi * f,
         np.full(n, C),
         np.zeros(n),
-        R,
+        np.full(n, R),
         g_l,
         ts,
         0.0,

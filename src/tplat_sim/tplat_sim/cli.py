@@ -132,6 +132,15 @@ def cmd_analyze_dynamics(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_analyze_population(args: argparse.Namespace) -> int:
+    """``tplat analyze population``: acceptance rate, adjustments, wells and switching voltages, raw and built."""
+    from tplat_sim.analysis.population import format_report, population
+
+    res = population(int(args.robots), workers=int(args.workers))
+    print(_dumps(res) if args.json else format_report(res))
+    return 0
+
+
 def cmd_analyze_rdea(args: argparse.Namespace) -> int:
     from tplat_sim.analysis.rdea_compare import plot_comparison, rdea_comparison, summary
 
@@ -195,23 +204,41 @@ def cmd_identify_hysteresis(args: argparse.Namespace) -> int:
     return 0
 
 
+def _scene_with_overrides(args: argparse.Namespace) -> Any:
+    """The scene of ``args.scene`` with --duration and --fidelity applied."""
+    from tplat_sim.scene import load_scene
+
+    scene = load_scene(args.scene)
+    if args.duration is not None:
+        scene = scene.with_duration(args.duration)
+    if getattr(args, "fidelity", None):
+        scene = scene.with_fidelity(args.fidelity)
+    return scene
+
+
+def _add_fidelity_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--fidelity", choices=("ideal", "realistic"),
+                   help="the rig: 'ideal' (the estimators' own model) or 'realistic' (hysteresis, parasitics, "
+                        "tolerances, assembly; docs/design-notes.md sec. 12); default: the scene's (ideal)")  # fmt: skip
+    p.add_argument("--raw-draw", action="store_true",
+                   help="realistic rig: skip the assembly step (the raw population, which may not switch)")  # fmt: skip
+
+
 def cmd_sim(args: argparse.Namespace) -> int:
     from tplat_sim.offline import simulate_to_bag
-    from tplat_sim.scene import load_scene
 
     if args.scene == "tensile" and not Path(args.scene).exists():
         return cmd_sim_tensile(args)
     if args.load_cell_noise is not None:
         raise ParameterError("--load-cell-noise is for 'tplat sim tensile' only")
-    scene = load_scene(args.scene)
-    if args.duration is not None:
-        scene = scene.with_duration(args.duration)
+    scene = _scene_with_overrides(args)
     summary = simulate_to_bag(scene, args.out, seed=args.seed, plant_seed=args.plant_seed, ns=args.ns,
-                              block_size=args.block_size, overwrite=args.force, progress=not args.json)  # fmt: skip
+                              block_size=args.block_size, overwrite=args.force, progress=not args.json,
+                              raw_draw=args.raw_draw)  # fmt: skip
     if args.json:
         print(_dumps(summary))
         return 0
-    print(f"wrote {summary['bag']}: scene {scene.name}, {scene.duration:.1f} s simulated in {summary['wall_s']:.2f} s "
+    print(f"wrote {summary['bag']}: scene {scene.name} ({scene.fidelity.level} rig), {scene.duration:.1f} s simulated in {summary['wall_s']:.2f} s "
           f"({1 / summary['real_time_factor']:.0f}x faster than real time), seed {args.seed}, plant seed {args.plant_seed}")  # fmt: skip
     for topic, n in sorted(summary["messages"].items()):
         print(f"  {topic:34s} {n:7d} messages")
@@ -228,11 +255,8 @@ def cmd_bag_info(args: argparse.Namespace) -> int:
 
 def cmd_run(args: argparse.Namespace) -> int:
     from tplat_sim.ros.launch import run_scene
-    from tplat_sim.scene import load_scene
 
-    scene = load_scene(args.scene)  # validate before starting any process
-    if args.duration is not None:
-        scene = scene.with_duration(args.duration)
+    scene = _scene_with_overrides(args)  # validate before starting any process
     main_est = "ekf3" if args.estimator == "ekf3" else "ekf2"
     integ = args.integrator or ("sdirk" if main_est == "ekf3" else "rk4")
     return run_scene(args.scene, scene, ns=args.ns, record=args.record, seed=args.seed, plant_seed=args.plant_seed,
@@ -241,7 +265,7 @@ def cmd_run(args: argparse.Namespace) -> int:
                      split_sensing=args.split_sensing, camera_node=args.camera_node,
                      sensing_params={"estimator": main_est, "integrator": integ},
                      extra_estimators=("ekf3",) if args.estimator == "both" else (),
-                     domain_id=args.domain_id)  # fmt: skip
+                     domain_id=args.domain_id, fidelity=args.fidelity or "", raw_draw=args.raw_draw)  # fmt: skip
 
 
 SOAK_TARGETS = {"lost_blocks": 0, "latency_p99_ms": 5.0, "sensing_cpu_share": 0.5}
@@ -922,6 +946,12 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--no-plots", action="store_true")
     r.set_defaults(func=cmd_analyze_rdea)
 
+    po = an_sub.add_parser("population", help="realistic rig: robots as drawn and as built (assembly, acceptance)")
+    po.add_argument("--robots", type=_number(1, 1000, integer=True), default=24, help="plant seeds 1..N (default 24)")
+    po.add_argument("--workers", type=_number(1, 64, integer=True), default=2, help="processes (default 2)")
+    po.add_argument("--json", action="store_true")
+    po.set_defaults(func=cmd_analyze_population)
+
     sim = sub.add_parser("sim", help="simulate a scene offline (faster than real time) into a rosbag2 MCAP bag")
     sim.add_argument(
         "scene",
@@ -938,6 +968,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sim.add_argument("--force", action="store_true", help="overwrite an existing bag directory")
     sim.add_argument("--json", action="store_true", help="print a JSON summary")
+    _add_fidelity_args(sim)
     sim.add_argument("--load-cell-noise", type=_number(0.0, 1.0, unit=" N"), metavar="N",
                      help="tensile only: RMS force noise of the load cell [N] (default 0.005)")  # fmt: skip
     sim.set_defaults(func=cmd_sim)
@@ -981,6 +1012,7 @@ def build_parser() -> argparse.ArgumentParser:
                      help="run the lengths and pose nodes as two processes instead of the one sensing node")  # fmt: skip
     run.add_argument("--camera-node", action="store_true",
                      help="run the camera stub as its own node (fed by ground_truth/state) instead of in the hardware node")  # fmt: skip
+    _add_fidelity_args(run)
     _add_network_args(run)
     run.set_defaults(func=cmd_run)
 

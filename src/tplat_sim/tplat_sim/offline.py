@@ -38,14 +38,17 @@ def run_info(sim: RigSimulator, ns: str, block_size: int) -> dict[str, Any]:
         "electrical": asdict(sim.elec),
         "adc": asdict(sim.adc),
         "camera": asdict(sim.cam),
+        "fidelity": asdict(sim.fidelity),
+        "raw_draw": sim.raw_draw,
     }
 
 
 def simulate_to_bag(scene: Scene, out: str | Path, *, seed: int = 0, plant_seed: int = 1, ns: str = DEFAULT_NS,
-                    block_size: int = DEFAULT_BLOCK_SIZE, overwrite: bool = False, progress: bool = False) -> dict[str, Any]:  # fmt: skip
+                    block_size: int = DEFAULT_BLOCK_SIZE, overwrite: bool = False, progress: bool = False,
+                    raw_draw: bool = False) -> dict[str, Any]:  # fmt: skip
     """Simulate ``scene`` and write the bag; returns a summary (counts, wall time, real-time factor)."""
     t_wall = time.perf_counter()
-    sim = RigSimulator(scene, seed=seed, plant_seed=plant_seed)
+    sim = RigSimulator(scene, seed=seed, plant_seed=plant_seed, raw_draw=raw_draw)
     outputs = {"amplifier/samples"} if scene.needs_electrical else set()
     if scene.needs_camera:
         outputs |= {"camera/pose", "camera/dea_lengths"}
@@ -76,6 +79,7 @@ def simulate_to_bag(scene: Scene, out: str | Path, *, seed: int = 0, plant_seed:
     if progress:
         print("\r" + " " * 40 + "\r", end="", file=sys.stderr)
     wall = time.perf_counter() - t_wall
-    return {"bag": str(out), "scene": scene.name, "duration_s": scene.duration, "seed": seed, "plant_seed": plant_seed,
+    return {"bag": str(out), "scene": scene.name, "fidelity": sim.fidelity.level, "duration_s": scene.duration,
+            "seed": seed, "plant_seed": plant_seed,
             "blocks": seq, "messages": counts, "wall_s": wall, "real_time_factor": wall / scene.duration,
             "calls": dict(sim.calls), "plant": json.loads(json.dumps(sim.plant_record))}  # fmt: skip

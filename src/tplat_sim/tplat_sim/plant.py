@@ -27,6 +27,8 @@ disturbance evaluation without pushes (``calls`` counts what ran).
 
 from __future__ import annotations
 
+import copy
+import functools
 import math
 from collections import Counter
 from dataclasses import asdict, dataclass, field
@@ -37,14 +39,18 @@ import numpy as np
 from numpy.typing import NDArray
 
 from tplat_sensing.models.equilibria import full_critical_points
-from tplat_sensing.models.stiff import STATE_SCALE, advance
+from tplat_sensing.models.kernels import kernels as _kernels
+from tplat_sensing.models.rdea import MaxwellLion
+from tplat_sensing.models.stiff import STATE_SCALE, advance, sdirk3_step
 from tplat_sensing.params import TPlatformParams, load_params
+from tplat_sim import robot_build
 from tplat_sim.camera import CameraStub
 from tplat_sim.rig_config import (
     AdcConfig,
     AmplifierConfig,
     CameraConfig,
     ElectricalConfig,
+    FidelityConfig,
     MismatchConfig,
     SceneError,
 )
@@ -66,19 +72,60 @@ SIM_EPOCH_NS = 1_767_225_600 * 1_000_000_000
 
 
 def draw_plant(
-    nominal: TPlatformParams, cfg: MismatchConfig, plant_seed: int
+    nominal: TPlatformParams,
+    cfg: MismatchConfig,
+    plant_seed: int,
+    fidelity: FidelityConfig | None = None,
+    *,
+    raw_draw: bool = False,
 ) -> tuple[TPlatformParams, dict[str, Any]]:
     """The true plant: nominal parameters perturbed by a draw from ``plant_seed``.
 
-    Returns the true parameters and a JSON-able record of the draw (written to
-    bags for evaluation tools only).
+    Ideal fidelity: the :class:`MismatchConfig` draw alone. With ``fidelity.wide_draw`` the
+    manufacturing tolerances of :mod:`tplat_sim.robot_build` follow, and with
+    ``fidelity.assembly`` (unless ``raw_draw``) the robot is adjusted until it passes the
+    acceptance test, or rejected and drawn again (attempt 1, 2, ... of the same seed).
+    Returns the true parameters and a JSON-able record of the draw (written to bags for
+    evaluation tools only): raw draw, adjustment and acceptance included. Builds are
+    deterministic and memoised per process (an assembly takes seconds).
     """
-    rng = np.random.default_rng([plant_seed, 0x7A1])
+    p, record = _built_plant(nominal, cfg, plant_seed, fidelity or FidelityConfig(), raw_draw)
+    return p, copy.deepcopy(record)
+
+
+@functools.lru_cache(maxsize=64)
+def _built_plant(nominal: TPlatformParams, cfg: MismatchConfig, plant_seed: int, fidelity: FidelityConfig,
+                 raw_draw: bool) -> tuple[TPlatformParams, dict[str, Any]]:  # fmt: skip
+    for attempt in range(robot_build.MAX_ATTEMPTS):
+        p = _mismatch_draw(nominal, cfg, plant_seed, attempt)
+        if not fidelity.wide_draw:  # the historic record, key for key
+            return p, {"plant_seed": plant_seed, "mismatch": asdict(cfg), "true_params_si": p.as_si_dict(),
+                       "nominal": nominal.name}  # fmt: skip
+        record: dict[str, Any] = {"plant_seed": plant_seed, "mismatch": asdict(cfg), "nominal": nominal.name}
+        p, tolerances = robot_build.tolerance_draw(p, plant_seed, attempt)
+        record.update(attempt=attempt, tolerance_draw=tolerances, raw_params_si=p.as_si_dict())
+        scale = fidelity.hysteresis_scale if fidelity.hysteresis else None
+        raw = robot_build.acceptance(p, scale)
+        record["raw_acceptance"] = raw
+        if raw_draw or not fidelity.assembly or raw["accepted"]:
+            record.update(adjustment_m={"l_cr1": 0.0, "l_cr2": 0.0}, acceptance=raw, true_params_si=p.as_si_dict())
+            return p, record
+        built, acc, (d1, d2) = robot_build.assemble(p, scale)
+        if acc is not None:
+            built = built.replace(name=p.name)
+            record.update(adjustment_m={"l_cr1": d1, "l_cr2": d2}, acceptance=acc, true_params_si=built.as_si_dict())
+            return built, record
+    raise SceneError(f"plant seed {plant_seed}: no robot passed acceptance in {robot_build.MAX_ATTEMPTS} draws")
+
+
+def _mismatch_draw(nominal: TPlatformParams, cfg: MismatchConfig, plant_seed: int, attempt: int = 0) -> TPlatformParams:
+    """Yeoh coefficients, mounting offsets and damping around the nominal set (attempt 0: the historic stream)."""
+    rng = np.random.default_rng([plant_seed, 0x7A1] if attempt == 0 else [plant_seed, 0x7A1, attempt])
     u = lambda n: rng.uniform(-1.0, 1.0, n)  # noqa: E731
     y1, y2 = 1 + cfg.yeoh_rel * u(3), 1 + cfg.yeoh_rel * u(3)
     off = cfg.offset * u(8)
     damp = 1 + cfg.damping_rel * u(5)
-    p = nominal.replace(
+    return nominal.replace(
         C_1h=tuple(float(c) for c in np.asarray(nominal.C_1h) * y1),
         C_2h=tuple(float(c) for c in np.asarray(nominal.C_2h) * y2),
         a_1=nominal.a_1 + off[0], a_2=nominal.a_2 + off[1], b_1=nominal.b_1 + off[2], b_2=nominal.b_2 + off[3],
@@ -87,9 +134,6 @@ def draw_plant(
         eta_h=(nominal.eta_h[0] * damp[3], nominal.eta_h[1] * damp[4]),
         name=f"{nominal.name}-plant{plant_seed}",
     )  # fmt: skip
-    record = {"plant_seed": plant_seed, "mismatch": asdict(cfg), "true_params_si": p.as_si_dict(),
-              "nominal": nominal.name}  # fmt: skip
-    return p, record
 
 
 # --------------------------------------------------------------------------- numba kernels
@@ -111,13 +155,13 @@ def _amplifier(cmd: F64, state: F64, slew_step: float, lpf_alpha: float, out: F6
 
 @numba.njit(cache=True, error_model="numpy")
 def rc_block(v_prev: float, v_act: F64, amp: F64, phase0: F64, omega: float, cap: F64, cap_dot: F64,
-             r_s: float, g_l: float, ts: float, vc0: float, v_a: F64, i_s: F64) -> float:  # fmt: skip
+             r_s: F64, g_l: float, ts: float, vc0: float, v_a: F64, i_s: F64) -> float:  # fmt: skip
     """Exact solution of the DEA circuit over consecutive sample intervals.
 
     Interval k ends at sample k. On it the amplifier output is
     v_a(tau) = c0 + c1 tau + amp_k sin(omega tau + phase0_k), with the actuation voltage
     linear from v_prev (k = 0) or v_act[k-1] to v_act[k], and C = cap[k],
-    dC/dt = cap_dot[k] held. The capacitor voltage obeys
+    dC/dt = cap_dot[k] and R_s = r_s[k] held. The capacitor voltage obeys
     C dv_c/dt = (v_a - v_c)/R_s - g_l v_c - C_dot v_c, i.e. dv_c/dt = -a v_c + b v_a,
     solved in closed form. Writes v_a and the series current i = (v_a - v_c)/R_s at
     each sample; returns v_c at the last one.
@@ -127,8 +171,8 @@ def rc_block(v_prev: float, v_act: F64, amp: F64, phase0: F64, omega: float, cap
     for k in range(v_act.shape[0]):
         c0 = c_prev
         c1 = (v_act[k] - c_prev) / ts
-        a = (1.0 / r_s + g_l + cap_dot[k]) / cap[k]
-        b = 1.0 / (r_s * cap[k])
+        a = (1.0 / r_s[k] + g_l + cap_dot[k]) / cap[k]
+        b = 1.0 / (r_s[k] * cap[k])
         A = amp[k]
         ph = phase0[k]
         den = a * a + omega * omega
@@ -142,9 +186,89 @@ def rc_block(v_prev: float, v_act: F64, amp: F64, phase0: F64, omega: float, cap
         vc = p1 + (vc - p0) * math.exp(-a * ts)
         va = v_act[k] + A * math.sin(omega * ts + ph)
         v_a[k] = va
-        i_s[k] = (va - vc) / r_s
+        i_s[k] = (va - vc) / r_s[k]
         c_prev = v_act[k]
     return vc
+
+
+_full_lengths = _kernels.full_lengths
+_full_length_jacobian = _kernels.full_length_jacobian
+
+
+@numba.njit(cache=True, error_model="numpy")
+def advance_hysteretic(x: F64, u_steps: F64, w_steps: F64, p: F64, h: float, scale: F64, states: F64,
+                       lengths: F64, length_rates: F64, hyst: F64, xi: F64, L1: F64, forces: F64) -> int:  # fmt: skip
+    """:func:`~tplat_sensing.models.stiff.advance` with a Maxwell-Lion force on each DEA, eqs. (3.68)-(3.72).
+
+    The realistic rig's mechanics. Per DEA j (rows of ``hyst``: [A k_p, a_p, A k_v, a_v], A the
+    roll's cross-section, a = k / eta the branches' rates of (3.68); ``xi`` [xi_p, xi_v], the
+    internal stretches, carried across calls), the branch stress turns into the axial force
+    F_j = A (k_p (lambda - xi_p) + k_v (lambda - xi_v)) / lambda (from (3.73)), lambda = l_DE / L_1,
+    which acts on the platform as the generalised force -J^T F ((4.16)). It is held over each
+    100 us step (the branches change on the mechanics' time scale, not faster), then the
+    internal stretches advance exactly for the step's mean stretch (rdea.branch_states).
+    Writes the hysteresis forces per step into ``forces``; returns the retried steps (or -1).
+    """
+    n = u_steps.shape[0]
+    l = np.empty(2)
+    J = np.empty((2, 3))
+    w = np.empty(3)
+    F = np.empty(2)
+    lam_old = np.empty(2)
+    xs = np.empty(6)
+    retries = 0
+    _full_lengths(x[:3], p, l)
+    _full_length_jacobian(x[:3], p, J)
+    for k in range(n):
+        for j in range(2):
+            lam = l[j] / L1[j]
+            lam_old[j] = lam
+            F[j] = (hyst[j, 0] * (lam - xi[j, 0]) + hyst[j, 2] * (lam - xi[j, 1])) / lam
+        for i in range(3):
+            w[i] = w_steps[k, i] - (J[0, i] * F[0] + J[1, i] * F[1])
+        xs[:] = x
+        if sdirk3_step(x, u_steps[k], w, p, h, scale) < 0:
+            x[:] = xs
+            retries += 1
+            for _ in range(4):
+                if sdirk3_step(x, u_steps[k], w, p, h / 4.0, scale) < 0:
+                    return -1
+        states[k] = x
+        _full_lengths(x[:3], p, l)
+        _full_length_jacobian(x[:3], p, J)
+        for j in range(2):
+            lengths[k, j] = l[j]
+            length_rates[k, j] = J[j, 0] * x[3] + J[j, 1] * x[4] + J[j, 2] * x[5]
+            lam_new = l[j] / L1[j]
+            lam_m = 0.5 * (lam_new + lam_old[j])
+            xi[j, 0] = lam_m + (xi[j, 0] - lam_m) * math.exp(-hyst[j, 1] * abs(lam_new - lam_old[j]))
+            xi[j, 1] = lam_m + (xi[j, 1] - lam_m) * math.exp(-hyst[j, 3] * h)
+            forces[k, j] = F[j]
+    return retries
+
+
+def hysteresis_parameters(params: TPlatformParams, scale: float = 1.0) -> tuple[F64, dict[str, Any]]:
+    """Table 3.6's Maxwell-Lion branches carried over to the Gen. B DEAs (rows of :func:`advance_hysteretic`).
+
+    The branches' stresses are material properties of the elastomer, measured on the Table 3.5
+    specimen. Gen. B's rolls are of another batch (C_10 380 / 248 kPa against 210.66 kPa), so the
+    branch stiffnesses k_p, k_v are scaled by each DEA's C_10 / 210.66 kPa: the hysteresis keeps
+    its share of the elastic stress. The rates a_p = k_p / eta_p (per unit stretch) and
+    a_v = k_v / eta_v [1/s] are kept; the force uses the roll's own cross-section pi (R_o^2 - R_i^2).
+    Table 3.6's parallel dashpot eta_v0 is left out: the model's DEA damping eta_j already is one.
+    """
+    ml = MaxwellLion()
+    a_p, a_v = ml.rates()
+    rows = np.empty((2, 4))
+    info: dict[str, Any] = {"source": "Table 3.6, Maxwell-Lion column", "scale": scale, "per_dea": []}
+    for j in range(2):
+        c10 = (params.C_1h if j == 0 else params.C_2h)[0]
+        ratio = c10 / ml.yeoh[0] * scale
+        area = math.pi * (params.R_o[j] ** 2 - params.R_i[j] ** 2)
+        rows[j] = (area * ml.k_p[0] * ratio, a_p[0], area * ml.k_v[0] * ratio, a_v[0])
+        info["per_dea"].append({"k_p_pa": ml.k_p[0] * ratio, "eta_p_pa": ml.eta_p[0] * ratio, "k_v_pa": ml.k_v[0] * ratio,
+                                "eta_v_pa_s": ml.eta_v[0] * ratio, "area_m2": area})  # fmt: skip
+    return rows, info
 
 
 def quantize(x: F64, full_scale: float, bits: int) -> tuple[F64, NDArray[np.bool_]]:
@@ -181,9 +305,11 @@ class RigSimulator:
     source has its own random stream consumed in sample order.
     """
 
-    def __init__(self, scene: Scene, *, seed: int = 0, plant_seed: int = 1) -> None:
+    def __init__(self, scene: Scene, *, seed: int = 0, plant_seed: int = 1, raw_draw: bool = False) -> None:
         self.scene = scene
         self.seed, self.plant_seed = seed, plant_seed
+        self.fidelity = scene.fidelity
+        self.raw_draw = raw_draw
         try:
             self.amp = _from_dict(AmplifierConfig, scene.amplifier, "amplifier")
             self.elec = _from_dict(ElectricalConfig, scene.electrical, "electrical")
@@ -193,7 +319,9 @@ class RigSimulator:
         except SceneError as exc:
             raise SceneError(f"scene {scene.name}: {exc}") from None
         self.nominal = load_params(scene.params)
-        self.params, self.plant_record = draw_plant(self.nominal, self.mismatch, plant_seed)
+        self.params, self.plant_record = draw_plant(self.nominal, self.mismatch, plant_seed, self.fidelity,
+                                                    raw_draw=raw_draw)  # fmt: skip
+        self.plant_record["fidelity"] = asdict(self.fidelity)
         self.p = self.params.to_vector()
         self.ts = 1.0 / self.adc.sample_rate
         self.n_total = int(round(scene.duration * self.adc.sample_rate))
@@ -221,13 +349,22 @@ class RigSimulator:
 
         kernels.full_lengths(self.x[:3], self.p, self._lengths[0])
         c0 = np.array([self.params.dea_c0(j) for j in range(2)])
+        self._c0 = c0
         self._c0_per_len = c0 / np.array(self.params.L_1)
+        self._L1 = np.array(self.params.L_1, float)
+        self._lam0 = self._lengths[0] / self._L1  # R_s(lambda) is relative to the stretch at rest in the well
+        self._hyst: F64 | None = None
+        if self.fidelity.hysteresis:
+            self._hyst, info = hysteresis_parameters(self.params, self.fidelity.hysteresis_scale)
+            self.plant_record["hysteresis"] = info
+            self._xi = np.column_stack([self._lam0, self._lam0])  # branches relaxed at the start
+        self.hysteresis_force = np.zeros(2)  # [N] last step's branch force per DEA (realistic rig)
 
     @staticmethod
-    def plant_params(scene: Scene, plant_seed: int) -> TPlatformParams:
-        """The true plant of ``scene`` for ``plant_seed`` (as the simulator draws it)."""
+    def plant_params(scene: Scene, plant_seed: int, *, raw_draw: bool = False) -> TPlatformParams:
+        """The true plant of ``scene`` for ``plant_seed`` (as the simulator draws it, at the scene's fidelity)."""
         mismatch = _from_dict(MismatchConfig, scene.mismatch, "mismatch")
-        return draw_plant(load_params(scene.params), mismatch, plant_seed)[0]
+        return draw_plant(load_params(scene.params), mismatch, plant_seed, scene.fidelity, raw_draw=raw_draw)[0]
 
     # -- live command path ----------------------------------------------------------
     def set_command(self, voltages: tuple[float, float], t: float) -> int:
@@ -307,7 +444,13 @@ class RigSimulator:
         lens = np.empty((n, 2))
         rates = np.empty((n, 2))
         x_first = self.x.copy()
-        retries = advance(self.x, u_steps, w_steps, self.p, self.ts, STATE_SCALE, states, lens, rates)
+        if self._hyst is None:
+            retries = advance(self.x, u_steps, w_steps, self.p, self.ts, STATE_SCALE, states, lens, rates)
+        else:
+            forces = np.empty((n, 2))
+            retries = advance_hysteretic(self.x, u_steps, w_steps, self.p, self.ts, STATE_SCALE, states, lens, rates,
+                                         self._hyst, self._xi, self._L1, forces)  # fmt: skip
+            self.hysteresis_force = forces[-1].copy()
         self.calls["mechanics"] += 1
         if retries < 0:
             raise RuntimeError(f"mechanics integration failed near t = {t[0]:.4f} s")
@@ -316,10 +459,11 @@ class RigSimulator:
         l_s = np.vstack([self._lengths, lens[:-1]])
         r_s = np.vstack([self._rates, rates[:-1]])
         self._lengths, self._rates = lens[-1:].copy(), rates[-1:].copy()
-        cap, cap_dot = self._capacitance(l_s.T, r_s.T, v_act)
+        cap, cap_dot = self._capacitance(l_s.T, r_s.T, v_act, t)
         block = Block(k0=k0, t0=float(t[0]), n=n, voltage=None, current=None, status=status)
         if self.scene.needs_electrical:
-            block.voltage, block.current, sat = self._electrical(t, v_act, inj, cap, cap_dot)
+            r_ser = self._series_resistance(l_s.T)
+            block.voltage, block.current, sat = self._electrical(t, v_act, inj, cap, cap_dot, r_ser)
             block.status = block.status | np.where(sat, STATUS_SATURATED, 0).astype(np.uint32)
         if "ground_truth" in self.scene.outputs or self.scene.needs_camera:
             dec = int(round(self.adc.sample_rate / 1000.0))
@@ -327,24 +471,54 @@ class RigSimulator:
             block.truth_t = t[sel]
             block.truth = {"q": x_s[sel, :3], "q_dot": x_s[sel, 3:], "dea_length": l_s[sel], "capacitance": cap.T[sel],
                            "actuation_voltage": v_act.T[sel], "external_force": w_steps[sel]}  # fmt: skip
+            if self._hyst is not None:  # the branch force on each DEA over the step from each sample [N]
+                block.truth["hysteresis_force"] = forces[sel]
         if self.scene.needs_camera:
             self._camera(block)
         self.k += n
         return block
 
-    def _capacitance(self, l: F64, ldot: F64, v_act: F64) -> tuple[F64, F64]:
-        """C(l, v) = C_0 l / L_1 (1 + kappa(v)) and dC/dt, per channel, shape (2, n)."""
+    def _capacitance(self, l: F64, ldot: F64, v_act: F64, t: F64) -> tuple[F64, F64]:
+        """C(l, v) = C_0 l / L_1 (1 + kappa(v)) and dC/dt, per channel, shape (2, n).
+
+        The realistic rig adds (each by its switch in :class:`FidelityConfig`): a voltage effect
+        that depends on the direction of motion, c tanh(l_dot / 1 mm/s) (v / 3 kV)^2, on the DEA's
+        C; and a parasitic capacitance in parallel, C_0 (f + d g(t)) with the warm-up
+        g(t) = (1 - exp(-t / T)) / (1 - exp(-1)) (d reached at t = T). dC/dt carries the
+        voltage and drift terms exactly; the direction term's switch at a reversal (a sech^2
+        pulse in l_ddot) is left out of dC/dt.
+        """
         c = self.elec.cap_deviation
         x = v_act / self.elec.cap_deviation_vref
         kappa = c[0] * x + c[1] * x**2 + c[2] * x**3
         dkappa_dv = (c[0] + 2 * c[1] * x + 3 * c[2] * x**2) / self.elec.cap_deviation_vref
         v_dot = np.gradient(v_act, self.ts, axis=1) if v_act.shape[1] > 1 else np.zeros_like(v_act)
+        fid = self.fidelity
+        if fid.cap_direction:
+            xd = v_act / 3000.0
+            tanh = np.tanh(ldot / 1e-3)
+            kappa = kappa + fid.cap_direction * tanh * xd**2
+            dkappa_dv = dkappa_dv + fid.cap_direction * tanh * 2 * xd / 3000.0
         k = self._c0_per_len[:, None]
         cap = k * l * (1 + kappa)
         cap_dot = k * (ldot * (1 + kappa) + l * dkappa_dv * v_dot)
+        if fid.parasitic_fraction or fid.parasitic_drift:
+            norm = 1.0 - math.exp(-1.0)
+            e = np.exp(-t / fid.drift_time_s)
+            c0 = self._c0[:, None]
+            cap = cap + c0 * (fid.parasitic_fraction + fid.parasitic_drift * (1.0 - e) / norm)[None, :]
+            cap_dot = cap_dot + c0 * (fid.parasitic_drift * e / (fid.drift_time_s * norm))[None, :]
         return cap, cap_dot
 
-    def _electrical(self, t: F64, v_act: F64, inj: F64, cap: F64, cap_dot: F64):
+    def _series_resistance(self, l: F64) -> F64:
+        """R_s per channel and sample, shape (2, n): R_s0 (lambda / lambda_0)^n on the realistic rig (stretched electrode)."""
+        r0 = np.asarray(self.elec.series_resistance, float)[:, None]
+        n_exp = self.fidelity.resistance_stretch_exponent
+        if not n_exp:
+            return np.broadcast_to(r0, l.shape)
+        return r0 * ((l / self._L1[:, None]) / self._lam0[:, None]) ** n_exp
+
+    def _electrical(self, t: F64, v_act: F64, inj: F64, cap: F64, cap_dot: F64, r_s: F64):
         self.calls["electrical"] += 1
         n = len(t)
         omega = 2 * math.pi * self.amp.injection_frequency
@@ -357,7 +531,7 @@ class RigSimulator:
         for j in range(2):
             self._vc[j] = rc_block(self._v_prev[j], np.ascontiguousarray(v_act[j]), inj, phase0, omega,
                                    np.ascontiguousarray(cap[j]), np.ascontiguousarray(cap_dot[j]),
-                                   self.elec.series_resistance[j], g_l, self.ts, self._vc[j], v_a[j], i_s[j])  # fmt: skip
+                                   np.ascontiguousarray(r_s[j]), g_l, self.ts, self._vc[j], v_a[j], i_s[j])  # fmt: skip
         self._v_prev = v_act[:, -1].copy()
         noise_v = self.rng_v.standard_normal((n, 2)).T * self.adc.voltage_noise
         noise_i = self.rng_i.standard_normal((n, 2)).T * self.adc.current_noise

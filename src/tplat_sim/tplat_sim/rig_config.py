@@ -14,6 +14,7 @@ from dataclasses import dataclass, fields
 from typing import Any
 
 __all__ = ["SceneError", "AmplifierConfig", "ElectricalConfig", "AdcConfig", "CameraConfig", "MismatchConfig",
+           "FidelityConfig", "fidelity_from", "FIDELITY_LEVELS",
            "V_LIMIT", "SLEW_RATE_LIMIT", "BANDWIDTH_LIMIT_HZ", "PUSH_FORCE_LIMIT", "PUSH_MOMENT_LIMIT",
            "from_dict", "check_range"]  # fmt: skip
 
@@ -180,3 +181,69 @@ class MismatchConfig:
         check_range("yeoh_rel", self.yeoh_rel, 0.0, 0.5)
         check_range("offset", self.offset, 0.0, 2e-3)
         check_range("damping_rel", self.damping_rel, 0.0, 0.9)
+
+
+FIDELITY_LEVELS = ("ideal", "realistic")
+
+
+@dataclass(frozen=True)
+class FidelityConfig:
+    """How far the simulated rig departs from the estimators' model (scene key ``fidelity``, ``--fidelity``).
+
+    ``ideal`` (every effect off) is the estimators' own full model (4.19) on a plant drawn with
+    :class:`MismatchConfig`. ``realistic`` switches on the effects that the thesis measured on
+    its hardware, each with its own switch; the defaults and their sources are in
+    docs/design-notes.md sec. 12. A scene may give ``fidelity: realistic`` or a mapping such as
+    ``{level: realistic, hysteresis: false}``: the level's defaults, then the overrides.
+    """
+
+    level: str = "ideal"
+    hysteresis: bool = False  # Maxwell-Lion branches (3.68)-(3.72), Table 3.6, on each DEA's force
+    hysteresis_scale: float = 1.0  # scales the branches' stiffnesses (1 = Table 3.6 carried over)
+    parasitic_fraction: float = 0.0  # parasitic capacitance in parallel with each DEA, in units of its C_0
+    parasitic_drift: float = 0.0  # rise of the parasitic capacitance [units of C_0] over drift_time_s
+    drift_time_s: float = 600.0  # [s] (a warming cable and connector: first-order, time constant drift_time_s)
+    resistance_stretch_exponent: float = 0.0  # R_s = R_s0 (lambda / lambda_0)^n: stretched electrode
+    cap_direction: float = 0.0  # C (1 + c tanh(l_dot / 1 mm/s) (v / 3 kV)^2): direction-dependent voltage effect
+    wide_draw: bool = False  # manufacturing tolerances of the parameters the calibration does not identify
+    assembly: bool = False  # adjust l_cr until the robot passes acceptance (else reject and redraw)
+
+    def __post_init__(self) -> None:
+        if self.level not in FIDELITY_LEVELS:
+            raise SceneError(f"level: {self.level!r} is not one of {', '.join(FIDELITY_LEVELS)}")
+        for name in ("hysteresis", "wide_draw", "assembly"):
+            if not isinstance(getattr(self, name), bool):
+                raise SceneError(f"{name}: expected true or false, got {getattr(self, name)!r}")
+        check_range("hysteresis_scale", self.hysteresis_scale, 0.0, 5.0)
+        check_range("parasitic_fraction", self.parasitic_fraction, 0.0, 0.5)
+        check_range("parasitic_drift", self.parasitic_drift, -0.1, 0.1)
+        check_range("drift_time_s", self.drift_time_s, 0.0, 1e6, lo_open=True)
+        check_range("resistance_stretch_exponent", self.resistance_stretch_exponent, 0.0, 4.0)
+        check_range("cap_direction", self.cap_direction, -0.1, 0.1)
+
+    @property
+    def is_ideal(self) -> bool:
+        """Every effect off: the plant is the estimators' model (the level name alone does not decide)."""
+        return FidelityConfig(**{**self.__dict__, "level": "ideal"}) == FidelityConfig()
+
+
+#: the realistic level's defaults (sources: docs/design-notes.md sec. 12)
+REALISTIC = {"hysteresis": True, "hysteresis_scale": 1.0, "parasitic_fraction": 0.03, "parasitic_drift": 0.005,
+             "drift_time_s": 600.0, "resistance_stretch_exponent": 2.0, "cap_direction": 0.005, "wide_draw": True,
+             "assembly": True}  # fmt: skip
+
+
+def fidelity_from(spec: Any, where: str = "fidelity") -> FidelityConfig:
+    """A :class:`FidelityConfig` from a scene's ``fidelity`` entry: a level name or a mapping with ``level``."""
+    if spec is None or spec == {}:
+        return FidelityConfig()
+    if isinstance(spec, str):
+        spec = {"level": spec}
+    if not isinstance(spec, dict):
+        raise SceneError(f"{where}: expected 'ideal', 'realistic' or a mapping, got {spec!r}")
+    level = spec.get("level", "ideal")
+    if level not in FIDELITY_LEVELS:
+        raise SceneError(f"{where}.level: {level!r} is not one of {', '.join(FIDELITY_LEVELS)}")
+    base = dict(REALISTIC) if level == "realistic" else {}
+    overrides = {k: v for k, v in spec.items() if k != "level"}
+    return from_dict(FidelityConfig, {**base, **overrides, "level": level}, where)

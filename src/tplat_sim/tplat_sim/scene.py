@@ -149,6 +149,7 @@ class Scene:
     camera: dict[str, Any] = field(default_factory=dict)
     outputs: tuple[str, ...] = ("amplifier", "camera", "ground_truth")
     initial_well: str = "positive"
+    fidelity: rig_config.FidelityConfig = field(default_factory=rig_config.FidelityConfig)
     raw: dict[str, Any] = field(default_factory=dict, compare=False, repr=False)
 
     def voltages(self, t: F64) -> F64:
@@ -174,9 +175,14 @@ class Scene:
             raise SceneError(f"duration must be positive, got {duration}")
         return Scene(**{**self.__dict__, "duration": float(duration)})
 
+    def with_fidelity(self, level: str | dict[str, Any]) -> Scene:
+        """The scene on a rig of another fidelity (``--fidelity``); the raw mapping records it."""
+        cfg = rig_config.fidelity_from(level)
+        return Scene(**{**self.__dict__, "fidelity": cfg, "raw": {**self.raw, "fidelity": level}})
+
 
 _KNOWN_KEYS = {"name", "description", "duration", "params", "program", "disturbances", "mismatch", "amplifier",
-               "electrical", "adc", "camera", "outputs", "initial_well"}  # fmt: skip
+               "electrical", "adc", "camera", "outputs", "initial_well", "fidelity"}  # fmt: skip
 _OUTPUTS = {"amplifier", "camera", "ground_truth"}
 
 
@@ -251,10 +257,11 @@ def scene_from_mapping(data: dict[str, Any], source: str = "<scene>") -> Scene:
                      ("adc", rig_config.AdcConfig), ("camera", rig_config.CameraConfig),
                      ("mismatch", rig_config.MismatchConfig)):  # fmt: skip
         rig_config.from_dict(cls, sections[key], f"{source}: {key}")
+    fidelity = rig_config.fidelity_from(data.get("fidelity"), f"{source}: fidelity")
     return Scene(
         name=str(data["name"]), description=str(data.get("description", "")), duration=duration,
         params=str(params), dea1=dea1, dea2=dea2, pushes=tuple(pushes),
-        outputs=outputs, initial_well=well, raw=copy.deepcopy(data), **sections,
+        outputs=outputs, initial_well=well, fidelity=fidelity, raw=copy.deepcopy(data), **sections,
     )  # fmt: skip
 
 

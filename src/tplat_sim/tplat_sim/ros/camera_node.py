@@ -40,11 +40,15 @@ class CameraNode(Node):
         self.declare_parameter("seed", 0, ParameterDescriptor(description="noise seed of the run"))
         self.declare_parameter("plant_seed", 1, ParameterDescriptor(description="seed of the plant draw"))
         self.declare_parameter("frame_prefix", "", ParameterDescriptor(description="prefix of frame ids"))
+        self.declare_parameter("fidelity", "", ParameterDescriptor(description="rig fidelity ('' = the scene's)"))
+        self.declare_parameter("raw_draw", False, ParameterDescriptor(description="realistic rig: no assembly"))
         gp = lambda n: self.get_parameter(n).value  # noqa: E731
         scene = load_scene(gp("scene"))
+        if gp("fidelity"):
+            scene = scene.with_fidelity(gp("fidelity"))
         self.cfg: CameraConfig = _from_dict(CameraConfig, scene.camera, "camera")
         # the true plant geometry, drawn exactly as the hardware node draws it
-        plant = RigSimulator.plant_params(scene, gp("plant_seed"))
+        plant = RigSimulator.plant_params(scene, gp("plant_seed"), raw_draw=bool(gp("raw_draw")))
         self.stub = CameraStub(self.cfg, plant, gp("seed"))
         self.frame_prefix = gp("frame_prefix")
         self.epoch_ns: int | None = None

@@ -84,6 +84,8 @@ class HardwareNode(Node):
         self.declare_parameter("scene", "sine", _desc("built-in scene name or path to a scene YAML"))
         self.declare_parameter("seed", 0, _desc("noise seed of the run"))
         self.declare_parameter("plant_seed", 1, _desc("seed of the plant draw (1 = the reference robot)"))
+        self.declare_parameter("fidelity", "", _desc("rig fidelity: '' (the scene's), 'ideal' or 'realistic'"))
+        self.declare_parameter("raw_draw", False, _desc("realistic rig: no assembly step"))
         self.declare_parameter("duration", 0.0, _desc("override the scene duration [s]; 0 = the scene's own"))
         self.declare_parameter("block_size", DEFAULT_BLOCK_SIZE, _desc("samples per AmplifierBlock", 1, 10000))
         self.declare_parameter(
@@ -112,7 +114,9 @@ class HardwareNode(Node):
         scene = load_scene(gp("scene"))
         if gp("duration") > 0:
             scene = scene.with_duration(gp("duration"))
-        self.sim = RigSimulator(scene, seed=gp("seed"), plant_seed=gp("plant_seed"))
+        if gp("fidelity"):
+            scene = scene.with_fidelity(gp("fidelity"))
+        self.sim = RigSimulator(scene, seed=gp("seed"), plant_seed=gp("plant_seed"), raw_draw=bool(gp("raw_draw")))
         self.block_size = int(gp("block_size"))
         self.live_commands = gp("command_source") == "topic"
         self.frame_prefix = gp("frame_prefix")
@@ -179,7 +183,9 @@ class HardwareNode(Node):
 
     def _warm_up(self) -> None:
         """Run one block on a throwaway simulator so that no JIT load happens on the paced clock."""
-        spare = RigSimulator(self.sim.scene, seed=self.sim.seed, plant_seed=self.sim.plant_seed)
+        spare = RigSimulator(
+            self.sim.scene, seed=self.sim.seed, plant_seed=self.sim.plant_seed, raw_draw=self.sim.raw_draw
+        )
         list(block_messages(spare, spare.step(self.block_size, live=self.live_commands), 0))
 
     def _release_frames(self, frames: OrderedQueue, epoch_ns: int) -> None:

@@ -85,7 +85,7 @@ def run_scene(scene_ref: str, scene: Scene, *, ns: str = "tplat", record: str | 
               calib: str | None = None, split_sensing: bool = False, camera_node: bool = False,
               sensing_params: dict[str, object] | None = None, report: dict | None = None,
               extra_estimators: tuple[str, ...] = (), subscriber_timeout: float = 120.0,
-              domain_id: int | None = None) -> int:  # fmt: skip
+              domain_id: int | None = None, fidelity: str = "", raw_draw: bool = False) -> int:  # fmt: skip
     """Run the scene live; returns the exit status (0 = all nodes finished cleanly).
 
     ``sensing_params`` go to the sensing node; ``extra_estimators`` (e.g. ``("ekf3",)``)
@@ -93,12 +93,13 @@ def run_scene(scene_ref: str, scene: Scene, *, ns: str = "tplat", record: str | 
     ``subscriber_timeout``: how long the hardware node waits for the other nodes to subscribe
     (they load their kernels first) before it fails the run. ``domain_id``: the DDS domain (else the
     environment's); discovery stays on this host unless ROS_AUTOMATIC_DISCOVERY_RANGE says otherwise.
-    ``report`` (a dict) receives each
+    ``fidelity`` ('' = the scene's, 'ideal', 'realistic') and ``raw_draw`` go to the hardware and
+    camera nodes, which draw the same plant. ``report`` (a dict) receives each
     node's CPU seconds and lifetime: ``report["cpu"][name] = {"cpu_s", "wall_s"}``.
     """
     py = sys.executable
     scene_arg = scene_ref if not Path(scene_ref).is_file() else str(Path(scene_ref).resolve())
-    common = {"scene": scene_arg, "seed": seed, "plant_seed": plant_seed}
+    common = {"scene": scene_arg, "seed": seed, "plant_seed": plant_seed, "fidelity": fidelity, "raw_draw": raw_draw}
     procs: list[Proc] = []
     out = None if not quiet else subprocess.DEVNULL
     env = {**ros_network_env(domain_id), "PYTHONUNBUFFERED": "1"}
