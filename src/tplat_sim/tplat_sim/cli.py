@@ -141,6 +141,25 @@ def cmd_analyze_population(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_analyze_rig_tables(args: argparse.Namespace) -> int:
+    """``tplat analyze rig-tables``: what today's estimators do on the realistic rig (Table 5.1 layout)."""
+    from tplat_sim.analysis.rig_tables import format_tables, rig_tables
+
+    log = (lambda _m: None) if args.json else (lambda m: print(m, file=sys.stderr, flush=True))
+    res = rig_tables(args.out, max_evals=int(args.max_evals), force=args.force, log=log)
+    print(_dumps(res) if args.json else format_tables(res))
+    return 0
+
+
+def cmd_analyze_backbone(args: argparse.Namespace) -> int:
+    """``tplat analyze backbone``: BCM against elastica equilibria at 0, +-2.5, +-3 kV, convergence in N."""
+    from tplat_sim.analysis.backbone import backbone_report, format_report
+
+    res = backbone_report(_params_from_args(args), n=int(args.segments))
+    print(_dumps(res) if args.json else format_report(res))
+    return 0 if res["all_converged"] else 1
+
+
 def cmd_analyze_rdea(args: argparse.Namespace) -> int:
     from tplat_sim.analysis.rdea_compare import plot_comparison, rdea_comparison, summary
 
@@ -951,6 +970,20 @@ def build_parser() -> argparse.ArgumentParser:
     po.add_argument("--workers", type=_number(1, 64, integer=True), default=2, help="processes (default 2)")
     po.add_argument("--json", action="store_true")
     po.set_defaults(func=cmd_analyze_population)
+
+    bb = an_sub.add_parser("backbone", help="static equilibria on the BCM (4.12) against an elastica strip")
+    _add_param_args(bb)
+    bb.add_argument("--segments", type=_number(4, 400, integer=True), default=20,
+                    help="N: the elastica is solved with N, 2N and 4N segments (default 20)")  # fmt: skip
+    bb.add_argument("--json", action="store_true")
+    bb.set_defaults(func=cmd_analyze_backbone)
+
+    rt = an_sub.add_parser("rig-tables", help="Table 5.1 on the ideal and the realistic rig, beside the thesis")
+    rt.add_argument("--out", default="out/rig_tables", help="realistic bags and calibration (default out/rig_tables)")
+    rt.add_argument("--force", action="store_true", help="simulate and calibrate again even if --out has them")
+    rt.add_argument("--max-evals", type=MAX_EVALS, default=150, help="noise tuning evaluations (default 150)")
+    rt.add_argument("--json", action="store_true")
+    rt.set_defaults(func=cmd_analyze_rig_tables)
 
     sim = sub.add_parser("sim", help="simulate a scene offline (faster than real time) into a rosbag2 MCAP bag")
     sim.add_argument(
