@@ -99,7 +99,11 @@ def run_scene(scene_ref: str, scene: Scene, *, ns: str = "tplat", record: str | 
     """
     py = sys.executable
     scene_arg = scene_ref if not Path(scene_ref).is_file() else str(Path(scene_ref).resolve())
-    common = {"scene": scene_arg, "seed": seed, "plant_seed": plant_seed, "fidelity": fidelity, "raw_draw": raw_draw}
+    common: dict[str, object] = {"scene": scene_arg, "seed": seed, "plant_seed": plant_seed}
+    if fidelity:  # rcl cannot parse an empty override ('-p fidelity:=')
+        common["fidelity"] = fidelity
+    if raw_draw:
+        common["raw_draw"] = True
     procs: list[Proc] = []
     out = None if not quiet else subprocess.DEVNULL
     env = {**ros_network_env(domain_id), "PYTHONUNBUFFERED": "1"}
