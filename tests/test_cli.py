@@ -100,3 +100,17 @@ def test_live_commands_keep_discovery_on_this_host_unless_told():
     for cmd in (["run", "sine"], ["demo"], ["soak"], ["record", "out/x"]):
         proc = subprocess.run([*TPLAT, *cmd, "--domain-id", "999"], capture_output=True, text=True)
         assert proc.returncode == 2 and "outside the ROS domain ids 0..232" in proc.stderr, cmd
+
+
+def test_report_commands_do_not_write_into_a_named_directory_without_force(tmp_path):
+    """analyze/bench/demo --out DIR: a DIR that already holds files is written into only with --force."""
+    keep = tmp_path / "mine.txt"
+    keep.write_text("not the tool's")
+    for cmd in (["analyze", "rdea"], ["analyze", "bistability"], ["analyze", "overview"], ["bench", "estimators"],
+                ["demo"]):  # fmt: skip
+        proc = subprocess.run([*TPLAT, *cmd, "--out", str(tmp_path)], capture_output=True, text=True, timeout=120)
+        assert proc.returncode == 2 and "--force" in proc.stderr, (cmd, proc.stderr)
+    ok = subprocess.run([*TPLAT, "analyze", "rdea", "--out", str(tmp_path), "--force"], capture_output=True,
+                        text=True, timeout=300)  # fmt: skip
+    assert ok.returncode == 0 and keep.read_text() == "not the tool's" and (tmp_path / "rdea_hollow_core.png").is_file()
+    assert not list(tmp_path.glob(".*partial*"))  # written under a temporary name, then renamed

@@ -325,5 +325,8 @@ def plot_fit(res: dict[str, Any], path: str | Path, out: str | Path) -> None:
         ax.set_ylabel("sigma_1 - sigma_m - sigma_e [kPa]")
     axes[0][0].legend(fontsize=7)
     fig.tight_layout()
-    fig.savefig(out, dpi=110)
+    out = Path(out)
+    tmp = out.with_name(f".{out.name}.partial{out.suffix}")
+    fig.savefig(tmp, dpi=110)  # then renamed: a killed run leaves no half-written plot
+    tmp.replace(out)
     plt.close(fig)

@@ -39,6 +39,7 @@ from tplat_sensing.bag.writer import BagWriteError
 from tplat_sensing.calibration import Calibration, CalibrationError, CalibrationFailed
 from tplat_sensing.hysteresis_id import TensileDataError
 from tplat_sensing.params import ParameterError, TPlatformParams, load_params
+from tplat_sim.fileio import atomic_write_text
 from tplat_sim.scene import SceneError
 
 DEFAULT_OUT = Path("out")
@@ -89,6 +90,8 @@ def cmd_analyze_bistability(args: argparse.Namespace) -> int:
     from tplat_sim.analysis import bistability as bi
 
     params = _params_from_args(args)
+    if not args.no_plots:
+        _check_report_dir(args, DEFAULT_OUT)
     report = bi.bistability_report(params)
     if not args.no_plots:
         out = Path(args.out)
@@ -163,6 +166,8 @@ def cmd_analyze_backbone(args: argparse.Namespace) -> int:
 def cmd_analyze_rdea(args: argparse.Namespace) -> int:
     from tplat_sim.analysis.rdea_compare import plot_comparison, rdea_comparison, summary
 
+    if not args.no_plots:
+        _check_report_dir(args, DEFAULT_OUT)
     data = rdea_comparison()
     rows = summary(data)
     paths: list[Path] = []
@@ -625,6 +630,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
 def cmd_bench_estimators(args: argparse.Namespace) -> int:
     from tplat_sim.analysis.estimator_bench import bench_estimators
 
+    _check_report_dir(args, DEFAULT_OUT / "bench")
     t0 = time.perf_counter()
     print(f"tplat bench estimators ({'quick' if args.quick else 'full'}) on {args.bag}")
     bench_estimators(args.bag, args.out, quick=args.quick, tune=not args.no_tune)
@@ -709,6 +715,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
     from tplat_sim.ros.launch import run_scene
     from tplat_sim.scene import load_scene
 
+    _check_report_dir(args, DEFAULT_OUT / "demo")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     bag = out / f"live_{args.scene}"
@@ -800,6 +807,7 @@ def cmd_overview(args: argparse.Namespace) -> int:
     """Gen. B physics overview: variants of Table B.2, dynamics, RDEA comparison, plots."""
     from tplat_sim.analysis import bistability as bi
 
+    _check_report_dir(args, DEFAULT_OUT / "overview")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
@@ -823,7 +831,7 @@ def cmd_overview(args: argparse.Namespace) -> int:
     print("== dynamics")
     cmd_analyze_dynamics(argparse.Namespace(params="genb", set=None, symmetric=None, step_kv=3.0, json=False))
     print("\n== RDEA models")
-    cmd_analyze_rdea(argparse.Namespace(json=False, no_plots=False, out=str(out)))
+    cmd_analyze_rdea(argparse.Namespace(json=False, no_plots=False, out=str(out), force=True))
     print("\n== plots (Gen. B as printed)")
     for path in (
         bi.plot_landscape(base, out / "landscape_genb.png"),
@@ -832,8 +840,8 @@ def cmd_overview(args: argparse.Namespace) -> int:
         bi.plot_hessian_maps(base, out / "hessian_criterion_genb.png"),
     ):
         print(f"wrote {path}")
-    with open(out / "bistability_genb.json", "w") as fh:
-        fh.write(json.dumps(_plain_json({t: r for t, r in summary}), indent=1, allow_nan=False))
+    atomic_write_text(out / "bistability_genb.json",
+                      json.dumps(_plain_json({t: r for t, r in summary}), indent=1, allow_nan=False))  # fmt: skip
     print(f"wrote {out / 'bistability_genb.json'}")
     print(f"\ndone in {time.perf_counter() - t0:.1f} s; plots and JSON are in {out.resolve()}")
     return 0
@@ -884,6 +892,21 @@ def _check_outputs(args: argparse.Namespace, *paths: str | None) -> None:
             raise ParameterError(f"{p}: is a directory")
         if Path(p).exists() and not args.force:
             raise ParameterError(f"{p} exists; --force replaces it")
+
+
+def _check_report_dir(args: argparse.Namespace, default: Path) -> None:
+    """Before any work: a named --out directory that already holds files is written into only with --force.
+
+    The default directories under out/ are the tools' own scratch space and are refreshed
+    (``make demo`` stays idempotent); every file is written to a temporary name and renamed.
+    """
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise ParameterError(f"{out}: is not a directory")
+    if out.resolve() == default.resolve():
+        return
+    if out.is_dir() and any(out.iterdir()) and not args.force:
+        raise ParameterError(f"{out} is not empty; --force writes into it (replacing this command's files)")
 
 
 def _add_truncation_arg(p: argparse.ArgumentParser) -> None:
@@ -939,6 +962,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_param_args(b)
     b.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
     b.add_argument("--out", default=str(DEFAULT_OUT), help="directory for the PNG plots (default: out/)")
+    b.add_argument("--force", action="store_true", help="write into a named --out that already holds files")
     b.add_argument("--no-plots", action="store_true", help="skip the plots (faster)")
     b.add_argument(
         "--hessian-grid",
@@ -962,6 +986,7 @@ def build_parser() -> argparse.ArgumentParser:
     r = an_sub.add_parser("rdea", help="3R / 1R / SU comparison (Fig. 3.5-3.7)")
     r.add_argument("--json", action="store_true")
     r.add_argument("--out", default=str(DEFAULT_OUT))
+    r.add_argument("--force", action="store_true", help="write into a named --out that already holds files")
     r.add_argument("--no-plots", action="store_true")
     r.set_defaults(func=cmd_analyze_rdea)
 
@@ -1073,6 +1098,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     ov = an_sub.add_parser("overview", help="Gen. B physics overview: Table B.2 variants, dynamics, RDEA, plots")
     ov.add_argument("--out", default=str(DEFAULT_OUT / "overview"))
+    ov.add_argument("--force", action="store_true", help="write into a named --out that already holds files")
     ov.set_defaults(func=cmd_overview)
 
     plot = bag_sub.add_parser("plot", help="PNG of voltages, currents, DEA lengths and pose over time")
@@ -1199,12 +1225,14 @@ def build_parser() -> argparse.ArgumentParser:
     be.add_argument("--bag", default="bags/sine", help="reference bag (default bags/sine)")
     be.add_argument("--no-tune", action="store_true", help="skip the per-configuration S_f/S_h tuning")
     be.add_argument("--out", default=str(DEFAULT_OUT / "bench"), help="output directory")
+    be.add_argument("--force", action="store_true", help="write into a named --out that already holds files")
     be.set_defaults(func=cmd_bench_estimators)
 
     demo = sub.add_parser("demo", help="the main job: the default scene live, its bag summary and plot")
     demo.add_argument("--scene", default="sine", help="scene to run (default: sine)")
     demo.add_argument("--duration", type=DURATION, default=20.0, help="seconds (default 20)")
     demo.add_argument("--out", default=str(DEFAULT_OUT / "demo"))
+    demo.add_argument("--force", action="store_true", help="write into a named --out that already holds files")
     _add_network_args(demo)
     demo.set_defaults(func=cmd_demo)
     return ap

@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from tplat_sensing.bag.reader import BagReader
+from tplat_sim.fileio import atomic_savefig
 
 
 def load_series(bag: str | Path, ns: str = "tplat") -> dict[str, np.ndarray]:
@@ -103,7 +104,7 @@ def plot_bag(bag: str | Path, png: str | Path, ns: str = "tplat") -> Path:
     fig.tight_layout()
     png = Path(png)
     png.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(png, dpi=100)
+    atomic_savefig(fig, png, dpi=100)
     plt.close(fig)
     return png
 
@@ -135,6 +136,6 @@ def plot_pose_estimate(t_est: np.ndarray, q_est: np.ndarray, t_cam: np.ndarray, 
     fig.tight_layout()
     out = Path(png)
     out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=110)
+    atomic_savefig(fig, out, dpi=110)
     plt.close(fig)
     return out

@@ -30,6 +30,7 @@ from tplat_sensing.models.equilibria import (
     with_param,
 )
 from tplat_sensing.params import TPlatformParams
+from tplat_sim.fileio import atomic_savefig
 
 F64 = NDArray[np.float64]
 
@@ -129,7 +130,7 @@ def plot_landscape(params: TPlatformParams, path: Path, dv_values: tuple[float, 
     np.atleast_1d(axes)[0].set_ylabel(r"$\alpha$ [deg]")
     fig.suptitle(f"Reduced energy landscape (4.28), {params.name}: o stable, x unstable")
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    atomic_savefig(fig, path, dpi=110)
     plt.close(fig)
     return path
 
@@ -199,7 +200,7 @@ def plot_equilibrium_map(params: TPlatformParams, path: Path, *, n_dv: int = 61,
     axes[1].legend(fontsize=7, loc="best")
     fig.suptitle(f"Equilibrium maps (4.27)/(4.28), {params.name}")
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    atomic_savefig(fig, path, dpi=110)
     plt.close(fig)
     return path
 
@@ -256,6 +257,6 @@ def plot_hessian_maps(params: TPlatformParams, path: Path, n: int = 21) -> Path:
     axes[0].legend(fontsize=8)
     fig.suptitle(f"Hessian bistability criterion (4.30)/(4.41), {params.name}")
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    atomic_savefig(fig, path, dpi=110)
     plt.close(fig)
     return path

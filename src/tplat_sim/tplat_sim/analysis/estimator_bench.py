@@ -14,6 +14,7 @@ Writes a CSV, a JSON and a PNG with both panels.
 from __future__ import annotations
 
 import csv
+import io
 import json
 import math
 import time
@@ -26,6 +27,7 @@ from tplat_sensing.estimators.pose import EkfConfig, PoseEstimator, pose_errors
 from tplat_sensing.params import load_params
 from tplat_sensing.replay import load_bag, run_actuator_stage
 from tplat_sensing.tuning import PoseProblem, evaluate_noise, tune_noise
+from tplat_sim.fileio import atomic_savefig, atomic_write_text
 
 FULL_RATES = (400.0, 800.0, 1600.0, 3200.0, 6400.0, 12800.0, 25600.0)
 QUICK_RATES = (400.0, 1000.0, 3200.0)
@@ -95,11 +97,12 @@ def bench_estimators(bag: str | Path, out_dir: str | Path, *, quick: bool = Fals
         ),
         "rows": rows,
     }
-    (out / "bench_estimators.json").write_text(json.dumps(result, indent=1))
-    with open(out / "bench_estimators.csv", "w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=list(rows[0]))
-        w.writeheader()
-        w.writerows(rows)
+    atomic_write_text(out / "bench_estimators.json", json.dumps(result, indent=1))
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=list(rows[0]))
+    w.writeheader()
+    w.writerows(rows)
+    atomic_write_text(out / "bench_estimators.csv", buf.getvalue())
     _plot(rows, out / "bench_estimators.png")
     return result
 
@@ -128,5 +131,5 @@ def _plot(rows: list[dict[str, Any]], path: Path) -> None:
             a.legend(fontsize=8)
     fig.suptitle("Run time against estimation error (cf. thesis Fig. 5.10), S_f/S_h tuned per configuration")
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    atomic_savefig(fig, path, dpi=110)
     plt.close(fig)

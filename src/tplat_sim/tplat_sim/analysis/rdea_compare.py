@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 
 from tplat_sensing.models.rdea import COMPARISON_GEOMETRIES, compare_models
+from tplat_sim.fileio import atomic_savefig
 
 VOLTAGES = (0.0, 3500.0)
 LAMBDA = np.linspace(1.0, 1.75, 61)
@@ -87,7 +88,7 @@ def plot_comparison(data: dict[str, Any], out_dir: Path) -> list[Path]:
         fig.suptitle(f"RDEA model comparison, {key} core (cf. thesis Fig. {figure_no[key]})")
         fig.tight_layout()
         path = out_dir / f"rdea_{key}_core.png"
-        fig.savefig(path, dpi=110)
+        atomic_savefig(fig, path, dpi=110)
         plt.close(fig)
         paths.append(path)
     return paths
