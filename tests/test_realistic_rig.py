@@ -106,3 +106,18 @@ def test_population_short_form():
     res = json.loads(proc.stdout)
     assert res["built"]["acceptance_rate"] == 1.0 and res["raw"]["robots"] == 3
     assert res["raw"]["accepted"] < 3  # the raw draw is not all usable: that is why there is an assembly step
+
+
+def test_energy_balance_of_the_realistic_rig_closes_with_hysteresis():
+    """Sine, 10 s, the built reference robot: electrical work in = stored + dissipated, to < 1 %.
+
+    Hysteresis must be a real part of it: leaving the branches out would miss > 10 % of the work.
+    """
+    from tplat_sim.analysis.energy import energy_balance
+
+    p, _ = draw_plant(load_params("genb"), MismatchConfig(), 1, fidelity_from("realistic"))
+    t = np.arange(100_000) * 1e-4
+    r = energy_balance(p, 3000.0 * np.sin(2 * np.pi * 0.1 * t))
+    assert r["alpha_range_deg"][0] < -5 < 5 < r["alpha_range_deg"][1]  # it switched: the hysteresis loop was run
+    assert abs(r["residual_rel"]) < 0.01, r
+    assert r["dissipated_by_hysteresis_j"] > 0.1 * r["electrical_work_j"] > 0
