@@ -41,7 +41,7 @@ from numpy.typing import NDArray
 from tplat_sensing.models.equilibria import full_critical_points
 from tplat_sensing.models.kernels import kernels as _kernels
 from tplat_sensing.models.rdea import MaxwellLion
-from tplat_sensing.models.stiff import STATE_SCALE, advance, sdirk3_step
+from tplat_sensing.models.stiff import STATE_SCALE, advance, step_with_retry
 from tplat_sensing.params import TPlatformParams, load_params
 from tplat_sim import robot_build
 from tplat_sim.camera import CameraStub
@@ -226,13 +226,10 @@ def advance_hysteretic(x: F64, u_steps: F64, w_steps: F64, p: F64, h: float, sca
             F[j] = (hyst[j, 0] * (lam - xi[j, 0]) + hyst[j, 2] * (lam - xi[j, 1])) / lam
         for i in range(3):
             w[i] = w_steps[k, i] - (J[0, i] * F[0] + J[1, i] * F[1])
-        xs[:] = x
-        if sdirk3_step(x, u_steps[k], w, p, h, scale) < 0:
-            x[:] = xs
-            retries += 1
-            for _ in range(4):
-                if sdirk3_step(x, u_steps[k], w, p, h / 4.0, scale) < 0:
-                    return -1
+        r = step_with_retry(x, u_steps[k], w, p, h, scale, xs)
+        if r < 0:
+            return -1
+        retries += r
         states[k] = x
         _full_lengths(x[:3], p, l)
         _full_length_jacobian(x[:3], p, J)

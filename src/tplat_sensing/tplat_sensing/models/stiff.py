@@ -143,6 +143,22 @@ def sdirk3_step(x: F64, u: F64, w: F64, p: F64, h: float, scale: F64) -> int:
 
 
 @numba.njit(cache=True, error_model="numpy")
+def step_with_retry(x: F64, u: F64, w: F64, p: F64, h: float, scale: F64, xs: F64) -> int:
+    """One SDIRK3 step of h in place; if Newton fails, 4 steps of h/4 from the same start.
+
+    Returns 0, 1 (it was retried) or -1 (even the substeps failed). ``xs`` is scratch (6,).
+    """
+    xs[:] = x
+    if sdirk3_step(x, u, w, p, h, scale) >= 0:
+        return 0
+    x[:] = xs
+    for _ in range(4):
+        if sdirk3_step(x, u, w, p, h / 4.0, scale) < 0:
+            return -1
+    return 1
+
+
+@numba.njit(cache=True, error_model="numpy")
 def advance(x: F64, u_steps: F64, w_steps: F64, p: F64, h: float, scale: F64,
             states: F64, lengths: F64, length_rates: F64) -> int:  # fmt: skip
     """Advance over len(u_steps) steps; write the state, DEA lengths and their rates after each step.
@@ -158,13 +174,10 @@ def advance(x: F64, u_steps: F64, w_steps: F64, p: F64, h: float, scale: F64,
     for k in range(n):
         u = u_steps[k]
         w = w_steps[k]
-        xs[:] = x
-        if sdirk3_step(x, u, w, p, h, scale) < 0:
-            x[:] = xs
-            retries += 1
-            for _ in range(4):
-                if sdirk3_step(x, u, w, p, h / 4.0, scale) < 0:
-                    return -1
+        r = step_with_retry(x, u, w, p, h, scale, xs)
+        if r < 0:
+            return -1
+        retries += r
         states[k] = x
         _full_lengths(x[:3], p, l)
         _full_length_jacobian(x[:3], p, J)
