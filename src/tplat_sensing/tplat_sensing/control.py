@@ -145,8 +145,8 @@ class Estimate:
 
 @dataclass
 class ControllerConfig:
-    kp: float = 0.5  # feedback gain, in units of the well's static gain (d Delta v / d alpha)
-    ki: float = 2.0  # [1/s] integral rate, same units
+    kp: float = 1.0  # feedback gain, in units of the well's static gain (d Delta v / d alpha)
+    ki: float = 4.0  # [1/s] integral rate, same units
     kd: float = 0.0  # [s] derivative on alpha_dot, same units (off: the platform is well damped)
 
 

@@ -154,6 +154,34 @@ def cmd_analyze_rig_tables(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_control_sim(args: argparse.Namespace) -> int:
+    """``tplat control sim``: a closed-loop scene offline (plant, RLS, EKF, controller)."""
+    from tplat_sim.closed_loop import control_sim
+
+    _check_outputs(args, args.plot)
+    m, tr = control_sim(args.scene, controller=args.controller, estimator=args.estimator, plant_seed=args.plant_seed,
+                        seed=args.seed, fidelity=args.fidelity, calib=args.calib)  # fmt: skip
+    if args.plot:
+        from tplat_sim.closed_loop import plot_traces
+
+        plot_traces(tr, m, args.plot)
+    if args.json:
+        print(_dumps({k: v for k, v in m.items() if k != "events"}))
+        return 0
+    r = m["tracking_rms"]["alpha_deg"]
+    sw = m["switches"]
+    print(
+        f"control sim {args.scene}: {args.controller} ({args.estimator}), plant seed {args.plant_seed}, "
+        f"{m['fidelity']} rig, {m['wall_s']:.0f} s ({1 / m['real_time_factor']:.1f}x real time)"
+    )
+    print(f"  alpha tracking RMS {r:.3f} deg (after settling), estimate RMS {m['estimate_rms']['alpha_deg']:.3f} deg; "
+          f"switches {sw['achieved']}/{sw['commanded']} (uncommanded {sw['uncommanded']}); safe stops {m['safe_stops']}; "
+          f"max {m['max_voltage_v']:.0f} V")  # fmt: skip
+    if m["switch_impossible"]:
+        print("  this robot has one 0-V well: switching is impossible; alpha is regulated within it")
+    return 0
+
+
 def cmd_analyze_backbone(args: argparse.Namespace) -> int:
     """``tplat analyze backbone``: BCM against elastica equilibria at 0, +-2.5, +-3 kV, convergence in N."""
     from tplat_sim.analysis.backbone import backbone_report, format_report
@@ -1217,6 +1245,21 @@ def build_parser() -> argparse.ArgumentParser:
     lh.add_argument("--calib", help="calibration YAML (default: the committed reference-robot calibration)")
     lh.add_argument("--json", action="store_true")
     lh.set_defaults(func=cmd_stress_long_haul)
+
+    ctl = sub.add_parser("control", help="closed-loop control on the estimated pose")
+    ctl_sub = ctl.add_subparsers(dest="control", required=True)
+    cs = ctl_sub.add_parser("sim", help="a closed-loop scene offline: plant, self-sensing and controller")
+    cs.add_argument("scene", choices=("track_steps", "track_sine", "hold_under_push"))
+    cs.add_argument("--controller", choices=("sensorless", "camera", "openloop"), default="sensorless")
+    cs.add_argument("--estimator", choices=("ekf2", "ekf3"), default="ekf2")
+    cs.add_argument("--plant-seed", type=SEED, default=1)
+    cs.add_argument("--seed", type=SEED, default=0)
+    cs.add_argument("--fidelity", choices=("ideal", "realistic"))
+    cs.add_argument("--calib", help="calibration YAML (default: the committed reference-robot calibration)")
+    cs.add_argument("--plot", metavar="PNG", help="reference, truth, estimate and voltages")
+    cs.add_argument("--force", action="store_true", help="replace an existing --plot file")
+    cs.add_argument("--json", action="store_true")
+    cs.set_defaults(func=cmd_control_sim)
 
     bench = sub.add_parser("bench", help="benchmarks")
     bench_sub = bench.add_subparsers(dest="bench", required=True)

@@ -50,14 +50,30 @@ class ControlScene:
 
 
 CONTROL_SCENES = {
-    "track_steps": ControlScene("track_steps", 24.0, ((0.0, -1, 0.5), (3.0, -1, 0.2), (6.0, -1, 0.8),
-                                                      (9.0, 1, 0.5), (13.0, 1, 0.8), (16.0, 1, 0.2),
-                                                      (19.0, -1, 0.5))),  # fmt: skip
+    "track_steps": ControlScene(
+        "track_steps",
+        24.0,
+        (
+            (0.0, -1, 0.5),
+            (3.0, -1, 0.2),
+            (6.0, -1, 0.8),
+            (9.0, 1, 0.5),
+            (13.0, 1, 0.8),
+            (16.0, 1, 0.2),
+            (19.0, -1, 0.5),
+        ),
+    ),  # fmt: skip
     "track_sine": ControlScene("track_sine", 15.0, ((0.0, 1, 0.5),), sine=(0.35, 0.2)),
-    "hold_under_push": ControlScene("hold_under_push", 16.0, ((0.0, 1, 0.5),),
-                                    pushes=({"start": 3.0, "duration": 1.0, "force_x": 0.03},
-                                            {"start": 6.0, "duration": 1.0, "force_x": -0.03},
-                                            {"start": 9.0, "duration": 1.5, "force_x": 0.2})),  # fmt: skip
+    "hold_under_push": ControlScene(
+        "hold_under_push",
+        16.0,
+        ((0.0, 1, 0.5),),
+        pushes=(
+            {"start": 3.0, "duration": 1.0, "force_x": 0.03},
+            {"start": 6.0, "duration": 1.0, "force_x": -0.03},
+            {"start": 9.0, "duration": 1.5, "force_x": 0.2},
+        ),
+    ),  # fmt: skip
 }
 SUB_SWITCHING_PUSHES = 2  # in hold_under_push: the first two pushes must not flip it
 
@@ -97,7 +113,7 @@ def _plant_scene(cs: ControlScene, fidelity: str | None) -> Any:
 
 
 def control_sim(scene: str, *, controller: str = "sensorless", estimator: str = "ekf2", plant_seed: int = 1,
-                seed: int = 0, fidelity: str | None = None, calib: str | None = None,
+                seed: int = 0, fidelity: str | None = None, calib: str | None = None, gains: Any = None,
                 progress: Callable[[str], None] | None = None) -> tuple[dict[str, Any], dict[str, np.ndarray]]:  # fmt: skip
     """Run one closed-loop scene; returns the metrics and the traces (t, ref, truth, estimate, voltages)."""
     if scene not in CONTROL_SCENES:
@@ -110,11 +126,13 @@ def control_sim(scene: str, *, controller: str = "sensorless", estimator: str = 
     nominal = load_params("genb")
     params = calibration.apply_to(nominal)
     act = ActuatorEstimator(calibration.length_map_for(nominal))
-    cfg = calibration.config_with_noise(EkfConfig(estimator=estimator, integrator="sdirk" if estimator == "ekf3" else "rk4"))
+    cfg = calibration.config_with_noise(
+        EkfConfig(estimator=estimator, integrator="sdirk" if estimator == "ekf3" else "rk4")
+    )
     ekf = StreamingEkf(params, cfg)
     # the statics need the identified dynamics (l_cr): with the nominal ones the calibrated model of the
     # reference robot has one 0-V well only (the EKF may do without them: its lengths carry the pose)
-    ctrl = WellController(calibration.apply_to(nominal, use_dynamics=True), feedback=controller != "openloop")
+    ctrl = WellController(calibration.apply_to(nominal, use_dynamics=True), gains, feedback=controller != "openloop")
     ref = Reference(cs, ctrl)
     ia, ida = (1, 3) if estimator == "ekf2" else (2, 5)
     n_steps = int(round(cs.duration * 1000))
@@ -134,7 +152,9 @@ def control_sim(scene: str, *, controller: str = "sensorless", estimator: str = 
                           block.current.astype(float), block.status)  # fmt: skip
         for j in range(len(out)):
             resets = ekf.resets
-            res = ekf.step(int(out.stamp_ns[j]), out.length[j], out.actuation_voltage[j], bool((out.health[j] == 0).all()))
+            res = ekf.step(
+                int(out.stamp_ns[j]), out.length[j], out.actuation_voltage[j], bool((out.health[j] == 0).all())
+            )
             if res is None:
                 continue
             x_est, P = res
@@ -204,10 +224,11 @@ def _metrics(cs: ControlScene, tr: dict[str, np.ndarray], ctrl: WellController, 
         over.append(float(max(0.0, np.max(d * np.degrees(a[sel] - r1)))))
     commanded = int(np.sum(np.diff(np.sign(r)) != 0))
     crossings = np.flatnonzero(np.diff(np.sign(a)) != 0)
-    uncommanded = 0
+    uncommanded = 0  # crossings of alpha = 0 that neither a commanded switch nor a push explains
     for c in crossings:
         tc = t[c]
-        if not any(e["event"] == "switch_start" and e["t"] <= tc <= e["t"] + 5.0 for e in events):
+        pushed = any(p["start"] <= tc <= p["start"] + p["duration"] + 0.5 for p in cs.pushes)
+        if not pushed and not any(e["event"] == "switch_start" and e["t"] <= tc <= e["t"] + 5.0 for e in events):
             uncommanded += 1
     push = math.nan
     if cs.pushes:
@@ -235,3 +256,34 @@ def _metrics(cs: ControlScene, tr: dict[str, np.ndarray], ctrl: WellController, 
         "max_voltage_v": float(max(np.max(tr["v1"]), np.max(tr["v2"]))),
         "events": events,
     }  # fmt: skip
+
+
+def plot_traces(tr: dict[str, np.ndarray], m: dict[str, Any], out: str) -> None:
+    """Reference, truth and estimate of alpha, and the two DEA voltages, over time."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from tplat_sim.fileio import atomic_savefig
+
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(10, 6), sharex=True)
+    a1.plot(tr["t"], np.degrees(tr["ref"]), "k--", lw=1, label="reference")
+    a1.plot(tr["t"], np.degrees(tr["alpha"]), lw=1.2, label="truth")
+    a1.plot(tr["t"], np.degrees(tr["alpha_est"]), lw=0.8, alpha=0.8, label="estimate")
+    for e in m["events"]:
+        if e["event"] == "safe_stop":
+            a1.axvline(e["t"], color="r", lw=0.5)
+    a1.set_ylabel("alpha [deg]")
+    a1.legend(fontsize=8)
+    a1.set_title(
+        f"{m['scene']}: {m['controller']} ({m['estimator']}), alpha RMS {m['tracking_rms']['alpha_deg']:.2f} deg"
+    )
+    a2.plot(tr["t"], tr["v1"], lw=1, label="v_DE1")
+    a2.plot(tr["t"], tr["v2"], lw=1, label="v_DE2")
+    a2.set_ylabel("voltage [V]")
+    a2.set_xlabel("t [s]")
+    a2.legend(fontsize=8)
+    fig.tight_layout()
+    atomic_savefig(fig, out, dpi=100)
+    plt.close(fig)
