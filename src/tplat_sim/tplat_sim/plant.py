@@ -18,6 +18,13 @@ than from the estimators' equations:
   at 120 fps from the 1 kHz truth, with noise, latency and dropped frames; ground truth
   for evaluation and calibration only.
 
+The realistic rig (``FidelityConfig``, ``--fidelity realistic``) departs from the estimators'
+model on purpose: Maxwell-Lion branches on each DEA's force (:func:`advance_hysteretic`),
+a drifting parasitic capacitance and a direction-dependent C(v) (:meth:`RigSimulator._capacitance`),
+R_s growing with the electrode's stretch, and robots drawn with manufacturing tolerances and
+assembled until they pass acceptance (:mod:`tplat_sim.robot_build`). ``ideal`` is bit-identical
+to the rig without these.
+
 The mechanics see u = v_act^2 + A_inj^2/2: the mean square of the amplifier output
 over an injection period. The 1 kHz ripple of the force averages out against the
 mechanical time constants (>= 10 ms). Only what a scene needs is computed: no RC
