@@ -177,6 +177,7 @@ class WellController:
         self.last_t: float | None = None
         self.switch_impossible = not self.map.bistable
         self.nis_mean = 0.0
+        self.started = False  # no safe stop before the first pose: the loop has not started yet
 
     def _event(self, t: float, kind: str, **info: Any) -> None:
         self.state.events.append({"t": t, "event": kind, **info})
@@ -215,6 +216,10 @@ class WellController:
             w = min(1.0, h / NIS_TAU_S) if h > 0 else 1.0
             self.nis_mean += w * (est.nis - self.nis_mean)
         why = self._trusted(est, t)
+        if why and not self.started:
+            st.dv = 0.0
+            return dv_to_voltages(0.0)
+        self.started = True
         if why:
             st.trusted_since = None
             if st.mode != "stopped":

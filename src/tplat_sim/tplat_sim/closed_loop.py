@@ -243,8 +243,19 @@ def _metrics(cs: ControlScene, tr: dict[str, np.ndarray], ctrl: WellController, 
     else:
         recovered = None
     est_err = tr["alpha_est"] - a
+    # steady state: the last second of each reference segment (of the whole run after 1 s for a sine)
+    steady = np.zeros(len(t), bool)
+    if cs.sine is None:
+        ends = [*steps[1:], cs.duration]
+        for ts, te in zip(steps, ends, strict=True):
+            steady |= (t >= te - 1.0) & (t < te) & (t >= ts)
+    else:
+        steady = t >= 1.0
+    steady &= np.sign(a) == np.sign(r)
+    steady_rms = float(np.sqrt(np.mean(err[steady] ** 2))) if steady.any() else math.nan
     return {
         "tracking_rms": {"alpha_deg": rms},
+        "steady_rms_alpha_deg": steady_rms,
         "estimate_rms": {"alpha_deg": float(np.degrees(np.sqrt(np.nanmean(est_err**2)))),
                          "q_x_mm": float(np.sqrt(np.nanmean((tr["q_x_est"] - tr["q_x"]) ** 2)) * 1e3)},
         "settling_time_s": float(np.median(settle)) if settle else None,
