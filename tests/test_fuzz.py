@@ -285,3 +285,32 @@ def test_no_command_leaves_the_amplifier_range(live_sim, commands):
     # the actuation (without the +-100 V injection) stays within 0..3 kV
     inj = live_sim.amp.injection_amplitude
     assert np.all(b.voltage <= V_LIMIT + inj + 5.0) and np.all(b.voltage >= -inj - 5.0)
+
+
+# --------------------------------------------------------------------------- fidelity
+_fid_keys = st.sampled_from(["level", "hysteresis", "hysteresis_scale", "parasitic_fraction", "parasitic_drift",
+                             "drift_time_s", "resistance_stretch_exponent", "cap_direction", "wide_draw", "assembly",
+                             "backbone", "nope"])  # fmt: skip
+_fid_values = st.one_of(
+    st.none(),
+    st.booleans(),
+    any_float,
+    st.integers(-5, 5),
+    st.text(max_size=12),
+    st.sampled_from(["ideal", "realistic", "lab"]),
+    st.lists(st.integers(), max_size=2),
+)
+
+
+@given(st.one_of(_fid_values, st.dictionaries(_fid_keys, _fid_values, max_size=5)))
+def test_any_fidelity_entry_is_a_config_or_one_line_error(spec):
+    """The scene's ``fidelity`` entry: a checked FidelityConfig, or a SceneError on one line naming it."""
+    from tplat_sim.rig_config import FidelityConfig, fidelity_from
+
+    try:
+        cfg = fidelity_from(spec, "fuzzed.yaml: fidelity")
+    except SceneError as exc:
+        assert "\n" not in str(exc) and "fidelity" in str(exc)
+        return
+    assert isinstance(cfg, FidelityConfig) and cfg.level in ("ideal", "realistic")
+    assert all(math.isfinite(v) for v in (cfg.hysteresis_scale, cfg.parasitic_fraction, cfg.drift_time_s))
