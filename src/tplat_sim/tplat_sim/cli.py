@@ -168,15 +168,13 @@ def cmd_control_sim(args: argparse.Namespace) -> int:
     if args.json:
         print(_dumps({k: v for k, v in m.items() if k != "events"}))
         return 0
-    r = m["tracking_rms"]["alpha_deg"]
     sw = m["switches"]
-    print(
-        f"control sim {args.scene}: {args.controller} ({args.estimator}), plant seed {args.plant_seed}, "
-        f"{m['fidelity']} rig, {m['wall_s']:.0f} s ({1 / m['real_time_factor']:.1f}x real time)"
-    )
-    print(f"  alpha tracking RMS {r:.3f} deg (after settling), estimate RMS {m['estimate_rms']['alpha_deg']:.3f} deg; "
-          f"switches {sw['achieved']}/{sw['commanded']} (uncommanded {sw['uncommanded']}); safe stops {m['safe_stops']}; "
-          f"max {m['max_voltage_v']:.0f} V")  # fmt: skip
+    print(f"control sim {args.scene}: {args.controller} ({args.estimator}), plant seed {args.plant_seed}, "
+          f"{m['fidelity']} rig, {m['wall_s']:.0f} s wall (real-time factor {m['real_time_factor']:.2f})")  # fmt: skip
+    print(f"  alpha vs reference: RMS {m['tracking_rms']['alpha_deg']:.3f} deg (0.5 s after steps and switches left "
+          f"out), steady {m['steady_rms_alpha_deg']:.3f} deg; estimate RMS {m['estimate_rms']['alpha_deg']:.3f} deg")  # fmt: skip
+    print(f"  switches {sw['achieved']}/{sw['commanded']} (uncommanded {sw['uncommanded']}); safe stops "
+          f"{m['safe_stops']}; max {m['max_voltage_v']:.0f} V")  # fmt: skip
     if m["switch_impossible"]:
         print("  this robot has one 0-V well: switching is impossible; alpha is regulated within it")
     return 0
