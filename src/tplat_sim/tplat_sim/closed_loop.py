@@ -222,7 +222,8 @@ def _metrics(cs: ControlScene, tr: dict[str, np.ndarray], ctrl: WellController, 
         settle.append(float(t[sel][bad[-1]] - ts) if len(bad) else 0.0)
         d = math.copysign(1.0, r1 - r0)
         over.append(float(max(0.0, np.max(d * np.degrees(a[sel] - r1)))))
-    commanded = int(np.sum(np.diff(np.sign(r)) != 0))
+    # the reference changing wells, and the start if the platform starts in the other well
+    commanded = int(np.sum(np.diff(np.sign(r)) != 0)) + int(len(a) > 0 and np.sign(a[0]) != np.sign(r[0]))
     crossings = np.flatnonzero(np.diff(np.sign(a)) != 0)
     uncommanded = 0  # crossings of alpha = 0 that neither a commanded switch nor a push explains
     for c in crossings:
