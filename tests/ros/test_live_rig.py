@@ -227,4 +227,5 @@ def test_a_command_flood_costs_no_sample_block(tmp_path, ros_env):
     _out, err = run.communicate(timeout=120)
     assert run.returncode == 0, err[-3000:]
     amp = bag_info(bag)["topics"]["/tplat/amplifier/samples"]
-    assert amp["count"] == 2500 and amp["lost_blocks"] == 0
+    seq = load_bag(bag).sequence
+    assert amp["count"] == 2500 and amp["lost_blocks"] == 0, f"{amp['count']} blocks, sequence {seq[:3]}..{seq[-3:]}"

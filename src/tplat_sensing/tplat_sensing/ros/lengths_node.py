@@ -25,7 +25,8 @@ from tplat_sensing.bag import cdr
 from tplat_sensing.ros.spin import run_node
 from tplat_sensing.ros.stages import dea_estimate_cdr, declare_actuator_stage, declare_common, decode_block
 
-#: best effort like the publisher, but a 2 s queue (1000 blocks of 2 ms, under 1 MB): a scheduling
+#: best effort (it matches any publisher: the hardware node's reliable one, or a bag played with the
+#: sensor-data QoS it records), with a 2 s queue (1000 blocks of 2 ms, under 1 MB): a scheduling
 #: stall must not drop blocks. The callbacks themselves never stall: the stages load every kernel
 #: before the subscription exists (``warm_up``).
 BLOCK_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT)

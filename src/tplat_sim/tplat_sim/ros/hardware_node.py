@@ -125,7 +125,12 @@ class HardwareNode(Node):
         self.wait_truth = int(gp("wait_for_truth_subscribers"))
         self.wait_topics = [(t.rsplit(":", 1)[0], int(t.rsplit(":", 1)[1])) for t in gp("wait_for_topics") if ":" in t]
         self.subscriber_timeout = float(gp("subscriber_timeout"))
-        self.pub_samples = self.create_publisher(AmplifierBlock, "amplifier/samples", qos_profile_sensor_data)
+        # reliable, with a history of 2 s of blocks. After a stall (a command flood, or other processes
+        # taking both cores) the node publishes the blocks it owes in a burst; best effort with the
+        # sensor-data depth of 5 lost up to 12 of them on the way to the recorder (1 run in 3 of the
+        # flood test). Reliable delivery resends them; best-effort readers still match.
+        block_qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+        self.pub_samples = self.create_publisher(AmplifierBlock, "amplifier/samples", block_qos)
         self.publish_truth = "ground_truth" in scene.outputs or scene.needs_camera
         truth_qos = QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE)
         self.pub_truth = (
