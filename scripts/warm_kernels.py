@@ -26,6 +26,19 @@ def warm_rig() -> str:
         sim = RigSimulator(load_scene(scene))
         list(block_messages(sim, sim.step(20), 0))
         list(block_messages(sim, sim.step(20, live=True), 1))
+    # the realistic rig's mechanics (Maxwell-Lion branches) and the branch states of (3.68)
+    from tplat_sensing.models.rdea import MaxwellLion
+    from tplat_sensing.models.stiff import STATE_SCALE
+    from tplat_sim.plant import advance_hysteretic, hysteresis_parameters
+
+    p = sim.params.to_vector()
+    hyst, _ = hysteresis_parameters(sim.params)
+    x = sim.x.copy()
+    n = 4
+    out = [np.empty((n, 6)), np.empty((n, 2)), np.empty((n, 2))]
+    advance_hysteretic(x, np.zeros((n, 2)), np.zeros((n, 3)), p, 1e-4, STATE_SCALE, *out, hyst,
+                       np.full((2, 2), 1.5), np.array(sim.params.L_1), np.empty((n, 2)))  # fmt: skip
+    MaxwellLion().simulate(np.linspace(0.0, 1.0, 5), np.linspace(1.0, 1.2, 5))
     return "rig"
 
 

@@ -29,6 +29,10 @@ from tplat_sensing.ros.stages import dea_estimate_cdr, declare_actuator_stage, d
 #: sensor-data QoS it records), with a 2 s queue (1000 blocks of 2 ms, under 1 MB): a scheduling
 #: stall must not drop blocks. The callbacks themselves never stall: the stages load every kernel
 #: before the subscription exists (``warm_up``).
+#: history of the 1 kHz streams the nodes publish reliably (dea/estimates, pose/odometry): 2 s, so that
+#: a subscriber that stalls (the recorder among five other processes on two cores) gets every message
+#: resent; a history of 50 (50 ms) lost most of a pose stream once
+STREAM_HISTORY = 2000
 BLOCK_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT)
 
 
@@ -57,7 +61,7 @@ class LengthsNode(Node):
         self.frame_id = self.get_parameter("frame_id").value
         self.count = 0
         self.log_lost = LostBlockLog(self)
-        self.pub = self.create_publisher(DeaEstimate, "dea/estimates", 200)
+        self.pub = self.create_publisher(DeaEstimate, "dea/estimates", STREAM_HISTORY)
         self.create_subscription(AmplifierBlock, "amplifier/samples", self._on_block, BLOCK_QOS, raw=True)
 
     def _on_block(self, data: bytes) -> None:

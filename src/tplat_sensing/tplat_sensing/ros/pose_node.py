@@ -28,6 +28,7 @@ from std_srvs.srv import Trigger
 
 from tplat_msgs.msg import DeaEstimate
 from tplat_sensing.bag import cdr
+from tplat_sensing.ros.lengths_node import STREAM_HISTORY
 from tplat_sensing.ros.spin import run_node
 from tplat_sensing.ros.stages import DEA_ESTIMATE, PoseStats, declare_common, declare_pose_stage, pose_step_cdr
 
@@ -45,10 +46,12 @@ class PoseNode(Node):
         super().__init__("pose")
         self.ekf = declare_pose_stage(self, declare_common(self))
         self.frame_id, self.child_frame_id = declare_pose_outputs(self)
-        self.pub = self.create_publisher(Odometry, "pose/odometry", 50)
+        self.pub = self.create_publisher(Odometry, "pose/odometry", STREAM_HISTORY)
         self.pub_diag = self.create_publisher(String, "pose/diagnostics", 10)
+        # a 2 s queue (2000 estimates of under 200 B): a stall of the node (a cache load, both cores busy)
+        # must not drop estimates; 0.2 s (the old depth) lost 60 % of a 1.5 s run once on a fresh clone
         self.create_subscription(DeaEstimate, "dea/estimates", self._on_estimate,
-                                 QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE), raw=True)  # fmt: skip
+                                 QoSProfile(depth=2000, reliability=ReliabilityPolicy.RELIABLE), raw=True)  # fmt: skip
         self.create_service(Trigger, "pose/reset", self._on_reset)
         self.create_timer(0.1, self._diagnostics)
         self.stats = PoseStats(self.ekf)

@@ -33,7 +33,7 @@ from std_srvs.srv import Trigger
 
 from tplat_msgs.msg import AmplifierBlock, DeaEstimate
 from tplat_sensing.bag import cdr
-from tplat_sensing.ros.lengths_node import BLOCK_QOS, LostBlockLog
+from tplat_sensing.ros.lengths_node import BLOCK_QOS, STREAM_HISTORY, LostBlockLog
 from tplat_sensing.ros.pose_node import declare_pose_outputs
 from tplat_sensing.ros.spin import run_node
 from tplat_sensing.ros.stages import (
@@ -62,8 +62,10 @@ class SensingNode(Node):
                                ParameterDescriptor(description="write a JSON run summary here at shutdown (soak)"))  # fmt: skip
         self.summary_file = str(self.get_parameter("summary_file").value)
         self.log_lost = LostBlockLog(self)
-        self.pub_dea = self.create_publisher(DeaEstimate, "dea/estimates", 200) if self.publish_estimates else None
-        self.pub = self.create_publisher(Odometry, "pose/odometry", 50)
+        self.pub_dea = (
+            self.create_publisher(DeaEstimate, "dea/estimates", STREAM_HISTORY) if self.publish_estimates else None
+        )
+        self.pub = self.create_publisher(Odometry, "pose/odometry", STREAM_HISTORY)
         self.pub_diag = self.create_publisher(String, "pose/diagnostics", 10)
         self.create_subscription(AmplifierBlock, "amplifier/samples", self._on_block, BLOCK_QOS, raw=True)
         self.create_service(Trigger, "pose/reset", self._on_reset)

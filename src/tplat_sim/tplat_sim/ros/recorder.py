@@ -71,7 +71,7 @@ class Recorder(Node):
                 continue
             reliable = all(p.qos_profile.reliability == ReliabilityPolicy.RELIABLE for p in pubs)
             latched = all(p.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for p in pubs)
-            qos = QoSProfile(depth=500, reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+            qos = QoSProfile(depth=2000, reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
                              durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)  # fmt: skip
             self.bag.add_topic(name, msgtype, QOS_RELIABLE if reliable else QOS_SENSOR_DATA)
             self.subs[name] = self.create_subscription(
