@@ -5,12 +5,14 @@ does not identify within a manufacturing tolerance (:data:`TOLERANCES`), on top 
 :class:`~tplat_sim.rig_config.MismatchConfig` draw. Table B.2 itself is only marginally
 bistable (min Hessian eigenvalue -0.0084 at the neutral point), so such a draw often gives a
 robot that does not switch. A lab adjusts it at assembly or rejects it; so does
-:func:`build_robot`:
+:func:`tplat_sim.plant.draw_plant` with these functions:
 
 1. **Acceptance** (:func:`acceptance`): two stable wells at 0 V, and each well left (a
    saddle-node, found by continuation of the full model's equilibrium (4.27)) within
    ``ACCEPT_V`` = 2.7 kV, a 10 % margin below the amplifiers' 3 kV, but not below
    ``MIN_SWITCH_V`` = 600 V (a well that a few hundred volts empty is no bistable robot).
+   With hysteresis on, the verdict is an actuated sweep of the realistic mechanics
+   (:func:`switching_sweep`).
 2. **Assembly** (:func:`assemble`): the builder sets how far each DEA is clamped, i.e. its
    passive length l_cr,j (4.7). Offsets of l_cr1, l_cr2 on a 0.05 mm grid up to +-0.5 mm
    are tried in order of size until the robot passes; the first that passes is kept.
