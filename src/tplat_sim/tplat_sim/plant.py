@@ -48,7 +48,7 @@ from numpy.typing import NDArray
 from tplat_sensing.models.equilibria import full_critical_points
 from tplat_sensing.models.kernels import kernels as _kernels
 from tplat_sensing.models.rdea import MaxwellLion
-from tplat_sensing.models.stiff import STATE_SCALE, advance, step_with_retry
+from tplat_sensing.models.stiff import STATE_SCALE, advance, record_step, step_with_retry
 from tplat_sensing.params import TPlatformParams, load_params
 from tplat_sim import robot_build
 from tplat_sim.camera import CameraStub
@@ -237,12 +237,8 @@ def advance_hysteretic(x: F64, u_steps: F64, w_steps: F64, p: F64, h: float, sca
         if r < 0:
             return -1
         retries += r
-        states[k] = x
-        _full_lengths(x[:3], p, l)
-        _full_length_jacobian(x[:3], p, J)
+        record_step(x, p, k, states, lengths, length_rates, l, J)  # leaves the new lengths in l, J
         for j in range(2):
-            lengths[k, j] = l[j]
-            length_rates[k, j] = J[j, 0] * x[3] + J[j, 1] * x[4] + J[j, 2] * x[5]
             lam_new = l[j] / L1[j]
             lam_m = 0.5 * (lam_new + lam_old[j])
             xi[j, 0] = lam_m + (xi[j, 0] - lam_m) * math.exp(-hyst[j, 1] * abs(lam_new - lam_old[j]))

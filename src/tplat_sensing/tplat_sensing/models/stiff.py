@@ -159,6 +159,20 @@ def step_with_retry(x: F64, u: F64, w: F64, p: F64, h: float, scale: F64, xs: F6
 
 
 @numba.njit(cache=True, error_model="numpy")
+def record_step(x: F64, p: F64, k: int, states: F64, lengths: F64, length_rates: F64, l: F64, J: F64) -> None:
+    """Row k of the outputs of :func:`advance`: the state, the DEA lengths (4.7) and their rates J q_dot (4.16).
+
+    ``l`` (2,) and ``J`` (2, 3) are scratch; they hold the lengths and Jacobian at x afterwards.
+    """
+    states[k] = x
+    _full_lengths(x[:3], p, l)
+    _full_length_jacobian(x[:3], p, J)
+    for j in range(2):
+        lengths[k, j] = l[j]
+        length_rates[k, j] = J[j, 0] * x[3] + J[j, 1] * x[4] + J[j, 2] * x[5]
+
+
+@numba.njit(cache=True, error_model="numpy")
 def advance(x: F64, u_steps: F64, w_steps: F64, p: F64, h: float, scale: F64,
             states: F64, lengths: F64, length_rates: F64) -> int:  # fmt: skip
     """Advance over len(u_steps) steps; write the state, DEA lengths and their rates after each step.
@@ -178,10 +192,5 @@ def advance(x: F64, u_steps: F64, w_steps: F64, p: F64, h: float, scale: F64,
         if r < 0:
             return -1
         retries += r
-        states[k] = x
-        _full_lengths(x[:3], p, l)
-        _full_length_jacobian(x[:3], p, J)
-        for j in range(2):
-            lengths[k, j] = l[j]
-            length_rates[k, j] = J[j, 0] * x[3] + J[j, 1] * x[4] + J[j, 2] * x[5]
+        record_step(x, p, k, states, lengths, length_rates, l, J)
     return retries
