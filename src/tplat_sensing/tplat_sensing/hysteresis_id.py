@@ -100,7 +100,9 @@ def load_tests(path: str | Path) -> tuple[list[Test], dict[str, Any]]:
     path = Path(path)
     csv_path = path / "tensile.csv" if path.is_dir() else path
     if not csv_path.is_file():
-        raise TensileDataError(f"{csv_path}: no such file (a directory with tensile.csv, or a CSV file)")
+        err = TensileDataError(f"{csv_path}: no such file (a directory with tensile.csv, or a CSV file)")
+        err.exit_status = 2  # a wrong path is a usage error, not bad data
+        raise err
     meta: dict[str, Any] = {}
     spec_path = csv_path.with_name("specimen.yaml")
     if spec_path.is_file():

@@ -148,6 +148,8 @@ def cmd_analyze_rig_tables(args: argparse.Namespace) -> int:
     """``tplat analyze rig-tables``: what today's estimators do on the realistic rig (Table 5.1 layout)."""
     from tplat_sim.analysis.rig_tables import format_tables, rig_tables
 
+    if Path(args.out).exists() and not Path(args.out).is_dir():
+        raise ParameterError(f"{args.out}: is not a directory")
     log = (lambda _m: None) if args.json else (lambda m: print(m, file=sys.stderr, flush=True))
     res = rig_tables(args.out, max_evals=int(args.max_evals), force=args.force, log=log)
     print(_dumps(res) if args.json else format_tables(res))
