@@ -114,3 +114,12 @@ def test_report_commands_do_not_write_into_a_named_directory_without_force(tmp_p
                         text=True, timeout=300)  # fmt: skip
     assert ok.returncode == 0 and keep.read_text() == "not the tool's" and (tmp_path / "rdea_hollow_core.png").is_file()
     assert not list(tmp_path.glob(".*partial*"))  # written under a temporary name, then renamed
+
+
+def test_a_closed_pipe_ends_the_command_quietly():
+    """``tplat ... | head``: no traceback when the reader goes away (exit status 141, as for SIGPIPE)."""
+    proc = subprocess.Popen([*TPLAT, "analyze", "backbone", "--segments", "20"], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)  # fmt: skip
+    proc.stdout.close()  # nobody reads: the first print hits a closed pipe
+    err = proc.stderr.read()
+    assert proc.wait(timeout=120) == 141 and "Traceback" not in err, err
