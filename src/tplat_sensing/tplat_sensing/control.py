@@ -60,6 +60,10 @@ class Well:
     side: int  # +1 (alpha > 0) or -1
     dv: F64  # Delta v grid where the well exists [V]
     alpha: F64  # its equilibrium alpha there [rad]
+    dalpha_ddv: F64 = field(init=False)  # the static gain d alpha / d Delta v on the grid [rad/V]
+
+    def __post_init__(self) -> None:
+        self.dalpha_ddv = np.gradient(self.alpha, self.dv) if len(self.dv) > 1 else np.zeros(len(self.dv))
 
     @property
     def dv_range(self) -> tuple[float, float]:
@@ -202,15 +206,14 @@ class WellController:
         """
         prev = self.state.dv
         h = 0.0 if self.last_t is None else max(0.0, t - self.last_t)
-        self._step(t, est, alpha_ref)
+        self._step(t, est, alpha_ref, h)
         if self.state.mode != "stopped":
             lim = DV_RATE_MAX * h
             self.state.dv = min(max(self.state.dv, prev - lim), prev + lim)
         return dv_to_voltages(self.state.dv)
 
-    def _step(self, t: float, est: Estimate | None, alpha_ref: float) -> tuple[float, float]:
+    def _step(self, t: float, est: Estimate | None, alpha_ref: float, h: float) -> tuple[float, float]:
         st = self.state
-        h = 0.0 if self.last_t is None else max(0.0, t - self.last_t)
         self.last_t = t
         if est is not None and math.isfinite(est.nis):
             w = min(1.0, h / NIS_TAU_S) if h > 0 else 1.0
@@ -288,8 +291,7 @@ class WellController:
         dv = ff
         if self.feedback:
             # static gain of the well at the reference: d Delta v / d alpha (the PI acts in volts)
-            da = np.gradient(well.alpha, well.dv)
-            g = float(np.interp(ff, well.dv, da))
+            g = float(np.interp(ff, well.dv, well.dalpha_ddv))
             g = g if abs(g) > 1e-9 else 1e-9
             err = ref - est.alpha
             scale = 1.0 / g

@@ -254,9 +254,12 @@ def fit_configuration(tests: list[Test], spec: dict[str, float], cfg: Configurat
             "parameters_si": params}  # fmt: skip
 
 
-def identify(path: str | Path) -> dict[str, Any]:
-    """All five configurations of Table 3.7 on the tests at ``path``; the JSON of ``tplat identify hysteresis``."""
-    tests, meta = load_tests(path)
+def identify(path: str | Path, loaded: tuple[list[Test], dict[str, Any]] | None = None) -> dict[str, Any]:
+    """All five configurations of Table 3.7 on the tests at ``path``; the JSON of ``tplat identify hysteresis``.
+
+    ``loaded``: what :func:`load_tests` returned for ``path``, when the caller has read it already.
+    """
+    tests, meta = loaded if loaded is not None else load_tests(path)
     spec = meta["specimen"]
     configs = [fit_configuration(tests, spec, cfg) for cfg in CONFIGURATIONS]
     params: dict[str, Any] = {c["name"]: c["parameters_si"] for c in configs}
@@ -293,7 +296,7 @@ def format_table(res: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def plot_fit(res: dict[str, Any], path: str | Path, out: str | Path) -> None:
+def plot_fit(res: dict[str, Any], loaded: tuple[list[Test], dict[str, Any]], out: str | Path) -> None:
     """Fig. 3.21-3.23 style, each test's last cycle over stretch: the irreversible stress (3.23) sigma - sigma_m - sigma_e.
 
     sigma_m and sigma_e are the Maxwell-Lion fit's elastic part, subtracted from the data and
@@ -304,7 +307,7 @@ def plot_fit(res: dict[str, Any], path: str | Path, out: str | Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    tests, meta = load_tests(path)
+    tests, meta = loaded
     spec = meta["specimen"]
     freqs = sorted({t.frequency_hz for t in tests})
     volts = sorted({float(t.voltage[0]) for t in tests})

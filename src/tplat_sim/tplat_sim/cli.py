@@ -247,12 +247,13 @@ def cmd_sim_tensile(args: argparse.Namespace) -> int:
 
 def cmd_identify_hysteresis(args: argparse.Namespace) -> int:
     """``tplat identify hysteresis``: the five configurations of Table 3.7 on tensile tests."""
-    from tplat_sensing.hysteresis_id import format_table, identify, plot_fit
+    from tplat_sensing.hysteresis_id import format_table, identify, load_tests, plot_fit
 
     _check_outputs(args, args.plot)
-    res = identify(args.data)
+    loaded = load_tests(args.data)  # read once: the fits and the plot use it
+    res = identify(args.data, loaded)
     if args.plot:
-        plot_fit(res, args.data, args.plot)
+        plot_fit(res, loaded, args.plot)
     print(_dumps(res) if args.json else format_table(res))
     return 0
 

@@ -151,7 +151,7 @@ def acceptance(
         return out
     if not (elastic_ok and min(v_pos, v_neg) >= 300.0):  # type: ignore[type-var]
         return out
-    sweep = switching_sweep(params, hysteresis_scale, v_max=accept_v)
+    sweep = switching_sweep(params, hysteresis_scale, v_max=accept_v, start=(np.asarray(wells[-1].q), s_pos))
     out["sweep"] = sweep
     sv = sweep["switch_v"]
     out["accepted"] = None not in sv and min(sv) >= MIN_SWITCH_V and all(sweep["holds_at_0v"])
@@ -181,25 +181,29 @@ def assemble(
 
 
 def switching_sweep(params: TPlatformParams, hysteresis_scale: float = 1.0, *, ramp_s: float = 6.0,
-                    hold_s: float = 2.0, v_max: float = 3000.0) -> dict[str, Any]:  # fmt: skip
+                    hold_s: float = 2.0, v_max: float = 3000.0,
+                    start: tuple[np.ndarray, float] | None = None) -> dict[str, Any]:  # fmt: skip
     """Actuate the robot as a builder would, hysteresis on: Delta v 0 -> +-v_max (hold) -> 0 (hold), then back.
 
     The mechanics of the realistic rig (:func:`tplat_sim.plant.advance_hysteretic`, 10 kHz)
     start at rest in the positive 0-V well; the first ramp goes the way that leaves it. Each
     ramp takes ``ramp_s`` and is followed by a ``hold_s`` dwell (a switch takes about 1.5 s).
     Returns, per direction, the |Delta v| at which alpha changed sign (None: no switch up to
-    v_max) and whether the platform stayed in the new well back at 0 V.
+    v_max) and whether the platform stayed in the new well back at 0 V. ``start``: the positive
+    0-V well and the sign of Delta v that leaves it, when the caller has them (:func:`acceptance`).
     """
     from tplat_sensing.models.kernels import kernels
     from tplat_sensing.models.stiff import STATE_SCALE
     from tplat_sim.plant import advance_hysteretic, hysteresis_parameters
 
-    wells = sorted((e for e in full_critical_points(params, 0.0) if e.stable), key=lambda e: e.q[2])
     out: dict[str, Any] = {"switch_v": [None, None], "holds_at_0v": [False, False]}
-    if len(wells) < 2:
-        return out
-    q0 = np.asarray(wells[-1].q, float)
-    _v, sign = _switch_voltage(params, q0, v_max)
+    if start is None:
+        wells = sorted((e for e in full_critical_points(params, 0.0) if e.stable), key=lambda e: e.q[2])
+        if len(wells) < 2:
+            return out
+        q_well = np.asarray(wells[-1].q, float)
+        start = (q_well, _switch_voltage(params, q_well, v_max)[1])
+    q0, sign = np.asarray(start[0], float), start[1]
     p = params.to_vector()
     hyst, _info = hysteresis_parameters(params, hysteresis_scale)
     x = np.array([*q0, 0.0, 0.0, 0.0])
