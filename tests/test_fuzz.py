@@ -98,8 +98,10 @@ def _example_message(msgtype: str) -> dict:
             msg[name] = {"stamp_ns": 123_456_789, "frame_id": "base_link"}
         elif kind == "string":
             msg[name] = "top_plate"
-        elif kind in ("u64", "u32"):
+        elif kind in ("u64", "u32", "i32"):
             msg[name] = 7
+        elif kind == "bool":
+            msg[name] = True
         elif kind == "f64":
             msg[name] = 1.5
         elif kind in ("f32[]", "u32[]"):

@@ -12,6 +12,8 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/TrackedLengths.msg"
   "msg/PlantState.msg"
   "msg/DeaEstimate.msg"
+  "msg/EstimatorHealth.msg"
+  "msg/ControllerState.msg"
   DEPENDENCIES std_msgs builtin_interfaces
 )
 

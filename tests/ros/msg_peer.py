@@ -14,7 +14,15 @@ import time
 import rclpy
 from rclpy.qos import qos_profile_sensor_data
 
-from tplat_msgs.msg import AmplifierBlock, DeaEstimate, PlantState, TrackedLengths, VoltageCommand
+from tplat_msgs.msg import (
+    AmplifierBlock,
+    ControllerState,
+    DeaEstimate,
+    EstimatorHealth,
+    PlantState,
+    TrackedLengths,
+    VoltageCommand,
+)
 
 
 def make_block() -> AmplifierBlock:
@@ -65,10 +73,27 @@ def make_estimate() -> DeaEstimate:
     return m
 
 
+def make_health() -> EstimatorHealth:
+    m = EstimatorHealth()
+    m.header.stamp.sec = 10
+    m.nis, m.resets, m.updates = 2.5, 1, 2**31 + 5
+    return m
+
+
+def make_controller_state() -> ControllerState:
+    m = ControllerState()
+    m.header.stamp.sec = 11
+    m.mode, m.well, m.target_well, m.alpha_reference, m.alpha_error = "capture", -1, 1, 0.36, -0.002
+    m.delta_v, m.saturated, m.switch_impossible, m.attempts, m.stop_reason = -2999.0, True, False, 2, "none"
+    return m
+
+
 EXTRA = {
     "lengths": (TrackedLengths, make_lengths),
     "state": (PlantState, make_state),
     "estimate": (DeaEstimate, make_estimate),
+    "health": (EstimatorHealth, make_health),
+    "controller": (ControllerState, make_controller_state),
 }
 
 
@@ -114,10 +139,10 @@ def main() -> int:
     for key, (t, _make) in EXTRA.items():
         node.create_subscription(t, f"test/{key}", lambda m, k=key: on_extra(k, m), 10)
     deadline = time.monotonic() + 20.0
-    while len(got) < 5 and time.monotonic() < deadline:
+    while len(got) < 2 + len(EXTRA) and time.monotonic() < deadline:
         rclpy.spin_once(node, timeout_sec=0.1)
     print(json.dumps(got), flush=True)
-    return 0 if len(got) == 5 else 1
+    return 0 if len(got) == 2 + len(EXTRA) else 1
 
 
 if __name__ == "__main__":

@@ -8,7 +8,7 @@ from geometry_msgs.msg import PoseWithCovarianceStamped
 from rclpy.serialization import deserialize_message, serialize_message
 from std_msgs.msg import String
 
-from tplat_msgs.msg import AmplifierBlock, PlantState, TrackedLengths, VoltageCommand
+from tplat_msgs.msg import AmplifierBlock, ControllerState, EstimatorHealth, PlantState, TrackedLengths, VoltageCommand
 from tplat_sensing.bag import cdr
 
 pytestmark = pytest.mark.ros
@@ -52,6 +52,17 @@ def cases():
     m.pose.covariance = cov.tolist()
     yield "geometry_msgs/msg/PoseWithCovarianceStamped", m, {"header": h, "position": [1.0, -2.0, 0.5],
                                                                "orientation": [0.0, 0.0, 0.2, 0.98], "covariance": cov}  # fmt: skip
+    m = EstimatorHealth()
+    h = _header(m)
+    m.nis, m.resets, m.updates = 3.25, 2, 4_000_000_000
+    yield "tplat_msgs/msg/EstimatorHealth", m, {"header": h, "nis": 3.25, "resets": 2, "updates": 4_000_000_000}
+    m = ControllerState()
+    h = _header(m, frame="")
+    vals = {"mode": "capture", "well": -1, "target_well": 1, "alpha_reference": 0.36, "alpha_error": -2e-3,
+            "delta_v": -2999.5, "saturated": True, "switch_impossible": False, "attempts": 3, "stop_reason": "x"}  # fmt: skip
+    for k, val in vals.items():
+        setattr(m, k, val)
+    yield "tplat_msgs/msg/ControllerState", m, {"header": h, **vals}
     m = String(data='{"plant_seed": 1}')
     yield "std_msgs/msg/String", m, {"data": '{"plant_seed": 1}'}
 

@@ -1,6 +1,7 @@
 """Two real OS processes exchange every tplat_msgs message over rclpy / Fast DDS.
 
-AmplifierBlock, VoltageCommand, TrackedLengths, PlantState and DeaEstimate.
+AmplifierBlock, VoltageCommand, TrackedLengths, PlantState, DeaEstimate, EstimatorHealth and
+ControllerState.
 """
 
 from __future__ import annotations
@@ -51,9 +52,14 @@ def test_each_message_crosses_processes():
     e = got["estimate"]
     assert e["stamp"] == 9 and e["health"] == [1, 0] and e["skipped_samples"] == 3 and e["lost_blocks"] == 2**35
     assert e["resistance"] == [2000.0, 2001.0] and e["covariance_trace"] == [1e9, 2e9]
+    assert got["health"] == {"stamp": 10, "nis": 2.5, "resets": 1, "updates": 2**31 + 5}
+    c = got["controller"]
+    assert c["stamp"] == 11 and c["mode"] == "capture" and c["well"] == -1 and c["target_well"] == 1
+    assert c["saturated"] is True and c["switch_impossible"] is False and c["attempts"] == 2 and c["delta_v"] == -2999.0
 
 
 def test_every_message_of_the_package_is_exchanged():
     """A new .msg in tplat_msgs must be added to msg_peer.py (and to the CDR codec if it is recorded)."""
     msgs = {p.stem for p in (Path(__file__).parents[2] / "src/tplat_msgs/msg").glob("*.msg")}
-    assert msgs == {"AmplifierBlock", "VoltageCommand", "TrackedLengths", "PlantState", "DeaEstimate"}
+    assert msgs == {"AmplifierBlock", "VoltageCommand", "TrackedLengths", "PlantState", "DeaEstimate", "EstimatorHealth",
+                    "ControllerState"}  # fmt: skip

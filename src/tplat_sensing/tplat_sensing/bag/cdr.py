@@ -20,7 +20,8 @@ __all__ = ["TYPES", "encode", "decode", "CdrError"]
 
 ENCAPSULATION = b"\x00\x01\x00\x00"  # CDR_LE, no options
 
-#: Field layout per type: (name, kind) with kind one of header, string, u64, u32, f64, f64[N], u32[N], f32[], u32[]
+#: Field layout per type: (name, kind) with kind one of header, string, bool, i32, u64, u32, f64, f64[N], u32[N],
+#: f32[], u32[]
 TYPES: dict[str, tuple[tuple[str, str], ...]] = {
     "tplat_msgs/msg/AmplifierBlock": (
         ("header", "header"), ("sequence", "u64"), ("sample_rate", "f64"), ("num_channels", "u32"),
@@ -36,6 +37,12 @@ TYPES: dict[str, tuple[tuple[str, str], ...]] = {
         ("header", "header"), ("length", "f64[2]"), ("capacitance", "f64[2]"), ("resistance", "f64[2]"),
         ("actuation_voltage", "f64[2]"), ("excitation", "f64[2]"), ("covariance_trace", "f64[2]"),
         ("health", "u32[2]"), ("skipped_samples", "u32"), ("lost_blocks", "u64"),
+    ),
+    "tplat_msgs/msg/EstimatorHealth": (("header", "header"), ("nis", "f64"), ("resets", "u32"), ("updates", "u32")),
+    "tplat_msgs/msg/ControllerState": (
+        ("header", "header"), ("mode", "string"), ("well", "i32"), ("target_well", "i32"), ("alpha_reference", "f64"),
+        ("alpha_error", "f64"), ("delta_v", "f64"), ("saturated", "bool"), ("switch_impossible", "bool"),
+        ("attempts", "u32"), ("stop_reason", "string"),
     ),
     "std_msgs/msg/String": (("data", "string"),),
     # nav_msgs/Odometry flattened: pose (Point, Quaternion, covariance), twist (linear, angular, covariance)
@@ -88,6 +95,11 @@ def encode(msgtype: str, msg: dict[str, Any]) -> bytes:
         elif kind == "u32":
             _pad(buf, 4)
             buf.extend(struct.pack("<I", int(value)))
+        elif kind == "i32":
+            _pad(buf, 4)
+            buf.extend(struct.pack("<i", int(value)))
+        elif kind == "bool":
+            buf.append(1 if value else 0)
         elif kind == "f64":
             _pad(buf, 8)
             buf.extend(struct.pack("<d", float(value)))
@@ -161,6 +173,11 @@ def decode(msgtype: str, data: bytes | memoryview) -> dict[str, Any]:
         elif kind == "u32":
             align(4)
             out[name] = struct.unpack("<I", take(4))[0]
+        elif kind == "i32":
+            align(4)
+            out[name] = struct.unpack("<i", take(4))[0]
+        elif kind == "bool":
+            out[name] = bool(take(1)[0])
         elif kind == "f64":
             align(8)
             out[name] = struct.unpack("<d", take(8))[0]
