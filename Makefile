@@ -1,5 +1,5 @@
 # tplat: the two commands of the README. Both bootstrap first (idempotent).
-.PHONY: demo test bootstrap lint pytest bench bags soak clean
+.PHONY: demo demo-control test bootstrap lint pytest bench bags soak clean
 
 VENV := .venv
 PY := $(VENV)/bin/python
@@ -9,6 +9,10 @@ bootstrap:
 
 demo: bootstrap
 	$(VENV)/bin/tplat demo
+
+# the closed loop live: track_steps on the EKF pose (controller node), its figures and plot
+demo-control: bootstrap
+	$(VENV)/bin/tplat demo --control
 
 test: bootstrap lint pytest
 

@@ -60,3 +60,114 @@ def test_closed_loop_switch_and_hold_under_push():
     assert m["switches"]["uncommanded"] == 0 and m["switches"]["achieved"] >= 1
     assert m["recovered_after_flip_s"] is not None and m["recovered_after_flip_s"] < 3.0
     assert m["peak_push_deviation_deg"] < 2.0 and 0 < m["max_voltage_v"] <= V_MAX
+
+
+def test_control_loop_acts_per_estimate_and_its_watchdog_stops_a_silent_estimator():
+    """The node's loop: one command per estimate; nothing from the watchdog while poses come; a ramp to 0 V
+    (every command finite, in range) once they stop for more than 20 ms."""
+    from tplat_sensing.control import STALE_S, ControlLoop
+
+    ctrl = _controller()
+    ref = 0.5 * sum(ctrl.map.wells[1].reachable_alpha())
+    loop = ControlLoop(ctrl, lambda t: ref)
+    for k in range(300):
+        v = loop.on_estimate(Estimate(t=k * 1e-3, alpha=ref, alpha_dot=0.0))
+        assert loop.on_watchdog(k * 1e-3 + 0.5e-3) is None
+    assert loop.updates == 300 and max(v) > 0 and ctrl.state.mode == "regulate"
+    assert loop.on_watchdog(0.299 + STALE_S * 0.9) is None  # not stale yet
+    ramp = [loop.on_watchdog(0.299 + STALE_S + k * 5e-3) for k in range(1, 40)]
+    assert all(r is not None for r in ramp) and ctrl.state.mode == "stopped"
+    assert "stale" in ctrl.state.stop_reason
+    assert all(0.0 <= x <= V_MAX for r in ramp for x in r) and ramp[-1] == (0.0, 0.0)
+    fields = loop.state_fields()
+    assert fields["mode"] == "stopped" and fields["well"] == 1 and fields["delta_v"] == 0.0
+
+
+def test_commands_leave_the_node_finite_and_in_range():
+    from tplat_sensing.control import safe_voltages
+
+    assert safe_voltages((math.nan, 5000.0)) == (0.0, V_MAX)
+    assert safe_voltages((-3.0, math.inf)) == (0.0, 0.0)
+    assert safe_voltages((1200.5, 0.0)) == (1200.5, 0.0)
+
+
+def test_controller_messages_round_trip_without_ros():
+    from tplat_sensing.bag import cdr
+
+    state = {"header": {"stamp_ns": 1_767_225_600_000_000_123, "frame_id": ""}, "mode": "capture", "well": -1,
+             "target_well": 1, "alpha_reference": 0.36, "alpha_error": -1e-3, "delta_v": -2999.0, "saturated": True,
+             "switch_impossible": False, "attempts": 2, "stop_reason": ""}  # fmt: skip
+    back = cdr.decode("tplat_msgs/msg/ControllerState", cdr.encode("tplat_msgs/msg/ControllerState", state))
+    assert back == state
+    health = {"header": {"stamp_ns": 5, "frame_id": "base_link"}, "nis": 1.5, "resets": 2, "updates": 7}
+    assert cdr.decode("tplat_msgs/msg/EstimatorHealth", cdr.encode("tplat_msgs/msg/EstimatorHealth", health)) == health
+
+
+def test_track_steps_sensorless_meets_the_tracking_target(tmp_path):
+    """The issue's target on the reference robot: steady alpha tracking RMS <= 0.3 deg (0.5 s after steps and
+    switches left out), every commanded switch achieved, none uncommanded, no safe stop. The run's bag
+    (--out) gives the same figures through the live-bag path (tplat demo --control)."""
+    from tplat_sensing.bag.reader import bag_info
+    from tplat_sim.closed_loop import live_control_metrics
+
+    bag = tmp_path / "loop"
+    proc = subprocess.run([*TPLAT, "control", "sim", "track_steps", "--json", "--out", str(bag)], capture_output=True,
+                          text=True, timeout=600)  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    m = json.loads(proc.stdout)
+    assert m["tracking_rms"]["alpha_deg"] <= 0.3, m
+    assert m["switches"]["achieved"] == m["switches"]["commanded"] == 3 and m["switches"]["uncommanded"] == 0
+    assert m["safe_stops"] == 0 and m["max_voltage_v"] <= V_MAX
+    topics = bag_info(bag)["topics"]
+    assert topics["/tplat/voltage_command"]["count"] == topics["/tplat/controller/state"]["count"] >= 23_000
+    lm, _tr = live_control_metrics(str(bag), "track_steps")
+    assert abs(lm["tracking_rms"]["alpha_deg"] - m["tracking_rms"]["alpha_deg"]) < 0.05 * m["tracking_rms"]["alpha_deg"]
+    assert lm["switches"] == m["switches"] and lm["safe_stops"] == 0
+
+
+def test_a_monostable_robot_is_reported_and_regulated_in_its_one_well():
+    """Plant seed 4 of the ideal draw has one 0-V well: no switching is attempted (never 3 kV against the
+    limits), a reference in the missing well is held at the present well's 0-V equilibrium."""
+    from tplat_sensing.control import ControlLoop
+    from tplat_sim.plant import RigSimulator
+    from tplat_sim.scene import load_scene
+
+    params = RigSimulator(load_scene("steps").with_duration(0.01), plant_seed=4).params
+    ctrl = WellController(params)
+    assert ctrl.switch_impossible and len(ctrl.map.wells) == 1
+    ((side, well),) = ctrl.map.wells.items()
+    lo, hi = well.usable()
+    loop = ControlLoop(ctrl, lambda t: -side * math.radians(20.0))  # asks for the other well
+    alpha = well.alpha_at(0.0)
+    for k in range(2000):
+        v = loop.on_estimate(Estimate(t=k * 1e-3, alpha=alpha, alpha_dot=0.0))
+        assert lo - 1e-9 <= v[0] - v[1] <= hi + 1e-9
+        assert ctrl.state.mode == "regulate"
+    assert loop.state_fields()["switch_impossible"] is True
+    assert abs(v[0] - v[1]) < 50.0  # held at the well's own 0-V equilibrium
+
+
+def test_control_study_accepts_only_bistable_switchable_robots_and_summarises():
+    """The study's acceptance on the drawn robots' own statics, and its summary over rows (the full study is
+    `tplat control study`, about 2 min per robot)."""
+    from tplat_sim.analysis.control_study import CONTROLLERS, SCENES, accepted, summarise
+
+    assert accepted(1) == (True, "")  # the reference robot
+    assert accepted(4) == (False, "monostable")
+    assert accepted(2)[0] is False and "does not vanish" in accepted(2)[1]
+
+    def row(ps, rms):
+        r = {"plant_seed": ps, "calibrated": True}
+        for s in SCENES:
+            for c in CONTROLLERS:
+                r[f"{s}/{c}"] = {"tracking_rms": {"alpha_deg": rms if c == "sensorless" else 3 * rms},
+                                 "switches": {"commanded": 3, "achieved": 3 if ps != 9 else 2, "uncommanded": 0},
+                                 "peak_push_deviation_deg": rms if c == "sensorless" else 2 * rms,
+                                 "recovered_after_flip_s": 0.8, "safe_stops": 0, "max_voltage_v": 3000.0}  # fmt: skip
+        return r
+
+    sm = summarise([row(5, 0.2), row(8, 0.4), row(9, 0.3), {"plant_seed": 3, "calibrated": False, "refused": "x"}])
+    assert sm["robots"] == 4 and sm["calibrated"] == 3
+    assert sm["track_steps_rms_deg"]["median"] == 0.3 and sm["track_steps_rms_deg"]["worst"] == 0.4
+    assert sm["push_ratio_to_openloop"]["worst"] == 0.5
+    assert sm["switches_missed"] == 3 and sm["uncommanded_switches"] == 0

@@ -10,7 +10,10 @@ setup(
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
-        ("share/" + package_name + "/config", ["config/lengths.yaml", "config/pose.yaml", "config/sensing.yaml"]),
+        (
+            "share/" + package_name + "/config",
+            ["config/lengths.yaml", "config/pose.yaml", "config/sensing.yaml", "config/controller.yaml"],
+        ),
     ],
     install_requires=["setuptools"],
     zip_safe=False,
@@ -23,6 +26,7 @@ setup(
             "lengths_node = tplat_sensing.ros.lengths_node:main",
             "pose_node = tplat_sensing.ros.pose_node:main",
             "sensing_node = tplat_sensing.ros.sensing_node:main",
+            "controller_node = tplat_sensing.ros.controller_node:main",
         ]
     },
 )

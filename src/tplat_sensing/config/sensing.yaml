@@ -15,6 +15,8 @@ sensing:
     min_excitation: 5.0e-05
     # Also publish dea/estimates (1 kHz); false saves one message per estimate.
     publish_estimates: true
+    # Also publish pose/health (NIS and resets per pose) for the controller node; tplat run --controller sets it.
+    publish_health: false
     # --- system stage (as config/pose.yaml)
     # ekf2: reduced 2-DoF model (4.26); ekf3: full 3-DoF model (4.19).
     estimator: ekf2

@@ -13,8 +13,11 @@ alpha and alpha_dot with the estimator's health and returns the DEA voltages.
   plus PI feedback on the alpha error with a derivative term on alpha_dot; the PI's
   integrator stops when the command is at the well's Delta v limits (anti-windup).
 * **Switching**: to reach the other well the controller applies the Delta v that empties the
-  present well (``SWITCH_V``, at most 3 kV), until the estimated alpha has crossed 0 and
-  settled in the new well; then it regulates there. No switch after ``SWITCH_TIMEOUT_S``:
+  present well (``SWITCH_V``, at most 3 kV) until the estimated alpha has crossed 0 and is
+  ``CAPTURE_FRACTION`` of the way to the reference; then it captures: it regulates on the
+  reference in the new well (mode ``capture``), and the switch is achieved once alpha has
+  stayed within ``ARRIVED_DEG`` of the reference for ``SETTLE_S`` (open loop: of the map's
+  equilibrium), or has stayed in the new well for ``CAPTURE_MAX_S``. No switch after ``SWITCH_TIMEOUT_S``:
   0 V for ``RETRY_PAUSE_S``, then again, at most ``MAX_SWITCH_ATTEMPTS`` times; then it
   aborts switching (reported) and regulates in the well it is in. A monostable robot (one
   0-V well) reports that switching is impossible.
@@ -27,6 +30,7 @@ alpha and alpha_dot with the estimator's health and returns the DEA voltages.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -44,15 +48,19 @@ SWITCH_V = 3000.0  # [V] |Delta v| applied to leave a well
 SWITCH_TIMEOUT_S = 3.0
 RETRY_PAUSE_S = 1.0
 MAX_SWITCH_ATTEMPTS = 3
-SETTLE_S = 0.2  # a switch is achieved when alpha has stayed near the new well's equilibrium this long
-ARRIVED_DEG = 3.0  # "near": within this of the map's equilibrium at the applied Delta v
+SETTLE_S = 0.2  # a switch is achieved when alpha has stayed near the reference in the new well this long
+ARRIVED_DEG = 0.5  # "near": within this of the reference
+# the switching voltage goes off once alpha has crossed 0 and gone this fraction of the way to the reference
+CAPTURE_FRACTION = 0.5
+CAPTURE_MAX_S = 1.5  # a capture that has stayed in the new well this long is achieved, settled or not
+CONTROL_RATE_HZ = 200.0  # controller ticks per second: at each, it acts on the newest estimate (node and simulation)
 STALE_S = 0.020
-NIS_MAX = 30.0  # on the NIS averaged over NIS_TAU_S: one update's NIS (chi^2, 2 dof) is too noisy to stop on
+NIS_MAX = 60.0  # on the NIS averaged over NIS_TAU_S (one update's NIS, chi^2 with 2 dof, is too noisy to stop on)
 NIS_TAU_S = 0.05
 ALPHA_VAR_MAX = math.radians(2.0) ** 2
 STOP_RAMP_V_PER_S = 30_000.0  # 3 kV to 0 in 0.1 s
 RESUME_S = 0.2
-DV_RATE_MAX = 10_000.0  # [V/s] slew limit of the command: a voltage step upsets the RLS (5.3)-(5.4) for a few ms
+DV_RATE_MAX = 20_000.0  # [V/s] slew limit of each DEA (controller and, in the control scenes, the amplifier)
 
 
 @dataclass
@@ -61,6 +69,8 @@ class Well:
     dv: F64  # Delta v grid where the well exists [V]
     alpha: F64  # its equilibrium alpha there [rad]
     dalpha_ddv: F64 = field(init=False)  # the static gain d alpha / d Delta v on the grid [rad/V]
+    _ff: tuple[F64, F64] | None = field(default=None, init=False, repr=False)
+    _reach: tuple[float, float] | None = field(default=None, init=False, repr=False)
 
     def __post_init__(self) -> None:
         self.dalpha_ddv = np.gradient(self.alpha, self.dv) if len(self.dv) > 1 else np.zeros(len(self.dv))
@@ -77,17 +87,20 @@ class Well:
         return lo, hi
 
     def reachable_alpha(self) -> tuple[float, float]:
-        lo, hi = self.usable()
-        a = np.interp([lo, hi], self.dv, self.alpha)
-        return float(min(a)), float(max(a))
+        if self._reach is None:
+            lo, hi = self.usable()
+            a = np.interp([lo, hi], self.dv, self.alpha)
+            self._reach = (float(min(a)), float(max(a)))
+        return self._reach
 
     def feed_forward(self, alpha_ref: float) -> float:
         """Delta v whose equilibrium in this well is alpha_ref (clipped to the usable range)."""
-        lo, hi = self.usable()
-        sel = (self.dv >= lo) & (self.dv <= hi)
-        dv, a = self.dv[sel], self.alpha[sel]
-        order = np.argsort(a)
-        return float(np.interp(alpha_ref, a[order], dv[order]))
+        if self._ff is None:  # the inverse map over the usable range, sorted by alpha (built once)
+            lo, hi = self.usable()
+            sel = (self.dv >= lo) & (self.dv <= hi)
+            order = np.argsort(self.alpha[sel])
+            self._ff = (self.alpha[sel][order], self.dv[sel][order])
+        return float(np.interp(alpha_ref, *self._ff))
 
     def alpha_at(self, dv: float) -> float:
         return float(np.interp(dv, self.dv, self.alpha))
@@ -135,6 +148,11 @@ def dv_to_voltages(dv: float) -> tuple[float, float]:
     return (dv, 0.0) if dv > 0 else (0.0, -dv)
 
 
+def safe_voltages(v: tuple[float, float]) -> tuple[float, float]:
+    """A command as it may leave the controller node: finite and within 0..3 kV (NaN/Inf -> 0 V)."""
+    return tuple(min(max(x, 0.0), V_MAX) if math.isfinite(x) else 0.0 for x in v)  # type: ignore[return-value]
+
+
 @dataclass
 class Estimate:
     """What the controller is told about the estimator at one update."""
@@ -149,21 +167,23 @@ class Estimate:
 
 @dataclass
 class ControllerConfig:
-    kp: float = 1.0  # feedback gain, in units of the well's static gain (d Delta v / d alpha)
-    ki: float = 4.0  # [1/s] integral rate, same units
+    kp: float = 3.0  # feedback gain, in units of the well's static gain (d Delta v / d alpha)
+    ki: float = 8.0  # [1/s] integral rate, same units
     kd: float = 0.0  # [s] derivative on alpha_dot, same units (off: the platform is well damped)
 
 
 @dataclass
 class ControllerState:
-    mode: str = "regulate"  # regulate | switch | pause | stopped | aborted
+    mode: str = "regulate"  # regulate | switch | capture | pause | stopped | aborted
     well: int = 0
     target_well: int = 0
     integral: float = 0.0
     attempts: int = 0
     mode_since: float = 0.0
     settled_since: float | None = None
-    dv: float = 0.0
+    captured_since: float | None = None
+    dv: float = 0.0  # the Delta v the controller asks for [V]
+    v: tuple[float, float] = (0.0, 0.0)  # the DEA voltages applied (slew-limited) [V]
     saturated: bool = False
     stop_reason: str = ""
     trusted_since: float | None = None
@@ -202,15 +222,16 @@ class WellController:
     def update(self, t: float, est: Estimate | None, alpha_ref: float) -> tuple[float, float]:
         """One control step at time t [s] with the latest estimate; returns the DEA voltages [V].
 
-        The command is slew-limited to DV_RATE_MAX (the safe-stop ramp has its own rate).
+        Each DEA's voltage is slew-limited to DV_RATE_MAX, both at once (a move from one DEA to
+        the other ramps one down while the other ramps up); the safe stop ramps at STOP_RAMP_V_PER_S.
         """
-        prev = self.state.dv
         h = 0.0 if self.last_t is None else max(0.0, t - self.last_t)
         self._step(t, est, alpha_ref, h)
-        if self.state.mode != "stopped":
-            lim = DV_RATE_MAX * h
-            self.state.dv = min(max(self.state.dv, prev - lim), prev + lim)
-        return dv_to_voltages(self.state.dv)
+        st = self.state
+        lim = (STOP_RAMP_V_PER_S if st.mode == "stopped" else DV_RATE_MAX) * h
+        st.v = tuple(min(max(target, prev - lim), prev + lim)
+                     for target, prev in zip(dv_to_voltages(st.dv), st.v, strict=True))  # type: ignore[assignment]  # fmt: skip
+        return st.v
 
     def _step(self, t: float, est: Estimate | None, alpha_ref: float, h: float) -> tuple[float, float]:
         st = self.state
@@ -234,10 +255,9 @@ class WellController:
             if t - st.trusted_since >= RESUME_S:
                 self._event(t, "resume")
                 st.mode, st.mode_since, st.integral = "regulate", t, 0.0
-        if st.mode == "stopped":  # ramp both DEAs to 0 V
-            step = STOP_RAMP_V_PER_S * h
-            st.dv = math.copysign(max(0.0, abs(st.dv) - step), st.dv)
-            return dv_to_voltages(st.dv)
+        if st.mode == "stopped":  # both DEAs to 0 V (update() ramps them)
+            st.dv = 0.0
+            return dv_to_voltages(0.0)
         assert est is not None
         side_now = 1 if est.alpha > 0 else -1
         target = 1 if alpha_ref > 0 else -1
@@ -252,28 +272,38 @@ class WellController:
         if st.mode == "regulate" and side_now != target and not self.switch_impossible:
             st.mode, st.mode_since, st.attempts, st.settled_since = "switch", t, st.attempts + 1, None
             self._event(t, "switch_start", target=target, attempt=st.attempts)
+        if st.mode == "capture" and side_now != target:
+            # fell back before it settled: switch again (same attempt, same timeout)
+            st.mode, st.settled_since, st.captured_since = "switch", None, None
         if st.mode == "switch":
-            arrived = abs(est.alpha - self.map.wells[target].alpha_at(st.dv)) < math.radians(ARRIVED_DEG)
-            if side_now == target and arrived:
-                # crossed alpha = 0 and reached the new well's equilibrium: achieved once that held for SETTLE_S
+            ref_new = self._reference_in(self.map.wells[target], alpha_ref)
+            if side_now == target and abs(est.alpha) >= CAPTURE_FRACTION * abs(ref_new):
+                st.mode, st.integral, st.settled_since, st.captured_since = "capture", 0.0, None, None
+            elif t - st.mode_since > SWITCH_TIMEOUT_S:
+                st.mode, st.mode_since = "pause", t
+                self._event(t, "switch_timeout", attempt=st.attempts)
+            else:
+                # Delta v > 0 drives DEA 1; the well with alpha > 0 is emptied by the sign that moves
+                # its alpha towards 0 (from the map: the side of its Delta v range that ends inside 3 kV)
+                leave = self.map.wells[-target]
+                lo, hi = leave.dv_range
+                sign = 1.0 if hi < V_MAX and (lo <= -V_MAX or hi < -lo) else -1.0
+                st.dv = sign * SWITCH_V
+                return dv_to_voltages(st.dv)
+        if st.mode == "capture":
+            # regulating in the new well already; achieved once alpha has settled where the loop aims (the
+            # reference; open loop: the map's equilibrium at the applied Delta v), or after CAPTURE_MAX_S in it
+            well = self.map.wells[target]
+            goal = self._reference_in(well, alpha_ref) if self.feedback else well.alpha_at(st.v[0] - st.v[1])
+            if abs(est.alpha - goal) < math.radians(ARRIVED_DEG):
                 st.settled_since = t if st.settled_since is None else st.settled_since
-                if t - st.settled_since >= SETTLE_S:
-                    self._event(t, "switch_done", well=target, attempts=st.attempts)
-                    st.mode, st.mode_since, st.integral = "regulate", t, 0.0
             else:
                 st.settled_since = None
-            if st.mode == "switch":
-                if t - st.mode_since > SWITCH_TIMEOUT_S:
-                    st.mode, st.mode_since = "pause", t
-                    self._event(t, "switch_timeout", attempt=st.attempts)
-                else:
-                    # Delta v > 0 drives DEA 1; the well with alpha > 0 is emptied by the sign that moves
-                    # its alpha towards 0 (from the map: the side of its Delta v range that ends inside 3 kV)
-                    leave = self.map.wells[-target]
-                    lo, hi = leave.dv_range
-                    sign = 1.0 if hi < V_MAX and (lo <= -V_MAX or hi < -lo) else -1.0
-                    st.dv = sign * SWITCH_V
-                    return dv_to_voltages(st.dv)
+            st.captured_since = t if st.captured_since is None else st.captured_since
+            settled = st.settled_since is not None and t - st.settled_since >= SETTLE_S
+            if settled or t - st.captured_since >= CAPTURE_MAX_S:
+                self._event(t, "switch_done", well=target, attempts=st.attempts, settled=settled)
+                st.mode, st.mode_since, st.captured_since = "regulate", t, None
         if st.mode == "pause":
             st.dv = 0.0
             if t - st.mode_since >= RETRY_PAUSE_S:
@@ -285,8 +315,7 @@ class WellController:
             return dv_to_voltages(0.0)
         # regulate in the present well (the target one, or the one we are in if switching is off)
         well = self.map.wells.get(side_now) or self.map.wells[target]
-        lo_a, hi_a = well.reachable_alpha()
-        ref = min(max(alpha_ref if (1 if alpha_ref > 0 else -1) == well.side else well.alpha_at(0.0), lo_a), hi_a)
+        ref = self._reference_in(well, alpha_ref)
         ff = well.feed_forward(ref)
         dv = ff
         if self.feedback:
@@ -299,14 +328,159 @@ class WellController:
             dv_c = ff + scale * (self.cfg.kp * err + self.cfg.ki * cand_int - self.cfg.kd * est.alpha_dot)
             lo, hi = well.usable()
             st.saturated = not (lo <= dv_c <= hi)
-            if not st.saturated:
-                st.integral = cand_int  # anti-windup: integrate only while the command is inside the limits
+            # anti-windup: integrate while the command is inside the limits, or when the error drives it back in
+            inward = (dv_c > hi and scale * err < 0) or (dv_c < lo and scale * err > 0)
+            if not st.saturated or inward:
+                st.integral = cand_int
             dv = min(max(dv_c, lo), hi)
         st.dv = dv
         return dv_to_voltages(dv)
 
+    @staticmethod
+    def _reference_in(well: Well, alpha_ref: float) -> float:
+        """The reference as regulation in ``well`` uses it: clipped to the reachable range; the 0-V
+        equilibrium if the reference lies in the other well."""
+        lo_a, hi_a = well.reachable_alpha()
+        return min(max(alpha_ref if (1 if alpha_ref > 0 else -1) == well.side else well.alpha_at(0.0), lo_a), hi_a)
+
     def status(self) -> dict[str, Any]:
         st = self.state
-        return {"mode": st.mode, "well": st.well, "target_well": st.target_well, "dv_v": st.dv,
+        return {"mode": st.mode, "well": st.well, "target_well": st.target_well, "dv_v": st.v[0] - st.v[1],
                 "saturated": st.saturated, "stop_reason": st.stop_reason, "attempts": st.attempts,
                 "switch_impossible": self.switch_impossible}  # fmt: skip
+
+
+# ---- reference programs (the control scenes' references; the plant side adds their pushes) ----------
+
+
+@dataclass(frozen=True)
+class ControlScene:
+    name: str
+    duration: float
+    # reference: list of (t_start, well side, fraction of the well's reachable alpha range, or None for a sine)
+    segments: tuple[tuple[float, int, float], ...]
+    pushes: tuple[dict[str, float], ...] = ()
+    sine: tuple[float, float] | None = None  # (amplitude fraction, frequency) in the first segment's well
+
+
+CONTROL_SCENES = {
+    "track_steps": ControlScene(
+        "track_steps",
+        24.0,
+        (
+            (0.0, -1, 0.5),
+            (3.0, -1, 0.2),
+            (6.0, -1, 0.8),
+            (9.0, 1, 0.5),
+            (13.0, 1, 0.8),
+            (16.0, 1, 0.2),
+            (19.0, -1, 0.5),
+        ),
+    ),  # fmt: skip
+    "track_sine": ControlScene("track_sine", 15.0, ((0.0, 1, 0.5),), sine=(0.35, 0.2)),
+    "hold_under_push": ControlScene(
+        "hold_under_push",
+        16.0,
+        ((0.0, 1, 0.5),),
+        pushes=(
+            {"start": 3.0, "duration": 1.0, "force_x": 0.03},
+            {"start": 6.0, "duration": 1.0, "force_x": -0.03},
+            {"start": 9.0, "duration": 1.5, "force_x": 0.2},
+        ),
+    ),  # fmt: skip
+}
+SUB_SWITCHING_PUSHES = 2  # in hold_under_push: the first two pushes must not flip it
+
+
+class Reference:
+    """alpha_ref(t) of a control scene on one robot's well map."""
+
+    def __init__(self, scene: ControlScene, ctrl: WellController) -> None:
+        self.scene = scene
+        self.ranges = {s: w.reachable_alpha() for s, w in ctrl.map.wells.items()}
+        self.fallback = next(iter(self.ranges))
+
+    def _alpha(self, side: int, frac: float) -> float:
+        lo, hi = self.ranges.get(side) or self.ranges[self.fallback]
+        return lo + frac * (hi - lo)
+
+    def __call__(self, t: float) -> float:
+        seg = [s for s in self.scene.segments if s[0] <= t][-1]
+        a = self._alpha(seg[1], seg[2])
+        if self.scene.sine is not None:
+            lo, hi = self.ranges.get(seg[1]) or self.ranges[self.fallback]
+            a += self.scene.sine[0] * (hi - lo) * math.sin(2 * math.pi * self.scene.sine[1] * t)
+        return a
+
+    def step_times(self) -> list[float]:
+        return [s[0] for s in self.scene.segments]
+
+
+# ---- the loop as the controller node runs it -----------------------------------------------------
+
+
+def estimate_from_odometry(m: dict[str, Any], t0_ns: int, nis: float = 0.0, reset: bool = False) -> Estimate:
+    """An :class:`Estimate` from a decoded nav_msgs/Odometry (flattened as :mod:`tplat_sensing.bag.cdr`
+    lays it out): alpha is the yaw about z (REP 103), alpha_dot the angular z rate, the variance the
+    pose covariance's yaw entry. ``t0_ns``: the stamp the loop counts its time from."""
+    o = m["orientation"]
+    return Estimate(t=(int(m["header"]["stamp_ns"]) - t0_ns) / 1e9, alpha=2.0 * math.atan2(float(o[2]), float(o[3])),
+                    alpha_dot=float(m["angular"][2]), alpha_var=float(m["pose_covariance"][35]),
+                    nis=nis if math.isfinite(nis) else 0.0, reset=reset)  # fmt: skip
+
+
+class CameraRate:
+    """Estimates from camera frames (the ``camera`` controller): alpha_dot by finite differences."""
+
+    def __init__(self) -> None:
+        self.prev: tuple[float, float] | None = None
+
+    def __call__(self, t_capture: float, alpha: float, t_arrival: float) -> Estimate:
+        """The frame captured at ``t_capture`` [s] that arrived at ``t_arrival`` (its age counts from there)."""
+        rate = 0.0 if self.prev is None else (alpha - self.prev[1]) / max(t_capture - self.prev[0], 1e-6)
+        self.prev = (t_capture, alpha)
+        return Estimate(t=t_arrival, alpha=alpha, alpha_dot=rate)
+
+
+class ControlLoop:
+    """One controller update per estimate, and a watchdog between estimates.
+
+    The controller node and ``tplat control sim`` both drive this, so that the live loop's commands
+    equal the offline loop's on the same estimates. Time is in seconds from the first estimate
+    (``t0``) the loop received; the reference program runs on that clock.
+    """
+
+    def __init__(self, ctrl: WellController, reference: Callable[[float], float]) -> None:
+        self.ctrl, self.reference = ctrl, reference
+        self.last: Estimate | None = None
+        self.voltages: tuple[float, float] = (0.0, 0.0)
+        self.alpha_ref = math.nan
+        self.updates = 0
+
+    def on_estimate(self, est: Estimate, t: float | None = None) -> tuple[float, float]:
+        """The command answering ``est`` (at ``t``, default the estimate's own time)."""
+        self.last = est
+        return self._update(est.t if t is None else t)
+
+    def on_watchdog(self, t: float) -> tuple[float, float] | None:
+        """At time ``t`` with no new estimate: a command only when the last one is stale (safe stop ramp)."""
+        if self.last is None or t - self.last.t <= STALE_S:
+            return None
+        return self._update(t)
+
+    def _update(self, t: float) -> tuple[float, float]:
+        self.alpha_ref = self.reference(t)
+        self.voltages = self.ctrl.update(t, self.last, self.alpha_ref)
+        self.updates += 1
+        return self.voltages
+
+    def state_fields(self) -> dict[str, Any]:
+        """tplat_msgs/ControllerState fields (without the header) of the last update."""
+        c, st = self.ctrl, self.ctrl.state
+        well = c.map.wells.get(st.well) or (c.map.wells.get(st.target_well) if st.target_well else None)
+        ref = c._reference_in(well, self.alpha_ref) if well is not None and math.isfinite(self.alpha_ref) else math.nan
+        err = ref - self.last.alpha if self.last is not None else math.nan
+        return {"mode": st.mode if c.started else "waiting", "well": st.well, "target_well": st.target_well,
+                "alpha_reference": ref, "alpha_error": err, "delta_v": st.v[0] - st.v[1], "saturated": st.saturated,
+                "switch_impossible": c.switch_impossible, "attempts": st.attempts,
+                "stop_reason": st.stop_reason}  # fmt: skip

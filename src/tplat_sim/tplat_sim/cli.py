@@ -163,7 +163,8 @@ def cmd_control_sim(args: argparse.Namespace) -> int:
 
     _check_outputs(args, args.plot)
     m, tr = control_sim(args.scene, controller=args.controller, estimator=args.estimator, plant_seed=args.plant_seed,
-                        seed=args.seed, fidelity=args.fidelity, calib=args.calib)  # fmt: skip
+                        seed=args.seed, fidelity=args.fidelity, calib=args.calib, bag_out=args.out,
+                        overwrite=args.force)  # fmt: skip
     if args.plot:
         from tplat_sim.closed_loop import plot_traces
 
@@ -180,6 +181,30 @@ def cmd_control_sim(args: argparse.Namespace) -> int:
           f"{m['safe_stops']}; max {m['max_voltage_v']:.0f} V")  # fmt: skip
     if m["switch_impossible"]:
         print("  this robot has one 0-V well: switching is impossible; alpha is regulated within it")
+    return 0
+
+
+def cmd_control_study(args: argparse.Namespace) -> int:
+    """``tplat control study``: tplat_sim/analysis/control_study.py."""
+    from tplat_sim.analysis.control_study import control_study
+    from tplat_sim.fileio import atomic_write_text
+
+    _check_outputs(args, args.out)
+    res = control_study(args.robots, first_seed=args.first_seed, workers=args.workers,
+                        progress=lambda m: print(m, file=sys.stderr, flush=True))  # fmt: skip
+    if args.out:
+        atomic_write_text(args.out, _dumps(res))
+    if args.json:
+        print(_dumps(res["summary"] | {"wall_s": res["wall_s"]}))
+        return 0
+    sm = res["summary"]
+    print(f"control study: {sm['calibrated']} of {sm['robots']} accepted robots calibrated, {res['wall_s']:.0f} s")
+    for name, q in sm.items():
+        if isinstance(q, dict):
+            f = lambda x: "-" if x is None else f"{x:.3f}"  # noqa: E731
+            print(f"  {name:32s} median {f(q['median'])}  p90 {f(q['p90'])}  worst {f(q['worst'])}")
+    print(f"  switches missed {sm['switches_missed']}, uncommanded {sm['uncommanded_switches']}, "
+          f"safe stops {sm['safe_stops']}, max voltage {sm['max_voltage_v']}")  # fmt: skip
     return 0
 
 
@@ -313,13 +338,29 @@ def cmd_run(args: argparse.Namespace) -> int:
     scene = _scene_with_overrides(args)  # validate before starting any process
     main_est = "ekf3" if args.estimator == "ekf3" else "ekf2"
     integ = args.integrator or ("sdirk" if main_est == "ekf3" else "rk4")
+    controller_params: dict[str, object] = {}
+    if args.controller:
+        from tplat_sensing.control import CONTROL_SCENES
+
+        if args.scene in CONTROL_SCENES:
+            controller_params = {"program": args.scene}
+        elif args.alpha_ref is None or not math.isfinite(args.alpha_ref):
+            print(f"tplat run: error: --controller on {args.scene!r} (not a control scene: "
+                  f"{', '.join(CONTROL_SCENES)}) needs a finite --alpha-ref DEG", file=sys.stderr)  # fmt: skip
+            return 2
+        else:
+            controller_params = {"program": "constant", "alpha_reference_deg": float(args.alpha_ref)}
+    elif args.alpha_ref is not None:
+        print("tplat run: error: --alpha-ref needs --controller", file=sys.stderr)
+        return 2
     return run_scene(args.scene, scene, ns=args.ns, record=args.record, seed=args.seed, plant_seed=args.plant_seed,
                      duration=args.duration, block_size=args.block_size, command_source=args.commands,
                      force=args.force, sensing=not args.no_sensing, calib=args.calib,
                      split_sensing=args.split_sensing, camera_node=args.camera_node,
                      sensing_params={"estimator": main_est, "integrator": integ},
                      extra_estimators=("ekf3",) if args.estimator == "both" else (),
-                     domain_id=args.domain_id, fidelity=args.fidelity or "", raw_draw=args.raw_draw)  # fmt: skip
+                     domain_id=args.domain_id, fidelity=args.fidelity or "", raw_draw=args.raw_draw,
+                     controller=args.controller or "", controller_params=controller_params)  # fmt: skip
 
 
 SOAK_TARGETS = {"lost_blocks": 0, "latency_p99_ms": 5.0, "sensing_cpu_share": 0.5}
@@ -748,6 +789,8 @@ def cmd_demo(args: argparse.Namespace) -> int:
     _check_report_dir(args, DEFAULT_OUT / "demo")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
+    if args.control:
+        return _demo_control(args, out)
     bag = out / f"live_{args.scene}"
     scene = load_scene(args.scene).with_duration(args.duration)
     print(f"tplat demo: scene '{args.scene}' live for {args.duration:.0f} s "
@@ -779,6 +822,30 @@ def cmd_demo(args: argparse.Namespace) -> int:
         print(f"wrote {pose_png} (Fig. 5.7 style: camera vs live EKF2 per DoF)")
     print(f"bag: {bag} (open with Foxglove / PlotJuggler, or `ros2 bag info` on a ROS 2 machine)")
     print("physics overview of Gen. B: .venv/bin/tplat analyze overview")
+    return 0
+
+
+def _demo_control(args: argparse.Namespace, out: Path) -> int:
+    """``tplat demo --control``: track_steps live in closed loop on the EKF pose, its figures and plot."""
+    from tplat_sim.closed_loop import live_control_metrics, plot_traces
+    from tplat_sim.ros.launch import run_scene
+    from tplat_sim.scene import control_plant_scene
+
+    scene = "track_steps"
+    bag = out / f"live_{scene}_sensorless"
+    print(f"tplat demo --control: '{scene}' live, closed on the EKF pose (hardware, sensing, controller and "
+          "recorder nodes)\n")  # fmt: skip
+    code = run_scene(scene, control_plant_scene(scene), ns="tplat", record=str(bag), force=True,
+                     controller="sensorless", controller_params={"program": scene}, domain_id=args.domain_id)  # fmt: skip
+    if code != 0:
+        print(f"tplat demo: the live run failed (status {code})", file=sys.stderr)
+        return code
+    m, tr = live_control_metrics(str(bag), scene)
+    m.update(controller="sensorless", estimator="ekf2")
+    png = out / f"live_{scene}_sensorless.png"
+    plot_traces(tr, m, str(png))
+    print(_dumps({k: v for k, v in m.items() if k != "events"}))
+    print(f"\nwrote {png}\nbag: {bag}")
     return 0
 
 
@@ -1098,6 +1165,12 @@ def build_parser() -> argparse.ArgumentParser:
                      help="integrator of the sensing node's EKF (default rk4 for ekf2, sdirk for ekf3)")  # fmt: skip
     run.add_argument("--split-sensing", action="store_true",
                      help="run the lengths and pose nodes as two processes instead of the one sensing node")  # fmt: skip
+    run.add_argument("--controller", choices=("sensorless", "camera", "openloop"),
+                     help="close the loop with the controller node (on the EKF pose, the camera, or feed-forward "
+                          "only); with a control scene (track_steps, track_sine, hold_under_push) it follows "
+                          "that scene's reference, else --alpha-ref")  # fmt: skip
+    run.add_argument("--alpha-ref", type=float, metavar="DEG",
+                     help="constant alpha reference [deg] for --controller on a scene without a reference program")  # fmt: skip
     run.add_argument("--camera-node", action="store_true",
                      help="run the camera stub as its own node (fed by ground_truth/state) instead of in the hardware node")  # fmt: skip
     _add_fidelity_args(run)
@@ -1259,9 +1332,20 @@ def build_parser() -> argparse.ArgumentParser:
     cs.add_argument("--fidelity", choices=("ideal", "realistic"))
     cs.add_argument("--calib", help="calibration YAML (default: the committed reference-robot calibration)")
     cs.add_argument("--plot", metavar="PNG", help="reference, truth, estimate and voltages")
-    cs.add_argument("--force", action="store_true", help="replace an existing --plot file")
+    cs.add_argument(
+        "--out", metavar="BAG", help="also write the run as a bag (plant topics, pose, commands, controller state)"
+    )
+    cs.add_argument("--force", action="store_true", help="replace an existing --plot file or --out bag")
     cs.add_argument("--json", action="store_true")
     cs.set_defaults(func=cmd_control_sim)
+    cst = ctl_sub.add_parser("study", help="the closed loop on drawn robots, each calibrated on its own sine bag")
+    cst.add_argument("--robots", type=_number(1, 1000, integer=True), default=20, help="accepted robots (default 20)")
+    cst.add_argument("--first-seed", type=SEED, default=2, help="first plant seed drawn (default 2)")
+    cst.add_argument("--workers", type=_number(1, 64, integer=True), default=2, help="processes (default 2)")
+    cst.add_argument("--out", metavar="JSON", help="also write the rows and the summary here")
+    cst.add_argument("--force", action="store_true", help="replace an existing --out file")
+    cst.add_argument("--json", action="store_true")
+    cst.set_defaults(func=cmd_control_study)
 
     bench = sub.add_parser("bench", help="benchmarks")
     bench_sub = bench.add_subparsers(dest="bench", required=True)
@@ -1278,6 +1362,9 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--duration", type=DURATION, default=20.0, help="seconds (default 20)")
     demo.add_argument("--out", default=str(DEFAULT_OUT / "demo"))
     demo.add_argument("--force", action="store_true", help="write into a named --out that already holds files")
+    demo.add_argument("--control", action="store_true",
+                      help="instead: track_steps live in closed loop on the EKF pose (controller node), then its "
+                           "tracking figures (JSON) and plot")  # fmt: skip
     _add_network_args(demo)
     demo.set_defaults(func=cmd_demo)
     return ap

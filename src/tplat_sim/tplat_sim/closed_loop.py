@@ -2,8 +2,9 @@
 
 Every millisecond (one injection period) the rig simulator (:class:`tplat_sim.plant.RigSimulator`,
 live command path) advances 10 samples; the actuator stage and the streaming EKF (the
-sensing node's classes) turn them into a pose; the :class:`~tplat_sensing.control.WellController`
-turns the pose and the reference into the next voltage command. Deterministic, no ROS.
+sensing node's classes) turn them into a pose; every 5 ms (``control.CONTROL_RATE_HZ``) the
+controller loop (:class:`~tplat_sensing.control.ControlLoop`, as the controller node runs it)
+turns the newest pose and the reference into the next voltage command. Deterministic, no ROS.
 
 Controllers: ``sensorless`` closes the loop on the EKF pose; ``camera`` on the 120 fps camera
 stub's frames, delivered after their 8 ms latency (alpha_dot by finite differences): the
@@ -22,106 +23,87 @@ import math
 import time
 from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
+from tplat_sensing.bag import cdr
+from tplat_sensing.bag.writer import QOS_RELIABLE, BagWriter
 from tplat_sensing.calibration import Calibration
-from tplat_sensing.control import Estimate, WellController
+from tplat_sensing.control import (
+    CONTROL_RATE_HZ,
+    CONTROL_SCENES,
+    SUB_SWITCHING_PUSHES,
+    CameraRate,
+    ControlLoop,
+    ControlScene,
+    Estimate,
+    Reference,
+    WellController,
+)
 from tplat_sensing.estimators.actuator import ActuatorEstimator
-from tplat_sensing.estimators.pose import EkfConfig, StreamingEkf
+from tplat_sensing.estimators.pose import EkfConfig, StreamingEkf, odometry_fields
 from tplat_sensing.params import load_params
+from tplat_sim.offline import run_info
+from tplat_sim.outputs import TOPICS, OrderedQueue, block_messages, full_topic
 from tplat_sim.plant import SIM_EPOCH_NS, RigSimulator
-from tplat_sim.scene import load_scene, scene_from_mapping
+from tplat_sim.scene import control_plant_scene
 
 CONTROLLERS = ("sensorless", "camera", "openloop")
 EXCLUDE_AFTER_S = 0.5  # tracking RMS leaves out this long after each reference step or switch
 
 
-@dataclass(frozen=True)
-class ControlScene:
-    name: str
-    duration: float
-    # reference: list of (t_start, well side, fraction of the well's reachable alpha range, or None for a sine)
-    segments: tuple[tuple[float, int, float], ...]
-    pushes: tuple[dict[str, float], ...] = ()
-    sine: tuple[float, float] | None = None  # (amplitude fraction, frequency) in the first segment's well
+class _LoopBag:
+    """``tplat control sim --out BAG``: the plant's topics (1 ms amplifier blocks) plus what the live loop
+    publishes: pose/odometry, voltage_command and controller/state, as the nodes would."""
 
+    EXTRA = {"pose/odometry": ("nav_msgs/msg/Odometry", QOS_RELIABLE),
+             "controller/state": ("tplat_msgs/msg/ControllerState", QOS_RELIABLE)}  # fmt: skip
 
-CONTROL_SCENES = {
-    "track_steps": ControlScene(
-        "track_steps",
-        24.0,
-        (
-            (0.0, -1, 0.5),
-            (3.0, -1, 0.2),
-            (6.0, -1, 0.8),
-            (9.0, 1, 0.5),
-            (13.0, 1, 0.8),
-            (16.0, 1, 0.2),
-            (19.0, -1, 0.5),
-        ),
-    ),  # fmt: skip
-    "track_sine": ControlScene("track_sine", 15.0, ((0.0, 1, 0.5),), sine=(0.35, 0.2)),
-    "hold_under_push": ControlScene(
-        "hold_under_push",
-        16.0,
-        ((0.0, 1, 0.5),),
-        pushes=(
-            {"start": 3.0, "duration": 1.0, "force_x": 0.03},
-            {"start": 6.0, "duration": 1.0, "force_x": -0.03},
-            {"start": 9.0, "duration": 1.5, "force_x": 0.2},
-        ),
-    ),  # fmt: skip
-}
-SUB_SWITCHING_PUSHES = 2  # in hold_under_push: the first two pushes must not flip it
+    def __init__(self, out: str, sim: RigSimulator, overwrite: bool) -> None:
+        self.sim, self.queue, self.seq = sim, OrderedQueue(), 0
+        self.bag = BagWriter(out, overwrite=overwrite, atomic=True)
+        self.ns = "tplat"
+        for rel in ("amplifier/samples", "camera/pose", "camera/dea_lengths", "ground_truth/state", "voltage_command"):
+            self.bag.add_topic(full_topic(self.ns, rel), TOPICS[rel][0], TOPICS[rel][1])
+        for rel, (msgtype, qos) in self.EXTRA.items():
+            self.bag.add_topic(full_topic(self.ns, rel), msgtype, qos)
+        self.bag.set_custom_data("plant", sim.plant_record)
+        self.bag.set_custom_data("run", run_info(sim, self.ns, 10))
 
+    def block(self, block: Any) -> None:
+        for rel, stamp, pub, data in block_messages(self.sim, block, self.seq):
+            self.queue.push(full_topic(self.ns, rel), stamp, pub, data)
+        self.seq += 1
 
-class Reference:
-    """alpha_ref(t) of a control scene on one robot's well map."""
+    def message(self, rel: str, msgtype: str, stamp_ns: int, msg: dict[str, Any]) -> None:
+        self.queue.push(full_topic(self.ns, rel), stamp_ns, stamp_ns, cdr.encode(msgtype, msg))
 
-    def __init__(self, scene: ControlScene, ctrl: WellController) -> None:
-        self.scene = scene
-        self.ranges = {s: w.reachable_alpha() for s, w in ctrl.map.wells.items()}
-        self.fallback = next(iter(self.ranges))
+    def flush(self, now_ns: int) -> None:
+        for m in self.queue.pop_until(now_ns):
+            self.bag.write(m.topic, m.publish_ns, m.data, m.publish_ns)
 
-    def _alpha(self, side: int, frac: float) -> float:
-        lo, hi = self.ranges.get(side) or self.ranges[self.fallback]
-        return lo + frac * (hi - lo)
-
-    def __call__(self, t: float) -> float:
-        seg = [s for s in self.scene.segments if s[0] <= t][-1]
-        a = self._alpha(seg[1], seg[2])
-        if self.scene.sine is not None:
-            lo, hi = self.ranges.get(seg[1]) or self.ranges[self.fallback]
-            a += self.scene.sine[0] * (hi - lo) * math.sin(2 * math.pi * self.scene.sine[1] * t)
-        return a
-
-    def step_times(self) -> list[float]:
-        return [s[0] for s in self.scene.segments]
-
-
-def _plant_scene(cs: ControlScene, fidelity: str | None) -> Any:
-    raw = {**load_scene("steps").raw, "name": cs.name, "description": f"closed-loop scene {cs.name}",
-           "duration": cs.duration, "program": {"dv": {"type": "constant", "value": 0.0}},
-           "disturbances": [{"type": "push", **p} for p in cs.pushes],
-           "outputs": ["amplifier", "camera", "ground_truth"]}  # fmt: skip
-    if fidelity:
-        raw["fidelity"] = fidelity
-    return scene_from_mapping(raw, f"<{cs.name}>")
+    def close(self) -> None:
+        for m in self.queue.drain():
+            self.bag.write(m.topic, m.publish_ns, m.data, m.publish_ns)
+        self.bag.close()
 
 
 def control_sim(scene: str, *, controller: str = "sensorless", estimator: str = "ekf2", plant_seed: int = 1,
                 seed: int = 0, fidelity: str | None = None, calib: str | None = None, gains: Any = None,
+                bag_out: str | None = None, overwrite: bool = False, command_delay_s: float = 0.0,
                 progress: Callable[[str], None] | None = None) -> tuple[dict[str, Any], dict[str, np.ndarray]]:  # fmt: skip
-    """Run one closed-loop scene; returns the metrics and the traces (t, ref, truth, estimate, voltages)."""
+    """Run one closed-loop scene; returns the metrics and the traces (t, ref, truth, estimate, voltages).
+
+    ``bag_out``: also write the run as a bag (the plant's topics, pose/odometry, voltage_command,
+    controller/state), staged and moved in when complete. ``command_delay_s``: apply each command this
+    much later (the live chain's latency from sample to command; 0: at the end of the 1 ms block)."""
     if scene not in CONTROL_SCENES:
         raise ValueError(f"unknown control scene {scene!r} (available: {', '.join(CONTROL_SCENES)})")
     if controller not in CONTROLLERS:
         raise ValueError(f"unknown controller {controller!r} (available: {', '.join(CONTROLLERS)})")
     cs = CONTROL_SCENES[scene]
-    sim = RigSimulator(_plant_scene(cs, fidelity), seed=seed, plant_seed=plant_seed)
+    sim = RigSimulator(control_plant_scene(scene, fidelity), seed=seed, plant_seed=plant_seed)
     calibration = Calibration.load(calib)
     nominal = load_params("genb")
     params = calibration.apply_to(nominal)
@@ -140,52 +122,109 @@ def control_sim(scene: str, *, controller: str = "sensorless", estimator: str = 
     tr: dict[str, list[float]] = {k: [] for k in ("t", "ref", "alpha", "alpha_est", "q_x", "q_x_est", "v1", "v2")}
     est: Estimate | None = None
     frames: deque[tuple[float, float, float]] = deque()  # (deliver time, capture time, alpha) of camera frames
-    cam_prev: tuple[float, float] | None = None
-    cam_est: Estimate | None = None
+    camera = CameraRate()
+    # the controller node's loop: one update per estimate it acts on (EKF poses, or camera frames as they
+    # arrive), and the watchdog between them; its clock starts at that first estimate
+    loop: ControlLoop | None = None
+    t0 = 0.0
     v = (0.0, 0.0)
     x_est = None
     t_wall = time.perf_counter()
-    for k in range(n_steps):
-        block = sim.step(10, live=True)
-        t_now = (block.k0 + block.n) / sim.adc.sample_rate
-        out = act.process(k, SIM_EPOCH_NS + int(round(block.k0 * period_ns)), block.voltage.astype(float),
-                          block.current.astype(float), block.status)  # fmt: skip
-        for j in range(len(out)):
-            resets = ekf.resets
-            res = ekf.step(
-                int(out.stamp_ns[j]), out.length[j], out.actuation_voltage[j], bool((out.health[j] == 0).all())
-            )
-            if res is None:
-                continue
-            x_est, P = res
-            est = Estimate(t=(int(out.stamp_ns[j]) - SIM_EPOCH_NS) / 1e9, alpha=float(x_est[ia]),
-                           alpha_dot=float(x_est[ida]), alpha_var=float(P[ia, ia]), nis=ekf.last_nis
-                           if math.isfinite(ekf.last_nis) else 0.0, reset=ekf.resets > resets)  # fmt: skip
-        for ti, q in zip(block.camera_t, block.camera.get("q", []), strict=False):
-            frames.append((float(ti) + sim.cam.latency, float(ti), float(q[2])))
-        while frames and frames[0][0] <= t_now + 1e-12:
-            _d, tc, a = frames.popleft()
-            rate = 0.0 if cam_prev is None else (a - cam_prev[1]) / max(tc - cam_prev[0], 1e-6)
-            cam_prev = (tc, a)
-            cam_est = Estimate(t=_d, alpha=a, alpha_dot=rate)
-        use = cam_est if controller == "camera" else est
-        r = ref(t_now)
-        v = ctrl.update(t_now, use, r)
-        sim.set_command(v, t_now)
-        if len(block.truth_t):
-            q_true = block.truth["q"][-1]
-            tr["t"].append(t_now)
-            tr["ref"].append(r)
-            tr["alpha"].append(float(q_true[2]))
-            tr["q_x"].append(float(q_true[0]))
-            tr["alpha_est"].append(float("nan") if est is None else est.alpha)
-            tr["q_x_est"].append(float("nan") if x_est is None else float(ekf.pose(x_est)[0]))
-            tr["v1"].append(v[0])
-            tr["v2"].append(v[1])
-        if progress is not None and k % 5000 == 0 and k:
-            progress(f"{scene}/{controller}: {t_now:.0f} / {cs.duration:.0f} s")
+    rec = _LoopBag(bag_out, sim, overwrite) if bag_out else None
+    pending: deque[tuple[float, tuple[float, float]]] = deque()  # commands in flight (command_delay_s)
+    tick_every = max(1, int(round(1000.0 / CONTROL_RATE_HZ)))  # blocks (1 ms) per controller tick
+    newest: tuple[Estimate, float] | None = None  # the newest estimate since the last tick, and its stamp [s]
+
+    def command(t_loop: float, v: tuple[float, float]) -> None:  # into the bag, as the node publishes them
+        if rec is not None and loop is not None:
+            stamp = SIM_EPOCH_NS + int(round((t_loop + t0) * 1e9))
+            rec.message("voltage_command", "tplat_msgs/msg/VoltageCommand", stamp,
+                        {"header": {"stamp_ns": stamp, "frame_id": ""}, "voltage": v})  # fmt: skip
+            rec.message("controller/state", "tplat_msgs/msg/ControllerState", stamp,
+                        {"header": {"stamp_ns": stamp, "frame_id": ""}, **loop.state_fields()})  # fmt: skip
+
+    def act_on(e: Estimate, t_update: float, t_origin: float) -> tuple[float, float]:
+        nonlocal loop, t0
+        if loop is None:  # as the node: its clock, and the reference program, start at the first estimate's stamp
+            t0 = t_origin
+            loop = ControlLoop(ctrl, ref)
+        e.t -= t0
+        v = loop.on_estimate(e, t_update - t0)
+        command(t_update - t0, v)
+        return v
+
+    try:
+        for k in range(n_steps):
+            block = sim.step(10, live=True)
+            t_now = (block.k0 + block.n) / sim.adc.sample_rate
+            out = act.process(k, SIM_EPOCH_NS + int(round(block.k0 * period_ns)), block.voltage.astype(float),
+                              block.current.astype(float), block.status)  # fmt: skip
+            for j in range(len(out)):
+                resets = ekf.resets
+                res = ekf.step(
+                    int(out.stamp_ns[j]), out.length[j], out.actuation_voltage[j], bool((out.health[j] == 0).all())
+                )
+                if res is None:
+                    continue
+                x_est, P = res
+                if rec is not None:
+                    stamp = int(out.stamp_ns[j])
+                    rec.message("pose/odometry", "nav_msgs/msg/Odometry", stamp,
+                                {"header": {"stamp_ns": stamp, "frame_id": "base_link"}, "child_frame_id": "top_plate",
+                                 **odometry_fields(estimator, ekf.pose(x_est), x_est, P)})  # fmt: skip
+                est = Estimate(t=(int(out.stamp_ns[j]) - SIM_EPOCH_NS) / 1e9, alpha=float(x_est[ia]),
+                               alpha_dot=float(x_est[ida]), alpha_var=float(P[ia, ia]), nis=ekf.last_nis
+                               if math.isfinite(ekf.last_nis) else 0.0, reset=ekf.resets > resets)  # fmt: skip
+                if controller != "camera":
+                    newest = (est, est.t)
+            for ti, q in zip(block.camera_t, block.camera.get("q", []), strict=False):
+                frames.append((float(ti) + sim.cam.latency, float(ti), float(q[2])))
+            while frames and frames[0][0] <= t_now + 1e-12:
+                t_deliver, t_capture, a = frames.popleft()
+                cam_est = camera(t_capture, a, t_deliver)
+                if controller == "camera":
+                    newest = (cam_est, t_capture)
+            if (k + 1) % tick_every == 0:  # the controller's tick: the newest estimate, else the watchdog
+                if newest is not None:
+                    e = Estimate(**vars(newest[0]))
+                    v = act_on(e, e.t, newest[1])
+                    newest = None
+                elif loop is not None:
+                    stale = loop.on_watchdog(t_now - t0)
+                    if stale is not None:
+                        v = stale
+                        command(t_now - t0, v)
+            if command_delay_s > 0:  # the live chain's sample-to-command latency (DDS hops, executors)
+                pending.append((t_now + command_delay_s, v))
+                while pending and pending[0][0] <= t_now + 1e-12:
+                    sim.set_command(pending.popleft()[1], t_now)
+            else:
+                sim.set_command(v, t_now)
+            if rec is not None:
+                rec.block(block)
+                rec.flush(SIM_EPOCH_NS + int(round(t_now * 1e9)))
+            if len(block.truth_t):
+                q_true = block.truth["q"][-1]
+                tr["t"].append(t_now)
+                tr["ref"].append(ref(max(t_now - t0, 0.0)) if loop is not None else ref(0.0))
+                tr["alpha"].append(float(q_true[2]))
+                tr["q_x"].append(float(q_true[0]))
+                tr["alpha_est"].append(float("nan") if est is None else est.alpha)
+                tr["q_x_est"].append(float("nan") if x_est is None else float(ekf.pose(x_est)[0]))
+                tr["v1"].append(v[0])
+                tr["v2"].append(v[1])
+            if progress is not None and k % 5000 == 0 and k:
+                progress(f"{scene}/{controller}: {t_now:.0f} / {cs.duration:.0f} s")
+    except BaseException:  # a failed or interrupted run leaves no half bag (and an old one as it was)
+        if rec is not None:
+            rec.bag.abort()
+        raise
+    if rec is not None:
+        rec.close()
     traces = {k: np.asarray(val) for k, val in tr.items()}
-    metrics = _metrics(cs, traces, ctrl, ref)
+    for e in ctrl.state.events:  # the controller's clock starts at its first estimate: back to the sim's
+        e["t"] += t0
+    metrics = control_metrics(cs, traces, ctrl.state.events, t0)
     metrics.update(controller=controller, estimator=estimator, scene=scene, plant_seed=plant_seed,
                    fidelity=sim.fidelity.level, wells=ctrl.map.describe(),
                    switch_impossible=ctrl.switch_impossible, wall_s=time.perf_counter() - t_wall,
@@ -193,14 +232,23 @@ def control_sim(scene: str, *, controller: str = "sensorless", estimator: str = 
     return metrics, traces
 
 
-def _metrics(cs: ControlScene, tr: dict[str, np.ndarray], ctrl: WellController, ref: Reference) -> dict[str, Any]:
+def control_metrics(cs: ControlScene, tr: dict[str, np.ndarray], events: list[dict[str, Any]],
+                    t0: float = 0.0) -> dict[str, Any]:  # fmt: skip
+    """The issue's figures of one closed-loop run from its traces (t, ref, alpha, alpha_est, q_x, q_x_est,
+    v1, v2 on the plant's clock) and the controller's events (switch_start/done/timeout, safe_stop) on
+    the same clock. ``t0``: when the controller's clock (and its reference program) started."""
     t, a, r = tr["t"], tr["alpha"], tr["ref"]
-    events = ctrl.state.events
     switch_done = [e["t"] for e in events if e["event"] == "switch_done"]
     excl = np.zeros(len(t), bool)
-    for ts in [*ref.step_times()[1:], *switch_done]:
+    steps = [seg[0] + t0 for seg in cs.segments]
+    for ts in [*steps[1:], *switch_done]:
         excl |= (t >= ts) & (t < ts + EXCLUDE_AFTER_S)
-    # while a switch is under way the angle is not regulated: leave it out too
+    # while a switch is under way (start to achieved, or to its timeout) the angle is not regulated
+    ends = sorted(e["t"] for e in events if e["event"] in ("switch_done", "switch_timeout"))
+    for e in events:
+        if e["event"] == "switch_start":
+            te = next((x for x in ends if x >= e["t"]), t[-1] if len(t) else e["t"])
+            excl |= (t >= e["t"]) & (t < te)
     side_ref = np.sign(r)
     excl |= np.sign(a) != side_ref
     excl |= t < 1.0  # the filter and the first feed-forward settle
@@ -209,7 +257,6 @@ def _metrics(cs: ControlScene, tr: dict[str, np.ndarray], ctrl: WellController, 
     rms = float(np.sqrt(np.mean(err[keep] ** 2))) if keep.any() else math.nan
     # settling and overshoot per reference step within a well
     settle, over = [], []
-    steps = ref.step_times()
     for i, ts in enumerate(steps[1:], start=1):
         te = steps[i + 1] if i + 1 < len(steps) else t[-1]
         sel = (t >= ts) & (t < te)
@@ -299,3 +346,63 @@ def plot_traces(tr: dict[str, np.ndarray], m: dict[str, Any], out: str) -> None:
     fig.tight_layout()
     atomic_savefig(fig, out, dpi=100)
     plt.close(fig)
+
+
+def _mode_event(prev: str, mode: str) -> str | None:
+    """The controller event a change of its mode (tplat_msgs/ControllerState) stands for."""
+    if mode == prev:
+        return None
+    if mode == "switch" and prev != "capture":
+        return "switch_start"
+    if mode == "regulate" and prev == "capture":
+        return "switch_done"
+    if mode == "pause" and prev in ("switch", "capture"):
+        return "switch_timeout"
+    return {"stopped": "safe_stop", "aborted": "switch_aborted"}.get(mode)
+
+
+def live_control_metrics(
+    bag: str, scene: str, calib: str | None = None
+) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+    """The figures of :func:`control_sim` from a live closed-loop bag (``tplat run SCENE --controller ...
+    --record``): truth from ground_truth/state, the reference program on the controller's clock (from its
+    first controller/state), the events from its mode changes, the voltages the amplifier applied."""
+    from tplat_sensing.bag.reader import BagReader, bag_info
+
+    cs = CONTROL_SCENES[scene]
+    reader = BagReader(bag)
+    topics = bag_info(bag)["topics"]
+    ns = next((t[: -len("/controller/state")] for t in topics if t.endswith("/controller/state")), None)
+    if ns is None:
+        raise ValueError(f"{bag}: no controller/state topic (was it recorded with --controller?)")
+    epoch = int(next(reader.messages([f"{ns}/amplifier/samples"])).decode()["header"]["stamp_ns"])
+    sec = lambda stamp: (int(stamp) - epoch) / 1e9  # noqa: E731
+    truth = [m.decode() for m in reader.messages([f"{ns}/ground_truth/state"])]
+    states = [m.decode() for m in reader.messages([f"{ns}/controller/state"])]
+    odo = [m.decode() for m in reader.messages([f"{ns}/pose/odometry"])]
+    if not (truth and states and odo):
+        raise ValueError(f"{bag}: needs ground_truth/state, controller/state and pose/odometry")
+    # the scene ends with the last plant sample; the controller's safe stop after it (no more poses) is not the run's
+    end = int(truth[-1]["header"]["stamp_ns"])
+    states = [st for st in states if int(st["header"]["stamp_ns"]) <= end]
+    ctrl = WellController(Calibration.load(calib).apply_to(load_params("genb"), use_dynamics=True))
+    ref = Reference(cs, ctrl)
+    t0 = sec(states[0]["header"]["stamp_ns"])
+    events, prev = [], "waiting"
+    for st in states:
+        kind = _mode_event(prev, st["mode"])
+        if kind is not None:
+            events.append({"t": sec(st["header"]["stamp_ns"]), "event": kind})
+        prev = st["mode"]
+    t = np.array([sec(d["header"]["stamp_ns"]) for d in truth])
+    t_odo = np.array([sec(d["header"]["stamp_ns"]) for d in odo])
+    a_odo = np.array([2 * math.atan2(d["orientation"][2], d["orientation"][3]) for d in odo])
+    x_odo = np.array([d["position"][0] for d in odo])
+    tr = {"t": t, "ref": np.array([ref(max(x - t0, 0.0)) for x in t]),
+          "alpha": np.array([d["q"][2] for d in truth]), "q_x": np.array([d["q"][0] for d in truth]),
+          "alpha_est": np.interp(t, t_odo, a_odo, left=np.nan), "q_x_est": np.interp(t, t_odo, x_odo, left=np.nan),
+          "v1": np.array([d["actuation_voltage"][0] for d in truth]),
+          "v2": np.array([d["actuation_voltage"][1] for d in truth])}  # fmt: skip
+    m = control_metrics(cs, tr, events, t0)
+    m.update(scene=scene, source=str(bag), wells=ctrl.map.describe(), switch_impossible=ctrl.switch_impossible)
+    return m, tr

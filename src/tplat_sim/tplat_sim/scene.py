@@ -283,9 +283,32 @@ def builtin_scenes() -> tuple[str, ...]:
     return tuple(sorted(p.name[:-5] for p in files.iterdir() if p.name.endswith(".yaml")))
 
 
+def control_plant_scene(name: str, fidelity: str | None = None) -> Scene:
+    """The plant side of a closed-loop control scene (``track_steps``, ``track_sine``, ``hold_under_push``
+    of :data:`tplat_sensing.control.CONTROL_SCENES`): the ``steps`` rig, 0 V until the controller
+    commands, the scene's pushes, amplifier, camera and ground truth."""
+    from tplat_sensing.control import CONTROL_SCENES, DV_RATE_MAX
+
+    cs = CONTROL_SCENES[name]
+    raw = {**load_scene("steps").raw, "name": cs.name, "description": f"closed-loop scene {cs.name}",
+           "duration": cs.duration, "program": {"dv": {"type": "constant", "value": 0.0}},
+           "disturbances": [{"type": "push", **p} for p in cs.pushes],
+           "outputs": ["amplifier", "camera", "ground_truth"]}  # fmt: skip
+    # the amplifier's own slew limit at the controller's (control.DV_RATE_MAX): live, commands reach it in
+    # bursts after a stall of a node, and only a limit in the power stage keeps those from being voltage steps
+    raw["amplifier"] = {**raw.get("amplifier", {}), "slew_rate": DV_RATE_MAX}
+    if fidelity:
+        raw["fidelity"] = fidelity
+    return scene_from_mapping(raw, f"<{cs.name}>")
+
+
 def load_scene(name_or_path: str | Path) -> Scene:
-    """A built-in scene by name (``sine``, ``steps``, ...) or a scene YAML file."""
+    """A built-in scene by name (``sine``, ``steps``, ..., or a control scene's plant side) or a scene YAML file."""
+    from tplat_sensing.control import CONTROL_SCENES
+
     key = str(name_or_path)
+    if key in CONTROL_SCENES and not Path(key).is_file():
+        return control_plant_scene(key)
     if key in builtin_scenes():
         text = resources.files("tplat_sim.scenes").joinpath(f"{key}.yaml").read_text()
         source = f"{key}.yaml"

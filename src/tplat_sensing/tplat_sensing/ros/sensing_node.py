@@ -6,6 +6,8 @@ each 1 kHz length estimate straight into the EKF (sec. 5.1.2). It publishes
 
 * ``dea/estimates`` (tplat_msgs/DeaEstimate), as the lengths node (``publish_estimates``);
 * ``pose/odometry`` (nav_msgs/Odometry), as the pose node;
+* ``pose/health`` (tplat_msgs/EstimatorHealth) with the last pose of each block, with
+  ``publish_health`` (what the controller node needs: that update's NIS and the resets);
 * ``pose/diagnostics`` (std_msgs/String, JSON, 1 Hz): the pose node's fields plus
   the sample-to-pose latency (publish wall time - stamp of the last sample
   described) p50/p99/max over the last second, lost blocks, and the node's CPU
@@ -31,7 +33,7 @@ from rclpy.node import Node
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
-from tplat_msgs.msg import AmplifierBlock, DeaEstimate
+from tplat_msgs.msg import AmplifierBlock, DeaEstimate, EstimatorHealth
 from tplat_sensing.bag import cdr
 from tplat_sensing.ros.lengths_node import BLOCK_QOS, STREAM_HISTORY, LostBlockLog
 from tplat_sensing.ros.pose_node import declare_pose_outputs
@@ -58,6 +60,9 @@ class SensingNode(Node):
         self.declare_parameter("publish_estimates", True,
                                ParameterDescriptor(description="also publish dea/estimates (the actuator stage)"))  # fmt: skip
         self.publish_estimates = bool(self.get_parameter("publish_estimates").value)
+        self.declare_parameter("publish_health", False,
+                               ParameterDescriptor(description="also publish pose/health per pose (for the controller)"))  # fmt: skip
+        publish_health = bool(self.get_parameter("publish_health").value)
         self.declare_parameter("summary_file", "",
                                ParameterDescriptor(description="write a JSON run summary here at shutdown (soak)"))  # fmt: skip
         self.summary_file = str(self.get_parameter("summary_file").value)
@@ -66,6 +71,9 @@ class SensingNode(Node):
             self.create_publisher(DeaEstimate, "dea/estimates", STREAM_HISTORY) if self.publish_estimates else None
         )
         self.pub = self.create_publisher(Odometry, "pose/odometry", STREAM_HISTORY)
+        self.pub_health = (
+            self.create_publisher(EstimatorHealth, "pose/health", STREAM_HISTORY) if publish_health else None
+        )
         self.pub_diag = self.create_publisher(String, "pose/diagnostics", 10)
         self.create_subscription(AmplifierBlock, "amplifier/samples", self._on_block, BLOCK_QOS, raw=True)
         self.create_service(Trigger, "pose/reset", self._on_reset)
@@ -104,6 +112,12 @@ class SensingNode(Node):
                                    bool(valid[r]), self.frame_id, self.child_frame_id)  # fmt: skip
             if odo is None:
                 continue
+            if self.pub_health is not None and r == len(out) - 1:
+                # once per block, before its last pose: the controller takes the newest of each at its ticks
+                self.pub_health.publish(cdr.encode("tplat_msgs/msg/EstimatorHealth",
+                                                   {"header": {"stamp_ns": stamp, "frame_id": self.frame_id},
+                                                    "nis": self.ekf.last_nis, "resets": self.ekf.resets,
+                                                    "updates": self.stats.updates + 1}))  # fmt: skip
             self.pub.publish(odo)
             now = time.time_ns()
             self.latency_ns.append(now - stamp)

@@ -155,7 +155,9 @@ class HardwareNode(Node):
         )  # fmt: skip
         self.command_limit = CommandRateLimit(float(self.get_parameter("max_command_rate").value))
         if self.live_commands:  # raw: a flood costs a time check per message, not a deserialisation
-            self.create_subscription(VoltageCommand, "voltage_command", self._on_command, 10, raw=True)
+            # best effort (matches reliable and best-effort writers; the controller node's is best effort)
+            self.create_subscription(VoltageCommand, "voltage_command", self._on_command, qos_profile_sensor_data,
+                                     raw=True)  # fmt: skip
         self.t0_mono = 0.0
         self.lateness: list[float] = []
         self.finished = threading.Event()

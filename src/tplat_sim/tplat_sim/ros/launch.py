@@ -85,7 +85,8 @@ def run_scene(scene_ref: str, scene: Scene, *, ns: str = "tplat", record: str | 
               calib: str | None = None, split_sensing: bool = False, camera_node: bool = False,
               sensing_params: dict[str, object] | None = None, report: dict | None = None,
               extra_estimators: tuple[str, ...] = (), subscriber_timeout: float = 120.0,
-              domain_id: int | None = None, fidelity: str = "", raw_draw: bool = False) -> int:  # fmt: skip
+              domain_id: int | None = None, fidelity: str = "", raw_draw: bool = False,
+              controller: str = "", controller_params: dict[str, object] | None = None) -> int:  # fmt: skip
     """Run the scene live; returns the exit status (0 = all nodes finished cleanly).
 
     ``sensing_params`` go to the sensing node; ``extra_estimators`` (e.g. ``("ekf3",)``)
@@ -94,7 +95,10 @@ def run_scene(scene_ref: str, scene: Scene, *, ns: str = "tplat", record: str | 
     (they load their kernels first) before it fails the run. ``domain_id``: the DDS domain (else the
     environment's); discovery stays on this host unless ROS_AUTOMATIC_DISCOVERY_RANGE says otherwise.
     ``fidelity`` ('' = the scene's, 'ideal', 'realistic') and ``raw_draw`` go to the hardware and
-    camera nodes, which draw the same plant. ``report`` (a dict) receives each
+    camera nodes, which draw the same plant. ``controller`` (sensorless | camera | openloop) closes the
+    loop: the controller node (``controller_params``: its ``program`` and gains) commands the
+    amplifiers on ``voltage_command``, and the sensing node publishes ``pose/health`` for it.
+    ``report`` (a dict) receives each
     node's CPU seconds and lifetime: ``report["cpu"][name] = {"cpu_s", "wall_s"}``.
     """
     py = sys.executable
@@ -119,9 +123,15 @@ def run_scene(scene_ref: str, scene: Scene, *, ns: str = "tplat", record: str | 
         start("recorder", "tplat_sim.ros.recorder", [record, *(["--force"] if force else [])], {})
     if scene.needs_camera and camera_node:
         start("camera", "tplat_sim.ros.camera_node", [], common)
+    if controller:
+        if not (scene.needs_electrical and sensing) or split_sensing:
+            raise ValueError("a controller needs the sensing node (an amplifier scene, not --no-sensing or split)")
+        command_source = "topic"
     if scene.needs_electrical and sensing:
         extra = {"calib": calib} if calib else {}
         extra.update(sensing_params or {})
+        if controller:
+            extra["publish_health"] = True
         if split_sensing:
             start("lengths", "tplat_sensing.ros.lengths_node", [], extra)
             start("pose", "tplat_sensing.ros.pose_node", [], extra)
@@ -133,19 +143,30 @@ def run_scene(scene_ref: str, scene: Scene, *, ns: str = "tplat", record: str | 
                   {**({"calib": calib} if calib else {}), "estimator": est, "integrator": "sdirk" if est == "ekf3" else "rk4"},
                   {"__node": node, "pose/odometry": f"{node}/odometry", "pose/diagnostics": f"{node}/diagnostics",
                    "pose/reset": f"{node}/reset"})  # fmt: skip
+    if controller:
+        start("controller", "tplat_sensing.ros.controller_node", [],
+              {**({"calib": calib} if calib else {}), "controller": controller, **(controller_params or {})})  # fmt: skip
     hw_params = {**common, "block_size": block_size, "command_source": command_source, "start_delay": 0.5,
                  "wait_for_subscribers": int(bool(record)) + int(scene.needs_electrical and sensing),
                  "wait_for_truth_subscribers": int(bool(record)) + int(scene.needs_camera and camera_node),
                  "camera": not camera_node, "subscriber_timeout": subscriber_timeout}  # fmt: skip
+    waits: list[tuple[str, int]] = []
     if record:  # the recorder must be subscribed to the other nodes' outputs too before the clock starts
         # dea/estimates has the pose nodes as subscribers besides the recorder: counting only one let the clock
         # start before the recorder had subscribed, and it missed the first second (seen under load)
         estimate_readers = 1 + int(split_sensing) + len(extra_estimators)
-        outputs = ([("camera/pose", 1), ("camera/dea_lengths", 1)] if scene.needs_camera else []) + (
+        waits = ([("camera/pose", 1), ("camera/dea_lengths", 1)] if scene.needs_camera else []) + (
             [("dea/estimates", estimate_readers), ("pose/odometry", 1), *((f"pose_{e}/odometry", 1) for e in extra_estimators)]
             if scene.needs_electrical and sensing else [])  # fmt: skip
-        if outputs:
-            hw_params["wait_for_topics"] = "[" + ",".join(f"'{t}:{n}'" for t, n in outputs) + "]"
+        if controller:
+            waits += [("pose/health", 2), ("voltage_command", 2), ("controller/state", 1)]
+    if controller:  # the controller subscribes to the pose last, once its well map is built
+        waits = [(t, n + int(t == "pose/odometry" or (t == "camera/pose" and controller == "camera")))
+                 for t, n in waits]  # fmt: skip
+        if not any(t == "pose/odometry" for t, _ in waits):
+            waits.append(("pose/odometry", 1))
+    if waits:
+        hw_params["wait_for_topics"] = "[" + ",".join(f"'{t}:{n}'" for t, n in waits) + "]"
     if duration:
         hw_params["duration"] = float(duration)
     start("hardware", "tplat_sim.ros.hardware_node", [], hw_params)

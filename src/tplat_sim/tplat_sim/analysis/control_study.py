@@ -1,0 +1,129 @@
+"""``tplat control study``: the closed loop on drawn robots, each calibrated on its own bag (issue 11).
+
+For each plant seed from ``first_seed`` upwards (the ideal rig's default draw: Yeoh +-5 %, mounting
+offsets +-0.2 mm, damping +-10 %), the robot is *accepted* when its true model is bistable at 0 V
+and each well can be left within +-3 kV (the well map of :class:`tplat_sensing.control.WellMap`
+on the drawn parameters). Each accepted robot:
+
+1. simulates the calibration scene ``sine`` (30 s) and runs ``calibrate all`` on it (EKF2 rk4 1 kHz
+   only), as a user would; a refused calibration is reported, and the robot is not controlled;
+2. runs ``track_steps``, ``track_sine`` and ``hold_under_push`` in closed loop with the sensorless
+   and the open-loop controller on its own calibration.
+
+Every task is deterministic given its seeds. Robots run in a process pool (``workers``).
+"""
+
+from __future__ import annotations
+
+import math
+import tempfile
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+SCENES = ("track_steps", "track_sine", "hold_under_push")
+CONTROLLERS = ("sensorless", "openloop")
+
+
+def accepted(plant_seed: int) -> tuple[bool, str]:
+    """Bistable at 0 V and switchable both ways within +-3 kV (the drawn robot's own statics)."""
+    from tplat_sensing.control import V_MAX, WellMap
+    from tplat_sim.plant import RigSimulator
+    from tplat_sim.scene import load_scene
+
+    params = RigSimulator(load_scene("steps").with_duration(0.01), plant_seed=plant_seed).params
+    wm = WellMap(params)
+    if not wm.bistable:
+        return False, "monostable"
+    for side, well in wm.wells.items():
+        lo, hi = well.dv_range
+        if not (lo > -V_MAX or hi < V_MAX):
+            return False, f"well {side:+d} does not vanish within 3 kV"
+    return True, ""
+
+
+def robot_row(plant_seed: int, seed: int = 0) -> dict[str, Any]:
+    """Calibrate one robot on its own sine bag, then every scene x controller in closed loop."""
+    from tplat_sensing.calibration import calibrate_all
+    from tplat_sensing.estimators.pose import EkfConfig
+    from tplat_sensing.params import load_params
+    from tplat_sensing.replay import load_bag
+    from tplat_sim.closed_loop import control_sim
+    from tplat_sim.offline import simulate_to_bag
+    from tplat_sim.scene import load_scene
+
+    t0 = time.perf_counter()
+    row: dict[str, Any] = {"plant_seed": plant_seed}
+    with tempfile.TemporaryDirectory() as tmp:
+        bag = Path(tmp) / "sine"
+        simulate_to_bag(load_scene("sine"), bag, seed=seed + 100, plant_seed=plant_seed)
+        calib = calibrate_all(load_bag(bag), load_params("genb"), [EkfConfig()], bag=str(bag), log=lambda _m: None)
+        if calib.invalid:
+            row.update(calibrated=False, refused="; ".join(calib.invalid), wall_s=time.perf_counter() - t0)
+            return row
+        path = Path(tmp) / "calib.yaml"
+        calib.save(path)
+        row["calibrated"] = True
+        for scene in SCENES:
+            for controller in CONTROLLERS:
+                m, _tr = control_sim(scene, controller=controller, plant_seed=plant_seed, seed=seed, calib=str(path))
+                row[f"{scene}/{controller}"] = {k: m[k] for k in (
+                    "tracking_rms", "steady_rms_alpha_deg", "switches", "peak_push_deviation_deg",
+                    "recovered_after_flip_s", "safe_stops", "switch_aborts", "max_voltage_v", "switch_impossible")}  # fmt: skip
+    row["wall_s"] = time.perf_counter() - t0
+    return row
+
+
+def _q(values: list[float], q: float) -> float | None:
+    v = [x for x in values if x is not None and math.isfinite(x)]
+    return float(np.percentile(v, q)) if v else None
+
+
+def summarise(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    """Median / p90 / worst of each figure over the calibrated robots, and the issue's checks per robot."""
+    ok = [r for r in rows if r.get("calibrated")]
+    out: dict[str, Any] = {"robots": len(rows), "calibrated": len(ok)}
+    figs = {
+        "track_steps_rms_deg": [r["track_steps/sensorless"]["tracking_rms"]["alpha_deg"] for r in ok],
+        "track_steps_openloop_rms_deg": [r["track_steps/openloop"]["tracking_rms"]["alpha_deg"] for r in ok],
+        "track_sine_rms_deg": [r["track_sine/sensorless"]["tracking_rms"]["alpha_deg"] for r in ok],
+        "track_sine_openloop_rms_deg": [r["track_sine/openloop"]["tracking_rms"]["alpha_deg"] for r in ok],
+        "push_ratio_to_openloop": [r["hold_under_push/sensorless"]["peak_push_deviation_deg"]
+                                   / r["hold_under_push/openloop"]["peak_push_deviation_deg"] for r in ok],
+        "recovered_after_flip_s": [r["hold_under_push/sensorless"]["recovered_after_flip_s"] for r in ok],
+    }  # fmt: skip
+    for name, vals in figs.items():
+        worst = max((v for v in vals if v is not None), default=None) if vals else None
+        out[name] = {"median": _q(vals, 50), "p90": _q(vals, 90), "worst": worst}
+    sw = [r[f"{s}/sensorless"]["switches"] for r in ok for s in SCENES]
+    out["switches_missed"] = sum(s["commanded"] - s["achieved"] for s in sw if s["commanded"] > s["achieved"])
+    out["uncommanded_switches"] = sum(s["uncommanded"] for s in sw)
+    out["safe_stops"] = sum(r[f"{s}/sensorless"]["safe_stops"] for r in ok for s in SCENES)
+    out["max_voltage_v"] = max((r[f"{s}/{c}"]["max_voltage_v"] for r in ok for s in SCENES for c in CONTROLLERS),
+                               default=None)  # fmt: skip
+    return out
+
+
+def control_study(robots: int = 20, *, first_seed: int = 2, workers: int = 2, seed: int = 0,
+                  progress: Any = print) -> dict[str, Any]:  # fmt: skip
+    """Draw robots from ``first_seed`` upwards until ``robots`` are accepted; run them; rows and summary."""
+    t0 = time.perf_counter()
+    chosen, skipped = [], []
+    ps = first_seed
+    while len(chosen) < robots:
+        ok, why = accepted(ps)
+        (chosen if ok else skipped).append(ps if ok else {"plant_seed": ps, "reason": why})
+        ps += 1
+    progress(f"control study: {robots} accepted robots (plant seeds {chosen[0]}..{chosen[-1]}; "
+             f"{len(skipped)} draws not accepted)")  # fmt: skip
+    rows: list[dict[str, Any]] = []
+    with ProcessPoolExecutor(max_workers=max(1, workers)) as pool:
+        for row in pool.map(robot_row, chosen, [seed] * len(chosen)):
+            rows.append(row)
+            tag = "calibrated" if row.get("calibrated") else f"refused ({row.get('refused')})"
+            progress(f"  robot {row['plant_seed']}: {tag}, {row['wall_s']:.0f} s ({len(rows)}/{robots})")
+    return {"rows": rows, "not_accepted": skipped, "summary": summarise(rows), "wall_s": time.perf_counter() - t0,
+            "workers": workers}  # fmt: skip
