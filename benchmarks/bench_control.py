@@ -53,7 +53,9 @@ def main() -> None:
         ekf.step(1_000_000 * (k + 1), z, u, True)
     ekf_us = (time.perf_counter() - t1) / N * 1e6
     print(f"well map (once, at start): {build_s:.2f} s")
-    print(f"controller update, regulating: {regulate_us:.1f} us ({regulate_us / 50:.2f} % of the 5 ms tick, {regulate_us / 10:.1f} % of 1 ms)")
+    print(
+        f"controller update, regulating: {regulate_us:.1f} us ({regulate_us / 50:.2f} % of the 5 ms tick, {regulate_us / 10:.1f} % of 1 ms)"
+    )
     print(f"controller update, switching:  {switch_us:.1f} us")
     print(f"streaming EKF2 rk4 step (the sensing node's, for scale): {ekf_us:.1f} us")
     print(f"controller / EKF step: {regulate_us / ekf_us:.2f}")
