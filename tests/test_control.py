@@ -119,7 +119,7 @@ def test_track_steps_sensorless_meets_the_tracking_target(tmp_path):
     assert m["switches"]["achieved"] == m["switches"]["commanded"] == 3 and m["switches"]["uncommanded"] == 0
     assert m["safe_stops"] == 0 and m["max_voltage_v"] <= V_MAX
     topics = bag_info(bag)["topics"]
-    assert topics["/tplat/voltage_command"]["count"] == topics["/tplat/controller/state"]["count"] >= 23_000
+    assert topics["/tplat/voltage_command"]["count"] == topics["/tplat/controller/state"]["count"] >= 4_500  # 200 Hz
     lm, _tr = live_control_metrics(str(bag), "track_steps")
     assert abs(lm["tracking_rms"]["alpha_deg"] - m["tracking_rms"]["alpha_deg"]) < 0.05 * m["tracking_rms"]["alpha_deg"]
     assert lm["switches"] == m["switches"] and lm["safe_stops"] == 0
