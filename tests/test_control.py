@@ -171,3 +171,14 @@ def test_control_study_accepts_only_bistable_switchable_robots_and_summarises():
     assert sm["track_steps_rms_deg"]["median"] == 0.3 and sm["track_steps_rms_deg"]["worst"] == 0.4
     assert sm["push_ratio_to_openloop"]["worst"] == 0.5
     assert sm["switches_missed"] == 3 and sm["uncommanded_switches"] == 0
+
+
+def test_run_with_a_controller_refuses_what_cannot_work_before_starting_anything():
+    cases = {("run", "sine", "--controller", "sensorless"): "needs a finite --alpha-ref",
+             ("run", "sine", "--controller", "sensorless", "--alpha-ref", "nan"): "needs a finite --alpha-ref",
+             ("run", "track_sine", "--controller", "sensorless", "--alpha-ref", "3"): "its own reference program",
+             ("run", "sine", "--controller", "camera", "--no-sensing", "--alpha-ref", "20"): "needs the sensing node",
+             ("run", "sine", "--alpha-ref", "20"): "--alpha-ref needs --controller"}  # fmt: skip
+    for args, why in cases.items():
+        proc = subprocess.run([*TPLAT, *args], capture_output=True, text=True, timeout=60)
+        assert proc.returncode == 2 and why in proc.stderr and "Traceback" not in proc.stderr, (args, proc.stderr)

@@ -12,8 +12,6 @@ The controller ticks at 200 Hz and acts on the newest pose at each tick (control
 from __future__ import annotations
 
 import math
-import os
-import random
 import signal
 import subprocess
 import sys
@@ -31,13 +29,6 @@ from tplat_sensing.replay import replay_pose
 pytestmark = pytest.mark.ros
 TPLAT = [sys.executable, "-m", "tplat_sim.cli"]
 NS = "/tplat"
-
-
-@pytest.fixture
-def ros_env(monkeypatch):
-    monkeypatch.setenv("ROS_DOMAIN_ID", str(random.randint(100, 200)))
-    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    return dict(os.environ)
 
 
 def _messages(bag, topic):

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import os
-import random
 import signal
 import subprocess
 import sys
@@ -22,13 +20,6 @@ from tplat_sim.scene import load_scene
 
 pytestmark = pytest.mark.ros
 TPLAT = [sys.executable, "-m", "tplat_sim.cli"]
-
-
-@pytest.fixture
-def ros_env(monkeypatch):
-    monkeypatch.setenv("ROS_DOMAIN_ID", str(random.randint(100, 200)))
-    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    return dict(os.environ)
 
 
 def test_live_run_equals_offline_sim(tmp_path, ros_env):

@@ -342,6 +342,14 @@ def cmd_run(args: argparse.Namespace) -> int:
     if args.controller:
         from tplat_sensing.control import CONTROL_SCENES
 
+        if args.no_sensing or args.split_sensing:
+            print("tplat run: error: --controller needs the sensing node (not --no-sensing or --split-sensing)",
+                  file=sys.stderr)  # fmt: skip
+            return 2
+        if args.scene in CONTROL_SCENES and args.alpha_ref is not None:
+            print(f"tplat run: error: {args.scene!r} has its own reference program; --alpha-ref is for other scenes",
+                  file=sys.stderr)  # fmt: skip
+            return 2
         if args.scene in CONTROL_SCENES:
             controller_params = {"program": args.scene}
         elif args.alpha_ref is None or not math.isfinite(args.alpha_ref):
