@@ -412,11 +412,13 @@ class Reference:
             a += self.scene.sine[0] * (hi - lo) * math.sin(2 * math.pi * self.scene.sine[1] * t)
         return a
 
-    def step_times(self) -> list[float]:
-        return [s[0] for s in self.scene.segments]
-
 
 # ---- the loop as the controller node runs it -----------------------------------------------------
+
+
+def yaw_of(orientation: Any) -> float:
+    """alpha [rad] of a flattened quaternion (x, y, z, w) that rotates about z only (REP 103: alpha is the yaw)."""
+    return 2.0 * math.atan2(float(orientation[2]), float(orientation[3]))
 
 
 def estimate_from_odometry(m: dict[str, Any], t0_ns: int, nis: float = 0.0, reset: bool = False) -> Estimate:
@@ -424,7 +426,7 @@ def estimate_from_odometry(m: dict[str, Any], t0_ns: int, nis: float = 0.0, rese
     lays it out): alpha is the yaw about z (REP 103), alpha_dot the angular z rate, the variance the
     pose covariance's yaw entry. ``t0_ns``: the stamp the loop counts its time from."""
     o = m["orientation"]
-    return Estimate(t=(int(m["header"]["stamp_ns"]) - t0_ns) / 1e9, alpha=2.0 * math.atan2(float(o[2]), float(o[3])),
+    return Estimate(t=(int(m["header"]["stamp_ns"]) - t0_ns) / 1e9, alpha=yaw_of(o),
                     alpha_dot=float(m["angular"][2]), alpha_var=float(m["pose_covariance"][35]),
                     nis=nis if math.isfinite(nis) else 0.0, reset=reset)  # fmt: skip
 

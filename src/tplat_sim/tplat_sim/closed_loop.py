@@ -40,6 +40,7 @@ from tplat_sensing.control import (
     Estimate,
     Reference,
     WellController,
+    yaw_of,
 )
 from tplat_sensing.estimators.actuator import ActuatorEstimator
 from tplat_sensing.estimators.pose import EkfConfig, StreamingEkf, odometry_fields
@@ -396,7 +397,7 @@ def live_control_metrics(
         prev = st["mode"]
     t = np.array([sec(d["header"]["stamp_ns"]) for d in truth])
     t_odo = np.array([sec(d["header"]["stamp_ns"]) for d in odo])
-    a_odo = np.array([2 * math.atan2(d["orientation"][2], d["orientation"][3]) for d in odo])
+    a_odo = np.array([yaw_of(d["orientation"]) for d in odo])
     x_odo = np.array([d["position"][0] for d in odo])
     tr = {"t": t, "ref": np.array([ref(max(x - t0, 0.0)) for x in t]),
           "alpha": np.array([d["q"][2] for d in truth]), "q_x": np.array([d["q"][0] for d in truth]),

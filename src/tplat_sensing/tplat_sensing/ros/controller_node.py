@@ -59,6 +59,7 @@ from tplat_sensing.control import (
     WellController,
     estimate_from_odometry,
     safe_voltages,
+    yaw_of,
 )
 from tplat_sensing.params import load_params
 from tplat_sensing.ros.lengths_node import STREAM_HISTORY
@@ -135,7 +136,7 @@ class ControllerNode(Node):
             self.sub_pose = self.inbox.create_subscription(Odometry, "pose/odometry", _unused, latest, raw=True,
                                                            event_callbacks=quiet_sub)  # fmt: skip
         self.last_stamp = -1
-        self.stale_poses = 0  # poses taken older than STALE_S (the chain lagged): not acted on
+        self.stale_poses = 0  # poses older than max_pose_age when taken (the chain lagged): not acted on
         self.create_timer(1.0 / CONTROL_RATE_HZ, self._tick)
         self.create_timer(1.0, self._diagnostics)
         self.get_logger().info(f"{self.kind} controller, program {program}; wells {json.dumps(ctrl.map.describe())}"
@@ -187,9 +188,7 @@ class ControllerNode(Node):
             if camera:
                 t_capture = (stamp - self._loop_origin(stamp)) / 1e9
                 o = m["orientation"]
-                est = self.camera(
-                    t_capture, 2.0 * math.atan2(float(o[2]), float(o[3])), t_capture + self.camera_latency
-                )
+                est = self.camera(t_capture, yaw_of(o), t_capture + self.camera_latency)
             else:
                 reset = self.resets > self.resets_seen
                 self.resets_seen = self.resets
