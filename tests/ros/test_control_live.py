@@ -25,14 +25,24 @@ from tplat_sensing.calibration import Calibration
 from tplat_sensing.control import CONTROL_SCENES, V_MAX, ControlLoop, Estimate, Reference, WellController
 from tplat_sensing.params import load_params
 from tplat_sensing.replay import replay_pose
+from tplat_sim.offline import DEFAULT_BLOCK_SIZE
 
 pytestmark = pytest.mark.ros
+BLOCKS_PER_S = 10_000 // DEFAULT_BLOCK_SIZE  # AmplifierBlocks per second at 10 kHz
 TPLAT = [sys.executable, "-m", "tplat_sim.cli"]
 NS = "/tplat"
 
 
 def _messages(bag, topic):
     return [(m.log_time_ns, m.decode()) for m in BagReader(bag).messages([f"{NS}/{topic}"])]
+
+
+def _count(bag, topic) -> int:
+    """Messages of ``topic`` in a bag that is still being written (0 before its first chunk is readable)."""
+    try:
+        return int(bag_info(bag)["topics"].get(f"{NS}/{topic}", {}).get("count", 0))
+    except Exception:  # a bag mid-write: its summary is not there yet
+        return 0
 
 
 def _chain(bag, env, scene, duration, *, record, sensing=None, controller=None):
@@ -130,21 +140,24 @@ def _start(module: str, params: dict[str, object], env: dict[str, str], *extra: 
 
 def test_sensing_node_killed_mid_run_the_controller_ramps_the_amplifier_to_zero(tmp_path, ros_env):
     bag = tmp_path / "killed"
-    procs = _chain(bag, ros_env, "hold_under_push", 8.0,
+    procs = _chain(bag, ros_env, "hold_under_push", 30.0,
                    record=["controller/state", "voltage_command", "amplifier/samples"])  # fmt: skip
     try:
         deadline = time.monotonic() + 120
         while time.monotonic() < deadline:  # until the loop has run for a while (the bag is readable as it grows)
             time.sleep(0.5)
-            try:
-                if bag_info(bag)["topics"].get(f"{NS}/voltage_command", {}).get("count", 0) > 500:  # 2.5 s
-                    break
-            except Exception:
-                pass
+            if _count(bag, "voltage_command") > 500:  # 2.5 s
+                break
         for name in ("hardware", "controller"):
             assert procs[name].poll() is None, procs[name].stderr.read()[-3000:]
         procs["sensing"].send_signal(signal.SIGKILL)
-        time.sleep(1.5)
+        # until the bag holds 1 s of amplifier blocks recorded after the kill: under load the recorder lags the
+        # chain by a second or more, and a fixed sleep ended the recording before the ramp's end was in it
+        n_kill = _count(bag, "amplifier/samples")
+        deadline = time.monotonic() + 60
+        while _count(bag, "amplifier/samples") < n_kill + 1.0 * BLOCKS_PER_S and time.monotonic() < deadline:
+            time.sleep(0.25)
+        assert procs["hardware"].poll() is None, "the scene outlasts the test"
     finally:
         _stop(procs)
     states = _messages(bag, "controller/state")
