@@ -1,5 +1,5 @@
 # tplat: the two commands of the README. Both bootstrap first (idempotent).
-.PHONY: demo demo-control test bootstrap lint pytest bench bags soak clean
+.PHONY: demo demo-control test bootstrap lint pytest bench bags calibration soak clean
 
 VENV := .venv
 PY := $(VENV)/bin/python
@@ -31,6 +31,10 @@ bench: bootstrap
 
 bags: bootstrap
 	bash scripts/make_reference_bags.sh
+
+# the bags, then both reference calibrations refitted (realistic on bags/sine, ideal on the ideal rig's sine)
+calibration: bootstrap
+	bash scripts/make_reference_bags.sh --calibrate
 
 # 10 min of the live chain (hardware + sensing) in real time against the issue's targets (not part of make test)
 soak: bootstrap

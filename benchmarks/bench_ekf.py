@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 from bench_models import best_of  # benchmarks/ is the script's directory
 
-from tplat_sensing.calibration import Calibration
+from tplat_sensing.calibration import calibration_for_bag
 from tplat_sensing.estimators import ekf
 from tplat_sensing.estimators.actuator import ActuatorEstimator
 from tplat_sensing.estimators.ekf_reference import ReferenceEkf
@@ -36,9 +36,9 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--out", default="out/bench/bench_ekf.json")
     args = ap.parse_args()
-    cal, nominal = Calibration.load(), load_params("genb")
-    params = cal.apply_to(nominal)
     data = load_bag(args.bag)
+    cal, nominal = calibration_for_bag(None, data.custom), load_params("genb")
+    params = cal.apply_to(nominal)
     lmap = cal.length_map_for(nominal)
     run_actuator_stage(data, ActuatorEstimator(lmap))  # load kernels
     rls_s = best_of(lambda: run_actuator_stage(data, ActuatorEstimator(lmap)), args.repeats)

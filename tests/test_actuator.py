@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 import yaml
 
-from tplat_sensing.calibration import Calibration, CalibrationError
+from tplat_sensing.calibration import REFERENCES, Calibration, CalibrationError
 from tplat_sensing.estimators import capacitance_rls as rls
 from tplat_sensing.estimators.actuator import ActuatorEstimator
 from tplat_sensing.estimators.length_map import CalibratedLengthMap, PhysicsLengthMap, fit_length_map
@@ -24,13 +24,13 @@ TPLAT = [sys.executable, "-m", "tplat_sim.cli"]
 
 
 @pytest.fixture(scope="module")
-def steps_bag():
-    return load_bag(BAGS / "steps")
+def steps_bag(ideal_bags):
+    return load_bag(ideal_bags / "steps")
 
 
 @pytest.fixture(scope="module")
-def lmap(genb):
-    return Calibration.load().length_map_for(genb)
+def lmap(genb, ideal_calibration):
+    return ideal_calibration.length_map_for(genb)
 
 
 def test_kernel_equals_per_sample_reference(steps_bag):
@@ -55,9 +55,9 @@ def test_kernel_equals_per_sample_reference(steps_bag):
     np.testing.assert_array_equal(s_ref, s_jit)
 
 
-def test_offline_chunks_equal_node_blocks(steps_bag, lmap):
+def test_offline_chunks_equal_node_blocks(steps_bag, lmap, ideal_bags):
     """Replay (runs of blocks in one call) and the node (one block per call) give identical estimates."""
-    data = load_bag(BAGS / "steps")
+    data = load_bag(ideal_bags / "steps")
     data.voltage = data.voltage[:, :20_000]
     data.current = data.current[:, :20_000]
     data.sequence, data.block_stamp, data.status = data.sequence[:1000], data.block_stamp[:1000], data.status[:1000]
@@ -78,9 +78,11 @@ def test_resistance_and_capacitance_converge(steps_bag, lmap):
 
 
 @pytest.mark.parametrize("scene", ["sine", "modulated_sine", "steps", "stairs", "manual_pushing"])
-def test_reference_bag_accuracy(scene):
-    """Issue targets on each reference bag: length < 0.05 mm RMS (calibrated), C < 0.2 % RMS (steady)."""
-    res = replay_lengths(BAGS / scene)
+def test_reference_bag_accuracy(scene, ideal_bags):
+    """Issue targets on each reference bag of the ideal rig: length < 0.05 mm RMS (calibrated), C < 0.2 % RMS
+    (steady); replay picks the ideal reference calibration from the bag's recorded fidelity."""
+    res = replay_lengths(ideal_bags / scene)
+    assert res["calibration"].endswith(REFERENCES["ideal"])
     assert max(res["length_rms_mm"]) < 0.05, res
     assert max(res["capacitance_rms_rel"]) < 0.002, res
     assert res["nan_outputs"] == 0 and res["lost_blocks"] == 0
@@ -92,7 +94,7 @@ def test_reference_bag_accuracy(scene):
 def injection_gap_bag(tmp_path_factory):
     """The sine scene with the injection switched off from 5 s to 15 s."""
     sc = load_scene("sine")
-    raw = {**sc.raw, "duration": 17.0, "amplifier": {"injection_off": [[5.0, 15.0]]}}
+    raw = {**sc.raw, "duration": 17.0, "amplifier": {"injection_off": [[5.0, 15.0]]}, "fidelity": "ideal"}
     out = tmp_path_factory.mktemp("inj") / "injection_off"
     simulate_to_bag(scene_from_mapping(raw), out, seed=2)
     return load_bag(out)
@@ -125,8 +127,8 @@ def test_injection_off_holds_and_recovers(injection_gap_bag, lmap):
     assert np.all(out.health[(t >= 15.0) & (t < 15.015)] & rls.HEALTH_CONVERGING)
 
 
-def test_nan_burst_and_lost_block(steps_bag, lmap):
-    data = load_bag(BAGS / "steps")
+def test_nan_burst_and_lost_block(steps_bag, lmap, ideal_bags):
+    data = load_bag(ideal_bags / "steps")
     n = data.samples_per_block
     data.voltage[0, 30_000:30_300] = np.nan  # 30 ms of NaN on DEA 1
     data.current[1, 40_000:40_003] = np.nan
@@ -195,17 +197,19 @@ def test_replay_json_contract():
     assert len(d["length_rms_mm"]) == 2 and len(d["capacitance_rms_rel"]) == 2 and d["real_time_factor"] > 0
 
 
-def test_calibrate_lengths_cli_keeps_other_stages(tmp_path):
+def test_calibrate_lengths_cli_keeps_other_stages(tmp_path, ideal_bags, ideal_calibration):
     out = tmp_path / "cal.yaml"
     kin = {"offsets_m": {"a_1": 0.005}, "fit": {"note": "kept"}}
     out.write_text(yaml.safe_dump({"kind": "tplat_calibration", "version": 1, "params": "genb", "kinematics": kin}))
     proc = subprocess.run(
-        [*TPLAT, "calibrate", "lengths", str(BAGS / "sine"), "-o", str(out), "--force"], capture_output=True, text=True
+        [*TPLAT, "calibrate", "lengths", str(ideal_bags / "sine"), "-o", str(out), "--force"],
+        capture_output=True,
+        text=True,
     )
     assert proc.returncode == 0, proc.stderr
     doc = yaml.safe_load(out.read_text())
     assert doc["kinematics"] == kin and "length_map" in doc
-    committed = Calibration.load()
+    committed = ideal_calibration  # fitted on the same bag by calibrate all (which kept the nominal l_cr)
     np.testing.assert_allclose(doc["length_map"]["dea1"]["p"], committed.length_map.coefficients[0], rtol=1e-9)
     proc = subprocess.run(
         [*TPLAT, "replay", str(BAGS / "sine"), "--calib", str(tmp_path / "nope.yaml")], capture_output=True, text=True

@@ -34,13 +34,16 @@ def test_reference_round_trips_through_save(tmp_path, genb):
     assert back.apply_to(genb) == ref.apply_to(genb)
 
 
-def test_apply_to_uses_offsets_and_dynamics_only_where_they_apply(genb):
-    cal = Calibration.load()
-    assert cal.dynamics is not None and not cal.dynamics.use_in_ekf  # the reference robot keeps nominal dynamics
+def test_apply_to_uses_offsets_and_dynamics_only_where_they_apply(genb, ideal_calibration):
+    cal = ideal_calibration
+    assert cal.dynamics is not None and not cal.dynamics.use_in_ekf  # the ideal rig's EKF keeps nominal dynamics
     ekf = cal.apply_to(genb)
     model = cal.apply_to(genb, use_dynamics=True)
     assert ekf.a_1 == cal.kinematics.offsets_m["a_1"] != genb.a_1
     assert ekf.l_cr1 == genb.l_cr1 and model.l_cr1 == cal.dynamics.values_si["l_cr1"] != genb.l_cr1
+    real = Calibration.load()  # the realistic rig's: calibrate all found the identified dynamics better for the EKF
+    assert real.dynamics.use_in_ekf and real.apply_to(genb).l_cr1 == real.dynamics.values_si["l_cr1"] != genb.l_cr1
+    assert real.apply_to(genb, use_dynamics=False).l_cr1 == genb.l_cr1
     with pytest.raises(CalibrationError, match="parameter set 'genb', not 'gena'"):
         cal.apply_to(load_params("gena"))
 
@@ -132,11 +135,11 @@ def test_save_is_atomic_a_failed_write_keeps_the_old_file(tmp_path, monkeypatch)
     monkeypatch.setattr(calmod.os, "replace", os.replace)
 
 
-def test_calibrate_all_runs_the_rls_once(monkeypatch, genb):
+def test_calibrate_all_runs_the_rls_once(monkeypatch, genb, ideal_bags, ideal_calibration):
     """The pipeline re-maps the lengths for every stage instead of re-running the RLS."""
     from tplat_sensing.replay import load_bag
 
-    data = load_bag(BAGS / "sine")
+    data = load_bag(ideal_bags / "sine")
     calls = []
     real = calmod.run_actuator_stage
 
@@ -149,8 +152,8 @@ def test_calibrate_all_runs_the_rls_once(monkeypatch, genb):
     assert len(calls) == 1
     assert cal.length_map is not None and cal.kinematics is not None and cal.dynamics is not None
     assert len(cal.noise) == 1 and cal.noise[0].estimator == "ekf2"
-    # the fitted map reproduces the committed reference calibration's (same bag, same pipeline)
-    ref = Calibration.load()
+    # the fitted offsets reproduce the committed ideal reference calibration's (same bag, same pipeline)
+    ref = ideal_calibration
     np.testing.assert_allclose(cal.kinematics.offsets_m["a_1"], ref.kinematics.offsets_m["a_1"], rtol=1e-6)
 
 
@@ -172,13 +175,15 @@ def test_identifiability_of_a_linear_fit_matches_the_textbook():
 
 
 def test_a_calibration_the_data_do_not_identify_is_refused(tmp_path):
-    """Robot 777 is monostable: on sine it never switches, the dynamics fit runs to its bounds. Exit 1, no file."""
+    """Robot 777 of the ideal rig's draw is monostable (the realistic rig's assembly would have adjusted it): on
+    sine it never switches, the dynamics fit runs to its bounds. Exit 1, no file."""
     import subprocess
     import sys
 
     tplat = [sys.executable, "-m", "tplat_sim.cli"]
     bag, out = tmp_path / "sine777", tmp_path / "cal.yaml"
-    sim = subprocess.run([*tplat, "sim", "sine", "--out", str(bag), "--plant-seed", "777", "--duration", "12"],
+    sim = subprocess.run([*tplat, "sim", "sine", "--out", str(bag), "--plant-seed", "777", "--duration", "12",
+                          "--fidelity", "ideal"],
                          capture_output=True, text=True)  # fmt: skip
     assert sim.returncode == 0, sim.stderr
     cmd = [*tplat, "calibrate", "all", str(bag), "-o", str(out), "--configs", "ekf2:rk4:1000", "--max-evals", "8"]

@@ -1,4 +1,9 @@
-"""Closed-loop control on the estimated pose (short forms of ``tplat control sim``)."""
+"""Closed-loop control on the estimated pose (short forms of ``tplat control sim``).
+
+The figures asserted are the method's: the plant is the ideal rig (``--fidelity ideal``, the estimators' own
+model) with its reference calibration. On the realistic rig (the default) the same loop is measured by
+``test_the_loop_on_the_default_rig_switches_and_stays_safe`` and in docs/design-notes.md sec. 13.
+"""
 
 from __future__ import annotations
 
@@ -9,7 +14,7 @@ import sys
 
 import numpy as np
 
-from tplat_sensing.calibration import Calibration
+from tplat_sensing.calibration import Calibration, reference_path
 from tplat_sensing.control import V_MAX, Estimate, WellController, dv_to_voltages
 from tplat_sensing.params import load_params
 
@@ -17,7 +22,8 @@ TPLAT = [sys.executable, "-m", "tplat_sim.cli"]
 
 
 def _controller() -> WellController:
-    return WellController(Calibration.load().apply_to(load_params("genb"), use_dynamics=True))
+    ideal = Calibration.load(reference_path("ideal"))
+    return WellController(ideal.apply_to(load_params("genb"), use_dynamics=True))
 
 
 def test_well_map_and_feed_forward_of_the_reference_robot():
@@ -53,8 +59,8 @@ def test_safe_stop_on_a_stale_nan_or_reset_pose_and_never_a_bad_command():
 
 def test_closed_loop_switch_and_hold_under_push():
     """hold_under_push, sensorless: sub-switching pushes held, the flipping push undone, no uncommanded switch."""
-    proc = subprocess.run([*TPLAT, "control", "sim", "hold_under_push", "--json"], capture_output=True, text=True,
-                          timeout=600)  # fmt: skip
+    proc = subprocess.run([*TPLAT, "control", "sim", "hold_under_push", "--json", "--fidelity", "ideal"],
+                          capture_output=True, text=True, timeout=600)  # fmt: skip
     assert proc.returncode == 0, proc.stderr
     m = json.loads(proc.stdout)
     assert m["switches"]["uncommanded"] == 0 and m["switches"]["achieved"] >= 1
@@ -111,8 +117,8 @@ def test_track_steps_sensorless_meets_the_tracking_target(tmp_path):
     from tplat_sim.closed_loop import live_control_metrics
 
     bag = tmp_path / "loop"
-    proc = subprocess.run([*TPLAT, "control", "sim", "track_steps", "--json", "--out", str(bag)], capture_output=True,
-                          text=True, timeout=600)  # fmt: skip
+    proc = subprocess.run([*TPLAT, "control", "sim", "track_steps", "--json", "--out", str(bag), "--fidelity", "ideal"],
+                          capture_output=True, text=True, timeout=600)  # fmt: skip
     assert proc.returncode == 0, proc.stderr
     m = json.loads(proc.stdout)
     assert m["tracking_rms"]["alpha_deg"] <= 0.3, m
@@ -132,7 +138,7 @@ def test_a_monostable_robot_is_reported_and_regulated_in_its_one_well():
     from tplat_sim.plant import RigSimulator
     from tplat_sim.scene import load_scene
 
-    params = RigSimulator(load_scene("steps").with_duration(0.01), plant_seed=4).params
+    params = RigSimulator(load_scene("steps").with_duration(0.01).with_fidelity("ideal"), plant_seed=4).params
     ctrl = WellController(params)
     assert ctrl.switch_impossible and len(ctrl.map.wells) == 1
     ((side, well),) = ctrl.map.wells.items()
@@ -152,9 +158,10 @@ def test_control_study_accepts_only_bistable_switchable_robots_and_summarises():
     `tplat control study`, about 2 min per robot)."""
     from tplat_sim.analysis.control_study import CONTROLLERS, SCENES, accepted, summarise
 
-    assert accepted(1) == (True, "")  # the reference robot
-    assert accepted(4) == (False, "monostable")
-    assert accepted(2)[0] is False and "does not vanish" in accepted(2)[1]
+    assert accepted(1, "ideal") == (True, "")  # the reference robot
+    assert accepted(4, "ideal") == (False, "monostable")
+    assert accepted(2, "ideal")[0] is False and "does not vanish" in accepted(2, "ideal")[1]
+    assert accepted(4) == (True, "")  # the realistic rig's assembly brought the same draw to both wells
 
     def row(ps, rms):
         r = {"plant_seed": ps, "calibrated": True}
@@ -182,3 +189,18 @@ def test_run_with_a_controller_refuses_what_cannot_work_before_starting_anything
     for args, why in cases.items():
         proc = subprocess.run([*TPLAT, *args], capture_output=True, text=True, timeout=60)
         assert proc.returncode == 2 and why in proc.stderr and "Traceback" not in proc.stderr, (args, proc.stderr)
+
+
+def test_the_loop_on_the_default_rig_switches_and_stays_safe():
+    """track_steps on the realistic rig (hysteresis, parasitics, tolerances) with its reference calibration:
+    every commanded switch achieved, none uncommanded, no safe stop, commands within 0..3 kV. Its tracking
+    (0.89 deg when written; camera loop 0.66, open loop 1.09: docs/design-notes.md sec. 13) is the rig's
+    level, far from the 0.3 deg that the ideal rig reaches: bounded here, not a target."""
+    proc = subprocess.run([*TPLAT, "control", "sim", "track_steps", "--json"], capture_output=True, text=True,
+                          timeout=600)  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    m = json.loads(proc.stdout)
+    assert m["fidelity"] == "realistic"
+    assert m["switches"]["achieved"] == m["switches"]["commanded"] == 3 and m["switches"]["uncommanded"] == 0
+    assert m["safe_stops"] == 0 and 0 < m["max_voltage_v"] <= V_MAX
+    assert m["tracking_rms"]["alpha_deg"] < 1.5 and m["estimate_rms"]["alpha_deg"] <= 0.63, m

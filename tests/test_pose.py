@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tplat_sensing.calibration import Calibration
+from tplat_sensing.calibration import REFERENCE
 from tplat_sensing.estimators import ekf
 from tplat_sensing.estimators.actuator import ActuatorEstimator
 from tplat_sensing.estimators.pose import (
@@ -27,10 +27,11 @@ TPLAT = [sys.executable, "-m", "tplat_sim.cli"]
 
 
 @pytest.fixture(scope="module")
-def chain(genb):
-    """The sine bag through the actuator stage, plus the calibrated parameters."""
-    cal = Calibration.load()
-    data = load_bag(BAGS / "sine")
+def chain(genb, ideal_bags, ideal_calibration):
+    """The ideal rig's sine bag through the actuator stage, plus the calibrated parameters (the ideal rig:
+    the plant is the estimators' model, so the targets below are the method's, not the rig's)."""
+    cal = ideal_calibration
+    data = load_bag(ideal_bags / "sine")
     dea, _ = run_actuator_stage(data, ActuatorEstimator(cal.length_map_for(genb)))
     return data, dea, (dea.health == 0).all(axis=1), cal.apply_to(genb)
 
@@ -111,6 +112,20 @@ def test_baselines_model_and_kinematic(chain):
     assert kin.singular_steps > 0  # Newton hits the singular curve det(d l / d r) = 0 (Fig. 5.6c)
 
 
+def test_default_rig_is_at_the_thesis_real_rig_level():
+    """bags/ is the realistic rig (hysteresis, parasitics, tolerances; docs/design-notes.md sec. 12) with its
+    own reference calibration: EKF2 on sine within the thesis' real-rig alpha (Table 5.1: 0.63 deg), EKF3
+    better than EKF2 as in the thesis, both far better than the open-loop model."""
+    e2, _ = replay_pose(BAGS / "sine")
+    e3, _ = replay_pose(BAGS / "sine", estimator="ekf3", integrator="sdirk")
+    m, _ = replay_pose(BAGS / "sine", estimator="model")
+    assert e2["calibration"].endswith(REFERENCE)  # picked from the bag's recorded fidelity
+    assert e2["rms"]["alpha_deg"] <= 0.63 and e2["rms"]["q_x_mm"] <= 1.0 and e2["rms"]["q_y_mm"] <= 0.2, e2["rms"]
+    assert e3["rms"]["alpha_deg"] < e2["rms"]["alpha_deg"] and e3["rms"]["q_x_mm"] < e2["rms"]["q_x_mm"]
+    assert m["rms"]["alpha_deg"] > 4 * e2["rms"]["alpha_deg"]
+    assert not e2["diverged"] and not e3["diverged"]
+
+
 def test_manual_pushing_beats_the_model(genb):
     """Pushing without voltage: the EKF follows what the open-loop model cannot see (>= 5x better)."""
     e, _ = replay_pose(BAGS / "manual_pushing")
@@ -160,10 +175,11 @@ def test_streaming_ekf_equals_the_batch_filter(chain):
     assert s.step(t_late, dea.length[n], dea.actuation_voltage[n]) is not None and s.resets == 1
 
 
-def test_streaming_equals_batch_through_rejections_and_reacquisition(genb):
-    """On pushing the gate rejects and re-acquires; the stream carries that state (and the NIS window) as the batch."""
-    cal = Calibration.load()
-    data = load_bag(BAGS / "manual_pushing")
+def test_streaming_equals_batch_through_rejections_and_reacquisition(genb, ideal_bags, ideal_calibration):
+    """On pushing the gate rejects and re-acquires; the stream carries that state (and the NIS window) as the batch.
+    (The ideal rig's pushing bag: there the first two pushes drive the gate through both states.)"""
+    cal = ideal_calibration
+    data = load_bag(ideal_bags / "manual_pushing")
     dea, _ = run_actuator_stage(data, ActuatorEstimator(cal.length_map_for(genb)))
     valid = (dea.health == 0).all(axis=1)
     p = cal.apply_to(genb)
@@ -201,10 +217,10 @@ def test_compiled_kernel_equals_the_readable_reference(chain, estimator, integra
     )
 
 
-def test_tuned_filter_stays_positive_definite_and_does_not_drift(chain):
+def test_tuned_filter_stays_positive_definite_and_does_not_drift(chain, ideal_calibration):
     """Short form of the 1-hour run: no reset, P PD at every step, the last third no worse than the first."""
     data, dea, valid, p = chain
-    cfg = Calibration.load().config_with_noise(EkfConfig())
+    cfg = ideal_calibration.config_with_noise(EkfConfig())
     track = PoseEstimator(p, cfg).run(dea.stamp_ns, dea.length, dea.actuation_voltage, valid)
     assert not track.diverged and not np.any(track.flags & 4) and track.min_p_eig > 0
     t = data.camera_stamp

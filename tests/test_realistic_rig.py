@@ -32,7 +32,7 @@ def _run(sim: RigSimulator):
 
 
 def test_fidelity_levels_and_overrides():
-    assert fidelity_from(None) == FidelityConfig() and FidelityConfig().is_ideal
+    assert fidelity_from(None) == fidelity_from("realistic") and FidelityConfig().is_ideal  # the default rig
     real = fidelity_from("realistic")
     assert real.level == "realistic" and all(getattr(real, k) == v for k, v in REALISTIC.items())
     one = fidelity_from({"level": "ideal", "hysteresis": True})
@@ -42,8 +42,10 @@ def test_fidelity_levels_and_overrides():
                        ({"parasitic_fraction": 2.0}, "parasitic_fraction"), ({"colour": 1}, "unknown key")):  # fmt: skip
         with pytest.raises(SceneError, match=match):
             fidelity_from(bad)
-    assert load_scene("sine").fidelity.is_ideal  # the built-in scenes are ideal unless asked
-    assert load_scene("sine").with_fidelity("realistic").raw["fidelity"] == "realistic"
+    assert load_scene("sine").fidelity.level == "realistic"  # the built-in scenes are realistic unless asked
+    assert load_scene("sine").with_fidelity("ideal").fidelity.is_ideal
+    assert load_scene("sine").with_fidelity("ideal").raw["fidelity"] == "ideal"
+    assert fidelity_from({"hysteresis": False}).level == "realistic"  # overrides of the default level
     bad = subprocess.run([*TPLAT, "sim", "sine", "--out", "/tmp/x", "--fidelity", "lab"], capture_output=True,
                          text=True, timeout=60)  # fmt: skip
     assert bad.returncode == 2 and "invalid choice" in bad.stderr
@@ -64,7 +66,7 @@ def test_realistic_robot_is_built_to_pass_acceptance():
     sweep = switching_sweep(built_p, fid.hysteresis_scale)  # up to 3 kV, as the sine scene drives it
     assert None not in sweep["switch_v"] and all(sweep["holds_at_0v"]), sweep
     # the elastic acceptance of the ideal reference robot (plant seed 1, ideal draw)
-    ideal = acceptance(RigSimulator.plant_params(load_scene("sine"), 1))
+    ideal = acceptance(RigSimulator.plant_params(load_scene("sine").with_fidelity("ideal"), 1))
     assert ideal["accepted"] and 2000 < ideal["switch_from_positive_v"] < 2700
 
 

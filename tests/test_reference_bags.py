@@ -23,7 +23,11 @@ def test_reference_bags_present_and_complete():
         amp = info["topics"]["/tplat/amplifier/samples"]
         assert not info["truncated"] and info["metadata_matches_messages"]
         assert amp["lost_blocks"] == 0 and 10.0 <= info["duration_s"] <= 30.5
-        assert BagReader(BAGS / name).custom_data()["plant"]["plant_seed"] == 1  # the reference robot
+        plant = BagReader(BAGS / name).custom_data()["plant"]
+        assert (
+            plant["plant_seed"] == 1 and plant["fidelity"]["level"] == "realistic"
+        )  # the reference robot, default rig
+        assert plant["acceptance"]["accepted"]  # as built (assembly), not the raw draw
         with open(BAGS / name / f"{name}_0.mcap", "rb") as fh:  # no summary offset to an empty group
             offsets = [r for r in StreamReader(fh, skip_magic=False).records if isinstance(r, SummaryOffset)]
         assert offsets and all(o.group_length > 0 for o in offsets), name
@@ -33,9 +37,10 @@ def test_reference_bags_present_and_complete():
 
 @pytest.mark.slow
 def test_sine_bag_regenerates_identically(tmp_path):
-    """scripts/make_reference_bags.sh: tplat sim sine --seed 0 --plant-seed 1 reproduces bags/sine."""
+    """scripts/make_reference_bags.sh: tplat sim sine --seed 0 --plant-seed 1 --fidelity realistic reproduces
+    bags/sine."""
     out = tmp_path / "sine"
-    simulate_to_bag(load_scene("sine"), out, seed=0, plant_seed=1)
+    simulate_to_bag(load_scene("sine").with_fidelity("realistic"), out, seed=0, plant_seed=1)
     a = ((m.topic, m.log_time_ns, m.data) for m in BagReader(BAGS / "sine").messages())
     b = ((m.topic, m.log_time_ns, m.data) for m in BagReader(out).messages())
     for x, y in zip(a, b, strict=True):

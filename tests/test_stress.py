@@ -73,14 +73,16 @@ def test_ekf3_explicit_integrators_keep_p_definite_at_1khz():
 
 
 def test_long_haul_short_form_and_its_failure():
-    """``tplat stress long-haul`` (8 h in the docs): 20 s here. EKF3/rk4 at 1 kHz must fail it (exit 1)."""
+    """``tplat stress long-haul`` (8 h in the docs): 20 s here, on the default (realistic) rig: the errors stay
+    at the thesis' real-rig level (Table 5.1 sine: alpha 0.63 deg) in every window. EKF3/rk4 at 1 kHz must fail
+    it (exit 1)."""
     proc = subprocess.run([*TPLAT, "stress", "long-haul", "--hours", str(20 / 3600), "--window", "10", "--json"],
                           capture_output=True, text=True, timeout=300)  # fmt: skip
     assert proc.returncode == 0, proc.stderr
     res = json.loads(proc.stdout)
     assert res["ok"] and res["divergences"] == 0 and res["non_pd_flagged"] == 0 and res["non_spd_returned"] == 0
     assert res["steps"] >= 19_900 and len(res["windows"]) == 2
-    assert all(w["alpha_rms_deg"] < 0.3 and w["q_x_rms_mm"] < 0.25 for w in res["windows"]), res["windows"]
+    assert all(w["alpha_rms_deg"] < 0.63 and w["q_x_rms_mm"] < 1.0 for w in res["windows"]), res["windows"]
     bad = subprocess.run([*TPLAT, "stress", "long-haul", "--hours", "0.001", "--estimator", "ekf3",
                           "--integrator", "rk4", "--json"], capture_output=True, text=True, timeout=300)  # fmt: skip
     res = json.loads(bad.stdout)

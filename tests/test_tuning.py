@@ -22,9 +22,10 @@ TPLAT = [sys.executable, "-m", "tplat_sim.cli"]
 
 
 @pytest.fixture(scope="module")
-def problem(genb):
-    data = load_bag(BAGS / "sine")
-    return pose_problem(data, actuator_outputs(data, genb), Calibration.load(), genb).window(8.0)
+def problem(genb, ideal_bags, ideal_calibration):
+    """The ideal rig's sine: the identification and the tuner are checked against the model they assume."""
+    data = load_bag(ideal_bags / "sine")
+    return pose_problem(data, actuator_outputs(data, genb), ideal_calibration, genb).window(8.0)
 
 
 def test_tau_y_is_recovered_from_the_vertical_coupling(genb):

@@ -63,20 +63,55 @@ rosbag2_bagfile_information:
       nanoseconds: 21998000000
     message_count: 38232
   custom_data:
-    plant: '{"mismatch": {"damping_rel": 0.1, "offset": 0.0002, "yeoh_rel": 0.05},
-      "nominal": "genb", "plant_seed": 1, "true_params_si": {"A": 1.8799999999999998e-06,
+    plant: '{"acceptance": {"accepted": true, "adjustments_tried": 89, "bistable":
+      true, "sweep": {"holds_at_0v": [true, true], "switch_v": [2700.0, 2137.3650000000002]},
+      "switch_from_negative_v": -2385.9375, "switch_from_positive_v": 1893.75, "wells_deg":
+      [-13.945435397928689, 19.55878208790762]}, "adjustment_m": {"l_cr1": -5e-05,
+      "l_cr2": 0.00025}, "attempt": 0, "fidelity": {"assembly": true, "cap_direction":
+      0.005, "drift_time_s": 600.0, "hysteresis": true, "hysteresis_scale": 1.0, "level":
+      "realistic", "parasitic_drift": 0.005, "parasitic_fraction": 0.03, "resistance_stretch_exponent":
+      2.0, "wide_draw": true}, "hysteresis": {"per_dea": [{"area_m2": 8.069957823741511e-06,
+      "eta_p_pa": 27414.031484427545, "eta_v_pa_s": 194256806.8191699, "k_p_pa": 169600.5071584571,
+      "k_v_pa": 0.02881104036880936}, {"area_m2": 7.997677206278588e-06, "eta_p_pa":
+      18410.76985367209, "eta_v_pa_s": 130459373.14577569, "k_p_pa": 113900.64632172514,
+      "k_v_pa": 0.019348975862098796}], "scale": 1.0, "source": "Table 3.6, Maxwell-Lion
+      column"}, "mismatch": {"damping_rel": 0.1, "offset": 0.0002, "yeoh_rel": 0.05},
+      "nominal": "genb", "plant_seed": 1, "raw_acceptance": {"accepted": false, "bistable":
+      false, "switch_from_negative_v": null, "switch_from_positive_v": null, "wells_deg":
+      [-22.950397303604742]}, "raw_params_si": {"A": 1.8629542625822508e-06, "C_1h":
+      [382199.859199835, 87609.9485902289, -51088.72494501953], "C_2h": [256678.54251320733,
+      115124.9227629577, -19.502584648592446], "E": 208541933988.11896, "I": 3.6647481571556805e-15,
+      "J_H": 2.357058713418778e-06, "L_1": [0.02583234216986973, 0.025407281913405955],
+      "L_3": [4.910876964389969e-05, 5.081678993481229e-05], "R_i": [0.0, 0.0], "R_o":
+      [0.001602731217760218, 0.0015955374396313094], "a_1": 0.005134551320377644,
+      "a_2": 0.0054132222540347365, "alpha_e": [0.768935619594716, 0.7660017579878011],
+      "b_1": 0.007002976024683988, "b_2": 0.007049123303504469, "b_top": 0.0050584248027783964,
+      "d_alpha": 9.094132340666704e-05, "d_x": 9.705207313463017e-05, "d_y": 107.19353741018539,
+      "eps_0": 8.849999999999999e-12, "eps_r": 2.8, "eta_b": 0.7251925480012932, "eta_h":
+      [19788.318511587873, 20054.222613732087], "g": 9.81, "l_b": 0.05340580418800461,
+      "l_cr1": 0.0028182724615445002, "l_cr2": 0.0020393881104500944, "m_H": 0.012081222609534141,
+      "name": "genb-plant1", "tau_y": -13.37, "v_1": 0.008042265797378415, "v_2":
+      0.008254080338999652, "w_1": 0.009803395296304605, "w_2": 0.009598580249070718},
+      "tolerance_draw": {"A": 1.8629542625822508e-06, "E": 208541933988.11896, "I":
+      3.6647481571556805e-15, "J_H": 2.357058713418778e-06, "L_1": [0.02583234216986973,
+      0.025407281913405955], "L_3": [4.910876964389969e-05, 5.081678993481229e-05],
+      "R_o": [0.001602731217760218, 0.0015955374396313094], "alpha_e": [0.768935619594716,
+      0.7660017579878011], "b_top": 0.0050584248027783964, "eta_b": 0.7251925480012932,
+      "l_b": 0.05340580418800461, "l_cr1": 0.0028182724615445002, "l_cr2": 0.0020393881104500944,
+      "m_H": 0.012081222609534141}, "true_params_si": {"A": 1.8629542625822508e-06,
       "C_1h": [382199.859199835, 87609.9485902289, -51088.72494501953], "C_2h": [256678.54251320733,
-      115124.9227629577, -19.502584648592446], "E": 210000000000.0, "I": 3.52e-15,
-      "J_H": 2.37e-06, "L_1": [0.02561, 0.02561], "L_3": [4.9999999999999996e-05,
-      4.9999999999999996e-05], "R_i": [0.0, 0.0], "R_o": [0.00158, 0.00158], "a_1":
-      0.005134551320377644, "a_2": 0.0054132222540347365, "alpha_e": [0.78, 0.78],
-      "b_1": 0.007002976024683988, "b_2": 0.007049123303504469, "b_top": 0.005, "d_alpha":
-      9.094132340666704e-05, "d_x": 9.705207313463017e-05, "d_y": 107.19353741018539,
-      "eps_0": 8.849999999999999e-12, "eps_r": 2.8, "eta_b": 0.74, "eta_h": [19788.318511587873,
-      20054.222613732087], "g": 9.81, "l_b": 0.05332, "l_cr1": 0.0027400000000000002,
-      "l_cr2": 0.0020499999999999997, "m_H": 0.012, "name": "genb-plant1", "tau_y":
-      -13.37, "v_1": 0.008042265797378415, "v_2": 0.008254080338999652, "w_1": 0.009803395296304605,
-      "w_2": 0.009598580249070718}}'
+      115124.9227629577, -19.502584648592446], "E": 208541933988.11896, "I": 3.6647481571556805e-15,
+      "J_H": 2.357058713418778e-06, "L_1": [0.02583234216986973, 0.025407281913405955],
+      "L_3": [4.910876964389969e-05, 5.081678993481229e-05], "R_i": [0.0, 0.0], "R_o":
+      [0.001602731217760218, 0.0015955374396313094], "a_1": 0.005134551320377644,
+      "a_2": 0.0054132222540347365, "alpha_e": [0.768935619594716, 0.7660017579878011],
+      "b_1": 0.007002976024683988, "b_2": 0.007049123303504469, "b_top": 0.0050584248027783964,
+      "d_alpha": 9.094132340666704e-05, "d_x": 9.705207313463017e-05, "d_y": 107.19353741018539,
+      "eps_0": 8.849999999999999e-12, "eps_r": 2.8, "eta_b": 0.7251925480012932, "eta_h":
+      [19788.318511587873, 20054.222613732087], "g": 9.81, "l_b": 0.05340580418800461,
+      "l_cr1": 0.0027682724615445, "l_cr2": 0.0022893881104500942, "m_H": 0.012081222609534141,
+      "name": "genb-plant1", "tau_y": -13.37, "v_1": 0.008042265797378415, "v_2":
+      0.008254080338999652, "w_1": 0.009803395296304605, "w_2": 0.009598580249070718}}'
     run: '{"adc": {"current_bits": 16, "current_noise": 1e-06, "current_range": 0.005,
       "sample_rate": 10000.0, "voltage_bits": 16, "voltage_noise": 0.5, "voltage_range":
       3300.0}, "amplifier": {"bandwidth_hz": 500.0, "command_timeout": 0.25, "injection_amplitude":
@@ -85,14 +120,17 @@ rosbag2_bagfile_information:
       0.0193, "drop_probability": 0.01, "latency": 0.008, "mm_per_px": 0.2, "noise_px":
       0.1, "rate": 120.0}, "electrical": {"cap_deviation": [0.0, 0.02, 0.0], "cap_deviation_vref":
       3000.0, "leakage_resistance": null, "series_resistance": [2000.0, 2000.0]},
-      "epoch_ns": 1767225600000000000, "namespace": "tplat", "plant_seed": 1, "scene":
-      {"description": "No voltage; horizontal pushes of +0.15, -0.15, +0.04, -0.04,
-      +0.15 N (2 s each), 22 s", "disturbances": [{"duration": 2.0, "force_x": 0.15,
-      "start": 1.0, "type": "push"}, {"duration": 2.0, "force_x": -0.15, "start":
-      5.0, "type": "push"}, {"duration": 2.0, "force_x": 0.04, "start": 9.0, "type":
-      "push"}, {"duration": 2.0, "force_x": -0.04, "start": 13.0, "type": "push"},
-      {"duration": 2.0, "force_x": 0.15, "start": 17.0, "type": "push"}], "duration":
-      22.0, "name": "manual_pushing", "outputs": ["amplifier", "camera", "ground_truth"],
-      "params": "genb", "program": {"dv": {"type": "constant", "value": 0.0}}}, "seed":
-      0}'
+      "epoch_ns": 1767225600000000000, "fidelity": {"assembly": true, "cap_direction":
+      0.005, "drift_time_s": 600.0, "hysteresis": true, "hysteresis_scale": 1.0, "level":
+      "realistic", "parasitic_drift": 0.005, "parasitic_fraction": 0.03, "resistance_stretch_exponent":
+      2.0, "wide_draw": true}, "namespace": "tplat", "plant_seed": 1, "raw_draw":
+      false, "scene": {"description": "No voltage; horizontal pushes of +0.15, -0.15,
+      +0.04, -0.04, +0.15 N (2 s each), 22 s", "disturbances": [{"duration": 2.0,
+      "force_x": 0.15, "start": 1.0, "type": "push"}, {"duration": 2.0, "force_x":
+      -0.15, "start": 5.0, "type": "push"}, {"duration": 2.0, "force_x": 0.04, "start":
+      9.0, "type": "push"}, {"duration": 2.0, "force_x": -0.04, "start": 13.0, "type":
+      "push"}, {"duration": 2.0, "force_x": 0.15, "start": 17.0, "type": "push"}],
+      "duration": 22.0, "fidelity": "realistic", "name": "manual_pushing", "outputs":
+      ["amplifier", "camera", "ground_truth"], "params": "genb", "program": {"dv":
+      {"type": "constant", "value": 0.0}}}, "seed": 0}'
   ros_distro: kilted

@@ -18,6 +18,11 @@ the estimators' parameters, :meth:`Calibration.length_map_for` the length map an
 is the whole ``tplat calibrate all`` pipeline. It runs the RLS once per bag and re-maps the
 lengths for each stage, because the RLS outputs (capacitance, actuation voltage) do not
 depend on the length map.
+
+Two committed reference calibrations (:func:`reference_path`), one per rig fidelity of the
+reference robot (plant seed 1): ``realistic`` (the default rig, fitted on bags/sine) and
+``ideal`` (fitted on the ideal rig's sine). :func:`calibration_for_bag` picks the one that
+matches the rig a bag records when no file is given.
 """
 
 from __future__ import annotations
@@ -47,7 +52,9 @@ KIND = "tplat_calibration"
 VERSION = 1
 OFFSET_NAMES = ("a_1", "b_1", "v_1", "w_1", "a_2", "b_2", "v_2", "w_2")
 DYNAMICS_NAMES = ("l_cr1", "l_cr2", "d_alpha", "tau_y")
-REFERENCE = "calibration_reference.yaml"
+REFERENCE = "calibration_reference.yaml"  # the realistic rig's reference robot (bags/sine)
+#: the committed reference calibration of each rig fidelity (tplat_sim.rig_config.FIDELITY_LEVELS)
+REFERENCES = {"realistic": REFERENCE, "ideal": "calibration_ideal.yaml"}
 #: The sections' order in a written file.
 SECTIONS = ("length_map", "kinematics", "dynamics", "noise")
 
@@ -203,7 +210,7 @@ class Calibration:
     # ----------------------------------------------------------------- reading
     @classmethod
     def load(cls, path: str | Path | None = None) -> Calibration:
-        """A calibration file; ``None`` is the committed reference-robot calibration."""
+        """A calibration file; ``None`` is the committed reference-robot calibration (realistic rig)."""
         if path is None:
             text, source = resources.files("tplat_sensing.data").joinpath(REFERENCE).read_text(), REFERENCE
         else:
@@ -353,6 +360,30 @@ class Calibration:
     def config_with_noise(self, cfg: EkfConfig) -> EkfConfig:
         """``cfg`` with the best-fitting tuned S_f/S_h (unchanged if the file has none for its estimator)."""
         return with_noise(cfg, self.noise_for(cfg.estimator, cfg.integrator, cfg.rate_hz))
+
+
+def reference_path(fidelity: str = "realistic") -> Path:
+    """The committed reference calibration of the reference robot on a rig of ``fidelity``."""
+    if fidelity not in REFERENCES:
+        raise CalibrationError(f"no reference calibration for a rig of fidelity {fidelity!r} "
+                               f"(one of {', '.join(REFERENCES)})")  # fmt: skip
+    return Path(str(resources.files("tplat_sensing.data").joinpath(REFERENCES[fidelity])))
+
+
+def bag_fidelity(custom: dict[str, Any]) -> str | None:
+    """The rig fidelity a bag's custom data records (``plant.fidelity.level``); None for a bag without one."""
+    plant = custom.get("plant") if isinstance(custom, dict) else None
+    fid = plant.get("fidelity") if isinstance(plant, dict) else None
+    level = fid.get("level") if isinstance(fid, dict) else None
+    return level if level in REFERENCES else None
+
+
+def calibration_for_bag(calib: str | Path | None, custom: dict[str, Any]) -> Calibration:
+    """``calib`` if given; else the reference calibration of the rig the bag records (realistic if none)."""
+    if calib is not None:
+        return Calibration.load(calib)
+    level = bag_fidelity(custom)
+    return Calibration.load(None if level in (None, "realistic") else reference_path(level))
 
 
 def with_noise(cfg: EkfConfig, entry: NoiseEntry | None) -> EkfConfig:

@@ -23,7 +23,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from tplat_sensing.bag.data import BagData, load_bag
-from tplat_sensing.calibration import Calibration, actuator_outputs, fit_lengths
+from tplat_sensing.calibration import actuator_outputs, calibration_for_bag, fit_lengths
 from tplat_sensing.estimators import capacitance_rls as rls
 from tplat_sensing.estimators.actuator import ActuatorEstimator, DeaEstimates, run_actuator_stage
 from tplat_sensing.estimators.length_map import CalibratedLengthMap, PhysicsLengthMap
@@ -82,9 +82,9 @@ def replay_lengths(bag: str | Path, *, calib: str | Path | None = None, params: 
                    data: BagData | None = None) -> dict[str, Any]:  # fmt: skip
     """``tplat replay BAG --stage lengths``: run, evaluate, time."""
     params = params or load_params("genb")
-    calibration = None if physics_map else Calibration.load(calib)
-    lmap = PhysicsLengthMap.from_params(params) if calibration is None else calibration.length_map_for(params)
     data = data if data is not None else load_bag(bag)
+    calibration = None if physics_map else calibration_for_bag(calib, data.custom)
+    lmap = PhysicsLengthMap.from_params(params) if calibration is None else calibration.length_map_for(params)
     est = ActuatorEstimator(lmap, cfg)
     est.warm_up()  # compile/load the kernels outside the timed run
     out, compute_s = run_actuator_stage(data, est)
@@ -133,10 +133,10 @@ def replay_pose(bag: str | Path, *, estimator: str = "ekf2", integrator: str = "
     from tplat_sensing.estimators.pose import EkfConfig, PoseEstimator, kinematic_inversion, pose_errors
 
     nominal = params or load_params("genb")
-    calibration = Calibration.load(calib)
+    data = data if data is not None else load_bag(bag, progress=progress)  # data: the bag already loaded
+    calibration = calibration_for_bag(calib, data.custom)  # without --calib: the reference of the bag's rig
     # the open-loop model always takes the identified dynamics; the EKF where calibration found them better
     p = calibration.apply_to(nominal, use_dynamics=True if estimator == "model" else None)
-    data = data if data is not None else load_bag(bag, progress=progress)  # data: the bag already loaded
     if progress is not None:
         progress("actuator stage (RLS + length map)", 1.0)
     actuator = ActuatorEstimator(calibration.length_map_for(nominal))

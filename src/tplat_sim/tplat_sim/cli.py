@@ -37,7 +37,13 @@ from typing import Any
 from tplat_sensing.bag.cdr import CdrError
 from tplat_sensing.bag.reader import BagError
 from tplat_sensing.bag.writer import BagWriteError
-from tplat_sensing.calibration import Calibration, CalibrationError, CalibrationFailed
+from tplat_sensing.calibration import (
+    Calibration,
+    CalibrationError,
+    CalibrationFailed,
+    calibration_for_bag,
+    reference_path,
+)
 from tplat_sensing.hysteresis_id import TensileDataError
 from tplat_sensing.params import ParameterError, TPlatformParams, load_params
 from tplat_sim.fileio import atomic_write_text
@@ -191,6 +197,7 @@ def cmd_control_study(args: argparse.Namespace) -> int:
 
     _check_outputs(args, args.out)
     res = control_study(args.robots, first_seed=args.first_seed, workers=args.workers,
+                        **({"fidelity": args.fidelity} if args.fidelity else {}),
                         progress=lambda m: print(m, file=sys.stderr, flush=True))  # fmt: skip
     if args.out:
         atomic_write_text(args.out, _dumps(res))
@@ -298,7 +305,7 @@ def _scene_with_overrides(args: argparse.Namespace) -> Any:
 def _add_fidelity_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--fidelity", choices=("ideal", "realistic"),
                    help="the rig: 'ideal' (the estimators' own model) or 'realistic' (hysteresis, parasitics, "
-                        "tolerances, assembly; docs/design-notes.md sec. 12); default: the scene's (ideal)")  # fmt: skip
+                        "tolerances, assembly; docs/design-notes.md sec. 12); default: the scene's (realistic unless it says)")  # fmt: skip
     p.add_argument("--raw-draw", action="store_true",
                    help="realistic rig: skip the assembly step (the raw population, which may not switch)")  # fmt: skip
 
@@ -514,8 +521,8 @@ def cmd_tune(args: argparse.Namespace) -> int:
     nominal = load_params(args.params)
     configs = _parse_configs(args.configs)
     _check_outputs(args, args.output)
-    calibration = Calibration.load(args.calib)
     data = _load_bag(args)
+    calibration = calibration_for_bag(args.calib, data.custom)
     problem = pose_problem(data, actuator_outputs(data, nominal), calibration, nominal).window(args.seconds)
     print(f"tuning S_f, S_h on {args.bag} ({problem.duration:.1f} s) with {calibration.source}")
     entries = tune_configs(problem, configs, max_evals=args.max_evals, log=(lambda _m: None) if args.json else print)
@@ -536,8 +543,8 @@ def cmd_calibrate_dynamics(args: argparse.Namespace) -> int:
 
     _check_outputs(args, args.output)
     nominal = load_params(args.params)
-    calibration = Calibration.load(args.calib)
     data = _load_bag(args)
+    calibration = calibration_for_bag(args.calib, data.custom)
     raw = identify_dynamics(pose_problem(data, actuator_outputs(data, nominal), calibration, nominal,
                                          use_dynamics=False))  # fmt: skip
     section = DynamicsCalibration(dict(raw["values_si"]), bool(raw["use_in_ekf"]), dict(raw["fit"]))
@@ -738,9 +745,9 @@ def cmd_stress_estimators(args: argparse.Namespace) -> int:
     from tplat_sim.scene import load_scene, scene_from_mapping
 
     t0 = time.perf_counter()
-    calib = Calibration.load(args.calib)
     nominal = load_params("genb")
     data = load_bag(args.bag)
+    calib = calibration_for_bag(args.calib, data.custom)
     if not len(data.truth_stamp):
         raise ParameterError(f"{args.bag}: needs ground truth (a simulator bag)")
     if args.quick:  # the first 8 s: the settled filter, faults at 3 s, re-acquisition
@@ -778,9 +785,12 @@ def cmd_stress_long_haul(args: argparse.Namespace) -> int:
     from tplat_sim.analysis.long_haul import format_report, long_haul
     from tplat_sim.scene import load_scene
 
-    calib = Calibration.load(args.calib)
+    scene = load_scene(args.scene)
+    if args.fidelity:
+        scene = scene.with_fidelity(args.fidelity)
+    calib = Calibration.load(args.calib or reference_path(scene.fidelity.level))
     log = (lambda _m: None) if args.json else (lambda m: print("  " + m, flush=True))
-    res = long_haul(load_scene(args.scene), args.hours, calib,
+    res = long_haul(scene, args.hours, calib,
                     EkfConfig(estimator=args.estimator, integrator=args.integrator), seed=args.seed,
                     plant_seed=args.plant_seed, window_s=args.window, progress=log)  # fmt: skip
     print(_dumps(res) if args.json else format_report(res))
@@ -1325,7 +1335,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     lh.add_argument("--seed", type=SEED, default=0)
     lh.add_argument("--plant-seed", type=SEED, default=1)
-    lh.add_argument("--calib", help="calibration YAML (default: the committed reference-robot calibration)")
+    lh.add_argument("--calib", help="calibration YAML (default: the committed reference calibration of the rig)")
+    lh.add_argument("--fidelity", choices=("ideal", "realistic"), help="the rig (default: the scene's, realistic)")
     lh.add_argument("--json", action="store_true")
     lh.set_defaults(func=cmd_stress_long_haul)
 
@@ -1337,7 +1348,11 @@ def build_parser() -> argparse.ArgumentParser:
     cs.add_argument("--estimator", choices=("ekf2", "ekf3"), default="ekf2")
     cs.add_argument("--plant-seed", type=SEED, default=1)
     cs.add_argument("--seed", type=SEED, default=0)
-    cs.add_argument("--fidelity", choices=("ideal", "realistic"))
+    cs.add_argument(
+        "--fidelity",
+        choices=("ideal", "realistic"),
+        help="the plant rig (default realistic); the controller takes that rig's reference calibration",
+    )
     cs.add_argument("--calib", help="calibration YAML (default: the committed reference-robot calibration)")
     cs.add_argument("--plot", metavar="PNG", help="reference, truth, estimate and voltages")
     cs.add_argument(
@@ -1350,6 +1365,7 @@ def build_parser() -> argparse.ArgumentParser:
     cst.add_argument("--robots", type=_number(1, 1000, integer=True), default=20, help="accepted robots (default 20)")
     cst.add_argument("--first-seed", type=SEED, default=2, help="first plant seed drawn (default 2)")
     cst.add_argument("--workers", type=_number(1, 64, integer=True), default=2, help="processes (default 2)")
+    cst.add_argument("--fidelity", choices=("ideal", "realistic"), help="the robots' rig (default realistic)")
     cst.add_argument("--out", metavar="JSON", help="also write the rows and the summary here")
     cst.add_argument("--force", action="store_true", help="replace an existing --out file")
     cst.add_argument("--json", action="store_true")

@@ -29,7 +29,7 @@ import numpy as np
 
 from tplat_sensing.bag import cdr
 from tplat_sensing.bag.writer import QOS_RELIABLE, BagWriter
-from tplat_sensing.calibration import Calibration
+from tplat_sensing.calibration import Calibration, calibration_for_bag, reference_path
 from tplat_sensing.control import (
     CONTROL_RATE_HZ,
     CONTROL_SCENES,
@@ -105,7 +105,7 @@ def control_sim(scene: str, *, controller: str = "sensorless", estimator: str = 
         raise ValueError(f"unknown controller {controller!r} (available: {', '.join(CONTROLLERS)})")
     cs = CONTROL_SCENES[scene]
     sim = RigSimulator(control_plant_scene(scene, fidelity), seed=seed, plant_seed=plant_seed)
-    calibration = Calibration.load(calib)
+    calibration = Calibration.load(calib or reference_path(sim.fidelity.level))  # the reference of the rig simulated
     nominal = load_params("genb")
     params = calibration.apply_to(nominal)
     act = ActuatorEstimator(calibration.length_map_for(nominal))
@@ -386,7 +386,8 @@ def live_control_metrics(
     # the scene ends with the last plant sample; the controller's safe stop after it (no more poses) is not the run's
     end = int(truth[-1]["header"]["stamp_ns"])
     states = [st for st in states if int(st["header"]["stamp_ns"]) <= end]
-    ctrl = WellController(Calibration.load(calib).apply_to(load_params("genb"), use_dynamics=True))
+    ctrl = WellController(calibration_for_bag(calib, reader.custom_data()).apply_to(load_params("genb"),
+                                                                                   use_dynamics=True))  # fmt: skip
     ref = Reference(cs, ctrl)
     t0 = sec(states[0]["header"]["stamp_ns"])
     events, prev = [], "waiting"

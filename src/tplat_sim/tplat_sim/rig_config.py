@@ -14,7 +14,7 @@ from dataclasses import dataclass, fields
 from typing import Any
 
 __all__ = ["SceneError", "AmplifierConfig", "ElectricalConfig", "AdcConfig", "CameraConfig", "MismatchConfig",
-           "FidelityConfig", "fidelity_from", "FIDELITY_LEVELS",
+           "FidelityConfig", "fidelity_from", "FIDELITY_LEVELS", "DEFAULT_FIDELITY",
            "V_LIMIT", "SLEW_RATE_LIMIT", "BANDWIDTH_LIMIT_HZ", "PUSH_FORCE_LIMIT", "PUSH_MOMENT_LIMIT",
            "from_dict", "check_range"]  # fmt: skip
 
@@ -233,15 +233,22 @@ REALISTIC = {"hysteresis": True, "hysteresis_scale": 1.0, "parasitic_fraction": 
              "assembly": True}  # fmt: skip
 
 
+#: the level of a scene without a ``fidelity`` key (``tplat sim``, ``tplat run``, ``make demo``, bags/)
+DEFAULT_FIDELITY = "realistic"
+
+
 def fidelity_from(spec: Any, where: str = "fidelity") -> FidelityConfig:
-    """A :class:`FidelityConfig` from a scene's ``fidelity`` entry: a level name or a mapping with ``level``."""
+    """A :class:`FidelityConfig` from a scene's ``fidelity`` entry: a level name or a mapping with ``level``.
+
+    No entry is :data:`DEFAULT_FIDELITY`; a mapping without ``level`` overrides that level's defaults.
+    """
     if spec is None or spec == {}:
-        return FidelityConfig()
+        spec = {"level": DEFAULT_FIDELITY}
     if isinstance(spec, str):
         spec = {"level": spec}
     if not isinstance(spec, dict):
         raise SceneError(f"{where}: expected 'ideal', 'realistic' or a mapping, got {spec!r}")
-    level = spec.get("level", "ideal")
+    level = spec.get("level", DEFAULT_FIDELITY)
     if level not in FIDELITY_LEVELS:
         raise SceneError(f"{where}.level: {level!r} is not one of {', '.join(FIDELITY_LEVELS)}")
     base = dict(REALISTIC) if level == "realistic" else {}

@@ -149,7 +149,7 @@ class Scene:
     camera: dict[str, Any] = field(default_factory=dict)
     outputs: tuple[str, ...] = ("amplifier", "camera", "ground_truth")
     initial_well: str = "positive"
-    fidelity: rig_config.FidelityConfig = field(default_factory=rig_config.FidelityConfig)
+    fidelity: rig_config.FidelityConfig = field(default_factory=lambda: rig_config.fidelity_from(None))
     raw: dict[str, Any] = field(default_factory=dict, compare=False, repr=False)
 
     def voltages(self, t: F64) -> F64:

@@ -24,17 +24,20 @@ from typing import Any
 
 import numpy as np
 
+from tplat_sim.rig_config import DEFAULT_FIDELITY
+
 SCENES = ("track_steps", "track_sine", "hold_under_push")
 CONTROLLERS = ("sensorless", "openloop")
 
 
-def accepted(plant_seed: int) -> tuple[bool, str]:
-    """Bistable at 0 V and switchable both ways within +-3 kV (the drawn robot's own statics)."""
+def accepted(plant_seed: int, fidelity: str = DEFAULT_FIDELITY) -> tuple[bool, str]:
+    """Bistable at 0 V and switchable both ways within +-3 kV (the drawn robot's own statics; on the realistic
+    rig the robot as built, which its assembly step already brought there, docs/design-notes.md sec. 12)."""
     from tplat_sensing.control import V_MAX, WellMap
     from tplat_sim.plant import RigSimulator
     from tplat_sim.scene import load_scene
 
-    params = RigSimulator(load_scene("steps").with_duration(0.01), plant_seed=plant_seed).params
+    params = RigSimulator(load_scene("steps").with_duration(0.01).with_fidelity(fidelity), plant_seed=plant_seed).params
     wm = WellMap(params)
     if not wm.bistable:
         return False, "monostable"
@@ -45,7 +48,7 @@ def accepted(plant_seed: int) -> tuple[bool, str]:
     return True, ""
 
 
-def robot_row(plant_seed: int, seed: int = 0) -> dict[str, Any]:
+def robot_row(plant_seed: int, seed: int = 0, fidelity: str = DEFAULT_FIDELITY) -> dict[str, Any]:
     """Calibrate one robot on its own sine bag, then every scene x controller in closed loop."""
     from tplat_sensing.calibration import calibrate_all
     from tplat_sensing.estimators.pose import EkfConfig
@@ -59,7 +62,7 @@ def robot_row(plant_seed: int, seed: int = 0) -> dict[str, Any]:
     row: dict[str, Any] = {"plant_seed": plant_seed}
     with tempfile.TemporaryDirectory() as tmp:
         bag = Path(tmp) / "sine"
-        simulate_to_bag(load_scene("sine"), bag, seed=seed + 100, plant_seed=plant_seed)
+        simulate_to_bag(load_scene("sine").with_fidelity(fidelity), bag, seed=seed + 100, plant_seed=plant_seed)
         calib = calibrate_all(load_bag(bag), load_params("genb"), [EkfConfig()], bag=str(bag), log=lambda _m: None)
         if calib.invalid:
             row.update(calibrated=False, refused="; ".join(calib.invalid), wall_s=time.perf_counter() - t0)
@@ -69,7 +72,8 @@ def robot_row(plant_seed: int, seed: int = 0) -> dict[str, Any]:
         row["calibrated"] = True
         for scene in SCENES:
             for controller in CONTROLLERS:
-                m, _tr = control_sim(scene, controller=controller, plant_seed=plant_seed, seed=seed, calib=str(path))
+                m, _tr = control_sim(scene, controller=controller, plant_seed=plant_seed, seed=seed, calib=str(path),
+                                     fidelity=fidelity)  # fmt: skip
                 row[f"{scene}/{controller}"] = {k: m[k] for k in (
                     "tracking_rms", "steady_rms_alpha_deg", "switches", "peak_push_deviation_deg",
                     "recovered_after_flip_s", "safe_stops", "switch_aborts", "max_voltage_v", "switch_impossible")}  # fmt: skip
@@ -108,22 +112,22 @@ def summarise(rows: list[dict[str, Any]]) -> dict[str, Any]:
 
 
 def control_study(robots: int = 20, *, first_seed: int = 2, workers: int = 2, seed: int = 0,
-                  progress: Any = print) -> dict[str, Any]:  # fmt: skip
+                  fidelity: str = DEFAULT_FIDELITY, progress: Any = print) -> dict[str, Any]:  # fmt: skip
     """Draw robots from ``first_seed`` upwards until ``robots`` are accepted; run them; rows and summary."""
     t0 = time.perf_counter()
     chosen, skipped = [], []
     ps = first_seed
     while len(chosen) < robots:
-        ok, why = accepted(ps)
+        ok, why = accepted(ps, fidelity)
         (chosen if ok else skipped).append(ps if ok else {"plant_seed": ps, "reason": why})
         ps += 1
     progress(f"control study: {robots} accepted robots (plant seeds {chosen[0]}..{chosen[-1]}; "
              f"{len(skipped)} draws not accepted)")  # fmt: skip
     rows: list[dict[str, Any]] = []
     with ProcessPoolExecutor(max_workers=max(1, workers)) as pool:
-        for row in pool.map(robot_row, chosen, [seed] * len(chosen)):
+        for row in pool.map(robot_row, chosen, [seed] * len(chosen), [fidelity] * len(chosen)):
             rows.append(row)
             tag = "calibrated" if row.get("calibrated") else f"refused ({row.get('refused')})"
             progress(f"  robot {row['plant_seed']}: {tag}, {row['wall_s']:.0f} s ({len(rows)}/{robots})")
     return {"rows": rows, "not_accepted": skipped, "summary": summarise(rows), "wall_s": time.perf_counter() - t0,
-            "workers": workers}  # fmt: skip
+            "workers": workers, "fidelity": fidelity}  # fmt: skip

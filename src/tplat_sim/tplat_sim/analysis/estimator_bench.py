@@ -21,7 +21,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from tplat_sensing.calibration import Calibration, NoiseEntry, with_noise
+from tplat_sensing.calibration import NoiseEntry, calibration_for_bag, with_noise
 from tplat_sensing.estimators.actuator import ActuatorEstimator
 from tplat_sensing.estimators.pose import EkfConfig, PoseEstimator, pose_errors
 from tplat_sensing.params import load_params
@@ -40,9 +40,9 @@ def bench_estimators(bag: str | Path, out_dir: str | Path, *, quick: bool = Fals
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     nominal = load_params("genb")
-    cal = Calibration.load()
-    params = cal.apply_to(nominal)
     data = load_bag(bag)
+    cal = calibration_for_bag(None, data.custom)  # the reference calibration of the bag's rig
+    params = cal.apply_to(nominal)
     if quick:  # the first 12 s: one well switch each way
         data = data.first_seconds(12.0)
     dea, _ = run_actuator_stage(data, ActuatorEstimator(cal.length_map_for(nominal)))

@@ -2,8 +2,10 @@
 
 Realistic: the five scenes of Table 5.1 simulated on the realistic rig (plant seed 1, noise seed 0),
 a calibration by ``calibrate all`` on its ``sine`` bag, then every scene replayed with EKF2
-(RK4), EKF3 (SDIRK) and the open-loop model, all at 1 kHz. Ideal: the committed reference bags
-with the committed calibration. The estimators are used as they are: nothing is tuned for the
+(RK4), EKF3 (SDIRK) and the open-loop model, all at 1 kHz; these are the committed bags/ and
+the committed reference calibration, remade (scripts/make_reference_bags.sh). Ideal: the same
+scenes and seeds on the ideal rig, with the committed ideal reference calibration (fitted on
+that sine). The estimators are used as they are: nothing is tuned for the
 realistic rig beyond what ``calibrate all`` does on its sine bag.
 """
 
@@ -47,7 +49,7 @@ def _replay_all(bags: dict[str, Path], calib: str | Path | None) -> dict[str, An
 
 
 def rig_tables(out_dir: str | Path, *, seed: int = 0, plant_seed: int = 1, max_evals: int = 150,
-               force: bool = False, ideal_bags: str | Path = "bags", log: Any = print) -> dict[str, Any]:  # fmt: skip
+               force: bool = False, ideal_bags: str | Path | None = None, log: Any = print) -> dict[str, Any]:  # fmt: skip
     """Simulate the realistic bags, calibrate on their sine, replay; and the ideal table beside it."""
     out = Path(out_dir)
     t0 = time.perf_counter()
@@ -74,7 +76,13 @@ def rig_tables(out_dir: str | Path, *, seed: int = 0, plant_seed: int = 1, max_e
     else:
         refused = list(Calibration.load(calib_path).invalid)
     realistic = _replay_all(bags, calib_path)
-    ideal = _replay_all({s: Path(ideal_bags) / s for s in SCENES}, None)
+    ideal_dir = out / "ideal" if ideal_bags is None else Path(ideal_bags)
+    for scene in SCENES:
+        if not (ideal_dir / scene / "metadata.yaml").is_file() or (force and ideal_bags is None):
+            s = simulate_to_bag(load_scene(scene).with_fidelity("ideal"), ideal_dir / scene, seed=seed,
+                                plant_seed=plant_seed, overwrite=True)  # fmt: skip
+            log(f"  simulated {scene} (ideal) in {s['wall_s']:.0f} s")
+    ideal = _replay_all({s: ideal_dir / s for s in SCENES}, None)  # None: the ideal reference (the bags' rig)
     return {"realistic": realistic, "ideal": ideal, "thesis_real_rig": THESIS, "calibration": str(calib_path),
             "calibration_refusal_reasons": refused, "plant": plant, "seconds": time.perf_counter() - t0}  # fmt: skip
 
@@ -85,7 +93,7 @@ def format_tables(res: dict[str, Any]) -> str:
         return s + (" (div)" if d.get("diverged") else "")
 
     lines = []
-    for title, key in (("ideal rig (bags/, committed calibration)", "ideal"),
+    for title, key in (("ideal rig (plant seed 1, ideal reference calibration)", "ideal"),
                        ("realistic rig (plant seed 1, calibrated on its sine)", "realistic")):  # fmt: skip
         lines += [
             f"{title}: RMS q_x mm / q_y mm / alpha deg",

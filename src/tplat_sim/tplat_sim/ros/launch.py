@@ -22,6 +22,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from tplat_sensing.calibration import reference_path
 from tplat_sim.scene import Scene
 
 
@@ -102,6 +103,8 @@ def run_scene(scene_ref: str, scene: Scene, *, ns: str = "tplat", record: str | 
     node's CPU seconds and lifetime: ``report["cpu"][name] = {"cpu_s", "wall_s"}``.
     """
     py = sys.executable
+    if not calib:  # the reference calibration of the rig this run simulates (ideal or realistic)
+        calib = str(reference_path((scene.with_fidelity(fidelity) if fidelity else scene).fidelity.level))
     scene_arg = scene_ref if not Path(scene_ref).is_file() else str(Path(scene_ref).resolve())
     common: dict[str, object] = {"scene": scene_arg, "seed": seed, "plant_seed": plant_seed}
     if fidelity:  # rcl cannot parse an empty override ('-p fidelity:=')
