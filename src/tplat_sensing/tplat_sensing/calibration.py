@@ -163,6 +163,7 @@ class NoiseEntry:
     s_f: tuple[float, ...]
     s_h: tuple[float, float]
     info: dict[str, Any] = field(default_factory=dict, compare=False)  # rms_before/after, cost, evaluations, ...
+    augment: tuple[str, ...] = ()  # EKF2's optional states (EkfConfig.augment): s_f = [EKF2's four, s_d, s_b]
 
     @classmethod
     def from_dict(cls, d: Any, where: str) -> NoiseEntry:
@@ -173,10 +174,20 @@ class NoiseEntry:
         if not isinstance(integ, str) or integ not in INTEGRATORS:
             raise CalibrationError(f"{where}.integrator: must be one of {', '.join(INTEGRATORS)}, got {integ!r}")
         rate = _number(d.get("rate_hz"), f"{where}.rate_hz", lo=1.0, hi=1e6)
-        s_f = _vector(d.get("s_f"), f"{where}.s_f", 4 if est == "ekf2" else 6, positive=True)
+        augment = d.get("augment", [])
+        if not (isinstance(augment, list) and all(isinstance(a, str) for a in augment)):
+            raise CalibrationError(f"{where}.augment: a list of optional EKF2 states, got {augment!r}")
+        try:
+            augment = EkfConfig(estimator=est, augment=tuple(augment)).augment
+        except ValueError as exc:
+            raise CalibrationError(f"{where}.{exc}") from None
+        s_f = _vector(d.get("s_f"), f"{where}.s_f", 8 if augment else (4 if est == "ekf2" else 6),
+                      positive=not augment)  # fmt: skip
+        if augment and not (min(s_f[:4]) > 0 and min(s_f) >= 0):
+            raise CalibrationError(f"{where}.s_f: EKF2's four terms positive, the optional ones >= 0")
         s_h = _vector(d.get("s_h"), f"{where}.s_h", 2, positive=True)
-        info = {k: v for k, v in d.items() if k not in ("estimator", "integrator", "rate_hz", "s_f", "s_h")}
-        return cls(est, integ, rate, s_f, (s_h[0], s_h[1]), info)
+        info = {k: v for k, v in d.items() if k not in ("estimator", "integrator", "rate_hz", "s_f", "s_h", "augment")}
+        return cls(est, integ, rate, s_f, (s_h[0], s_h[1]), info, augment)
 
     @classmethod
     def from_tuning(cls, result: dict[str, Any]) -> NoiseEntry:
@@ -185,11 +196,12 @@ class NoiseEntry:
 
     def as_dict(self) -> dict[str, Any]:
         return {"estimator": self.estimator, "integrator": self.integrator, "rate_hz": self.rate_hz,
+                **({"augment": list(self.augment)} if self.augment else {}),
                 "s_f": list(self.s_f), "s_h": list(self.s_h), **self.info}  # fmt: skip
 
     @property
     def label(self) -> str:
-        return f"{self.estimator}/{self.integrator}/{self.rate_hz:g} Hz"
+        return f"{'+'.join((self.estimator, *self.augment))}/{self.integrator}/{self.rate_hz:g} Hz"
 
 
 # --------------------------------------------------------------------------- the file
@@ -345,12 +357,16 @@ class Calibration:
                                    "or use the physics map)")  # fmt: skip
         return self.length_map
 
-    def noise_for(self, estimator: str, integrator: str, rate_hz: float) -> NoiseEntry | None:
+    def noise_for(self, estimator: str, integrator: str, rate_hz: float,
+                  augment: tuple[str, ...] = ()) -> NoiseEntry | None:  # fmt: skip
         """The tuned entry that fits a configuration best: exact, then same integrator, then same estimator.
 
-        Among several, the nearest rate on a log scale.
+        Among several, the nearest rate on a log scale. An augmented EKF2 takes an augmented entry if there
+        is one, else a plain EKF2 entry (its four S_f terms and S_h; the augmented terms keep their values).
         """
-        same = [e for e in self.noise if e.estimator == estimator]
+        same = [e for e in self.noise if e.estimator == estimator and e.augment == tuple(augment)]
+        if augment and not same:
+            same = [e for e in self.noise if e.estimator == estimator and not e.augment]
         for pick in ([e for e in same if e.integrator == integrator and e.rate_hz == float(rate_hz)],
                      [e for e in same if e.integrator == integrator], same):  # fmt: skip
             if pick:
@@ -359,7 +375,7 @@ class Calibration:
 
     def config_with_noise(self, cfg: EkfConfig) -> EkfConfig:
         """``cfg`` with the best-fitting tuned S_f/S_h (unchanged if the file has none for its estimator)."""
-        return with_noise(cfg, self.noise_for(cfg.estimator, cfg.integrator, cfg.rate_hz))
+        return with_noise(cfg, self.noise_for(cfg.estimator, cfg.integrator, cfg.rate_hz, cfg.augment))
 
 
 def reference_path(fidelity: str = "realistic") -> Path:
@@ -390,8 +406,15 @@ def with_noise(cfg: EkfConfig, entry: NoiseEntry | None) -> EkfConfig:
     """``cfg`` with S_f/S_h of ``entry`` (unchanged if None)."""
     if entry is None:
         return cfg
+    if cfg.augment and entry.estimator == cfg.estimator and not entry.augment and len(entry.s_f) == 4:
+        return replace(cfg, s_f2=tuple(entry.s_f), s_h=tuple(entry.s_h))  # the augmented terms as configured
     if entry.estimator != cfg.estimator or len(entry.s_f) != cfg.n:
-        raise CalibrationError(f"noise entry {entry.label}: S_f needs {cfg.n} values for {cfg.estimator}")
+        raise CalibrationError(f"noise entry {entry.label}: S_f needs {cfg.n} values for {cfg.label}")
+    if cfg.augment:  # the entry's terms of the states cfg has (an inactive state's noise is zero anyway)
+        sf = tuple(entry.s_f)
+        s_d = tuple(sf[4 + i] if sf[4 + i] > 0 else cfg.s_d[i] for i in range(2))
+        s_b = tuple(sf[6 + i] if sf[6 + i] > 0 else cfg.s_b[i] for i in range(2))
+        return replace(cfg, s_f2=sf[:4], s_d=s_d, s_b=s_b, s_h=tuple(entry.s_h))
     key = "s_f2" if cfg.estimator == "ekf2" else "s_f3"
     return replace(cfg, **{key: tuple(entry.s_f), "s_h": tuple(entry.s_h)})
 

@@ -126,6 +126,7 @@ def calibrate_lengths(bag: str | Path, *, params: TPlatformParams | None = None,
 
 
 def replay_pose(bag: str | Path, *, estimator: str = "ekf2", integrator: str = "rk4", rate_hz: float = 1000.0,
+                augment: tuple[str, ...] | str = (),
                 calib: str | Path | None = None, params: TPlatformParams | None = None,
                 progress: Callable[[str, float], None] | None = None,
                 data: BagData | None = None) -> tuple[dict[str, Any], Any]:  # fmt: skip
@@ -148,8 +149,8 @@ def replay_pose(bag: str | Path, *, estimator: str = "ekf2", integrator: str = "
     t0 = time.perf_counter()
     noise_used = None
     if estimator in ("ekf2", "ekf3"):
-        cfg = EkfConfig(estimator=estimator, integrator=integrator, rate_hz=rate_hz)
-        noise = calibration.noise_for(estimator, integrator, rate_hz)
+        cfg = EkfConfig(estimator=estimator, integrator=integrator, rate_hz=rate_hz, augment=augment)
+        noise = calibration.noise_for(estimator, integrator, rate_hz, cfg.augment)
         cfg = calibration.config_with_noise(cfg)
         noise_used = "default" if noise is None else f"tuned {noise.label}"
         pe = PoseEstimator(p, cfg)
@@ -177,6 +178,7 @@ def replay_pose(bag: str | Path, *, estimator: str = "ekf2", integrator: str = "
             stability[f"rms_{name}_minute"] = pose_errors(track, data.camera_stamp[sel], data.camera_q[sel])["rms"]
     res = {
         "estimator": estimator,
+        **({"augment": list(cfg.augment)} if estimator in ("ekf2", "ekf3") and cfg.augment else {}),
         "integrator": integrator,
         "rate_hz": rate_hz,
         **err,

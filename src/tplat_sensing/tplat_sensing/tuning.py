@@ -93,15 +93,23 @@ def tune_noise(problem: PoseProblem, base: EkfConfig, *, max_evals: int = 150, d
     """Diagonal S_f and S_h of ``base``'s estimator minimising the camera pose error (sec. 5.2.4)."""
     from scipy.optimize import minimize
 
-    sf0 = np.asarray(base.s_f, float)
+    sf_all = np.asarray(base.s_f, float)
+    on = base.active()  # an augmented filter's inactive states have no noise to tune
+    sf0 = sf_all[on]
     sh0 = np.asarray(base.s_h, float)
     x0 = np.log10(np.r_[sf0, sh0])
     n_f = len(sf0)
 
     def cfg_of(x: F64) -> EkfConfig:
-        v = 10.0 ** np.asarray(x, float)
+        v = [float(a) for a in 10.0 ** np.asarray(x, float)]
         key = "s_f2" if base.estimator == "ekf2" else "s_f3"
-        return EkfConfig(**{**base.__dict__, key: tuple(map(float, v[:n_f])), "s_h": tuple(map(float, v[n_f:]))})
+        if base.augment:  # S_f = [EKF2's four, s_d (2), s_b (2)]: the active optional states' noise is tuned too
+            full = sf_all.copy()
+            full[on] = v[:n_f]
+            full = np.where(on, full, np.r_[base.s_f2, base.s_d, base.s_b])
+            return EkfConfig(**{**base.__dict__, key: tuple(full[:4]), "s_d": tuple(full[4:6]),
+                                "s_b": tuple(full[6:8]), "s_h": tuple(v[n_f:])})  # fmt: skip
+        return EkfConfig(**{**base.__dict__, key: tuple(v[:n_f]), "s_h": tuple(v[n_f:])})
 
     history: list[float] = []
 
@@ -122,6 +130,7 @@ def tune_noise(problem: PoseProblem, base: EkfConfig, *, max_evals: int = 150, d
         best, after = base, before
     return {
         "estimator": base.estimator, "integrator": base.integrator, "rate_hz": float(base.rate_hz),
+        **({"augment": list(base.augment)} if base.augment else {}),
         "s_f": [float(v) for v in best.s_f], "s_h": [float(v) for v in best.s_h],
         "rms_before": before["rms"], "rms_after": after["rms"],
         "mean_nis_after": after["mean_nis"], "cost_before": pose_cost(before, nis_weight),

@@ -665,7 +665,8 @@ def cmd_replay(args: argparse.Namespace) -> int:
         try:
             data = _load_bag(args, progress=bar)  # read once: the replay and --plot use it
             res, _track = replay_pose(args.bag, estimator=args.estimator, integrator=args.integrator, rate_hz=args.rate,
-                                      calib=args.calib, params=load_params(args.params), progress=bar, data=data)  # fmt: skip
+                                      calib=args.calib, params=load_params(args.params), progress=bar, data=data,
+                                      augment=args.augment)  # fmt: skip
         except ValueError as exc:
             raise ParameterError(str(exc)) from None
         finally:
@@ -1292,6 +1293,9 @@ def build_parser() -> argparse.ArgumentParser:
         "--stage", default="pose", help="pose (default): the whole chain to the pose; lengths: RLS + length map only"
     )
     rp.add_argument("--estimator", default="ekf2", choices=("ekf2", "ekf3", "model", "kinematic"))
+    rp.add_argument("--augment", default="", metavar="STATES",
+                    help="EKF2's optional random-walk states, comma-separated: force, moment, bias "
+                         "(docs/design-notes.md sec. 14; default none)")  # fmt: skip
     rp.add_argument("--integrator", default="rk4", choices=("euler", "rk4", "rk45", "sdirk"),
                     help="prediction integrator; sdirk is the stiff one for EKF3 at 1 kHz")  # fmt: skip
     rp.add_argument(

@@ -49,6 +49,27 @@ F64 = NDArray[np.float64]
 
 INTEGRATORS = {"euler": 0, "rk4": 1, "rk45": 2, "sdirk": 3}
 MODELS = {"ekf2": 0, "ekf3": 1}
+#: kernel model code of EKF2 augmented with random-walk states (issue 10, part 2):
+#: x = [q_x, alpha, q_x_dot, alpha_dot, d_x, d_alpha, b_1, b_2]. d = [d_x, d_alpha] is an external
+#: generalised force on r = (q_x, alpha) of (4.22) [N, N m] (pushes, the DEAs' hysteresis stress),
+#: entering (4.26) as J_qr^T w with w = [d_x, 0, d_alpha]; b_j is a bias of DEA j's length [m]
+#: (the length map's error), z = l_DE(q(r)) + b. A state with zero variance and zero noise is
+#: inactive: its row and column of P stay exactly zero (identity row of the transition, zero gain),
+#: and the definiteness check leaves it out (:func:`_is_pd`).
+EKF2_AUGMENTED = 2
+N_AUGMENTED = 8
+#: the optional states (EkfConfig.augment) and their indices in the augmented state
+AUGMENT_STATES = {"force": (4,), "moment": (5,), "bias": (6, 7)}
+
+
+def model_code(estimator: str, augment: bool = False) -> int:
+    """The kernel's model code of an estimator (``augment``: EKF2 with force and length-bias states)."""
+    if augment:
+        if estimator != "ekf2":
+            raise ValueError(f"the augmented states exist for ekf2 only, not {estimator!r}")
+        return EKF2_AUGMENTED
+    return MODELS[estimator]
+
 
 _red_fA = kernels.reduced_rhs_jacobian
 _full_fA = kernels.full_rhs_jacobian
@@ -75,19 +96,52 @@ _DP_B4 = np.array([5179 / 57600, 0, 7571 / 16695, 393 / 640, -92097 / 339200, 18
 
 
 @numba.njit(cache=True, error_model="numpy")
+def _augmented_fA(x: F64, u: F64, p: F64, f: F64, A: F64) -> None:
+    """f and A = df/dx of EKF2 with the random-walk states (:data:`EKF2_AUGMENTED`).
+
+    d/dt [d, b] = 0 (their noise is in S_f). The reduced model is affine in w, so
+    df/dd = f(d + e_i) - f(d) column by column is exact up to rounding (it is
+    [0; M_r^-1] of (4.24); the reference EKF computes it from M_r).
+    """
+    w = np.zeros(3)
+    w[0], w[2] = x[4], x[5]
+    f4, A4, f_e = np.empty(4), np.empty((4, 4)), np.empty(4)
+    _red_fA(x[:4], u, w, p, f4, A4)
+    for i in range(N_AUGMENTED):
+        f[i] = f4[i] if i < 4 else 0.0
+        for j in range(N_AUGMENTED):
+            A[i, j] = A4[i, j] if (i < 4 and j < 4) else 0.0
+    for c, wi in ((4, 0), (5, 2)):
+        w[wi] += 1.0
+        _red_f(x[:4], u, w, p, f_e)
+        w[wi] -= 1.0
+        for i in range(4):
+            A[i, c] = f_e[i] - f4[i]
+
+
+@numba.njit(cache=True, error_model="numpy")
 def _fA(model: int, x: F64, u: F64, w: F64, p: F64, f: F64, A: F64) -> None:
     if model == 0:
         _red_fA(x, u, w, p, f, A)
-    else:
+    elif model == 1:
         _full_fA(x, u, w, p, f, A)
+    else:
+        _augmented_fA(x, u, p, f, A)
 
 
 @numba.njit(cache=True, error_model="numpy")
 def _f(model: int, x: F64, u: F64, w: F64, p: F64, f: F64) -> None:
     if model == 0:
         _red_f(x, u, w, p, f)
-    else:
+    elif model == 1:
         _full_f(x, u, w, p, f)
+    else:
+        wa = np.zeros(3)
+        wa[0], wa[2] = x[4], x[5]
+        f4 = np.empty(4)
+        _red_f(x[:4], u, wa, p, f4)
+        for i in range(N_AUGMENTED):
+            f[i] = f4[i] if i < 4 else 0.0
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -302,9 +356,16 @@ def measure(model: int, x: F64, p: F64, z_pred: F64, C: F64) -> None:
     if model == 0:
         _red_h(x[:2], p, z_pred)
         _red_C(x[:2], p, C[:, :2])
-    else:
+    elif model == 1:
         _full_h(x[:3], p, z_pred)
         _full_C(x[:3], p, C[:, :3])
+    else:  # EKF2 augmented: z = l_DE(q(r)) + b
+        _red_h(x[:2], p, z_pred)
+        _red_C(x[:2], p, C[:, :2])
+        z_pred[0] += x[6]
+        z_pred[1] += x[7]
+        C[0, 6] = 1.0
+        C[1, 7] = 1.0
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -372,20 +433,32 @@ PD_PIVOT_MIN = 1e-13
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _is_pd(P: F64, L: F64) -> bool:
+def _is_pd(P: F64, L: F64, n_required: int) -> bool:
     """Is P symmetric positive definite, judged on its correlation matrix D^-1/2 P D^-1/2?
 
     Cholesky of the correlation matrix (cheap for n <= 6; L is scratch space), every
     pivot above :data:`PD_PIVOT_MIN`. On P in SI units a test would depend on the states'
     units (variances span 1e-14 m^2 to 0.2 rad^2/s^2); on the correlation matrix it does
-    not, and it agrees with :func:`tplat_sensing.stress.p_health`.
+    not, and it agrees with :func:`tplat_sensing.stress.p_health`. States from ``n_required`` on
+    whose variance is exactly zero are inactive optional states (their whole row must be zero)
+    and are left out.
     """
     n = P.shape[0]
     for i in range(n):
+        if i >= n_required and P[i, i] == 0.0:  # an inactive optional state (its row and column are zero)
+            continue
         if not (P[i, i] > 0.0 and math.isfinite(P[i, i])):
             return False
     for i in range(n):
+        if i >= n_required and P[i, i] == 0.0:
+            L[i, i] = 1.0
+            continue
         for j in range(i + 1):
+            if j >= n_required and P[j, j] == 0.0:
+                if P[i, j] != 0.0:
+                    return False
+                L[i, j] = 0.0
+                continue
             d = math.sqrt(P[i, i] * P[j, j])
             if not abs(P[i, j] - P[j, i]) <= 1e-12 * d:
                 return False
@@ -414,6 +487,9 @@ def state_plausible(model: int, x: F64) -> bool:
             return False
     if model == 0:
         return abs(x[0]) < 0.1 and abs(x[1]) < 1.5 and abs(x[2]) < 100.0 and abs(x[3]) < 100.0
+    if model == EKF2_AUGMENTED:  # and a force below 10 N / 1 N m, a length bias below 10 mm
+        return (abs(x[0]) < 0.1 and abs(x[1]) < 1.5 and abs(x[2]) < 100.0 and abs(x[3]) < 100.0
+                and abs(x[4]) < 10.0 and abs(x[5]) < 1.0 and abs(x[6]) < 0.01 and abs(x[7]) < 0.01)  # fmt: skip
     for i in range(half):
         if abs(x[i]) > (1.5 if i == 2 else 0.1) or abs(x[half + i]) > 100.0:
             return False
@@ -493,7 +569,7 @@ def run(model: int, integ: int, x: F64, P: F64, z: F64, u: F64, valid: NDArray[n
         else:
             fl |= 2
         finite = state_plausible(model, x)
-        if not _is_pd(P, ws[11]):
+        if not _is_pd(P, ws[11], 4 if model == EKF2_AUGMENTED else n):
             # P lost definiteness: the prediction failed numerically (an explicit integrator
             # past its stability limit, e.g. EKF3 with rk4 at 1 kHz). Nothing of this step is
             # published; the caller restarts the filter, as on divergence.

@@ -30,36 +30,61 @@ def rk4_transition(A: F64, t: float) -> F64:
 
 
 class ReferenceEkf:
-    """x, P of EKF2 (state [q_x, alpha, q_x_dot, alpha_dot]) or EKF3 (state [q, q_dot])."""
+    """x, P of EKF2 (state [q_x, alpha, q_x_dot, alpha_dot]) or EKF3 (state [q, q_dot]).
 
-    def __init__(self, params: TPlatformParams, estimator: str, s_f: F64, s_h: F64, gate: float = np.inf) -> None:
+    ``augment`` (EKF2 only): the state goes on with d = [d_x, d_alpha], an external generalised
+    force on r = (q_x, alpha) that enters (4.26) as J_qr^T [d_x, 0, d_alpha], and b, a bias of
+    each DEA's length (z = l_DE + b), all random walks (:data:`tplat_sensing.estimators.ekf.EKF2_AUGMENTED`).
+    """
+
+    def __init__(self, params: TPlatformParams, estimator: str, s_f: F64, s_h: F64, gate: float = np.inf,
+                 augment: bool = False) -> None:  # fmt: skip
         self.params, self.p = params, params.to_vector()
         self.reduced = estimator == "ekf2"
-        self.n = 4 if self.reduced else 6
+        self.augment = augment and self.reduced
+        self.n = 8 if self.augment else (4 if self.reduced else 6)
         self.S_f, self.S_h = np.diag(np.asarray(s_f, float)), np.diag(np.asarray(s_h, float))
         self.gate = gate
 
+    def _w(self, x: F64) -> F64:
+        return np.array([x[4], 0.0, x[5]]) if self.augment else np.zeros(3)
+
     def f(self, x: F64, u: F64) -> F64:
-        """State derivative (5.6a): the reduced (4.26) or full (4.19) model."""
+        """State derivative (5.6a): the reduced (4.26) or full (4.19) model; d and b are constant."""
+        if self.augment:
+            return np.r_[tp.reduced_rhs(x[:4], u, self.params, self._w(x)), np.zeros(4)]
         return tp.reduced_rhs(x, u, self.params) if self.reduced else tp.full_rhs(x, u, self.params)
 
     def A(self, x: F64, u: F64) -> F64:
-        """A = df/dx (5.7), exact."""
+        """A = df/dx (5.7), exact; augmented, df/dd = [0; M_r^-1] with M_r = J_qr^T M J_qr (4.24)."""
+        if self.augment:
+            f4, A4 = np.empty(4), np.empty((4, 4))
+            gen.reduced_rhs_jacobian(x[:4], u, self._w(x), self.p, f4, A4)
+            _qy, grad_qy, _hess = tp.reduced_qy_derivatives(x[:2], self.params)
+            Jqr = np.array([[1.0, 0.0], [grad_qy[0], grad_qy[1]], [0.0, 1.0]])
+            A = np.zeros((8, 8))
+            A[:4, :4] = A4
+            A[2:4, 4:6] = np.linalg.inv(Jqr.T @ tp.mass_matrix(self.params) @ Jqr)
+            return A
         f, A = np.empty(self.n), np.empty((self.n, self.n))
         (gen.reduced_rhs_jacobian if self.reduced else gen.full_rhs_jacobian)(x, u, np.zeros(3), self.p, f, A)
         return A
 
     def h(self, x: F64) -> F64:
-        """Measurement model: DEA lengths (4.7) at q(r) (4.22) or q."""
+        """Measurement model: DEA lengths (4.7) at q(r) (4.22) or q (plus the bias when augmented)."""
+        if self.augment:
+            return tp.reduced_lengths(x[:2], self.params) + x[6:8]
         return tp.reduced_lengths(x[:2], self.params) if self.reduced else tp.dea_lengths(x[:3], self.params)
 
     def C(self, x: F64) -> F64:
-        """C = dh/dx (5.9), exact; zero on the rates."""
+        """C = dh/dx (5.9), exact; zero on the rates (and the force), the identity on the bias."""
         C = np.zeros((2, self.n))
         if self.reduced:
             J = np.empty((2, 2))
             gen.reduced_length_jacobian(x[:2], self.p, J)
             C[:, :2] = J
+            if self.augment:
+                C[:, 6:8] = np.eye(2)
         else:
             C[:, :3] = tp.dea_length_jacobian(x[:3], self.params)
         return C

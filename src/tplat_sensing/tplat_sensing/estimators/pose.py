@@ -47,6 +47,12 @@ class EkfConfig:
     # EKF3 [q_x, q_y, alpha, q_x_dot, q_y_dot, alpha_dot]
     s_f3: tuple[float, ...] = (1e-8, 1e-9, 1e-4, 1e-3, 1e-4, 10.0)
     s_h: tuple[float, float] = (1.2e-9, 1.2e-9)  # [m^2] variance of the lengths (~0.035 mm RMS)
+    # EKF2 augmented (issue 10 part 2, ekf.EKF2_AUGMENTED): random-walk states, any of "force" (d_x on q_x
+    # [N]), "moment" (d_alpha on alpha [N m]) and "bias" (b_j of each DEA's length [m]); their noise densities
+    # s_d = (d_x [N^2/s], d_alpha [N^2 m^2/s]) and s_b [m^2/s]. Inactive states have zero noise and variance.
+    augment: tuple[str, ...] = ()
+    s_d: tuple[float, float] = (1e-5, 1e-6)
+    s_b: tuple[float, float] = (1e-12, 1e-12)
     gate: float = 50.0  # NIS gate (chi^2 with 2 dof: 99.9 % at 13.8); 20 rejections in a row re-acquire
     rk45_tol: float = 1e-6
     divergence_window: int = 500  # updates
@@ -59,14 +65,45 @@ class EkfConfig:
             raise ValueError(f"integrator must be one of {', '.join(ekf.INTEGRATORS)}, got {self.integrator!r}")
         if not 1.0 <= self.rate_hz <= 1e6:
             raise ValueError(f"rate_hz out of range: {self.rate_hz}")
+        if isinstance(self.augment, str):  # "moment" or "force,bias" (CLI, node parameter)
+            object.__setattr__(self, "augment", tuple(a for a in self.augment.replace("+", ",").split(",") if a))
+        bad = [a for a in self.augment if a not in ekf.AUGMENT_STATES]
+        if bad or len(set(self.augment)) != len(self.augment):
+            raise ValueError(f"augment: a subset of {', '.join(ekf.AUGMENT_STATES)}, got {self.augment!r}")
+        object.__setattr__(self, "augment", tuple(a for a in ekf.AUGMENT_STATES if a in self.augment))
+        if self.augment and self.estimator != "ekf2":
+            raise ValueError(f"augment: the force, moment and bias states exist for ekf2 only, not {self.estimator}")
 
     @property
     def n(self) -> int:
-        return 4 if self.estimator == "ekf2" else 6
+        return ekf.N_AUGMENTED if self.augment else (4 if self.estimator == "ekf2" else 6)
+
+    @property
+    def model(self) -> int:
+        """The kernel's model code (:func:`tplat_sensing.estimators.ekf.model_code`)."""
+        return ekf.model_code(self.estimator, self.augment)
+
+    @property
+    def label(self) -> str:
+        """ekf2, ekf3 or e.g. ekf2+moment (augmented), as figures and noise entries name the filter."""
+        return "+".join((self.estimator, *self.augment))
+
+    def active(self) -> NDArray[np.bool_]:
+        """Which of the state's entries are estimated (all but the inactive optional states)."""
+        on = np.ones(self.n, bool)
+        if self.augment:
+            on[4:] = False
+            for name in self.augment:
+                on[list(ekf.AUGMENT_STATES[name])] = True
+        return on
 
     @property
     def s_f(self) -> F64:
-        return np.asarray(self.s_f2 if self.estimator == "ekf2" else self.s_f3, float)
+        """S_f's diagonal over the whole state (the augmented states' random walks after EKF2's four)."""
+        base = self.s_f2 if self.estimator == "ekf2" else self.s_f3
+        if not self.augment:
+            return np.asarray(base, float)
+        return np.where(self.active(), np.asarray((*base, *self.s_d, *self.s_b), float), 0.0)
 
 
 @dataclass
@@ -153,6 +190,8 @@ class PoseEstimator:
     def initial_covariance(self) -> F64:
         d2 = [1e-6, (math.radians(2.0)) ** 2, 1e-4, 0.05]
         d3 = [1e-6, 1e-8, (math.radians(2.0)) ** 2, 1e-4, 1e-6, 0.05]
+        if self.cfg.augment:  # force 0.05 N, moment 0.5 mN m, length bias 0.2 mm (1 sigma) at the start
+            d2 = list(np.where(self.cfg.active(), [*d2, 0.05**2, 5e-4**2, 2e-4**2, 2e-4**2], 0.0))
         return np.diag(d2 if self.cfg.estimator == "ekf2" else d3)
 
     def run(self, t_meas: NDArray[np.int64], lengths: F64, voltages: F64, valid: NDArray[np.bool_] | None = None,
@@ -171,7 +210,7 @@ class PoseEstimator:
         z, u, ok = interpolate_inputs(t_meas, lengths, voltages, valid, t_upd)
         if not updates:
             ok[:] = False
-        model, integ = ekf.MODELS[cfg.estimator], ekf.INTEGRATORS[cfg.integrator]
+        model, integ = cfg.model, ekf.INTEGRATORS[cfg.integrator]
         n = cfg.n
         cache: dict = {}
         xs = np.full((n_upd, n), np.nan)
@@ -182,7 +221,7 @@ class PoseEstimator:
         sf, sh = cfg.s_f, np.asarray(cfg.s_h, float)
         p_cap = 100.0 * np.diag(self.initial_covariance())
         # the first update time only places the state (as the streaming filter's first measurement does)
-        x = initial_state(self.params, cfg.estimator, z[0], u[0], cache)
+        x = self.initial_state(z[0], u[0], cache)
         P = self.initial_covariance()
         xs[0], pd[0] = x, np.diag(P)
         mem = ekf.new_memory(cfg.divergence_window)
@@ -197,7 +236,7 @@ class PoseEstimator:
             if max_resets is not None and len(resets) > max_resets:
                 aborted = True
                 break
-            x = initial_state(self.params, cfg.estimator, z[stop], u[stop], cache)
+            x = self.initial_state(z[stop], u[stop], cache)
             P = self.initial_covariance()
             mem = ekf.new_memory(cfg.divergence_window)
             xs[stop], pd[stop] = x, np.diag(P)
@@ -206,6 +245,11 @@ class PoseEstimator:
         track = PoseTrack(t_upd, q, xs, pd, nis, flags, resets, aborted=aborted)
         track.min_p_eig = float(np.min(np.linalg.eigvalsh(P)))
         return track
+
+    def initial_state(self, z0: F64, u0: F64, cache: dict | None = None) -> F64:
+        """:func:`initial_state`, with zero force and length bias when augmented."""
+        x = initial_state(self.params, self.cfg.estimator, z0, u0, cache)
+        return np.r_[x, 0.0, 0.0, 0.0, 0.0] if self.cfg.augment else x
 
     def pose_of_state(self, xs: F64) -> F64:
         if self.cfg.estimator == "ekf3":
@@ -334,7 +378,7 @@ class StreamingEkf:
         self._helper = PoseEstimator(params, self.cfg)
         self._p_cap = 100.0 * np.diag(self._helper.initial_covariance())
         self._mem = ekf.new_memory(self.cfg.divergence_window)
-        self._model, self._integ = ekf.MODELS[self.cfg.estimator], ekf.INTEGRATORS[self.cfg.integrator]
+        self._model, self._integ = self.cfg.model, ekf.INTEGRATORS[self.cfg.integrator]
         self._sf, self._sh = self.cfg.s_f, np.asarray(self.cfg.s_h, float)
         self._buffers: dict[int, tuple] = {}
 
@@ -343,7 +387,7 @@ class StreamingEkf:
         self.x = None
 
     def _restart(self, z: F64, u: F64) -> None:
-        self.x = initial_state(self.params, self.cfg.estimator, z, u, self._cache)
+        self.x = self._helper.initial_state(z, u, self._cache)
         self.P = self._helper.initial_covariance()
         self._mem = ekf.new_memory(self.cfg.divergence_window)
 

@@ -103,16 +103,18 @@ def declare_pose_stage(node: Node, calibration: Calibration) -> StreamingEkf:
     node.declare_parameter("estimator", "ekf2", d("ekf2 (reduced model 4.26) or ekf3 (full model 4.19)"))
     node.declare_parameter("integrator", "rk4", d("euler, rk4, rk45 or sdirk (stiff; for ekf3 at 1 kHz)"))
     node.declare_parameter("rate_hz", 1000.0, d("EKF integration rate [Hz]; sub-steps between measurements"))
+    node.declare_parameter("augment", "", d("EKF2's optional random-walk states: '' or e.g. 'moment', 'force,bias'"))
     node.declare_parameter("gate", EkfConfig.gate, d("NIS gate of the measurement update"))
     node.declare_parameter("s_f", [0.0], d("process noise diagonal S_f (5.5); [0.0] = tuned value of calib"))
     node.declare_parameter("s_h", [0.0], d("measurement noise diagonal S_h [m^2]; [0.0] = tuned value of calib"))
     gp = lambda n: node.get_parameter(n).value  # noqa: E731
     cfg = EkfConfig(estimator=gp("estimator"), integrator=gp("integrator"), rate_hz=float(gp("rate_hz")),
-                    gate=float(gp("gate")))  # fmt: skip
+                    gate=float(gp("gate")), augment=str(gp("augment")))  # fmt: skip
     cfg = calibration.config_with_noise(cfg)  # the tuned S_f/S_h, unless the parameters name their own
     s_f, s_h = [float(v) for v in gp("s_f")], [float(v) for v in gp("s_h")]
     if any(s_f) or any(s_h):  # checked as a calibration's noise entry is (length, finite, positive)
         entry = {"estimator": cfg.estimator, "integrator": cfg.integrator, "rate_hz": cfg.rate_hz,
+                 **({"augment": list(cfg.augment)} if cfg.augment else {}),
                  "s_f": s_f if any(s_f) else list(cfg.s_f), "s_h": s_h if any(s_h) else list(cfg.s_h)}  # fmt: skip
         cfg = with_noise(cfg, NoiseEntry.from_dict(entry, "node parameters s_f/s_h"))
     params = calibration.apply_to(load_params(gp("params")))
@@ -120,7 +122,7 @@ def declare_pose_stage(node: Node, calibration: Calibration) -> StreamingEkf:
     stage.warm_up()  # every kernel loaded before the node subscribes
     g3 = lambda vs: ", ".join(f"{v:.3g}" for v in vs)  # noqa: E731
     node.get_logger().info(
-        f"EKF: {cfg.estimator} {cfg.integrator} {cfg.rate_hz:g} Hz, S_f [{g3(cfg.s_f)}], S_h [{g3(cfg.s_h)}]"
+        f"EKF: {cfg.label} {cfg.integrator} {cfg.rate_hz:g} Hz, S_f [{g3(cfg.s_f)}], S_h [{g3(cfg.s_h)}]"
     )
     return stage
 

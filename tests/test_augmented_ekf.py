@@ -1,0 +1,100 @@
+"""EKF2 with optional random-walk states (issue 10, part 2): force, moment, length bias.
+
+The kernel against the readable reference (exact Jacobians, inactive states included), the
+configuration and noise-entry checks, and what the states do on the default (realistic) rig.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tplat_sensing.calibration import Calibration, CalibrationError, NoiseEntry, calibration_for_bag
+from tplat_sensing.estimators.actuator import ActuatorEstimator
+from tplat_sensing.estimators.consistency import chi2_mean_bounds, consistency
+from tplat_sensing.estimators.ekf_reference import ReferenceEkf
+from tplat_sensing.estimators.pose import EkfConfig, PoseEstimator, interpolate_inputs
+from tplat_sensing.replay import load_bag, replay_pose, run_actuator_stage
+
+BAGS = Path(__file__).parents[1] / "bags"
+
+
+@pytest.fixture(scope="module")
+def sine(genb):
+    data = load_bag(BAGS / "sine")
+    cal = calibration_for_bag(None, data.custom)
+    dea, _ = run_actuator_stage(data, ActuatorEstimator(cal.length_map_for(genb)))
+    return data, dea, (dea.health == 0).all(axis=1), cal.apply_to(genb)
+
+
+@pytest.mark.parametrize("augment", [("force", "moment", "bias"), ("moment",), ("force", "bias")])
+def test_augmented_kernel_equals_the_readable_reference(sine, augment):
+    """ekf.run (numba; df/dd by differences of the affine f) against ReferenceEkf (df/dd = [0; M_r^-1] of 4.24)."""
+    _data, dea, _valid, p = sine
+    cfg = EkfConfig(augment=augment, gate=1e12)
+    pe = PoseEstimator(p, cfg)
+    sl = slice(3000, 3200)
+    track = pe.run(dea.stamp_ns[sl], dea.length[sl], dea.actuation_voltage[sl])
+    z, u, _ok = interpolate_inputs(dea.stamp_ns[sl], dea.length[sl], dea.actuation_voltage[sl], np.ones(200, bool),
+                                   track.t_ns)  # fmt: skip
+    ref = ReferenceEkf(p, "ekf2", cfg.s_f, np.asarray(cfg.s_h), gate=1e12, augment=True)
+    xs, Ps = ref.run(track.x[0], pe.initial_covariance(), z[1:], u[1:], 1e-3, "rk4")
+    assert len(xs) > 150 and not np.any(track.flags & 4)  # P stayed PD on the active states
+    np.testing.assert_allclose(track.x[1:], xs, rtol=0, atol=1e-9)
+    d = np.diagonal(Ps, axis1=1, axis2=2)
+    np.testing.assert_allclose(track.p_diag[1:], d, rtol=1e-6, atol=0)
+    off = ~cfg.active()
+    assert np.all(track.p_diag[:, off] == 0.0) and np.all(track.x[:, off] == 0.0)  # inactive: exactly frozen
+
+
+def test_augment_configuration_and_noise_entries():
+    cfg = EkfConfig(augment="moment,force")
+    assert cfg.augment == ("force", "moment") and cfg.n == 8 and cfg.label == "ekf2+force+moment"
+    assert cfg.s_f[6] == cfg.s_f[7] == 0.0 and cfg.s_f[4] > 0 and cfg.s_f[5] > 0
+    for bad in ({"augment": "drag"}, {"augment": ("bias", "bias")}, {"estimator": "ekf3", "augment": "moment"}):
+        with pytest.raises(ValueError, match="augment"):
+            EkfConfig(**bad)
+    entry = {"estimator": "ekf2", "integrator": "rk4", "rate_hz": 1000.0, "augment": ["moment"],
+             "s_f": [1e-8, 1e-4, 1e-3, 10.0, 0.0, 2e-6, 0.0, 0.0], "s_h": [1e-9, 1e-9]}  # fmt: skip
+    e = NoiseEntry.from_dict(entry, "entry")
+    assert e.augment == ("moment",) and NoiseEntry.from_dict(e.as_dict(), "again") == e
+    with pytest.raises(CalibrationError, match="s_f"):
+        NoiseEntry.from_dict({**entry, "s_f": entry["s_f"][:4]}, "short")
+    with pytest.raises(CalibrationError, match="augment"):
+        NoiseEntry.from_dict({**entry, "estimator": "ekf3"}, "ekf3")
+    # a calibration without augmented entries gives an augmented filter EKF2's tuned terms, its own for the rest
+    cal = Calibration.load()
+    plain, aug = cal.config_with_noise(EkfConfig()), cal.config_with_noise(EkfConfig(augment="moment"))
+    assert aug.s_f2 == plain.s_f2 and aug.s_h == plain.s_h and aug.s_d == EkfConfig().s_d
+
+
+def test_moment_state_helps_under_pushes_on_the_default_rig():
+    """bags/manual_pushing (realistic): the moment state takes up what the model lacks (the pushes, the DEAs'
+    hysteresis) and lowers the alpha error by a sixth or more; on sine it costs at most a tenth."""
+    push, _ = replay_pose(BAGS / "manual_pushing")
+    push_m, _ = replay_pose(BAGS / "manual_pushing", augment="moment")
+    assert push_m["augment"] == ["moment"] and "augment" not in push
+    assert push_m["rms"]["alpha_deg"] <= 0.85 * push["rms"]["alpha_deg"], (push["rms"], push_m["rms"])
+    assert push_m["resets"] == 0 and not push_m["diverged"]
+    sine, _ = replay_pose(BAGS / "sine")
+    sine_m, _ = replay_pose(BAGS / "sine", augment="moment")
+    assert sine_m["rms"]["alpha_deg"] <= 1.1 * sine["rms"]["alpha_deg"], (sine["rms"], sine_m["rms"])
+
+
+def test_consistency_on_the_default_rig_shows_an_overconfident_filter(sine):
+    """NEES far above its bound on the realistic rig (the calibration's biases are not in P), lower with the
+    moment state; the mean NIS below 2 (S_h larger than the lengths' noise). 10 s of sine."""
+    data, dea, valid, p = sine
+    n = 10_000
+    cal = calibration_for_bag(None, data.custom)
+    args = (dea.stamp_ns[:n], dea.length[:n], dea.actuation_voltage[:n], valid[:n], data.truth_stamp,
+            data.truth["q"], data.truth["q_dot"])  # fmt: skip
+    plain = consistency(p, cal.config_with_noise(EkfConfig()), *args)
+    moment = consistency(p, cal.config_with_noise(EkfConfig(augment="moment")), *args)
+    lo, hi = chi2_mean_bounds(4, plain["nees"]["n"])
+    assert plain["nees"]["bounds_95"] == [lo, hi] and 3.8 < lo < 4.0 < hi < 4.2
+    assert plain["nees"]["mean"] > 3 * hi and not plain["nees"]["within"]
+    assert moment["nees"]["mean"] < plain["nees"]["mean"]
+    assert 0.5 < plain["nis"]["mean"] < plain["nis"]["bounds_95"][0]
