@@ -70,31 +70,30 @@ def test_augment_configuration_and_noise_entries():
     assert aug.s_f2 == plain.s_f2 and aug.s_h == plain.s_h and aug.s_d == EkfConfig().s_d
 
 
-def test_moment_state_helps_under_pushes_on_the_default_rig():
-    """bags/manual_pushing (realistic): the moment state takes up what the model lacks (the pushes, the DEAs'
-    hysteresis) and lowers the alpha error by a sixth or more; on sine it costs at most a tenth."""
+def test_force_state_helps_under_pushes_and_costs_on_voltage_scenes():
+    """bags/ (realistic): the force state d_x takes up the pushes the model lacks and lowers EKF2's alpha error on
+    manual_pushing by more than 15 %; on sine it costs (q_x is the direction the lengths see worst, and a free
+    force on it loosens the model's hold there), which is why the default has no augmented state."""
     push, _ = replay_pose(BAGS / "manual_pushing")
-    push_m, _ = replay_pose(BAGS / "manual_pushing", augment="moment")
-    assert push_m["augment"] == ["moment"] and "augment" not in push
-    assert push_m["rms"]["alpha_deg"] <= 0.85 * push["rms"]["alpha_deg"], (push["rms"], push_m["rms"])
-    assert push_m["resets"] == 0 and not push_m["diverged"]
+    push_f, _ = replay_pose(BAGS / "manual_pushing", augment="force")
+    assert push_f["augment"] == ["force"] and "augment" not in push
+    assert push_f["rms"]["alpha_deg"] <= 0.85 * push["rms"]["alpha_deg"], (push["rms"], push_f["rms"])
+    assert push_f["rms"]["q_x_mm"] < push["rms"]["q_x_mm"] and push_f["resets"] == 0 and not push_f["diverged"]
     sine, _ = replay_pose(BAGS / "sine")
-    sine_m, _ = replay_pose(BAGS / "sine", augment="moment")
-    assert sine_m["rms"]["alpha_deg"] <= 1.1 * sine["rms"]["alpha_deg"], (sine["rms"], sine_m["rms"])
+    sine_f, _ = replay_pose(BAGS / "sine", augment="force")
+    assert sine_f["rms"]["alpha_deg"] > sine["rms"]["alpha_deg"], (sine["rms"], sine_f["rms"])
 
 
 def test_consistency_on_the_default_rig_shows_an_overconfident_filter(sine):
-    """NEES far above its bound on the realistic rig (the calibration's biases are not in P), lower with the
-    moment state; the mean NIS below 2 (S_h larger than the lengths' noise). 10 s of sine."""
+    """On the realistic rig the innovations look consistent (mean NIS near its 2) while the state errors are not:
+    the mean NEES is several times its bound (the calibration's biases are not in P). 10 s of sine."""
     data, dea, valid, p = sine
     n = 10_000
     cal = calibration_for_bag(None, data.custom)
     args = (dea.stamp_ns[:n], dea.length[:n], dea.actuation_voltage[:n], valid[:n], data.truth_stamp,
             data.truth["q"], data.truth["q_dot"])  # fmt: skip
-    plain = consistency(p, cal.config_with_noise(EkfConfig()), *args)
-    moment = consistency(p, cal.config_with_noise(EkfConfig(augment="moment")), *args)
-    lo, hi = chi2_mean_bounds(4, plain["nees"]["n"])
-    assert plain["nees"]["bounds_95"] == [lo, hi] and 3.8 < lo < 4.0 < hi < 4.2
-    assert plain["nees"]["mean"] > 3 * hi and not plain["nees"]["within"]
-    assert moment["nees"]["mean"] < plain["nees"]["mean"]
-    assert 0.5 < plain["nis"]["mean"] < plain["nis"]["bounds_95"][0]
+    res = consistency(p, cal.config_with_noise(EkfConfig()), *args)
+    lo, hi = chi2_mean_bounds(4, res["nees"]["n"])
+    assert res["nees"]["bounds_95"] == [lo, hi] and 3.8 < lo < 4.0 < hi < 4.2 and res["nees"]["n"] > 9000
+    assert res["nees"]["mean"] > 3 * hi and not res["nees"]["within"]
+    assert 0.5 < res["nis"]["mean"] < 4.0 and res["nis"]["dof"] == 2

@@ -15,6 +15,7 @@ from tplat_sensing.calibration import Calibration, CalibrationError, NoiseEntry
 from tplat_sensing.estimators.length_map import PhysicsLengthMap
 from tplat_sensing.estimators.pose import EkfConfig
 from tplat_sensing.params import load_params
+from tplat_sim.scene import load_scene
 
 BAGS = Path(__file__).parents[1] / "bags"
 
@@ -41,9 +42,11 @@ def test_apply_to_uses_offsets_and_dynamics_only_where_they_apply(genb, ideal_ca
     model = cal.apply_to(genb, use_dynamics=True)
     assert ekf.a_1 == cal.kinematics.offsets_m["a_1"] != genb.a_1
     assert ekf.l_cr1 == genb.l_cr1 and model.l_cr1 == cal.dynamics.values_si["l_cr1"] != genb.l_cr1
-    real = Calibration.load()  # the realistic rig's: calibrate all found the identified dynamics better for the EKF
-    assert real.dynamics.use_in_ekf and real.apply_to(genb).l_cr1 == real.dynamics.values_si["l_cr1"] != genb.l_cr1
-    assert real.apply_to(genb, use_dynamics=False).l_cr1 == genb.l_cr1
+    for cal in (ideal_calibration, Calibration.load()):  # the rule calibrate all applied, on both reference robots
+        without, with_ = cal.dynamics.fit["ekf2_cost_without_with"]
+        assert cal.dynamics.use_in_ekf == (with_ < without)
+        forced = cal.apply_to(genb, use_dynamics=True)
+        assert forced.l_cr1 == cal.dynamics.values_si["l_cr1"] != genb.l_cr1
     with pytest.raises(CalibrationError, match="parameter set 'genb', not 'gena'"):
         cal.apply_to(load_params("gena"))
 
@@ -175,16 +178,19 @@ def test_identifiability_of_a_linear_fit_matches_the_textbook():
 
 
 def test_a_calibration_the_data_do_not_identify_is_refused(tmp_path):
-    """Robot 777 of the ideal rig's draw is monostable (the realistic rig's assembly would have adjusted it): on
-    sine it never switches, the dynamics fit runs to its bounds. Exit 1, no file."""
+    """A calibration bag without excitation (0 V throughout, the platform at rest): the length map and the offsets
+    are not identified (cond > 1e6) and the dynamics fit runs to its bounds. Exit 1, no file. (Robot 777, the
+    monostable robot that used to be refused here, calibrates since the offsets have their prior.)"""
     import subprocess
     import sys
 
     tplat = [sys.executable, "-m", "tplat_sim.cli"]
-    bag, out = tmp_path / "sine777", tmp_path / "cal.yaml"
-    sim = subprocess.run([*tplat, "sim", "sine", "--out", str(bag), "--plant-seed", "777", "--duration", "12",
-                          "--fidelity", "ideal"],
-                         capture_output=True, text=True)  # fmt: skip
+    scene = tmp_path / "still.yaml"
+    raw = {**load_scene("sine").raw, "name": "still", "duration": 12.0, "fidelity": "ideal",
+           "program": {"dv": {"type": "constant", "value": 0.0}}}  # fmt: skip
+    scene.write_text(yaml.safe_dump(raw))
+    bag, out = tmp_path / "still", tmp_path / "cal.yaml"
+    sim = subprocess.run([*tplat, "sim", str(scene), "--out", str(bag)], capture_output=True, text=True)
     assert sim.returncode == 0, sim.stderr
     cmd = [*tplat, "calibrate", "all", str(bag), "-o", str(out), "--configs", "ekf2:rk4:1000", "--max-evals", "8"]
     proc = subprocess.run(cmd, capture_output=True, text=True)

@@ -28,7 +28,12 @@ def test_quick_stress_suite_holds_every_invariant():
                        if f"{r['estimator']}/{r['integrator']}" == cfg and not r["converged"]}  # fmt: skip
         # EKF2's stiff mode (about -1470 1/s) puts 100 Hz (h = 10 ms) beyond RK4's stability limit
         # (h |lambda| < 2.8): the filter cannot converge there and must say so by resetting. SDIRK can.
-        assert unconverged == ({"rate 100 Hz"} if cfg == "ekf2/rk4" else set()), unconverged
+        # With S_h 100x too small EKF2 over-trusts the lengths; on the realistic rig (bags/, with its reduced-model
+        # mismatch) it then diverges and resets (20 times in the quick run), which the invariants allow.
+        if cfg == "ekf2/rk4":
+            assert "rate 100 Hz" in unconverged and unconverged <= {"rate 100 Hz", "S_h x0.01"}, unconverged
+        else:
+            assert unconverged == set(), unconverged
     slow = next(r for r in res["runs"] if r["scenario"] == "rate 100 Hz" and r["integrator"] == "rk4")
     assert slow["resets"] > 10 and slow["reset_within_bound"]
     assert all(r["nonfinite_outputs"] == 0 and r["non_spd_steps"] == 0 for r in res["runs"])

@@ -469,7 +469,10 @@ def fit_kinematics(data: BagData, params: TPlatformParams, bag: str) -> Kinemati
     return KinematicsCalibration(dict(info["offsets_m"]), {
         "frames": info["frames"], "rms_residual_mm": info["rms_residual_mm"], "bag": bag,
         "identifiability": info["identifiability"],
-        "method": "least squares of camera pivot distances (4.5)-(4.7) at camera poses"})  # fmt: skip
+        "identifiability_with_prior": info.get("identifiability_with_prior", []),
+        "prior_sigma_m": info.get("prior_sigma_m"),
+        "method": "maximum a posteriori: least squares of camera pivot distances (4.5)-(4.7) at camera poses, "
+                  "a Gaussian prior at the offsets' assembly tolerance (pose.OFFSET_PRIOR_SIGMA)"})  # fmt: skip
 
 
 def actuator_outputs(data: BagData, params: TPlatformParams) -> DeaEstimates:
@@ -562,6 +565,8 @@ def identifiability_summary(calib: Calibration) -> list[str]:
         ]
     if calib.kinematics is not None:
         stages += [(f"offsets DEA {j + 1}", i) for j, i in enumerate(calib.kinematics.fit.get("identifiability", []))]
+        stages += [(f"  with prior DEA {j + 1}", i)
+                   for j, i in enumerate(calib.kinematics.fit.get("identifiability_with_prior", []))]  # fmt: skip
     if calib.dynamics is not None and "identifiability" in calib.dynamics.fit:
         stages.append(("dynamics", calib.dynamics.fit["identifiability"]))
     for name, i in stages:

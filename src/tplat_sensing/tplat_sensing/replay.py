@@ -126,7 +126,7 @@ def calibrate_lengths(bag: str | Path, *, params: TPlatformParams | None = None,
 
 
 def replay_pose(bag: str | Path, *, estimator: str = "ekf2", integrator: str = "rk4", rate_hz: float = 1000.0,
-                augment: tuple[str, ...] | str = (),
+                augment: tuple[str, ...] | str = (), consistency: bool = False,
                 calib: str | Path | None = None, params: TPlatformParams | None = None,
                 progress: Callable[[str, float], None] | None = None,
                 data: BagData | None = None) -> tuple[dict[str, Any], Any]:  # fmt: skip
@@ -176,6 +176,13 @@ def replay_pose(bag: str | Path, *, estimator: str = "ekf2", integrator: str = "
         for name, lo, hi in (("first", t0, t0 + 60_000_000_000), ("last", t1 - 60_000_000_000, t1)):
             sel = (data.camera_stamp >= lo) & (data.camera_stamp <= hi)
             stability[f"rms_{name}_minute"] = pose_errors(track, data.camera_stamp[sel], data.camera_q[sel])["rms"]
+    if consistency:  # mean NIS and NEES against their chi-square bounds (EKF2 on a simulator bag)
+        from tplat_sensing.estimators.consistency import consistency as nis_nees
+
+        if estimator != "ekf2" or not len(data.truth_stamp):
+            raise ValueError("consistency needs --estimator ekf2 and a bag with ground_truth/state")
+        stability["consistency"] = nis_nees(p, cfg, dea.stamp_ns, dea.length, dea.actuation_voltage, valid,
+                                            data.truth_stamp, data.truth["q"], data.truth["q_dot"])  # fmt: skip
     res = {
         "estimator": estimator,
         **({"augment": list(cfg.augment)} if estimator in ("ekf2", "ekf3") and cfg.augment else {}),

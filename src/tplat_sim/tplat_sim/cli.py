@@ -190,6 +190,36 @@ def cmd_control_sim(args: argparse.Namespace) -> int:
     return 0
 
 
+def _robot_study_scenes() -> tuple[str, ...]:
+    from tplat_sim.analysis.robot_study import SCENES
+
+    return SCENES
+
+
+def cmd_study_robots(args: argparse.Namespace) -> int:
+    """``tplat study robots``: tplat_sim/analysis/robot_study.py."""
+    from tplat_sim.analysis.robot_study import format_summary, progress_bar, study_robots, write_outputs
+    from tplat_sim.rig_config import DEFAULT_FIDELITY
+    from tplat_sim.scene import builtin_scenes
+
+    scenes = tuple(s for s in args.scenes.split(",") if s)
+    unknown = [s for s in scenes if s not in builtin_scenes()]
+    if not scenes or unknown:
+        raise ParameterError(f"--scenes: unknown scene(s) {', '.join(unknown) or '(none given)'}")
+    _parse_configs(args.configs)  # a clear error before any worker starts
+    out = Path(args.out)
+    if out.exists() and any(out.iterdir()) and not args.force and args.out != str(DEFAULT_OUT / "study_robots"):
+        raise ParameterError(f"{out}: exists and holds files (use --force)")
+    res = study_robots(args.robots, first_seed=args.first_seed, seed=args.seed, scenes=scenes,
+                       fidelity=args.fidelity or DEFAULT_FIDELITY, workers=args.workers, scheduler=args.scheduler,
+                       duration=args.duration, max_evals=int(args.max_evals), configs=args.configs,
+                       all_draws=args.all_draws, progress=progress_bar)  # fmt: skip
+    res["outputs"] = write_outputs(res, out)
+    print(_dumps(res["summary"] | {"wall_s": res["wall_s"], "outputs": res["outputs"]}) if args.json
+          else format_summary(res) + f"\nwrote {', '.join(res['outputs'].values())}")  # fmt: skip
+    return 0
+
+
 def cmd_control_study(args: argparse.Namespace) -> int:
     """``tplat control study``: tplat_sim/analysis/control_study.py."""
     from tplat_sim.analysis.control_study import control_study
@@ -499,7 +529,7 @@ def cmd_calibrate_kinematics(args: argparse.Namespace) -> int:
 
 
 def _parse_configs(text: str) -> list[Any]:
-    """``ekf2:rk4:1000,ekf3:sdirk:1000`` as EKF configurations."""
+    """``ekf2:rk4:1000,ekf3:sdirk:1000`` as EKF configurations (``ekf2+moment:rk4:1000``: with optional states)."""
     from tplat_sensing.estimators.pose import EkfConfig
 
     out = []
@@ -507,8 +537,9 @@ def _parse_configs(text: str) -> list[Any]:
         parts = item.strip().split(":")
         if len(parts) != 3:
             raise ParameterError(f"--configs {item!r}: expected ESTIMATOR:INTEGRATOR:RATE_HZ, e.g. ekf2:rk4:1000")
+        est, *augment = parts[0].split("+")
         try:
-            out.append(EkfConfig(estimator=parts[0], integrator=parts[1], rate_hz=float(parts[2])))
+            out.append(EkfConfig(estimator=est, integrator=parts[1], rate_hz=float(parts[2]), augment=tuple(augment)))
         except ValueError as exc:
             raise ParameterError(f"--configs {item!r}: {exc}") from None
     return out
@@ -666,7 +697,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
             data = _load_bag(args, progress=bar)  # read once: the replay and --plot use it
             res, _track = replay_pose(args.bag, estimator=args.estimator, integrator=args.integrator, rate_hz=args.rate,
                                       calib=args.calib, params=load_params(args.params), progress=bar, data=data,
-                                      augment=args.augment)  # fmt: skip
+                                      augment=args.augment, consistency=args.consistency)  # fmt: skip
         except ValueError as exc:
             raise ParameterError(str(exc)) from None
         finally:
@@ -680,9 +711,8 @@ def cmd_replay(args: argparse.Namespace) -> int:
             print(_dumps(res))
             return 0
         r = res["rms"]
-        print(
-            f"system-level self-sensing of {args.bag}: {res['estimator']} ({res['integrator']}, {res['rate_hz']:g} Hz)"
-        )
+        label = "+".join((res["estimator"], *res.get("augment", [])))
+        print(f"system-level self-sensing of {args.bag}: {label} ({res['integrator']}, {res['rate_hz']:g} Hz)")
         print(
             f"  RMS error vs camera   q_x {r['q_x_mm']:.3f} mm   q_y {r['q_y_mm']:.3f} mm   alpha {r['alpha_deg']:.3f} deg"
         )
@@ -690,6 +720,10 @@ def cmd_replay(args: argparse.Namespace) -> int:
         print(f"  real-time factor      {res['real_time_factor']:.5f} (RLS {res['actuator_real_time_factor']:.5f} + "
               f"estimator {res['estimator_real_time_factor']:.5f})")  # fmt: skip
         print(f"  diverged {res['diverged']} (resets {res['resets']}), rejected updates {res['rejected_updates']}")
+        for name, c in ((k, res["consistency"][k]) for k in ("nis", "nees") if "consistency" in res):
+            lo, hi = c["bounds_95"]
+            print(f"  mean {name.upper():4s} {c['mean']:8.2f}  (chi^2 {c['dof']} dof: 95 % bounds of the mean "
+                  f"{lo:.2f} .. {hi:.2f}; median {c['median']:.2f})")  # fmt: skip
         for key in ("plot", "out"):
             if key in res:
                 print(f"  wrote {res[key]}")
@@ -1296,6 +1330,8 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--augment", default="", metavar="STATES",
                     help="EKF2's optional random-walk states, comma-separated: force, moment, bias "
                          "(docs/design-notes.md sec. 14; default none)")  # fmt: skip
+    rp.add_argument("--consistency", action="store_true",
+                    help="EKF2 on a simulator bag: mean NIS and NEES against their 95 %% chi-square bounds")  # fmt: skip
     rp.add_argument("--integrator", default="rk4", choices=("euler", "rk4", "rk45", "sdirk"),
                     help="prediction integrator; sdirk is the stiff one for EKF3 at 1 kHz")  # fmt: skip
     rp.add_argument(
@@ -1374,6 +1410,38 @@ def build_parser() -> argparse.ArgumentParser:
     cst.add_argument("--force", action="store_true", help="replace an existing --out file")
     cst.add_argument("--json", action="store_true")
     cst.set_defaults(func=cmd_control_study)
+
+    sty = sub.add_parser("study", help="studies across drawn robots")
+    sty_sub = sty.add_subparsers(dest="study", required=True)
+    sr = sty_sub.add_parser("robots", help="each drawn robot calibrated on its own sine bag, every scene replayed "
+                                           "(EKF2, EKF3, model), on Dask")  # fmt: skip
+    sr.add_argument(
+        "--robots",
+        type=_number(1, 10000, integer=True),
+        default=20,
+        help="accepted robots (default 20; the draws in between that are not accepted are skipped)",
+    )
+    sr.add_argument(
+        "--all-draws",
+        action="store_true",
+        help="run the ROBOTS draws from --first-seed, accepted or not (raw draws: monostable ones too)",
+    )
+    sr.add_argument("--first-seed", type=SEED, default=2, help="first plant seed (default 2; seeds run upwards)")
+    sr.add_argument("--seed", type=SEED, default=0, help="noise seed of the scenes (calibration bag: seed + 100)")
+    sr.add_argument("--scenes", default=",".join(_robot_study_scenes()),
+                    help="comma-separated scenes replayed (default: the five of Table 5.1)")  # fmt: skip
+    sr.add_argument("--fidelity", choices=("ideal", "realistic"), help="the robots' rig (default realistic)")
+    sr.add_argument("--scheduler", metavar="ADDRESS", help="an existing Dask scheduler, e.g. tcp://host:8786 "
+                                                           "(default: a LocalCluster here)")  # fmt: skip
+    sr.add_argument("--workers", type=_number(1, 256, integer=True), default=os.cpu_count() or 1,
+                    help="LocalCluster worker processes (default: one per core)")  # fmt: skip
+    sr.add_argument("--duration", type=DURATION, help="cap every scene at this many seconds (short studies)")
+    sr.add_argument("--max-evals", type=MAX_EVALS, default=150, help="noise tuning evaluations per configuration")
+    sr.add_argument("--configs", default="ekf2:rk4:1000,ekf3:sdirk:1000", help="configurations calibrate all tunes")
+    sr.add_argument("--out", default=str(DEFAULT_OUT / "study_robots"), help="rows.csv, study.json, boxplots.png")
+    sr.add_argument("--force", action="store_true", help="write into a named --out that already holds files")
+    sr.add_argument("--json", action="store_true", help="print the summary as JSON")
+    sr.set_defaults(func=cmd_study_robots)
 
     bench = sub.add_parser("bench", help="benchmarks")
     bench_sub = bench.add_subparsers(dest="bench", required=True)

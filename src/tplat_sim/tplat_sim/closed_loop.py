@@ -93,6 +93,7 @@ class _LoopBag:
 def control_sim(scene: str, *, controller: str = "sensorless", estimator: str = "ekf2", plant_seed: int = 1,
                 seed: int = 0, fidelity: str | None = None, calib: str | None = None, gains: Any = None,
                 bag_out: str | None = None, overwrite: bool = False, command_delay_s: float = 0.0,
+                augment: tuple[str, ...] | str = (),
                 progress: Callable[[str], None] | None = None) -> tuple[dict[str, Any], dict[str, np.ndarray]]:  # fmt: skip
     """Run one closed-loop scene; returns the metrics and the traces (t, ref, truth, estimate, voltages).
 
@@ -110,7 +111,7 @@ def control_sim(scene: str, *, controller: str = "sensorless", estimator: str = 
     params = calibration.apply_to(nominal)
     act = ActuatorEstimator(calibration.length_map_for(nominal))
     cfg = calibration.config_with_noise(
-        EkfConfig(estimator=estimator, integrator="sdirk" if estimator == "ekf3" else "rk4")
+        EkfConfig(estimator=estimator, integrator="sdirk" if estimator == "ekf3" else "rk4", augment=augment)
     )
     ekf = StreamingEkf(params, cfg)
     # the statics need the identified dynamics (l_cr): with the nominal ones the calibrated model of the

@@ -321,13 +321,25 @@ def pose_errors(track: PoseTrack, cam_t: NDArray[np.int64], cam_q: F64, skip_s: 
     }
 
 
-def calibrate_kinematics(params: TPlatformParams, cam_q: F64, cam_pivot: F64) -> tuple[TPlatformParams, dict[str, Any]]:
+#: [m] 1-sigma prior of each mounting offset around its nominal value: the +-0.2 mm (uniform) assembly
+#: tolerance of the simulated robots (tplat_sim.rig_config.MismatchConfig.offset), 0.2 mm / sqrt(3)
+OFFSET_PRIOR_SIGMA = 0.2e-3 / math.sqrt(3.0)
+
+
+def calibrate_kinematics(params: TPlatformParams, cam_q: F64, cam_pivot: F64, *,
+                         prior_sigma: float | None = OFFSET_PRIOR_SIGMA) -> tuple[TPlatformParams, dict[str, Any]]:  # fmt: skip
     """Mounting offsets (a_j, b_j, v_j, w_j) from tracked poses and pivot distances (sec. 4.3.3).
 
     Nonlinear least squares per DEA of ||p_j(q) - d_j|| (4.5)-(4.6) against the camera's
     pivot distances at the camera's poses. The camera sees attachment points, so l_crj
     does not enter (the thesis sets it to zero in this step); it stays at its nominal
     value. Starts from the nominal offsets.
+
+    b_j and v_j are nearly collinear in this fit (correlation -0.9999, docs/design-notes.md
+    sec. 10): without a prior, the data let them run along that direction by millimetres on some
+    robots (v_2 < 0 on 4 of 20 drawn robots). ``prior_sigma`` adds a Gaussian prior around the
+    nominal offsets (maximum a posteriori): residuals (x - x_0) sigma_d / prior_sigma, with sigma_d
+    the pivot-distance residual RMS of a first fit without it. None: the plain least squares.
     """
     from scipy.optimize import least_squares
 
@@ -346,9 +358,24 @@ def calibrate_kinematics(params: TPlatformParams, cam_q: F64, cam_pivot: F64) ->
             return np.array([np.hypot(*tp.pivot_vectors(qq, pj)[j]) for qq in q]) - d[:, j]
 
         sol = least_squares(residual, x0, x_scale=1e-3, xtol=1e-12, ftol=1e-12)
-        fitted.update(dict(zip(keys, map(float, sol.x), strict=True)))
-        info["rms_residual_mm"].append(float(np.sqrt(np.mean(sol.fun**2)) * 1e3))
         info.setdefault("identifiability", []).append(identifiability(sol.jac, sol.fun, keys, "m"))
+        if prior_sigma is not None:
+            w = float(np.sqrt(np.mean(sol.fun**2))) / prior_sigma
+            n_d = len(d)
+
+            def posterior(x: F64, residual=residual, x0=x0, w=w) -> F64:
+                return np.r_[residual(x), w * (x - x0)]
+
+            sol = least_squares(posterior, sol.x, x_scale=1e-3, xtol=1e-12, ftol=1e-12)
+            info.setdefault("identifiability_with_prior", []).append(
+                identifiability(sol.jac, sol.fun, keys, "m"))  # fmt: skip
+            sol_fun = sol.fun[:n_d]
+        else:
+            sol_fun = sol.fun
+        fitted.update(dict(zip(keys, map(float, sol.x), strict=True)))
+        info["rms_residual_mm"].append(float(np.sqrt(np.mean(sol_fun**2)) * 1e3))
+    if prior_sigma is not None:
+        info["prior_sigma_m"] = prior_sigma
     return params.replace(**fitted), {"offsets_m": fitted, **info}
 
 
