@@ -194,8 +194,8 @@ def test_run_with_a_controller_refuses_what_cannot_work_before_starting_anything
 def test_the_loop_on_the_default_rig_switches_and_stays_safe():
     """track_steps on the realistic rig (hysteresis, parasitics, tolerances) with its reference calibration:
     every commanded switch achieved, none uncommanded, no safe stop, commands within 0..3 kV. Its tracking
-    (0.89 deg when written; camera loop 0.66, open loop 1.09: docs/design-notes.md sec. 13) is the rig's
-    level, far from the 0.3 deg that the ideal rig reaches: bounded here, not a target."""
+    (docs/design-notes.md sec. 13, realistic rig) is the rig's level, well above the 0.3 deg that the ideal
+    rig reaches: bounded here, not a target."""
     proc = subprocess.run([*TPLAT, "control", "sim", "track_steps", "--json"], capture_output=True, text=True,
                           timeout=600)  # fmt: skip
     assert proc.returncode == 0, proc.stderr

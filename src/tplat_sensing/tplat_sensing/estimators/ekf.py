@@ -62,8 +62,9 @@ N_AUGMENTED = 8
 AUGMENT_STATES = {"force": (4,), "moment": (5,), "bias": (6, 7)}
 
 
-def model_code(estimator: str, augment: bool = False) -> int:
-    """The kernel's model code of an estimator (``augment``: EKF2 with force and length-bias states)."""
+def model_code(estimator: str, augment: tuple[str, ...] = ()) -> int:
+    """The kernel's model code of an estimator; any ``augment`` states (of :data:`AUGMENT_STATES`): EKF2's
+    augmented kernel, in which the states not asked for are inactive."""
     if augment:
         if estimator != "ekf2":
             raise ValueError(f"the augmented states exist for ekf2 only, not {estimator!r}")

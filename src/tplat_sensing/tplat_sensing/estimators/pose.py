@@ -243,7 +243,8 @@ class PoseEstimator:
             k = stop + 1
         q = self.pose_of_state(xs)
         track = PoseTrack(t_upd, q, xs, pd, nis, flags, resets, aborted=aborted)
-        track.min_p_eig = float(np.min(np.linalg.eigvalsh(P)))
+        act = cfg.active()  # an inactive optional state's zero variance is not a loss of definiteness
+        track.min_p_eig = float(np.min(np.linalg.eigvalsh(P[np.ix_(act, act)])))
         return track
 
     def initial_state(self, z0: F64, u0: F64, cache: dict | None = None) -> F64:
