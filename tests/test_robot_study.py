@@ -60,7 +60,8 @@ def test_summary_over_accepted_robots_and_the_checks():
     assert sm["not_accepted"]["worst_ekf2_alpha_deg"] == pytest.approx(9.0)
     assert sm["refused"] == [{"plant_seed": 5, "reason": "kinematics: implausible"}]
     assert sm["checks"]["voltage_scenes_ekf2_p90_met"] is False  # alpha p90 0.38 > 0.3
-    assert sm["checks"]["manual_pushing_model_over_ekf2_alpha"]["median"] == pytest.approx(20.0)
+    ratio = sm["checks"]["manual_pushing_model_over_ekf2_alpha"]
+    assert ratio["median"] == pytest.approx(20.0) and ratio["worst"] == pytest.approx(20.0) and ratio["n"] == 2
     assert sm["checks"]["ekf3_worse_than_ekf2_alpha"] == 0
 
 

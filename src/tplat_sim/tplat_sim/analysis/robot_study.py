@@ -130,7 +130,9 @@ def summarise(rows: list[dict[str, Any]]) -> dict[str, Any]:
         checks["manual_pushing_ekf2_p90_alpha_deg"] = table["manual_pushing/ekf2"]["alpha_deg"]["p90"]
         if "manual_pushing/model" in table:
             ratios = [r["manual_pushing/model"]["alpha_deg"] / r["manual_pushing/ekf2"]["alpha_deg"] for r in ok]
-            checks["manual_pushing_model_over_ekf2_alpha"] = _stats(ratios)
+            # a ratio's worst robot is its smallest (the target: the EKF at least 10x better than the model)
+            checks["manual_pushing_model_over_ekf2_alpha"] = {"median": float(np.median(ratios)),
+                                                               "worst": float(min(ratios)), "n": len(ratios)}  # fmt: skip
     if all(f"{s}/ekf3" in table for s in volt):
         worse = [(r["plant_seed"], s) for r in ok for s in volt
                  if r[f"{s}/ekf3"]["alpha_deg"] > r[f"{s}/ekf2"]["alpha_deg"]]  # fmt: skip
