@@ -529,20 +529,13 @@ def cmd_calibrate_kinematics(args: argparse.Namespace) -> int:
 
 
 def _parse_configs(text: str) -> list[Any]:
-    """``ekf2:rk4:1000,ekf3:sdirk:1000`` as EKF configurations (``ekf2+moment:rk4:1000``: with optional states)."""
-    from tplat_sensing.estimators.pose import EkfConfig
+    """``--configs`` as EKF configurations (:func:`tplat_sensing.estimators.pose.parse_configs`)."""
+    from tplat_sensing.estimators.pose import parse_configs
 
-    out = []
-    for item in text.split(","):
-        parts = item.strip().split(":")
-        if len(parts) != 3:
-            raise ParameterError(f"--configs {item!r}: expected ESTIMATOR:INTEGRATOR:RATE_HZ, e.g. ekf2:rk4:1000")
-        est, *augment = parts[0].split("+")
-        try:
-            out.append(EkfConfig(estimator=est, integrator=parts[1], rate_hz=float(parts[2]), augment=tuple(augment)))
-        except ValueError as exc:
-            raise ParameterError(f"--configs {item!r}: {exc}") from None
-    return out
+    try:
+        return parse_configs(text)
+    except ValueError as exc:
+        raise ParameterError(f"--configs {exc}") from None
 
 
 def cmd_tune(args: argparse.Namespace) -> int:

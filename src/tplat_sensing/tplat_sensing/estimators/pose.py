@@ -106,6 +106,24 @@ class EkfConfig:
         return np.where(self.active(), np.asarray((*base, *self.s_d, *self.s_b), float), 0.0)
 
 
+def parse_configs(text: str) -> list[EkfConfig]:
+    """``ekf2:rk4:1000,ekf3:sdirk:1000`` as EKF configurations (``ekf2+moment:rk4:1000``: with optional states).
+
+    Raises ValueError naming the item that is not ESTIMATOR[+STATE...]:INTEGRATOR:RATE_HZ or not valid.
+    """
+    out = []
+    for item in text.split(","):
+        parts = item.strip().split(":")
+        if len(parts) != 3:
+            raise ValueError(f"{item!r}: expected ESTIMATOR:INTEGRATOR:RATE_HZ, e.g. ekf2:rk4:1000")
+        est, *augment = parts[0].split("+")
+        try:
+            out.append(EkfConfig(estimator=est, integrator=parts[1], rate_hz=float(parts[2]), augment=tuple(augment)))
+        except ValueError as exc:
+            raise ValueError(f"{item!r}: {exc}") from None
+    return out
+
+
 @dataclass
 class PoseTrack:
     """Filter output at the update times."""

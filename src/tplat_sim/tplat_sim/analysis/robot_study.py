@@ -43,7 +43,7 @@ def robot_row(plant_seed: int, *, seed: int = 0, fidelity: str = DEFAULT_FIDELIT
     """One robot: acceptance, calibration on its own sine bag, every scene replayed (a plain, picklable row)."""
     from tplat_sensing.bag.data import load_bag
     from tplat_sensing.calibration import calibrate_all
-    from tplat_sensing.estimators.pose import EkfConfig
+    from tplat_sensing.estimators.pose import parse_configs
     from tplat_sensing.params import load_params
     from tplat_sensing.replay import replay_pose
     from tplat_sim.analysis.control_study import accepted
@@ -53,10 +53,7 @@ def robot_row(plant_seed: int, *, seed: int = 0, fidelity: str = DEFAULT_FIDELIT
     t0 = time.perf_counter()
     ok, why = accepted(plant_seed, fidelity)
     row: dict[str, Any] = {"plant_seed": plant_seed, "fidelity": fidelity, "accepted": ok, "not_accepted": why}
-    cfgs = []
-    for item in configs.split(","):
-        est, integ, rate = item.split(":")
-        cfgs.append(EkfConfig(estimator=est, integrator=integ, rate_hz=float(rate)))
+    cfgs = parse_configs(configs)
 
     def scene_of(name: str):
         s = load_scene(name).with_fidelity(fidelity)
