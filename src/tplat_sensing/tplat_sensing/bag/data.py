@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from tplat_sensing.bag import bulk, cdr
 from tplat_sensing.bag.cdr import CdrError
 from tplat_sensing.bag.reader import BagError, BagReader
 
@@ -59,86 +60,119 @@ class BagData:
         return n / 10_000.0 if n else 0.0
 
 
-def _ns_prefix(reader: BagReader, ns: str | None) -> str:
-    if ns is not None:
-        return f"/{ns.strip('/')}/" if ns.strip("/") else "/"
-    for m in reader.messages():
-        if m.topic.endswith("/amplifier/samples"):
-            return m.topic[: -len("amplifier/samples")]
-        break
-    for topic in reader.topics:
-        if topic.endswith("/amplifier/samples"):
-            return topic[: -len("amplifier/samples")]
-    return "/tplat/"
+_BLOCKS, _TRUTH, _CAM_LENGTHS, _CAM_POSE = (
+    "amplifier/samples",
+    "ground_truth/state",
+    "camera/dea_lengths",
+    "camera/pose",
+)
+_TRUTH_FIELDS = ("q", "q_dot", "dea_length", "capacitance", "actuation_voltage")
+
+
+def _prefix(topic: str, ns: str | None) -> str | None:
+    """The namespace prefix of a tplat topic ('/tplat/'), if ``topic`` is one the estimators read."""
+    for suffix in (_BLOCKS, _TRUTH, _CAM_LENGTHS, _CAM_POSE):
+        if topic.endswith("/" + suffix) or topic == suffix:
+            pre = topic[: -len(suffix)]
+            return pre if ns is None or pre == (f"/{ns.strip('/')}/" if ns.strip("/") else "/") else None
+    return None
+
+
+def _per_message(batch: bulk.MessageBatch, rows: NDArray[np.int64], first: int, why: str | None,
+                 undecodable: list[str]) -> None:  # fmt: skip
+    """Record why each of ``rows`` cannot be used (the per-message decoder's error where it has one)."""
+    for r in rows[:20]:  # the count is exact; the first messages' reasons are enough
+        try:
+            cdr.decode(batch.msgtype, batch.payload(int(r)))
+            reason = why or "undecodable"
+        except CdrError as exc:
+            reason = str(exc)
+        undecodable.append(f"{batch.topic} message {first + int(r) + 1}: {reason}")
+    undecodable.extend([f"{batch.topic} message {first + int(r) + 1}: {why or 'undecodable'}" for r in rows[20:]])
 
 
 def load_bag(path: str | Path, ns: str | None = None, progress: Callable[[str, float], None] | None = None, *,
-             allow_truncated: bool = False) -> BagData:  # fmt: skip
+             allow_truncated: bool = False, truth: bool = True) -> BagData:  # fmt: skip
     """Read the amplifier blocks, ground truth and camera frames of a bag.
 
-    A bag that is cut off (a killed writer), damaged (a CRC or decoding error) or that
-    disagrees with its metadata.yaml raises :class:`BagError`, unless ``allow_truncated``:
-    then the data before the damage is returned with ``truncated`` set and ``problem`` saying
-    what is wrong. ``progress(stage, fraction)`` is called now and then while reading.
+    Bulk path (:mod:`tplat_sensing.bag.bulk`): whole chunks at a time, the fixed-layout messages
+    decoded with numpy, and only the topics the estimators read (``truth=False`` skips the ground
+    truth, which is most of a simulator bag's messages). A bag that is cut off (a killed writer),
+    damaged (a CRC or decoding error) or that disagrees with its metadata.yaml raises
+    :class:`BagError`, unless ``allow_truncated``: then the data before the damage is returned
+    with ``truncated`` set and ``problem`` saying what is wrong. ``progress(stage, fraction)``
+    is called now and then while reading.
     """
     t0 = time.perf_counter()
     reader = BagReader(path)
-    pre = _ns_prefix(reader, ns)
-    seq, stamps, volts, currs, status = [], [], [], [], []
-    truth: dict[str, list] = {k: [] for k in ("q", "q_dot", "dea_length", "capacitance", "actuation_voltage")}
-    t_stamp, c_stamp, c_piv, c_q = [], [], [], []
-    counts: dict[str, int] = {}
+    pre = None if ns is None else (f"/{ns.strip('/')}/" if ns.strip("/") else "/")
+    blocks: list[dict[str, np.ndarray]] = []
+    truth_parts: list[dict[str, np.ndarray]] = []
+    cam_len: list[dict[str, np.ndarray]] = []
+    cam_pose: list[dict[str, np.ndarray]] = []
+    seen: dict[str, int] = {}  # messages per topic decoded so far (for the index in an error)
     undecodable: list[str] = []
     n_per = 0
-    for i, m in enumerate(reader.messages()):
-        counts[m.topic] = counts.get(m.topic, 0) + 1
-        if progress is not None and i % 5000 == 0:
+    wanted = lambda t: (_prefix(t, ns) is not None) and (truth or not t.endswith(_TRUTH))  # noqa: E731
+    for batch in reader.batches(topics=None, select=wanted):
+        if progress is not None:
             progress("reading the bag", reader.fraction_read)
-        try:
-            if m.topic == pre + "amplifier/samples":
-                d = m.decode()
-                n = int(d["samples_per_channel"])
-                if n_per and n != n_per:
-                    raise CdrError(f"{n} samples per channel after {n_per}")
-                n_per = n
-                v, c = d["voltage"].reshape(2, n), d["current"].reshape(2, n)
-                seq.append(int(d["sequence"]))
-                stamps.append(d["header"]["stamp_ns"])
-                volts.append(v)
-                currs.append(c)
-                status.append(d["status"].reshape(2))
-            elif m.topic == pre + "ground_truth/state":
-                d = m.decode()
-                row = {k: np.asarray(d[k], float).reshape(3 if k in ("q", "q_dot") else 2) for k in truth}
-                t_stamp.append(d["header"]["stamp_ns"])
-                for k in truth:
-                    truth[k].append(row[k])
-            elif m.topic == pre + "camera/dea_lengths":
-                d = m.decode()
-                piv = np.asarray(d["pivot_distance"], float).reshape(2)
-                c_stamp.append(d["header"]["stamp_ns"])
-                c_piv.append(piv)
-            elif m.topic == pre + "camera/pose":
-                d = m.decode()
-                o = d["orientation"]
-                c_q.append((d["position"][0], d["position"][1], 2 * np.arctan2(o[2], o[3])))
-        except (CdrError, ValueError, KeyError, IndexError) as exc:
-            undecodable.append(f"{m.topic} message {counts[m.topic]}: {exc}")
+        topic = batch.topic
+        this_pre = _prefix(topic, ns)
+        if pre is None and topic.endswith(_BLOCKS):
+            pre = this_pre  # the first platform's namespace (a bag may hold several)
+        first = seen.get(topic, 0)
+        seen[topic] = first + len(batch)
+        if pre is None or this_pre != pre:
+            continue
+        f, bad = bulk.decode_many(batch.msgtype, batch.buf, batch.start, batch.length)
+        if topic.endswith(_BLOCKS):
+            spc = f.get("samples_per_channel", np.zeros(len(batch), np.uint32)).astype(np.int64)
+            if not n_per and (~bad).any():
+                n_per = int(spc[np.flatnonzero(~bad)[0]])
+            shape_ok = all(k in f and f[k].dtype.kind != "O" and f[k].ndim == 2 and f[k].shape[1] == (2 * n_per if k != "status" else 2)
+                           for k in ("voltage", "current", "status"))  # fmt: skip
+            use = ~bad & (spc == n_per) & shape_ok
+            wrong = np.flatnonzero(~use & ~bad)
+            _per_message(batch, np.flatnonzero(bad), first, None, undecodable)
+            _per_message(batch, wrong, first, f"not {n_per} samples per channel in 2 channels", undecodable)
+            if use.any():
+                blocks.append({k: f[k][use] for k in ("sequence", "header.stamp_ns", "voltage", "current", "status")})
+        else:
+            _per_message(batch, np.flatnonzero(bad), first, None, undecodable)
+            parts = truth_parts if topic.endswith(_TRUTH) else cam_len if topic.endswith(_CAM_LENGTHS) else cam_pose
+            parts.append({k: v[~bad] for k, v in f.items() if k != "header.frame_id"})
+    counts = reader.counts
+    cat = lambda parts, key, shape: np.concatenate([p[key] for p in parts]) if parts else np.zeros(shape)  # noqa: E731
+    if pre is None:
+        pre = "/tplat/"
+    seq = cat(blocks, "sequence", (0,)).astype(np.int64)
     problems = [reader.problem] if reader.truncated else []
     if undecodable:
         problems.append(f"{len(undecodable)} undecodable message(s), first {undecodable[0]}")
     if not reader.truncated:  # a cut-off bag is reported as such; its metadata may be from the last flush
         problems += [p for p in [reader.check_counts(counts)] if p]
-    if not seq:
+    if not len(seq):
         raise BagError(f"{path}: no {pre}amplifier/samples messages" + (f" ({problems[0]})" if problems else ""))
-    order = np.argsort(np.asarray(seq), kind="stable")
-    cat = lambda a: np.concatenate([a[i] for i in order], axis=1).astype(np.float64)  # noqa: E731
+    order = np.argsort(seq, kind="stable")
+
+    # (n_blocks, 2, n_per) float32 -> (2, n_blocks * n_per) float64, in sequence order
+    def samples(key: str) -> F64:
+        blk = cat(blocks, key, (0,)).reshape(-1, 2, n_per)[order]
+        return blk.transpose(1, 0, 2).reshape(2, -1).astype(np.float64)
+
+    orient = cat(cam_pose, "orientation", (0, 4))
     data = BagData(
-        sequence=np.asarray(seq)[order], block_stamp=np.asarray(stamps, dtype=np.int64)[order], samples_per_block=n_per,
-        voltage=cat(volts), current=cat(currs), status=np.asarray(status, dtype=np.uint32)[order],
-        truth_stamp=np.asarray(t_stamp, dtype=np.int64), truth={k: np.asarray(v, float) for k, v in truth.items()},
-        camera_stamp=np.asarray(c_stamp, dtype=np.int64), camera_pivot=np.asarray(c_piv, float).reshape(-1, 2),
-        camera_q=np.asarray(c_q, float).reshape(-1, 3), custom=reader.custom_data(), read_seconds=time.perf_counter() - t0,
+        sequence=seq[order], block_stamp=cat(blocks, "header.stamp_ns", (0,)).astype(np.int64)[order],
+        samples_per_block=n_per, voltage=samples("voltage"), current=samples("current"),
+        status=cat(blocks, "status", (0, 2)).astype(np.uint32)[order],
+        truth_stamp=cat(truth_parts, "header.stamp_ns", (0,)).astype(np.int64),
+        truth={k: cat(truth_parts, k, (0, 3 if k in ("q", "q_dot") else 2)).astype(float) for k in _TRUTH_FIELDS},
+        camera_stamp=cat(cam_len, "header.stamp_ns", (0,)).astype(np.int64),
+        camera_pivot=cat(cam_len, "pivot_distance", (0, 2)).astype(float).reshape(-1, 2),
+        camera_q=np.column_stack([cat(cam_pose, "position", (0, 3))[:, :2],
+                                  2 * np.arctan2(orient[:, 2], orient[:, 3])]).astype(float).reshape(-1, 3),
+        custom=reader.custom_data(), read_seconds=time.perf_counter() - t0,
         truncated=bool(problems), problem="; ".join(problems),
     )  # fmt: skip
     if data.truncated and not allow_truncated:

@@ -12,8 +12,9 @@ the gaps in the sequence counters of amplifier sample blocks.
 
 from __future__ import annotations
 
+import functools
 import json
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -24,7 +25,7 @@ from mcap.exceptions import McapError
 from mcap.records import Channel, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 
-from tplat_sensing.bag import cdr
+from tplat_sensing.bag import bulk, cdr
 
 __all__ = ["BagError", "NotABagError", "BagReader", "BagMessage", "bag_info", "format_info"]
 
@@ -165,6 +166,68 @@ class BagReader:
             self._done_bytes += f.stat().st_size
             self._fh = None
         self._read_all = True
+
+    def batches(self, topics: Iterable[str] | None = None, *,
+                select: Callable[[str], bool] | None = None) -> Iterator[bulk.MessageBatch]:  # fmt: skip
+        """The messages of ``topics`` (all if None), a chunk at a time: one :class:`~.bulk.MessageBatch` per topic.
+
+        The bulk path of :meth:`messages` (same messages, same damage handling: a cut-off or corrupt
+        chunk ends the read with :attr:`truncated` set). Within a topic, batches come in file order.
+        ``select(topic)`` filters further. :attr:`counts` ends with the messages of every topic read.
+        """
+        names = None if topics is None else set(topics)
+        wanted = None if names is None and select is None else (
+            lambda t: (names is None or t in names) and (select is None or select(t)))  # fmt: skip
+        self.counts: dict[str, int] = {}
+        self._done_bytes = 0
+        for f in self.mcap_files:
+            schemas: dict[int, Schema] = {}
+            channels: dict[int, tuple[str, str]] = {}
+            add = functools.partial(self._add_record, schemas, channels)
+            with open(f, "rb") as fh:
+                self._fh = fh
+                try:
+                    for op, body in bulk.file_records(fh):
+                        if op == 0x06:  # chunk
+                            buf = bulk.parse_chunk(body)
+                            ops, starts, lens = bulk.chunk_records(buf)
+                            for i in np.flatnonzero((ops == 0x03) | (ops == 0x04)):
+                                add(bulk.read_record(int(ops[i]), buf[starts[i] : starts[i] + lens[i]].tobytes()))
+                            yield from bulk.split_messages(
+                                buf, ops, starts, lens, channels, wanted, self.counts
+                            ).values()
+                            continue
+                        rec = bulk.read_record(op, body)
+                        if isinstance(rec, (Schema, Channel)):
+                            add(rec)
+                        elif isinstance(rec, Metadata):
+                            self.metadata[rec.name] = rec.metadata.get("value", json.dumps(rec.metadata))
+                        elif isinstance(rec, Message) and rec.channel_id in channels:
+                            topic, msgtype = channels[rec.channel_id]
+                            self.counts[topic] = self.counts.get(topic, 0) + 1
+                            if wanted is None or wanted(topic):
+                                raw = np.frombuffer(rec.data, np.uint8)
+                                one = np.zeros(1, np.int64)
+                                yield bulk.MessageBatch(topic, msgtype, raw, one, one + len(raw), one + rec.log_time,
+                                                        one + rec.publish_time)  # fmt: skip
+                except (McapError, ValueError, EOFError, OSError) as exc:
+                    self.truncated = True
+                    self.problem = f"{f.name}: stopped at an incomplete or corrupt record ({type(exc).__name__}: {exc})"
+                except Exception as exc:  # zstd errors and struct errors from a cut-off chunk
+                    self.truncated = True
+                    self.problem = f"{f.name}: stopped at an unreadable record ({type(exc).__name__}: {exc})"
+            self._done_bytes += f.stat().st_size
+            self._fh = None
+        self._read_all = True
+
+    def _add_record(self, schemas: dict[int, Schema], channels: dict[int, tuple[str, str]],
+                    rec: Schema | Channel) -> None:  # fmt: skip
+        if isinstance(rec, Schema):
+            schemas[rec.id] = rec
+        else:
+            sch = schemas.get(rec.schema_id)
+            self.topics[rec.topic] = sch.name if sch else ""
+            channels[rec.id] = (rec.topic, self.topics[rec.topic])
 
     @property
     def expected_counts(self) -> dict[str, int] | None:
