@@ -28,6 +28,7 @@ bench: bootstrap
 	$(PY) benchmarks/bench_plant.py
 	$(PY) benchmarks/bench_rls.py
 	$(PY) benchmarks/bench_ekf.py
+	$(PY) benchmarks/bench_replay.py
 
 bags: bootstrap
 	bash scripts/make_reference_bags.sh

@@ -233,8 +233,7 @@ def test_tuned_filter_stays_positive_definite_and_does_not_drift(chain, ideal_ca
 def test_replay_reports_progress_by_stage():
     calls = []
     res, _ = replay_pose(BAGS / "stairs", progress=lambda stage, f: calls.append((stage, f)))
-    stages = [s for s, _f in calls]
-    assert stages[0] == "reading the bag" and stages[-1].startswith("ekf2")
-    fr = [f for s, f in calls if s == "reading the bag"]
+    assert {s for s, _f in calls} == {"ekf2 (rk4)"}  # the streaming replay reads and estimates in one pass
+    fr = [f for _s, f in calls]
     assert fr == sorted(fr) and 0 <= fr[0] and fr[-1] <= 1.0 and len(fr) > 3
     assert not res["diverged"]

@@ -38,7 +38,6 @@ from typing import Any
 import numpy as np
 import yaml
 from numpy.typing import NDArray
-from scipy import optimize
 
 from tplat_sensing.models.rdea import MaxwellLion, branch_states, su_invariant, su_stress
 
@@ -184,6 +183,8 @@ def _solve(tests: list[Test], spec: dict[str, float], cfg: Configuration, theta:
     X, y = np.vstack(rows), np.concatenate(ys)
     scale = np.maximum(np.sqrt(np.sum(X**2, axis=0)), 1e-300)
     lower = np.r_[np.full(3, -np.inf), np.zeros(X.shape[1] - 3)]
+    from scipy import optimize  # imported where used: it costs 0.2 s at start-up
+
     sol = optimize.lsq_linear(X / scale, y, bounds=(lower * scale, np.full(X.shape[1], np.inf)), method="bvls")
     c = sol.x / scale
     return c, X @ c - y
@@ -234,6 +235,8 @@ def fit_configuration(tests: list[Test], spec: dict[str, float], cfg: Configurat
     best = min((np.array(th) for th in np.array(np.meshgrid(*grids)).reshape(len(grids), -1).T), key=cost)
     lo = np.array([g[0] - 2.0 for g in grids])
     hi = np.array([g[-1] + 2.0 for g in grids])
+    from scipy import optimize  # imported where used: it costs 0.2 s at start-up
+
     sol = optimize.least_squares(lambda th: _solve(data, spec, cfg, th)[1], best, bounds=(lo, hi), x_scale=1.0,
                                  diff_step=1e-6, xtol=1e-12, ftol=1e-12, gtol=1e-12)  # fmt: skip
     theta = sol.x if sol.cost <= 0.5 * cost(best) else best

@@ -7,13 +7,23 @@ state machine, so the outputs are identical (test), and the per-block Python
 overhead disappears. The bag's ground truth (simulator bags) gives the errors;
 camera frames give the calibration targets (:func:`calibrate_lengths`).
 
-Real-time factor = compute seconds / data seconds (the thesis' definition, Fig.
-5.10). It counts the estimator work (RLS and length map). Reading and decoding
-the bag is reported separately as ``io_real_time_factor``.
+``replay_pose`` streams: it reads the bag in windows, runs the RLS, the EKF and the scoring
+against the camera on each, and keeps sums, not samples, so its memory does not grow with
+the bag (results equal one pass over the whole bag to 1e-12, ``tests/test_streaming.py``).
+
+Real-time factors (wall or compute seconds per data second):
+
+* ``real_time_factor``: the wall clock from the start of the process (the CLI; in a
+  library call, from the call) to the result: what a user waits;
+* ``compute_real_time_factor``: the estimators alone, RLS + length map + EKF (the
+  thesis' definition, Fig. 5.10), split into ``actuator_`` and ``estimator_real_time_factor``;
+* ``stages_s``: seconds of start-up (imports, kernel loading), io (reading and
+  decoding), actuator, estimator and evaluation.
 """
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -79,9 +89,15 @@ def evaluate_lengths(data: BagData, est: DeaEstimates, *, skip_s: float = 0.1) -
 
 def replay_lengths(bag: str | Path, *, calib: str | Path | None = None, params: TPlatformParams | None = None,
                    cfg: rls.RlsConfig | None = None, physics_map: bool = False,
-                   data: BagData | None = None) -> dict[str, Any]:  # fmt: skip
-    """``tplat replay BAG --stage lengths``: run, evaluate, time."""
+                   data: BagData | None = None, started: float | None = None) -> dict[str, Any]:  # fmt: skip
+    """``tplat replay BAG --stage lengths``: run, evaluate, time (in memory: the evaluation needs the ground truth).
+
+    ``started``: the ``time.perf_counter()`` that ``real_time_factor``'s wall clock counts from
+    (the CLI: the process start; default: this call, plus the reading of ``data`` if given).
+    """
+    t_call = time.perf_counter()
     params = params or load_params("genb")
+    bag_given = data is not None
     data = data if data is not None else load_bag(bag)
     calibration = None if physics_map else calibration_for_bag(calib, data.custom)
     lmap = PhysicsLengthMap.from_params(params) if calibration is None else calibration.length_map_for(params)
@@ -94,7 +110,8 @@ def replay_lengths(bag: str | Path, *, calib: str | Path | None = None, params: 
         "length_map": lmap.kind,
         "calibration": None if calibration is None else calibration.source,
         **evaluate_lengths(data, out),
-        "real_time_factor": compute_s / data.duration,
+        "real_time_factor": math.nan,  # below: the wall clock to the result
+        "compute_real_time_factor": compute_s / data.duration,
         "io_real_time_factor": data.read_seconds / data.duration,
         "data_seconds": data.duration,
         "truncated": data.truncated,
@@ -109,6 +126,9 @@ def replay_lengths(bag: str | Path, *, calib: str | Path | None = None, params: 
             data, DeaEstimates(**{**out.__dict__, "length": phys(out.capacitance, out.actuation_voltage)})
         )
         res["physics_map_length_rms_mm"] = res_phys.get("length_rms_mm")
+    t_from = started if started is not None else t_call - (data.read_seconds if bag_given else 0.0)
+    res["wall_s"] = time.perf_counter() - t_from
+    res["real_time_factor"] = res["wall_s"] / data.duration
     return res
 
 
@@ -125,84 +145,175 @@ def calibrate_lengths(bag: str | Path, *, params: TPlatformParams | None = None,
     return fit_lengths(data, actuator_outputs(data, params), params, str(bag))
 
 
+def _concat_tracks(pieces: list[Any], stream: Any) -> Any:
+    from tplat_sensing.estimators.pose import PoseTrack
+
+    cat = lambda name: np.concatenate([getattr(t, name) for t in pieces])  # noqa: E731
+    return PoseTrack(cat("t_ns"), cat("q"), cat("x"), cat("p_diag"), cat("nis"), cat("flags"), list(stream.resets),
+                     min_p_eig=stream.min_p_eig)  # fmt: skip
+
+
 def replay_pose(bag: str | Path, *, estimator: str = "ekf2", integrator: str = "rk4", rate_hz: float = 1000.0,
                 augment: tuple[str, ...] | str = (), consistency: bool = False,
                 calib: str | Path | None = None, params: TPlatformParams | None = None,
-                progress: Callable[[str, float], None] | None = None,
-                data: BagData | None = None) -> tuple[dict[str, Any], Any]:  # fmt: skip
-    """``tplat replay BAG --estimator ...``: actuator stage, then EKF2/EKF3 or a baseline, against the camera."""
-    from tplat_sensing.estimators.pose import EkfConfig, PoseEstimator, kinematic_inversion, pose_errors
+                progress: Callable[[str, float], None] | None = None, data: BagData | None = None,
+                window_s: float = 10.0, keep_track: bool = True, on_piece: Callable[[Any, BagData | None], None] | None = None,
+                allow_truncated: bool = False, started: float | None = None) -> tuple[dict[str, Any], Any]:  # fmt: skip
+    """``tplat replay BAG --estimator ...``: actuator stage, then EKF2/EKF3 or a baseline, against the camera.
 
+    Streams: the bag is read, estimated and scored in windows of ``window_s`` seconds
+    (:func:`~tplat_sensing.bag.data.iter_bag`, :class:`~tplat_sensing.estimators.pose.PoseStream`,
+    :class:`~tplat_sensing.estimators.pose.PoseErrorStream`), so memory does not grow with the
+    bag; the results equal those of one pass over the whole arrays (``data`` given: the bag
+    already in memory, one window). ``kinematic`` and ``consistency`` need the whole arrays
+    and read the bag into memory. ``on_piece(track_piece, window)`` sees each piece of the
+    track as it is made (``--plot``, ``--out``); ``keep_track=False`` keeps none and returns
+    None for the track. ``started``: the ``time.perf_counter()`` the wall clock of
+    ``real_time_factor`` counts from (the CLI: the process start; default: this call).
+    """
+    from tplat_sensing.bag.data import iter_bag
+    from tplat_sensing.bag.reader import BagReader
+    from tplat_sensing.estimators.pose import EkfConfig, PoseErrorStream, PoseStream, kinematic_inversion
+
+    t_call = time.perf_counter()
+    started = t_call if started is None else started
     nominal = params or load_params("genb")
-    data = data if data is not None else load_bag(bag, progress=progress)  # data: the bag already loaded
-    calibration = calibration_for_bag(calib, data.custom)  # without --calib: the reference of the bag's rig
+    if estimator not in ("ekf2", "ekf3", "model", "kinematic"):
+        raise ValueError(f"estimator must be ekf2, ekf3, model or kinematic, got {estimator!r}")
+    if consistency and estimator != "ekf2":
+        raise ValueError("consistency needs --estimator ekf2 and a bag with ground_truth/state")
+    whole = data is not None or consistency or estimator == "kinematic"
+    if whole and data is None:
+        data = load_bag(bag, progress=progress, truth=consistency, allow_truncated=allow_truncated)
+    custom = data.custom if data is not None else BagReader(bag).peek_custom_data()
+    calibration = calibration_for_bag(calib, custom)  # without --calib: the reference of the bag's rig
     # the open-loop model always takes the identified dynamics; the EKF where calibration found them better
     p = calibration.apply_to(nominal, use_dynamics=True if estimator == "model" else None)
-    if progress is not None:
-        progress("actuator stage (RLS + length map)", 1.0)
     actuator = ActuatorEstimator(calibration.length_map_for(nominal))
     actuator.warm_up()
-    dea, t_rls = run_actuator_stage(data, actuator)
-    valid = (dea.health == 0).all(axis=1)
-    if progress is not None:
-        progress(f"{estimator} ({integrator})", 1.0)
-    t0 = time.perf_counter()
     noise_used = None
     if estimator in ("ekf2", "ekf3"):
         cfg = EkfConfig(estimator=estimator, integrator=integrator, rate_hz=rate_hz, augment=augment)
         noise = calibration.noise_for(estimator, integrator, rate_hz, cfg.augment)
         cfg = calibration.config_with_noise(cfg)
         noise_used = "default" if noise is None else f"tuned {noise.label}"
-        pe = PoseEstimator(p, cfg)
-        pe.run(dea.stamp_ns[:50], dea.length[:50], dea.actuation_voltage[:50], valid[:50])  # load kernels
-        t0 = time.perf_counter()
-        track = pe.run(dea.stamp_ns, dea.length, dea.actuation_voltage, valid)
-    elif estimator == "model":
-        cfg = EkfConfig(estimator="ekf3", integrator="sdirk", rate_hz=rate_hz)
-        track = PoseEstimator(p, cfg).run(dea.stamp_ns, dea.length, dea.actuation_voltage, valid, updates=False)
-        integrator = "sdirk"
-    elif estimator == "kinematic":
-        track = kinematic_inversion(p, dea.stamp_ns, dea.length, rate_hz)
-        integrator = "none"
     else:
-        raise ValueError(f"estimator must be ekf2, ekf3, model or kinematic, got {estimator!r}")
-    t_est = time.perf_counter() - t0
-    if not len(data.camera_stamp):
+        cfg = EkfConfig(estimator="ekf3", integrator="sdirk", rate_hz=rate_hz)
+        integrator = "sdirk" if estimator == "model" else "none"
+    stream = PoseStream(p, cfg, updates=estimator != "model")
+    errs = PoseErrorStream()
+    pieces: list[Any] = []
+    stages = {"startup": 0.0, "io": 0.0, "actuator": 0.0, "estimator": 0.0, "evaluation": 0.0}
+    counts = {"rejected": 0, "not_pd": 0, "singular": 0, "cameras": 0}
+    n_samples, truncated, problems, warm, dea_all = 0, False, [], False, None
+    t_end_ns = None
+
+    def take(piece: Any, window: BagData | None) -> None:
+        nonlocal t_end_ns
+        t0 = time.perf_counter()
+        cam_t = window.camera_stamp if window is not None else np.zeros(0, np.int64)
+        cam_q = window.camera_q if window is not None else np.zeros((0, 3))
+        errs.feed(piece, cam_t, cam_q)
+        counts["rejected"] += int(np.count_nonzero(piece.flags & 1))
+        counts["not_pd"] += int(np.count_nonzero(piece.flags & 4))
+        counts["cameras"] += len(cam_t)
+        if len(piece.t_ns):
+            t_end_ns = int(piece.t_ns[-1])
+        if keep_track:
+            pieces.append(piece)
+        if on_piece is not None:
+            on_piece(piece, window)
+        stages["evaluation"] += time.perf_counter() - t0
+
+    label = f"{estimator} ({integrator})"
+    shown = None if progress is None else (lambda _stage, f: progress(label, f))
+    windows = iter([data]) if data is not None else iter_bag(bag, window_s=window_s, truth=False,
+                                                             allow_truncated=allow_truncated, progress=shown)  # fmt: skip
+    stages["startup"] = time.perf_counter() - started
+    while True:
+        t0 = time.perf_counter()
+        window = next(windows, None)
+        if window is None:
+            break
+        stages["io"] += (time.perf_counter() - t0) if data is None else data.read_seconds
+        n_samples += window.voltage.shape[1]
+        truncated |= window.truncated
+        problems += [window.problem] if window.problem else []
+        if not len(window.sequence):
+            take(stream._empty(), window)
+            continue
+        dea, t_rls = run_actuator_stage(window, actuator)
+        stages["actuator"] += t_rls
+        valid = (dea.health == 0).all(axis=1)
+        if not warm and estimator != "kinematic":  # load the kernels outside the timed estimator stage
+            t0 = time.perf_counter()
+            PoseStream(p, cfg).feed(dea.stamp_ns[:50], dea.length[:50], dea.actuation_voltage[:50], valid[:50],
+                                    final=True)  # fmt: skip
+            stages["startup"] += time.perf_counter() - t0
+            warm = True
+        if progress is not None and data is not None:
+            progress(label, 1.0)
+        t0 = time.perf_counter()
+        if estimator == "kinematic":
+            piece = kinematic_inversion(p, dea.stamp_ns, dea.length, rate_hz)
+            counts["singular"] = piece.singular_steps
+        else:
+            piece = stream.feed(dea.stamp_ns, dea.length, dea.actuation_voltage, valid)
+        stages["estimator"] += time.perf_counter() - t0
+        take(piece, window)
+        if whole:
+            dea_all = (dea, valid)
+    if estimator != "kinematic":
+        t0 = time.perf_counter()
+        piece = stream.finish()
+        stages["estimator"] += time.perf_counter() - t0
+        take(piece, None)
+    seconds = n_samples / 10_000.0
+    if not counts["cameras"]:
         raise ValueError(f"{bag}: no camera/pose messages to evaluate against")
-    err = pose_errors(track, data.camera_stamp, data.camera_q)
-    stability: dict[str, Any] = {"p_not_positive_definite_steps": int(np.count_nonzero(track.flags & 4))}
-    if data.duration >= 180.0:  # long runs: does the error grow? first vs last minute (after the first 0.5 s)
-        t0, t1 = int(track.t_ns[0]), int(track.t_ns[-1])
-        for name, lo, hi in (("first", t0, t0 + 60_000_000_000), ("last", t1 - 60_000_000_000, t1)):
-            sel = (data.camera_stamp >= lo) & (data.camera_stamp <= hi)
-            stability[f"rms_{name}_minute"] = pose_errors(track, data.camera_stamp[sel], data.camera_q[sel])["rms"]
+    err = errs.result()
+    stability: dict[str, Any] = {"p_not_positive_definite_steps": counts["not_pd"]}
+    if seconds >= 180.0 and t_end_ns is not None:  # long runs: does the error grow? first vs last minute
+        stability.update(errs.minutes(t_end_ns))
     if consistency:  # mean NIS and NEES against their chi-square bounds (EKF2 on a simulator bag)
         from tplat_sensing.estimators.consistency import consistency as nis_nees
 
-        if estimator != "ekf2" or not len(data.truth_stamp):
+        if not len(data.truth_stamp) or dea_all is None:
             raise ValueError("consistency needs --estimator ekf2 and a bag with ground_truth/state")
+        dea, valid = dea_all
         stability["consistency"] = nis_nees(p, cfg, dea.stamp_ns, dea.length, dea.actuation_voltage, valid,
                                             data.truth_stamp, data.truth["q"], data.truth["q_dot"])  # fmt: skip
+    track = None
+    if keep_track and pieces:
+        track = _concat_tracks(pieces, stream)
+        track.singular_steps = counts["singular"]
+    wall = time.perf_counter() - started
+    t_rls, t_est = stages["actuator"], stages["estimator"]
+    resets = stream.resets
     res = {
         "estimator": estimator,
         **({"augment": list(cfg.augment)} if estimator in ("ekf2", "ekf3") and cfg.augment else {}),
         "integrator": integrator,
         "rate_hz": rate_hz,
         **err,
-        "real_time_factor": (t_rls + t_est) / data.duration,
-        "estimator_real_time_factor": t_est / data.duration,
-        "actuator_real_time_factor": t_rls / data.duration,
-        "diverged": track.diverged,
-        "resets": len(track.resets),
-        "rejected_updates": int(np.count_nonzero(track.flags & 1)),
-        "min_p_eigenvalue": track.min_p_eig,
-        "singular_steps": track.singular_steps,
+        "real_time_factor": wall / seconds,  # wall clock from ``started`` (the process start) to this result
+        "wall_s": wall,
+        "stages_s": stages,
+        "compute_real_time_factor": (t_rls + t_est) / seconds,  # the estimators alone (thesis Fig. 5.10)
+        "estimator_real_time_factor": t_est / seconds,
+        "actuator_real_time_factor": t_rls / seconds,
+        "io_real_time_factor": stages["io"] / seconds,
+        "diverged": bool(resets),
+        "resets": len(resets),
+        "rejected_updates": counts["rejected"],
+        "min_p_eigenvalue": stream.min_p_eig if estimator != "kinematic" else math.nan,
+        "singular_steps": counts["singular"],
         **stability,
         "bag": str(bag),
         "calibration": calibration.source,
         "noise": noise_used,
-        "data_seconds": data.duration,
-        "truncated": data.truncated,
-        **({"problem": data.problem} if data.truncated else {}),
+        "data_seconds": seconds,
+        "truncated": truncated,
+        **({"problem": "; ".join(problems)} if truncated else {}),
     }
     return res, track

@@ -34,6 +34,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from tplat_sensing.bag.cdr import CdrError
 from tplat_sensing.bag.reader import BagError
 from tplat_sensing.bag.writer import BagWriteError
@@ -50,6 +52,25 @@ from tplat_sim.fileio import atomic_write_text
 from tplat_sim.scene import SceneError
 
 DEFAULT_OUT = Path("out")
+
+
+def _process_started() -> float:
+    """``time.perf_counter()`` at the start of this process (Linux /proc), else at the import of this module.
+
+    ``replay``'s real_time_factor counts from here: interpreter start-up and imports included.
+    """
+    try:
+        ticks = os.sysconf("SC_CLK_TCK")
+        with open("/proc/self/stat") as fh:
+            start = int(fh.read().rsplit(")", 1)[1].split()[19]) / ticks
+        with open("/proc/uptime") as fh:
+            uptime = float(fh.read().split()[0])
+        return time.perf_counter() - max(0.0, uptime - start)
+    except (OSError, ValueError, IndexError):
+        return time.perf_counter()
+
+
+PROCESS_STARTED = _process_started()
 
 
 def _params_from_args(args: argparse.Namespace) -> TPlatformParams:
@@ -610,50 +631,90 @@ def cmd_calibrate_all(args: argparse.Namespace) -> int:
     return 0
 
 
-def _replay_plot(args: argparse.Namespace, res: dict, track: Any, data: Any) -> Path:
-    from tplat_sim.analysis.bagplot import plot_pose_estimate
+class _PlotSink:
+    """The track and camera poses for ``replay --plot``, gathered as the replay streams (the track decimated)."""
 
-    t0 = track.t_ns[0]
-    r = res["rms"]
-    title = (f"{Path(args.bag).name}: {res['estimator']} ({res['integrator']}, {res['rate_hz']:g} Hz), RMS q_x "
-             f"{r['q_x_mm']:.3f} mm, q_y {r['q_y_mm']:.3f} mm, alpha {r['alpha_deg']:.3f} deg")  # fmt: skip
-    return plot_pose_estimate((track.t_ns - t0) / 1e9, track.q, (data.camera_stamp - t0) / 1e9, data.camera_q,
-                              args.plot, title)  # fmt: skip
+    MAX_HZ = 200.0  # plotted track points per second of data
+
+    def __init__(self, rate_hz: float) -> None:
+        self.every = max(1, int(round(rate_hz / self.MAX_HZ)))
+        self.k = 0
+        self.t: list[Any] = []
+        self.q: list[Any] = []
+        self.cam_t: list[Any] = []
+        self.cam_q: list[Any] = []
+
+    def __call__(self, piece: Any, window: Any) -> None:
+        sel = (self.k + np.arange(len(piece.t_ns))) % self.every == 0
+        self.k += len(piece.t_ns)
+        self.t.append(piece.t_ns[sel])
+        self.q.append(piece.q[sel])
+        if window is not None:
+            self.cam_t.append(window.camera_stamp)
+            self.cam_q.append(window.camera_q)
+
+    def write(self, args: argparse.Namespace, res: dict) -> Path:
+        from tplat_sim.analysis.bagplot import plot_pose_estimate
+
+        t, q = np.concatenate(self.t), np.concatenate(self.q)
+        cam_t, cam_q = np.concatenate(self.cam_t), np.concatenate(self.cam_q)
+        n = min(len(cam_t), len(cam_q))
+        t0 = t[0]
+        r = res["rms"]
+        title = (f"{Path(args.bag).name}: {res['estimator']} ({res['integrator']}, {res['rate_hz']:g} Hz), RMS q_x "
+                 f"{r['q_x_mm']:.3f} mm, q_y {r['q_y_mm']:.3f} mm, alpha {r['alpha_deg']:.3f} deg")  # fmt: skip
+        return plot_pose_estimate((t - t0) / 1e9, q, (cam_t[:n] - t0) / 1e9, cam_q[:n], args.plot, title)
 
 
-def _replay_out(args: argparse.Namespace, res: dict, track: Any) -> Path:
-    """The estimates as nav_msgs/Odometry on /<ns>/pose/odometry, plus the camera poses, in a new bag."""
-    import numpy as np
+class _OdometrySink:
+    """``replay --out``: the estimates as nav_msgs/Odometry on /tplat/pose/odometry, written as the replay streams.
 
-    from tplat_sensing.bag import cdr
-    from tplat_sensing.bag.reader import BagReader
-    from tplat_sensing.bag.writer import QOS_RELIABLE, BagWriter
-    from tplat_sensing.estimators.pose import odometry_fields
+    The camera poses are copied from the bag at :meth:`close` (a second, bulk pass over its chunks).
+    The writer is atomic: a replay that fails leaves no bag (and an existing one as it was).
+    """
 
-    pre = "/tplat/"
-    cam = [m for m in BagReader(args.bag).messages([pre + "camera/pose"])]
-    n = track.x.shape[1]
-    kind = "ekf3" if n == 6 else "ekf2"  # the kinematic baseline's r = (q_x, alpha) is laid out as EKF2's
-    with BagWriter(args.out, overwrite=args.force, atomic=True) as w:
-        w.add_topic(pre + "pose/odometry", "nav_msgs/msg/Odometry", QOS_RELIABLE)
-        w.add_topic(pre + "camera/pose", "geometry_msgs/msg/PoseWithCovarianceStamped")
-        keep = ("estimator", "integrator", "rate_hz", "rms", "bag", "calibration", "noise")
-        w.set_custom_data("tplat_replay", {k: v for k, v in res.items() if k in keep})
+    PRE = "/tplat/"
+
+    def __init__(self, args: argparse.Namespace) -> None:
+        from tplat_sensing.bag.writer import QOS_RELIABLE, BagWriter
+
+        self.args = args
+        self.w = BagWriter(args.out, overwrite=args.force, atomic=True)
+        self.w.add_topic(self.PRE + "pose/odometry", "nav_msgs/msg/Odometry", QOS_RELIABLE)
+        self.w.add_topic(self.PRE + "camera/pose", "geometry_msgs/msg/PoseWithCovarianceStamped")
+
+    def __call__(self, piece: Any, _window: Any) -> None:
+        from tplat_sensing.bag import cdr
+        from tplat_sensing.estimators.pose import odometry_fields
+
+        n = piece.x.shape[1]
+        kind = "ekf3" if n == 6 else "ekf2"  # the kinematic baseline's r = (q_x, alpha) is laid out as EKF2's
         m_state = 6 if n == 6 else 4
-        for k in range(len(track.t_ns)):
-            if not np.all(np.isfinite(track.q[k])):
+        for k in range(len(piece.t_ns)):
+            if not np.all(np.isfinite(piece.q[k])):
                 continue
             x = np.zeros(m_state)
-            x[:n] = track.x[k]
+            x[:n] = piece.x[k]
             P = np.zeros((m_state, m_state))  # only the diagonal of P is kept per step
-            P[np.arange(n), np.arange(n)] = np.nan_to_num(track.p_diag[k][:n]) if track.p_diag.shape[1] == n else 0.0
-            fields = odometry_fields(kind, track.q[k], x, P)
-            stamp = int(track.t_ns[k])
+            P[np.arange(n), np.arange(n)] = np.nan_to_num(piece.p_diag[k][:n]) if piece.p_diag.shape[1] == n else 0.0
+            fields = odometry_fields(kind, piece.q[k], x, P)
+            stamp = int(piece.t_ns[k])
             msg = {"header": {"stamp_ns": stamp, "frame_id": "base_link"}, "child_frame_id": "top_plate", **fields}
-            w.write(pre + "pose/odometry", stamp, cdr.encode("nav_msgs/msg/Odometry", msg))
-        for m in cam:
-            w.write(pre + "camera/pose", m.log_time_ns, bytes(m.data))
-    return Path(args.out)
+            self.w.write(self.PRE + "pose/odometry", stamp, cdr.encode("nav_msgs/msg/Odometry", msg))
+
+    def close(self, res: dict) -> Path:
+        from tplat_sensing.bag.reader import BagReader
+
+        for b in BagReader(self.args.bag).batches([self.PRE + "camera/pose"]):
+            for i in range(len(b)):
+                self.w.write(self.PRE + "camera/pose", int(b.log_time_ns[i]), b.payload(i))
+        keep = ("estimator", "integrator", "rate_hz", "rms", "bag", "calibration", "noise")
+        self.w.set_custom_data("tplat_replay", {k: v for k, v in res.items() if k in keep})
+        self.w.close()
+        return Path(self.args.out)
+
+    def abort(self) -> None:
+        self.w.abort()
 
 
 class _ProgressBar:
@@ -686,20 +747,33 @@ def cmd_replay(args: argparse.Namespace) -> int:
     _check_outputs(args, args.plot, args.out)
     if args.stage == "pose":
         bar = _ProgressBar() if sys.stderr.isatty() and not args.no_progress else None
-        try:
-            data = _load_bag(args, progress=bar)  # read once: the replay and --plot use it
+        plot = _PlotSink(args.rate) if args.plot else None
+        out = _OdometrySink(args) if args.out else None
+        sinks = [k for k in (plot, out) if k is not None]
+        try:  # streams: read, estimate, score, plot and write in windows (bounded memory)
             res, _track = replay_pose(args.bag, estimator=args.estimator, integrator=args.integrator, rate_hz=args.rate,
-                                      calib=args.calib, params=load_params(args.params), progress=bar, data=data,
-                                      augment=args.augment, consistency=args.consistency)  # fmt: skip
+                                      calib=args.calib, params=load_params(args.params), progress=bar,
+                                      augment=args.augment, consistency=args.consistency, keep_track=False,
+                                      on_piece=(lambda piece, window: [k(piece, window) for k in sinks]) if sinks else None,
+                                      allow_truncated=args.allow_truncated, started=PROCESS_STARTED)  # fmt: skip
         except ValueError as exc:
+            if out is not None:
+                out.abort()
             raise ParameterError(str(exc)) from None
+        except BaseException:
+            if out is not None:
+                out.abort()
+            raise
         finally:
             if bar is not None:
                 bar.close()
-        if args.plot:
-            res["plot"] = str(_replay_plot(args, res, _track, data))
-        if args.out:
-            res["out"] = str(_replay_out(args, res, _track))
+        if res["truncated"]:
+            print(f"tplat: WARNING: {args.bag} is truncated or damaged ({res.get('problem')}); used the "
+                  f"{res['data_seconds']:.1f} s of samples before it", file=sys.stderr)  # fmt: skip
+        if plot is not None:
+            res["plot"] = str(plot.write(args, res))
+        if out is not None:
+            res["out"] = str(out.close(res))
         if args.json:
             print(_dumps(res))
             return 0
@@ -710,8 +784,10 @@ def cmd_replay(args: argparse.Namespace) -> int:
             f"  RMS error vs camera   q_x {r['q_x_mm']:.3f} mm   q_y {r['q_y_mm']:.3f} mm   alpha {r['alpha_deg']:.3f} deg"
         )
         print(f"  mean |alpha| error    {res['mean_abs_alpha_err_deg']:.3f} deg")
-        print(f"  real-time factor      {res['real_time_factor']:.5f} (RLS {res['actuator_real_time_factor']:.5f} + "
-              f"estimator {res['estimator_real_time_factor']:.5f})")  # fmt: skip
+        st = res["stages_s"]
+        print(f"  real-time factor      {res['real_time_factor']:.5f} (wall clock {res['wall_s']:.2f} s: start-up "
+              f"{st['startup']:.2f}, io {st['io']:.2f}, RLS {st['actuator']:.2f}, EKF {st['estimator']:.2f}, "
+              f"scoring {st['evaluation']:.2f} s; estimators alone {res['compute_real_time_factor']:.5f})")  # fmt: skip
         print(f"  diverged {res['diverged']} (resets {res['resets']}), rejected updates {res['rejected_updates']}")
         for name, c in ((k, res["consistency"][k]) for k in ("nis", "nees") if "consistency" in res):
             lo, hi = c["bounds_95"]
@@ -722,7 +798,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
                 print(f"  wrote {res[key]}")
         return 0
     res = replay_lengths(args.bag, calib=args.calib, params=load_params(args.params), physics_map=args.physics_map,
-                         data=_load_bag(args))  # fmt: skip
+                         data=_load_bag(args), started=PROCESS_STARTED)  # fmt: skip
     if args.json:
         print(_dumps(res))
         return 0
@@ -734,9 +810,8 @@ def cmd_replay(args: argparse.Namespace) -> int:
             print(f"    with the physics map (3.57) {fmt(res['physics_map_length_rms_mm'], '{:.4f}')} mm")
         print(f"  capacitance RMS error, steady {fmt([x * 100 for x in res['capacitance_rms_rel']], '{:.4f}')} %")
         print(f"  capacitance RMS error, all    {fmt([x * 100 for x in res['capacitance_rms_rel_all']], '{:.4f}')} %")
-    print(
-        f"  real-time factor {res['real_time_factor']:.5f} (estimator), {res['io_real_time_factor']:.4f} (bag reading)"
-    )
+    print(f"  real-time factor {res['real_time_factor']:.5f} (wall clock: {res['wall_s']:.2f} s), estimator "
+          f"{res['compute_real_time_factor']:.5f}, bag reading {res['io_real_time_factor']:.4f}")  # fmt: skip
     print(f"  lost blocks {res['lost_blocks']}, low-excitation periods {res['low_excitation_periods']}")
     return 0
 

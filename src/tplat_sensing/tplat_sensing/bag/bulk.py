@@ -140,10 +140,10 @@ def decompress(compression: str, data: bytes, uncompressed_size: int, crc: int) 
 
 
 _OP_CHUNK, _OP_METADATA, _OP_FOOTER = 0x06, 0x0C, 0x02
-_KEEP = {_OP_SCHEMA, _OP_CHANNEL, _OP_MESSAGE, _OP_CHUNK, _OP_METADATA}
+_KEEP = frozenset({_OP_SCHEMA, _OP_CHANNEL, _OP_MESSAGE, _OP_CHUNK, _OP_METADATA})
 
 
-def file_records(fh: Any) -> Iterator[tuple[int, bytes]]:
+def file_records(fh: Any, keep: frozenset[int] = _KEEP) -> Iterator[tuple[int, bytes]]:
     """(opcode, body) of the top-level records of an MCAP file that a reader needs, in file order.
 
     Schemas, channels, metadata, chunks and unchunked messages; the indexes and the summary's
@@ -163,7 +163,7 @@ def file_records(fh: Any) -> Iterator[tuple[int, bytes]]:
         op, length = head[0], int.from_bytes(head[1:], "little")
         if op == _OP_FOOTER:
             return
-        if op in _KEEP:
+        if op in keep:
             body = fh.read(length)
             if len(body) < length:
                 raise EOFError(f"record 0x{op:02x} is cut off ({len(body)} of {length} bytes)")

@@ -7,7 +7,7 @@ into a :class:`BagData`; replay, calibration and the benchmarks work on that.
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -91,91 +91,195 @@ def _per_message(batch: bulk.MessageBatch, rows: NDArray[np.int64], first: int, 
     undecodable.extend([f"{batch.topic} message {first + int(r) + 1}: {why or 'undecodable'}" for r in rows[20:]])
 
 
+class _Parts:
+    """Decoded messages of the estimators' topics, gathered until they are built into a :class:`BagData`."""
+
+    def __init__(self) -> None:
+        self.blocks: list[dict[str, np.ndarray]] = []
+        self.truth: list[dict[str, np.ndarray]] = []
+        self.cam_len: list[dict[str, np.ndarray]] = []
+        self.cam_pose: list[dict[str, np.ndarray]] = []
+        self.n_blocks = 0
+
+    def take_unpaired_camera(self) -> _Parts:
+        """Move the camera messages beyond the pairs (pivot distances i with pose i) into a new _Parts.
+
+        The two camera topics of a frame may fall into different windows; their pairing by index
+        (as in the whole bag) holds if a window keeps only whole pairs.
+        """
+        rest = _Parts()
+        n_len, n_pose = (sum(len(p["header.stamp_ns"]) for p in lst) for lst in (self.cam_len, self.cam_pose))
+        n = min(n_len, n_pose)
+        for name in ("cam_len", "cam_pose"):
+            lst = getattr(self, name)
+            whole = np.concatenate([np.arange(len(p["header.stamp_ns"])) for p in lst]) if lst else np.zeros(0, int)
+            if len(whole) == n:
+                continue
+            merged = {k: np.concatenate([p[k] for p in lst]) for k in lst[0]}
+            setattr(self, name, [{k: v[:n] for k, v in merged.items()}])
+            setattr(rest, name, [{k: v[n:] for k, v in merged.items()}])
+        return rest
+
+    def build(self, n_per: int, custom: dict[str, Any], read_seconds: float, problems: list[str]) -> BagData:
+        """One BagData; blocks in sequence order (stable: equal sequences keep their file order)."""
+        cat = lambda parts, key, shape: np.concatenate([p[key] for p in parts]) if parts else np.zeros(shape)  # noqa: E731
+        seq = cat(self.blocks, "sequence", (0,)).astype(np.int64)
+        order = np.argsort(seq, kind="stable")
+
+        def samples(key: str) -> F64:  # (n_blocks, 2, n_per) float32 -> (2, n_blocks * n_per) float64
+            blk = cat(self.blocks, key, (0,)).reshape(-1, 2, n_per)[order]
+            return blk.transpose(1, 0, 2).reshape(2, -1).astype(np.float64)
+
+        orient = cat(self.cam_pose, "orientation", (0, 4))
+        return BagData(
+            sequence=seq[order], block_stamp=cat(self.blocks, "header.stamp_ns", (0,)).astype(np.int64)[order],
+            samples_per_block=n_per, voltage=samples("voltage"), current=samples("current"),
+            status=cat(self.blocks, "status", (0, 2)).astype(np.uint32)[order],
+            truth_stamp=cat(self.truth, "header.stamp_ns", (0,)).astype(np.int64),
+            truth={k: cat(self.truth, k, (0, 3 if k in ("q", "q_dot") else 2)).astype(float) for k in _TRUTH_FIELDS},
+            camera_stamp=cat(self.cam_len, "header.stamp_ns", (0,)).astype(np.int64),
+            camera_pivot=cat(self.cam_len, "pivot_distance", (0, 2)).astype(float).reshape(-1, 2),
+            camera_q=np.column_stack([cat(self.cam_pose, "position", (0, 3))[:, :2],
+                                      2 * np.arctan2(orient[:, 2], orient[:, 3])]).astype(float).reshape(-1, 3),
+            custom=custom, read_seconds=read_seconds, truncated=bool(problems), problem="; ".join(problems),
+        )  # fmt: skip
+
+
+class _Decoding:
+    """The estimators' topics of one bag, decoded batch by batch (the state shared by load_bag and iter_bag)."""
+
+    def __init__(self, path: str | Path, ns: str | None, truth: bool) -> None:
+        self.path, self.ns = path, ns
+        self.reader = BagReader(path)
+        self.pre = None if ns is None else (f"/{ns.strip('/')}/" if ns.strip("/") else "/")
+        self.truth = truth
+        self.seen: dict[str, int] = {}  # messages per topic decoded so far (for the index in an error)
+        self.undecodable: list[str] = []
+        self.n_per = 0
+        self.parts = _Parts()
+
+    def _wanted(self, topic: str) -> bool:
+        return _prefix(topic, self.ns) is not None and (self.truth or not topic.endswith(_TRUTH))
+
+    def feed(self) -> Iterator[None]:
+        """Decode batch after batch into :attr:`parts`; yields after each (the caller may swap ``parts`` then)."""
+        for batch in self.reader.batches(select=self._wanted):
+            parts = self.parts
+            topic = batch.topic
+            this_pre = _prefix(topic, self.ns)
+            if self.pre is None and topic.endswith(_BLOCKS):
+                self.pre = this_pre  # the first platform's namespace (a bag may hold several)
+            first = self.seen.get(topic, 0)
+            self.seen[topic] = first + len(batch)
+            if self.pre is None or this_pre != self.pre:
+                continue
+            f, bad = bulk.decode_many(batch.msgtype, batch.buf, batch.start, batch.length)
+            _per_message(batch, np.flatnonzero(bad), first, None, self.undecodable)
+            if topic.endswith(_BLOCKS):
+                spc = f.get("samples_per_channel", np.zeros(len(batch), np.uint32)).astype(np.int64)
+                if not self.n_per and (~bad).any():
+                    self.n_per = int(spc[np.flatnonzero(~bad)[0]])
+                n = self.n_per
+                shape_ok = all(k in f and f[k].dtype.kind != "O" and f[k].ndim == 2 and f[k].shape[1] == (2 * n if k != "status" else 2)
+                               for k in ("voltage", "current", "status"))  # fmt: skip
+                use = ~bad & (spc == n) & shape_ok
+                _per_message(batch, np.flatnonzero(~use & ~bad), first, f"not {n} samples per channel in 2 channels",
+                             self.undecodable)  # fmt: skip
+                if use.any():
+                    parts.blocks.append(
+                        {k: f[k][use] for k in ("sequence", "header.stamp_ns", "voltage", "current", "status")}
+                    )
+                    parts.n_blocks += int(use.sum())
+            else:
+                kind = (
+                    parts.truth
+                    if topic.endswith(_TRUTH)
+                    else parts.cam_len
+                    if topic.endswith(_CAM_LENGTHS)
+                    else parts.cam_pose
+                )
+                kind.append({k: v[~bad] for k, v in f.items() if k != "header.frame_id"})
+            yield
+
+    def problems(self) -> list[str]:
+        """What is wrong with the bag, once it has been read to its end."""
+        reader = self.reader
+        problems = [reader.problem] if reader.truncated else []
+        if self.undecodable:
+            problems.append(f"{len(self.undecodable)} undecodable message(s), first {self.undecodable[0]}")
+        if not reader.truncated:  # a cut-off bag is reported as such; its metadata may be from the last flush
+            problems += [p for p in [reader.check_counts(reader.counts)] if p]
+        return problems
+
+    def no_blocks(self, problems: list[str]) -> BagError:
+        pre = self.pre or "/tplat/"
+        return BagError(f"{self.path}: no {pre}amplifier/samples messages" + (f" ({problems[0]})" if problems else ""))
+
+    def refuse(self, problems: list[str], seconds: float) -> BagError:
+        return BagError(f"{self.path}: truncated or damaged ({'; '.join(problems)}); {seconds:.1f} s of samples "
+                        "are readable before it. --allow-truncated uses them")  # fmt: skip
+
+
 def load_bag(path: str | Path, ns: str | None = None, progress: Callable[[str, float], None] | None = None, *,
              allow_truncated: bool = False, truth: bool = True) -> BagData:  # fmt: skip
-    """Read the amplifier blocks, ground truth and camera frames of a bag.
+    """Read the amplifier blocks, ground truth and camera frames of a bag into memory.
 
     Bulk path (:mod:`tplat_sensing.bag.bulk`): whole chunks at a time, the fixed-layout messages
     decoded with numpy, and only the topics the estimators read (``truth=False`` skips the ground
-    truth, which is most of a simulator bag's messages). A bag that is cut off (a killed writer),
-    damaged (a CRC or decoding error) or that disagrees with its metadata.yaml raises
-    :class:`BagError`, unless ``allow_truncated``: then the data before the damage is returned
-    with ``truncated`` set and ``problem`` saying what is wrong. ``progress(stage, fraction)``
-    is called now and then while reading.
+    truth, which is most of a simulator bag's messages). :func:`iter_bag` reads the same in windows,
+    in bounded memory. A bag that is cut off (a killed writer), damaged (a CRC or decoding error) or
+    that disagrees with its metadata.yaml raises :class:`BagError`, unless ``allow_truncated``: then
+    the data before the damage is returned with ``truncated`` set and ``problem`` saying what is
+    wrong. ``progress(stage, fraction)`` is called now and then while reading.
     """
     t0 = time.perf_counter()
-    reader = BagReader(path)
-    pre = None if ns is None else (f"/{ns.strip('/')}/" if ns.strip("/") else "/")
-    blocks: list[dict[str, np.ndarray]] = []
-    truth_parts: list[dict[str, np.ndarray]] = []
-    cam_len: list[dict[str, np.ndarray]] = []
-    cam_pose: list[dict[str, np.ndarray]] = []
-    seen: dict[str, int] = {}  # messages per topic decoded so far (for the index in an error)
-    undecodable: list[str] = []
-    n_per = 0
-    wanted = lambda t: (_prefix(t, ns) is not None) and (truth or not t.endswith(_TRUTH))  # noqa: E731
-    for batch in reader.batches(topics=None, select=wanted):
+    dec = _Decoding(path, ns, truth)
+    parts = dec.parts
+    for _ in dec.feed():
         if progress is not None:
-            progress("reading the bag", reader.fraction_read)
-        topic = batch.topic
-        this_pre = _prefix(topic, ns)
-        if pre is None and topic.endswith(_BLOCKS):
-            pre = this_pre  # the first platform's namespace (a bag may hold several)
-        first = seen.get(topic, 0)
-        seen[topic] = first + len(batch)
-        if pre is None or this_pre != pre:
-            continue
-        f, bad = bulk.decode_many(batch.msgtype, batch.buf, batch.start, batch.length)
-        if topic.endswith(_BLOCKS):
-            spc = f.get("samples_per_channel", np.zeros(len(batch), np.uint32)).astype(np.int64)
-            if not n_per and (~bad).any():
-                n_per = int(spc[np.flatnonzero(~bad)[0]])
-            shape_ok = all(k in f and f[k].dtype.kind != "O" and f[k].ndim == 2 and f[k].shape[1] == (2 * n_per if k != "status" else 2)
-                           for k in ("voltage", "current", "status"))  # fmt: skip
-            use = ~bad & (spc == n_per) & shape_ok
-            wrong = np.flatnonzero(~use & ~bad)
-            _per_message(batch, np.flatnonzero(bad), first, None, undecodable)
-            _per_message(batch, wrong, first, f"not {n_per} samples per channel in 2 channels", undecodable)
-            if use.any():
-                blocks.append({k: f[k][use] for k in ("sequence", "header.stamp_ns", "voltage", "current", "status")})
-        else:
-            _per_message(batch, np.flatnonzero(bad), first, None, undecodable)
-            parts = truth_parts if topic.endswith(_TRUTH) else cam_len if topic.endswith(_CAM_LENGTHS) else cam_pose
-            parts.append({k: v[~bad] for k, v in f.items() if k != "header.frame_id"})
-    counts = reader.counts
-    cat = lambda parts, key, shape: np.concatenate([p[key] for p in parts]) if parts else np.zeros(shape)  # noqa: E731
-    if pre is None:
-        pre = "/tplat/"
-    seq = cat(blocks, "sequence", (0,)).astype(np.int64)
-    problems = [reader.problem] if reader.truncated else []
-    if undecodable:
-        problems.append(f"{len(undecodable)} undecodable message(s), first {undecodable[0]}")
-    if not reader.truncated:  # a cut-off bag is reported as such; its metadata may be from the last flush
-        problems += [p for p in [reader.check_counts(counts)] if p]
-    if not len(seq):
-        raise BagError(f"{path}: no {pre}amplifier/samples messages" + (f" ({problems[0]})" if problems else ""))
-    order = np.argsort(seq, kind="stable")
-
-    # (n_blocks, 2, n_per) float32 -> (2, n_blocks * n_per) float64, in sequence order
-    def samples(key: str) -> F64:
-        blk = cat(blocks, key, (0,)).reshape(-1, 2, n_per)[order]
-        return blk.transpose(1, 0, 2).reshape(2, -1).astype(np.float64)
-
-    orient = cat(cam_pose, "orientation", (0, 4))
-    data = BagData(
-        sequence=seq[order], block_stamp=cat(blocks, "header.stamp_ns", (0,)).astype(np.int64)[order],
-        samples_per_block=n_per, voltage=samples("voltage"), current=samples("current"),
-        status=cat(blocks, "status", (0, 2)).astype(np.uint32)[order],
-        truth_stamp=cat(truth_parts, "header.stamp_ns", (0,)).astype(np.int64),
-        truth={k: cat(truth_parts, k, (0, 3 if k in ("q", "q_dot") else 2)).astype(float) for k in _TRUTH_FIELDS},
-        camera_stamp=cat(cam_len, "header.stamp_ns", (0,)).astype(np.int64),
-        camera_pivot=cat(cam_len, "pivot_distance", (0, 2)).astype(float).reshape(-1, 2),
-        camera_q=np.column_stack([cat(cam_pose, "position", (0, 3))[:, :2],
-                                  2 * np.arctan2(orient[:, 2], orient[:, 3])]).astype(float).reshape(-1, 3),
-        custom=reader.custom_data(), read_seconds=time.perf_counter() - t0,
-        truncated=bool(problems), problem="; ".join(problems),
-    )  # fmt: skip
+            progress("reading the bag", dec.reader.fraction_read)
+    problems = dec.problems()
+    if not parts.n_blocks:
+        raise dec.no_blocks(problems)
+    data = parts.build(dec.n_per, dec.reader.custom_data(), time.perf_counter() - t0, problems)
     if data.truncated and not allow_truncated:
-        raise BagError(f"{path}: truncated or damaged ({data.problem}); {data.duration:.1f} s of samples are "
-                       "readable before it. --allow-truncated uses them")  # fmt: skip
+        raise dec.refuse(problems, data.duration)
     return data
+
+
+def iter_bag(path: str | Path, ns: str | None = None, *, window_s: float = 10.0, truth: bool = True,
+             allow_truncated: bool = False, progress: Callable[[str, float], None] | None = None) -> Iterator[BagData]:  # fmt: skip
+    """The bag of :func:`load_bag` in windows of about ``window_s`` seconds of amplifier blocks, in file order.
+
+    Memory is bounded by the window, not by the bag. Each window's blocks are in sequence
+    order; camera frames and ground truth come with the window in which the file holds them.
+    ``custom`` is known before the first window (metadata.yaml, or the bag's metadata records).
+    Damage is found when the read reaches it: a :class:`BagError` then (the windows before it
+    have been yielded), unless ``allow_truncated``: the last window has ``truncated`` set.
+    """
+    dec = _Decoding(path, ns, truth)
+    custom = dec.reader.peek_custom_data()
+    min_blocks = max(1, int(window_s * 10_000 / 20))  # blocks of 20 samples until the first block says otherwise
+    t_read, any_blocks, done_blocks = 0.0, False, 0
+    t0 = time.perf_counter()
+    for _ in dec.feed():
+        if progress is not None:
+            progress("reading the bag", dec.reader.fraction_read)
+        if dec.n_per:
+            min_blocks = max(1, int(window_s * 10_000 / dec.n_per))
+        if dec.parts.n_blocks >= min_blocks:
+            t_read += time.perf_counter() - t0
+            rest = dec.parts.take_unpaired_camera()
+            window = dec.parts.build(dec.n_per, custom, t_read, [])
+            any_blocks, done_blocks = True, done_blocks + dec.parts.n_blocks
+            dec.parts = rest
+            yield window
+            t0 = time.perf_counter()
+    parts = dec.parts
+    problems = dec.problems()
+    if not parts.n_blocks and not any_blocks:
+        raise dec.no_blocks(problems)
+    if problems and not allow_truncated:
+        raise dec.refuse(problems, (done_blocks + parts.n_blocks) * (dec.n_per or 20) / 10_000)
+    if parts.n_blocks or parts.cam_len or parts.cam_pose or parts.truth or problems:
+        yield parts.build(dec.n_per or 20, custom, t_read + time.perf_counter() - t0, problems)

@@ -249,6 +249,26 @@ class BagReader:
         diff += [f"{t}: {n}, not in metadata.yaml" for t, n in sorted(counts.items()) if t not in expected]
         return "messages read differ from metadata.yaml (" + "; ".join(diff[:4]) + ")" if diff else ""
 
+    def peek_custom_data(self) -> dict[str, Any]:
+        """:meth:`custom_data` before reading the messages: from metadata.yaml, or a pass over the metadata records only.
+
+        The pass seeks over chunks and indexes, so it costs little even on a long bag. A damaged
+        file gives what precedes the damage (the message read reports the damage itself).
+        """
+        custom = (self.bag_metadata or {}).get("custom_data")
+        if isinstance(custom, dict) and custom:
+            return {str(k).removeprefix("tplat."): _json_or_text(v) for k, v in custom.items()}
+        found: dict[str, str] = {}
+        for f in self.mcap_files:
+            with open(f, "rb") as fh:
+                try:
+                    for _op, body in bulk.file_records(fh, keep=frozenset({0x0C})):
+                        rec = bulk.read_record(0x0C, body)
+                        found[rec.name] = rec.metadata.get("value", json.dumps(rec.metadata))
+                except (ValueError, EOFError, OSError, McapError):
+                    pass
+        return {k.removeprefix("tplat."): _json_or_text(v) for k, v in found.items()}
+
     def custom_data(self) -> dict[str, Any]:
         """tplat's custom data (plant draw, scene) from the MCAP metadata records, parsed as JSON."""
         if not self._read_all:
@@ -262,6 +282,15 @@ class BagReader:
             except json.JSONDecodeError:
                 out[key] = v
         return out
+
+
+def _json_or_text(v: Any) -> Any:
+    if not isinstance(v, str):
+        return v
+    try:
+        return json.loads(v)
+    except json.JSONDecodeError:
+        return v
 
 
 def bag_info(path: str | Path) -> dict[str, Any]:

@@ -278,6 +278,187 @@ class PoseEstimator:
         return q
 
 
+class PoseStream:
+    """:meth:`PoseEstimator.run` fed in pieces: the same track, bit for bit, in memory bounded by a piece.
+
+    :meth:`feed` takes the next actuator-level estimates and returns the track of the update
+    times it can now compute: those before its last measurement, whose interpolation
+    brackets (sec. 5.2.4) are complete. The last two measurements are carried into the next
+    piece, so each update sees the measurements it sees in one run over the whole arrays.
+    :meth:`finish` returns the rest. The update grid, the first state, the resets and the
+    kernel's memory are those of the whole run (``tests/test_streaming.py`` checks equality).
+    """
+
+    def __init__(self, params: TPlatformParams, cfg: EkfConfig | None = None, *, updates: bool = True) -> None:
+        self.est = PoseEstimator(params, cfg)
+        self.cfg = self.est.cfg
+        self.updates = updates
+        self.t0: int | None = None
+        self.k_next = 0  # global index of the next update time
+        self._carry: tuple[NDArray[np.int64], F64, F64, NDArray[np.bool_]] | None = None
+        self.x: F64 | None = None
+        self.P: F64 | None = None
+        self.mem = ekf.new_memory(self.cfg.divergence_window)
+        self._cache: dict = {}
+        self.resets: list[int] = []
+        self._p_cap = 100.0 * np.diag(self.est.initial_covariance())
+
+    def feed(self, t_meas: NDArray[np.int64], lengths: F64, voltages: F64, valid: NDArray[np.bool_] | None = None,
+             *, final: bool = False) -> PoseTrack:  # fmt: skip
+        """The next measurements (stamps [ns], lengths [m], actuation voltages [V]); the track they complete."""
+        valid = np.ones(len(t_meas), bool) if valid is None else np.asarray(valid, bool)
+        t, z_in, v_in, ok_in = (
+            np.asarray(t_meas, np.int64),
+            np.asarray(lengths, float),
+            np.asarray(voltages, float),
+            valid,
+        )
+        if self._carry is not None:
+            ct, cz, cv, cok = self._carry
+            t, z_in, v_in, ok_in = np.r_[ct, t], np.r_[cz, z_in], np.r_[cv, v_in], np.r_[cok, ok_in]
+        if not len(t):
+            return self._empty()
+        if self.t0 is None:
+            self.t0 = int(t[0])
+        self._carry = (t[-2:], z_in[-2:], v_in[-2:], ok_in[-2:])
+        cfg, h = self.cfg, 1.0 / self.cfg.rate_hz
+        k_end = int(math.floor((t[-1] - self.t0) / 1e9 * cfg.rate_hz)) + 1  # the whole run's n_upd, were t[-1] last
+        if not final:  # only the updates strictly before the last measurement: their brackets are complete
+            while k_end > self.k_next and self.t0 + int(np.round((k_end - 1) * h * 1e9)) >= t[-1]:
+                k_end -= 1
+        if k_end <= self.k_next:
+            return self._empty()
+        ks = np.arange(self.k_next, k_end)
+        t_upd = self.t0 + np.round(ks * h * 1e9).astype(np.int64)
+        tm = (t - self.t0).astype(float)
+        tu = (t_upd - self.t0).astype(float)
+        z = np.column_stack([np.interp(tu, tm, z_in[:, j]) for j in range(2)])
+        u = np.column_stack([np.interp(tu, tm, v_in[:, j]) for j in range(2)]) ** 2
+        idx = np.clip(np.searchsorted(tm, tu), 1, len(tm) - 1)
+        exact = tm[idx] == tu
+        ok = ok_in[idx] & (ok_in[idx - 1] | exact)
+        first = self.k_next == 0
+        if first:
+            ok[0] = ok_in[0] if tu[0] == tm[0] else ok[0]
+        if not self.updates:
+            ok[:] = False
+        n, m = cfg.n, len(ks)
+        xs, pd = np.full((m, n), np.nan), np.full((m, n), np.nan)
+        nis, flags = np.full(m, np.nan), np.zeros(m, np.uint32)
+        k = 0
+        if first:  # the first update time only places the state
+            self.x, self.P = self.est.initial_state(z[0], u[0], self._cache), self.est.initial_covariance()
+            xs[0], pd[0] = self.x, np.diag(self.P)
+            k = 1
+        sf, sh = cfg.s_f, np.asarray(cfg.s_h, float)
+        model, integ = cfg.model, ekf.INTEGRATORS[cfg.integrator]
+        resets: list[int] = []
+        while k < m:
+            stop = ekf.run(model, integ, self.x, self.P, z, u, ok, self.est.p, sf, sh, h, cfg.gate, cfg.rk45_tol,
+                           cfg.divergence_nis, self.mem, k, xs, pd, nis, flags, self._p_cap)  # fmt: skip
+            if stop >= m:
+                break
+            resets.append(int(self.k_next + stop))
+            self.x, self.P = self.est.initial_state(z[stop], u[stop], self._cache), self.est.initial_covariance()
+            self.mem = ekf.new_memory(cfg.divergence_window)
+            xs[stop], pd[stop] = self.x, np.diag(self.P)
+            k = stop + 1
+        self.k_next = k_end
+        self.resets += resets
+        return PoseTrack(t_upd, self.est.pose_of_state(xs), xs, pd, nis, flags, resets)
+
+    def finish(self) -> PoseTrack:
+        """The updates up to the last measurement (the end of the bag)."""
+        return self.feed(np.zeros(0, np.int64), np.zeros((0, 2)), np.zeros((0, 2)), final=True)
+
+    @property
+    def min_p_eig(self) -> float:
+        act = self.cfg.active()
+        return math.nan if self.P is None else float(np.min(np.linalg.eigvalsh(self.P[np.ix_(act, act)])))
+
+    def _empty(self) -> PoseTrack:
+        n = self.cfg.n
+        return PoseTrack(np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros((0, n)), np.zeros((0, n)), np.zeros(0),
+                         np.zeros(0, np.uint32))  # fmt: skip
+
+
+class PoseErrorStream:
+    """:func:`pose_errors` over a track and camera frames that arrive in pieces (sums of squares kept, not frames).
+
+    A frame is scored once the track reaches its stamp. The track is kept back to the last
+    scored frame (camera stamps rise through a bag), and at most ``keep_s`` behind its end:
+    a frame that arrives later than that after its time is scored at the kept track's start.
+    Also keeps the first minute and a ring of the last minute's frame errors (long runs).
+    """
+
+    def __init__(self, skip_s: float = 0.5, minute_s: float = 60.0, keep_s: float = 10.0) -> None:
+        self.skip_ns, self.minute_ns, self.keep_ns = int(skip_s * 1e9), int(minute_s * 1e9), int(keep_s * 1e9)
+        self.t0: int | None = None
+        self._te, self._tq = np.zeros(0, np.int64), np.zeros((0, 3))  # the track kept for frames still to come
+        self._cam_t, self._cam_q = np.zeros(0, np.int64), np.zeros((0, 3))
+        self.sq, self.abs_alpha, self.frames = np.zeros(3), 0.0, 0
+        self.first_minute = [np.zeros(3), 0]
+        self._tail: list[tuple[NDArray[np.int64], F64]] = []  # (camera stamps, errors) of the last minute or so
+
+    def feed(self, track: PoseTrack, cam_t: NDArray[np.int64], cam_q: F64) -> None:
+        self._cam_t, self._cam_q = (
+            np.r_[self._cam_t, cam_t],
+            np.r_[self._cam_q, np.asarray(cam_q, float).reshape(-1, 3)],
+        )
+        if not len(track.t_ns) and not len(self._te):
+            return
+        if self.t0 is None:
+            self.t0 = int(track.t_ns[0])
+        te_ns, q = np.r_[self._te, track.t_ns], np.r_[self._tq, track.q]
+        done = self._cam_t <= te_ns[-1]
+        ct, cq = self._cam_t[done], self._cam_q[done]
+        self._cam_t, self._cam_q = self._cam_t[~done], self._cam_q[~done]
+        keep_from = te_ns[-1] - self.keep_ns
+        if len(ct):
+            keep_from = max(keep_from, int(ct.max()))
+        j = max(0, int(np.searchsorted(te_ns, keep_from, side="right")) - 1)  # from the bracket of keep_from on
+        self._te, self._tq = te_ns[j:], q[j:]
+        sel = ct >= self.t0 + self.skip_ns
+        ct, cq = ct[sel], cq[sel]
+        if not len(ct):
+            return
+        tc, te = (ct - self.t0).astype(float), (te_ns - self.t0).astype(float)
+        est = np.column_stack([np.interp(tc, te, q[:, k]) for k in range(3)])
+        err = est - cq
+        fin = np.isfinite(err).all(axis=1)
+        ct, err = ct[fin], err[fin]
+        if not len(ct):
+            return
+        self.sq += np.sum(err**2, axis=0)
+        self.abs_alpha += float(np.sum(np.abs(err[:, 2])))
+        self.frames += len(err)
+        first = ct <= self.t0 + self.minute_ns
+        self.first_minute[0] = self.first_minute[0] + np.sum(err[first] ** 2, axis=0)
+        self.first_minute[1] += int(first.sum())
+        self._tail.append((ct, err))
+        while len(self._tail) > 1 and self._tail[1][0].min() <= ct.max() - self.minute_ns:
+            self._tail.pop(0)  # all older than the last minute of any track that ends after ct.max()
+
+    @staticmethod
+    def _rms(sq: F64, n: int) -> dict[str, float]:
+        r = np.sqrt(sq / n) if n else np.full(3, np.nan)
+        return {"q_x_mm": float(r[0] * 1e3), "q_y_mm": float(r[1] * 1e3), "alpha_deg": float(np.degrees(r[2]))}
+
+    def result(self) -> dict[str, Any]:
+        """What :func:`pose_errors` returns for the whole track."""
+        return {"rms": self._rms(self.sq, self.frames),
+                "mean_abs_alpha_err_deg": float(np.degrees(self.abs_alpha / self.frames)) if self.frames else math.nan,
+                "frames": self.frames}  # fmt: skip
+
+    def minutes(self, t_end_ns: int) -> dict[str, dict[str, float]]:
+        """RMS of the first and of the last minute of the track (which ends at ``t_end_ns``)."""
+        ct = np.concatenate([c for c, _ in self._tail]) if self._tail else np.zeros(0, np.int64)
+        err = np.concatenate([e for _, e in self._tail]) if self._tail else np.zeros((0, 3))
+        last = ct >= t_end_ns - self.minute_ns
+        return {"rms_first_minute": self._rms(*self.first_minute),
+                "rms_last_minute": self._rms(np.sum(err[last] ** 2, axis=0), int(last.sum()))}  # fmt: skip
+
+
 def kinematic_inversion(params: TPlatformParams, t_meas: NDArray[np.int64], lengths: F64, rate_hz: float = 1000.0,
                         r0: F64 | None = None) -> PoseTrack:  # fmt: skip
     """Purely kinematic estimate (sec. 5.2.2): solve l_DE(q(r)) = z for r by Newton, warm-started.

@@ -20,7 +20,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy import optimize
 
 from tplat_sensing.models.kernels import kernels
 from tplat_sensing.params import PARAM_NAMES, TPlatformParams
@@ -210,6 +209,8 @@ def neutral_qy_symmetric(params: TPlatformParams) -> float:
         inv = 2 * L1 / l0 + l0**2 / L1**2 - 3
         f0 = p.dea_area(0) * L1 * (C[0] + 2 * C[1] * inv + 3 * C[2] * inv**2) * (2 * l0 / L1**2 - 2 * L1 / l0**2)
         return p.m_H * p.g + p.E * p.A / p.l_b * qy + 2 * f0 * h / d0
+
+    from scipy import optimize  # here: an import of scipy.optimize costs 0.2 s of every replay's start
 
     return float(optimize.brentq(residual, -1e-3, 1e-3, xtol=1e-16))
 

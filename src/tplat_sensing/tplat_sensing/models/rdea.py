@@ -27,7 +27,6 @@ from dataclasses import dataclass, field
 import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy import optimize
 
 __all__ = [
     "EPS_0",
@@ -271,6 +270,8 @@ def one_ring_solve(lam1: float, voltage: float, geo: RDEAGeometry) -> tuple[floa
             hi *= 1.2
             if hi > 50.0:
                 raise RuntimeError(f"1R: no equilibrium at lambda_1={lam1}, v={voltage} V (pull-in)")
+        from scipy import optimize  # imported where used: it costs 0.2 s at start-up
+
         l2 = optimize.brentq(residual, lo, hi, xtol=1e-14, rtol=1e-13)
     e_field = lam1 * l2 * voltage / geo.L_3
     sigma = lam1 * _dpsi_dl1(lam1, l2, geo.yeoh) - ae * e_field**2
@@ -353,6 +354,8 @@ def three_ring_solve(
     if voltage == 0.0 and guess is None:
         ramp = [0.0]
     for v in ramp:
+        from scipy import optimize  # imported where used: it costs 0.2 s at start-up
+
         sol = optimize.root(_three_ring_residual, z, args=(lam1, v, geo), method="hybr", tol=1e-14)
         z = sol.x
     res = float(np.max(np.abs(_three_ring_residual(z, lam1, voltage, geo))))
