@@ -390,6 +390,59 @@ def cmd_bag_info(args: argparse.Namespace) -> int:
     return 0
 
 
+def _pairs(text: str | None, what: str, number: bool) -> dict[str, Any]:
+    """``a=b,c=d`` of --columns / --scale / --clip."""
+    out: dict[str, Any] = {}
+    for item in (text or "").split(","):
+        if not item.strip():
+            continue
+        key, sep, value = item.partition("=")
+        if not sep:
+            raise ParameterError(f"--{what}: {item!r} is not NAME=VALUE")
+        try:
+            out[key.strip()] = float(value) if number else value.strip()
+        except ValueError:
+            raise ParameterError(f"--{what}: {value!r} is not a number") from None
+    return out
+
+
+def cmd_bag_import(args: argparse.Namespace) -> int:
+    from tplat_sensing.bag.importer import ColumnMapping, LogImportError, import_log
+
+    source = args.csv or args.mat
+    try:
+        mapping = ColumnMapping.load(args.mapping, columns=_pairs(args.columns, "columns", False),
+                                     scale=_pairs(args.scale, "scale", True), clip=_pairs(args.clip, "clip", True),
+                                     **({"matrix": args.matrix} if args.matrix else {}))  # fmt: skip
+        if args.mat and not str(args.mat).lower().endswith(".mat"):
+            raise LogImportError(f"--mat {args.mat}: expected a .mat file")
+        res = import_log(source, args.out, mapping, allow_gaps=args.allow_gaps, allow_nan=args.allow_nan,
+                         start_ns=args.start_ns, overwrite=args.force)  # fmt: skip
+    except LogImportError as exc:
+        raise ParameterError(str(exc)) from None
+    if args.json:
+        print(_dumps(res))
+    else:
+        print(f"wrote {res['bag']}: {res['seconds']:.2f} s, {res['blocks']} blocks ({res['lost_blocks']} lost), "
+              f"{res['camera_frames']} camera frames, {res['saturated_samples']} saturated and {res['nan_samples']} "
+              f"NaN samples")  # fmt: skip
+    return 0
+
+
+def cmd_bag_export(args: argparse.Namespace) -> int:
+    from tplat_sensing.bag.importer import export_log
+
+    if Path(args.csv).exists() and not args.force:
+        raise ParameterError(f"{args.csv} exists; not overwriting (--force replaces it)")
+    res = export_log(args.bag, args.csv)
+    print(
+        _dumps(res)
+        if args.json
+        else f"wrote {res['csv']}: {res['samples']} samples, {res['camera_frames']} camera frames"
+    )
+    return 0
+
+
 def cmd_run(args: argparse.Namespace) -> int:
     from tplat_sim.ros.launch import run_scene
 
@@ -1264,6 +1317,31 @@ def build_parser() -> argparse.ArgumentParser:
     info.add_argument("bag", help="bag directory or .mcap file")
     info.add_argument("--json", action="store_true")
     info.set_defaults(func=cmd_bag_info)
+    imp = bag_sub.add_parser("import", help="a CSV or MATLAB log of the amplifier signals as a bag that replay and "
+                                            "calibrate read (tplat_sensing/bag/importer.py)")  # fmt: skip
+    src = imp.add_mutually_exclusive_group(required=True)
+    src.add_argument("--csv", help="CSV file (header line, one row per sample) or a directory of them")
+    src.add_argument("--mat", help="MATLAB .mat file (v7; one vector per column, or --matrix)")
+    imp.add_argument("--out", required=True, help="bag directory to write")
+    imp.add_argument("--mapping", help="YAML with columns, scale, clip, matrix (see the module docstring)")
+    imp.add_argument("--columns", help="e.g. time=t,v_1=V1,i_1=I1 (defaults: time, v_1, v_2, i_1, i_2; camera: "
+                                       "q_x, q_y, alpha, pivot_1, pivot_2)")  # fmt: skip
+    imp.add_argument("--scale", help="factors to SI, e.g. time=1e-3,v=1000,i=1e-3 (time, v, i, q, alpha, pivot)")
+    imp.add_argument("--clip", help="amplifier full scale in SI, e.g. v=3100,i=0.005 (the default)")
+    imp.add_argument("--matrix", help="MATLAB: the variable holding all signals; columns are then its indices")
+    imp.add_argument("--allow-gaps", action="store_true", help="import across gaps in time (blocks there lost)")
+    imp.add_argument("--allow-nan", action="store_true", help="import NaN samples (the RLS skips them)")
+    imp.add_argument("--start-ns", type=int, default=1_767_225_600_000_000_000,
+                     help="stamp of the first sample [ns since the epoch] (default 2026-01-01)")  # fmt: skip
+    imp.add_argument("--force", action="store_true", help="overwrite an existing bag")
+    imp.add_argument("--json", action="store_true")
+    imp.set_defaults(func=cmd_bag_import)
+    exp = bag_sub.add_parser("export", help="a bag's samples and camera frames as a CSV that bag import reads")
+    exp.add_argument("bag")
+    exp.add_argument("--csv", required=True, help="CSV file to write")
+    exp.add_argument("--force", action="store_true")
+    exp.add_argument("--json", action="store_true")
+    exp.set_defaults(func=cmd_bag_export)
 
     run = sub.add_parser("run", help="run a scene live: hardware, camera, sensing (and recorder) nodes as processes")
     run.add_argument("scene", help="built-in scene or scene YAML file")
