@@ -13,6 +13,7 @@
   <exec_depend>tplat_sensing</exec_depend>
   <exec_depend>tplat_msgs</exec_depend>
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
 
   <test_depend>python3-pytest</test_depend>

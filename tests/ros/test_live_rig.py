@@ -87,6 +87,33 @@ def test_live_run_equals_offline_sim(tmp_path, ros_env):
         assert abs(d["linear"][0] - track.x[k, 2]) < 1e-9 and abs(d["angular"][2] - track.x[k, 3]) < 1e-9
         compared += 1
     assert compared >= 0.9 * len(live_est)
+    # /diagnostics (diagnostic_msgs/DiagnosticArray): the hardware's and the sensing node's status each second, their
+    # levels and messages those of the documented thresholds for the figures they carry (a loaded machine may lag:
+    # the level says so, e.g. ERROR "latency p99 148.1 ms" when this ran beside a simulation)
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.serialization import deserialize_message
+
+    from tplat_sensing.diagnostics import pose_status
+
+    statuses = [s for m in BagReader(live).messages(["/diagnostics"])
+                for s in deserialize_message(m.data, DiagnosticArray).status]  # fmt: skip
+    names = {s.name for s in statuses}
+    assert {"tplat/hardware: amplifiers", "tplat/sensing: pose"} <= names, sorted(names)
+    pose = [s for s in statuses if s.name == "tplat/sensing: pose"]
+    assert all(s.hardware_id == "tplat" for s in statuses) and len(pose) >= 2
+
+    def number(text):
+        try:
+            return float(text)
+        except ValueError:
+            return None if text == "None" else text
+
+    for s in pose:
+        f = {kv.key: number(kv.value) for kv in s.values}
+        assert {"updates", "min_p_eigenvalue", "last_nis", "resets", "lost_blocks", "latency_p99_ms"} <= set(f)
+        again = pose_status(f, name=s.name, hardware_id=s.hardware_id, period_blocks=500)
+        assert (bytes([again.level]), again.message) == (s.level, s.message), (again.message, s.message)
+    assert any(s.level == b"\x00" or "latency" in s.message for s in pose[1:]), [s.message for s in pose]
 
 
 def test_recorder_survives_sigkill(tmp_path, ros_env):

@@ -61,7 +61,9 @@ from tplat_sensing.control import (
     safe_voltages,
     yaw_of,
 )
+from tplat_sensing.diagnostics import controller_status
 from tplat_sensing.params import load_params
+from tplat_sensing.ros.diagnostics_pub import DiagnosticsPublisher
 from tplat_sensing.ros.lengths_node import STREAM_HISTORY
 from tplat_sensing.ros.spin import run_node
 
@@ -138,6 +140,8 @@ class ControllerNode(Node):
         self.last_stamp = -1
         self.stale_poses = 0  # poses older than max_pose_age when taken (the chain lagged): not acted on
         self.create_timer(1.0 / CONTROL_RATE_HZ, self._tick)
+        self.diag = DiagnosticsPublisher(self)
+        self._diag_last: dict[str, int] = {}
         self.create_timer(1.0, self._diagnostics)
         self.get_logger().info(f"{self.kind} controller, program {program}; wells {json.dumps(ctrl.map.describe())}"
                                + ("; one 0-V well: switching impossible" if ctrl.switch_impossible else ""))  # fmt: skip
@@ -239,6 +243,12 @@ class ControllerNode(Node):
                                          "max": float(np.max(self.ages_ms))} if self.ages_ms else None}  # fmt: skip
         self.ages_ms = []
         self.pub_diag.publish(String(data=json.dumps(diag, default=float)))
+        last, self._diag_last = self._diag_last, {k: diag[k] for k in ("stale_poses", "unsafe_commands_replaced",
+                                                                        "switch_aborts", "safe_stops")}  # fmt: skip
+        fields = {**{k: v - last.get(k, 0) for k, v in self._diag_last.items()}, "mode": diag.get("mode"),
+                  "stop_reason": diag.get("stop_reason"), "updates": diag["updates"]}  # fmt: skip
+        self.diag.publish([controller_status(fields, name=self.diag.name("controller"),
+                                             hardware_id=self.diag.hardware_id)])  # fmt: skip
 
 
 def _unused(_msg: object) -> None:  # pragma: no cover - the inbox node is never spun: its messages are taken

@@ -8,6 +8,9 @@ each 1 kHz length estimate straight into the EKF (sec. 5.1.2). It publishes
 * ``pose/odometry`` (nav_msgs/Odometry), as the pose node;
 * ``pose/health`` (tplat_msgs/EstimatorHealth) with the last pose of each block, with
   ``publish_health`` (what the controller node needs: that update's NIS and the resets);
+* ``/diagnostics`` (diagnostic_msgs/DiagnosticArray, 1 Hz): the pose stage's status with
+  its level (:func:`tplat_sensing.diagnostics.pose_status`: P, NIS, resets, lost blocks,
+  latency, CPU against documented thresholds);
 * ``pose/diagnostics`` (std_msgs/String, JSON, 1 Hz): the pose node's fields plus
   the sample-to-pose latency (publish wall time - stamp of the last sample
   described) p50/p99/max over the last second, lost blocks, and the node's CPU
@@ -35,6 +38,8 @@ from std_srvs.srv import Trigger
 
 from tplat_msgs.msg import AmplifierBlock, DeaEstimate, EstimatorHealth
 from tplat_sensing.bag import cdr
+from tplat_sensing.diagnostics import pose_status
+from tplat_sensing.ros.diagnostics_pub import DiagnosticsPublisher
 from tplat_sensing.ros.lengths_node import BLOCK_QOS, STREAM_HISTORY, LostBlockLog
 from tplat_sensing.ros.pose_node import declare_pose_outputs
 from tplat_sensing.ros.spin import run_node
@@ -77,6 +82,8 @@ class SensingNode(Node):
         self.pub_diag = self.create_publisher(String, "pose/diagnostics", 10)
         self.create_subscription(AmplifierBlock, "amplifier/samples", self._on_block, BLOCK_QOS, raw=True)
         self.create_service(Trigger, "pose/reset", self._on_reset)
+        self.diag = DiagnosticsPublisher(self)
+        self._diag_last: dict[str, int] = {}
         self.create_timer(1.0, self._diagnostics)
         self.stats = PoseStats(self.ekf)
         self.lost = 0
@@ -136,12 +143,23 @@ class SensingNode(Node):
         lat = self._fold_period()
         cpu, wall = time.process_time(), time.monotonic()
         share = (cpu - self._cpu0) / max(wall - self._wall0, 1e-9)
+        period = wall - self._wall0
         self._cpu0, self._wall0 = cpu, wall
-        diag = {**self.stats.fields(), "lost_blocks": self.lost,
+        fields = self.stats.fields()
+        diag = {**fields, "lost_blocks": self.lost,
                 "latency_ms": {"p50": float(np.percentile(lat, 50)), "p99": float(np.percentile(lat, 99)),
                                "max": float(lat.max()), "n": len(lat)} if len(lat) else None,
                 "cpu_share": share}  # fmt: skip
         self.pub_diag.publish(String(data=json.dumps(diag)))
+        last = self._diag_last
+        self._diag_last = {"updates": fields["updates"], "resets": fields["resets"], "lost_blocks": int(self.lost)}
+        period_fields = {**{k: self._diag_last[k] - last.get(k, 0) for k in self._diag_last},
+                         "min_p_eigenvalue": fields["min_p_eigenvalue"], "last_nis": fields["last_nis"],
+                         "latency_p99_ms": float(np.percentile(lat, 99)) if len(lat) else None, "cpu_share": share,
+                         "resets_total": fields["resets"], "lost_blocks_total": int(self.lost),
+                         "estimator": f"{self.ekf.cfg.estimator} ({self.ekf.cfg.integrator})"}  # fmt: skip
+        self.diag.publish([pose_status(period_fields, name=self.diag.name("pose"), hardware_id=self.diag.hardware_id,
+                                       period_blocks=int(period * 500))])  # fmt: skip
 
     def summary(self) -> dict:
         """Whole-run figures: latency percentiles, CPU share from the first block on, counts."""

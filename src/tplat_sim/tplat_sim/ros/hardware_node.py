@@ -7,6 +7,9 @@ Publishes (relative names, so ``__ns`` runs several platforms side by side):
 * ``ground_truth/state`` (tplat_msgs/PlantState, reliable): the true plant state at
   1 kHz, when the scene has ground truth or a camera (the camera node reads it).
 * ``rig/info`` (std_msgs/String, latched): JSON with the scene, seeds and plant draw.
+* ``/diagnostics`` (diagnostic_msgs/DiagnosticArray, 1 Hz): the amplifiers' status over the
+  last second (:func:`tplat_sensing.diagnostics.hardware_status`: status bits, dropped
+  commands, publish lateness, CPU).
 * with ``camera`` true: ``camera/pose`` and ``camera/dea_lengths`` as the camera node
   publishes them, from the simulator's own camera stub (the same frames), each
   released once its capture time + latency has passed. That saves the camera
@@ -41,6 +44,8 @@ from std_msgs.msg import String
 
 from tplat_msgs.msg import AmplifierBlock, PlantState, TrackedLengths, VoltageCommand
 from tplat_sensing.bag import cdr
+from tplat_sensing.diagnostics import hardware_status
+from tplat_sensing.ros.diagnostics_pub import DiagnosticsPublisher
 from tplat_sensing.ros.spin import run_node, spin_until_stopped
 from tplat_sim.offline import DEFAULT_BLOCK_SIZE, run_info
 from tplat_sim.outputs import OrderedQueue, block_messages
@@ -164,8 +169,27 @@ class HardwareNode(Node):
         self.stopping = threading.Event()
         self.failed: str | None = None
         self.exit_code = 0
+        self.diag = DiagnosticsPublisher(self)
+        self._period = {"blocks": 0, "status_bits": 0, "late_max_ms": 0.0}
+        self._diag_cpu = (time.process_time(), time.monotonic(), 0)
+        self.create_timer(1.0, self._diagnostics)
         self._thread = threading.Thread(target=self._run, name="hardware-pacer", daemon=True)
         self._thread.start()
+
+    def _diagnostics(self) -> None:
+        """/diagnostics: the amplifiers' status over the last second (tplat_sensing.diagnostics.hardware_status)."""
+        period, self._period = self._period, {"blocks": 0, "status_bits": 0, "late_max_ms": 0.0}
+        cpu0, wall0, dropped0 = self._diag_cpu
+        cpu, wall, dropped = time.process_time(), time.monotonic(), self.command_limit.dropped
+        self._diag_cpu = (cpu, wall, dropped)
+        fields = {**period, "dropped_commands": dropped - dropped0, "cpu_share": (cpu - cpu0) / max(wall - wall0, 1e-9),
+                  "samples_simulated_s": self.sim.time, "scene": self.sim.scene.name}  # fmt: skip
+        if self.sim.done:
+            fields["blocks"] = fields["blocks"] or -1  # the scene is over: quiet, not stale
+        status = hardware_status(fields, name=self.diag.name("amplifiers"), hardware_id=self.diag.hardware_id)
+        if self.sim.done and not period["blocks"]:
+            status.message = "scene finished"
+        self.diag.publish([status])
 
     def _on_command(self, data: bytes) -> None:
         now = time.monotonic()
@@ -242,6 +266,10 @@ class HardwareNode(Node):
                 if delay > 0:
                     time.sleep(delay)
                 self.lateness.append(time.monotonic() - due)
+                per = self._period
+                per["blocks"] += 1
+                per["status_bits"] |= int(np.bitwise_or.reduce(block.status))
+                per["late_max_ms"] = max(per["late_max_ms"], 1e3 * self.lateness[-1])
                 for rel, stamp, pub, data in msgs:
                     if rel == "amplifier/samples":
                         self.pub_samples.publish(data)

@@ -1,6 +1,6 @@
 """Recorder node: live topics to a rosbag2 MCAP bag, raw (no deserialization).
 
-Discovers the topics under its namespace (or the ones named), subscribes with
+Discovers the topics under its namespace and ``/diagnostics`` (or the ones named), subscribes with
 ``raw=True`` using the publishers' reliability and durability, and writes the
 CDR bytes as received, with log time = receive time. The bag is flushed every
 0.5 s (chunk closed, file flushed, metadata.yaml rewritten), so a recorder
@@ -31,6 +31,9 @@ from tplat_sensing.bag.schemas import schema_text
 from tplat_sensing.bag.writer import QOS_RELIABLE, QOS_SENSOR_DATA, BagWriteError, BagWriter
 
 IGNORED = ("/rosout", "/parameter_events")
+#: topics outside the namespace that a recording of a platform keeps: /diagnostics (every node's status
+#: by ROS convention; with several platforms it holds all of theirs, told apart by name and hardware id)
+SHARED = ("/diagnostics",)
 
 
 def _msg_class(msgtype: str):
@@ -56,7 +59,7 @@ class Recorder(Node):
                 continue
             if self.wanted is not None and name not in self.wanted:
                 continue
-            if self.wanted is None and not name.startswith(self.prefix):
+            if self.wanted is None and not (name.startswith(self.prefix) or name in SHARED):
                 continue
             msgtype = types[0]
             try:

@@ -1,0 +1,66 @@
+"""Standard diagnostics: the levels of each node's status follow the documented thresholds."""
+
+from __future__ import annotations
+
+import math
+
+from tplat_sensing.diagnostics import (
+    ERROR,
+    OK,
+    STALE,
+    WARN,
+    Thresholds,
+    controller_status,
+    hardware_status,
+    pose_status,
+)
+
+HEALTHY = {"updates": 1000, "resets": 0, "lost_blocks": 0, "min_p_eigenvalue": 3e-12, "last_nis": 1.2,
+           "latency_p99_ms": 3.0, "cpu_share": 0.2}  # fmt: skip
+
+
+def _pose(**change):
+    return pose_status({**HEALTHY, **change}, name="tplat/sensing: pose", hardware_id="tplat", period_blocks=500)
+
+
+def test_pose_status_levels():
+    ok = _pose()
+    assert ok.level == OK and ok.message == "OK" and ok.values["updates"] == "1000" and ok.values["last_nis"] == "1.2"
+    cases = [({"updates": 0}, STALE, "no pose update"),
+             ({"min_p_eigenvalue": -1e-9}, ERROR, "P not positive definite"),
+             ({"min_p_eigenvalue": math.nan}, ERROR, "P not positive definite (min eig nan)"),
+             ({"min_p_eigenvalue": 1e-20}, WARN, "P nearly singular"),
+             ({"last_nis": 20.0}, WARN, "NIS 20.0 above 13.8"),
+             ({"last_nis": 80.0}, ERROR, "NIS 80.0 above the gate 50"),
+             ({"resets": 2}, WARN, "2 estimator reset(s)"),
+             ({"lost_blocks": 3}, WARN, "3 amplifier block(s) lost"),
+             ({"lost_blocks": 60}, ERROR, "60 amplifier block(s) lost"),
+             ({"latency_p99_ms": 35.0}, WARN, "latency p99 35.0 ms"),
+             ({"latency_p99_ms": 250.0}, ERROR, "latency p99 250.0 ms"),
+             ({"cpu_share": 0.95}, WARN, "CPU 95 % of a core")]  # fmt: skip
+    for change, level, text in cases:
+        s = _pose(**change)
+        assert s.level == level and text in s.message, (change, s.level_name, s.message)
+    both = _pose(resets=1, last_nis=80.0)  # the worst check sets the level; the message lists every one
+    assert both.level == ERROR and "reset" in both.message and "NIS" in both.message
+    loose = pose_status({**HEALTHY, "last_nis": 20.0}, name="p", hardware_id="t", th=Thresholds(nis_warn=30.0))
+    assert loose.level == OK  # the thresholds are parameters
+
+
+def _hw(**f):
+    return hardware_status({"blocks": 500, "status_bits": 0, "late_max_ms": 1.0, **f}, name="hw", hardware_id="t")
+
+
+def _ctl(**f):
+    return controller_status({"mode": "track", **f}, name="c", hardware_id="t")
+
+
+def test_hardware_and_controller_status_levels():
+    assert _hw().level == OK
+    assert _hw(blocks=0).level == STALE
+    s = _hw(status_bits=16 | 1)
+    assert s.level == WARN and "ADC saturated" in s.message and "clamped" in s.message
+    assert _hw(dropped_commands=7).level == WARN and _hw(late_max_ms=45.0).level == WARN
+    assert _ctl().level == OK and _ctl(stale_poses=3).level == WARN
+    s = _ctl(mode="safe_stop", stop_reason="pose stale for 25 ms")
+    assert s.level == ERROR and "pose stale for 25 ms" in s.message
