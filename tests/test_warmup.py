@@ -41,10 +41,10 @@ PROBE = textwrap.dedent(
     nominal = load_params("genb")
     actuator = ActuatorEstimator(calib.length_map_for(nominal))
     ekf = StreamingEkf(calib.apply_to(nominal), calib.config_with_noise(EkfConfig(estimator=estimator, integrator=integrator)))
+    data = load_bag(sys.argv[3])  # the probe's own input (the bulk reader's kernels): before the count
     actuator.warm_up()
     ekf.warm_up()
     before = signatures()
-    data = load_bag(sys.argv[3])
     n = data.samples_per_block
     for b in list(range(60)) + list(range(62, 200)):  # a lost block at 60, 61
         v, i = data.voltage[:, b * n:(b + 1) * n].copy(), data.current[:, b * n:(b + 1) * n]

@@ -146,8 +146,13 @@ def test_recorder_survives_sigkill(tmp_path, ros_env):
     amp = info["topics"]["/tplat/amplifier/samples"]
     # best-effort delivery may drop a block under load; what matters here is that the killed bag reads
     assert amp["count"] > 800 and amp["lost_blocks"] <= 0.01 * amp["count"]
-    for m in BagReader(bag).messages():
-        m.decode()  # all complete messages are readable
+    from rclpy.serialization import deserialize_message
+
+    from tplat_sensing.bag import cdr
+    from tplat_sim.ros.recorder import _msg_class
+
+    for m in BagReader(bag).messages():  # all complete messages are readable (/diagnostics: by rclpy, no flat layout)
+        m.decode() if m.msgtype in cdr.TYPES else deserialize_message(m.data, _msg_class(m.msgtype))
     proc = subprocess.run([*TPLAT, "bag", "info", str(bag)], capture_output=True, text=True)
     assert proc.returncode == 0 and "Traceback" not in proc.stderr
 
