@@ -52,7 +52,7 @@ fi
 TPLAT_CMD="$VENV/bin/tplat"
 TPLAT_TEXT="#!/usr/bin/env bash
 # The tplat command, written by scripts/bootstrap.sh.
-exec \"$VENV/bin/python\" -m tplat_sim.cli \"\$@\""
+exec \"$VENV/bin/python\" -m tplat_sensing.cli \"\$@\""
 if [[ ! -x "$TPLAT_CMD" || "$(cat "$TPLAT_CMD" 2>/dev/null)" != "$TPLAT_TEXT" ]]; then
   printf '%s\n' "$TPLAT_TEXT" > "$TPLAT_CMD"
   chmod +x "$TPLAT_CMD"

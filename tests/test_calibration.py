@@ -186,7 +186,7 @@ def test_a_calibration_the_data_do_not_identify_is_refused(tmp_path):
 
     tplat = [sys.executable, "-m", "tplat_sim.cli"]
     scene = tmp_path / "still.yaml"
-    raw = {**load_scene("sine").raw, "name": "still", "duration": 12.0, "fidelity": "ideal",
+    raw = {**load_scene("sine").raw, "name": "still", "duration": 6.0, "fidelity": "ideal",
            "program": {"dv": {"type": "constant", "value": 0.0}}}  # fmt: skip
     scene.write_text(yaml.safe_dump(raw))
     bag, out = tmp_path / "still", tmp_path / "cal.yaml"

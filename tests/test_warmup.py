@@ -31,7 +31,7 @@ PROBE = textwrap.dedent(
 
     estimator, integrator = sys.argv[1], sys.argv[2]
     mods = [importlib.import_module(m.name) for m in pkgutil.walk_packages(tplat_sensing.__path__, "tplat_sensing.")
-            if ".ros" not in m.name]
+            if ".ros" not in m.name and not m.name.endswith("__main__")]
 
     def signatures():
         return {f"{m.__name__}.{k}": len(v.signatures) for m in mods for k, v in vars(m).items()

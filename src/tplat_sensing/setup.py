@@ -23,6 +23,7 @@ setup(
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
+            "tplat = tplat_sensing.cli:main",
             "lengths_node = tplat_sensing.ros.lengths_node:main",
             "pose_node = tplat_sensing.ros.pose_node:main",
             "sensing_node = tplat_sensing.ros.sensing_node:main",

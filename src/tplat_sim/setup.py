@@ -16,14 +16,15 @@ setup(
     zip_safe=False,
     maintainer="tplat developers",
     maintainer_email="tplat-dev@example.org",
-    description="Simulated T-Platform rig and the tplat command-line tool",
+    description="Simulated T-Platform rig, its analyses, and their tplat verbs",
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
-            "tplat = tplat_sim.cli:main",
             "hardware_node = tplat_sim.ros.hardware_node:main",
             "camera_node = tplat_sim.ros.camera_node:main",
             "recorder = tplat_sim.ros.recorder:main",
-        ]
+        ],
+        # the verbs this package adds to the tplat command (tplat_sensing.cli: one group per package, as ros2cli)
+        "tplat.commands": ["sim = tplat_sim.cli:register"],
     },
 )

@@ -37,6 +37,8 @@ ADC_RATE = 10_000.0
 class SceneError(ValueError):
     """A scene file is malformed or out of range; the message names the entry."""
 
+    exit_status = 2  # a usage error (tplat_sensing.cli.common.exit_status)
+
 
 def check_range(where: str, value: Any, lo: float, hi: float, *, lo_open: bool = False) -> float:
     """A finite number in [lo, hi] (or (lo, hi]); raises SceneError naming ``where``."""
