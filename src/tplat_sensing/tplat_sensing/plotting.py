@@ -2,27 +2,13 @@
 
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
-__all__ = ["plot_pose_estimate", "atomic_savefig"]
+from tplat_sensing.fileio import atomic_savefig
 
-
-def atomic_savefig(fig: Any, path: str | Path, **kwargs: Any) -> Path:
-    """``fig.savefig`` to a temporary file beside ``path`` (same format), then rename it onto ``path``."""
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    try:
-        fig.savefig(tmp, format=path.suffix.lstrip(".") or "png", **kwargs)
-        os.replace(tmp, path)
-    finally:
-        Path(tmp).unlink(missing_ok=True)
-    return path
+__all__ = ["plot_pose_estimate"]
 
 
 def plot_pose_estimate(t_est: np.ndarray, q_est: np.ndarray, t_cam: np.ndarray, q_cam: np.ndarray,

@@ -56,8 +56,8 @@ from tplat_sensing.cli.common import (  # noqa: F401 - shared helpers, used by t
     _plain_json,
 )
 from tplat_sensing.cli.sensing import _parse_configs
+from tplat_sensing.fileio import atomic_write_text
 from tplat_sensing.params import ParameterError, TPlatformParams, load_params
-from tplat_sim.fileio import atomic_write_text
 
 
 def _params_from_args(args: argparse.Namespace) -> TPlatformParams:
@@ -213,8 +213,8 @@ def cmd_study_robots(args: argparse.Namespace) -> int:
 
 def cmd_control_study(args: argparse.Namespace) -> int:
     """``tplat control study``: tplat_sim/analysis/control_study.py."""
+    from tplat_sensing.fileio import atomic_write_text
     from tplat_sim.analysis.control_study import control_study
-    from tplat_sim.fileio import atomic_write_text
 
     _check_outputs(args, args.out)
     res = control_study(args.robots, first_seed=args.first_seed, workers=args.workers,

@@ -326,7 +326,7 @@ def plot_traces(tr: dict[str, np.ndarray], m: dict[str, Any], out: str) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from tplat_sim.fileio import atomic_savefig
+    from tplat_sensing.fileio import atomic_savefig
 
     fig, (a1, a2) = plt.subplots(2, 1, figsize=(10, 6), sharex=True)
     a1.plot(tr["t"], np.degrees(tr["ref"]), "k--", lw=1, label="reference")

@@ -156,13 +156,8 @@ class BagReader:
                             if wanted is not None and ch.topic not in wanted:
                                 continue
                             yield BagMessage(ch.topic, self.topics[ch.topic], rec.log_time, rec.publish_time, rec.data)
-                except (McapError, ValueError, EOFError, OSError) as exc:
-                    # a killed writer leaves no summary and possibly half a chunk: stop at the last complete one
-                    self.truncated = True
-                    self.problem = f"{f.name}: stopped at an incomplete or corrupt record ({type(exc).__name__}: {exc})"
-                except Exception as exc:  # zstd errors and struct errors from a cut-off chunk
-                    self.truncated = True
-                    self.problem = f"{f.name}: stopped at an unreadable record ({type(exc).__name__}: {exc})"
+                except Exception as exc:  # McapError, EOF, CRC, and zstd or struct errors from a cut-off chunk
+                    self._stopped_at(f, exc)
             self._done_bytes += f.stat().st_size
             self._fh = None
         self._read_all = True
@@ -210,15 +205,21 @@ class BagReader:
                                 one = np.zeros(1, np.int64)
                                 yield bulk.MessageBatch(topic, msgtype, raw, one, one + len(raw), one + rec.log_time,
                                                         one + rec.publish_time)  # fmt: skip
-                except (McapError, ValueError, EOFError, OSError) as exc:
-                    self.truncated = True
-                    self.problem = f"{f.name}: stopped at an incomplete or corrupt record ({type(exc).__name__}: {exc})"
-                except Exception as exc:  # zstd errors and struct errors from a cut-off chunk
-                    self.truncated = True
-                    self.problem = f"{f.name}: stopped at an unreadable record ({type(exc).__name__}: {exc})"
+                except Exception as exc:  # McapError, EOF, CRC, and zstd or struct errors from a cut-off chunk
+                    self._stopped_at(f, exc)
             self._done_bytes += f.stat().st_size
             self._fh = None
         self._read_all = True
+
+    def _stopped_at(self, f: Path, exc: Exception) -> None:
+        """A read ends at damage: a killed writer leaves no summary and possibly half a chunk; all before it stands."""
+        self.truncated = True
+        what = (
+            "an incomplete or corrupt"
+            if isinstance(exc, (McapError, ValueError, EOFError, OSError))
+            else "an unreadable"
+        )
+        self.problem = f"{f.name}: stopped at {what} record ({type(exc).__name__}: {exc})"
 
     def _add_record(self, schemas: dict[int, Schema], channels: dict[int, tuple[str, str]],
                     rec: Schema | Channel) -> None:  # fmt: skip

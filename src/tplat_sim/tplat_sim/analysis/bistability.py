@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from tplat_sensing.fileio import atomic_savefig
 from tplat_sensing.models.equilibria import (
     Equilibrium,
     dv_to_u,
@@ -30,7 +31,6 @@ from tplat_sensing.models.equilibria import (
     with_param,
 )
 from tplat_sensing.params import TPlatformParams
-from tplat_sim.fileio import atomic_savefig
 
 F64 = NDArray[np.float64]
 

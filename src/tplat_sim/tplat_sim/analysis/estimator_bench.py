@@ -24,10 +24,10 @@ from typing import Any
 from tplat_sensing.calibration import NoiseEntry, calibration_for_bag, with_noise
 from tplat_sensing.estimators.actuator import ActuatorEstimator
 from tplat_sensing.estimators.pose import EkfConfig, PoseEstimator, pose_errors
+from tplat_sensing.fileio import atomic_savefig, atomic_write_text
 from tplat_sensing.params import load_params
 from tplat_sensing.replay import load_bag, run_actuator_stage
 from tplat_sensing.tuning import PoseProblem, evaluate_noise, tune_noise
-from tplat_sim.fileio import atomic_savefig, atomic_write_text
 
 FULL_RATES = (400.0, 800.0, 1600.0, 3200.0, 6400.0, 12800.0, 25600.0)
 QUICK_RATES = (400.0, 1000.0, 3200.0)

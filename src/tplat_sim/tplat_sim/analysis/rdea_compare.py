@@ -13,8 +13,8 @@ from typing import Any
 
 import numpy as np
 
+from tplat_sensing.fileio import atomic_savefig
 from tplat_sensing.models.rdea import COMPARISON_GEOMETRIES, compare_models
-from tplat_sim.fileio import atomic_savefig
 
 VOLTAGES = (0.0, 3500.0)
 LAMBDA = np.linspace(1.0, 1.75, 61)

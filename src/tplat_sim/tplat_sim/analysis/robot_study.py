@@ -209,7 +209,7 @@ def write_outputs(res: dict[str, Any], out_dir: str | Path) -> dict[str, str]:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from tplat_sim.fileio import atomic_savefig, atomic_write_text
+    from tplat_sensing.fileio import atomic_savefig, atomic_write_text
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
