@@ -110,10 +110,9 @@ class _Parts:
         rest = _Parts()
         n_len, n_pose = (sum(len(p["header.stamp_ns"]) for p in lst) for lst in (self.cam_len, self.cam_pose))
         n = min(n_len, n_pose)
-        for name in ("cam_len", "cam_pose"):
+        for name, count in (("cam_len", n_len), ("cam_pose", n_pose)):
             lst = getattr(self, name)
-            whole = np.concatenate([np.arange(len(p["header.stamp_ns"])) for p in lst]) if lst else np.zeros(0, int)
-            if len(whole) == n:
+            if count == n:
                 continue
             merged = {k: np.concatenate([p[k] for p in lst]) for k in lst[0]}
             setattr(self, name, [{k: v[:n] for k, v in merged.items()}])
