@@ -212,6 +212,22 @@ def test_soak_reports_the_chain_against_its_targets(ros_env):
     assert {"sensing", "hardware"} <= set(res["cpu_share_lifetime"])
 
 
+def test_soak_runs_platforms_side_by_side(ros_env):
+    """tplat soak --platforms 2 (short): two namespaced chains in one domain, each reports; the verdict follows them."""
+    import json
+
+    proc = subprocess.run([*TPLAT, "soak", "--platforms", "2", "--duration", "3", "--json"], capture_output=True,
+                          text=True, timeout=180, env=ros_env)  # fmt: skip
+    res = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert [r["ns"] for r in res["per_platform"]] == ["tplat1", "tplat2"], proc.stderr[-3000:]
+    for r in res["per_platform"]:
+        assert r["run_status"] == 0 and r["updates"] >= 2900, proc.stderr[-3000:]
+    assert res["lost_blocks"] == [r["lost_blocks"] for r in res["per_platform"]]
+    assert {"sensing", "hardware"} <= set(res["cpu_share_per_platform"])
+    assert res["passed"] == all(r["passed"] for r in res["per_platform"])
+    assert proc.returncode == (0 if res["passed"] else 1)
+
+
 def test_command_rate_limit_token_bucket():
     from tplat_sim.ros.hardware_node import CommandRateLimit
 

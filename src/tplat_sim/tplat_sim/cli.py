@@ -394,6 +394,52 @@ def cmd_run(args: argparse.Namespace) -> int:
 SOAK_TARGETS = {"lost_blocks": 0, "latency_p99_ms": 5.0, "sensing_cpu_share": 0.5}
 
 
+def _soak_platforms(args: argparse.Namespace) -> int:
+    """``tplat soak --platforms N``: N namespaced platforms (tplat1..tplatN), each its own hardware and sensing
+    node, side by side in one DDS domain; each runs as a ``tplat soak --ns`` child process and reports its JSON."""
+    import subprocess
+
+    cmd = [sys.executable, "-m", "tplat_sim.cli", "soak", "--scene", args.scene, "--duration", str(args.duration),
+           "--json", *(["--domain-id", str(args.domain_id)] if args.domain_id is not None else [])]  # fmt: skip
+    print(f"tplat soak: {args.platforms} platforms of {args.scene} live for {args.duration:g} s, targets per "
+          f"platform {SOAK_TARGETS}", flush=True)  # fmt: skip
+    procs = [subprocess.Popen([*cmd, "--ns", f"tplat{k}"], stdout=subprocess.PIPE, text=True)
+             for k in range(1, args.platforms + 1)]  # fmt: skip
+    results = []
+    for k, proc in enumerate(procs, start=1):
+        out, _ = proc.communicate()
+        try:
+            res = json.loads(out.strip().splitlines()[-1])
+        except (json.JSONDecodeError, IndexError):
+            res = {"run_status": proc.returncode, "passed": False, "problem": "no report"}
+        results.append({"ns": f"tplat{k}", **res})
+    ok = [r for r in results if "latency_ms" in r]
+    cpu: dict[str, list[float]] = {}
+    for r in ok:
+        for node, share in r["cpu_share_lifetime"].items():
+            cpu.setdefault(node, []).append(share)
+    summary = {
+        "platforms": args.platforms, "scene": args.scene, "duration_s": args.duration,
+        "passed": len(ok) == args.platforms and all(r["passed"] for r in results),
+        "lost_blocks": [r.get("lost_blocks") for r in results],
+        "latency_p99_ms": [r["latency_ms"]["p99"] if "latency_ms" in r else None for r in results],
+        "latency_max_ms": [r["latency_ms"]["max"] if "latency_ms" in r else None for r in results],
+        "cpu_share_per_platform": {node: sum(v) / len(v) for node, v in cpu.items()},
+        "per_platform": results,
+    }  # fmt: skip
+    if args.json:
+        print(_dumps(summary))
+    else:
+        for r in results:
+            lat = r.get("latency_ms") or {}
+            fmt = lambda v: "n/a" if v is None else f"{v:.2f}"  # noqa: E731
+            print(f"  {r['ns']}: {r.get('lost_blocks')} lost blocks, latency p99 {fmt(lat.get('p99'))} ms, max "
+                  f"{fmt(lat.get('max'))} ms, {'passed' if r.get('passed') else 'FAILED'} (checks {r.get('checks')})")  # fmt: skip
+        print("  CPU per platform (lifetime share of a core): "
+              + ", ".join(f"{n} {100 * v:.0f} %" for n, v in summary["cpu_share_per_platform"].items()))  # fmt: skip
+    return 0 if summary["passed"] else 1
+
+
 def cmd_soak(args: argparse.Namespace) -> int:
     """``tplat soak``: the live chain for a long time; latency, CPU per node, dropped blocks, against the targets."""
     import tempfile
@@ -401,13 +447,17 @@ def cmd_soak(args: argparse.Namespace) -> int:
     from tplat_sim.ros.launch import run_scene
     from tplat_sim.scene import load_scene
 
+    if args.platforms > 1:
+        if args.record:
+            raise ParameterError("--record records one platform: use it without --platforms")
+        return _soak_platforms(args)
     scene = load_scene(args.scene).with_duration(args.duration)
     with tempfile.TemporaryDirectory() as tmp:
         summary_file = Path(tmp) / "sensing_summary.json"
         report: dict = {}
         print(f"tplat soak: {args.scene} live for {args.duration:g} s "
               f"(hardware, sensing{', recorder' if args.record else ''}); targets {SOAK_TARGETS}", flush=True)  # fmt: skip
-        code = run_scene(args.scene, scene, record=args.record, duration=args.duration, force=False,
+        code = run_scene(args.scene, scene, ns=args.ns, record=args.record, duration=args.duration, force=False,
                          sensing_params={"summary_file": str(summary_file)}, report=report, quiet=False,
                          domain_id=args.domain_id)  # fmt: skip
         if not summary_file.is_file():
@@ -422,7 +472,7 @@ def cmd_soak(args: argparse.Namespace) -> int:
     cpu = {name: c["cpu_s"] / c["wall_s"] for name, c in report.get("cpu", {}).items()}
     lat = summary["latency_ms"]
     result = {
-        "scene": args.scene, "duration_s": args.duration, "run_status": code,
+        "scene": args.scene, "ns": args.ns, "duration_s": args.duration, "run_status": code,
         "lost_blocks": summary["lost_blocks"], "updates": summary["updates"], "resets": summary["resets"],
         "latency_ms": lat, "processing_ms": summary["processing_ms"],
         "sensing_cpu_share_running": summary["cpu_share_running"],
@@ -864,6 +914,9 @@ def register(sub: Any, groups: dict[str, Any]) -> None:
     so.add_argument("--duration", type=DURATION, default=600.0, help="seconds (default 600)")
     so.add_argument("--record", metavar="DIR", help="also record everything (adds the recorder's load)")
     so.add_argument("--json", action="store_true")
+    so.add_argument("--ns", type=_namespace, default="tplat", help="namespace of the platform (default tplat)")
+    so.add_argument("--platforms", type=_number(1, 32, integer=True), default=1,
+                    help="run N platforms side by side (namespaces tplat1..tplatN, one DDS domain); report each")  # fmt: skip
     _add_network_args(so)
     so.set_defaults(func=cmd_soak)
 
