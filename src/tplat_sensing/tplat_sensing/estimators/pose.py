@@ -145,16 +145,24 @@ class PoseTrack:
 
 
 def interpolate_inputs(t_meas: NDArray[np.int64], lengths: F64, voltages: F64, valid: NDArray[np.bool_],
-                       t_upd: NDArray[np.int64]) -> tuple[F64, F64, NDArray[np.bool_]]:  # fmt: skip
-    """Lengths, squared voltages and validity at the update times (linear interpolation, sec. 5.2.4)."""
-    tm = (t_meas - t_meas[0]).astype(float)
-    tu = (t_upd - t_meas[0]).astype(float)
+                       t_upd: NDArray[np.int64], origin: int | None = None,
+                       first: bool = True) -> tuple[F64, F64, NDArray[np.bool_]]:  # fmt: skip
+    """Lengths, squared voltages and validity at the update times (linear interpolation, sec. 5.2.4).
+
+    Times count from ``origin`` (default: the first measurement); a stream's pieces pass the whole
+    run's first measurement, so that every piece interpolates in the same floating-point times.
+    ``first``: these are the run's first updates (an update at the first measurement uses it alone).
+    """
+    origin = int(t_meas[0]) if origin is None else origin
+    tm = (t_meas - origin).astype(float)
+    tu = (t_upd - origin).astype(float)
     z = np.column_stack([np.interp(tu, tm, lengths[:, j]) for j in range(2)])
     v = np.column_stack([np.interp(tu, tm, voltages[:, j]) for j in range(2)])
     idx = np.clip(np.searchsorted(tm, tu), 1, len(tm) - 1)
     exact = tm[idx] == tu  # an update at a measurement time uses that measurement alone (as the stream does)
     ok = valid[idx] & (valid[idx - 1] | exact)
-    ok[0] = valid[0] if tu[0] == tm[0] else ok[0]
+    if first:
+        ok[0] = valid[0] if tu[0] == tm[0] else ok[0]
     return z, v**2, ok
 
 
@@ -220,49 +228,9 @@ class PoseEstimator:
         stays NaN and ``track.aborted`` is set). Benchmarks and tuning use it. A
         configuration that keeps diverging is not worth finishing.
         """
-        cfg = self.cfg
-        valid = np.ones(len(t_meas), bool) if valid is None else np.asarray(valid, bool)
-        h = 1.0 / cfg.rate_hz
-        n_upd = int(math.floor((t_meas[-1] - t_meas[0]) / 1e9 * cfg.rate_hz)) + 1
-        t_upd = t_meas[0] + np.round(np.arange(n_upd) * h * 1e9).astype(np.int64)
-        z, u, ok = interpolate_inputs(t_meas, lengths, voltages, valid, t_upd)
-        if not updates:
-            ok[:] = False
-        model, integ = cfg.model, ekf.INTEGRATORS[cfg.integrator]
-        n = cfg.n
-        cache: dict = {}
-        xs = np.full((n_upd, n), np.nan)
-        pd = np.full((n_upd, n), np.nan)
-        nis = np.full(n_upd, np.nan)
-        flags = np.zeros(n_upd, np.uint32)
-        resets: list[int] = []
-        sf, sh = cfg.s_f, np.asarray(cfg.s_h, float)
-        p_cap = 100.0 * np.diag(self.initial_covariance())
-        # the first update time only places the state (as the streaming filter's first measurement does)
-        x = self.initial_state(z[0], u[0], cache)
-        P = self.initial_covariance()
-        xs[0], pd[0] = x, np.diag(P)
-        mem = ekf.new_memory(cfg.divergence_window)
-        aborted = False
-        k = 1
-        while k < n_upd:
-            stop = ekf.run(model, integ, x, P, z, u, ok, self.p, sf, sh, h, cfg.gate, cfg.rk45_tol,
-                           cfg.divergence_nis, mem, k, xs, pd, nis, flags, p_cap)  # fmt: skip
-            if stop >= n_upd:
-                break
-            resets.append(int(stop))  # divergence: restart at the equilibrium matching the measurement
-            if max_resets is not None and len(resets) > max_resets:
-                aborted = True
-                break
-            x = self.initial_state(z[stop], u[stop], cache)
-            P = self.initial_covariance()
-            mem = ekf.new_memory(cfg.divergence_window)
-            xs[stop], pd[stop] = x, np.diag(P)
-            k = stop + 1
-        q = self.pose_of_state(xs)
-        track = PoseTrack(t_upd, q, xs, pd, nis, flags, resets, aborted=aborted)
-        act = cfg.active()  # an inactive optional state's zero variance is not a loss of definiteness
-        track.min_p_eig = float(np.min(np.linalg.eigvalsh(P[np.ix_(act, act)])))
+        stream = PoseStream(self.params, self.cfg, updates=updates, max_resets=max_resets)
+        track = stream.feed(t_meas, lengths, voltages, valid, final=True)  # the whole run is one piece
+        track.aborted, track.min_p_eig = stream.aborted, stream.min_p_eig
         return track
 
     def initial_state(self, z0: F64, u0: F64, cache: dict | None = None) -> F64:
@@ -289,10 +257,13 @@ class PoseStream:
     kernel's memory are those of the whole run (``tests/test_streaming.py`` checks equality).
     """
 
-    def __init__(self, params: TPlatformParams, cfg: EkfConfig | None = None, *, updates: bool = True) -> None:
+    def __init__(self, params: TPlatformParams, cfg: EkfConfig | None = None, *, updates: bool = True,
+                 max_resets: int | None = None) -> None:  # fmt: skip
         self.est = PoseEstimator(params, cfg)
         self.cfg = self.est.cfg
         self.updates = updates
+        self.max_resets = max_resets  # give up after that many resets (PoseEstimator.run's max_resets)
+        self.aborted = False
         self.t0: int | None = None
         self.k_next = 0  # global index of the next update time
         self._carry: tuple[NDArray[np.int64], F64, F64, NDArray[np.bool_]] | None = None
@@ -330,16 +301,8 @@ class PoseStream:
             return self._empty()
         ks = np.arange(self.k_next, k_end)
         t_upd = self.t0 + np.round(ks * h * 1e9).astype(np.int64)
-        tm = (t - self.t0).astype(float)
-        tu = (t_upd - self.t0).astype(float)
-        z = np.column_stack([np.interp(tu, tm, z_in[:, j]) for j in range(2)])
-        u = np.column_stack([np.interp(tu, tm, v_in[:, j]) for j in range(2)]) ** 2
-        idx = np.clip(np.searchsorted(tm, tu), 1, len(tm) - 1)
-        exact = tm[idx] == tu
-        ok = ok_in[idx] & (ok_in[idx - 1] | exact)
         first = self.k_next == 0
-        if first:
-            ok[0] = ok_in[0] if tu[0] == tm[0] else ok[0]
+        z, u, ok = interpolate_inputs(t, z_in, v_in, ok_in, t_upd, origin=self.t0, first=first)
         if not self.updates:
             ok[:] = False
         n, m = cfg.n, len(ks)
@@ -353,12 +316,17 @@ class PoseStream:
         sf, sh = cfg.s_f, np.asarray(cfg.s_h, float)
         model, integ = cfg.model, ekf.INTEGRATORS[cfg.integrator]
         resets: list[int] = []
+        if self.aborted:  # gave up: the rest of the track stays NaN
+            k = m
         while k < m:
             stop = ekf.run(model, integ, self.x, self.P, z, u, ok, self.est.p, sf, sh, h, cfg.gate, cfg.rk45_tol,
                            cfg.divergence_nis, self.mem, k, xs, pd, nis, flags, self._p_cap)  # fmt: skip
             if stop >= m:
                 break
             resets.append(int(self.k_next + stop))
+            if self.max_resets is not None and len(self.resets) + len(resets) > self.max_resets:
+                self.aborted = True
+                break
             self.x, self.P = self.est.initial_state(z[stop], u[stop], self._cache), self.est.initial_covariance()
             self.mem = ekf.new_memory(cfg.divergence_window)
             xs[stop], pd[stop] = self.x, np.diag(self.P)
