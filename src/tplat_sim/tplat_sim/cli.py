@@ -705,7 +705,7 @@ def _print_live_pose_summary(bag: Path, png: Path | None = None) -> Path | None:
           f"p50 {np.percentile(lat, 50):.2f} ms, p99 {np.percentile(lat, 99):.2f} ms, max {lat.max():.2f} ms")  # fmt: skip
     if png is None:
         return None
-    from tplat_sim.analysis.bagplot import plot_pose_estimate
+    from tplat_sensing.plotting import plot_pose_estimate
 
     title = (f"{bag.name}: live EKF2, RMS q_x {rms[0] * 1e3:.3f} mm, q_y {rms[1] * 1e3:.3f} mm, "
              f"alpha {np.degrees(rms[2]):.3f} deg")  # fmt: skip

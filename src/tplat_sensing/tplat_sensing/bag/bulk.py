@@ -16,10 +16,9 @@ that the per-message decoder would refuse, so that their error can be reported.
 from __future__ import annotations
 
 import zlib
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from io import BytesIO
-from pathlib import Path
 from typing import Any
 
 import numba
@@ -340,10 +339,3 @@ def decode_many(msgtype: str, buf: U8, start: I64, length: I64) -> tuple[dict[st
         bad[index[~good]] = True
         _Decoder(fields, rows_bytes, index, bad, pieces).run(np.flatnonzero(good), 4, 0)
     return _assemble(n, pieces), bad
-
-
-def batches(path: str | Path, topics: Iterable[str] | None = None) -> Iterator[MessageBatch]:
-    """Shortcut: the bulk batches of a bag (see :meth:`BagReader.batches`)."""
-    from tplat_sensing.bag.reader import BagReader
-
-    yield from BagReader(path).batches(topics)

@@ -13,7 +13,6 @@ import numpy as np
 
 from tplat_sensing.bag.reader import BagReader
 from tplat_sensing.fileio import atomic_savefig
-from tplat_sensing.plotting import plot_pose_estimate  # noqa: F401 - its home moved to tplat_sensing
 
 
 def load_series(bag: str | Path, ns: str = "tplat") -> dict[str, np.ndarray]:
