@@ -58,6 +58,9 @@ def _ctl(**f):
 def test_hardware_and_controller_status_levels():
     assert _hw().level == OK
     assert _hw(blocks=0).level == STALE
+    done = _hw(blocks=0, finished=True)
+    assert done.level == OK and done.message == "scene finished"
+    assert _hw(blocks=0, finished=True, dropped_commands=2).level == WARN
     s = _hw(status_bits=16 | 1)
     assert s.level == WARN and "ADC saturated" in s.message and "clamped" in s.message
     assert _hw(dropped_commands=7).level == WARN and _hw(late_max_ms=45.0).level == WARN

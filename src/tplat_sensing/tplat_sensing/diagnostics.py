@@ -133,9 +133,9 @@ def pose_status(f: dict[str, Any], *, name: str, hardware_id: str, period_blocks
 
 def hardware_status(f: dict[str, Any], *, name: str, hardware_id: str, th: Thresholds = Thresholds()) -> Status:
     """The hardware node's status for one period: ``blocks``, ``status_bits`` (OR), ``dropped_commands``,
-    ``late_max_ms`` and ``cpu_share`` of the period."""
+    ``late_max_ms`` and ``cpu_share`` of the period; ``finished``: the scene is over (quiet, not stale)."""
     c = _Checks()
-    if not f.get("blocks"):
+    if not f.get("blocks") and not f.get("finished"):
         c.add(STALE, "no amplifier block in the period")
     bits = int(f.get("status_bits") or 0)
     for bit, what in AMP_STATUS_BITS.items():
@@ -149,7 +149,10 @@ def hardware_status(f: dict[str, Any], *, name: str, hardware_id: str, th: Thres
     cpu = f.get("cpu_share")
     if isinstance(cpu, (int, float)) and cpu > th.cpu_warn:
         c.add(WARN, f"CPU {100 * cpu:.0f} % of a core")
-    return c.status(name, hardware_id, f)
+    status = c.status(name, hardware_id, f)
+    if f.get("finished") and not f.get("blocks") and status.level == OK:
+        status.message = "scene finished"
+    return status
 
 
 def controller_status(f: dict[str, Any], *, name: str, hardware_id: str) -> Status:

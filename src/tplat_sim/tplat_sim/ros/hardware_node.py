@@ -183,13 +183,10 @@ class HardwareNode(Node):
         cpu, wall, dropped = time.process_time(), time.monotonic(), self.command_limit.dropped
         self._diag_cpu = (cpu, wall, dropped)
         fields = {**period, "dropped_commands": dropped - dropped0, "cpu_share": (cpu - cpu0) / max(wall - wall0, 1e-9),
-                  "samples_simulated_s": self.sim.time, "scene": self.sim.scene.name}  # fmt: skip
-        if self.sim.done:
-            fields["blocks"] = fields["blocks"] or -1  # the scene is over: quiet, not stale
-        status = hardware_status(fields, name=self.diag.name("amplifiers"), hardware_id=self.diag.hardware_id)
-        if self.sim.done and not period["blocks"]:
-            status.message = "scene finished"
-        self.diag.publish([status])
+                  "samples_simulated_s": self.sim.time, "scene": self.sim.scene.name, "finished": self.sim.done}  # fmt: skip
+        self.diag.publish(
+            [hardware_status(fields, name=self.diag.name("amplifiers"), hardware_id=self.diag.hardware_id)]
+        )
 
     def _on_command(self, data: bytes) -> None:
         now = time.monotonic()
