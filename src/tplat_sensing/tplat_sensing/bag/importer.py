@@ -29,6 +29,7 @@ left out.
 from __future__ import annotations
 
 import csv
+import io
 import math
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -286,13 +287,14 @@ def export_log(bag: str | Path, out: str | Path) -> dict[str, Any]:
         m = min(len(rows), len(data.camera_q))
         cam[rows[:m], :3] = data.camera_q[:m]
         cam[rows[: len(data.camera_pivot)], 3:] = data.camera_pivot[: len(rows)]
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    with open(out, "w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow([*SIGNALS, *CAMERA])
-        for r in range(len(t)):
-            w.writerow([f"{t[r]:.7f}", *(f"{v:.9g}" for v in (data.voltage[0, r], data.voltage[1, r], data.current[0, r],
-                                                                data.current[1, r])),
-                        *("" if not math.isfinite(v) else f"{v:.17g}" for v in cam[r])])  # fmt: skip
+    from tplat_sensing.fileio import atomic_write_text
+
+    fh = io.StringIO(newline="")
+    w = csv.writer(fh)
+    w.writerow([*SIGNALS, *CAMERA])
+    for r in range(len(t)):
+        w.writerow([f"{t[r]:.7f}", *(f"{v:.9g}" for v in (data.voltage[0, r], data.voltage[1, r], data.current[0, r],
+                                                            data.current[1, r])),
+                    *("" if not math.isfinite(v) else f"{v:.17g}" for v in cam[r])])  # fmt: skip
+    atomic_write_text(out, fh.getvalue())  # one rename: a killed export leaves no half-written CSV
     return {"csv": str(out), "bag": str(bag), "samples": len(t), "camera_frames": int(np.isfinite(cam[:, 0]).sum())}
