@@ -16,6 +16,7 @@ from tplat_sensing.estimators.actuator import ActuatorEstimator
 from tplat_sensing.estimators.consistency import chi2_mean_bounds, consistency
 from tplat_sensing.estimators.ekf_reference import ReferenceEkf
 from tplat_sensing.estimators.pose import EkfConfig, PoseEstimator, interpolate_inputs
+from tplat_sensing.flags import EkfFlag
 from tplat_sensing.replay import load_bag, replay_pose, run_actuator_stage
 
 BAGS = Path(__file__).parents[1] / "bags"
@@ -41,7 +42,9 @@ def test_augmented_kernel_equals_the_readable_reference(sine, augment):
                                    track.t_ns)  # fmt: skip
     ref = ReferenceEkf(p, "ekf2", cfg.s_f, np.asarray(cfg.s_h), gate=1e12, augment=True)
     xs, Ps = ref.run(track.x[0], pe.initial_covariance(), z[1:], u[1:], 1e-3, "rk4")
-    assert len(xs) > 150 and not np.any(track.flags & 4) and track.min_p_eig > 0  # P PD on the active states
+    assert (
+        len(xs) > 150 and not np.any(track.flags & EkfFlag.NOT_PD) and track.min_p_eig > 0
+    )  # P PD on the active states
     np.testing.assert_allclose(track.x[1:], xs, rtol=0, atol=1e-9)
     d = np.diagonal(Ps, axis1=1, axis2=2)
     np.testing.assert_allclose(track.p_diag[1:], d, rtol=1e-6, atol=0)

@@ -20,6 +20,7 @@ from tplat_sensing.estimators.pose import (
     kinematic_inversion,
     pose_errors,
 )
+from tplat_sensing.flags import EkfFlag
 from tplat_sensing.replay import load_bag, replay_pose, run_actuator_stage
 
 BAGS = Path(__file__).parents[1] / "bags"
@@ -55,7 +56,7 @@ def test_ekf_accuracy_on_sine(chain, estimator, integrator):
     assert e["alpha_deg"] <= 0.3 and e["q_x_mm"] <= 0.25 and e["q_y_mm"] <= 0.1, e
     assert not track.diverged and np.all(np.isfinite(track.q))
     assert track.min_p_eig > 0
-    assert not np.any(track.flags & 4)  # P stayed positive definite at every step
+    assert not np.any(track.flags & EkfFlag.NOT_PD)  # P stayed positive definite at every step
 
 
 def test_explicit_euler_diverges_at_1khz_but_never_outputs_nan(chain):
@@ -94,7 +95,7 @@ def test_nan_inputs_in_a_run(chain):
     volts[8000:8050] = np.inf
     track = PoseEstimator(p, EkfConfig()).run(dea.stamp_ns, length, volts, valid)
     assert np.all(np.isfinite(track.q)) and not track.diverged
-    assert np.any(track.flags & 2)
+    assert np.any(track.flags & EkfFlag.INVALID)
 
 
 def test_baselines_model_and_kinematic(chain):
@@ -185,7 +186,9 @@ def test_streaming_equals_batch_through_rejections_and_reacquisition(genb, ideal
     p = cal.apply_to(genb)
     n = 9000  # the first two pushes (wells switched twice)
     batch = PoseEstimator(p).run(dea.stamp_ns[:n], dea.length[:n], dea.actuation_voltage[:n], valid[:n])
-    assert np.any(batch.flags & 1) and np.any(batch.flags & 32)  # rejections and re-acquisition happen
+    assert np.any(batch.flags & EkfFlag.REJECTED) and np.any(
+        batch.flags & EkfFlag.REACQUIRING
+    )  # rejections and re-acquisition happen
     _s, xs = _stream(p, EkfConfig(), dea, valid, n)
     assert np.max(np.abs(xs - batch.x[:n])) < 1e-12
 
@@ -209,7 +212,7 @@ def test_compiled_kernel_equals_the_readable_reference(chain, estimator, integra
                                    dea.actuation_voltage[3000 : 3000 + n_meas], np.ones(n_meas, bool), track.t_ns)  # fmt: skip
     ref = ReferenceEkf(p, estimator, cfg.s_f, np.asarray(cfg.s_h), gate=1e12)
     xs, Ps = ref.run(track.x[0], pe.initial_covariance(), z[1:], u[1:], 1.0 / rate, integrator)
-    assert len(xs) > 150 and not np.any(track.flags & 4)  # P stayed PD: the kernel did not repair it
+    assert len(xs) > 150 and not np.any(track.flags & EkfFlag.NOT_PD)  # P stayed PD: the kernel did not repair it
     scale = np.sqrt(np.diag(Ps[-1]))
     np.testing.assert_allclose(track.x[1:], xs, rtol=0, atol=1e-9)
     np.testing.assert_allclose(
@@ -222,7 +225,7 @@ def test_tuned_filter_stays_positive_definite_and_does_not_drift(chain, ideal_ca
     data, dea, valid, p = chain
     cfg = ideal_calibration.config_with_noise(EkfConfig())
     track = PoseEstimator(p, cfg).run(dea.stamp_ns, dea.length, dea.actuation_voltage, valid)
-    assert not track.diverged and not np.any(track.flags & 4) and track.min_p_eig > 0
+    assert not track.diverged and not np.any(track.flags & EkfFlag.NOT_PD) and track.min_p_eig > 0
     t = data.camera_stamp
     third = (t[-1] - t[0]) // 3
     first = pose_errors(track, t[t < t[0] + third], data.camera_q[t < t[0] + third])["rms"]["alpha_deg"]

@@ -30,15 +30,13 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
+from tplat_sensing.flags import AMP_STATUS_TEXT
+
 __all__ = ["OK", "WARN", "ERROR", "STALE", "LEVEL_NAMES", "Thresholds", "Status", "pose_status", "hardware_status",
            "controller_status"]  # fmt: skip
 
 OK, WARN, ERROR, STALE = 0, 1, 2, 3  # diagnostic_msgs/DiagnosticStatus levels
 LEVEL_NAMES = {OK: "OK", WARN: "WARN", ERROR: "ERROR", STALE: "STALE"}
-
-#: tplat_msgs/AmplifierBlock status bits and what they mean (tplat_msgs/msg/AmplifierBlock.msg)
-AMP_STATUS_BITS = {1: "command clamped to 0..3 kV", 2: "command rejected (NaN/Inf)", 4: "stale command (ramped to 0 V)",
-                   8: "sensing injection off", 16: "ADC saturated"}  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -138,7 +136,7 @@ def hardware_status(f: dict[str, Any], *, name: str, hardware_id: str, th: Thres
     if not f.get("blocks") and not f.get("finished"):
         c.add(STALE, "no amplifier block in the period")
     bits = int(f.get("status_bits") or 0)
-    for bit, what in AMP_STATUS_BITS.items():
+    for bit, what in AMP_STATUS_TEXT.items():
         if bits & bit:
             c.add(WARN, what)
     if f.get("dropped_commands"):

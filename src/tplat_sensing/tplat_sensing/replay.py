@@ -37,6 +37,7 @@ from tplat_sensing.calibration import actuator_outputs, calibration_for_bag, fit
 from tplat_sensing.estimators import capacitance_rls as rls
 from tplat_sensing.estimators.actuator import ActuatorEstimator, DeaEstimates, run_actuator_stage
 from tplat_sensing.estimators.length_map import CalibratedLengthMap, PhysicsLengthMap
+from tplat_sensing.flags import DeaHealth, EkfFlag
 from tplat_sensing.params import TPlatformParams, load_params
 
 F64 = NDArray[np.float64]
@@ -118,7 +119,7 @@ def replay_lengths(bag: str | Path, *, calib: str | Path | None = None, params: 
         **({"problem": data.problem} if data.truncated else {}),
         "outputs": len(out),
         "lost_blocks": out.lost_blocks,
-        "low_excitation_periods": int(np.count_nonzero(out.health & rls.HEALTH_LOW_EXCITATION)),
+        "low_excitation_periods": int(np.count_nonzero(out.health & DeaHealth.LOW_EXCITATION)),
     }
     if not physics_map and isinstance(lmap, CalibratedLengthMap):
         phys = PhysicsLengthMap.from_params(params)
@@ -214,8 +215,8 @@ def replay_pose(bag: str | Path, *, estimator: str = "ekf2", integrator: str = "
         cam_t = window.camera_stamp if window is not None else np.zeros(0, np.int64)
         cam_q = window.camera_q if window is not None else np.zeros((0, 3))
         errs.feed(piece, cam_t, cam_q)
-        counts["rejected"] += int(np.count_nonzero(piece.flags & 1))
-        counts["not_pd"] += int(np.count_nonzero(piece.flags & 4))
+        counts["rejected"] += int(np.count_nonzero(piece.flags & EkfFlag.REJECTED))
+        counts["not_pd"] += int(np.count_nonzero(piece.flags & EkfFlag.NOT_PD))
         counts["cameras"] += len(cam_t)
         if len(piece.t_ns):
             t_end_ns = int(piece.t_ns[-1])

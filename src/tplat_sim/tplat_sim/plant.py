@@ -45,6 +45,7 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
+from tplat_sensing.flags import AmpStatus
 from tplat_sensing.models.equilibria import full_critical_points
 from tplat_sensing.models.kernels import kernels as _kernels
 from tplat_sensing.models.rdea import MaxwellLion
@@ -66,13 +67,14 @@ from tplat_sim.scene import Scene
 
 F64 = NDArray[np.float64]
 
-# AmplifierBlock status bits (tplat_msgs/msg/AmplifierBlock.msg)
-STATUS_CLAMPED = 1
-STATUS_REJECTED = 2
-STATUS_STALE_COMMAND = 4
-STATUS_INJECTION_OFF = 8
-STATUS_SATURATED = 16
-STATUS_DISCONNECTED = 32
+# AmplifierBlock status bits as plain ints, which numpy's in-place OR on uint32 arrays takes (an IntFlag
+# member is cast as int64 and refused); their one source is tplat_sensing.flags.AmpStatus
+STATUS_CLAMPED = int(AmpStatus.CLAMPED)
+STATUS_REJECTED = int(AmpStatus.REJECTED)
+STATUS_STALE_COMMAND = int(AmpStatus.STALE_COMMAND)
+STATUS_INJECTION_OFF = int(AmpStatus.INJECTION_OFF)
+STATUS_SATURATED = int(AmpStatus.SATURATED)
+STATUS_DISCONNECTED = int(AmpStatus.DISCONNECTED)
 
 #: Fixed epoch of simulated time 0 (2026-01-01T00:00:00Z), so simulated bags are reproducible [ns].
 SIM_EPOCH_NS = 1_767_225_600 * 1_000_000_000

@@ -40,13 +40,13 @@ import yaml
 from numpy.typing import NDArray
 
 from tplat_sensing.bag import cdr
+from tplat_sensing.flags import AmpStatus
 
 __all__ = ["ColumnMapping", "LogImportError", "import_log", "export_log", "read_log"]
 
 F64 = NDArray[np.float64]
 SAMPLE_RATE = 10_000.0  # [Hz] the actuator stage's rate (capacitance_rls.RlsConfig.sample_rate)
 BLOCK = 20  # samples per AmplifierBlock (2 ms), as the hardware node publishes
-STATUS_SATURATED = 16  # tplat_msgs/AmplifierBlock.STATUS_SATURATED
 DEFAULT_START_NS = 1_767_225_600_000_000_000  # 2026-01-01T00:00:00Z: the stamp of the log's first sample
 SIGNALS = ("time", "v_1", "v_2", "i_1", "i_2")
 CAMERA = ("q_x", "q_y", "alpha", "pivot_1", "pivot_2")
@@ -238,7 +238,7 @@ def import_log(path: str | Path, out: str | Path, mapping: ColumnMapping | None 
             if b - a != BLOCK:  # a block that a gap or the log's end cuts: its samples are left out (a lost block)
                 dropped += int(b - a)
                 continue
-            status = np.where(clipped[:, a:b].any(axis=1), STATUS_SATURATED, 0).astype(np.uint32)
+            status = np.where(clipped[:, a:b].any(axis=1), int(AmpStatus.SATURATED), 0).astype(np.uint32)
             n_sat += int(clipped[:, a:b].sum())
             msg = {"header": {"stamp_ns": int(stamp[a]), "frame_id": "base_link"}, "sequence": int(blocks[a]),
                    "sample_rate": SAMPLE_RATE, "num_channels": 2, "samples_per_channel": int(b - a),

@@ -18,13 +18,12 @@ from numpy.typing import NDArray
 
 from tplat_sensing.estimators import capacitance_rls as rls
 from tplat_sensing.estimators.length_map import CalibratedLengthMap, PhysicsLengthMap
+from tplat_sensing.flags import AmpStatus
 
 if TYPE_CHECKING:
     from tplat_sensing.bag.data import BagData
 
 F64 = NDArray[np.float64]
-
-AMP_STATUS_SATURATED = 16  # tplat_msgs/AmplifierBlock.STATUS_SATURATED
 
 
 @dataclass
@@ -101,7 +100,7 @@ class ActuatorEstimator:
         self.k_next = k0 + n
         rows = []
         for j in range(2):
-            if status is not None and int(status[j]) & AMP_STATUS_SATURATED:
+            if status is not None and int(status[j]) & AmpStatus.SATURATED:
                 rls.mark_flags(self.states[j], rls.HEALTH_SATURATED)
             rows.append(self.feed(self.states[j], voltage[j], current[j], k0, self.par))
         m = min(len(rows[0]), len(rows[1]))
@@ -144,7 +143,9 @@ def run_actuator_stage(
     # runs of consecutive sequence numbers, split also where the amplifier flagged saturation
     breaks = (
         np.flatnonzero(
-            (np.diff(data.sequence) != 1) | (data.status[1:] & 16).any(axis=1) | (data.status[:-1] & 16).any(axis=1)
+            (np.diff(data.sequence) != 1)
+            | (data.status[1:] & AmpStatus.SATURATED).any(axis=1)
+            | (data.status[:-1] & AmpStatus.SATURATED).any(axis=1)
         )
         + 1
     )

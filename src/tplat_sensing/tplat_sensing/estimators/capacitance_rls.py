@@ -42,14 +42,16 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
+from tplat_sensing.flags import DeaHealth
+
 F64 = NDArray[np.float64]
 
-# health bits (tplat_msgs/msg/DeaEstimate.msg)
-HEALTH_LOW_EXCITATION = 1
-HEALTH_INVALID_SAMPLES = 2
-HEALTH_GAP = 4
-HEALTH_CONVERGING = 8
-HEALTH_SATURATED = 16
+# health bits (tplat_sensing.flags.DeaHealth; tplat_msgs/msg/DeaEstimate.msg) as plain ints for the kernels
+HEALTH_LOW_EXCITATION = int(DeaHealth.LOW_EXCITATION)
+HEALTH_INVALID_SAMPLES = int(DeaHealth.INVALID_SAMPLES)
+HEALTH_GAP = int(DeaHealth.GAP)
+HEALTH_CONVERGING = int(DeaHealth.CONVERGING)
+HEALTH_SATURATED = int(DeaHealth.SATURATED)
 
 
 @dataclass(frozen=True)

@@ -20,6 +20,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from tplat_sensing.estimators.pose import EkfConfig, StreamingEkf
+from tplat_sensing.flags import EkfFlag
 from tplat_sensing.params import TPlatformParams
 
 F64 = NDArray[np.float64]
@@ -49,7 +50,7 @@ def consistency(params: TPlatformParams, cfg: EkfConfig, stamp_ns: NDArray[np.in
         if out is None or stamp_ns[k] < t_skip:
             continue
         x, P = out
-        if math.isfinite(ekf.last_nis) and ekf.last_nis <= cfg.gate and not ekf.last_flags & 1:
+        if math.isfinite(ekf.last_nis) and ekf.last_nis <= cfg.gate and not ekf.last_flags & EkfFlag.REJECTED:
             nis.append(ekf.last_nis)
         tk = float(stamp_ns[k] - truth_t[0])
         if not t_truth[0] <= tk <= t_truth[-1]:

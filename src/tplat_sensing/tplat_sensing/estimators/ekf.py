@@ -37,11 +37,13 @@ model's equilibrium (:class:`tplat_sensing.estimators.pose.PoseEstimator`).
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numba
 import numpy as np
 from numpy.typing import NDArray
 
+from tplat_sensing.flags import EkfFlag
 from tplat_sensing.models.kernels import kernels
 from tplat_sensing.models.stiff import STATE_SCALE, sdirk3_step
 
@@ -210,12 +212,30 @@ def _rk4_covariance(A: F64, P: F64, Sf: F64, h: float, scratch: F64) -> None:
             P[j, i] = v
 
 
+class Workspace(NamedTuple):
+    """Preallocated buffers of :func:`predict` / :func:`update` for n states (no allocation in the loop)."""
+
+    f: F64  # (n,) the drift f(x, u) of (5.6a)
+    A: F64  # (n, n) its Jacobian df/dx, the A of (5.6b)
+    kx: F64  # (7, n) stage slopes of x (RK4: 4, RK45: 7)
+    kP: F64  # (7, n, n) stage slopes of P (RK45) / the RK4 transition's stages
+    x_stage: F64  # (n,) x at a stage
+    P_stage: F64  # (n, n) P at a stage (RK45), P-dot (Euler)
+    x5: F64  # (n,) RK45's fifth-order solution
+    w: F64  # (3,) external generalised force on (q_x, q_y, alpha): zero in the filter
+    z_pred: F64  # (2,) predicted lengths h(x) of (5.7)
+    C: F64  # (2, n) measurement Jacobian dh/dx
+    PCt: F64  # (n, 2) P C^T
+    T1: F64  # (n, n) scratch: Joseph form (5.8), the definiteness check
+    T2: F64  # (n, n) scratch: Joseph form (5.8)
+
+
 @numba.njit(cache=True, error_model="numpy")
-def workspace(n: int) -> tuple:
-    """Preallocated buffers of :func:`predict` / :func:`update` (no allocation in the loop)."""
-    return (np.empty(n), np.empty((n, n)), np.empty((7, n)), np.empty((7, n, n)), np.empty(n), np.empty((n, n)),
-            np.empty(n), np.zeros(3), np.empty(2), np.empty((2, n)), np.empty((n, 2)), np.empty((n, n)),
-            np.empty((n, n)))  # fmt: skip
+def workspace(n: int) -> Workspace:
+    """The :class:`Workspace` for n states."""
+    return Workspace(np.empty(n), np.empty((n, n)), np.empty((7, n)), np.empty((7, n, n)), np.empty(n),
+                     np.empty((n, n)), np.empty(n), np.zeros(3), np.empty(2), np.empty((2, n)), np.empty((n, 2)),
+                     np.empty((n, n)), np.empty((n, n)))  # fmt: skip
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -229,11 +249,11 @@ def _substeps(x: F64, u: F64, w: F64, p: F64, h: float, n_sub: int) -> bool:
 
 @numba.njit(cache=True, error_model="numpy")
 def predict(
-    model: int, integ: int, x: F64, P: F64, u: F64, p: F64, Sf: F64, h: float, rk45_tol: float, ws: tuple
+    model: int, integ: int, x: F64, P: F64, u: F64, p: F64, Sf: F64, h: float, rk45_tol: float, ws: Workspace
 ) -> int:
     """Integrate (5.6a)-(5.6b) over h in place; returns the number of sub-steps (or -1 on failure)."""
     n = x.shape[0]
-    f, A, kx, kP, xs, Ps, x5, w = ws[0], ws[1], ws[2], ws[3], ws[4], ws[5], ws[6], ws[7]
+    f, A, kx, kP, xs, Ps, x5, w = ws.f, ws.A, ws.kx, ws.kP, ws.x_stage, ws.P_stage, ws.x5, ws.w
     if integ == 0:  # forward Euler
         _fA(model, x, u, w, p, f, A)
         _pdot(A, P, Sf, Ps)
@@ -370,14 +390,16 @@ def measure(model: int, x: F64, p: F64, z_pred: F64, C: F64) -> None:
 
 
 @numba.njit(cache=True, error_model="numpy")
-def update(model: int, x: F64, P: F64, z: F64, p: F64, Sh: F64, gate: float, ws: tuple, robust: bool = False) -> float:
+def update(
+    model: int, x: F64, P: F64, z: F64, p: F64, Sh: F64, gate: float, ws: Workspace, robust: bool = False
+) -> float:
     """Joseph-form update (5.8) in place; returns the NIS (rejected if > gate: x, P untouched).
 
     With ``robust`` a measurement beyond the gate is not rejected but used with S_h
     scaled by NIS / gate (a bounded correction; re-acquisition after a run of rejections).
     """
     n = x.shape[0]
-    zp, C, PCt, T1, T2 = ws[8], ws[9], ws[10], ws[11], ws[12]
+    zp, C, PCt, T1, T2 = ws.z_pred, ws.C, ws.PCt, ws.T1, ws.T2
     measure(model, x, p, zp, C)
     y0, y1 = z[0] - zp[0], z[1] - zp[1]
     for i in range(n):  # P C^T
@@ -499,6 +521,9 @@ def state_plausible(model: int, x: F64) -> bool:
 
 #: header entries of the filter memory (:func:`new_memory`) before the NIS window
 MEM_REJECTED, MEM_REACQUIRING, MEM_NIS_SUM, MEM_NIS_COUNT, MEM_HEADER = 0, 1, 2, 3, 4
+#: the step flags of :func:`run` as plain ints for the kernel (their one source: tplat_sensing.flags.EkfFlag)
+FLAG_REJECTED, FLAG_INVALID, FLAG_NOT_PD = int(EkfFlag.REJECTED), int(EkfFlag.INVALID), int(EkfFlag.NOT_PD)
+FLAG_DIVERGED, FLAG_FAILED, FLAG_REACQUIRING = int(EkfFlag.DIVERGED), int(EkfFlag.FAILED), int(EkfFlag.REACQUIRING)
 REACQUIRE_AFTER = 20  # consecutive rejections
 
 
@@ -518,10 +543,10 @@ def run(model: int, integ: int, x: F64, P: F64, z: F64, u: F64, valid: NDArray[n
     of the divergence test. It persists across calls, so a stream fed one
     measurement per call runs the same state machine as one call over the batch.
     Returns the index at which the filter stopped: len(z) when done, or the step
-    where divergence was detected (flags bit 8 set there). Flags per step: 1 rejected
-    by the gate, 2 invalid measurement/input, 4 P not positive definite (reported as
-    divergence: 4 | 16 | 8), 8 divergence, 16 integrator failure or implausible state, 32
-    re-acquiring (after 20 consecutive rejections P is inflated, its diagonal at
+    where divergence was detected (DIVERGED set there). Flags per step (:class:`EkfFlag`): REJECTED
+    by the gate, INVALID measurement/input, NOT_PD: P not positive definite (reported as
+    divergence: NOT_PD | FAILED | DIVERGED), DIVERGED, FAILED: integrator failure or implausible
+    state, REACQUIRING (after 20 consecutive rejections P is inflated, its diagonal at
     most to ``p_cap``, and measurements are used with NIS-scaled S_h until they fit
     the gate again: an unmodelled push moves the platform away from the
     prediction, and the filter must follow the sensor, not the model).
@@ -542,9 +567,9 @@ def run(model: int, integ: int, x: F64, P: F64, z: F64, u: F64, valid: NDArray[n
         uk = u[k]
         if not (math.isfinite(uk[0]) and math.isfinite(uk[1])):
             uk = zero2
-            fl |= 2
+            fl |= FLAG_INVALID
         if not state_plausible(model, x) or predict(model, integ, x, P, uk, p, Sf, h, rk45_tol, ws) < 0:
-            flags[k] = fl | 16 | 8
+            flags[k] = fl | FLAG_FAILED | FLAG_DIVERGED
             stop = k
             break
         ok = valid[k] and math.isfinite(z[k, 0]) and math.isfinite(z[k, 1])
@@ -552,7 +577,7 @@ def run(model: int, integ: int, x: F64, P: F64, z: F64, u: F64, valid: NDArray[n
         if ok:
             nis = update(model, x, P, z[k], p, Sh, gate, ws, reacquiring)
             if not nis <= gate:
-                fl |= 32 if reacquiring else 1
+                fl |= FLAG_REACQUIRING if reacquiring else FLAG_REJECTED
                 rejected_run += 1
                 if rejected_run >= reacquire_after and not reacquiring:
                     # a run of rejections: the prediction, not the sensor, is off (an unmodelled
@@ -568,20 +593,20 @@ def run(model: int, integ: int, x: F64, P: F64, z: F64, u: F64, valid: NDArray[n
                 rejected_run = 0
                 reacquiring = False
         else:
-            fl |= 2
+            fl |= FLAG_INVALID
         finite = state_plausible(model, x)
-        if not _is_pd(P, ws[11], 4 if model == EKF2_AUGMENTED else n):
+        if not _is_pd(P, ws.T1, 4 if model == EKF2_AUGMENTED else n):
             # P lost definiteness: the prediction failed numerically (an explicit integrator
             # past its stability limit, e.g. EKF3 with rk4 at 1 kHz). Nothing of this step is
             # published; the caller restarts the filter, as on divergence.
-            fl |= 4 | 16
+            fl |= FLAG_NOT_PD | FLAG_FAILED
         if math.isfinite(nis):
             nis_c = min(nis, 10.0 * gate)  # a burst of rejections must not look like divergence
             nis_sum += nis_c - window[nis_count % div_window]
             window[nis_count % div_window] = nis_c
             nis_count += 1
-        if not finite or (fl & 16) or (nis_count >= div_window and nis_sum / div_window > div_nis):
-            flags[k] = fl | 8
+        if not finite or (fl & FLAG_FAILED) or (nis_count >= div_window and nis_sum / div_window > div_nis):
+            flags[k] = fl | FLAG_DIVERGED
             stop = k
             break
         xs[k] = x

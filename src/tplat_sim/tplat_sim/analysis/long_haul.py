@@ -26,6 +26,7 @@ import numpy as np
 from tplat_sensing.calibration import Calibration
 from tplat_sensing.estimators.actuator import ActuatorEstimator
 from tplat_sensing.estimators.pose import EkfConfig, StreamingEkf
+from tplat_sensing.flags import EkfFlag
 from tplat_sensing.params import load_params
 from tplat_sensing.stress import p_health
 from tplat_sim.plant import SIM_EPOCH_NS, RigSimulator
@@ -69,7 +70,7 @@ def long_haul(scene: Scene, hours: float, calib: Calibration, cfg: EkfConfig, *,
                 continue
             win.divergences += ekf.resets - resets  # a restart after the first start (divergence or stale gap)
             totals["steps"] += 1
-            if ekf.last_flags & 4:
+            if ekf.last_flags & EkfFlag.NOT_PD:
                 totals["non_pd_flagged"] += 1
             x, P = out
             if not (np.all(np.isfinite(x)) and np.all(np.isfinite(P))):

@@ -45,11 +45,12 @@ from std_msgs.msg import String
 from tplat_msgs.msg import AmplifierBlock, PlantState, TrackedLengths, VoltageCommand
 from tplat_sensing.bag import cdr
 from tplat_sensing.diagnostics import hardware_status
+from tplat_sensing.flags import AmpStatus
 from tplat_sensing.ros.diagnostics_pub import DiagnosticsPublisher
 from tplat_sensing.ros.spin import run_node, spin_until_stopped
 from tplat_sim.offline import DEFAULT_BLOCK_SIZE, run_info
 from tplat_sim.outputs import OrderedQueue, block_messages
-from tplat_sim.plant import STATUS_CLAMPED, STATUS_REJECTED, STATUS_STALE_COMMAND, RigSimulator
+from tplat_sim.plant import RigSimulator
 from tplat_sim.scene import load_scene
 
 
@@ -202,7 +203,7 @@ class HardwareNode(Node):
             return
         with self._lock:
             flags = self.sim.set_command((float(voltage[0]), float(voltage[1])), now - self.t0_mono)
-        for bit, text in ((STATUS_CLAMPED, "outside 0..3 kV: clamped"), (STATUS_REJECTED, "NaN/Inf: rejected")):
+        for bit, text in ((AmpStatus.CLAMPED, "outside 0..3 kV: clamped"), (AmpStatus.REJECTED, "NaN/Inf: rejected")):
             if flags & bit and bit not in self._logged:
                 self._logged.add(bit)
                 self.get_logger().warning(
@@ -253,9 +254,9 @@ class HardwareNode(Node):
             while rclpy.ok() and not self.stopping.is_set() and not self.sim.done:
                 with self._lock:
                     block = self.sim.step(self.block_size, live=self.live_commands)
-                if block.status.any() and STATUS_STALE_COMMAND & int(np.bitwise_or.reduce(block.status)):
-                    if STATUS_STALE_COMMAND not in self._logged:
-                        self._logged.add(STATUS_STALE_COMMAND)
+                if block.status.any() and AmpStatus.STALE_COMMAND & int(np.bitwise_or.reduce(block.status)):
+                    if AmpStatus.STALE_COMMAND not in self._logged:
+                        self._logged.add(AmpStatus.STALE_COMMAND)
                         self.get_logger().warning("voltage commands stale: output ramps to 0 V (logged once)")
                 msgs = list(block_messages(self.sim, block, seq, epoch_ns=epoch_ns, frame_prefix=self.frame_prefix))
                 due = self.t0_mono + (block.k0 + block.n) / fs
