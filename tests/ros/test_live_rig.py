@@ -178,7 +178,11 @@ def test_nodes_take_yaml_parameters_and_run_reports_a_dead_node(tmp_path, ros_en
     proc = subprocess.run([*TPLAT, "run", "steps", "--duration", "2", "--calib", str(tmp_path / "missing.yaml")],
                           capture_output=True, text=True, timeout=120, env=ros_env)  # fmt: skip
     assert proc.returncode == 1
-    assert "node 'sensing' exited with status 2" in proc.stderr and "no such calibration file" in proc.stderr
+    # a failed configure (managed nodes): the reason, and no half-started chain (nothing activated, no sample)
+    assert "configure failed: " in proc.stderr and "no such calibration file" in proc.stderr
+    assert "node(s) sensing failed to configure" in proc.stderr
+    assert "tplat run: activate" not in proc.stderr and "]: active" not in proc.stderr
+    assert "scene done" not in proc.stderr
 
 
 def test_split_sensing_and_camera_node_variant(tmp_path, ros_env):

@@ -2,7 +2,7 @@
 # T-Platform on its estimated pose (tplat_sensing/control.py; docs/design-notes.md sec. 13).
 # Run it under the platform's namespace, e.g.
 #   python -m tplat_sensing.ros.controller_node --ros-args -r __ns:=/tplat --params-file config/controller.yaml
-controller:
+/**/controller:
   ros__parameters:
     # Nominal parameter set and calibration, as the sensing node's (empty calib = the committed one).
     params: genb
@@ -23,3 +23,6 @@ controller:
     # [s] a pose older than this on the wall clock when taken (the chain lags) is not acted on; 20 ms without
     # a pose that is acted on, and the watchdog ramps both DEAs to 0 V.
     max_pose_age: 0.1
+    # false: start unconfigured and wait for a lifecycle manager (tplat run drives configure and activate);
+    # true: configure and activate at start (a node run alone).
+    autostart: true

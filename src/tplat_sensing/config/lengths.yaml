@@ -1,5 +1,5 @@
 # Parameters of the lengths node (actuator-level self-sensing, thesis sec. 5.1.1).
-lengths:
+/**/lengths:
   ros__parameters:
     # Nominal parameter set: gena, genb or a parameter YAML file.
     params: genb

@@ -1,5 +1,5 @@
 # Parameters of the pose node (system-level self-sensing, thesis sec. 5.1.2).
-pose:
+/**/pose:
   ros__parameters:
     # ekf2: reduced 2-DoF model (4.26); ekf3: full 3-DoF model (4.19).
     estimator: ekf2

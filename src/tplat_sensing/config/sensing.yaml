@@ -1,6 +1,6 @@
 # Parameters of the sensing node: the lengths node and the pose node in one process
 # (actuator-level sec. 5.1.1 + system-level sec. 5.1.2 self-sensing). What `tplat run` starts.
-sensing:
+/**/sensing:
   ros__parameters:
     # Nominal parameter set (gena, genb or a YAML file) and calibration (all stages; see
     # `tplat calibrate all`); empty calib = the committed reference-robot calibration.
@@ -36,3 +36,8 @@ sensing:
     # Frames (REP 105): fixed platform base and the moving top plate.
     frame_id: base_link
     child_frame_id: top_plate
+    # Write a JSON run summary (latency percentiles, CPU, counts) here at shutdown; '' = none (tplat soak sets it).
+    summary_file: ''
+    # false: start unconfigured and wait for a lifecycle manager (tplat run drives configure and activate);
+    # true: configure and activate at start (a node run alone).
+    autostart: true

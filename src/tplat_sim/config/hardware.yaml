@@ -1,12 +1,16 @@
 # Parameters of the hardware node (simulated HV amplifiers). Use with:
 #   python -m tplat_sim.ros.hardware_node --ros-args -r __ns:=/tplat --params-file src/tplat_sim/config/hardware.yaml
-# Keyed by node name; "/**" would match any node.
-hardware:
+# Keyed "/**/hardware": the node named hardware in any namespace (a bare "hardware" matches only /hardware).
+/**/hardware:
   ros__parameters:
     # Built-in scene name (sine, modulated_sine, steps, stairs, manual_pushing) or path to a scene YAML.
     scene: sine
     # Noise seed of the run (ADC and camera noise). Same scene + seeds = identical samples.
     seed: 0
+    # Rig fidelity: '' (the scene's own), 'ideal' (the estimator's model) or 'realistic' (design notes sec. 12).
+    fidelity: ''
+    # Realistic rig: draw the robot without the assembly step (raw tolerances).
+    raw_draw: false
     # Seed of the plant draw around the nominal parameters; 1 is the reference robot of the bags.
     plant_seed: 1
     # Override of the scene duration in seconds; 0.0 keeps the scene's own.
@@ -26,9 +30,14 @@ hardware:
     # Start the sample clock only once amplifier/samples and ground_truth/state have this many subscribers.
     wait_for_subscribers: 0
     wait_for_truth_subscribers: 0
+    # ... and these 'topic:count' subscriptions (e.g. the recorder on the other nodes' outputs; tplat run sets it).
+    wait_for_topics: ['']
     # Seconds to wait for those subscribers; if they are still missing then, the node exits
     # with status 1 instead of starting a run without its consumers (tplat run passes 120).
     subscriber_timeout: 15.0
     # Voltage commands accepted per second (plus a burst of 50); a flood beyond it is dropped,
     # counted and logged once, so that it cannot delay the sample blocks.
     max_command_rate: 2000.0
+    # false: start unconfigured and wait for a lifecycle manager (tplat run drives configure and activate);
+    # true: configure and activate at start (a node run alone).
+    autostart: true

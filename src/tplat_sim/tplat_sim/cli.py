@@ -381,6 +381,9 @@ def cmd_run(args: argparse.Namespace) -> int:
     elif args.alpha_ref is not None:
         print("tplat run: error: --alpha-ref needs --controller", file=sys.stderr)
         return 2
+    if args.params_file and not Path(args.params_file).is_file():
+        print(f"tplat run: error: --params-file {args.params_file}: no such file", file=sys.stderr)
+        return 2
     return run_scene(args.scene, scene, ns=args.ns, record=args.record, seed=args.seed, plant_seed=args.plant_seed,
                      duration=args.duration, block_size=args.block_size, command_source=args.commands,
                      force=args.force, sensing=not args.no_sensing, calib=args.calib,
@@ -388,7 +391,8 @@ def cmd_run(args: argparse.Namespace) -> int:
                      sensing_params={"estimator": main_est, "integrator": integ},
                      extra_estimators=("ekf3",) if args.estimator == "both" else (),
                      domain_id=args.domain_id, fidelity=args.fidelity or "", raw_draw=args.raw_draw,
-                     controller=args.controller or "", controller_params=controller_params)  # fmt: skip
+                     controller=args.controller or "", controller_params=controller_params,
+                     params_file=args.params_file)  # fmt: skip
 
 
 SOAK_TARGETS = {"lost_blocks": 0, "latency_p99_ms": 5.0, "sensing_cpu_share": 0.5}
@@ -905,6 +909,9 @@ def register(sub: Any, groups: dict[str, Any]) -> None:
                      help="constant alpha reference [deg] for --controller on a scene without a reference program")  # fmt: skip
     run.add_argument("--camera-node", action="store_true",
                      help="run the camera stub as its own node (fed by ground_truth/state) instead of in the hardware node")  # fmt: skip
+    run.add_argument("--params-file", metavar="YAML",
+                     help="your parameters for the nodes (keys /**/<node>, as src/*/config/*.yaml), loaded after "
+                          "the packaged files and this command's settings")  # fmt: skip
     _add_fidelity_args(run)
     _add_network_args(run)
     run.set_defaults(func=cmd_run)

@@ -25,7 +25,9 @@ and no value outside 0..3 kV is ever published (the command is checked before it
 Parameters (``config/controller.yaml``): ``params``, ``calib`` (as the sensing node),
 ``controller`` (sensorless | camera | openloop), ``program`` (a reference program of
 :data:`tplat_sensing.control.CONTROL_SCENES`, or ``constant`` with ``alpha_reference_deg``),
-``kp``, ``ki``, ``kd``, ``camera_latency``.
+``kp``, ``ki``, ``kd``, ``camera_latency``. A managed node (:mod:`tplat_sensing.ros.managed`):
+configure builds the well map and the loop, activate starts the ticks, deactivate stops commanding
+(the amplifiers' watchdog then ramps them to 0 V) and keeps the loop's state.
 """
 
 from __future__ import annotations
@@ -42,7 +44,6 @@ from geometry_msgs.msg import PoseStamped, PoseWithCovarianceStamped
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
-from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from std_msgs.msg import String
 
@@ -65,13 +66,14 @@ from tplat_sensing.diagnostics import controller_status
 from tplat_sensing.params import load_params
 from tplat_sensing.ros.diagnostics_pub import DiagnosticsPublisher
 from tplat_sensing.ros.lengths_node import STREAM_HISTORY
+from tplat_sensing.ros.managed import ManagedNode
 from tplat_sensing.ros.spin import run_node
 
 CONTROLLERS = ("sensorless", "camera", "openloop")
 STATE_EVERY = 10  # controller/state with every 10th command (100 Hz) and at every change of mode
 
 
-class ControllerNode(Node):
+class ControllerNode(ManagedNode):
     def __init__(self) -> None:
         super().__init__("controller")
         d = lambda text: ParameterDescriptor(description=text)  # noqa: E731
@@ -86,6 +88,9 @@ class ControllerNode(Node):
         self.declare_parameter("kd", cfg.kd, d("[s] derivative gain on alpha_dot, same units"))
         self.declare_parameter("camera_latency", 0.008, d("[s] the camera's latency (controller: camera)"))
         self.declare_parameter("max_pose_age", 0.1, d("[s] a pose older than this (wall clock) is not acted on"))
+        self.inbox = None
+
+    def configure(self) -> None:
         gp = lambda n: self.get_parameter(n).value  # noqa: E731
         self.kind = str(gp("controller"))
         if self.kind not in CONTROLLERS:
@@ -119,15 +124,18 @@ class ControllerNode(Node):
         quiet_pub = PublisherEventCallbacks(use_default_callbacks=False)
         quiet_sub = SubscriptionEventCallbacks(use_default_callbacks=False)
         # reliable, so that a recorder gets every command (the amplifier's own subscription is best effort)
-        self.pub_cmd = self.create_publisher(VoltageCommand, "voltage_command", reliable, event_callbacks=quiet_pub)
-        self.pub_state = self.create_publisher(ControllerState, "controller/state", reliable,
-                                               event_callbacks=quiet_pub)  # fmt: skip
-        self.pub_diag = self.create_publisher(String, "controller/diagnostics", 10)
-        self.create_subscription(PoseStamped, "pose_reference", self._on_reference, 10)
+        own = self.own
+        self.pub_cmd = own("lifecycle_publisher", self.create_lifecycle_publisher(
+            VoltageCommand, "voltage_command", reliable, event_callbacks=quiet_pub))  # fmt: skip
+        self.pub_state = own("lifecycle_publisher", self.create_lifecycle_publisher(
+            ControllerState, "controller/state", reliable, event_callbacks=quiet_pub))  # fmt: skip
+        self.pub_diag = own("publisher", self.create_publisher(String, "controller/diagnostics", 10))
+        own("subscription", self.create_subscription(PoseStamped, "pose_reference", self._on_reference, 10))
         # Estimates are taken at the ticks, newest only, from a second node that is never spun. One callback
         # per pose (1 kHz) cost this node 40-45 % of a core; on a busy machine it fell behind a queue of
         # poses and acted on ones 0.2-1 s old.
-        self.inbox = rclpy.create_node("controller_inbox", namespace=self.get_namespace(), context=self.context)
+        self.inbox = own("node", rclpy.create_node("controller_inbox", namespace=self.get_namespace(),
+                                                   context=self.context))  # fmt: skip
         latest = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE)
         self.sub_health = self.inbox.create_subscription(EstimatorHealth, "pose/health", _unused, latest, raw=True,
                                                          event_callbacks=quiet_sub)  # fmt: skip
@@ -139,10 +147,11 @@ class ControllerNode(Node):
                                                            event_callbacks=quiet_sub)  # fmt: skip
         self.last_stamp = -1
         self.stale_poses = 0  # poses older than max_pose_age when taken (the chain lagged): not acted on
-        self.create_timer(1.0 / CONTROL_RATE_HZ, self._tick)
+        own("timer", self.create_timer(1.0 / CONTROL_RATE_HZ, self._tick))
         self.diag = DiagnosticsPublisher(self)
+        own("publisher", self.diag.pub)
         self._diag_last: dict[str, int] = {}
-        self.create_timer(1.0, self._diagnostics)
+        own("timer", self.create_timer(1.0, self._diagnostics))
         self.get_logger().info(f"{self.kind} controller, program {program}; wells {json.dumps(ctrl.map.describe())}"
                                + ("; one 0-V well: switching impossible" if ctrl.switch_impossible else ""))  # fmt: skip
 
@@ -174,6 +183,8 @@ class ControllerNode(Node):
 
     def _tick(self) -> None:
         """One controller tick: the newest estimate if there is a new one, else the watchdog."""
+        if not self.active:
+            return
         h = self._take(self.sub_health, "tplat_msgs/msg/EstimatorHealth")
         if h is not None:
             self.nis, self.resets = float(h["nis"]), int(h["resets"])
@@ -226,9 +237,8 @@ class ControllerNode(Node):
             self.pub_state.publish(cdr.encode("tplat_msgs/msg/ControllerState",
                                               {"header": {"stamp_ns": stamp_ns, "frame_id": ""}, **fields}))  # fmt: skip
 
-    def destroy_node(self) -> None:
-        self.inbox.destroy_node()
-        super().destroy_node()
+    def cleanup(self) -> None:
+        self.inbox = None  # destroyed with the other owned entities
 
     def _diagnostics(self) -> None:
         c = self.loop.ctrl

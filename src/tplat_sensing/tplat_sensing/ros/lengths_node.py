@@ -23,7 +23,14 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from tplat_msgs.msg import AmplifierBlock, DeaEstimate
 from tplat_sensing.bag import cdr
 from tplat_sensing.ros.spin import run_node
-from tplat_sensing.ros.stages import dea_estimate_cdr, declare_actuator_stage, declare_common, decode_block
+from tplat_sensing.ros.stages import (
+    actuator_stage,
+    dea_estimate_cdr,
+    declare_actuator_parameters,
+    declare_common,
+    decode_block,
+    load_calibration,
+)
 
 #: best effort (it matches any publisher: the hardware node's reliable one, or a bag played with the
 #: sensor-data QoS it records), with a 2 s queue (1000 blocks of 2 ms, under 1 MB): a scheduling
@@ -52,11 +59,12 @@ class LostBlockLog:
 class LengthsNode(Node):
     def __init__(self) -> None:
         super().__init__("lengths")
-        calibration = declare_common(self)
-        self.estimator = declare_actuator_stage(self, calibration)
+        declare_common(self)
+        declare_actuator_parameters(self)
         d = lambda text: ParameterDescriptor(description=text)  # noqa: E731
         self.declare_parameter("output_decimation", 1, d("publish every n-th injection period (1 = 1 kHz)"))
         self.declare_parameter("frame_id", "base_link", d("frame id of the output header"))
+        self.estimator = actuator_stage(self, load_calibration(self))
         self.decimation = max(1, int(self.get_parameter("output_decimation").value))
         self.frame_id = self.get_parameter("frame_id").value
         self.count = 0

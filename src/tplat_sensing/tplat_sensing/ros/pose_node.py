@@ -30,7 +30,15 @@ from tplat_msgs.msg import DeaEstimate
 from tplat_sensing.bag import cdr
 from tplat_sensing.ros.lengths_node import STREAM_HISTORY
 from tplat_sensing.ros.spin import run_node
-from tplat_sensing.ros.stages import DEA_ESTIMATE, PoseStats, declare_common, declare_pose_stage, pose_step_cdr
+from tplat_sensing.ros.stages import (
+    DEA_ESTIMATE,
+    PoseStats,
+    declare_common,
+    declare_pose_parameters,
+    load_calibration,
+    pose_stage,
+    pose_step_cdr,
+)
 
 
 def declare_pose_outputs(node: Node) -> tuple[str, str]:
@@ -44,8 +52,10 @@ def declare_pose_outputs(node: Node) -> tuple[str, str]:
 class PoseNode(Node):
     def __init__(self) -> None:
         super().__init__("pose")
-        self.ekf = declare_pose_stage(self, declare_common(self))
+        declare_common(self)
+        declare_pose_parameters(self)
         self.frame_id, self.child_frame_id = declare_pose_outputs(self)
+        self.ekf = pose_stage(self, load_calibration(self))
         self.pub = self.create_publisher(Odometry, "pose/odometry", STREAM_HISTORY)
         self.pub_diag = self.create_publisher(String, "pose/diagnostics", 10)
         # a 2 s queue (2000 estimates of under 200 B): a stall of the node (a cache load, both cores busy)

@@ -18,7 +18,9 @@ each 1 kHz length estimate straight into the EKF (sec. 5.1.2). It publishes
   the node's own share of the latency (block callback start to pose published).
 
 Service ``pose/reset`` as the pose node. Parameters: those of both nodes
-(``config/sensing.yaml``). Skipping the message hop between the stages saves a
+(``config/sensing.yaml``). A managed node (:mod:`tplat_sensing.ros.managed`): configure loads the
+calibration and warms both stages' kernels, activate starts the estimation, deactivate pauses it
+(blocks that arrive meanwhile are counted and dropped; RLS and EKF keep their state). Skipping the message hop between the stages saves a
 serialisation, a DDS transfer and an executor wake-up per estimate. That is most
 of the chain's latency and CPU on a loaded machine.
 """
@@ -32,7 +34,6 @@ import time
 import numpy as np
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import ParameterDescriptor
-from rclpy.node import Node
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
@@ -41,50 +42,68 @@ from tplat_sensing.bag import cdr
 from tplat_sensing.diagnostics import pose_status
 from tplat_sensing.ros.diagnostics_pub import DiagnosticsPublisher
 from tplat_sensing.ros.lengths_node import BLOCK_QOS, STREAM_HISTORY, LostBlockLog
+from tplat_sensing.ros.managed import ManagedNode
 from tplat_sensing.ros.pose_node import declare_pose_outputs
 from tplat_sensing.ros.spin import run_node
 from tplat_sensing.ros.stages import (
     LatencyHistogram,
     PoseStats,
+    actuator_stage,
     dea_estimate_cdr,
-    declare_actuator_stage,
+    declare_actuator_parameters,
     declare_common,
-    declare_pose_stage,
+    declare_pose_parameters,
     decode_block,
+    load_calibration,
+    pose_stage,
     pose_step_cdr,
 )
 
 
-class SensingNode(Node):
+class SensingNode(ManagedNode):
     def __init__(self) -> None:
         super().__init__("sensing")
-        calibration = declare_common(self)
-        self.actuator = declare_actuator_stage(self, calibration)
-        self.ekf = declare_pose_stage(self, calibration)
-        self.frame_id, self.child_frame_id = declare_pose_outputs(self)
+        declare_common(self)
+        declare_actuator_parameters(self)
+        declare_pose_parameters(self)
+        declare_pose_outputs(self)
         self.declare_parameter("publish_estimates", True,
                                ParameterDescriptor(description="also publish dea/estimates (the actuator stage)"))  # fmt: skip
-        self.publish_estimates = bool(self.get_parameter("publish_estimates").value)
         self.declare_parameter("publish_health", False,
                                ParameterDescriptor(description="also publish pose/health per pose (for the controller)"))  # fmt: skip
-        publish_health = bool(self.get_parameter("publish_health").value)
         self.declare_parameter("summary_file", "",
                                ParameterDescriptor(description="write a JSON run summary here at shutdown (soak)"))  # fmt: skip
         self.summary_file = str(self.get_parameter("summary_file").value)
+        self.ekf = None
+        self.dropped_inactive = 0  # amplifier blocks that arrived while the node was inactive
+
+    def configure(self) -> None:
+        calibration = load_calibration(self)
+        self.actuator = actuator_stage(self, calibration)
+        self.ekf = pose_stage(self, calibration)
+        self.frame_id = self.get_parameter("frame_id").value
+        self.child_frame_id = self.get_parameter("child_frame_id").value
+        self.publish_estimates = bool(self.get_parameter("publish_estimates").value)
+        publish_health = bool(self.get_parameter("publish_health").value)
         self.log_lost = LostBlockLog(self)
-        self.pub_dea = (
-            self.create_publisher(DeaEstimate, "dea/estimates", STREAM_HISTORY) if self.publish_estimates else None
+        own = self.own
+        self.pub_dea = (own("lifecycle_publisher", self.create_lifecycle_publisher(DeaEstimate, "dea/estimates",
+                                                                                    STREAM_HISTORY))
+                        if self.publish_estimates else None)  # fmt: skip
+        self.pub = own(
+            "lifecycle_publisher", self.create_lifecycle_publisher(Odometry, "pose/odometry", STREAM_HISTORY)
         )
-        self.pub = self.create_publisher(Odometry, "pose/odometry", STREAM_HISTORY)
-        self.pub_health = (
-            self.create_publisher(EstimatorHealth, "pose/health", STREAM_HISTORY) if publish_health else None
-        )
-        self.pub_diag = self.create_publisher(String, "pose/diagnostics", 10)
-        self.create_subscription(AmplifierBlock, "amplifier/samples", self._on_block, BLOCK_QOS, raw=True)
-        self.create_service(Trigger, "pose/reset", self._on_reset)
+        self.pub_health = (own("lifecycle_publisher", self.create_lifecycle_publisher(EstimatorHealth, "pose/health",
+                                                                                       STREAM_HISTORY))
+                           if publish_health else None)  # fmt: skip
+        self.pub_diag = own("publisher", self.create_publisher(String, "pose/diagnostics", 10))
+        own("subscription", self.create_subscription(AmplifierBlock, "amplifier/samples", self._on_block, BLOCK_QOS,
+                                                     raw=True))  # fmt: skip
+        own("service", self.create_service(Trigger, "pose/reset", self._on_reset))
         self.diag = DiagnosticsPublisher(self)
+        own("publisher", self.diag.pub)
         self._diag_last: dict[str, int] = {}
-        self.create_timer(1.0, self._diagnostics)
+        own("timer", self.create_timer(1.0, self._diagnostics))
         self.stats = PoseStats(self.ekf)
         self.lost = 0
         self.latency_ns: list[int] = []  # the current diagnostics period
@@ -98,7 +117,13 @@ class SensingNode(Node):
         resp.success, resp.message = True, "EKF restarts at the model equilibrium with the next measurement"
         return resp
 
+    def cleanup(self) -> None:
+        self.ekf = None
+
     def _on_block(self, data: bytes) -> None:
+        if not self.active:
+            self.dropped_inactive += 1
+            return
         t_cb = time.time_ns()
         try:
             block = decode_block(data)
@@ -149,7 +174,8 @@ class SensingNode(Node):
         diag = {**fields, "lost_blocks": self.lost,
                 "latency_ms": {"p50": float(np.percentile(lat, 50)), "p99": float(np.percentile(lat, 99)),
                                "max": float(lat.max()), "n": len(lat)} if len(lat) else None,
-                "cpu_share": share}  # fmt: skip
+                "cpu_share": share, "state": "active" if self.active else "inactive",
+                "dropped_inactive": self.dropped_inactive}  # fmt: skip
         self.pub_diag.publish(String(data=json.dumps(diag)))
         last = self._diag_last
         self._diag_last = {"updates": fields["updates"], "resets": fields["resets"], "lost_blocks": int(self.lost)}
@@ -176,7 +202,7 @@ class SensingNode(Node):
                 "estimator": self.ekf.cfg.estimator, "integrator": self.ekf.cfg.integrator}  # fmt: skip
 
     def destroy_node(self) -> None:
-        if self.summary_file:
+        if self.summary_file and self.ekf is not None:
             summary = json.dumps(self.summary())
             with open(self.summary_file, "w") as fh:
                 fh.write(summary)

@@ -15,14 +15,15 @@ from collections.abc import Callable
 
 import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.lifecycle import TransitionCallbackReturn
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
-from tplat_sensing.calibration import CalibrationError
-from tplat_sensing.params import ParameterError
+from tplat_sensing.ros.managed import CONFIG_ERRORS, ManagedNode
 
-#: Configuration errors a node reports in one line (exit status 2) instead of a traceback.
-CONFIG_ERRORS: tuple[type[BaseException], ...] = (ParameterError, CalibrationError, ValueError)
+
+class ConfigureFailed(Exception):
+    """A managed node started with ``autostart`` could not configure (its message says why)."""
 
 
 def spin_until_stopped(node: Node, stop: threading.Event, done: Callable[[], bool] = lambda: False) -> None:
@@ -38,7 +39,12 @@ def spin_until_stopped(node: Node, stop: threading.Event, done: Callable[[], boo
 
 def run_node(factory: Callable[[], Node], name: str, args: list[str] | None = None,
              spin: Callable[[Node, threading.Event], None] = spin_until_stopped) -> int:  # fmt: skip
-    """Create the node with ``factory`` and spin it until Ctrl-C/SIGTERM; returns the exit status."""
+    """Create the node with ``factory`` and spin it until Ctrl-C/SIGTERM; returns the exit status.
+
+    A :class:`~tplat_sensing.ros.managed.ManagedNode` with ``autostart`` (the default) is configured
+    and activated first; a failed configure ends the node with status 2 and its reason. Without
+    ``autostart`` it waits, unconfigured, for a lifecycle manager (``tplat run``).
+    """
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda _s, _f: stop.set())
@@ -47,11 +53,15 @@ def run_node(factory: Callable[[], Node], name: str, args: list[str] | None = No
     code = 0
     try:
         node = factory()
+        if isinstance(node, ManagedNode) and node.get_parameter("autostart").value:
+            if node.trigger_configure() != TransitionCallbackReturn.SUCCESS:
+                raise ConfigureFailed(node.configure_error or "configure failed")
+            node.trigger_activate()
         spin(node, stop)
         code = getattr(node, "exit_code", 0)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except CONFIG_ERRORS as exc:
+    except (*CONFIG_ERRORS, ConfigureFailed) as exc:
         print(f"{name}: error: {exc}", file=sys.stderr)
         code = 2
     finally:

@@ -70,23 +70,31 @@ def _describe(text: str) -> ParameterDescriptor:
     return ParameterDescriptor(description=text)
 
 
-def declare_common(node: Node) -> Calibration:
-    """``params`` and ``calib``; returns the loaded, validated calibration."""
+def declare_common(node: Node) -> None:
+    """``params`` and ``calib`` (declared, not loaded: :func:`load_calibration` at configure)."""
     node.declare_parameter("params", "genb", _describe("nominal parameter set (gena, genb or a YAML file)"))
     node.declare_parameter(
         "calib", "", _describe("calibration YAML; empty = the committed reference-robot calibration")
     )
+
+
+def load_calibration(node: Node) -> Calibration:
+    """The node's ``calib``, loaded and validated (raises CalibrationError)."""
     return Calibration.load(node.get_parameter("calib").value or None)
 
 
-def declare_actuator_stage(node: Node, calibration: Calibration) -> ActuatorEstimator:
-    """The RLS + length map of sec. 5.1.1 with the node's parameters (kernels loaded)."""
+def declare_actuator_parameters(node: Node) -> None:
+    """The parameters of the actuator stage (sec. 5.1.1)."""
     d = _describe
     node.declare_parameter("physics_map", False, d("use the uncalibrated SU length map (3.57)"))
     node.declare_parameter("forgetting", RlsConfig.forgetting, d("RLS forgetting factor (memory 1/(1-lambda) samples)"))
     node.declare_parameter(
         "min_excitation", RlsConfig.min_excitation, d("[A] RMS current difference below which updates freeze")
     )
+
+
+def actuator_stage(node: Node, calibration: Calibration) -> ActuatorEstimator:
+    """The RLS + length map of sec. 5.1.1 with the node's parameters (kernels loaded)."""
     gp = lambda n: node.get_parameter(n).value  # noqa: E731
     params = load_params(gp("params"))
     lmap = calibration.length_map_for(params, physics=bool(gp("physics_map")))
@@ -97,8 +105,8 @@ def declare_actuator_stage(node: Node, calibration: Calibration) -> ActuatorEsti
     return stage
 
 
-def declare_pose_stage(node: Node, calibration: Calibration) -> StreamingEkf:
-    """The EKF of sec. 5.1.2 with the node's parameters; S_f/S_h default to the calibration's tuned ones."""
+def declare_pose_parameters(node: Node) -> None:
+    """The parameters of the pose stage (sec. 5.1.2)."""
     d = _describe
     node.declare_parameter("estimator", "ekf2", d("ekf2 (reduced model 4.26) or ekf3 (full model 4.19)"))
     node.declare_parameter("integrator", "rk4", d("euler, rk4, rk45 or sdirk (stiff; for ekf3 at 1 kHz)"))
@@ -107,6 +115,10 @@ def declare_pose_stage(node: Node, calibration: Calibration) -> StreamingEkf:
     node.declare_parameter("gate", EkfConfig.gate, d("NIS gate of the measurement update"))
     node.declare_parameter("s_f", [0.0], d("process noise diagonal S_f (5.5); [0.0] = tuned value of calib"))
     node.declare_parameter("s_h", [0.0], d("measurement noise diagonal S_h [m^2]; [0.0] = tuned value of calib"))
+
+
+def pose_stage(node: Node, calibration: Calibration) -> StreamingEkf:
+    """The EKF of sec. 5.1.2 with the node's parameters; S_f/S_h default to the calibration's tuned ones."""
     gp = lambda n: node.get_parameter(n).value  # noqa: E731
     cfg = EkfConfig(estimator=gp("estimator"), integrator=gp("integrator"), rate_hz=float(gp("rate_hz")),
                     gate=float(gp("gate")), augment=str(gp("augment")))  # fmt: skip

@@ -38,7 +38,6 @@ import numpy as np
 import rclpy
 from geometry_msgs.msg import PoseWithCovarianceStamped
 from rcl_interfaces.msg import IntegerRange, ParameterDescriptor
-from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from std_msgs.msg import String
 
@@ -47,6 +46,7 @@ from tplat_sensing.bag import cdr
 from tplat_sensing.diagnostics import hardware_status
 from tplat_sensing.flags import AmpStatus
 from tplat_sensing.ros.diagnostics_pub import DiagnosticsPublisher
+from tplat_sensing.ros.managed import ManagedNode
 from tplat_sensing.ros.spin import run_node, spin_until_stopped
 from tplat_sim.offline import DEFAULT_BLOCK_SIZE, run_info
 from tplat_sim.outputs import OrderedQueue, block_messages
@@ -82,8 +82,14 @@ class CommandRateLimit:
         return False
 
 
-class HardwareNode(Node):
-    """Runs the rig simulator in a pacing thread and publishes its blocks."""
+class HardwareNode(ManagedNode):
+    """Runs the rig simulator in a pacing thread and publishes its blocks.
+
+    A managed node (:mod:`tplat_sensing.ros.managed`): configure builds the simulator and warms its
+    kernels, activate starts the sample clock (first time: once the expected subscribers are there),
+    deactivate holds it (the simulated rig pauses: no samples, and the stamps after it resume on the
+    wall clock, so that a consumer sees a gap as long as the pause), cleanup releases the simulator.
+    """
 
     def __init__(self) -> None:
         super().__init__("hardware")
@@ -116,6 +122,19 @@ class HardwareNode(Node):
             15.0,
             _desc("[s] give up (exit status 1) if the expected subscribers are not there by then"),
         )
+        self.declare_parameter(
+            "max_command_rate", 2000.0, _desc("[1/s] voltage commands accepted per second (a burst of 50 more); "
+                                              "the rest are dropped, counted and logged once")
+        )  # fmt: skip
+        self.sim: RigSimulator | None = None
+        self._thread: threading.Thread | None = None
+        self.finished = threading.Event()
+        self.stopping = threading.Event()
+        self.running = threading.Event()  # set while active: the pacing thread holds the clock otherwise
+        self.failed: str | None = None
+        self.exit_code = 0
+
+    def configure(self) -> None:
         gp = lambda n: self.get_parameter(n).value  # noqa: E731
         scene = load_scene(gp("scene"))
         if gp("duration") > 0:
@@ -136,46 +155,59 @@ class HardwareNode(Node):
         # sensor-data depth of 5 lost up to 12 of them on the way to the recorder (1 run in 3 of the
         # flood test). Reliable delivery resends them; best-effort readers still match.
         block_qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
-        self.pub_samples = self.create_publisher(AmplifierBlock, "amplifier/samples", block_qos)
+        own = self.own
+        self.pub_samples = own("publisher", self.create_publisher(AmplifierBlock, "amplifier/samples", block_qos))
         self.publish_truth = "ground_truth" in scene.outputs or scene.needs_camera
         truth_qos = QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE)
         self.pub_truth = (
-            self.create_publisher(PlantState, "ground_truth/state", truth_qos) if self.publish_truth else None
-        )
+            own("publisher", self.create_publisher(PlantState, "ground_truth/state", truth_qos))
+            if self.publish_truth else None
+        )  # fmt: skip
         self.pub_camera = {}
         if gp("camera") and scene.needs_camera:
-            self.pub_camera = {rel: self.create_publisher(msg, rel, qos_profile_sensor_data)
+            self.pub_camera = {rel: own("publisher", self.create_publisher(msg, rel, qos_profile_sensor_data))
                                for rel, msg in (("camera/pose", PoseWithCovarianceStamped),
                                                 ("camera/dea_lengths", TrackedLengths))}  # fmt: skip
         latched = QoSProfile(
             depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
         )
-        self.pub_info = self.create_publisher(String, "rig/info", latched)
+        self.pub_info = own("publisher", self.create_publisher(String, "rig/info", latched))
         info = {"run": run_info(self.sim, self.get_namespace(), self.block_size), "plant": self.sim.plant_record}
         self.pub_info.publish(String(data=json.dumps(info, default=float)))
         self._lock = threading.Lock()
         self._logged: set[int] = set()
-        self.declare_parameter(
-            "max_command_rate", 2000.0, _desc("[1/s] voltage commands accepted per second (a burst of 50 more); "
-                                              "the rest are dropped, counted and logged once")
-        )  # fmt: skip
         self.command_limit = CommandRateLimit(float(self.get_parameter("max_command_rate").value))
         if self.live_commands:  # raw: a flood costs a time check per message, not a deserialisation
             # best effort (matches reliable and best-effort writers; the controller node's is best effort)
-            self.create_subscription(VoltageCommand, "voltage_command", self._on_command, qos_profile_sensor_data,
-                                     raw=True)  # fmt: skip
+            own("subscription", self.create_subscription(VoltageCommand, "voltage_command", self._on_command,
+                                                         qos_profile_sensor_data, raw=True))  # fmt: skip
         self.t0_mono = 0.0
         self.lateness: list[float] = []
-        self.finished = threading.Event()
-        self.stopping = threading.Event()
-        self.failed: str | None = None
-        self.exit_code = 0
         self.diag = DiagnosticsPublisher(self)
+        own("publisher", self.diag.pub)
         self._period = {"blocks": 0, "status_bits": 0, "late_max_ms": 0.0}
         self._diag_cpu = (time.process_time(), time.monotonic(), 0)
-        self.create_timer(1.0, self._diagnostics)
-        self._thread = threading.Thread(target=self._run, name="hardware-pacer", daemon=True)
-        self._thread.start()
+        own("timer", self.create_timer(1.0, self._diagnostics))
+        self._warm_up()  # every kernel loaded before the clock can start
+
+    def activate(self) -> None:
+        self.running.set()
+        if self._thread is None:  # the first activation starts the clock; later ones resume it
+            self._thread = threading.Thread(target=self._run, name="hardware-pacer", daemon=True)
+            self._thread.start()
+
+    def deactivate(self) -> None:
+        self.running.clear()
+
+    def cleanup(self) -> None:
+        self.stopping.set()
+        self.running.set()  # a held pacing thread must see the stop
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+        self._thread, self.sim = None, None
+        self.stopping.clear()
+        self.running.clear()
+        self.finished.clear()
 
     def _diagnostics(self) -> None:
         """/diagnostics: the amplifiers' status over the last second (tplat_sensing.diagnostics.hardware_status)."""
@@ -239,7 +271,6 @@ class HardwareNode(Node):
     def _run(self) -> None:
         try:
             t_ready = time.monotonic() + self.start_delay
-            self._warm_up()
             missing = self._wait_for_subscribers(time.monotonic() + self.subscriber_timeout)
             if missing:  # a run without its consumers records or estimates nothing useful: say so, do not start
                 self.failed = (f"expected subscribers did not appear within {self.subscriber_timeout:g} s "
@@ -252,6 +283,13 @@ class HardwareNode(Node):
             frames = OrderedQueue()
             seq = 0
             while rclpy.ok() and not self.stopping.is_set() and not self.sim.done:
+                if not self.running.is_set():  # inactive: hold the clock, resume on the wall clock
+                    held = time.monotonic()
+                    self.running.wait()
+                    pause = time.monotonic() - held
+                    self.t0_mono += pause
+                    epoch_ns += int(pause * 1e9)
+                    continue
                 with self._lock:
                     block = self.sim.step(self.block_size, live=self.live_commands)
                 if block.status.any() and AmpStatus.STALE_COMMAND & int(np.bitwise_or.reduce(block.status)):

@@ -10,6 +10,13 @@ expected subscribers (including the recorder's, on the other nodes' outputs)
 are matched. When the hardware node finishes the scene, the
 others get SIGINT after a grace period. On Ctrl-C, SIGINT/SIGTERM go to every
 node. The exit status is non-zero if a node died or failed.
+
+Each node loads its package's ``config/<node>.yaml`` (``--params-file``; the run's own settings
+follow as ``-p`` overrides, and ``params_file`` adds the user's file after those). The hardware,
+sensing and controller nodes are managed (lifecycle) nodes, started with ``autostart:=false``:
+this launcher configures them all, and only if every configure succeeded activates them,
+consumers first and the hardware last (:func:`bring_up`). A failed configure (a bad calibration
+file, say) stops the run before anything was activated.
 """
 
 from __future__ import annotations
@@ -25,6 +32,26 @@ from pathlib import Path
 from tplat_sensing.calibration import reference_path
 from tplat_sim.scene import Scene
 
+#: the managed (lifecycle) nodes among those tplat run starts
+MANAGED = ("hardware", "sensing", "controller")
+#: node -> (package, config file) of the parameters it loads (src/<package>/config)
+CONFIG_FILES = {"hardware": ("tplat_sim", "hardware.yaml"), "camera": ("tplat_sim", "camera.yaml"),
+                "sensing": ("tplat_sensing", "sensing.yaml"), "lengths": ("tplat_sensing", "lengths.yaml"),
+                "pose": ("tplat_sensing", "pose.yaml"), "controller": ("tplat_sensing", "controller.yaml")}  # fmt: skip
+
+
+def config_file(node: str) -> Path:
+    """The YAML parameters of a node: its package's ``config/`` next to the sources (a checkout or an
+    editable install), else the package's share directory (a colcon install)."""
+    package, name = CONFIG_FILES[node]
+    module = __import__(package)
+    here = Path(module.__file__).resolve().parents[1] / "config" / name
+    if here.is_file():
+        return here
+    from ament_index_python.packages import get_package_share_directory
+
+    return Path(get_package_share_directory(package)) / "config" / name
+
 
 @dataclass
 class Proc:
@@ -34,6 +61,7 @@ class Proc:
     started: float = 0.0
     ended: float | None = None
     cpu_s: float | None = None
+    managed: bool = False
 
     def poll(self) -> int | None:
         """Reap the process if it ended, keeping its CPU time (rusage); returns its exit status or None."""
@@ -80,6 +108,71 @@ def _ros_args(ns: str, params: dict[str, object]) -> list[str]:
     return args
 
 
+def bring_up(procs: list[Proc], ns: str, env: dict[str, str], *, timeout: float = 120.0, quiet: bool = False,
+             report: dict | None = None) -> str | None:  # fmt: skip
+    """Configure every managed node, then activate them (the hardware last); returns why it failed, or None.
+
+    Nothing is activated unless every configure succeeded, so a bad calibration leaves no
+    half-started chain. The transitions go through :class:`~tplat_sensing.ros.lifecycle_client.LifecycleClient`
+    from a short-lived node of this process, in the nodes' DDS domain.
+    """
+    managed = [p for p in procs if p.managed]
+    if not managed:
+        return None
+    import rclpy
+    from rclpy.signals import SignalHandlerOptions
+
+    from tplat_sensing.ros.lifecycle_client import LifecycleClient
+
+    prefix = "/" + ns.strip("/") if ns.strip("/") else ""
+    fqn = {p.name: f"{prefix}/{p.name}" for p in managed}
+    saved = {k: os.environ.get(k) for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")}
+    os.environ.update({k: env[k] for k in saved if k in env})
+    log: list[dict[str, object]] = []
+    if report is not None:
+        report["lifecycle"] = log
+    context = rclpy.Context()
+    rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
+    node = rclpy.create_node(f"tplat_run_{os.getpid()}", context=context)
+    client = LifecycleClient(node, alive=lambda: all(p.poll() is None for p in procs))
+    try:
+        missing = client.wait_for(list(fqn.values()), timeout)
+        if missing:
+            dead = [p.name for p in procs if p.poll() is not None]
+            return (f"node(s) {', '.join(dead)} ended before the chain was up" if dead else
+                    f"no lifecycle services from {', '.join(missing)} within {timeout:g} s")  # fmt: skip
+
+        def transition(names: list[str], label: str) -> str | None:
+            t0 = time.monotonic()
+            ok = client.change([fqn[n] for n in names], label, timeout)
+            log.extend({"node": n, "transition": label, "ok": ok[fqn[n]], "s": round(time.monotonic() - t0, 3)}
+                       for n in names)  # fmt: skip
+            failed = [n for n in names if not ok[fqn[n]]]
+            dead = [p.name for p in procs if p.poll() is not None]
+            if dead:
+                return f"node(s) {', '.join(dead)} ended during {label}"
+            if not quiet:
+                print(f"tplat run: {label} {', '.join(names)}: " + ("ok" if not failed else f"FAILED ({', '.join(failed)})")
+                      + f" in {time.monotonic() - t0:.1f} s", file=sys.stderr)  # fmt: skip
+            if failed:
+                return f"node(s) {', '.join(failed)} failed to {label} (see the node's error above)"
+            return None
+
+        names = [p.name for p in managed]
+        consumers = [n for n in names if n != "hardware"]
+        return (transition(names, "configure") or (transition(consumers, "activate") if consumers else None)
+                or (transition(["hardware"], "activate") if "hardware" in names else None))  # fmt: skip
+    finally:
+        client.executor.shutdown()
+        node.destroy_node()
+        rclpy.shutdown(context=context)
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+
+
 def run_scene(scene_ref: str, scene: Scene, *, ns: str = "tplat", record: str | None = None, seed: int = 0,
               plant_seed: int = 1, duration: float | None = None, block_size: int = 20,
               command_source: str = "scene", force: bool = False, quiet: bool = False, sensing: bool = True,
@@ -87,7 +180,8 @@ def run_scene(scene_ref: str, scene: Scene, *, ns: str = "tplat", record: str | 
               sensing_params: dict[str, object] | None = None, report: dict | None = None,
               extra_estimators: tuple[str, ...] = (), subscriber_timeout: float = 120.0,
               domain_id: int | None = None, fidelity: str = "", raw_draw: bool = False,
-              controller: str = "", controller_params: dict[str, object] | None = None) -> int:  # fmt: skip
+              controller: str = "", controller_params: dict[str, object] | None = None,
+              params_file: str | None = None) -> int:  # fmt: skip
     """Run the scene live; returns the exit status (0 = all nodes finished cleanly).
 
     ``sensing_params`` go to the sensing node; ``extra_estimators`` (e.g. ``("ekf3",)``)
@@ -99,8 +193,10 @@ def run_scene(scene_ref: str, scene: Scene, *, ns: str = "tplat", record: str | 
     camera nodes, which draw the same plant. ``controller`` (sensorless | camera | openloop) closes the
     loop: the controller node (``controller_params``: its ``program`` and gains) commands the
     amplifiers on ``voltage_command``, and the sensing node publishes ``pose/health`` for it.
-    ``report`` (a dict) receives each
-    node's CPU seconds and lifetime: ``report["cpu"][name] = {"cpu_s", "wall_s"}``.
+    ``params_file``: a parameter YAML of the user's, loaded by every node after the packaged one and
+    the run's settings (keys ``/**/<node>``). ``report`` (a dict) receives each
+    node's CPU seconds and lifetime: ``report["cpu"][name] = {"cpu_s", "wall_s"}``, and
+    ``report["lifecycle"]``: the transitions sent and their results.
     """
     py = sys.executable
     if not calib:  # the reference calibration of the rig this run simulates (ideal or realistic)
@@ -117,10 +213,18 @@ def run_scene(scene_ref: str, scene: Scene, *, ns: str = "tplat", record: str | 
 
     def start(name: str, module: str, extra: list[str], params: dict[str, object],
               remaps: dict[str, str] | None = None) -> None:  # fmt: skip
-        cmd = [py, "-m", module, *extra, *_ros_args(ns, params)]
+        kind = name if name in CONFIG_FILES else ("pose" if name.startswith("pose_") else None)
+        managed = name in MANAGED
+        if managed:
+            params = {**params, "autostart": False}
+        cmd = [py, "-m", module, *extra, "--ros-args", *(["--params-file", str(config_file(kind))] if kind else [])]
+        cmd += _ros_args(ns, params)[1:]
+        if params_file and kind:
+            cmd += ["--params-file", str(Path(params_file).resolve())]
         for a, b in (remaps or {}).items():
             cmd += ["-r", f"{a}:={b}"]
-        procs.append(Proc(name, subprocess.Popen(cmd, stdout=out, stderr=None, env=env), started=time.monotonic()))
+        procs.append(Proc(name, subprocess.Popen(cmd, stdout=out, stderr=None, env=env), started=time.monotonic(),
+                          managed=managed))  # fmt: skip
 
     if record:
         start("recorder", "tplat_sim.ros.recorder", [record, *(["--force"] if force else [])], {})
@@ -188,7 +292,12 @@ def run_scene(scene_ref: str, scene: Scene, *, ns: str = "tplat", record: str | 
 
     old = signal.signal(signal.SIGTERM, on_term)
     try:
-        while True:
+        failure = bring_up(procs, ns, env, timeout=subscriber_timeout, quiet=quiet, report=report)
+        if failure:
+            print(f"tplat run: {failure}; stopping the nodes", file=sys.stderr)
+            status = 1
+            stop_all()
+        while not failure:
             time.sleep(0.1)
             dead = [p for p in procs if p.poll() is not None and not p.expected_to_exit]
             if hardware.poll() is not None and hardware.popen.returncode == 0:
