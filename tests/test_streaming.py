@@ -145,3 +145,23 @@ def test_replay_plot_and_out_stream(tmp_path):
         np.testing.assert_array_equal(odo[i]["position"][:2], track.q[i, :2])
     n_cam = sum(1 for _ in BagReader(bag).messages(["/tplat/camera/pose"]))
     assert sum(1 for _ in BagReader(out).messages(["/tplat/camera/pose"])) == n_cam
+    # the platform markers at 30 Hz, estimate and camera, each drawn at its pose (tplat_sensing.markers)
+    from tplat_sensing.calibration import Calibration
+    from tplat_sensing.markers import decode_marker_array, platform_markers
+    from tplat_sensing.params import load_params
+
+    arrays = [decode_marker_array(m.data) for m in BagReader(out).messages(["/tplat/markers"])]
+    est = [(t, ms) for t, _, ms in arrays if ms[0].ns == "estimate"]
+    cam = [(t, ms) for t, _, ms in arrays if ms[0].ns == "camera"]
+    duration = (track.t_ns[-1] - track.t_ns[0]) / 1e9
+    assert 29 * duration <= len(est) <= 30 * duration + 1 and 20 * duration <= len(cam) <= 30 * duration + 1
+    assert min(np.diff([t for t, _ in est])) >= 1e9 / 30
+    k = {int(t): i for i, t in enumerate(track.t_ns)}[est[5][0]]
+    again = platform_markers(track.q[k], Calibration.load().apply_to(load_params("genb")))
+    assert [m.scale for m in est[5][1]] == [m.scale for m in again]
+    view = subprocess.run([*TPLAT, "bag", "view", str(out), "-o", str(tmp_path / "v.png"), "--at", "0", "5"],
+                          capture_output=True, text=True, timeout=120)  # fmt: skip
+    assert view.returncode == 0 and "2 instants" in view.stdout and (tmp_path / "v.png").stat().st_size > 10_000
+    bad = subprocess.run([*TPLAT, "bag", "view", str(bag), "-o", str(tmp_path / "w.png")], capture_output=True,
+                         text=True, timeout=120)  # fmt: skip
+    assert bad.returncode == 2 and "no /tplat/markers messages" in bad.stderr

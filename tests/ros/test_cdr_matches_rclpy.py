@@ -82,3 +82,30 @@ def test_both_directions(msgtype, ros_msg, plain):
     assert len(ours) == len(theirs)  # same layout; padding bytes are unspecified in CDR
     assert deserialize_message(ours, type(ros_msg)) == ros_msg
     assert _same(cdr.decode(msgtype, theirs), plain)
+
+
+@pytest.mark.parametrize("ns, q", [("estimate", (-0.0098, -0.0004, 0.37)), ("camera", (0.004, 0.0, -0.2))])
+def test_marker_array_bytes_equal_rclpy(ns, q):
+    """tplat_sensing.markers writes the layout rclpy serializes for the same visualization_msgs/MarkerArray."""
+    from geometry_msgs.msg import Point
+    from visualization_msgs.msg import Marker, MarkerArray
+
+    from tplat_sensing.markers import encode_marker_array, platform_markers
+    from tplat_sensing.params import load_params
+
+    ours = platform_markers(q, load_params("genb"), ns=ns)
+    stamp = 1_767_225_600_123_456_789
+    arr = MarkerArray()
+    for m in ours:
+        r = Marker()
+        _header(r, stamp, "base_link")
+        r.ns, r.id, r.type, r.action = m.ns, m.id, m.type, Marker.ADD
+        (r.pose.position.x, r.pose.position.y, r.pose.position.z) = m.position
+        (r.pose.orientation.x, r.pose.orientation.y, r.pose.orientation.z, r.pose.orientation.w) = m.orientation
+        r.scale.x, r.scale.y, r.scale.z = m.scale
+        r.color.r, r.color.g, r.color.b, r.color.a = (float(np.float32(c)) for c in m.color)  # float32 on the wire
+        r.points = [Point(x=x, y=y, z=z) for x, y, z in m.points]
+        arr.markers.append(r)
+    data = encode_marker_array(ours, stamp, "base_link")
+    assert len(data) == len(serialize_message(arr))  # same layout; padding bytes are unspecified in CDR
+    assert deserialize_message(data, MarkerArray) == arr  # every field, exactly

@@ -114,6 +114,59 @@ def test_live_run_equals_offline_sim(tmp_path, ros_env):
         again = pose_status(f, name=s.name, hardware_id=s.hardware_id, period_blocks=500)
         assert (bytes([again.level]), again.message) == (s.level, s.message), (again.message, s.message)
     assert any(s.level == b"\x00" or "latency" in s.message for s in pose[1:]), [s.message for s in pose]
+    _check_markers_and_layout(live, odo)
+
+
+def _marker_arrays(bag):
+    from tplat_sensing.markers import decode_marker_array
+
+    return [decode_marker_array(m.data) for m in BagReader(bag).messages(["/tplat/markers"])]
+
+
+def _check_markers_and_layout(live, odo):
+    """The live markers: both namespaces, <= 30 Hz each, drawn at the published pose; the Foxglove layout's
+    topics and first fields are in the recorded bag; the lifecycle transitions are recorded."""
+    import json
+    from pathlib import Path
+
+    from tplat_sensing.bag.schemas import msg_text
+    from tplat_sensing.markers import platform_markers
+    from tplat_sensing.models.tplatform import dea_lengths
+
+    arrays = _marker_arrays(live)
+    by_ns = {}
+    for stamp, frame, ms in arrays:
+        assert frame == "base_link" and [m.id for m in ms] == [0, 1, 2, 3, 4]
+        by_ns.setdefault(ms[0].ns, []).append((stamp, ms))
+    assert set(by_ns) == {"estimate", "camera"}
+    for ns, items in by_ns.items():
+        stamps = np.array([t for t, _ in items])
+        assert len(stamps) > 40 and np.min(np.diff(stamps)) >= 1e9 / 30, ns  # 2.5 s at <= 30 Hz
+    pose_at = {d["header"]["stamp_ns"]: d for d in odo}
+    params = Calibration.load().apply_to(load_params("genb"))
+    checked = 0
+    for stamp, ms in by_ns["estimate"]:
+        d = pose_at.get(stamp)
+        if d is None:
+            continue
+        q = (d["position"][0], d["position"][1], 2 * np.arctan2(d["orientation"][2], d["orientation"][3]))
+        again = platform_markers(q, params)  # the yaw went through a quaternion: equal to rounding
+        assert np.array([m.scale for m in ms]) == pytest.approx(np.array([m.scale for m in again]), abs=1e-12)
+        assert np.array([m.position for m in ms]) == pytest.approx(np.array([m.position for m in again]), abs=1e-12)
+        assert [ms[1].scale[2], ms[2].scale[2]] == pytest.approx(list(dea_lengths(q, params)), abs=1e-12)
+        checked += 1
+    assert checked >= 0.9 * len(by_ns["estimate"])
+    info = bag_info(live)["topics"]
+    assert info["/tplat/sensing/transition_event"]["count"] == info["/tplat/hardware/transition_event"]["count"] == 4
+    layout = json.loads((Path(__file__).parents[2] / "docs/foxglove/tplat_layout.json").read_text())
+    for path in [p["value"] for c in layout["configById"].values() for p in c.get("paths", [])] + [
+            t for c in layout["configById"].values() for t in c.get("topics", {})] + ["/diagnostics"]:  # fmt: skip
+        topic = next(t for t in info if path == t or path.startswith(t + "."))
+        if path != topic:
+            field = path[len(topic) + 1 :].split(".")[0].split("[")[0]
+            names = [ln.split()[1] for ln in msg_text(info[topic]["type"]).splitlines()
+                     if ln.strip() and not ln.lstrip().startswith("#") and "=" not in ln.split()[-1]]  # fmt: skip
+            assert field in names, (path, names)
 
 
 def test_recorder_survives_sigkill(tmp_path, ros_env):
@@ -198,6 +251,8 @@ def test_split_sensing_and_camera_node_variant(tmp_path, ros_env):
     assert info["/tplat/pose/odometry"]["count"] >= 1000 and info["/tplat/dea/estimates"]["count"] >= 1000
     assert info["/tplat/camera/pose"]["count"] >= 120
     assert info["/tplat/pose_ekf3/odometry"]["count"] >= 1000  # EKF3 (sdirk) on the same length estimates
+    # markers from the pose nodes and the camera node, each its namespace
+    assert {ms[0].ns for _, _, ms in _marker_arrays(bag)} == {"estimate", "estimate_ekf3", "camera"}
 
 
 def test_soak_reports_the_chain_against_its_targets(ros_env):

@@ -8,6 +8,7 @@ or imported from its own logs), calibrate the estimators on it, and replay it th
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 import time
 from pathlib import Path
@@ -17,6 +18,7 @@ import numpy as np
 
 from tplat_sensing.calibration import Calibration, CalibrationError, CalibrationFailed, calibration_for_bag
 from tplat_sensing.cli.common import (
+    DEFAULT_OUT,
     DURATION,
     MAX_EVALS,
     PROCESS_STARTED,
@@ -90,6 +92,44 @@ def cmd_bag_export(args: argparse.Namespace) -> int:
         if args.json
         else f"wrote {res['csv']}: {res['samples']} samples, {res['camera_frames']} camera frames"
     )
+    return 0
+
+
+def cmd_bag_view(args: argparse.Namespace) -> int:
+    """``tplat bag view BAG``: the platform markers of a bag at a few instants, as a PNG (what a 3D panel shows)."""
+    from tplat_sensing.bag.reader import BagReader
+    from tplat_sensing.markers import decode_marker_array
+    from tplat_sensing.plotting import plot_platform_view
+
+    if Path(args.output).resolve() != (DEFAULT_OUT / "bag_view.png").resolve():  # out/ is the tools' scratch
+        _check_outputs(args, args.output)
+    reader = BagReader(args.bag)
+    arrays: list[tuple[int, list]] = []  # (log time, markers) of every MarkerArray, in order
+    for b in reader.batches([args.topic]):
+        for i in range(len(b)):
+            try:
+                arrays.append((int(b.log_time_ns[i]), decode_marker_array(b.payload(i))[2]))
+            except ValueError as exc:
+                raise ParameterError(f"{args.bag}: {args.topic} message {len(arrays)}: {exc}") from None
+    if not arrays:
+        raise ParameterError(f"{args.bag}: no {args.topic} messages (bags of tplat run, or of tplat replay --out, "
+                             "have them)")  # fmt: skip
+    arrays.sort(key=lambda a: a[0])
+    t0, t1 = arrays[0][0], arrays[-1][0]
+    at = args.at if args.at else list(np.linspace(0.0, (t1 - t0) / 1e9, 4))
+    frames = []
+    for t in at:
+        if not 0.0 <= t <= (t1 - t0) / 1e9 + 1e-9:
+            raise ParameterError(f"--at {t:g}: outside the markers' 0..{(t1 - t0) / 1e9:.2f} s")
+        newest: dict[str, list] = {}  # per namespace, the newest array at or before t
+        for stamp, markers in arrays:
+            if stamp > t0 + t * 1e9:
+                break
+            for m in markers:
+                newest.setdefault(m.ns, {})[m.id] = m
+        frames.append((float(t), [m for ms in newest.values() for m in ms.values()]))
+    png = plot_platform_view(frames, args.output, f"{args.bag}: {args.topic} (estimate solid, camera green)")
+    print(f"wrote {png}: {len(frames)} instants of {len(arrays)} marker arrays")
     return 0
 
 
@@ -259,19 +299,33 @@ class _PlotSink:
 class _OdometrySink:
     """``replay --out``: the estimates as nav_msgs/Odometry on /tplat/pose/odometry, written as the replay streams.
 
-    The camera poses are copied from the bag at :meth:`close` (a second, bulk pass over its chunks).
-    The writer is atomic: a replay that fails leaves no bag (and an existing one as it was).
+    Also /tplat/markers (visualization_msgs/MarkerArray, 30 Hz): the platform drawn at the estimate
+    (namespace ``estimate``) and at the camera pose (``camera``), from the kinematics with the
+    calibrated parameters (:mod:`tplat_sensing.markers`). The camera poses are copied from the bag
+    at :meth:`close` (a second, bulk pass over its chunks). The writer is atomic: a replay that
+    fails leaves no bag (and an existing one as it was).
     """
 
     PRE = "/tplat/"
 
     def __init__(self, args: argparse.Namespace) -> None:
+        from tplat_sensing.bag.reader import BagReader
         from tplat_sensing.bag.writer import QOS_RELIABLE, BagWriter
+        from tplat_sensing.markers import MARKER_ARRAY, RateLimit
 
         self.args = args
+        custom = BagReader(args.bag).peek_custom_data()
+        self.params = calibration_for_bag(args.calib, custom).apply_to(load_params(args.params))
         self.w = BagWriter(args.out, overwrite=args.force, atomic=True)
         self.w.add_topic(self.PRE + "pose/odometry", "nav_msgs/msg/Odometry", QOS_RELIABLE)
         self.w.add_topic(self.PRE + "camera/pose", "geometry_msgs/msg/PoseWithCovarianceStamped")
+        self.w.add_topic(self.PRE + "markers", MARKER_ARRAY, QOS_RELIABLE)
+        self.marker_rate = RateLimit()
+
+    def _markers(self, stamp: int, q: Any, ns: str) -> None:
+        from tplat_sensing.markers import encode_marker_array, platform_markers
+
+        self.w.write(self.PRE + "markers", stamp, encode_marker_array(platform_markers(q, self.params, ns), stamp))
 
     def __call__(self, piece: Any, _window: Any) -> None:
         from tplat_sensing.bag import cdr
@@ -291,13 +345,23 @@ class _OdometrySink:
             stamp = int(piece.t_ns[k])
             msg = {"header": {"stamp_ns": stamp, "frame_id": "base_link"}, "child_frame_id": "top_plate", **fields}
             self.w.write(self.PRE + "pose/odometry", stamp, cdr.encode("nav_msgs/msg/Odometry", msg))
+            if self.marker_rate(stamp):
+                self._markers(stamp, piece.q[k], "estimate")
 
     def close(self, res: dict) -> Path:
+        from tplat_sensing.bag import cdr
         from tplat_sensing.bag.reader import BagReader
+        from tplat_sensing.markers import RateLimit
 
+        rate = RateLimit()
         for b in BagReader(self.args.bag).batches([self.PRE + "camera/pose"]):
             for i in range(len(b)):
                 self.w.write(self.PRE + "camera/pose", int(b.log_time_ns[i]), b.payload(i))
+                m = cdr.decode("geometry_msgs/msg/PoseWithCovarianceStamped", b.payload(i))
+                stamp = int(m["header"]["stamp_ns"])
+                if rate(stamp):
+                    (x, y, _), (_, _, qz, qw) = m["position"], m["orientation"]
+                    self._markers(int(b.log_time_ns[i]), (x, y, 2 * math.atan2(qz, qw)), "camera")
         keep = ("estimator", "integrator", "rate_hz", "rms", "bag", "calibration", "noise")
         self.w.set_custom_data("tplat_replay", {k: v for k, v in res.items() if k in keep})
         self.w.close()
@@ -418,6 +482,15 @@ def register(sub: Any, groups: dict[str, Any]) -> None:
     exp.add_argument("--force", action="store_true")
     exp.add_argument("--json", action="store_true")
     exp.set_defaults(func=cmd_bag_export)
+    view = bag_sub.add_parser("view", help="the platform markers (visualization_msgs/MarkerArray) at a few instants "
+                                           "as a PNG: the 3D view without a viewer")  # fmt: skip
+    view.add_argument("bag")
+    view.add_argument("-o", "--output", default="out/bag_view.png", help="PNG to write (default out/bag_view.png)")
+    view.add_argument("--at", type=float, nargs="+", metavar="T", help="seconds from the first marker (default: 4 "
+                                                                        "instants across the bag)")  # fmt: skip
+    view.add_argument("--topic", default="/tplat/markers")
+    view.add_argument("--force", action="store_true")
+    view.set_defaults(func=cmd_bag_view)
 
     cal = sub.add_parser("calibrate", help="calibrate estimators on a calibration bag (the sine scene)")
     cal_sub = cal.add_subparsers(dest="calibration", required=True)

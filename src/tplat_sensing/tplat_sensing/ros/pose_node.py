@@ -6,6 +6,8 @@ publishes per update:
 * ``pose/odometry`` (nav_msgs/Odometry): the top plate in ``base_link`` (REP 103/105:
   the thesis' plane is the x-y plane, alpha the yaw about z). child_frame_id
   ``top_plate``. Pose and twist with the EKF covariance; unobserved entries are zero.
+* ``markers`` (visualization_msgs/MarkerArray, 30 Hz): the platform at the estimate (namespace
+  ``estimate``; ``estimate_ekf3`` for a node named pose_ekf3);
 * ``pose/diagnostics`` (std_msgs/String, JSON, 10 Hz): smallest eigenvalue of P, last
   NIS, resets, rejected (out-of-order) measurements.
 
@@ -25,6 +27,7 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
+from visualization_msgs.msg import MarkerArray
 
 from tplat_msgs.msg import DeaEstimate
 from tplat_sensing.bag import cdr
@@ -32,6 +35,8 @@ from tplat_sensing.ros.lengths_node import STREAM_HISTORY
 from tplat_sensing.ros.spin import run_node
 from tplat_sensing.ros.stages import (
     DEA_ESTIMATE,
+    MARKER_HISTORY,
+    PlatformMarkers,
     PoseStats,
     declare_common,
     declare_pose_parameters,
@@ -58,6 +63,9 @@ class PoseNode(Node):
         self.ekf = pose_stage(self, load_calibration(self))
         self.pub = self.create_publisher(Odometry, "pose/odometry", STREAM_HISTORY)
         self.pub_diag = self.create_publisher(String, "pose/diagnostics", 10)
+        self.markers = PlatformMarkers(self.create_publisher(MarkerArray, "markers", MARKER_HISTORY), self.ekf.params,
+                                       self.get_name().replace("pose_", "estimate_").replace("pose", "estimate"),
+                                       self.frame_id)  # fmt: skip
         # a 2 s queue (2000 estimates of under 200 B): a stall of the node (a cache load, both cores busy)
         # must not drop estimates; 0.2 s (the old depth) lost 60 % of a 1.5 s run once on a fresh clone
         self.create_subscription(DeaEstimate, "dea/estimates", self._on_estimate,
@@ -77,12 +85,14 @@ class PoseNode(Node):
         except cdr.CdrError as exc:
             self.get_logger().warning(f"undecodable DEA estimate skipped: {exc}")
             return
-        odo, P = pose_step_cdr(self.ekf, int(m["header"]["stamp_ns"]), m["length"], m["actuation_voltage"],
-                               bool(np.all(m["health"] == 0)), self.frame_id, self.child_frame_id)  # fmt: skip
+        stamp = int(m["header"]["stamp_ns"])
+        odo, P, q = pose_step_cdr(self.ekf, stamp, m["length"], m["actuation_voltage"],
+                                  bool(np.all(m["health"] == 0)), self.frame_id, self.child_frame_id)  # fmt: skip
         if odo is None:
             return
         self.stats.record(P)
         self.pub.publish(odo)
+        self.markers.publish(stamp, q)
 
     def _diagnostics(self) -> None:
         self.pub_diag.publish(String(data=json.dumps(self.stats.fields())))

@@ -6,6 +6,8 @@ each 1 kHz length estimate straight into the EKF (sec. 5.1.2). It publishes
 
 * ``dea/estimates`` (tplat_msgs/DeaEstimate), as the lengths node (``publish_estimates``);
 * ``pose/odometry`` (nav_msgs/Odometry), as the pose node;
+* ``markers`` (visualization_msgs/MarkerArray, 30 Hz): the platform drawn at the estimate
+  (namespace ``estimate``; :mod:`tplat_sensing.markers`);
 * ``pose/health`` (tplat_msgs/EstimatorHealth) with the last pose of each block, with
   ``publish_health`` (what the controller node needs: that update's NIS and the resets);
 * ``/diagnostics`` (diagnostic_msgs/DiagnosticArray, 1 Hz): the pose stage's status with
@@ -36,6 +38,7 @@ from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import ParameterDescriptor
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
+from visualization_msgs.msg import MarkerArray
 
 from tplat_msgs.msg import AmplifierBlock, DeaEstimate, EstimatorHealth
 from tplat_sensing.bag import cdr
@@ -46,7 +49,9 @@ from tplat_sensing.ros.managed import ManagedNode
 from tplat_sensing.ros.pose_node import declare_pose_outputs
 from tplat_sensing.ros.spin import run_node
 from tplat_sensing.ros.stages import (
+    MARKER_HISTORY,
     LatencyHistogram,
+    PlatformMarkers,
     PoseStats,
     actuator_stage,
     dea_estimate_cdr,
@@ -97,6 +102,8 @@ class SensingNode(ManagedNode):
                                                                                        STREAM_HISTORY))
                            if publish_health else None)  # fmt: skip
         self.pub_diag = own("publisher", self.create_publisher(String, "pose/diagnostics", 10))
+        self.markers = PlatformMarkers(own("lifecycle_publisher", self.create_lifecycle_publisher(
+            MarkerArray, "markers", MARKER_HISTORY)), self.ekf.params, "estimate", self.frame_id)  # fmt: skip
         own("subscription", self.create_subscription(AmplifierBlock, "amplifier/samples", self._on_block, BLOCK_QOS,
                                                      raw=True))  # fmt: skip
         own("service", self.create_service(Trigger, "pose/reset", self._on_reset))
@@ -140,8 +147,8 @@ class SensingNode(ManagedNode):
             if self.pub_dea is not None:
                 self.pub_dea.publish(dea_estimate_cdr(out, r, self.frame_id))
             stamp = int(out.stamp_ns[r])
-            odo, P = pose_step_cdr(self.ekf, stamp, out.length[r], out.actuation_voltage[r],
-                                   bool(valid[r]), self.frame_id, self.child_frame_id)  # fmt: skip
+            odo, P, q = pose_step_cdr(self.ekf, stamp, out.length[r], out.actuation_voltage[r],
+                                      bool(valid[r]), self.frame_id, self.child_frame_id)  # fmt: skip
             if odo is None:
                 continue
             if self.pub_health is not None and r == len(out) - 1:
@@ -151,6 +158,7 @@ class SensingNode(ManagedNode):
                                                     "nis": self.ekf.last_nis, "resets": self.ekf.resets,
                                                     "updates": self.stats.updates + 1}))  # fmt: skip
             self.pub.publish(odo)
+            self.markers.publish(stamp, q)
             now = time.time_ns()
             self.latency_ns.append(now - stamp)
             self.processing_ns.append(now - t_cb)

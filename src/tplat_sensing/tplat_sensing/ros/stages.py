@@ -21,6 +21,8 @@ from tplat_sensing.estimators.pose import EkfConfig, StreamingEkf, odometry_fiel
 from tplat_sensing.params import load_params
 
 AMPLIFIER_BLOCK = "tplat_msgs/msg/AmplifierBlock"
+#: history of the ``markers`` topic (visualization_msgs/MarkerArray, reliable, 30 Hz): a second
+MARKER_HISTORY = 30
 DEA_ESTIMATE = "tplat_msgs/msg/DeaEstimate"
 ODOMETRY = "nav_msgs/msg/Odometry"
 
@@ -160,15 +162,35 @@ def dea_estimate_cdr(out: DeaEstimates, r: int, frame_id: str) -> bytes:
 
 
 def pose_step_cdr(ekf: StreamingEkf, stamp_ns: int, length: np.ndarray, voltage: np.ndarray, valid: bool,
-                  frame_id: str, child_frame_id: str) -> tuple[bytes | None, np.ndarray | None]:  # fmt: skip
-    """One EKF step; the serialized nav_msgs/Odometry (None if the stamp was rejected) and P."""
+                  frame_id: str, child_frame_id: str) -> tuple[bytes | None, np.ndarray | None, np.ndarray | None]:  # fmt: skip
+    """One EKF step; the serialized nav_msgs/Odometry (None if the stamp was rejected), P and the pose q."""
     out = ekf.step(stamp_ns, length, voltage, valid)
     if out is None:
-        return None, None
+        return None, None, None
     x, P = out
     q = ekf.pose(x)
     if not (np.all(np.isfinite(q)) and math.isfinite(float(np.sum(P)))):
-        return None, None
+        return None, None, None
     msg = {"header": {"stamp_ns": stamp_ns, "frame_id": frame_id}, "child_frame_id": child_frame_id,
            **odometry_fields(ekf.cfg.estimator, q, x, P)}  # fmt: skip
-    return cdr.encode(ODOMETRY, msg), P
+    return cdr.encode(ODOMETRY, msg), P, q
+
+
+class PlatformMarkers:
+    """``markers`` (visualization_msgs/MarkerArray): the platform at the newest pose, at most 30 Hz on the stamps.
+
+    ``publish(stamp_ns, q)`` draws it (:func:`tplat_sensing.markers.platform_markers`) when the
+    rate allows; the publisher is the node's (a lifecycle one in managed nodes).
+    """
+
+    def __init__(self, publisher: object, params: object, ns: str, frame_id: str) -> None:
+        from tplat_sensing.markers import RateLimit
+
+        self.pub, self.params, self.ns, self.frame_id = publisher, params, ns, frame_id
+        self.rate = RateLimit()
+
+    def publish(self, stamp_ns: int, q: np.ndarray) -> None:
+        from tplat_sensing.markers import encode_marker_array, platform_markers
+
+        if self.rate(stamp_ns):
+            self.pub.publish(encode_marker_array(platform_markers(q, self.params, self.ns), stamp_ns, self.frame_id))

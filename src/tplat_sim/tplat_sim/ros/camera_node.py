@@ -5,7 +5,9 @@ each frame ``latency`` after its capture time:
 
 * ``camera/pose`` (geometry_msgs/PoseWithCovarianceStamped): the top plate in
   ``base_link`` (REP 103/105; x-y plane = the thesis' plane, alpha = yaw about z),
-* ``camera/dea_lengths`` (tplat_msgs/TrackedLengths): pivot-to-pivot distances.
+* ``camera/dea_lengths`` (tplat_msgs/TrackedLengths): pivot-to-pivot distances;
+* ``markers`` (visualization_msgs/MarkerArray, 30 Hz): the platform where the camera sees it
+  (namespace ``camera``, the true geometry).
 
 The model is :class:`tplat_sim.camera.CameraStub`, the same one ``tplat sim``
 uses, with the same noise stream for the same seed. For evaluation only.
@@ -14,6 +16,7 @@ uses, with the same noise stream for the same seed. For evaluation only.
 from __future__ import annotations
 
 import heapq
+import math
 import sys
 import time
 
@@ -21,10 +24,12 @@ from geometry_msgs.msg import PoseWithCovarianceStamped
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from visualization_msgs.msg import MarkerArray
 
 from tplat_msgs.msg import PlantState, TrackedLengths
 from tplat_sensing.bag import cdr
 from tplat_sensing.ros.spin import run_node
+from tplat_sensing.ros.stages import MARKER_HISTORY, PlatformMarkers
 from tplat_sim.camera import CameraStub
 from tplat_sim.outputs import camera_messages
 from tplat_sim.plant import CameraConfig, RigSimulator, _from_dict
@@ -59,6 +64,8 @@ class CameraNode(Node):
         self.pub_len = self.create_publisher(TrackedLengths, "camera/dea_lengths", qos_profile_sensor_data)
         qos = QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE)
         self.create_subscription(PlantState, "ground_truth/state", self._on_truth, qos, raw=True)
+        self.markers = PlatformMarkers(self.create_publisher(MarkerArray, "markers", MARKER_HISTORY), plant, "camera",
+                                       f"{self.frame_prefix}base_link")  # fmt: skip
         self.create_timer(0.005, self._release)  # frames are also released on each truth message
 
     def _on_truth(self, data: bytes) -> None:
@@ -82,6 +89,10 @@ class CameraNode(Node):
         while self.pending and self.pending[0][0] <= now:
             _due, _n, rel, payload = heapq.heappop(self.pending)
             (self.pub_pose if rel == "camera/pose" else self.pub_len).publish(payload)
+            if rel == "camera/pose":
+                pose = cdr.decode("geometry_msgs/msg/PoseWithCovarianceStamped", payload)
+                (x, y, _), (_, _, qz, qw) = pose["position"], pose["orientation"]
+                self.markers.publish(int(pose["header"]["stamp_ns"]), (x, y, 2.0 * math.atan2(qz, qw)))
 
 
 def main(args: list[str] | None = None) -> int:

@@ -12,8 +12,9 @@ Publishes (relative names, so ``__ns`` runs several platforms side by side):
   commands, publish lateness, CPU).
 * with ``camera`` true: ``camera/pose`` and ``camera/dea_lengths`` as the camera node
   publishes them, from the simulator's own camera stub (the same frames), each
-  released once its capture time + latency has passed. That saves the camera
-  node's process and its 1 kHz ground-truth subscription.
+  released once its capture time + latency has passed, and ``markers``
+  (visualization_msgs/MarkerArray, 30 Hz) of the platform where the camera sees it (namespace
+  ``camera``). That saves the camera node's process and its 1 kHz ground-truth subscription.
 
 Subscribes ``voltage_command`` (tplat_msgs/VoltageCommand) when
 ``command_source`` is ``topic``. Commands outside 0..3 kV are clamped, NaN/Inf
@@ -40,6 +41,7 @@ from geometry_msgs.msg import PoseWithCovarianceStamped
 from rcl_interfaces.msg import IntegerRange, ParameterDescriptor
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from std_msgs.msg import String
+from visualization_msgs.msg import MarkerArray
 
 from tplat_msgs.msg import AmplifierBlock, PlantState, TrackedLengths, VoltageCommand
 from tplat_sensing.bag import cdr
@@ -48,6 +50,7 @@ from tplat_sensing.flags import AmpStatus
 from tplat_sensing.ros.diagnostics_pub import DiagnosticsPublisher
 from tplat_sensing.ros.managed import ManagedNode
 from tplat_sensing.ros.spin import run_node, spin_until_stopped
+from tplat_sensing.ros.stages import MARKER_HISTORY, PlatformMarkers
 from tplat_sim.offline import DEFAULT_BLOCK_SIZE, run_info
 from tplat_sim.outputs import OrderedQueue, block_messages
 from tplat_sim.plant import RigSimulator
@@ -164,10 +167,15 @@ class HardwareNode(ManagedNode):
             if self.publish_truth else None
         )  # fmt: skip
         self.pub_camera = {}
+        self.camera_markers = None
         if gp("camera") and scene.needs_camera:
             self.pub_camera = {rel: own("publisher", self.create_publisher(msg, rel, qos_profile_sensor_data))
                                for rel, msg in (("camera/pose", PoseWithCovarianceStamped),
                                                 ("camera/dea_lengths", TrackedLengths))}  # fmt: skip
+            # the platform where the camera sees it (its true geometry), 30 Hz, beside the estimate's markers
+            self.camera_markers = PlatformMarkers(own("publisher", self.create_publisher(MarkerArray, "markers",
+                                                                                         MARKER_HISTORY)),
+                                                  self.sim.params, "camera", f"{self.frame_prefix}base_link")  # fmt: skip
         latched = QoSProfile(
             depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
         )
@@ -254,6 +262,10 @@ class HardwareNode(ManagedNode):
         now_ns = epoch_ns + int((time.monotonic() - self.t0_mono) * 1e9)
         for m in frames.pop_until(now_ns):
             self.pub_camera[m.topic].publish(m.data)
+            if m.topic == "camera/pose" and self.camera_markers is not None:
+                pose = cdr.decode("geometry_msgs/msg/PoseWithCovarianceStamped", m.data)
+                (x, y, _), (_, _, qz, qw) = pose["position"], pose["orientation"]
+                self.camera_markers.publish(m.stamp_ns, (x, y, 2.0 * math.atan2(qz, qw)))
 
     def _wait_for_subscribers(self, deadline: float) -> list[str]:
         """Wait until the expected subscriptions are matched; returns what is still missing at the deadline."""
