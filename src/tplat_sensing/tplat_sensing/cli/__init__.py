@@ -1,7 +1,8 @@
 """The ``tplat`` command: one verb group per package, as ros2cli does it.
 
-tplat_sensing owns ``replay``, ``calibrate``, ``tune`` and ``bag`` (info, import, export):
-:mod:`tplat_sensing.cli.sensing`. That is all a lab with a real rig needs, and it works with
+tplat_sensing owns ``replay``, ``calibrate``, ``tune`` and ``bag`` (info, import, export, view), one
+module per verb group, each with its parser: :mod:`~tplat_sensing.cli.bag`,
+:mod:`~tplat_sensing.cli.calibrate` (calibrate and tune), :mod:`~tplat_sensing.cli.replay`. That is all a lab with a real rig needs, and it works with
 tplat_sensing (and tplat_msgs) installed alone. Other packages add their verbs through the
 entry-point group :data:`COMMAND_GROUP` (``tplat.commands``): each entry point is a
 ``register(subparsers, groups)`` function. tplat_sim's (``sim = tplat_sim.cli:register``) adds
@@ -18,7 +19,7 @@ from collections.abc import Callable, Sequence
 from importlib.metadata import entry_points
 from typing import Any
 
-from tplat_sensing.cli import sensing
+from tplat_sensing.cli import bag, calibrate, replay
 from tplat_sensing.cli.common import exit_status, report
 
 __all__ = ["COMMAND_GROUP", "build_parser", "main"]
@@ -54,7 +55,8 @@ def build_parser(extra: Sequence[Register] = ()) -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="tplat", description="tplat: self-sensing T-Platform tools", epilog=epilog)
     sub = ap.add_subparsers(dest="command", required=True)
     groups: dict[str, Any] = {}
-    sensing.register(sub, groups)
+    for group in (bag, calibrate, replay):  # tplat_sensing's own verb groups
+        group.register(sub, groups)
     for register in plugins:
         register(sub, groups)
     return ap

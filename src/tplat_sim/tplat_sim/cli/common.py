@@ -1,0 +1,75 @@
+"""What the verbs of tplat_sim share: parameter-set, scene, fidelity and network options."""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+from tplat_sensing.params import ParameterError, TPlatformParams, load_params
+
+
+def _params_from_args(args: argparse.Namespace) -> TPlatformParams:
+    params = load_params(args.params)
+    if args.set:
+        overrides = {}
+        for item in args.set:
+            if "=" not in item:
+                raise ParameterError(f"--set {item!r}: expected NAME=VALUE (e.g. l_cr1=3.425mm)")
+            k, v = item.split("=", 1)
+            overrides[k.strip()] = v.strip()
+        params = params.with_overrides(overrides)
+        params = params.replace(name=f"{params.name}+{','.join(args.set)}")
+    if getattr(args, "symmetric", None):
+        params = params.symmetric(0 if args.symmetric == "left" else 1)
+    return params
+
+
+def _add_param_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--params", default="genb", help="parameter set: gena, genb (default) or a YAML file")
+    p.add_argument("--set", action="append", metavar="NAME=VALUE",
+                   help="override a parameter; SI, or with a unit: l_cr1=3.425mm, C_1h=380,84,-51.7kPa, L_1[0]=0.026")  # fmt: skip
+    p.add_argument("--symmetric", choices=("left", "right"),
+                   help="set both DEA sides to the left or right values (sec. 4.2.1 assumes symmetry)")  # fmt: skip
+
+
+def _scene_with_overrides(args: argparse.Namespace) -> Any:
+    """The scene of ``args.scene`` with --duration and --fidelity applied."""
+    from tplat_sim.scene import load_scene
+
+    scene = load_scene(args.scene)
+    if args.duration is not None:
+        scene = scene.with_duration(args.duration)
+    if getattr(args, "fidelity", None):
+        scene = scene.with_fidelity(args.fidelity)
+    return scene
+
+
+def _add_fidelity_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--fidelity", choices=("ideal", "realistic"),
+                   help="the rig: 'ideal' (the estimators' own model) or 'realistic' (hysteresis, parasitics, "
+                        "tolerances, assembly; docs/design-notes.md sec. 12); default: the scene's (realistic unless it says)")  # fmt: skip
+    p.add_argument("--raw-draw", action="store_true",
+                   help="realistic rig: skip the assembly step (the raw population, which may not switch)")  # fmt: skip
+
+
+def _scene_names() -> tuple[str, ...]:
+    from tplat_sim.scene import builtin_scenes
+
+    return builtin_scenes()
+
+
+def _domain_id(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if not 0 <= v <= 232:
+        raise argparse.ArgumentTypeError(f"{v} is outside the ROS domain ids 0..232")
+    return v
+
+
+def _add_network_args(p: argparse.ArgumentParser) -> None:
+    """The options of every command that starts nodes: they talk on this host only unless the environment opens it."""
+    p.add_argument("--domain-id", type=_domain_id, metavar="N",
+                   help="ROS_DOMAIN_ID of the nodes (default: the environment's, else 0); discovery stays on "
+                        "localhost unless ROS_AUTOMATIC_DISCOVERY_RANGE is set (README, Network)")  # fmt: skip
