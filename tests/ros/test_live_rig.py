@@ -157,7 +157,13 @@ def _check_markers_and_layout(live, odo):
         checked += 1
     assert checked >= 0.9 * len(by_ns["estimate"])
     info = bag_info(live)["topics"]
-    assert info["/tplat/sensing/transition_event"]["count"] == info["/tplat/hardware/transition_event"]["count"] == 4
+    from lifecycle_msgs.msg import TransitionEvent
+    from rclpy.serialization import deserialize_message
+
+    for node in ("sensing", "hardware"):  # the recorder may join after the first event; the last one is 'active'
+        events = [deserialize_message(m.data, TransitionEvent) for m in
+                  BagReader(live).messages([f"/tplat/{node}/transition_event"])]  # fmt: skip
+        assert 2 <= len(events) <= 4 and events[-1].goal_state.label == "active", node
     layout = json.loads((Path(__file__).parents[2] / "docs/foxglove/tplat_layout.json").read_text())
     for path in [p["value"] for c in layout["configById"].values() for p in c.get("paths", [])] + [
             t for c in layout["configById"].values() for t in c.get("topics", {})] + ["/diagnostics"]:  # fmt: skip

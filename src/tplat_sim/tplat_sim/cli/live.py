@@ -238,7 +238,8 @@ def cmd_demo(args: argparse.Namespace) -> int:
     print(f"\nwrote {png}")
     if pose_png:
         print(f"wrote {pose_png} (Fig. 5.7 style: camera vs live EKF2 per DoF)")
-    print(f"bag: {bag} (open with Foxglove / PlotJuggler, or `ros2 bag info` on a ROS 2 machine)")
+    print(f"bag: {bag} (open with Foxglove, layout docs/foxglove/tplat_layout.json; PlotJuggler; or `ros2 bag info` "
+          "on a ROS 2 machine); its 3D view as a PNG: tplat bag view " + str(bag))  # fmt: skip
     print("physics overview of Gen. B: .venv/bin/tplat analyze overview")
     return 0
 
