@@ -29,6 +29,7 @@ bench: bootstrap
 	$(PY) benchmarks/bench_rls.py
 	$(PY) benchmarks/bench_ekf.py
 	$(PY) benchmarks/bench_replay.py
+	$(PY) benchmarks/bench_node_spin.py
 
 bags: bootstrap
 	bash scripts/make_reference_bags.sh

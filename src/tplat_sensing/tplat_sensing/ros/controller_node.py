@@ -43,7 +43,6 @@ import rclpy
 from geometry_msgs.msg import PoseStamped, PoseWithCovarianceStamped
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import ParameterDescriptor
-from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from std_msgs.msg import String
 
@@ -64,6 +63,7 @@ from tplat_sensing.control import (
 )
 from tplat_sensing.diagnostics import controller_status
 from tplat_sensing.params import load_params
+from tplat_sensing.ros import stages
 from tplat_sensing.ros.diagnostics_pub import DiagnosticsPublisher
 from tplat_sensing.ros.lengths_node import STREAM_HISTORY
 from tplat_sensing.ros.managed import ManagedNode
@@ -121,8 +121,7 @@ class ControllerNode(ManagedNode):
         self.n_commands, self.last_mode = 0, ""
         reliable = QoSProfile(depth=STREAM_HISTORY, reliability=ReliabilityPolicy.RELIABLE)
         # no QoS event handlers on the high-rate entities (each is one more entity in every wait set)
-        quiet_pub = PublisherEventCallbacks(use_default_callbacks=False)
-        quiet_sub = SubscriptionEventCallbacks(use_default_callbacks=False)
+        quiet_pub, quiet_sub = stages.quiet_pub(), stages.quiet_sub()
         # reliable, so that a recorder gets every command (the amplifier's own subscription is best effort)
         own = self.own
         self.pub_cmd = own("lifecycle_publisher", self.create_lifecycle_publisher(

@@ -17,9 +17,9 @@ class DiagnosticsPublisher:
     namespace, so a monitor tells the platforms and their nodes apart.
     """
 
-    def __init__(self, node: Node) -> None:
+    def __init__(self, node: Node, event_callbacks: object | None = None) -> None:
         self.node = node
-        self.pub = node.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.pub = node.create_publisher(DiagnosticArray, "/diagnostics", 10, event_callbacks=event_callbacks)
         ns = node.get_namespace().strip("/")
         self.prefix = f"{ns}/{node.get_name()}" if ns else node.get_name()
         self.hardware_id = ns or "tplat"

@@ -30,6 +30,8 @@ from tplat_sensing.ros.stages import (
     declare_common,
     decode_block,
     load_calibration,
+    quiet_pub,
+    quiet_sub,
 )
 
 #: best effort (it matches any publisher: the hardware node's reliable one, or a bag played with the
@@ -69,8 +71,10 @@ class LengthsNode(Node):
         self.frame_id = self.get_parameter("frame_id").value
         self.count = 0
         self.log_lost = LostBlockLog(self)
-        self.pub = self.create_publisher(DeaEstimate, "dea/estimates", STREAM_HISTORY)
-        self.create_subscription(AmplifierBlock, "amplifier/samples", self._on_block, BLOCK_QOS, raw=True)
+        self.pub = self.create_publisher(DeaEstimate, "dea/estimates", STREAM_HISTORY, event_callbacks=quiet_pub())
+        self.create_subscription(
+            AmplifierBlock, "amplifier/samples", self._on_block, BLOCK_QOS, raw=True, event_callbacks=quiet_sub()
+        )
 
     def _on_block(self, data: bytes) -> None:
         try:

@@ -43,6 +43,8 @@ from tplat_sensing.ros.stages import (
     load_calibration,
     pose_stage,
     pose_step_cdr,
+    quiet_pub,
+    quiet_sub,
 )
 
 
@@ -61,15 +63,16 @@ class PoseNode(Node):
         declare_pose_parameters(self)
         self.frame_id, self.child_frame_id = declare_pose_outputs(self)
         self.ekf = pose_stage(self, load_calibration(self))
-        self.pub = self.create_publisher(Odometry, "pose/odometry", STREAM_HISTORY)
-        self.pub_diag = self.create_publisher(String, "pose/diagnostics", 10)
-        self.markers = PlatformMarkers(self.create_publisher(MarkerArray, "markers", MARKER_HISTORY), self.ekf.params,
+        self.pub = self.create_publisher(Odometry, "pose/odometry", STREAM_HISTORY, event_callbacks=quiet_pub())
+        self.pub_diag = self.create_publisher(String, "pose/diagnostics", 10, event_callbacks=quiet_pub())
+        self.markers = PlatformMarkers(self.create_publisher(MarkerArray, "markers", MARKER_HISTORY, event_callbacks=quiet_pub()), self.ekf.params,
                                        self.get_name().replace("pose_", "estimate_").replace("pose", "estimate"),
                                        self.frame_id)  # fmt: skip
         # a 2 s queue (2000 estimates of under 200 B): a stall of the node (a cache load, both cores busy)
         # must not drop estimates; 0.2 s (the old depth) lost 60 % of a 1.5 s run once on a fresh clone
         self.create_subscription(DeaEstimate, "dea/estimates", self._on_estimate,
-                                 QoSProfile(depth=2000, reliability=ReliabilityPolicy.RELIABLE), raw=True)  # fmt: skip
+                                 QoSProfile(depth=2000, reliability=ReliabilityPolicy.RELIABLE), raw=True,
+                                 event_callbacks=quiet_sub())  # fmt: skip
         self.create_service(Trigger, "pose/reset", self._on_reset)
         self.create_timer(0.1, self._diagnostics)
         self.stats = PoseStats(self.ekf)

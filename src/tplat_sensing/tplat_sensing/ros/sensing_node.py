@@ -62,6 +62,8 @@ from tplat_sensing.ros.stages import (
     load_calibration,
     pose_stage,
     pose_step_cdr,
+    quiet_pub,
+    quiet_sub,
 )
 
 
@@ -92,22 +94,19 @@ class SensingNode(ManagedNode):
         publish_health = bool(self.get_parameter("publish_health").value)
         self.log_lost = LostBlockLog(self)
         own = self.own
-        self.pub_dea = (own("lifecycle_publisher", self.create_lifecycle_publisher(DeaEstimate, "dea/estimates",
-                                                                                    STREAM_HISTORY))
-                        if self.publish_estimates else None)  # fmt: skip
-        self.pub = own(
-            "lifecycle_publisher", self.create_lifecycle_publisher(Odometry, "pose/odometry", STREAM_HISTORY)
-        )
-        self.pub_health = (own("lifecycle_publisher", self.create_lifecycle_publisher(EstimatorHealth, "pose/health",
-                                                                                       STREAM_HISTORY))
-                           if publish_health else None)  # fmt: skip
-        self.pub_diag = own("publisher", self.create_publisher(String, "pose/diagnostics", 10))
-        self.markers = PlatformMarkers(own("lifecycle_publisher", self.create_lifecycle_publisher(
-            MarkerArray, "markers", MARKER_HISTORY)), self.ekf.params, "estimate", self.frame_id)  # fmt: skip
+        q = quiet_pub  # no QoS event handlers: fewer wait-set entities per block (design notes sec. 16)
+        lpub = lambda t, topic, depth: own("lifecycle_publisher", self.create_lifecycle_publisher(  # noqa: E731
+            t, topic, depth, event_callbacks=q()))  # fmt: skip
+        self.pub_dea = lpub(DeaEstimate, "dea/estimates", STREAM_HISTORY) if self.publish_estimates else None
+        self.pub = lpub(Odometry, "pose/odometry", STREAM_HISTORY)
+        self.pub_health = lpub(EstimatorHealth, "pose/health", STREAM_HISTORY) if publish_health else None
+        self.pub_diag = own("publisher", self.create_publisher(String, "pose/diagnostics", 10, event_callbacks=q()))
+        self.markers = PlatformMarkers(lpub(MarkerArray, "markers", MARKER_HISTORY), self.ekf.params, "estimate",
+                                       self.frame_id)  # fmt: skip
         own("subscription", self.create_subscription(AmplifierBlock, "amplifier/samples", self._on_block, BLOCK_QOS,
-                                                     raw=True))  # fmt: skip
+                                                     raw=True, event_callbacks=quiet_sub()))  # fmt: skip
         own("service", self.create_service(Trigger, "pose/reset", self._on_reset))
-        self.diag = DiagnosticsPublisher(self)
+        self.diag = DiagnosticsPublisher(self, event_callbacks=q())
         own("publisher", self.diag.pub)
         self._diag_last: dict[str, int] = {}
         own("timer", self.create_timer(1.0, self._diagnostics))

@@ -11,6 +11,7 @@ import math
 
 import numpy as np
 from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.node import Node
 
 from tplat_sensing.bag import cdr
@@ -21,6 +22,22 @@ from tplat_sensing.estimators.pose import EkfConfig, StreamingEkf, odometry_fiel
 from tplat_sensing.params import load_params
 
 AMPLIFIER_BLOCK = "tplat_msgs/msg/AmplifierBlock"
+
+
+def quiet_pub() -> PublisherEventCallbacks:
+    """No QoS event handlers on a publisher: each is one more entity in every wait set of the node's executor.
+
+    The sensing node's default handlers (two per publisher and subscription) were 12 of its 22
+    wait-set entities; the executor's per-wait cost grows with them (design notes sec. 16).
+    """
+    return PublisherEventCallbacks(use_default_callbacks=False)
+
+
+def quiet_sub() -> SubscriptionEventCallbacks:
+    """:func:`quiet_pub` for a subscription."""
+    return SubscriptionEventCallbacks(use_default_callbacks=False)
+
+
 #: history of the ``markers`` topic (visualization_msgs/MarkerArray, reliable, 30 Hz): a second
 MARKER_HISTORY = 30
 DEA_ESTIMATE = "tplat_msgs/msg/DeaEstimate"

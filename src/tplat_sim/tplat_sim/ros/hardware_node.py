@@ -50,7 +50,7 @@ from tplat_sensing.flags import AmpStatus
 from tplat_sensing.ros.diagnostics_pub import DiagnosticsPublisher
 from tplat_sensing.ros.managed import ManagedNode
 from tplat_sensing.ros.spin import run_node, spin_until_stopped
-from tplat_sensing.ros.stages import MARKER_HISTORY, PlatformMarkers
+from tplat_sensing.ros.stages import MARKER_HISTORY, PlatformMarkers, quiet_pub, quiet_sub
 from tplat_sim.offline import DEFAULT_BLOCK_SIZE, run_info
 from tplat_sim.outputs import OrderedQueue, block_messages
 from tplat_sim.plant import RigSimulator
@@ -159,27 +159,32 @@ class HardwareNode(ManagedNode):
         # flood test). Reliable delivery resends them; best-effort readers still match.
         block_qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
         own = self.own
-        self.pub_samples = own("publisher", self.create_publisher(AmplifierBlock, "amplifier/samples", block_qos))
+        self.pub_samples = own(
+            "publisher",
+            self.create_publisher(AmplifierBlock, "amplifier/samples", block_qos, event_callbacks=quiet_pub()),
+        )
         self.publish_truth = "ground_truth" in scene.outputs or scene.needs_camera
         truth_qos = QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE)
         self.pub_truth = (
-            own("publisher", self.create_publisher(PlantState, "ground_truth/state", truth_qos))
+            own("publisher", self.create_publisher(PlantState, "ground_truth/state", truth_qos, event_callbacks=quiet_pub()))
             if self.publish_truth else None
         )  # fmt: skip
         self.pub_camera = {}
         self.camera_markers = None
         if gp("camera") and scene.needs_camera:
-            self.pub_camera = {rel: own("publisher", self.create_publisher(msg, rel, qos_profile_sensor_data))
+            self.pub_camera = {rel: own("publisher", self.create_publisher(msg, rel, qos_profile_sensor_data, event_callbacks=quiet_pub()))
                                for rel, msg in (("camera/pose", PoseWithCovarianceStamped),
                                                 ("camera/dea_lengths", TrackedLengths))}  # fmt: skip
             # the platform where the camera sees it (its true geometry), 30 Hz, beside the estimate's markers
-            self.camera_markers = PlatformMarkers(own("publisher", self.create_publisher(MarkerArray, "markers",
-                                                                                         MARKER_HISTORY)),
-                                                  self.sim.params, "camera", f"{self.frame_prefix}base_link")  # fmt: skip
+            markers = own("publisher", self.create_publisher(MarkerArray, "markers", MARKER_HISTORY,
+                                                             event_callbacks=quiet_pub()))  # fmt: skip
+            self.camera_markers = PlatformMarkers(markers, self.sim.params, "camera", f"{self.frame_prefix}base_link")
         latched = QoSProfile(
             depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
         )
-        self.pub_info = own("publisher", self.create_publisher(String, "rig/info", latched))
+        self.pub_info = own(
+            "publisher", self.create_publisher(String, "rig/info", latched, event_callbacks=quiet_pub())
+        )
         info = {"run": run_info(self.sim, self.get_namespace(), self.block_size), "plant": self.sim.plant_record}
         self.pub_info.publish(String(data=json.dumps(info, default=float)))
         self._lock = threading.Lock()
@@ -188,10 +193,10 @@ class HardwareNode(ManagedNode):
         if self.live_commands:  # raw: a flood costs a time check per message, not a deserialisation
             # best effort (matches reliable and best-effort writers; the controller node's is best effort)
             own("subscription", self.create_subscription(VoltageCommand, "voltage_command", self._on_command,
-                                                         qos_profile_sensor_data, raw=True))  # fmt: skip
+                                                         qos_profile_sensor_data, raw=True, event_callbacks=quiet_sub()))  # fmt: skip
         self.t0_mono = 0.0
         self.lateness: list[float] = []
-        self.diag = DiagnosticsPublisher(self)
+        self.diag = DiagnosticsPublisher(self, event_callbacks=quiet_pub())
         own("publisher", self.diag.pub)
         self._period = {"blocks": 0, "status_bits": 0, "late_max_ms": 0.0}
         self._diag_cpu = (time.process_time(), time.monotonic(), 0)
