@@ -25,7 +25,6 @@ import math
 import struct
 from dataclasses import dataclass, field
 
-import numpy as np
 from numpy.typing import ArrayLike
 
 from tplat_sensing.params import TPlatformParams
@@ -74,47 +73,59 @@ def _yaw_quaternion(alpha: float) -> tuple[float, float, float, float]:
     return (0.0, 0.0, math.sin(alpha / 2), math.cos(alpha / 2))
 
 
-def _z_to(d: np.ndarray) -> tuple[float, float, float, float]:
-    """The quaternion turning the z axis (a cylinder's) onto the in-plane direction d."""
-    n = d / max(float(np.hypot(*d)), 1e-12)
-    axis = np.array([-n[1], n[0]])  # z x d, in the plane
+def _z_to(dx: float, dy: float) -> tuple[float, float, float, float]:
+    """The quaternion turning the z axis (a cylinder's) onto the in-plane direction (dx, dy)."""
+    norm = max(math.hypot(dx, dy), 1e-12)
     s = math.sqrt(0.5)
-    return (float(axis[0] * s), float(axis[1] * s), 0.0, s)
+    return (-dy / norm * s, dx / norm * s, 0.0, s)  # about z x d, by 90 degrees
 
 
-def _pt(v: np.ndarray) -> tuple[float, float, float]:
-    return (float(v[0]), float(v[1]), 0.0)
+#: the backbone's curve parameter and the cubic's shape functions at it (clamped beam, tip displacement and slope)
+_T = [k / (BACKBONE_POINTS - 1) for k in range(BACKBONE_POINTS)]
+_H_DISP = [3 * t * t - 2 * t**3 for t in _T]
+_H_SLOPE = [t**3 - t * t for t in _T]
 
 
 def platform_markers(q: ArrayLike, p: TPlatformParams, ns: str = "estimate") -> list[Marker]:
-    """The platform at pose q (SI) as markers 0..4 of namespace ``ns``: backbone, DEA 1, DEA 2, clamps, plate."""
-    qx, qy, alpha = (float(v) for v in np.asarray(q, float))
+    """The platform at pose q (SI) as markers 0..4 of namespace ``ns``: backbone, DEA 1, DEA 2, clamps, plate.
+
+    Plain floats (no numpy on 2-vectors: 5x cheaper, the same values as the kinematics of
+    :mod:`tplat_sensing.models.tplatform` to rounding; ``tests/test_markers.py``).
+    """
+    qx, qy, alpha = (float(v) for v in q)
     st = STYLES.get(ns, STYLES["estimate"])
     c, s = math.cos(alpha), math.sin(alpha)
-    R = np.array([[c, -s], [s, c]])
-    com = np.array([qx, p.l_b + p.b_top / 2 + qy])
-    upper = [com + R @ np.array([-p.w_1, p.b_top / 2 - p.v_1]), com + R @ np.array([p.w_2, p.b_top / 2 - p.v_2])]
-    lower = [np.array([-p.a_1, p.b_1]), np.array([p.a_2, p.b_2])]
-    tip = com + R @ np.array([0.0, -p.b_top / 2])
+    cx, cy = qx, p.l_b + p.b_top / 2 + qy  # the plate's centre of mass, (4.3)
+    rot = lambda x, y: (cx + c * x - s * y, cy + s * x + c * y)  # noqa: E731 - c + R(alpha) (x, y), (4.2)
+    upper = (rot(-p.w_1, p.b_top / 2 - p.v_1), rot(p.w_2, p.b_top / 2 - p.v_2))  # (4.4)-(4.6)
+    lower = ((-p.a_1, p.b_1), (p.a_2, p.b_2))
+    tip_x, tip_y = rot(0.0, -p.b_top / 2)
     slope = -math.tan(alpha)  # dx/dy of the backbone at the plate (its tangent turned by alpha)
-    t = np.linspace(0.0, 1.0, BACKBONE_POINTS)
-    bx = tip[0] * (3 * t**2 - 2 * t**3) + tip[1] * slope * (t**3 - t**2)
-    backbone = [(float(x), float(y), 0.0) for x, y in zip(bx, t * tip[1], strict=True)]
+    backbone = [
+        (tip_x * hd + tip_y * slope * hs, t * tip_y, 0.0) for t, hd, hs in zip(_T, _H_DISP, _H_SLOPE, strict=True)
+    ]
     out = [Marker(ns, 0, LINE_STRIP, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0), (0.0015, 0.0, 0.0), st.backbone, backbone)]
     clamps: list[tuple[float, float, float]] = []
     for j in range(2):
-        e = upper[j] - lower[j]
-        dist = float(np.hypot(*e))
+        (lx, ly), (ux, uy) = lower[j], upper[j]
+        ex, ey = ux - lx, uy - ly
+        dist = math.hypot(ex, ey)
         lcr = p.l_cr1 if j == 0 else p.l_cr2
-        n = e / max(dist, 1e-12)
-        l_de = max(dist - 2 * lcr, 1e-6)
+        nx, ny = ex / max(dist, 1e-12), ey / max(dist, 1e-12)
+        l_de = max(dist - 2 * lcr, 1e-6)  # (4.7)
         diameter = 2 * p.R_o[j] * math.sqrt(p.L_1[j] / l_de)
-        mid = lower[j] + n * (lcr + l_de / 2)
-        out.append(Marker(ns, 1 + j, CYLINDER, _pt(mid), _z_to(e), (diameter, diameter, l_de), st.dea))
-        clamps += [_pt(lower[j]), _pt(lower[j] + n * lcr), _pt(upper[j] - n * lcr), _pt(upper[j])]
+        m = lcr + l_de / 2
+        out.append(Marker(ns, 1 + j, CYLINDER, (lx + nx * m, ly + ny * m, 0.0), _z_to(ex, ey), (diameter, diameter, l_de),
+                          st.dea))  # fmt: skip
+        clamps += [
+            (lx, ly, 0.0),
+            (lx + nx * lcr, ly + ny * lcr, 0.0),
+            (ux - nx * lcr, uy - ny * lcr, 0.0),
+            (ux, uy, 0.0),
+        ]
     out.append(Marker(ns, 3, LINE_LIST, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0), (0.002, 0.0, 0.0), st.clamp, clamps))
     width = 2 * max(abs(p.w_1), abs(p.w_2)) + 0.004
-    out.append(Marker(ns, 4, CUBE, _pt(com), _yaw_quaternion(alpha), (width, max(p.b_top, 0.001), 0.02), st.plate))
+    out.append(Marker(ns, 4, CUBE, (cx, cy, 0.0), _yaw_quaternion(alpha), (width, max(p.b_top, 0.001), 0.02), st.plate))
     return out
 
 
@@ -157,8 +168,8 @@ def encode_marker_array(markers: list[Marker], stamp_ns: int, frame_id: str = "b
         w.pack(4, "iI", 0, 0)  # lifetime 0: until replaced
         w.b.append(0)  # frame_locked
         w.pack(4, "I", len(m.points))
-        for pt in m.points:
-            w.pack(8, "3d", *pt)
+        if m.points:  # consecutive Points stay 8-aligned: one pack for all of them
+            w.pack(8, f"{3 * len(m.points)}d", *(v for pt in m.points for v in pt))
         w.pack(4, "I", 0)  # colors
         w.string("")  # texture_resource
         w.header(0, "")  # texture (sensor_msgs/CompressedImage): header, format, data
