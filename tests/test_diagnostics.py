@@ -67,3 +67,24 @@ def test_hardware_and_controller_status_levels():
     assert _ctl().level == OK and _ctl(stale_poses=3).level == WARN
     s = _ctl(mode="safe_stop", stop_reason="pose stale for 25 ms")
     assert s.level == ERROR and "pose stale for 25 ms" in s.message
+
+
+def test_lengths_camera_and_recorder_status_levels():
+    from tplat_sensing.diagnostics import actuator_status, camera_status, recorder_status
+    from tplat_sensing.flags import DeaHealth
+
+    kw = {"name": "tplat/x: y", "hardware_id": "tplat"}
+    ok = actuator_status({"blocks": 500, "lost_blocks": 0, "health_bits": int(DeaHealth.CONVERGING)}, **kw)
+    assert (ok.level, ok.message) == (OK, "OK")  # converging after a start is not a fault
+    low = actuator_status({"blocks": 500, "health_bits": int(DeaHealth.LOW_EXCITATION | DeaHealth.SATURATED)}, **kw)
+    assert low.level == WARN and "injection missing" in low.message and "saturated" in low.message
+    assert actuator_status({"blocks": 0}, **kw).level == STALE
+    assert actuator_status({"blocks": 400, "lost_blocks": 100}, period_blocks=500, **kw).level == ERROR
+    assert camera_status({"frames": 120, "truth": 1000}, **kw).level == OK
+    assert camera_status({"frames": 0, "truth": 1000}, **kw).level == STALE
+    waiting = camera_status({"frames": 0, "truth": 0}, **kw)
+    assert waiting.level == OK and waiting.message == "waiting for ground_truth/state"
+    assert recorder_status({"messages": 3000, "topics": 9}, **kw).level == OK
+    assert recorder_status({"messages": 0, "topics": 9}, **kw).level == STALE
+    assert recorder_status({"messages": 10, "topics": 9, "skipped_topics": 1}, **kw).level == WARN
+    assert recorder_status({"messages": 10, "topics": 9, "error": "disk full"}, **kw).level == ERROR

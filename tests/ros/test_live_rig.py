@@ -257,6 +257,19 @@ def test_split_sensing_and_camera_node_variant(tmp_path, ros_env):
     assert info["/tplat/pose/odometry"]["count"] >= 1000 and info["/tplat/dea/estimates"]["count"] >= 1000
     assert info["/tplat/camera/pose"]["count"] >= 120
     assert info["/tplat/pose_ekf3/odometry"]["count"] >= 1000  # EKF3 (sdirk) on the same length estimates
+    # every node's status on /diagnostics (the recorder's own among them)
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.serialization import deserialize_message
+
+    statuses = [
+        s
+        for m in BagReader(bag).messages(["/diagnostics"])
+        for s in deserialize_message(m.data, DiagnosticArray).status
+    ]
+    names = {s.name for s in statuses}
+    assert {"tplat/lengths: lengths", "tplat/pose: pose", "tplat/pose_ekf3: pose", "tplat/camera: camera",
+            "tplat/recorder: bag", "tplat/hardware: amplifiers"} <= names, sorted(names)  # fmt: skip
+    assert any(s.level == b"\x00" for s in statuses if s.name == "tplat/lengths: lengths")
     # markers from the pose nodes and the camera node, each its namespace
     assert {ms[0].ns for _, _, ms in _marker_arrays(bag)} == {"estimate", "estimate_ekf3", "camera"}
 

@@ -22,6 +22,13 @@ Checks per node:
   CPU share as above.
 * controller: mode ``safe_stop``: ERROR (with its reason); poses found stale, unsafe
   commands replaced or switch aborts in the period: WARN.
+* lengths (the actuator stage alone): no block in the period: STALE; lost blocks as the
+  sensing node's; health bits in the period (low excitation, invalid samples, saturation):
+  WARN; CPU as above.
+* pose (the pose stage alone, split sensing): as the sensing node's pose status.
+* camera: no frame in the period once the ground truth flows: STALE.
+* recorder: nothing written in the period once recording: STALE; topics whose type cannot be
+  recorded: WARN; a write error: ERROR.
 """
 
 from __future__ import annotations
@@ -30,10 +37,10 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
-from tplat_sensing.flags import AMP_STATUS_TEXT
+from tplat_sensing.flags import AMP_STATUS_TEXT, DeaHealth
 
 __all__ = ["OK", "WARN", "ERROR", "STALE", "LEVEL_NAMES", "Thresholds", "Status", "pose_status", "hardware_status",
-           "controller_status"]  # fmt: skip
+           "controller_status", "actuator_status", "camera_status", "recorder_status"]  # fmt: skip
 
 OK, WARN, ERROR, STALE = 0, 1, 2, 3  # diagnostic_msgs/DiagnosticStatus levels
 LEVEL_NAMES = {OK: "OK", WARN: "WARN", ERROR: "ERROR", STALE: "STALE"}
@@ -165,4 +172,54 @@ def controller_status(f: dict[str, Any], *, name: str, hardware_id: str) -> Stat
         c.add(WARN, f"{f['unsafe_commands_replaced']} unsafe command(s) replaced")
     if f.get("switch_aborts"):
         c.add(WARN, f"{f['switch_aborts']} well switch(es) aborted")
+    return c.status(name, hardware_id, f)
+
+
+#: what each DEA health bit means, in the words of the lengths node's status (CONVERGING is not a fault)
+DEA_HEALTH_TEXT = {DeaHealth.LOW_EXCITATION: "sensing injection missing or weak (estimates held)",
+                   DeaHealth.INVALID_SAMPLES: "NaN/Inf samples skipped", DeaHealth.SATURATED: "amplifier saturated"}  # fmt: skip
+
+
+def actuator_status(f: dict[str, Any], *, name: str, hardware_id: str, period_blocks: int | None = None,
+                    th: Thresholds = Thresholds()) -> Status:  # fmt: skip
+    """The lengths node's status for one period: ``blocks``, ``lost_blocks`` and ``health_bits`` (OR over both
+    DEAs) in the period, ``cpu_share``."""
+    c = _Checks()
+    if not f.get("blocks"):
+        c.add(STALE, "no amplifier block in the period")
+    lost = int(f.get("lost_blocks") or 0)
+    if lost:
+        frac = lost / max(1, (period_blocks or lost))
+        c.add(ERROR if frac > th.lost_error_fraction else WARN, f"{lost} amplifier block(s) lost")
+    bits = int(f.get("health_bits") or 0)
+    for bit, what in DEA_HEALTH_TEXT.items():
+        if bits & bit:
+            c.add(WARN, what)
+    cpu = f.get("cpu_share")
+    if isinstance(cpu, (int, float)) and cpu > th.cpu_warn:
+        c.add(WARN, f"CPU {100 * cpu:.0f} % of a core")
+    return c.status(name, hardware_id, f)
+
+
+def camera_status(f: dict[str, Any], *, name: str, hardware_id: str) -> Status:
+    """The camera node's status for one period: ``frames`` published and ``truth`` messages received."""
+    c = _Checks()
+    if f.get("truth") and not f.get("frames"):
+        c.add(STALE, "ground truth arrives but no camera frame was published")
+    status = c.status(name, hardware_id, f)
+    if not f.get("truth") and not f.get("frames"):
+        status.message = "waiting for ground_truth/state"
+    return status
+
+
+def recorder_status(f: dict[str, Any], *, name: str, hardware_id: str) -> Status:
+    """The recorder's status for one period: ``messages`` written, ``topics`` recorded, ``skipped_topics``
+    (types it cannot record), ``error`` (the last write error, if any)."""
+    c = _Checks()
+    if f.get("error"):
+        c.add(ERROR, f"write failed: {f['error']}")
+    if f.get("topics") and not f.get("messages"):
+        c.add(STALE, "nothing written in the period")
+    if f.get("skipped_topics"):
+        c.add(WARN, f"{f['skipped_topics']} topic(s) of a type it cannot record")
     return c.status(name, hardware_id, f)

@@ -5,7 +5,9 @@ publishes ``dea/estimates`` (tplat_msgs/DeaEstimate): per DEA the length,
 capacitance, series resistance, actuation voltage and health, once per
 injection period (1 kHz by default, ``output_decimation`` = 1), each stamped
 with the time of the last sample it describes. Lost blocks (sequence gaps) are
-counted in every message and logged at most once per second.
+counted in every message and logged at most once per second. ``/diagnostics`` (1 Hz): the
+stage's status (:func:`tplat_sensing.diagnostics.actuator_status`: blocks, lost blocks,
+health bits, CPU).
 
 The work is :class:`tplat_sensing.estimators.actuator.ActuatorEstimator`, the
 same code ``tplat replay --stage lengths`` runs.
@@ -16,12 +18,15 @@ from __future__ import annotations
 import sys
 import time
 
+import numpy as np
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
 from tplat_msgs.msg import AmplifierBlock, DeaEstimate
 from tplat_sensing.bag import cdr
+from tplat_sensing.diagnostics import actuator_status
+from tplat_sensing.ros.diagnostics_pub import DiagnosticsPublisher
 from tplat_sensing.ros.spin import run_node
 from tplat_sensing.ros.stages import (
     actuator_stage,
@@ -72,6 +77,11 @@ class LengthsNode(Node):
         self.count = 0
         self.log_lost = LostBlockLog(self)
         self.pub = self.create_publisher(DeaEstimate, "dea/estimates", STREAM_HISTORY, event_callbacks=quiet_pub())
+        self.diag = DiagnosticsPublisher(self, event_callbacks=quiet_pub())
+        self._period = {"blocks": 0, "health_bits": 0}
+        self.lost, self._lost_reported = 0, 0
+        self._cpu = (time.process_time(), time.monotonic())
+        self.create_timer(1.0, self._diagnostics)
         self.create_subscription(
             AmplifierBlock, "amplifier/samples", self._on_block, BLOCK_QOS, raw=True, event_callbacks=quiet_sub()
         )
@@ -84,10 +94,25 @@ class LengthsNode(Node):
             return
         out = self.estimator.process(*block)
         self.log_lost(out.lost_blocks)
+        self.lost = int(out.lost_blocks)
+        self._period["blocks"] += 1
+        if len(out):
+            self._period["health_bits"] |= int(np.bitwise_or.reduce(out.health, axis=None))
         for r in range(len(out)):
             self.count += 1
             if self.count % self.decimation == 0:
                 self.pub.publish(dea_estimate_cdr(out, r, self.frame_id))
+
+    def _diagnostics(self) -> None:
+        """/diagnostics: the actuator stage over the last second (tplat_sensing.diagnostics.actuator_status)."""
+        period, self._period = self._period, {"blocks": 0, "health_bits": 0}
+        (cpu0, wall0), (cpu, wall) = self._cpu, (time.process_time(), time.monotonic())
+        self._cpu = (cpu, wall)
+        fields = {**period, "lost_blocks": self.lost - self._lost_reported, "lost_blocks_total": self.lost,
+                  "cpu_share": (cpu - cpu0) / max(wall - wall0, 1e-9)}  # fmt: skip
+        self._lost_reported = self.lost
+        self.diag.publish([actuator_status(fields, name=self.diag.name("lengths"), hardware_id=self.diag.hardware_id,
+                                           period_blocks=int((wall - wall0) * 500))])  # fmt: skip
 
 
 def main(args: list[str] | None = None) -> int:

@@ -8,6 +8,8 @@ publishes per update:
   ``top_plate``. Pose and twist with the EKF covariance; unobserved entries are zero.
 * ``markers`` (visualization_msgs/MarkerArray, 30 Hz): the platform at the estimate (namespace
   ``estimate``; ``estimate_ekf3`` for a node named pose_ekf3);
+* ``/diagnostics`` (diagnostic_msgs/DiagnosticArray, 1 Hz): the pose stage's status, as the sensing
+  node's (:func:`tplat_sensing.diagnostics.pose_status`);
 * ``pose/diagnostics`` (std_msgs/String, JSON, 10 Hz): smallest eigenvalue of P, last
   NIS, resets, rejected (out-of-order) measurements.
 
@@ -19,6 +21,7 @@ from __future__ import annotations
 
 import json
 import sys
+import time
 
 import numpy as np
 from nav_msgs.msg import Odometry
@@ -31,6 +34,8 @@ from visualization_msgs.msg import MarkerArray
 
 from tplat_msgs.msg import DeaEstimate
 from tplat_sensing.bag import cdr
+from tplat_sensing.diagnostics import pose_status
+from tplat_sensing.ros.diagnostics_pub import DiagnosticsPublisher
 from tplat_sensing.ros.lengths_node import STREAM_HISTORY
 from tplat_sensing.ros.spin import run_node
 from tplat_sensing.ros.stages import (
@@ -65,7 +70,8 @@ class PoseNode(Node):
         self.ekf = pose_stage(self, load_calibration(self))
         self.pub = self.create_publisher(Odometry, "pose/odometry", STREAM_HISTORY, event_callbacks=quiet_pub())
         self.pub_diag = self.create_publisher(String, "pose/diagnostics", 10, event_callbacks=quiet_pub())
-        self.markers = PlatformMarkers(self.create_publisher(MarkerArray, "markers", MARKER_HISTORY, event_callbacks=quiet_pub()), self.ekf.params,
+        markers = self.create_publisher(MarkerArray, "markers", MARKER_HISTORY, event_callbacks=quiet_pub())
+        self.markers = PlatformMarkers(markers, self.ekf.params,
                                        self.get_name().replace("pose_", "estimate_").replace("pose", "estimate"),
                                        self.frame_id)  # fmt: skip
         # a 2 s queue (2000 estimates of under 200 B): a stall of the node (a cache load, both cores busy)
@@ -76,6 +82,11 @@ class PoseNode(Node):
         self.create_service(Trigger, "pose/reset", self._on_reset)
         self.create_timer(0.1, self._diagnostics)
         self.stats = PoseStats(self.ekf)
+        self.diag = DiagnosticsPublisher(self, event_callbacks=quiet_pub())
+        self.lost, self.latency_ms = 0, []
+        self._diag_last: dict[str, int] = {}
+        self._cpu = (time.process_time(), time.monotonic())
+        self.create_timer(1.0, self._status)
 
     def _on_reset(self, _req: Trigger.Request, resp: Trigger.Response) -> Trigger.Response:
         self.ekf.reset()
@@ -96,9 +107,28 @@ class PoseNode(Node):
         self.stats.record(P)
         self.pub.publish(odo)
         self.markers.publish(stamp, q)
+        self.lost = int(m["lost_blocks"])
+        self.latency_ms.append((time.time_ns() - stamp) / 1e6)
 
     def _diagnostics(self) -> None:
         self.pub_diag.publish(String(data=json.dumps(self.stats.fields())))
+
+    def _status(self) -> None:
+        """/diagnostics: the pose stage over the last second, as the sensing node's (diagnostics.pose_status)."""
+        (cpu0, wall0), (cpu, wall) = self._cpu, (time.process_time(), time.monotonic())
+        self._cpu = (cpu, wall)
+        f = self.stats.fields()
+        last, self._diag_last = (
+            self._diag_last,
+            {"updates": f["updates"], "resets": f["resets"], "lost_blocks": self.lost},
+        )
+        lat, self.latency_ms = self.latency_ms, []
+        fields = {**{k: v - last.get(k, 0) for k, v in self._diag_last.items()}, "min_p_eigenvalue": f["min_p_eigenvalue"],
+                  "last_nis": f["last_nis"], "latency_p99_ms": float(np.percentile(lat, 99)) if lat else None,
+                  "cpu_share": (cpu - cpu0) / max(wall - wall0, 1e-9), "resets_total": f["resets"],
+                  "estimator": f"{self.ekf.cfg.estimator} ({self.ekf.cfg.integrator})"}  # fmt: skip
+        self.diag.publish([pose_status(fields, name=self.diag.name("pose"), hardware_id=self.diag.hardware_id,
+                                       period_blocks=int((wall - wall0) * 500))])  # fmt: skip
 
 
 def main(args: list[str] | None = None) -> int:

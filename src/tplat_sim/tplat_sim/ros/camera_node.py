@@ -7,7 +7,9 @@ each frame ``latency`` after its capture time:
   ``base_link`` (REP 103/105; x-y plane = the thesis' plane, alpha = yaw about z),
 * ``camera/dea_lengths`` (tplat_msgs/TrackedLengths): pivot-to-pivot distances;
 * ``markers`` (visualization_msgs/MarkerArray, 30 Hz): the platform where the camera sees it
-  (namespace ``camera``, the true geometry).
+  (namespace ``camera``, the true geometry);
+* ``/diagnostics`` (1 Hz): frames published, ground truth received
+  (:func:`tplat_sensing.diagnostics.camera_status`).
 
 The model is :class:`tplat_sim.camera.CameraStub`, the same one ``tplat sim``
 uses, with the same noise stream for the same seed. For evaluation only.
@@ -28,6 +30,8 @@ from visualization_msgs.msg import MarkerArray
 
 from tplat_msgs.msg import PlantState, TrackedLengths
 from tplat_sensing.bag import cdr
+from tplat_sensing.diagnostics import camera_status
+from tplat_sensing.ros.diagnostics_pub import DiagnosticsPublisher
 from tplat_sensing.ros.spin import run_node
 from tplat_sensing.ros.stages import MARKER_HISTORY, PlatformMarkers
 from tplat_sim.camera import CameraStub
@@ -67,11 +71,20 @@ class CameraNode(Node):
         self.markers = PlatformMarkers(self.create_publisher(MarkerArray, "markers", MARKER_HISTORY), plant, "camera",
                                        f"{self.frame_prefix}base_link")  # fmt: skip
         self.create_timer(0.005, self._release)  # frames are also released on each truth message
+        self.diag = DiagnosticsPublisher(self)
+        self._period = {"frames": 0, "truth": 0}
+        self.create_timer(1.0, self._diagnostics)
+
+    def _diagnostics(self) -> None:
+        """/diagnostics: frames published and truth received in the last second (diagnostics.camera_status)."""
+        period, self._period = self._period, {"frames": 0, "truth": 0}
+        self.diag.publish([camera_status(period, name=self.diag.name("camera"), hardware_id=self.diag.hardware_id)])
 
     def _on_truth(self, data: bytes) -> None:
         m = cdr.decode("tplat_msgs/msg/PlantState", data)
         stamp = m["header"]["stamp_ns"]
         self.received += 1
+        self._period["truth"] += 1
         if self.epoch_ns is None:
             self.epoch_ns = stamp  # the first truth sample is sample 0 of the scene
         t = (stamp - self.epoch_ns) / 1e9
@@ -90,6 +103,7 @@ class CameraNode(Node):
             _due, _n, rel, payload = heapq.heappop(self.pending)
             (self.pub_pose if rel == "camera/pose" else self.pub_len).publish(payload)
             if rel == "camera/pose":
+                self._period["frames"] += 1
                 pose = cdr.decode("geometry_msgs/msg/PoseWithCovarianceStamped", payload)
                 (x, y, _), (_, _, qz, qw) = pose["position"], pose["orientation"]
                 self.markers.publish(int(pose["header"]["stamp_ns"]), (x, y, 2.0 * math.atan2(qz, qw)))

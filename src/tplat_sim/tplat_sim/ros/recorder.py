@@ -6,7 +6,9 @@ CDR bytes as received, with log time = receive time. The bag is flushed every
 0.5 s (chunk closed, file flushed, metadata.yaml rewritten), so a recorder
 killed with SIGKILL loses at most the last half second. SIGINT/SIGTERM close
 the bag cleanly. The latched ``rig/info`` message (scene, seeds, plant draw) is
-stored in the bag's custom data as well, as ``tplat sim`` does.
+stored in the bag's custom data as well, as ``tplat sim`` does. It publishes its own status on
+``/diagnostics`` (1 Hz: messages written, topics, topics of a type it cannot record;
+:func:`tplat_sensing.diagnostics.recorder_status`), which it records too.
 """
 
 from __future__ import annotations
@@ -29,6 +31,8 @@ from rclpy.signals import SignalHandlerOptions
 from tplat_sensing.bag import cdr
 from tplat_sensing.bag.schemas import schema_text
 from tplat_sensing.bag.writer import QOS_RELIABLE, QOS_SENSOR_DATA, BagWriteError, BagWriter
+from tplat_sensing.diagnostics import recorder_status
+from tplat_sensing.ros.diagnostics_pub import DiagnosticsPublisher
 
 IGNORED = ("/rosout", "/parameter_events")
 #: topics outside the namespace that a recording of a platform keeps: /diagnostics (every node's status
@@ -51,7 +55,18 @@ class Recorder(Node):
         self.subs: dict[str, object] = {}
         self.count = 0
         self.create_timer(0.2, self._discover)
+        self.diag = DiagnosticsPublisher(self)
+        self._diag_count = 0
+        self.create_timer(1.0, self._diagnostics)
         self._discover()
+
+    def _diagnostics(self) -> None:
+        """/diagnostics: what was written in the last second (tplat_sensing.diagnostics.recorder_status)."""
+        fields = {"messages": self.count - self._diag_count, "messages_total": self.count,
+                  "topics": sum(s is not None for s in self.subs.values()),
+                  "skipped_topics": sum(s is None for s in self.subs.values())}  # fmt: skip
+        self._diag_count = self.count
+        self.diag.publish([recorder_status(fields, name=self.diag.name("bag"), hardware_id=self.diag.hardware_id)])
 
     def _discover(self) -> None:
         for name, types in self.get_topic_names_and_types():
