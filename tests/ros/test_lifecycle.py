@@ -53,6 +53,13 @@ def test_configure_activate_deactivate_cleanup_shutdown(ros_env):
         assert node.count_publishers("/tplat/pose/odometry") == 0  # construction makes no entity
         assert client.change([sensing, hardware], "configure") == {sensing: True, hardware: True}
         assert client.state([sensing, hardware]) == {sensing: "inactive", hardware: "inactive"}
+        # the same from the command line (tplat lifecycle, for want of ros2 lifecycle)
+        cli = subprocess.run([sys.executable, "-m", "tplat_sensing.cli", "lifecycle", sensing], capture_output=True,
+                             text=True, timeout=60, env=ros_env)  # fmt: skip
+        assert cli.returncode == 0 and cli.stdout.strip() == "/tplat/sensing: inactive", cli.stderr
+        gone = subprocess.run([sys.executable, "-m", "tplat_sensing.cli", "lifecycle", "/tplat/nobody", "activate",
+                               "--timeout", "1"], capture_output=True, text=True, timeout=60, env=ros_env)  # fmt: skip
+        assert gone.returncode == 1 and "no managed node /tplat/nobody answers" in gone.stderr
         spin(0.5)
         assert not poses  # configured, not active: nothing published
         assert client.change([sensing], "activate")[sensing] and client.change([hardware], "activate")[hardware]

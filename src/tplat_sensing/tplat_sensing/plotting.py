@@ -11,6 +11,17 @@ from tplat_sensing.fileio import atomic_savefig
 __all__ = ["plot_pose_estimate", "plot_platform_view"]
 
 
+def _save(fig: object, png: str | Path, dpi: int) -> Path:
+    """Write ``fig`` to ``png`` (its folder made, atomically) and close it."""
+    import matplotlib.pyplot as plt
+
+    out = Path(png)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    atomic_savefig(fig, out, dpi=dpi)
+    plt.close(fig)
+    return out
+
+
 def plot_pose_estimate(t_est: np.ndarray, q_est: np.ndarray, t_cam: np.ndarray, q_cam: np.ndarray,
                        png: str | Path, title: str) -> Path:  # fmt: skip
     """Fig. 5.7-style: camera (truth) vs estimate per DoF, and the error, over time (t in s)."""
@@ -35,12 +46,7 @@ def plot_pose_estimate(t_est: np.ndarray, q_est: np.ndarray, t_cam: np.ndarray, 
     axes[0, 0].set_title(title)
     axes[-1, 0].set_xlabel("t [s]")
     axes[-1, 1].set_xlabel("t [s]")
-    fig.tight_layout()
-    out = Path(png)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    atomic_savefig(fig, out, dpi=110)
-    plt.close(fig)
-    return out
+    return _save(fig, png, dpi=110)
 
 
 def plot_platform_view(frames: list[tuple[float, list]], png: str | Path, title: str) -> Path:
@@ -91,9 +97,4 @@ def plot_platform_view(frames: list[tuple[float, list]], png: str | Path, title:
         ax.autoscale_view()
     axes[0, 0].set_ylabel("y [mm]")
     fig.suptitle(title, fontsize=10)
-    fig.tight_layout()
-    out = Path(png)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    atomic_savefig(fig, out, dpi=130)
-    plt.close(fig)
-    return out
+    return _save(fig, png, dpi=130)

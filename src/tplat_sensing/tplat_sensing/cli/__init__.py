@@ -19,7 +19,7 @@ from collections.abc import Callable, Sequence
 from importlib.metadata import entry_points
 from typing import Any
 
-from tplat_sensing.cli import bag, calibrate, replay
+from tplat_sensing.cli import bag, calibrate, lifecycle, replay
 from tplat_sensing.cli.common import exit_status, report
 
 __all__ = ["COMMAND_GROUP", "build_parser", "main"]
@@ -55,7 +55,7 @@ def build_parser(extra: Sequence[Register] = ()) -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="tplat", description="tplat: self-sensing T-Platform tools", epilog=epilog)
     sub = ap.add_subparsers(dest="command", required=True)
     groups: dict[str, Any] = {}
-    for group in (bag, calibrate, replay):  # tplat_sensing's own verb groups
+    for group in (bag, calibrate, replay, lifecycle):  # tplat_sensing's own verb groups
         group.register(sub, groups)
     for register in plugins:
         register(sub, groups)

@@ -7,14 +7,17 @@ Transitions go to several nodes at once (their configures load kernels in parall
 
 from __future__ import annotations
 
+import os
 import time
 from collections.abc import Callable
 
+import rclpy
 from lifecycle_msgs.srv import ChangeState, GetState
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
 
-__all__ = ["LifecycleClient", "TRANSITIONS"]
+__all__ = ["LifecycleClient", "TRANSITIONS", "query"]
 
 #: the transition labels of ROS 2's managed-node state machine that a manager sends
 TRANSITIONS = ("configure", "activate", "deactivate", "cleanup", "shutdown")
@@ -71,3 +74,21 @@ class LifecycleClient:
         """The current state label of each node ('unconfigured', 'inactive', 'active', 'finalized'), None if no answer."""
         reqs = {f: (self._clients(f)[1], GetState.Request()) for f in fqns}
         return {f: (r.current_state.label if r is not None else None) for f, r in self._call(reqs, timeout).items()}
+
+
+def query(fqn: str, transition: str | None = None, timeout: float = 10.0) -> tuple[str | None, bool]:
+    """``tplat lifecycle``: send ``transition`` (if any) to one node from a short-lived node of this process,
+    then read its state. Returns (state label or None if the node did not answer, transition succeeded)."""
+    context = rclpy.Context()
+    rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
+    node = rclpy.create_node(f"tplat_lifecycle_{os.getpid()}", context=context)
+    client = LifecycleClient(node)
+    try:
+        if client.wait_for([fqn], timeout):
+            return None, False
+        ok = client.change([fqn], transition, timeout)[fqn] if transition else True
+        return client.state([fqn], timeout)[fqn], ok
+    finally:
+        client.executor.shutdown()
+        node.destroy_node()
+        rclpy.shutdown(context=context)
