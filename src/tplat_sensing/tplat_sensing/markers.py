@@ -30,7 +30,7 @@ from numpy.typing import ArrayLike
 from tplat_sensing.params import TPlatformParams
 
 __all__ = ["MARKER_ARRAY", "MAX_RATE_HZ", "Marker", "platform_markers", "encode_marker_array", "decode_marker_array",
-           "RateLimit", "STYLES"]  # fmt: skip
+           "RateLimit", "MarkerStream", "STYLES"]  # fmt: skip
 
 MARKER_ARRAY = "visualization_msgs/msg/MarkerArray"
 MAX_RATE_HZ = 30.0
@@ -261,3 +261,19 @@ class RateLimit:
             return False
         self.last = int(stamp_ns)
         return True
+
+
+class MarkerStream:
+    """One namespace's platform markers, at most ``rate_hz`` on the stamps: what the nodes and ``replay --out`` publish.
+
+    ``due(stamp_ns)`` takes the rate slot (check it before decoding a pose); ``encode(stamp_ns, q)``
+    is the serialized MarkerArray of the platform at q, stamped ``stamp_ns`` in ``frame_id``.
+    """
+
+    def __init__(self, params: TPlatformParams, ns: str, frame_id: str = "base_link",
+                 rate_hz: float = MAX_RATE_HZ) -> None:  # fmt: skip
+        self.params, self.ns, self.frame_id = params, ns, frame_id
+        self.due = RateLimit(rate_hz)
+
+    def encode(self, stamp_ns: int, q: ArrayLike) -> bytes:
+        return encode_marker_array(platform_markers(q, self.params, self.ns), stamp_ns, self.frame_id)

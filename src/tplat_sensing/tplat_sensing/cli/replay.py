@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 from pathlib import Path
 from typing import Any
@@ -73,21 +72,22 @@ class _OdometrySink:
     def __init__(self, args: argparse.Namespace) -> None:
         from tplat_sensing.bag.reader import BagReader
         from tplat_sensing.bag.writer import QOS_RELIABLE, BagWriter
-        from tplat_sensing.markers import MARKER_ARRAY, RateLimit
+        from tplat_sensing.markers import MARKER_ARRAY, MarkerStream
 
         self.args = args
         custom = BagReader(args.bag).peek_custom_data()
-        self.params = calibration_for_bag(args.calib, custom).apply_to(load_params(args.params))
+        params = calibration_for_bag(args.calib, custom).apply_to(load_params(args.params))
+        self.markers = {ns: MarkerStream(params, ns) for ns in ("estimate", "camera")}
         self.w = BagWriter(args.out, overwrite=args.force, atomic=True)
         self.w.add_topic(self.PRE + "pose/odometry", "nav_msgs/msg/Odometry", QOS_RELIABLE)
         self.w.add_topic(self.PRE + "camera/pose", "geometry_msgs/msg/PoseWithCovarianceStamped")
         self.w.add_topic(self.PRE + "markers", MARKER_ARRAY, QOS_RELIABLE)
-        self.marker_rate = RateLimit()
 
-    def _markers(self, stamp: int, q: Any, ns: str) -> None:
-        from tplat_sensing.markers import encode_marker_array, platform_markers
-
-        self.w.write(self.PRE + "markers", stamp, encode_marker_array(platform_markers(q, self.params, ns), stamp))
+    def _markers(self, ns: str, stamp: int, q: Any, log_time: int) -> None:
+        """The platform at q in namespace ns, if one is due at stamp (<= 30 Hz), written at log_time."""
+        stream = self.markers[ns]
+        if stream.due(stamp):
+            self.w.write(self.PRE + "markers", log_time, stream.encode(stamp, q))
 
     def __call__(self, piece: Any, _window: Any) -> None:
         from tplat_sensing.bag import cdr
@@ -107,23 +107,20 @@ class _OdometrySink:
             stamp = int(piece.t_ns[k])
             msg = {"header": {"stamp_ns": stamp, "frame_id": "base_link"}, "child_frame_id": "top_plate", **fields}
             self.w.write(self.PRE + "pose/odometry", stamp, cdr.encode("nav_msgs/msg/Odometry", msg))
-            if self.marker_rate(stamp):
-                self._markers(stamp, piece.q[k], "estimate")
+            self._markers("estimate", stamp, piece.q[k], stamp)
 
     def close(self, res: dict) -> Path:
-        from tplat_sensing.bag import cdr
+        from tplat_sensing.bag import bulk
         from tplat_sensing.bag.reader import BagReader
-        from tplat_sensing.markers import RateLimit
+        from tplat_sensing.control import yaw_of
 
-        rate = RateLimit()
         for b in BagReader(self.args.bag).batches([self.PRE + "camera/pose"]):
+            f, bad = bulk.decode_many(b.msgtype, b.buf, b.start, b.length)  # the poses of the chunk at once
             for i in range(len(b)):
                 self.w.write(self.PRE + "camera/pose", int(b.log_time_ns[i]), b.payload(i))
-                m = cdr.decode("geometry_msgs/msg/PoseWithCovarianceStamped", b.payload(i))
-                stamp = int(m["header"]["stamp_ns"])
-                if rate(stamp):
-                    (x, y, _), (_, _, qz, qw) = m["position"], m["orientation"]
-                    self._markers(int(b.log_time_ns[i]), (x, y, 2 * math.atan2(qz, qw)), "camera")
+                if not bad[i]:
+                    q = (f["position"][i, 0], f["position"][i, 1], yaw_of(f["orientation"][i]))
+                    self._markers("camera", int(f["header.stamp_ns"][i]), q, int(b.log_time_ns[i]))
         keep = ("estimator", "integrator", "rate_hz", "rms", "bag", "calibration", "noise")
         self.w.set_custom_data("tplat_replay", {k: v for k, v in res.items() if k in keep})
         self.w.close()

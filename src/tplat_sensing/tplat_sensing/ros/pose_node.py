@@ -35,13 +35,13 @@ from visualization_msgs.msg import MarkerArray
 from tplat_msgs.msg import DeaEstimate
 from tplat_sensing.bag import cdr
 from tplat_sensing.diagnostics import pose_status
+from tplat_sensing.markers import MarkerStream
 from tplat_sensing.ros.diagnostics_pub import DiagnosticsPublisher
 from tplat_sensing.ros.lengths_node import STREAM_HISTORY
 from tplat_sensing.ros.spin import run_node
 from tplat_sensing.ros.stages import (
     DEA_ESTIMATE,
     MARKER_HISTORY,
-    PlatformMarkers,
     PoseStats,
     declare_common,
     declare_pose_parameters,
@@ -70,10 +70,9 @@ class PoseNode(Node):
         self.ekf = pose_stage(self, load_calibration(self))
         self.pub = self.create_publisher(Odometry, "pose/odometry", STREAM_HISTORY, event_callbacks=quiet_pub())
         self.pub_diag = self.create_publisher(String, "pose/diagnostics", 10, event_callbacks=quiet_pub())
-        markers = self.create_publisher(MarkerArray, "markers", MARKER_HISTORY, event_callbacks=quiet_pub())
-        self.markers = PlatformMarkers(markers, self.ekf.params,
-                                       self.get_name().replace("pose_", "estimate_").replace("pose", "estimate"),
-                                       self.frame_id)  # fmt: skip
+        self.pub_markers = self.create_publisher(MarkerArray, "markers", MARKER_HISTORY, event_callbacks=quiet_pub())
+        self.markers = MarkerStream(self.ekf.params, self.get_name().replace("pose_", "estimate_").replace("pose", "estimate"),
+                                    self.frame_id)  # fmt: skip
         # a 2 s queue (2000 estimates of under 200 B): a stall of the node (a cache load, both cores busy)
         # must not drop estimates; 0.2 s (the old depth) lost 60 % of a 1.5 s run once on a fresh clone
         self.create_subscription(DeaEstimate, "dea/estimates", self._on_estimate,
@@ -106,7 +105,8 @@ class PoseNode(Node):
             return
         self.stats.record(P)
         self.pub.publish(odo)
-        self.markers.publish(stamp, q)
+        if self.markers.due(stamp):
+            self.pub_markers.publish(self.markers.encode(stamp, q))
         self.lost = int(m["lost_blocks"])
         self.latency_ms.append((time.time_ns() - stamp) / 1e6)
 

@@ -43,6 +43,7 @@ from visualization_msgs.msg import MarkerArray
 from tplat_msgs.msg import AmplifierBlock, DeaEstimate, EstimatorHealth
 from tplat_sensing.bag import cdr
 from tplat_sensing.diagnostics import pose_status
+from tplat_sensing.markers import MarkerStream
 from tplat_sensing.ros.diagnostics_pub import DiagnosticsPublisher
 from tplat_sensing.ros.lengths_node import BLOCK_QOS, STREAM_HISTORY, LostBlockLog
 from tplat_sensing.ros.managed import ManagedNode
@@ -51,7 +52,6 @@ from tplat_sensing.ros.spin import run_node
 from tplat_sensing.ros.stages import (
     MARKER_HISTORY,
     LatencyHistogram,
-    PlatformMarkers,
     PoseStats,
     actuator_stage,
     dea_estimate_cdr,
@@ -101,8 +101,8 @@ class SensingNode(ManagedNode):
         self.pub = lpub(Odometry, "pose/odometry", STREAM_HISTORY)
         self.pub_health = lpub(EstimatorHealth, "pose/health", STREAM_HISTORY) if publish_health else None
         self.pub_diag = own("publisher", self.create_publisher(String, "pose/diagnostics", 10, event_callbacks=q()))
-        self.markers = PlatformMarkers(lpub(MarkerArray, "markers", MARKER_HISTORY), self.ekf.params, "estimate",
-                                       self.frame_id)  # fmt: skip
+        self.pub_markers = lpub(MarkerArray, "markers", MARKER_HISTORY)
+        self.markers = MarkerStream(self.ekf.params, "estimate", self.frame_id)
         own("subscription", self.create_subscription(AmplifierBlock, "amplifier/samples", self._on_block, BLOCK_QOS,
                                                      raw=True, event_callbacks=quiet_sub()))  # fmt: skip
         own("service", self.create_service(Trigger, "pose/reset", self._on_reset))
@@ -157,7 +157,8 @@ class SensingNode(ManagedNode):
                                                     "nis": self.ekf.last_nis, "resets": self.ekf.resets,
                                                     "updates": self.stats.updates + 1}))  # fmt: skip
             self.pub.publish(odo)
-            self.markers.publish(stamp, q)
+            if self.markers.due(stamp):
+                self.pub_markers.publish(self.markers.encode(stamp, q))
             now = time.time_ns()
             self.latency_ns.append(now - stamp)
             self.processing_ns.append(now - t_cb)

@@ -191,23 +191,3 @@ def pose_step_cdr(ekf: StreamingEkf, stamp_ns: int, length: np.ndarray, voltage:
     msg = {"header": {"stamp_ns": stamp_ns, "frame_id": frame_id}, "child_frame_id": child_frame_id,
            **odometry_fields(ekf.cfg.estimator, q, x, P)}  # fmt: skip
     return cdr.encode(ODOMETRY, msg), P, q
-
-
-class PlatformMarkers:
-    """``markers`` (visualization_msgs/MarkerArray): the platform at the newest pose, at most 30 Hz on the stamps.
-
-    ``publish(stamp_ns, q)`` draws it (:func:`tplat_sensing.markers.platform_markers`) when the
-    rate allows; the publisher is the node's (a lifecycle one in managed nodes).
-    """
-
-    def __init__(self, publisher: object, params: object, ns: str, frame_id: str) -> None:
-        from tplat_sensing.markers import RateLimit
-
-        self.pub, self.params, self.ns, self.frame_id = publisher, params, ns, frame_id
-        self.rate = RateLimit()
-
-    def publish(self, stamp_ns: int, q: np.ndarray) -> None:
-        from tplat_sensing.markers import encode_marker_array, platform_markers
-
-        if self.rate(stamp_ns):
-            self.pub.publish(encode_marker_array(platform_markers(q, self.params, self.ns), stamp_ns, self.frame_id))

@@ -18,7 +18,6 @@ uses, with the same noise stream for the same seed. For evaluation only.
 from __future__ import annotations
 
 import heapq
-import math
 import sys
 import time
 
@@ -30,10 +29,12 @@ from visualization_msgs.msg import MarkerArray
 
 from tplat_msgs.msg import PlantState, TrackedLengths
 from tplat_sensing.bag import cdr
+from tplat_sensing.control import yaw_of
 from tplat_sensing.diagnostics import camera_status
+from tplat_sensing.markers import MarkerStream
 from tplat_sensing.ros.diagnostics_pub import DiagnosticsPublisher
 from tplat_sensing.ros.spin import run_node
-from tplat_sensing.ros.stages import MARKER_HISTORY, PlatformMarkers
+from tplat_sensing.ros.stages import MARKER_HISTORY
 from tplat_sim.camera import CameraStub
 from tplat_sim.outputs import camera_messages
 from tplat_sim.plant import CameraConfig, RigSimulator, _from_dict
@@ -68,8 +69,8 @@ class CameraNode(Node):
         self.pub_len = self.create_publisher(TrackedLengths, "camera/dea_lengths", qos_profile_sensor_data)
         qos = QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE)
         self.create_subscription(PlantState, "ground_truth/state", self._on_truth, qos, raw=True)
-        self.markers = PlatformMarkers(self.create_publisher(MarkerArray, "markers", MARKER_HISTORY), plant, "camera",
-                                       f"{self.frame_prefix}base_link")  # fmt: skip
+        self.pub_markers = self.create_publisher(MarkerArray, "markers", MARKER_HISTORY)
+        self.markers = MarkerStream(plant, "camera", f"{self.frame_prefix}base_link")
         self.create_timer(0.005, self._release)  # frames are also released on each truth message
         self.diag = DiagnosticsPublisher(self)
         self._period = {"frames": 0, "truth": 0}
@@ -105,8 +106,10 @@ class CameraNode(Node):
             if rel == "camera/pose":
                 self._period["frames"] += 1
                 pose = cdr.decode("geometry_msgs/msg/PoseWithCovarianceStamped", payload)
-                (x, y, _), (_, _, qz, qw) = pose["position"], pose["orientation"]
-                self.markers.publish(int(pose["header"]["stamp_ns"]), (x, y, 2.0 * math.atan2(qz, qw)))
+                stamp = int(pose["header"]["stamp_ns"])
+                if self.markers.due(stamp):
+                    q = (pose["position"][0], pose["position"][1], yaw_of(pose["orientation"]))
+                    self.pub_markers.publish(self.markers.encode(stamp, q))
 
 
 def main(args: list[str] | None = None) -> int:

@@ -45,12 +45,14 @@ from visualization_msgs.msg import MarkerArray
 
 from tplat_msgs.msg import AmplifierBlock, PlantState, TrackedLengths, VoltageCommand
 from tplat_sensing.bag import cdr
+from tplat_sensing.control import yaw_of
 from tplat_sensing.diagnostics import hardware_status
 from tplat_sensing.flags import AmpStatus
+from tplat_sensing.markers import MarkerStream
 from tplat_sensing.ros.diagnostics_pub import DiagnosticsPublisher
 from tplat_sensing.ros.managed import ManagedNode
 from tplat_sensing.ros.spin import run_node, spin_until_stopped
-from tplat_sensing.ros.stages import MARKER_HISTORY, PlatformMarkers, quiet_pub, quiet_sub
+from tplat_sensing.ros.stages import MARKER_HISTORY, quiet_pub, quiet_sub
 from tplat_sim.offline import DEFAULT_BLOCK_SIZE, run_info
 from tplat_sim.outputs import OrderedQueue, block_messages
 from tplat_sim.plant import RigSimulator
@@ -176,9 +178,9 @@ class HardwareNode(ManagedNode):
                                for rel, msg in (("camera/pose", PoseWithCovarianceStamped),
                                                 ("camera/dea_lengths", TrackedLengths))}  # fmt: skip
             # the platform where the camera sees it (its true geometry), 30 Hz, beside the estimate's markers
-            markers = own("publisher", self.create_publisher(MarkerArray, "markers", MARKER_HISTORY,
-                                                             event_callbacks=quiet_pub()))  # fmt: skip
-            self.camera_markers = PlatformMarkers(markers, self.sim.params, "camera", f"{self.frame_prefix}base_link")
+            self.pub_markers = own("publisher", self.create_publisher(MarkerArray, "markers", MARKER_HISTORY,
+                                                                      event_callbacks=quiet_pub()))  # fmt: skip
+            self.camera_markers = MarkerStream(self.sim.params, "camera", f"{self.frame_prefix}base_link")
         latched = QoSProfile(
             depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
         )
@@ -267,10 +269,10 @@ class HardwareNode(ManagedNode):
         now_ns = epoch_ns + int((time.monotonic() - self.t0_mono) * 1e9)
         for m in frames.pop_until(now_ns):
             self.pub_camera[m.topic].publish(m.data)
-            if m.topic == "camera/pose" and self.camera_markers is not None:
-                pose = cdr.decode("geometry_msgs/msg/PoseWithCovarianceStamped", m.data)
-                (x, y, _), (_, _, qz, qw) = pose["position"], pose["orientation"]
-                self.camera_markers.publish(m.stamp_ns, (x, y, 2.0 * math.atan2(qz, qw)))
+            if m.topic == "camera/pose" and self.camera_markers is not None and self.camera_markers.due(m.stamp_ns):
+                pose = cdr.decode("geometry_msgs/msg/PoseWithCovarianceStamped", m.data)  # only when one is due
+                q = (pose["position"][0], pose["position"][1], yaw_of(pose["orientation"]))
+                self.pub_markers.publish(self.camera_markers.encode(m.stamp_ns, q))
 
     def _wait_for_subscribers(self, deadline: float) -> list[str]:
         """Wait until the expected subscriptions are matched; returns what is still missing at the deadline."""
