@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from tplat_sensing.estimators import capacitance_rls, ekf
-from tplat_sensing.flags import AMP_STATUS_TEXT, AmpStatus, DeaHealth, EkfFlag, describe, msg_constants
+from tplat_sensing.flags import AMP_STATUS_TEXT, AmpStatus, DeaHealth, EkfFlag, msg_constants
 from tplat_sim import plant
 
 MSG = Path(__file__).resolve().parents[1] / "src" / "tplat_msgs" / "msg"
@@ -38,9 +38,6 @@ def test_ekf_flags_are_distinct_bits_and_the_kernel_uses_them():
             assert getattr(ekf, f"FLAG_{m.name}") == m.value
 
 
-def test_describe_names_the_bits_and_keeps_unknown_ones():
-    assert describe(0) == []
-    assert describe(AmpStatus.CLAMPED | AmpStatus.SATURATED) == ["CLAMPED", "SATURATED"]
-    assert describe(4 | 256, EkfFlag) == ["NOT_PD", "256"]
+def test_numpy_flag_arrays_take_the_members():
     flags = np.array([0, 1, 33], np.uint32)  # numpy arrays of flags take the members in & and ==
     assert list(flags & EkfFlag.REJECTED) == [0, 1, 1] and list((flags & EkfFlag.REACQUIRING) != 0) == [0, 0, 1]

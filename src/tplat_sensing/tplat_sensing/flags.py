@@ -14,7 +14,7 @@ import enum
 import re
 from pathlib import Path
 
-__all__ = ["AmpStatus", "DeaHealth", "EkfFlag", "AMP_STATUS_TEXT", "describe", "msg_constants"]
+__all__ = ["AmpStatus", "DeaHealth", "EkfFlag", "AMP_STATUS_TEXT", "msg_constants"]
 
 
 class AmpStatus(enum.IntFlag):
@@ -57,19 +57,6 @@ class EkfFlag(enum.IntFlag):
     DIVERGED = 8  # the filter stopped here: divergence, failure or an implausible state
     FAILED = 16  # the integrator failed or the state is implausible
     REACQUIRING = 32  # after 20 rejections in a row: P inflated, the sensor followed until it fits again
-
-
-def describe(flags: int, kind: type[enum.IntFlag] = AmpStatus) -> list[str]:
-    """The names of the bits set in ``flags`` (e.g. ``['CLAMPED', 'SATURATED']``); unknown bits as numbers."""
-    known = 0
-    names = []
-    for member in kind:
-        if member.value and flags & member.value:
-            names.append(str(member.name))
-            known |= member.value
-    if flags & ~known:
-        names.append(str(flags & ~known))
-    return names
 
 
 def msg_constants(msg_file: str | Path, prefix: str) -> dict[str, int]:
