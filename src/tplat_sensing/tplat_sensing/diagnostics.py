@@ -34,13 +34,14 @@ Checks per node:
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass, field
 from typing import Any
 
 from tplat_sensing.flags import AMP_STATUS_TEXT, DeaHealth
 
-__all__ = ["OK", "WARN", "ERROR", "STALE", "LEVEL_NAMES", "Thresholds", "Status", "pose_status", "hardware_status",
-           "controller_status", "actuator_status", "camera_status", "recorder_status"]  # fmt: skip
+__all__ = ["OK", "WARN", "ERROR", "STALE", "LEVEL_NAMES", "Thresholds", "Status", "CpuShare", "pose_status",
+           "hardware_status", "controller_status", "actuator_status", "camera_status", "recorder_status"]  # fmt: skip
 
 OK, WARN, ERROR, STALE = 0, 1, 2, 3  # diagnostic_msgs/DiagnosticStatus levels
 LEVEL_NAMES = {OK: "OK", WARN: "WARN", ERROR: "ERROR", STALE: "STALE"}
@@ -88,6 +89,20 @@ class _Checks:
     def status(self, name: str, hardware_id: str, values: dict[str, Any]) -> Status:
         text = {k: _text(v) for k, v in values.items()}
         return Status(name, hardware_id, self.level, "; ".join(self.why) if self.why else "OK", text)
+
+
+class CpuShare:
+    """The process's CPU time per wall-clock second (of one core) over each diagnostics period."""
+
+    def __init__(self) -> None:
+        self.cpu, self.wall = time.process_time(), time.monotonic()
+
+    def __call__(self) -> tuple[float, float]:
+        """(CPU share, period [s]) since the last call (or construction)."""
+        cpu, wall = time.process_time(), time.monotonic()
+        share, period = (cpu - self.cpu) / max(wall - self.wall, 1e-9), wall - self.wall
+        self.cpu, self.wall = cpu, wall
+        return share, period
 
 
 def _text(v: Any) -> str:

@@ -25,7 +25,7 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 
 from tplat_msgs.msg import AmplifierBlock, DeaEstimate
 from tplat_sensing.bag import cdr
-from tplat_sensing.diagnostics import actuator_status
+from tplat_sensing.diagnostics import CpuShare, actuator_status
 from tplat_sensing.ros.diagnostics_pub import DiagnosticsPublisher
 from tplat_sensing.ros.spin import run_node
 from tplat_sensing.ros.stages import (
@@ -80,7 +80,7 @@ class LengthsNode(Node):
         self.diag = DiagnosticsPublisher(self, event_callbacks=quiet_pub())
         self._period = {"blocks": 0, "health_bits": 0}
         self.lost, self._lost_reported = 0, 0
-        self._cpu = (time.process_time(), time.monotonic())
+        self.cpu_share = CpuShare()
         self.create_timer(1.0, self._diagnostics)
         self.create_subscription(
             AmplifierBlock, "amplifier/samples", self._on_block, BLOCK_QOS, raw=True, event_callbacks=quiet_sub()
@@ -106,13 +106,12 @@ class LengthsNode(Node):
     def _diagnostics(self) -> None:
         """/diagnostics: the actuator stage over the last second (tplat_sensing.diagnostics.actuator_status)."""
         period, self._period = self._period, {"blocks": 0, "health_bits": 0}
-        (cpu0, wall0), (cpu, wall) = self._cpu, (time.process_time(), time.monotonic())
-        self._cpu = (cpu, wall)
+        share, seconds = self.cpu_share()
         fields = {**period, "lost_blocks": self.lost - self._lost_reported, "lost_blocks_total": self.lost,
-                  "cpu_share": (cpu - cpu0) / max(wall - wall0, 1e-9)}  # fmt: skip
+                  "cpu_share": share}  # fmt: skip
         self._lost_reported = self.lost
         self.diag.publish([actuator_status(fields, name=self.diag.name("lengths"), hardware_id=self.diag.hardware_id,
-                                           period_blocks=int((wall - wall0) * 500))])  # fmt: skip
+                                           period_blocks=int(seconds * 500))])  # fmt: skip
 
 
 def main(args: list[str] | None = None) -> int:

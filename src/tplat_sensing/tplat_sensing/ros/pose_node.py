@@ -34,7 +34,7 @@ from visualization_msgs.msg import MarkerArray
 
 from tplat_msgs.msg import DeaEstimate
 from tplat_sensing.bag import cdr
-from tplat_sensing.diagnostics import pose_status
+from tplat_sensing.diagnostics import CpuShare, pose_status
 from tplat_sensing.markers import MarkerStream
 from tplat_sensing.ros.diagnostics_pub import DiagnosticsPublisher
 from tplat_sensing.ros.lengths_node import STREAM_HISTORY
@@ -83,8 +83,7 @@ class PoseNode(Node):
         self.stats = PoseStats(self.ekf)
         self.diag = DiagnosticsPublisher(self, event_callbacks=quiet_pub())
         self.lost, self.latency_ms = 0, []
-        self._diag_last: dict[str, int] = {}
-        self._cpu = (time.process_time(), time.monotonic())
+        self.cpu_share = CpuShare()
         self.create_timer(1.0, self._status)
 
     def _on_reset(self, _req: Trigger.Request, resp: Trigger.Response) -> Trigger.Response:
@@ -115,20 +114,11 @@ class PoseNode(Node):
 
     def _status(self) -> None:
         """/diagnostics: the pose stage over the last second, as the sensing node's (diagnostics.pose_status)."""
-        (cpu0, wall0), (cpu, wall) = self._cpu, (time.process_time(), time.monotonic())
-        self._cpu = (cpu, wall)
-        f = self.stats.fields()
-        last, self._diag_last = (
-            self._diag_last,
-            {"updates": f["updates"], "resets": f["resets"], "lost_blocks": self.lost},
-        )
+        share, period = self.cpu_share()
         lat, self.latency_ms = self.latency_ms, []
-        fields = {**{k: v - last.get(k, 0) for k, v in self._diag_last.items()}, "min_p_eigenvalue": f["min_p_eigenvalue"],
-                  "last_nis": f["last_nis"], "latency_p99_ms": float(np.percentile(lat, 99)) if lat else None,
-                  "cpu_share": (cpu - cpu0) / max(wall - wall0, 1e-9), "resets_total": f["resets"],
-                  "estimator": f"{self.ekf.cfg.estimator} ({self.ekf.cfg.integrator})"}  # fmt: skip
+        fields = self.stats.period_fields(self.lost, lat, share)
         self.diag.publish([pose_status(fields, name=self.diag.name("pose"), hardware_id=self.diag.hardware_id,
-                                       period_blocks=int((wall - wall0) * 500))])  # fmt: skip
+                                       period_blocks=int(period * 500))])  # fmt: skip
 
 
 def main(args: list[str] | None = None) -> int:

@@ -42,7 +42,7 @@ from visualization_msgs.msg import MarkerArray
 
 from tplat_msgs.msg import AmplifierBlock, DeaEstimate, EstimatorHealth
 from tplat_sensing.bag import cdr
-from tplat_sensing.diagnostics import pose_status
+from tplat_sensing.diagnostics import CpuShare, pose_status
 from tplat_sensing.markers import MarkerStream
 from tplat_sensing.ros.diagnostics_pub import DiagnosticsPublisher
 from tplat_sensing.ros.lengths_node import BLOCK_QOS, STREAM_HISTORY, LostBlockLog
@@ -108,14 +108,13 @@ class SensingNode(ManagedNode):
         own("service", self.create_service(Trigger, "pose/reset", self._on_reset))
         self.diag = DiagnosticsPublisher(self, event_callbacks=q())
         own("publisher", self.diag.pub)
-        self._diag_last: dict[str, int] = {}
         own("timer", self.create_timer(1.0, self._diagnostics))
         self.stats = PoseStats(self.ekf)
         self.lost = 0
         self.latency_ns: list[int] = []  # the current diagnostics period
         self.processing_ns: list[int] = []  # block callback start -> pose published (this node's own share)
         self.latency_hist, self.processing_hist = LatencyHistogram(), LatencyHistogram()  # the whole run
-        self._cpu0, self._wall0 = time.process_time(), time.monotonic()
+        self.cpu_share = CpuShare()
         self._cpu_first: tuple[float, float] | None = None  # CPU and wall clock at the first block
 
     def _on_reset(self, _req: Trigger.Request, resp: Trigger.Response) -> Trigger.Response:
@@ -174,10 +173,7 @@ class SensingNode(ManagedNode):
 
     def _diagnostics(self) -> None:
         lat = self._fold_period()
-        cpu, wall = time.process_time(), time.monotonic()
-        share = (cpu - self._cpu0) / max(wall - self._wall0, 1e-9)
-        period = wall - self._wall0
-        self._cpu0, self._wall0 = cpu, wall
+        share, period = self.cpu_share()
         fields = self.stats.fields()
         diag = {**fields, "lost_blocks": self.lost,
                 "latency_ms": {"p50": float(np.percentile(lat, 50)), "p99": float(np.percentile(lat, 99)),
@@ -185,13 +181,7 @@ class SensingNode(ManagedNode):
                 "cpu_share": share, "state": "active" if self.active else "inactive",
                 "dropped_inactive": self.dropped_inactive}  # fmt: skip
         self.pub_diag.publish(String(data=json.dumps(diag)))
-        last = self._diag_last
-        self._diag_last = {"updates": fields["updates"], "resets": fields["resets"], "lost_blocks": int(self.lost)}
-        period_fields = {**{k: self._diag_last[k] - last.get(k, 0) for k in self._diag_last},
-                         "min_p_eigenvalue": fields["min_p_eigenvalue"], "last_nis": fields["last_nis"],
-                         "latency_p99_ms": float(np.percentile(lat, 99)) if len(lat) else None, "cpu_share": share,
-                         "resets_total": fields["resets"], "lost_blocks_total": int(self.lost),
-                         "estimator": f"{self.ekf.cfg.estimator} ({self.ekf.cfg.integrator})"}  # fmt: skip
+        period_fields = self.stats.period_fields(self.lost, lat, share)
         self.diag.publish([pose_status(period_fields, name=self.diag.name("pose"), hardware_id=self.diag.hardware_id,
                                        period_blocks=int(period * 500))])  # fmt: skip
 

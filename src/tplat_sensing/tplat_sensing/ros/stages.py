@@ -49,6 +49,7 @@ class PoseStats:
 
     def __init__(self, ekf: StreamingEkf) -> None:
         self.ekf, self.updates, self.min_eig = ekf, 0, math.nan
+        self._last: dict[str, int] = {}  # the counts at the last period_fields()
 
     def record(self, P: np.ndarray) -> None:
         self.updates += 1
@@ -58,6 +59,16 @@ class PoseStats:
     def fields(self) -> dict:
         return {"min_p_eigenvalue": self.min_eig, "last_nis": self.ekf.last_nis, "resets": self.ekf.resets,
                 "rejected_out_of_order": self.ekf.rejected_order, "updates": self.updates}  # fmt: skip
+
+    def period_fields(self, lost_blocks: int, latency_ms: np.ndarray | list[float], cpu_share: float) -> dict:
+        """The figures of :func:`tplat_sensing.diagnostics.pose_status` for the period since the last call: the
+        period's updates, resets and lost blocks, P's smallest eigenvalue, the last NIS, latency p99, CPU."""
+        f = self.fields()
+        last, self._last = self._last, {"updates": f["updates"], "resets": f["resets"], "lost_blocks": int(lost_blocks)}
+        return {**{k: v - last.get(k, 0) for k, v in self._last.items()}, "min_p_eigenvalue": f["min_p_eigenvalue"],
+                "last_nis": f["last_nis"], "latency_p99_ms": float(np.percentile(latency_ms, 99)) if len(latency_ms) else None,
+                "cpu_share": cpu_share, "resets_total": f["resets"], "lost_blocks_total": int(lost_blocks),
+                "estimator": f"{self.ekf.cfg.estimator} ({self.ekf.cfg.integrator})"}  # fmt: skip
 
 
 class LatencyHistogram:

@@ -46,7 +46,7 @@ from visualization_msgs.msg import MarkerArray
 from tplat_msgs.msg import AmplifierBlock, PlantState, TrackedLengths, VoltageCommand
 from tplat_sensing.bag import cdr
 from tplat_sensing.control import yaw_of
-from tplat_sensing.diagnostics import hardware_status
+from tplat_sensing.diagnostics import CpuShare, hardware_status
 from tplat_sensing.flags import AmpStatus
 from tplat_sensing.markers import MarkerStream
 from tplat_sensing.ros.diagnostics_pub import DiagnosticsPublisher
@@ -201,7 +201,7 @@ class HardwareNode(ManagedNode):
         self.diag = DiagnosticsPublisher(self, event_callbacks=quiet_pub())
         own("publisher", self.diag.pub)
         self._period = {"blocks": 0, "status_bits": 0, "late_max_ms": 0.0}
-        self._diag_cpu = (time.process_time(), time.monotonic(), 0)
+        self.cpu_share, self._dropped_reported = CpuShare(), 0
         own("timer", self.create_timer(1.0, self._diagnostics))
         self._warm_up()  # every kernel loaded before the clock can start
 
@@ -227,11 +227,10 @@ class HardwareNode(ManagedNode):
     def _diagnostics(self) -> None:
         """/diagnostics: the amplifiers' status over the last second (tplat_sensing.diagnostics.hardware_status)."""
         period, self._period = self._period, {"blocks": 0, "status_bits": 0, "late_max_ms": 0.0}
-        cpu0, wall0, dropped0 = self._diag_cpu
-        cpu, wall, dropped = time.process_time(), time.monotonic(), self.command_limit.dropped
-        self._diag_cpu = (cpu, wall, dropped)
-        fields = {**period, "dropped_commands": dropped - dropped0, "cpu_share": (cpu - cpu0) / max(wall - wall0, 1e-9),
+        dropped = self.command_limit.dropped
+        fields = {**period, "dropped_commands": dropped - self._dropped_reported, "cpu_share": self.cpu_share()[0],
                   "samples_simulated_s": self.sim.time, "scene": self.sim.scene.name, "finished": self.sim.done}  # fmt: skip
+        self._dropped_reported = dropped
         self.diag.publish(
             [hardware_status(fields, name=self.diag.name("amplifiers"), hardware_id=self.diag.hardware_id)]
         )
