@@ -165,3 +165,13 @@ def test_replay_plot_and_out_stream(tmp_path):
     bad = subprocess.run([*TPLAT, "bag", "view", str(bag), "-o", str(tmp_path / "w.png")], capture_output=True,
                          text=True, timeout=120)  # fmt: skip
     assert bad.returncode == 2 and "no /tplat/markers messages" in bad.stderr
+    import shutil
+
+    cut = tmp_path / "cut"  # a damaged bag: what precedes the damage is shown, and the damage said
+    shutil.copytree(out, cut)
+    mcap = next(cut.glob("*.mcap"))
+    with open(mcap, "r+b") as fh:
+        fh.truncate(mcap.stat().st_size // 2)
+    view = subprocess.run([*TPLAT, "bag", "view", str(cut), "-o", str(tmp_path / "c.png")], capture_output=True,
+                          text=True, timeout=120)  # fmt: skip
+    assert view.returncode == 0 and "truncated or damaged" in view.stderr and (tmp_path / "c.png").is_file()

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -93,6 +94,9 @@ def cmd_bag_view(args: argparse.Namespace) -> int:
                 arrays.append((int(b.log_time_ns[i]), decode_marker_array(b.payload(i))[2]))
             except ValueError as exc:
                 raise ParameterError(f"{args.bag}: {args.topic} message {len(arrays)}: {exc}") from None
+    if reader.truncated:  # a viewer shows what there is, and says so
+        print(f"tplat: WARNING: {args.bag} is truncated or damaged; showing the markers before the damage",
+              file=sys.stderr)  # fmt: skip
     if not arrays:
         raise ParameterError(f"{args.bag}: no {args.topic} messages (bags of tplat run, or of tplat replay --out, "
                              "have them)")  # fmt: skip

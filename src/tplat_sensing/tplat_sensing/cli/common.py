@@ -192,3 +192,20 @@ def exit_status(exc: BaseException) -> int | None:
 
 def report(exc: BaseException) -> None:
     print(f"tplat: error: {_one_line(exc)}", file=sys.stderr)
+
+
+def _domain_id(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if not 0 <= v <= 232:
+        raise argparse.ArgumentTypeError(f"{v} is outside the ROS domain ids 0..232")
+    return v
+
+
+def _add_network_args(p: argparse.ArgumentParser) -> None:
+    """The options of every command that talks to nodes: on this host only unless the environment opens it."""
+    p.add_argument("--domain-id", type=_domain_id, metavar="N",
+                   help="ROS_DOMAIN_ID of the nodes (default: the environment's, else 0); discovery stays on "
+                        "localhost unless ROS_AUTOMATIC_DISCOVERY_RANGE is set (README, Network)")  # fmt: skip

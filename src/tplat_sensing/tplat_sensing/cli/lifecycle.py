@@ -3,7 +3,7 @@
 There is no ros2cli in the PyPI wheels. This sends the lifecycle_msgs services through
 :class:`tplat_sensing.ros.lifecycle_client.LifecycleClient`, in the environment's DDS domain
 (``--domain-id`` overrides it), with discovery on this host unless ROS_AUTOMATIC_DISCOVERY_RANGE
-says otherwise, as ``tplat run`` sets it for its nodes.
+says otherwise (:func:`tplat_sensing.network.ros_network_env`, as ``tplat run`` sets it for its nodes).
 """
 
 from __future__ import annotations
@@ -13,18 +13,18 @@ import os
 import sys
 from typing import Any
 
+from tplat_sensing.cli.common import _add_network_args, _number
 from tplat_sensing.params import ParameterError
 
 
 def cmd_lifecycle(args: argparse.Namespace) -> int:
+    from tplat_sensing.network import ros_network_env
     from tplat_sensing.ros.lifecycle_client import TRANSITIONS, query
 
     if args.transition and args.transition not in TRANSITIONS:
         raise ParameterError(f"transition must be one of {', '.join(TRANSITIONS)}, got {args.transition!r}")
     node_name = args.node if args.node.startswith("/") else "/" + args.node
-    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    if args.domain_id is not None:
-        os.environ["ROS_DOMAIN_ID"] = str(args.domain_id)
+    os.environ.update(ros_network_env(args.domain_id))  # read by rclpy.init in this process
     state, ok = query(node_name, args.transition, args.timeout)
     if state is None:
         print(f"tplat lifecycle: error: no managed node {node_name} answers (its change_state and get_state "
@@ -40,6 +40,7 @@ def register(sub: Any, groups: dict[str, Any]) -> None:
     lc.add_argument("node", help="fully qualified node name, e.g. /tplat/sensing")
     lc.add_argument("transition", nargs="?", help="configure, activate, deactivate, cleanup or shutdown (none: "
                                                   "print the state)")  # fmt: skip
-    lc.add_argument("--timeout", type=float, default=10.0, help="seconds to wait for the node and its answer")
-    lc.add_argument("--domain-id", type=int, help="DDS domain (default: ROS_DOMAIN_ID, else 0)")
+    lc.add_argument("--timeout", type=_number(0.1, 600.0, unit="s"), default=10.0,
+                    help="seconds to wait for the node and its answer (0.1..600)")  # fmt: skip
+    _add_network_args(lc)
     lc.set_defaults(func=cmd_lifecycle)

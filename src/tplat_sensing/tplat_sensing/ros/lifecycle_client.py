@@ -9,7 +9,8 @@ from __future__ import annotations
 
 import os
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 
 import rclpy
 from lifecycle_msgs.srv import ChangeState, GetState
@@ -17,7 +18,7 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
-__all__ = ["LifecycleClient", "TRANSITIONS", "query"]
+__all__ = ["LifecycleClient", "TRANSITIONS", "lifecycle_session", "query"]
 
 #: the transition labels of ROS 2's managed-node state machine that a manager sends
 TRANSITIONS = ("configure", "activate", "deactivate", "cleanup", "shutdown")
@@ -76,19 +77,27 @@ class LifecycleClient:
         return {f: (r.current_state.label if r is not None else None) for f, r in self._call(reqs, timeout).items()}
 
 
-def query(fqn: str, transition: str | None = None, timeout: float = 10.0) -> tuple[str | None, bool]:
-    """``tplat lifecycle``: send ``transition`` (if any) to one node from a short-lived node of this process,
-    then read its state. Returns (state label or None if the node did not answer, transition succeeded)."""
+@contextmanager
+def lifecycle_session(name: str, alive: Callable[[], bool] = lambda: True) -> Iterator[LifecycleClient]:
+    """A :class:`LifecycleClient` on a short-lived node ``<name>_<pid>`` in a context of its own (this
+    process's signal handlers untouched), torn down on exit: what ``tplat run`` and ``tplat lifecycle`` use."""
     context = rclpy.Context()
     rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
-    node = rclpy.create_node(f"tplat_lifecycle_{os.getpid()}", context=context)
-    client = LifecycleClient(node)
+    node = rclpy.create_node(f"{name}_{os.getpid()}", context=context)
+    client = LifecycleClient(node, alive)
     try:
-        if client.wait_for([fqn], timeout):
-            return None, False
-        ok = client.change([fqn], transition, timeout)[fqn] if transition else True
-        return client.state([fqn], timeout)[fqn], ok
+        yield client
     finally:
         client.executor.shutdown()
         node.destroy_node()
         rclpy.shutdown(context=context)
+
+
+def query(fqn: str, transition: str | None = None, timeout: float = 10.0) -> tuple[str | None, bool]:
+    """``tplat lifecycle``: send ``transition`` (if any) to one node, then read its state.
+    Returns (state label or None if the node did not answer, transition succeeded)."""
+    with lifecycle_session("tplat_lifecycle") as client:
+        if client.wait_for([fqn], timeout):
+            return None, False
+        ok = client.change([fqn], transition, timeout)[fqn] if transition else True
+        return client.state([fqn], timeout)[fqn], ok

@@ -56,20 +56,3 @@ def _scene_names() -> tuple[str, ...]:
     from tplat_sim.scene import builtin_scenes
 
     return builtin_scenes()
-
-
-def _domain_id(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if not 0 <= v <= 232:
-        raise argparse.ArgumentTypeError(f"{v} is outside the ROS domain ids 0..232")
-    return v
-
-
-def _add_network_args(p: argparse.ArgumentParser) -> None:
-    """The options of every command that starts nodes: they talk on this host only unless the environment opens it."""
-    p.add_argument("--domain-id", type=_domain_id, metavar="N",
-                   help="ROS_DOMAIN_ID of the nodes (default: the environment's, else 0); discovery stays on "
-                        "localhost unless ROS_AUTOMATIC_DISCOVERY_RANGE is set (README, Network)")  # fmt: skip

@@ -18,6 +18,7 @@ from tplat_sensing.cli.common import (
     DURATION,
     MAX_DURATION_S,
     SEED,
+    _add_network_args,
     _check_report_dir,
     _dumps,
     _namespace,
@@ -26,7 +27,6 @@ from tplat_sensing.cli.common import (
 from tplat_sensing.params import ParameterError
 from tplat_sim.cli.common import (
     _add_fidelity_args,
-    _add_network_args,
     _scene_with_overrides,
 )
 
@@ -187,8 +187,8 @@ def cmd_soak(args: argparse.Namespace) -> int:
 
 def cmd_record(args: argparse.Namespace) -> int:
 
+    from tplat_sensing.network import ros_network_env
     from tplat_sim.ros import recorder
-    from tplat_sim.ros.launch import ros_network_env
 
     os.environ.update(ros_network_env(args.domain_id))  # read by rclpy.init in this process
 

@@ -30,6 +30,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from tplat_sensing.calibration import reference_path
+from tplat_sensing.network import ros_network_env
 from tplat_sim.scene import Scene
 
 #: the managed (lifecycle) nodes among those tplat run starts
@@ -84,23 +85,6 @@ class Proc:
         return self.popen.returncode  # type: ignore[return-value]
 
 
-#: ROS 2's default discovery reaches the whole subnet on domain 0: any host on the LAN could then
-#: publish voltage_command to the amplifiers. tplat's launchers keep discovery on this host unless the
-#: user's environment says otherwise (README, "Network").
-DISCOVERY_DEFAULT = "LOCALHOST"
-
-
-def ros_network_env(domain_id: int | None = None, base: dict[str, str] | None = None) -> dict[str, str]:
-    """The environment for tplat's nodes: discovery on localhost unless set, and the DDS domain if given."""
-    env = dict(os.environ if base is None else base)
-    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", DISCOVERY_DEFAULT)
-    if domain_id is not None:
-        if not 0 <= int(domain_id) <= 232:
-            raise ValueError(f"ROS domain id must be 0..232, got {domain_id}")
-        env["ROS_DOMAIN_ID"] = str(int(domain_id))
-    return env
-
-
 def _ros_args(ns: str, params: dict[str, object]) -> list[str]:
     args = ["--ros-args", "-r", f"__ns:=/{ns.strip('/')}" if ns.strip("/") else "__ns:=/"]
     for k, v in params.items():
@@ -119,10 +103,7 @@ def bring_up(procs: list[Proc], ns: str, env: dict[str, str], *, timeout: float 
     managed = [p for p in procs if p.managed]
     if not managed:
         return None
-    import rclpy
-    from rclpy.signals import SignalHandlerOptions
-
-    from tplat_sensing.ros.lifecycle_client import LifecycleClient
+    from tplat_sensing.ros.lifecycle_client import lifecycle_session
 
     prefix = "/" + ns.strip("/") if ns.strip("/") else ""
     fqn = {p.name: f"{prefix}/{p.name}" for p in managed}
@@ -131,41 +112,35 @@ def bring_up(procs: list[Proc], ns: str, env: dict[str, str], *, timeout: float 
     log: list[dict[str, object]] = []
     if report is not None:
         report["lifecycle"] = log
-    context = rclpy.Context()
-    rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
-    node = rclpy.create_node(f"tplat_run_{os.getpid()}", context=context)
-    client = LifecycleClient(node, alive=lambda: all(p.poll() is None for p in procs))
     try:
-        missing = client.wait_for(list(fqn.values()), timeout)
-        if missing:
-            dead = [p.name for p in procs if p.poll() is not None]
-            return (f"node(s) {', '.join(dead)} ended before the chain was up" if dead else
-                    f"no lifecycle services from {', '.join(missing)} within {timeout:g} s")  # fmt: skip
+        with lifecycle_session("tplat_run", alive=lambda: all(p.poll() is None for p in procs)) as client:
+            missing = client.wait_for(list(fqn.values()), timeout)
+            if missing:
+                dead = [p.name for p in procs if p.poll() is not None]
+                return (f"node(s) {', '.join(dead)} ended before the chain was up" if dead else
+                        f"no lifecycle services from {', '.join(missing)} within {timeout:g} s")  # fmt: skip
 
-        def transition(names: list[str], label: str) -> str | None:
-            t0 = time.monotonic()
-            ok = client.change([fqn[n] for n in names], label, timeout)
-            log.extend({"node": n, "transition": label, "ok": ok[fqn[n]], "s": round(time.monotonic() - t0, 3)}
-                       for n in names)  # fmt: skip
-            failed = [n for n in names if not ok[fqn[n]]]
-            dead = [p.name for p in procs if p.poll() is not None]
-            if dead:
-                return f"node(s) {', '.join(dead)} ended during {label}"
-            if not quiet:
-                print(f"tplat run: {label} {', '.join(names)}: " + ("ok" if not failed else f"FAILED ({', '.join(failed)})")
-                      + f" in {time.monotonic() - t0:.1f} s", file=sys.stderr)  # fmt: skip
-            if failed:
-                return f"node(s) {', '.join(failed)} failed to {label} (see the node's error above)"
-            return None
+            def transition(names: list[str], label: str) -> str | None:
+                t0 = time.monotonic()
+                ok = client.change([fqn[n] for n in names], label, timeout)
+                log.extend({"node": n, "transition": label, "ok": ok[fqn[n]], "s": round(time.monotonic() - t0, 3)}
+                           for n in names)  # fmt: skip
+                failed = [n for n in names if not ok[fqn[n]]]
+                dead = [p.name for p in procs if p.poll() is not None]
+                if dead:
+                    return f"node(s) {', '.join(dead)} ended during {label}"
+                if not quiet:
+                    print(f"tplat run: {label} {', '.join(names)}: " + ("ok" if not failed else f"FAILED ({', '.join(failed)})")
+                          + f" in {time.monotonic() - t0:.1f} s", file=sys.stderr)  # fmt: skip
+                if failed:
+                    return f"node(s) {', '.join(failed)} failed to {label} (see the node's error above)"
+                return None
 
-        names = [p.name for p in managed]
-        consumers = [n for n in names if n != "hardware"]
-        return (transition(names, "configure") or (transition(consumers, "activate") if consumers else None)
-                or (transition(["hardware"], "activate") if "hardware" in names else None))  # fmt: skip
+            names = [p.name for p in managed]
+            consumers = [n for n in names if n != "hardware"]
+            return (transition(names, "configure") or (transition(consumers, "activate") if consumers else None)
+                    or (transition(["hardware"], "activate") if "hardware" in names else None))  # fmt: skip
     finally:
-        client.executor.shutdown()
-        node.destroy_node()
-        rclpy.shutdown(context=context)
         for k, v in saved.items():
             if v is None:
                 os.environ.pop(k, None)
