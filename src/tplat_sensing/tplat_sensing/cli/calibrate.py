@@ -152,29 +152,25 @@ def register(sub: Any, groups: dict[str, Any]) -> None:
     """Add this group's verbs to ``sub``."""
     cal = sub.add_parser("calibrate", help="calibrate estimators on a calibration bag (the sine scene)")
     cal_sub = cal.add_subparsers(dest="calibration", required=True)
-    cl = cal_sub.add_parser("lengths", help="fit the length map (5.10) against the camera-tracked lengths")
-    cl.add_argument("bag")
-    cl.add_argument("-o", "--output", required=True, help="calibration YAML to write (other stages in it are kept)")
-    cl.add_argument("--params", default="genb")
+
+    def stage(name: str, help_: str, func: Any) -> argparse.ArgumentParser:
+        """A single-stage calibration verb: BAG, -o (its other stages kept), --params, truncation, --force."""
+        p = cal_sub.add_parser(name, help=help_)
+        p.add_argument("bag")
+        p.add_argument("-o", "--output", required=True, help="calibration YAML to write (other stages in it are kept)")
+        p.add_argument("--params", default="genb")
+        _add_truncation_arg(p)
+        p.add_argument("--force", action="store_true", help="replace an existing -o (its other stages are kept)")
+        p.set_defaults(func=func)
+        return p
+
+    cl = stage("lengths", "fit the length map (5.10) against the camera-tracked lengths", cmd_calibrate_lengths)
     cl.add_argument("--json", action="store_true")
-    _add_truncation_arg(cl)
-    cl.add_argument("--force", action="store_true", help="replace an existing -o (its other stages are kept)")
-    cl.set_defaults(func=cmd_calibrate_lengths)
-    ck = cal_sub.add_parser("kinematics", help="fit the mounting offsets (w_j, v_j, a_j, b_j) to the camera data")
-    ck.add_argument("bag")
-    ck.add_argument("-o", "--output", required=True, help="calibration YAML to write (other stages in it are kept)")
-    ck.add_argument("--params", default="genb")
-    _add_truncation_arg(ck)
-    ck.add_argument("--force", action="store_true", help="replace an existing -o (its other stages are kept)")
-    ck.set_defaults(func=cmd_calibrate_kinematics)
-    cd = cal_sub.add_parser("dynamics", help="identify l_cr1, l_cr2, d_alpha (multiple shooting) and tau_y (4.21)")
-    cd.add_argument("bag")
-    cd.add_argument("-o", "--output", required=True, help="calibration YAML to write (other stages in it are kept)")
+    stage("kinematics", "fit the mounting offsets (w_j, v_j, a_j, b_j) to the camera data", cmd_calibrate_kinematics)
+    cd = stage(
+        "dynamics", "identify l_cr1, l_cr2, d_alpha (multiple shooting) and tau_y (4.21)", cmd_calibrate_dynamics
+    )
     cd.add_argument("--calib", help="calibration with the length map and kinematics (default: the committed one)")
-    cd.add_argument("--params", default="genb")
-    _add_truncation_arg(cd)
-    cd.add_argument("--force", action="store_true", help="replace an existing -o (its other stages are kept)")
-    cd.set_defaults(func=cmd_calibrate_dynamics)
     configs_help = "comma-separated ESTIMATOR:INTEGRATOR:RATE_HZ to tune (default ekf2:rk4:1000,ekf3:sdirk:1000)"
     ca = cal_sub.add_parser("all", help="every stage (length map, kinematics, dynamics, noise) into one file")
     ca.add_argument("bag")
