@@ -238,12 +238,52 @@ def test_builtin_scenes_switch_wells_as_documented():
         ({"disturbances": [{"type": "push", "start": 0.1, "duration": 0.1, "force_x": float("nan")}]}, "force_x: nan"),
         ({"program": {"dv": {"type": "constant", "value": "lots"}}}, "program constant: value: expected a number"),
         ({"program": {"dea1": {"type": "sine", "amplitude": 100, "frequency": float("nan")}}}, "frequency: nan"),
+        (
+            {"program": {"dv": {"type": "constant", "value": 1}, "dea1": {"type": "constant", "value": 1}}},
+            "takes either 'dv' or 'dea1'/'dea2'",
+        ),  # fmt: skip
+        ({"program": {"dea3": {"type": "constant", "value": 1}}}, r"unknown: dea3"),
+        ({"program": {"sequence": []}}, "expected a non-empty list of segments"),
+        ({"program": {"sequence": [{"dv": {"type": "constant", "value": 1}}]}}, r"sequence\[0\]: a segment is"),
+        (
+            {"program": {"sequence": [{"duration": 0, "dv": {"type": "constant", "value": 1}}]}},
+            r"sequence\[0\].duration: 0 is outside",
+        ),  # fmt: skip
+        (
+            {
+                "program": {
+                    "sequence": [
+                        {"duration": 1, "dv": {"type": "constant", "value": 1}},
+                        {"duration": 1, "dv": {"type": "sine", "amplitude": 1}},
+                    ]
+                }
+            },
+            r"sequence\[1\].dv: program sine: missing frequency",
+        ),  # fmt: skip
     ],
 )
 def test_no_scene_can_lift_the_hardware_limits_or_pass_a_non_number(changes, message):
     """The amplifier's 0..3 kV and the sanity bounds are constants of the rig; checked when the scene loads."""
     with pytest.raises(SceneError, match=message):
         short("sine", 0.1, **changes)
+
+
+def test_a_sequence_runs_its_segments_one_after_the_other_each_on_its_own_clock():
+    """``program: {sequence: ...}``: segment k's program at t - (its start); dv by (4.29); 0 V after the last."""
+    raw = {**load_scene("sine").raw, "duration": 12.0, "program": {"sequence": [
+        {"duration": 4.0, "dv": {"type": "sine", "amplitude": 3000.0, "frequency": 0.25}},
+        {"duration": 3.0, "dea1": {"type": "ramp", "times": [0, 3], "values": [0, 1500]}},
+        {"duration": 2.0, "dv": {"type": "steps", "times": [0, 1], "values": [-2000, 1000]}}]}}  # fmt: skip
+    scene = scene_from_mapping(raw)
+    t = np.array([0.5, 2.5, 4.0, 5.5, 7.0, 7.5, 8.5, 9.0, 11.0])
+    dv = 3000.0 * np.sin(2 * np.pi * 0.25 * t[:2])
+    expect = np.array([[max(dv[0], 0), max(-dv[0], 0)], [max(dv[1], 0), max(-dv[1], 0)], [0, 0], [750, 0],
+                       [0, 2000], [0, 2000], [1000, 0], [0, 0], [0, 0]])  # fmt: skip
+    np.testing.assert_allclose(scene.voltages(t), expect, atol=1e-9)
+    cal = load_scene("calibration")  # the documented calibration experiment is one
+    v = cal.voltages(np.array([22.0, 27.0, 37.0, 41.0, 47.0]))
+    assert v[0].tolist() == [3000.0, 0.0] and v[1].tolist() == [0.0, 3000.0] and v[2].tolist() == [0.0, 2000.0]
+    assert np.all(v[3:] > 0), "both DEAs driven at once in the last segment"
 
 
 def test_bad_scene_leaves_no_partial_bag(tmp_path):

@@ -17,6 +17,11 @@ Program types (all voltages in V, times in s, frequencies in Hz):
 A ``dv`` program is a scalar Delta v_DE mapped to the DEAs by (4.29): positive
 values drive DEA 1, negative values DEA 2. Programs are clamped to the amplifier
 range by the amplifier model, not here.
+
+A ``sequence`` runs programs one after the other, each on its own clock from 0:
+``program: {sequence: [{duration: 20, dv: {...}}, {duration: 10, dea1: {...}, dea2: {...}}]}``.
+Each segment takes a ``dv`` program or ``dea1``/``dea2`` programs (a missing one is 0 V);
+after the last segment both DEAs are at 0 V. The ``calibration`` scene is one.
 """
 
 from __future__ import annotations
@@ -203,16 +208,10 @@ def scene_from_mapping(data: dict[str, Any], source: str = "<scene>") -> Scene:
     if not duration > 0 or not math.isfinite(duration):
         raise SceneError(f"{source}: duration must be positive, got {duration}")
     prog = data["program"]
-    if not isinstance(prog, dict):
-        raise SceneError(f"{source}: program: expected a mapping with 'dv' or 'dea1'/'dea2'")
-    if "dv" in prog:
-        dv = _program(prog["dv"], f"{source}: program.dv")
-        dea1 = _DvSide(dv, +1)  # type: ignore[assignment]
-        dea2 = _DvSide(dv, -1)  # type: ignore[assignment]
+    if isinstance(prog, dict) and set(prog) == {"sequence"}:
+        dea1, dea2 = _sequence(prog["sequence"], f"{source}: program.sequence")
     else:
-        zero = {"type": "constant", "value": 0.0}
-        dea1 = _program(prog.get("dea1", zero), f"{source}: program.dea1")
-        dea2 = _program(prog.get("dea2", zero), f"{source}: program.dea2")
+        dea1, dea2 = _dea_programs(prog, f"{source}: program")
     pushes = []
     for i, d in enumerate(data.get("disturbances") or []):
         if not isinstance(d, dict) or d.get("type") != "push":
@@ -263,6 +262,55 @@ def scene_from_mapping(data: dict[str, Any], source: str = "<scene>") -> Scene:
         params=str(params), dea1=dea1, dea2=dea2, pushes=tuple(pushes),
         outputs=outputs, initial_well=well, fidelity=fidelity, raw=copy.deepcopy(data), **sections,
     )  # fmt: skip
+
+
+def _dea_programs(prog: Any, where: str) -> tuple[Program, Program]:
+    """The two DEAs' programs of a ``dv`` or ``dea1``/``dea2`` mapping."""
+    if not isinstance(prog, dict):
+        raise SceneError(f"{where}: expected a mapping with 'dv' or 'dea1'/'dea2' (or 'sequence')")
+    unknown = set(prog) - {"dv", "dea1", "dea2"}
+    if unknown or ("dv" in prog and len(prog) > 1):
+        raise SceneError(f"{where}: takes either 'dv' or 'dea1'/'dea2'"
+                         + (f" (unknown: {', '.join(sorted(map(str, unknown)))})" if unknown else ""))  # fmt: skip
+    if "dv" in prog:
+        dv = _program(prog["dv"], f"{where}.dv")
+        return _DvSide(dv, +1), _DvSide(dv, -1)
+    zero = {"type": "constant", "value": 0.0}
+    return _program(prog.get("dea1", zero), f"{where}.dea1"), _program(prog.get("dea2", zero), f"{where}.dea2")
+
+
+def _sequence(entries: Any, where: str) -> tuple[Program, Program]:
+    """The two DEAs' programs of a ``sequence`` of segments (module docstring)."""
+    if not isinstance(entries, list) or not entries:
+        raise SceneError(f"{where}: expected a non-empty list of segments")
+    segs1, segs2, start = [], [], 0.0
+    for i, seg in enumerate(entries):
+        w = f"{where}[{i}]"
+        if not isinstance(seg, dict) or "duration" not in seg:
+            raise SceneError(f"{w}: a segment is a mapping with 'duration' and 'dv' or 'dea1'/'dea2'")
+        d = check_range(f"{w}.duration", seg["duration"], 0.0, 1e6, lo_open=True)
+        p1, p2 = _dea_programs({k: v for k, v in seg.items() if k != "duration"}, w)
+        segs1.append((start, start + d, p1))
+        segs2.append((start, start + d, p2))
+        start += d
+    return _Sequence(tuple(segs1)), _Sequence(tuple(segs2))
+
+
+class _Sequence(Program):
+    """One DEA's programs of a ``sequence``: (start, end, program) segments, each on its own clock; 0 V after."""
+
+    def __init__(self, segments: tuple[tuple[float, float, Program], ...]) -> None:
+        object.__setattr__(self, "kind", "sequence")
+        object.__setattr__(self, "spec", {"segments": segments})
+
+    def __call__(self, t: F64) -> F64:
+        t = np.asarray(t, float)
+        out = np.zeros_like(t)
+        for start, end, prog in self.spec["segments"]:
+            sel = (t >= start) & (t < end)
+            if sel.any():
+                out[sel] = prog(t[sel] - start)
+        return out
 
 
 class _DvSide(Program):
