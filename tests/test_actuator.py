@@ -167,12 +167,55 @@ def test_length_map_fit_recovers_coefficients(genb):
     )
     cap = (1.3 + 0.5 * rng.random((500, 2))) * np.array(c_ref)
     volt = 3000 * rng.random((500, 2))
-    fit = fit_length_map(cap, volt, true(cap, volt), c_ref)
+    fit = fit_length_map(cap, volt, true(cap, volt), c_ref, form="free")
     np.testing.assert_allclose(fit.coefficients, true.coefficients, atol=1e-12)
     back = CalibratedLengthMap.from_dict(fit.as_dict())
     np.testing.assert_allclose(back(cap, volt), true(cap, volt), atol=1e-15)
     phys = PhysicsLengthMap.from_params(genb)
     assert phys(np.array([[c_ref[0], c_ref[1]]]), np.zeros((1, 2)))[0] == pytest.approx(genb.L_1)
+
+
+def _parasitic_truth(c_ref, c_p=(0.03, 0.02)):
+    """l_j = (C_j / C_ref - c_p) g_j(v), g_j a cubic: the physics the parasitic form assumes."""
+    a = np.array([[0.0265, -0.0012, 0.0004, -0.0001], [0.0250, -0.0010, 0.0003, 0.0001]])
+    co = np.zeros((2, 2, 4))
+    for j in range(2):
+        co[j, 1], co[j, 0] = a[j], -c_p[j] * a[j]
+    return CalibratedLengthMap(co, c_ref)
+
+
+def test_parasitic_form_recovers_the_parasitic_capacitance(genb):
+    c_ref = (genb.dea_c0(0), genb.dea_c0(1))
+    true = _parasitic_truth(c_ref)
+    rng = np.random.default_rng(1)
+    cap = (1.3 + 0.5 * rng.random((800, 2))) * np.array(c_ref)
+    volt = 3000 * rng.random((800, 2))
+    fit = fit_length_map(cap, volt, true(cap, volt), c_ref)  # the default form
+    assert fit.info["form"] == "parasitic"
+    np.testing.assert_allclose(fit.info["parasitic_c_over_c_ref"], [0.03, 0.02], atol=1e-7)
+    np.testing.assert_allclose(fit(cap, volt), true(cap, volt), atol=1e-9)
+    assert len(fit.info["identifiability_with_prior"]) == 2 and len(fit.info["identifiability"]) == 2
+
+
+def test_parasitic_form_extrapolates_where_the_free_form_cannot(genb):
+    """Calibration data in which each DEA's voltage and length move together (the sine scene: high
+    voltage only on a long DEA); then high voltage on a short DEA (a step from the other well).
+    The free fit of (5.10) trades its pure-voltage terms against C there; the parasitic form does not."""
+    c_ref = (genb.dea_c0(0), genb.dea_c0(1))
+    true = _parasitic_truth(c_ref)
+    rng = np.random.default_rng(2)
+    volt = 3000 * rng.random((3000, 2))
+    cap = (1.35 + 0.3 * (volt / 3000) ** 1.5 + 0.003 * rng.standard_normal((3000, 2))) * np.array(c_ref)
+    lengths = true(cap, volt) + 4e-5 * rng.standard_normal((3000, 2))  # 0.04 mm, the camera targets' scatter
+    free = fit_length_map(cap, volt, lengths, c_ref, form="free")
+    parasitic = fit_length_map(cap, volt, lengths, c_ref)
+    assert max(free.info["identifiability"][j]["condition_number"] for j in range(2)) > 1e4
+    short_high = (np.full((50, 2), 1.35) * np.array(c_ref), np.full((50, 2), 3000.0))  # a short DEA at 3 kV
+    err_free = np.abs(free(*short_high) - true(*short_high)).max()
+    err_parasitic = np.abs(parasitic(*short_high) - true(*short_high)).max()
+    assert err_parasitic < 5e-5 and err_free > 5 * err_parasitic, (err_free, err_parasitic)  # 0.03 vs 0.41 mm
+    with pytest.raises(ValueError, match="form 'cubic' unknown"):
+        fit_length_map(cap, volt, lengths, c_ref, form="cubic")
 
 
 def test_bad_calibration_files(tmp_path):

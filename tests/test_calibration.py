@@ -205,3 +205,28 @@ def test_a_calibration_the_data_do_not_identify_is_refused(tmp_path):
         Calibration.load(out).apply_to(load_params("genb"))
     rp = subprocess.run([*tplat, "replay", str(bag), "--calib", str(out)], capture_output=True, text=True)
     assert rp.returncode in (1, 2) and "Traceback" not in rp.stderr and str(out) in rp.stderr
+
+
+def test_the_length_map_of_drawn_robot_3_holds_on_a_step_from_the_other_well(tmp_path, genb):
+    """Robot 3 of the ideal draw, calibrated on its sine: 3 kV on DEA 2 at t = 9 s of ``steps`` while the
+    platform is still in the other well (DEA 2 short). The free fit of (5.10) read DEA 2 3.4 mm long there
+    and the EKF diverged (docs/design-notes.md sec. 17); the parasitic form stays at the map's own scatter."""
+    from tplat_sensing.bag.data import load_bag
+    from tplat_sensing.calibration import actuator_outputs, length_targets
+    from tplat_sensing.estimators.length_map import fit_length_map
+    from tplat_sim.offline import simulate_to_bag
+
+    def targets(scene, duration, seed):
+        bag = tmp_path / scene
+        simulate_to_bag(load_scene(scene).with_fidelity("ideal").with_duration(duration), bag, seed=seed,
+                        plant_seed=3)  # fmt: skip
+        data = load_bag(bag)
+        return length_targets(data, actuator_outputs(data, genb), genb)[:3]
+
+    c_ref = (genb.dea_c0(0), genb.dea_c0(1))
+    cap, volt, lengths = targets("sine", 20.0, 100)
+    cap_s, volt_s, lengths_s = targets("steps", 12.0, 0)
+    after = np.arange(len(cap_s)) >= 9 * 120  # camera frames after the 3 kV step on DEA 2 (120 fps)
+    rms = {form: np.sqrt(np.mean((fit_length_map(cap, volt, lengths, c_ref, form=form)(cap_s, volt_s)
+                                  - lengths_s)[after, 1] ** 2)) for form in ("free", "parasitic")}  # fmt: skip
+    assert rms["free"] > 3e-4 and rms["parasitic"] < 1e-4, rms

@@ -450,10 +450,12 @@ def length_targets(data: BagData, dea: DeaEstimates, params: TPlatformParams, *,
     return cap, volt, target, int(inside.sum())
 
 
-def fit_lengths(data: BagData, dea: DeaEstimates, params: TPlatformParams, bag: str) -> CalibratedLengthMap:
-    """The length map (5.10) per DEA by least squares against the camera (:func:`length_targets`)."""
+def fit_lengths(data: BagData, dea: DeaEstimates, params: TPlatformParams, bag: str, *,
+                form: str = "parasitic") -> CalibratedLengthMap:  # fmt: skip
+    """The length map (5.10) per DEA in ``form`` against the camera (:func:`length_targets`,
+    :func:`tplat_sensing.estimators.length_map.fit_length_map`)."""
     cap, volt, target, frames = length_targets(data, dea, params)
-    lmap = fit_length_map(cap, volt, target, (params.dea_c0(0), params.dea_c0(1)))
+    lmap = fit_length_map(cap, volt, target, (params.dea_c0(0), params.dea_c0(1)), form=form)
     lmap.info.update({"bag": bag, "camera_frames": frames,
                       "target": f"camera pivot distance - 2 l_cr (l_cr = {params.l_cr1 * 1e3:.4f} / "
                                 f"{params.l_cr2 * 1e3:.4f} mm)"})  # fmt: skip
@@ -511,18 +513,21 @@ NOISE_METHOD = ("Nelder-Mead in log10(S_f, S_h) of the squared camera pose error
 
 def calibrate_all(data: BagData, nominal: TPlatformParams, configs: Sequence[EkfConfig], *, bag: str,
                   dynamics: bool = True, max_evals: int = 150, seconds: float | None = None,
-                  log: Callable[[str], None] = print) -> Calibration:  # fmt: skip
+                  length_map_form: str = "parasitic", log: Callable[[str], None] = print) -> Calibration:  # fmt: skip
     """Every stage on one calibration bag: length map, kinematics, dynamics, length map again, noise.
 
     The RLS runs once; each stage re-maps its lengths. The EKF takes the identified dynamics
     only where they lower its camera error on this bag (``dynamics.use_in_ekf``).
+    ``length_map_form``: :func:`tplat_sensing.estimators.length_map.fit_length_map`'s form.
     """
     t0 = time.perf_counter()
     dea = actuator_outputs(data, nominal)
-    lmap = fit_lengths(data, dea, nominal, bag)
+    lmap = fit_lengths(data, dea, nominal, bag, form=length_map_form)
     kin = fit_kinematics(data, nominal, bag)
     r_l, r_k = lmap.info["rms_residual_mm"], kin.fit["rms_residual_mm"]
-    log(f"  1 length map (5.10): residual {r_l[0]:.4f} / {r_l[1]:.4f} mm")
+    cp = lmap.info.get("parasitic_c_over_c_ref")
+    log(f"  1 length map (5.10), {lmap.info['form']} form: residual {r_l[0]:.4f} / {r_l[1]:.4f} mm"
+        + (f", parasitic C {cp[0] * 100:+.2f} / {cp[1] * 100:+.2f} % of C_0" if cp else ""))  # fmt: skip
     log(f"  2 kinematics (4.5)-(4.7): residual {r_k[0]:.4f} / {r_k[1]:.4f} mm")
     calib = Calibration(params=nominal.name, length_map=lmap, kinematics=kin, source=bag)
     if dynamics:
@@ -534,7 +539,8 @@ def calibrate_all(data: BagData, nominal: TPlatformParams, configs: Sequence[Ekf
             f"{f['segment_rms_before']['alpha_deg']:.3f} -> {f['segment_rms_after']['alpha_deg']:.3f} deg")  # fmt: skip
         calib = calib.with_sections(dynamics=dyn)
         # the DEA length is the pivot distance minus 2 l_cr: the map refitted with the identified l_cr
-        with_dyn = calib.with_sections(length_map=fit_lengths(data, dea, calib.apply_to(nominal), bag))
+        with_dyn = calib.with_sections(length_map=fit_lengths(data, dea, calib.apply_to(nominal), bag,
+                                                              form=length_map_form))  # fmt: skip
         costs = [pose_cost(evaluate_noise(pose_problem(data, dea, c, nominal, use_dynamics=u), EkfConfig())[0], 0.0)
                  for c, u in ((calib, False), (with_dyn, True))]  # fmt: skip
         use = costs[1] < costs[0]
@@ -560,9 +566,10 @@ def identifiability_summary(calib: Calibration) -> list[str]:
     out = []
     stages = []
     if calib.length_map is not None:
-        stages += [
-            (f"length map DEA {j + 1}", i) for j, i in enumerate(calib.length_map.info.get("identifiability", []))
-        ]
+        info = calib.length_map.info
+        stages += [(f"length map DEA {j + 1}", i) for j, i in enumerate(info.get("identifiability", []))]
+        stages += [(f"  {info.get('form', '')} DEA {j + 1}", i)
+                   for j, i in enumerate(info.get("identifiability_with_prior", []))]  # fmt: skip
     if calib.kinematics is not None:
         stages += [(f"offsets DEA {j + 1}", i) for j, i in enumerate(calib.kinematics.fit.get("identifiability", []))]
         stages += [(f"  with prior DEA {j + 1}", i)

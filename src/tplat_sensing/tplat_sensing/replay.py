@@ -134,16 +134,17 @@ def replay_lengths(bag: str | Path, *, calib: str | Path | None = None, params: 
 
 
 def calibrate_lengths(bag: str | Path, *, params: TPlatformParams | None = None,
-                      data: BagData | None = None) -> CalibratedLengthMap:  # fmt: skip
+                      data: BagData | None = None, form: str = "parasitic") -> CalibratedLengthMap:  # fmt: skip
     """Fit the length map (5.10) of each DEA on a calibration bag (the ``sine`` scene).
 
     Targets: camera pivot distances minus 2 l_crj (nominal) at the frame capture times.
     Inputs: the RLS capacitance and actuation voltage, interpolated to those times.
-    ``data``: the bag already loaded (``bag`` then only names it).
+    ``data``: the bag already loaded (``bag`` then only names it). ``form``: the map's fit form
+    (:func:`tplat_sensing.estimators.length_map.fit_length_map`).
     """
     params = params or load_params("genb")
     data = data if data is not None else load_bag(bag)
-    return fit_lengths(data, actuator_outputs(data, params), params, str(bag))
+    return fit_lengths(data, actuator_outputs(data, params), params, str(bag), form=form)
 
 
 def _concat_tracks(pieces: list[Any], stream: Any) -> Any:

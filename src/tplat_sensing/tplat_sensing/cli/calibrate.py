@@ -17,6 +17,7 @@ from tplat_sensing.cli.common import (
     _dumps,
     _load_bag,
 )
+from tplat_sensing.estimators.length_map import FORMS
 from tplat_sensing.params import ParameterError, TPlatformParams, load_params
 
 
@@ -37,10 +38,10 @@ def cmd_calibrate_lengths(args: argparse.Namespace) -> int:
 
     _check_outputs(args, args.output)
     params = load_params(args.params)
-    lmap = calibrate_lengths(args.bag, params=params, data=_load_bag(args))
+    lmap = calibrate_lengths(args.bag, params=params, data=_load_bag(args), form=args.length_map_form)
     out = Path(args.output)
     header = (f"# tplat calibration (written by: tplat calibrate lengths {args.bag} -o {args.output})\n"
-              "# length_map: thesis eq. (5.10) per DEA in scaled form, fitted by least squares against\n"
+              f"# length_map: thesis eq. (5.10) per DEA in scaled form ({args.length_map_form} fit) against\n"
               "# camera pivot distances - 2 l_cr (nominal), with the RLS capacitance and actuation voltage.\n")  # fmt: skip
     _stage_into(out, params, header, length_map=lmap).save(out)
     rms = lmap.info["rms_residual_mm"]
@@ -131,7 +132,8 @@ def cmd_calibrate_all(args: argparse.Namespace) -> int:
     data = _load_bag(args)  # read once; every stage below works on it
     print(f"calibrating on {args.bag} ({data.duration:.1f} s)")
     calib = calibrate_all(data, nominal, configs, bag=str(args.bag), dynamics=not args.no_dynamics,
-                          max_evals=args.max_evals, seconds=args.seconds)  # fmt: skip
+                          max_evals=args.max_evals, seconds=args.seconds,
+                          length_map_form=args.length_map_form)  # fmt: skip
     header = (f"# tplat calibration (written by: tplat calibrate all {args.bag} -o {args.output})\n"
               "# length_map (5.10), kinematics (4.5)-(4.7), dynamics (l_cr, d_alpha: multiple shooting of 4.19;\n"
               "# tau_y: 4.21) and noise (S_f, S_h of 5.5, tuned per configuration), all from the one bag.\n")  # fmt: skip
@@ -164,8 +166,12 @@ def register(sub: Any, groups: dict[str, Any]) -> None:
         p.set_defaults(func=func)
         return p
 
+    form_help = ("fit of the length map (5.10): 'parasitic' (default; l = (C - C_p) g(v) with a prior on the rest, "
+                 "robust where a scene puts high voltage on a short DEA) or 'free' (all 8 coefficients by least "
+                 "squares, as the thesis)")  # fmt: skip
     cl = stage("lengths", "fit the length map (5.10) against the camera-tracked lengths", cmd_calibrate_lengths)
     cl.add_argument("--json", action="store_true")
+    cl.add_argument("--length-map-form", choices=FORMS, default="parasitic", help=form_help)
     stage("kinematics", "fit the mounting offsets (w_j, v_j, a_j, b_j) to the camera data", cmd_calibrate_kinematics)
     cd = stage(
         "dynamics", "identify l_cr1, l_cr2, d_alpha (multiple shooting) and tau_y (4.21)", cmd_calibrate_dynamics
@@ -181,6 +187,7 @@ def register(sub: Any, groups: dict[str, Any]) -> None:
     )
     ca.add_argument("--seconds", type=DURATION, help="tune on the first SECONDS of the bag only")
     ca.add_argument("--no-dynamics", action="store_true", help="skip the l_cr / d_alpha / tau_y identification")
+    ca.add_argument("--length-map-form", choices=FORMS, default="parasitic", help=form_help)
     ca.add_argument("--write-invalid", action="store_true",
                     help="write a calibration that failed its checks anyway, marked invalid (exit status 1)")  # fmt: skip
     ca.add_argument("--params", default="genb")

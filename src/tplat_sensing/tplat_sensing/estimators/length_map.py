@@ -7,11 +7,26 @@
   that the 8 coefficients per DEA are of order one (stored in metres). v is the
   actuation voltage without the injection.
 
-:func:`fit_length_map` fits (5.10) by linear least squares to camera-derived
-lengths. The camera sees pivot-to-pivot distances, so the target is
-``pivot_distance - 2 l_crj`` with the nominal clamp lengths, the same l_DE the
-kinematic model (4.7) uses. The calibration file that holds the map is read and
-written by :mod:`tplat_sensing.calibration`.
+:func:`fit_length_map` fits (5.10) to camera-derived lengths. The camera sees
+pivot-to-pivot distances, so the target is ``pivot_distance - 2 l_crj`` with the
+nominal clamp lengths, the same l_DE the kinematic model (4.7) uses. Two forms
+(``form``), both stored as the 8 coefficients of (5.10):
+
+* ``free``: plain linear least squares of all 8 coefficients, as the thesis fits (5.10).
+  On a calibration scene in which each DEA's voltage and length move together (the
+  ``sine``: high voltage only ever on a long DEA), the pure-voltage terms p_0n and the
+  capacitance terms trade against each other (condition numbers 1e4-1e5), and the map
+  extrapolates badly where a scene puts high voltage on a short DEA: a 3 kV step from the
+  other well (``steps``) read DEA 2 3.4 mm long on drawn robot 3, and the EKF diverged.
+* ``parasitic`` (the default): the physics of the measured capacitance, C = C_DEA(l, v)
+  + C_p with C_DEA = l / g(v) (3.57 with a voltage effect), i.e. l = (C / C_ref - c_p) g(v):
+  p_1n = a_n, p_0n = -c_p a_n (5 parameters), plus a deviation d(v) = sum_n d_n v^n added to
+  p_0n with a Gaussian prior d_n ~ N(0, ``deviation_sigma``^2) (what the data show beyond
+  the physics, e.g. the RLS's bias, stays in). c_p by a bounded scalar search (variable
+  projection), the rest by linear least squares. docs/design-notes.md sec. 17.
+
+The calibration file that holds the map is read and written by
+:mod:`tplat_sensing.calibration`.
 """
 
 from __future__ import annotations
@@ -29,6 +44,10 @@ from tplat_sensing.params import TPlatformParams
 F64 = NDArray[np.float64]
 
 V_REF = 3000.0  # [V] voltage scale of the calibrated map
+#: prior standard deviation of the ``parasitic`` form's deviation coefficients d_n [m]
+DEVIATION_SIGMA = 1e-4
+#: the fit forms of :func:`fit_length_map`
+FORMS = ("parasitic", "free")
 
 
 @dataclass(frozen=True)
@@ -97,21 +116,64 @@ class CalibratedLengthMap:
 
 
 def fit_length_map(capacitance: F64, voltage: F64, length: F64, c_ref: tuple[float, float],
-                   v_ref: float = V_REF) -> CalibratedLengthMap:  # fmt: skip
-    """Least-squares fit of (5.10) per DEA: arrays of shape (n, 2); rows with NaN are ignored."""
+                   v_ref: float = V_REF, *, form: str = "parasitic",
+                   deviation_sigma: float = DEVIATION_SIGMA) -> CalibratedLengthMap:  # fmt: skip
+    """Fit of (5.10) per DEA in ``form`` (module docstring): arrays of shape (n, 2); rows with NaN are ignored."""
+    if form not in FORMS:
+        raise ValueError(f"length map form {form!r} unknown (known: {', '.join(FORMS)})")
     coeffs = np.zeros((2, 2, 4))
-    info: dict[str, Any] = {"rms_residual_mm": [], "samples": []}
+    info: dict[str, Any] = {"form": form, "rms_residual_mm": [], "samples": []}
+    names = [f"p{m}{n}" for m in range(2) for n in range(4)]  # p[m][n] of (5.10), scaled variables
     for j in range(2):
         c = capacitance[:, j] / c_ref[j]
         v = voltage[:, j] / v_ref
         y = length[:, j]
         ok = np.isfinite(c) & np.isfinite(v) & np.isfinite(y)
-        vp = np.column_stack([np.ones(ok.sum()), v[ok], v[ok] ** 2, v[ok] ** 3])
-        X = np.hstack([vp, vp * c[ok, None]])
-        sol, *_ = np.linalg.lstsq(X, y[ok], rcond=None)
+        c, v, y = c[ok], v[ok], y[ok]
+        vp = np.column_stack([np.ones(len(v)), v, v**2, v**3])
+        X = np.hstack([vp, vp * c[:, None]])
+        free, *_ = np.linalg.lstsq(X, y, rcond=None)
+        sol = free
+        if form == "parasitic":
+            c_p, sol, prior_rows = _parasitic_fit(vp, c, y, deviation_sigma)
+            info.setdefault("parasitic_c_over_c_ref", []).append(c_p)
+            # the fit's own Jacobian in the d, a parametrisation, with the prior's rows
+            Jd = np.vstack([np.hstack([vp, vp * (c - c_p)[:, None]]), prior_rows])
+            rd = np.r_[X @ sol - y, prior_rows @ np.r_[sol[:4] + c_p * sol[4:], sol[4:]]]
+            dn = [f"d{n}" for n in range(4)] + [f"a{n}" for n in range(4)]
+            info.setdefault("identifiability_with_prior", []).append(identifiability(Jd, rd, dn, "m"))
         coeffs[j, 0], coeffs[j, 1] = sol[:4], sol[4:]
-        info["rms_residual_mm"].append(float(np.sqrt(np.mean((X @ sol - y[ok]) ** 2)) * 1e3))
+        info["rms_residual_mm"].append(float(np.sqrt(np.mean((X @ sol - y) ** 2)) * 1e3))
         info["samples"].append(int(ok.sum()))
-        names = [f"p{m}{n}" for m in range(2) for n in range(4)]  # p[m][n] of (5.10), scaled variables
-        info.setdefault("identifiability", []).append(identifiability(X, X @ sol - y[ok], names, "m"))
+        # the data's own identification of the 8 free coefficients (the thesis' fit)
+        info.setdefault("identifiability", []).append(identifiability(X, X @ free - y, names, "m"))
+    if form == "parasitic":
+        info["deviation_sigma_m"] = deviation_sigma
     return CalibratedLengthMap(coeffs, c_ref, v_ref, info=info)
+
+
+def _parasitic_fit(vp: F64, c: F64, y: F64, sigma: float) -> tuple[float, F64, F64]:
+    """One DEA's ``parasitic`` fit: c_p, the 8 coefficients [p_0n, p_1n], and the prior's rows (on d, a).
+
+    Step 1, l = (c - c_p) vp a: c_p by a bounded search of the least-squares residual over
+    a (variable projection). Step 2, l = vp d + (c - c_p) vp a with the prior d ~ N(0, sigma^2):
+    linear least squares with 4 rows s d_n / sigma, s the residual RMS of step 1 (a MAP fit
+    for independent residuals of that size). p_0 = d - c_p a, p_1 = a.
+    """
+    from scipy.optimize import minimize_scalar  # imported where used: replay start-up does not need it
+
+    def projected(c_p: float) -> tuple[F64, F64]:
+        X = vp * (c - c_p)[:, None]
+        a, *_ = np.linalg.lstsq(X, y, rcond=None)
+        return a, X @ a - y
+
+    best = minimize_scalar(lambda c_p: float(np.sum(projected(c_p)[1] ** 2)), bounds=(-0.5, 0.5),
+                           method="bounded", options={"xatol": 1e-10})  # fmt: skip
+    c_p = float(best.x)
+    a, r = projected(c_p)
+    s = float(np.sqrt(np.mean(r**2)))
+    prior = np.hstack([np.eye(4) * (s / sigma), np.zeros((4, 4))])
+    X = np.vstack([np.hstack([vp, vp * (c - c_p)[:, None]]), prior])
+    da, *_ = np.linalg.lstsq(X, np.r_[y, np.zeros(4)], rcond=None)
+    d, a = da[:4], da[4:]
+    return c_p, np.r_[d - c_p * a, a], prior
