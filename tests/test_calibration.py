@@ -158,6 +158,60 @@ def test_calibrate_all_runs_the_rls_once(monkeypatch, genb, ideal_bags, ideal_ca
     # the fitted offsets reproduce the committed ideal reference calibration's (same bag, same pipeline)
     ref = ideal_calibration
     np.testing.assert_allclose(cal.kinematics.offsets_m["a_1"], ref.kinematics.offsets_m["a_1"], rtol=1e-6)
+    # the pose accuracy it predicts: the tuned in-sample RMS with the calibration's uncertainty on top
+    pred = cal.prediction
+    unc, rms, tuned = pred["calibration_uncertainty_rms"], pred["rms"][cal.noise[0].label], cal.noise[0].info
+    for d in ("q_x_mm", "q_y_mm", "alpha_deg"):
+        assert 0 < unc[d] < rms[d] and rms[d] == pytest.approx(np.hypot(tuned["rms_after"][d], unc[d]))
+    assert min(pred["well_share"].values()) > 0.2 and "warning" not in pred  # the sine switches both ways
+    assert Calibration.from_dict(cal.as_dict()).prediction == pred
+
+
+def test_predicted_accuracy_propagates_the_offsets_covariance(genb, ideal_bags, ideal_calibration):
+    """The calibration-uncertainty part of the prediction, against Monte Carlo: offsets drawn from their
+    posterior covariance, each camera pose's lengths inverted with the drawn offsets (Newton on (4.26))."""
+    from tplat_sensing.estimators.length_map import CalibratedLengthMap
+    from tplat_sensing.models.kernels import kernels
+    from tplat_sensing.params import PARAM_NAMES
+    from tplat_sensing.replay import load_bag
+
+    data = load_bag(ideal_bags / "sine")
+    lm = ideal_calibration.length_map
+    cal = ideal_calibration.with_sections(length_map=CalibratedLengthMap(lm.coefficients, lm.c_ref), noise=())
+    dea = calmod.actuator_outputs(data, genb)
+    pred = calmod.predicted_accuracy(cal, data, dea, genb, every=60)
+    p = cal.apply_to(genb).to_vector()
+    rng = np.random.default_rng(4)
+    kin = cal.kinematics.fit["identifiability_with_prior"]
+    inside = calmod._at_camera_frames(data, dea, 0.2)[0]  # the frames the prediction uses
+    poses = data.camera_q[inside][::60]
+    poses = poses[np.isfinite(poses).all(axis=1)]
+    z, zp, J, err = np.empty(2), np.empty(2), np.empty((2, 2)), []
+    dets = []
+    for q in poses:
+        kernels.reduced_length_jacobian(np.array([q[0], q[2]]), p, J)
+        dets.append(abs(np.linalg.det(J)))
+    poses = poses[np.array(dets) > calmod.SINGULAR_FRACTION * np.median(dets)]  # as the prediction does
+    assert len(poses) == pred["poses"]
+    for _ in range(100):
+        pp = p.copy()
+        for j in range(2):
+            draw = rng.multivariate_normal(np.zeros(4), np.asarray(kin[j]["covariance"]))
+            for name, d in zip(kin[j]["parameters"], draw, strict=True):
+                pp[PARAM_NAMES.index(name)] += d
+        for q in poses:
+            r = np.array([q[0], q[2]])
+            kernels.reduced_lengths(r, p, z)  # what the true offsets give
+            x = r.copy()
+            for _it in range(8):
+                kernels.reduced_lengths(x, pp, zp)
+                kernels.reduced_length_jacobian(x, pp, J)
+                x -= np.linalg.solve(J, zp - z)
+            err.append(x - r)
+    mc = np.sqrt(np.mean(np.square(err), axis=0))
+    unc = pred["calibration_uncertainty_rms"]
+    assert unc["q_x_mm"] == pytest.approx(mc[0] * 1e3, rel=0.15) and unc["alpha_deg"] == pytest.approx(
+        np.degrees(mc[1]), rel=0.15)  # fmt: skip
 
 
 def test_identifiability_of_a_linear_fit_matches_the_textbook():

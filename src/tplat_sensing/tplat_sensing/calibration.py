@@ -8,7 +8,9 @@ sections, each fitted on a calibration bag of the robot (thesis sec. 4.3.3, 5.2.
 * ``kinematics``: the mounting offsets a_j, b_j, v_j, w_j of (4.5)-(4.7);
 * ``dynamics``: l_cr1, l_cr2, d_alpha (multiple shooting of 4.19) and tau_y (4.21), with
   ``use_in_ekf`` (the open-loop model always takes them);
-* ``noise``: S_f, S_h of (5.5) tuned per estimator configuration.
+* ``noise``: S_f, S_h of (5.5) tuned per estimator configuration;
+* ``prediction``: the pose accuracy the calibration predicts for the robot's other scenes
+  (:func:`predicted_accuracy`; information only, no estimator reads it).
 
 :class:`Calibration` is the one reader and writer of that file: every value is checked
 (finite, in range, of the right length; unknown keys rejected) when a file is loaded, with
@@ -56,7 +58,7 @@ REFERENCE = "calibration_reference.yaml"  # the realistic rig's reference robot 
 #: the committed reference calibration of each rig fidelity (tplat_sim.rig_config.FIDELITY_LEVELS)
 REFERENCES = {"realistic": REFERENCE, "ideal": "calibration_ideal.yaml"}
 #: The sections' order in a written file.
-SECTIONS = ("length_map", "kinematics", "dynamics", "noise")
+SECTIONS = ("length_map", "kinematics", "dynamics", "noise", "prediction")
 
 
 class CalibrationError(ValueError):
@@ -218,6 +220,7 @@ class Calibration:
     source: str = "<calibration>"
     header: str = ""  # comment lines written above the YAML
     invalid: tuple[str, ...] = ()  # why calibrate all refused it (written only with --write-invalid)
+    prediction: dict[str, Any] = field(default_factory=dict, compare=False)  # predicted_accuracy(); information
 
     # ----------------------------------------------------------------- reading
     @classmethod
@@ -268,8 +271,10 @@ class Calibration:
         invalid = doc.get("invalid") or ()
         if not isinstance(invalid, (list, tuple)):
             raise CalibrationError(f"{source}: invalid: expected a list of reasons")
+        prediction = _mapping(doc["prediction"], where("prediction")) if doc.get("prediction") is not None else {}
         return cls(
             invalid=tuple(str(r) for r in invalid),
+            prediction=dict(prediction),
             params=params,
             length_map=lmap,
             kinematics=None if kin is None else KinematicsCalibration.from_dict(kin, where("kinematics")),
@@ -293,6 +298,8 @@ class Calibration:
             doc["dynamics"] = self.dynamics.as_dict()
         if self.noise:
             doc["noise"] = {**self.noise_info, "configs": [e.as_dict() for e in self.noise]}
+        if self.prediction:
+            doc["prediction"] = self.prediction
         return _plain(doc)
 
     def save(self, path: str | Path) -> Path:
@@ -435,6 +442,13 @@ def length_targets(data: BagData, dea: DeaEstimates, params: TPlatformParams, *,
 
     Target: the camera's pivot distance - 2 l_crj (the l_DE of 4.7). Returns (C, v, l, frames).
     """
+    inside, cap, volt = _at_camera_frames(data, dea, skip_s)
+    target = data.camera_pivot[inside] - 2 * np.array([params.l_cr1, params.l_cr2])
+    return cap, volt, target, int(inside.sum())
+
+
+def _at_camera_frames(data: BagData, dea: DeaEstimates, skip_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The camera frames inside the valid RLS estimates (mask), and C, v interpolated to them."""
     if not len(data.camera_stamp):
         raise CalibrationError("the bag has no camera/dea_lengths messages to calibrate against")
     good = (dea.health == 0).all(axis=1) & np.isfinite(dea.capacitance).all(axis=1)
@@ -446,8 +460,7 @@ def length_targets(data: BagData, dea: DeaEstimates, params: TPlatformParams, *,
     tc = data.camera_stamp[inside]
     cap = np.column_stack([np.interp(tc, ts, dea.capacitance[good, j]) for j in range(2)])
     volt = np.column_stack([np.interp(tc, ts, dea.actuation_voltage[good, j]) for j in range(2)])
-    target = data.camera_pivot[inside] - 2 * np.array([params.l_cr1, params.l_cr2])
-    return cap, volt, target, int(inside.sum())
+    return inside, cap, volt
 
 
 def fit_lengths(data: BagData, dea: DeaEstimates, params: TPlatformParams, bag: str, *,
@@ -556,9 +569,124 @@ def calibrate_all(data: BagData, nominal: TPlatformParams, configs: Sequence[Ekf
     log("  identifiability (cond of the fit's Jacobian; standard deviations):")
     for line in identifiability_summary(calib):
         log("    " + line)
+    calib = calib.with_sections(prediction=predicted_accuracy(calib, data, dea, nominal))
+    log("  predicted pose accuracy on the robot's other scenes (RMS; its calibration-uncertainty part):")
+    for label, rms in calib.prediction["rms"].items():
+        u = calib.prediction["calibration_uncertainty_rms"]
+        log(f"    {label}: q_x {rms['q_x_mm']:.3f} mm ({u['q_x_mm']:.3f}), q_y {rms['q_y_mm']:.3f} mm "
+            f"({u['q_y_mm']:.3f}), alpha {rms['alpha_deg']:.3f} deg ({u['alpha_deg']:.3f})")  # fmt: skip
+    if "warning" in calib.prediction:
+        log(f"  WARNING: {calib.prediction['warning']}")
     reasons = refusal_reasons(calib, data, dea, nominal)
     log(f"  calibrated in {time.perf_counter() - t0:.0f} s")
     return calib.with_sections(invalid=tuple(reasons))
+
+
+#: poses whose |det dz/dr| is below this fraction of the bag's median are near the singular curve (left out)
+SINGULAR_FRACTION = 0.1
+PREDICTION_METHOD = (
+    "RMS = sqrt(tuned in-sample RMS on the calibration bag^2 + calibration-uncertainty RMS^2); the latter "
+    "propagates the offsets' and the length map's posterior covariances (identifiability_with_prior) through "
+    "the reduced model's length Jacobian (4.26) at the calibration bag's camera poses: "
+    "Sigma_r = J_r^-1 (G Sigma_theta G^T + M Sigma_map M^T) J_r^-T, averaged over the poses (those within "
+    "|det J_r| < 0.1 x its median, near the inversion's singular curve, left out)"
+)
+
+
+def predicted_accuracy(calib: Calibration, data: BagData, dea: DeaEstimates, nominal: TPlatformParams, *,
+                       every: int = 10) -> dict[str, Any]:  # fmt: skip
+    """The pose accuracy ``calib`` predicts for the robot's other scenes (``prediction`` section).
+
+    The filter's own error is the tuned in-sample RMS on the calibration bag (noise entries). What
+    a new scene adds is the calibration's bias, which the camera residuals of the fits cannot show:
+    its size is the fits' posterior covariance (offsets of (4.5)-(4.7); length map coefficients of
+    (5.10)), pushed through the reduced model's lengths z = l(q(r)) (4.26) at every ``every``-th
+    camera pose of the bag: delta r = J_r^-1 (G delta theta + M delta p), J_r = dz/dr, G = dz/dtheta
+    (finite differences), M = d map / d p at the frame's (C, v). The fits' residuals are correlated
+    in time, so their covariances (independent residuals) are a lower bound; the robot study
+    compares the prediction with what each robot's scenes achieve. Poses near the inversion's singular
+    curve (|det J_r| below :data:`SINGULAR_FRACTION` of the bag's median) are left out.
+    """
+    from tplat_sensing.models.kernels import kernels
+    from tplat_sensing.params import PARAM_NAMES
+
+    params = calib.apply_to(nominal)
+    p = params.to_vector()
+    inside, cap, volt = _at_camera_frames(data, dea, 0.2)
+    q = data.camera_q[inside][::every]
+    cap, volt = cap[::every], volt[::every]
+    ok = np.isfinite(q).all(axis=1) & np.isfinite(cap).all(axis=1) & np.isfinite(volt).all(axis=1)
+    q, cap, volt = q[ok], cap[ok], volt[ok]
+    kin = calib.kinematics.fit.get("identifiability_with_prior") if calib.kinematics else None
+    if not kin:
+        kin = calib.kinematics.fit.get("identifiability") if calib.kinematics else None
+    lm_info = calib.length_map.info if calib.length_map is not None else {}
+    lm = lm_info.get("identifiability_with_prior") or lm_info.get("identifiability")
+    z, Jr, zq = np.empty(2), np.empty((2, 2)), np.empty(3)
+    var = np.zeros(3)
+    h = 1e-7  # [m] finite-difference step of the offsets
+    dets = np.empty(len(q))
+    for k, qk in enumerate(q):
+        kernels.reduced_length_jacobian(np.array([qk[0], qk[2]]), p, Jr)
+        dets[k] = abs(np.linalg.det(Jr)) if np.all(np.isfinite(Jr)) else 0.0
+    # near the kinematic inversion's singular curve (crossed during a switch, Fig. 5.6c) the lengths do not
+    # hold the pose, the model does: J_r^-1 would blow up there, the EKF does not. Those poses are left out.
+    regular = dets > SINGULAR_FRACTION * (np.median(dets) if len(dets) else 0.0)
+    used = 0
+    for qk, ck, vk in zip(q[regular], cap[regular], volt[regular], strict=True):
+        r = np.array([qk[0], qk[2]])
+        kernels.reduced_length_jacobian(r, p, Jr)
+        used += 1
+        Sz = np.zeros((2, 2))
+        for j in range(2):
+            if kin:
+                names = kin[j]["parameters"]
+                G = np.empty(len(names))
+                for i, name in enumerate(names):
+                    dp = np.zeros_like(p)
+                    dp[PARAM_NAMES.index(name)] = h
+                    kernels.reduced_lengths(r, p + dp, z)
+                    zp = z[j]
+                    kernels.reduced_lengths(r, p - dp, z)
+                    G[i] = (zp - z[j]) / (2 * h)
+                Sz[j, j] += G @ np.asarray(kin[j]["covariance"]) @ G
+            if lm:
+                cj, vj = ck[j] / calib.length_map.c_ref[j], vk[j] / calib.length_map.v_ref
+                vp = vj ** np.arange(4)
+                c_p = (
+                    lm_info.get("parasitic_c_over_c_ref", [0.0, 0.0])[j]
+                    if "identifiability_with_prior" in lm_info
+                    else 0.0
+                )
+                M = np.r_[vp, (cj - c_p) * vp]
+                Sz[j, j] += M @ np.asarray(lm[j]["covariance"]) @ M
+        Ji = np.linalg.inv(Jr)
+        Sr = Ji @ Sz @ Ji.T
+        dqy = np.empty(2)
+        for i in range(2):
+            e = np.zeros(2)
+            e[i] = 1e-6
+            kernels.reduced_q(r + e, p, zq)
+            qy_p = zq[1]
+            kernels.reduced_q(r - e, p, zq)
+            dqy[i] = (qy_p - zq[1]) / 2e-6
+        var += [Sr[0, 0], dqy @ Sr @ dqy, Sr[1, 1]]
+    unc = np.sqrt(var / max(used, 1))
+    unc_d = {"q_x_mm": float(unc[0] * 1e3), "q_y_mm": float(unc[1] * 1e3), "alpha_deg": float(np.degrees(unc[2]))}
+    rms = {}
+    for e in calib.noise:
+        after = e.info.get("rms_after") or {}
+        rms[e.label] = {k: float(math.hypot(float(after.get(k, math.nan)), unc_d[k])) for k in unc_d}
+    alpha = data.camera_q[inside, 2]
+    share = {"positive": float(np.mean(alpha > 0)), "negative": float(np.mean(alpha < 0))} if len(alpha) else {}
+    out = {"method": PREDICTION_METHOD, "poses": used, "poses_near_singular_left_out": int(len(q) - used),
+           "calibration_uncertainty_rms": unc_d, "rms": rms, "well_share": share}  # fmt: skip
+    missing = [w for w, f in share.items() if f < 0.05]
+    if missing:  # the other well's lengths, offsets and map were never seen: the prediction does not cover it
+        out["warning"] = (f"the calibration bag hardly visits the {' and '.join(missing)} well "
+                          f"({', '.join(f'{w} {f:.0%}' for w, f in share.items())} of the camera frames): the "
+                          "calibration is extrapolated there and the prediction does not hold in it")  # fmt: skip
+    return out
 
 
 def identifiability_summary(calib: Calibration) -> list[str]:

@@ -19,7 +19,7 @@ F64 = NDArray[np.float64]
 
 
 def identifiability(J: F64, residual: F64, names: Sequence[str], units: str | Sequence[str]) -> dict[str, Any]:
-    """Singular values of J, cond(J), and each parameter's standard deviation (Gauss-Newton).
+    """Singular values of J, cond(J), each parameter's standard deviation and the covariance (Gauss-Newton).
 
     ``units``: the unit of every parameter (one for all, or one each), as the std is given in.
     """
@@ -38,5 +38,6 @@ def identifiability(J: F64, residual: F64, names: Sequence[str], units: str | Se
         "singular_values": [float(v) for v in sv],
         "condition_number": float(sv[0] / sv[-1]) if sv[-1] > 0 else float("inf"),
         "std": {n: float(s) for n, s in zip(names, std, strict=True)},
+        "covariance": [[float(v) for v in row] for row in cov],  # in the order of ``parameters``
         "max_correlation": {"between": [names[worst[0]], names[worst[1]]], "value": float(corr[worst])},
     }
