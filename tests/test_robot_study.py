@@ -45,6 +45,7 @@ def test_summary_over_accepted_robots_and_the_checks():
     def row(ps, alpha, accepted=True, calibrated=True):
         r = {"plant_seed": ps, "accepted": accepted, "calibrated": calibrated, "wall_s": 1.0}
         if calibrated:
+            r["predicted"] = {"ekf2": {"q_x_mm": 0.2, "q_y_mm": 0.1, "alpha_deg": 0.5}}
             for s in ("sine", "manual_pushing"):
                 for e, k in (("ekf2", 1.0), ("ekf3", 0.9), ("model", 20.0)):
                     r[f"{s}/{e}"] = {"q_x_mm": 0.1 * k, "q_y_mm": 0.05 * k, "alpha_deg": alpha * k, "resets": 0,
@@ -63,6 +64,10 @@ def test_summary_over_accepted_robots_and_the_checks():
     ratio = sm["checks"]["manual_pushing_model_over_ekf2_alpha"]
     assert ratio["median"] == pytest.approx(20.0) and ratio["worst"] == pytest.approx(20.0) and ratio["n"] == 2
     assert sm["checks"]["ekf3_worse_than_ekf2_alpha"] == 0
+    # what each robot's voltage scenes achieved over what its calibration predicted (robots 2 and 3, sine)
+    pred = sm["checks"]["achieved_over_predicted_ekf2"]
+    assert pred["alpha_deg"]["median"] == pytest.approx(0.6) and pred["alpha_deg"]["worst"] == pytest.approx(0.8)
+    assert pred["q_x_mm"]["n"] == 2 and pred["q_x_mm"]["median"] == pytest.approx(0.5)
 
 
 def test_study_cli_refuses_bad_arguments_before_starting_workers():
@@ -72,3 +77,6 @@ def test_study_cli_refuses_bad_arguments_before_starting_workers():
     bad = subprocess.run([*TPLAT, "study", "robots", "--configs", "ekf9:rk4:1000"], capture_output=True, text=True,
                          timeout=60)  # fmt: skip
     assert bad.returncode == 2 and "ekf9" in bad.stderr
+    bad = subprocess.run([*TPLAT, "study", "robots", "--calibration-scene", "lab"], capture_output=True, text=True,
+                         timeout=60)  # fmt: skip
+    assert bad.returncode == 2 and "--calibration-scene: unknown scene 'lab'" in bad.stderr

@@ -5,8 +5,9 @@ For each robot (plant seeds ``first_seed``, ``first_seed + 1``, ...), one task:
 1. acceptance: on the ideal rig the robot must switch both ways within +-3 kV on its own statics
    (:func:`tplat_sim.analysis.control_study.accepted`); on the realistic rig the assembly step
    already made every robot as built pass (docs/design-notes.md sec. 12);
-2. the calibration scene (``sine``, noise seed ``seed + 100``) simulated and ``calibrate all``
-   run on it (EKF2 rk4 and EKF3 sdirk noise tuned) -- a refusal is a row with its reason;
+2. the calibration scene (``calibration_scene``, by default ``calibration``; noise seed
+   ``seed + 100``) simulated and ``calibrate all`` run on it (EKF2 rk4 and EKF3 sdirk noise
+   tuned) -- a refusal is a row with its reason;
 3. every scene simulated (noise seed ``seed``) and replayed with EKF2 (rk4), EKF3 (sdirk) and
    the open-loop model, all at 1 kHz, against the camera.
 
@@ -32,6 +33,8 @@ from tplat_sim.rig_config import DEFAULT_FIDELITY
 SCENES = ("sine", "modulated_sine", "steps", "stairs", "manual_pushing")
 ESTIMATORS = (("ekf2", "rk4"), ("ekf3", "sdirk"), ("model", "sdirk"))
 DOFS = ("q_x_mm", "q_y_mm", "alpha_deg")
+#: the scene each robot is calibrated on (docs/design-notes.md sec. 17; ``sine`` before)
+CALIBRATION_SCENE = "calibration"
 #: issue 10's targets (EKF2, p90 over the accepted robots)
 TARGETS = {"voltage_scenes_p90": {"alpha_deg": 0.3, "q_x_mm": 0.25, "q_y_mm": 0.1},
            "manual_pushing_p90_alpha_deg": 0.5, "manual_pushing_vs_model": 10.0}  # fmt: skip
@@ -39,8 +42,9 @@ TARGETS = {"voltage_scenes_p90": {"alpha_deg": 0.3, "q_x_mm": 0.25, "q_y_mm": 0.
 
 def robot_row(plant_seed: int, *, seed: int = 0, fidelity: str = DEFAULT_FIDELITY, scenes: tuple[str, ...] = SCENES,
               duration: float | None = None, max_evals: int = 150, configs: str = "ekf2:rk4:1000,ekf3:sdirk:1000",
-              estimators: tuple[tuple[str, str], ...] = ESTIMATORS) -> dict[str, Any]:  # fmt: skip
-    """One robot: acceptance, calibration on its own sine bag, every scene replayed (a plain, picklable row)."""
+              estimators: tuple[tuple[str, str], ...] = ESTIMATORS, calibration_scene: str = CALIBRATION_SCENE,
+              length_map_form: str = "parasitic") -> dict[str, Any]:  # fmt: skip
+    """One robot: acceptance, calibration on its own calibration bag, every scene replayed (a plain, picklable row)."""
     from tplat_sensing.bag.data import load_bag
     from tplat_sensing.calibration import calibrate_all
     from tplat_sensing.estimators.pose import parse_configs
@@ -52,7 +56,8 @@ def robot_row(plant_seed: int, *, seed: int = 0, fidelity: str = DEFAULT_FIDELIT
 
     t0 = time.perf_counter()
     ok, why = accepted(plant_seed, fidelity)
-    row: dict[str, Any] = {"plant_seed": plant_seed, "fidelity": fidelity, "accepted": ok, "not_accepted": why}
+    row: dict[str, Any] = {"plant_seed": plant_seed, "fidelity": fidelity, "accepted": ok, "not_accepted": why,
+                           "calibration_scene": calibration_scene}  # fmt: skip
     cfgs = parse_configs(configs)
 
     def scene_of(name: str):
@@ -61,10 +66,10 @@ def robot_row(plant_seed: int, *, seed: int = 0, fidelity: str = DEFAULT_FIDELIT
 
     with tempfile.TemporaryDirectory() as tmp:
         cal_bag = Path(tmp) / "calibration"
-        simulate_to_bag(scene_of("sine"), cal_bag, seed=seed + 100, plant_seed=plant_seed)
+        simulate_to_bag(scene_of(calibration_scene), cal_bag, seed=seed + 100, plant_seed=plant_seed)
         try:
             calib = calibrate_all(load_bag(cal_bag), load_params("genb"), cfgs, bag="calibration",
-                                  max_evals=max_evals, log=lambda _m: None)  # fmt: skip
+                                  max_evals=max_evals, length_map_form=length_map_form, log=lambda _m: None)  # fmt: skip
         except Exception as exc:
             calib, refusal = None, f"{type(exc).__name__}: {exc}"
         else:
@@ -74,6 +79,12 @@ def robot_row(plant_seed: int, *, seed: int = 0, fidelity: str = DEFAULT_FIDELIT
             row.update(refused=refusal, wall_s=time.perf_counter() - t0)
             return row
         path = calib.save(Path(tmp) / "calibration.yaml")
+        pred = calib.prediction
+        row["predicted"] = {}  # per estimator, its first tuned configuration's prediction
+        for e in calib.noise:
+            if e.label in pred.get("rms", {}):
+                row["predicted"].setdefault(e.estimator, pred["rms"][e.label])
+        row["well_share"] = pred.get("well_share", {})
         for name in scenes:
             bag = Path(tmp) / name
             simulate_to_bag(scene_of(name), bag, seed=seed, plant_seed=plant_seed)
@@ -130,6 +141,10 @@ def summarise(rows: list[dict[str, Any]]) -> dict[str, Any]:
             # a ratio's worst robot is its smallest (the target: the EKF at least 10x better than the model)
             checks["manual_pushing_model_over_ekf2_alpha"] = {"median": float(np.median(ratios)),
                                                                "worst": float(min(ratios)), "n": len(ratios)}  # fmt: skip
+    ratio = {d: [r[f"{s}/ekf2"][d] / r["predicted"]["ekf2"][d] for r in ok for s in volt
+                 if "ekf2" in r.get("predicted", {}) and f"{s}/ekf2" in r] for d in DOFS}  # fmt: skip
+    if any(ratio.values()):  # achieved / predicted RMS per robot and voltage scene (calibrate all's prediction)
+        checks["achieved_over_predicted_ekf2"] = {d: _stats(v) for d, v in ratio.items()}
     if all(f"{s}/ekf3" in table for s in volt):
         worse = [(r["plant_seed"], s) for r in ok for s in volt
                  if r[f"{s}/ekf3"]["alpha_deg"] > r[f"{s}/ekf2"]["alpha_deg"]]  # fmt: skip
@@ -144,7 +159,8 @@ def study_robots(robots: int = 20, *, first_seed: int = 2, seed: int = 0, fideli
                  scenes: tuple[str, ...] = SCENES, workers: int = 2, scheduler: str | None = None,
                  duration: float | None = None, max_evals: int = 150,
                  configs: str = "ekf2:rk4:1000,ekf3:sdirk:1000", all_draws: bool = False,
-                 progress: Any = None) -> dict[str, Any]:  # fmt: skip
+                 calibration_scene: str = CALIBRATION_SCENE, length_map_form: str = "parasitic",
+                 estimators: tuple[tuple[str, str], ...] = ESTIMATORS, progress: Any = None) -> dict[str, Any]:  # fmt: skip
     """``robots`` accepted robots from ``first_seed`` upwards (``all_draws``: the draws ``first_seed ..
     first_seed + robots - 1``, accepted or not) on Dask; rows sorted by plant seed, and the summary."""
     from dask.distributed import Client, LocalCluster, as_completed
@@ -172,7 +188,8 @@ def study_robots(robots: int = 20, *, first_seed: int = 2, seed: int = 0, fideli
                                dashboard_address=None, silence_logs=40)  # fmt: skip
         client = Client(cluster)
     kw = {"seed": seed, "fidelity": fidelity, "scenes": tuple(scenes), "duration": duration,
-          "max_evals": max_evals, "configs": configs}  # fmt: skip
+          "max_evals": max_evals, "configs": configs, "calibration_scene": calibration_scene,
+          "length_map_form": length_map_form, "estimators": tuple(estimators)}  # fmt: skip
     rows: list[dict[str, Any]] = []
     try:
         futures = [client.submit(robot_row, ps, **kw, pure=False) for ps in seeds]
@@ -189,6 +206,7 @@ def study_robots(robots: int = 20, *, first_seed: int = 2, seed: int = 0, fideli
     return {"rows": rows, "summary": summarise(rows), "fidelity": fidelity, "plant_seeds": [first_seed, seeds[-1]],
             "not_accepted_draws": skipped, "all_draws": all_draws,
             "seed": seed, "scenes": list(scenes), "workers": workers if not scheduler else scheduler,
+            "calibration_scene": calibration_scene, "length_map_form": length_map_form,
             "wall_s": time.perf_counter() - t0}  # fmt: skip
 
 

@@ -1,4 +1,4 @@
-"""``tplat study robots``: each drawn robot calibrated on its own sine bag, every scene replayed."""
+"""``tplat study robots``: each drawn robot calibrated on its own calibration bag, every scene replayed."""
 
 from __future__ import annotations
 
@@ -16,7 +16,9 @@ from tplat_sensing.cli.common import (
     _dumps,
     _number,
 )
+from tplat_sensing.estimators.length_map import FORMS
 from tplat_sensing.params import ParameterError
+from tplat_sim.analysis.robot_study import CALIBRATION_SCENE
 
 
 def _robot_study_scenes() -> tuple[str, ...]:
@@ -35,6 +37,8 @@ def cmd_study_robots(args: argparse.Namespace) -> int:
     unknown = [s for s in scenes if s not in builtin_scenes()]
     if not scenes or unknown:
         raise ParameterError(f"--scenes: unknown scene(s) {', '.join(unknown) or '(none given)'}")
+    if args.calibration_scene not in builtin_scenes():
+        raise ParameterError(f"--calibration-scene: unknown scene {args.calibration_scene!r}")
     _parse_configs(args.configs)  # a clear error before any worker starts
     out = Path(args.out)
     if out.exists() and any(out.iterdir()) and not args.force and args.out != str(DEFAULT_OUT / "study_robots"):
@@ -42,7 +46,8 @@ def cmd_study_robots(args: argparse.Namespace) -> int:
     res = study_robots(args.robots, first_seed=args.first_seed, seed=args.seed, scenes=scenes,
                        fidelity=args.fidelity or DEFAULT_FIDELITY, workers=args.workers, scheduler=args.scheduler,
                        duration=args.duration, max_evals=int(args.max_evals), configs=args.configs,
-                       all_draws=args.all_draws, progress=progress_bar)  # fmt: skip
+                       all_draws=args.all_draws, calibration_scene=args.calibration_scene,
+                       length_map_form=args.length_map_form, progress=progress_bar)  # fmt: skip
     res["outputs"] = write_outputs(res, out)
     print(_dumps(res["summary"] | {"wall_s": res["wall_s"], "outputs": res["outputs"]}) if args.json
           else format_summary(res) + f"\nwrote {', '.join(res['outputs'].values())}")  # fmt: skip
@@ -53,7 +58,7 @@ def register(sub: Any, groups: dict[str, Any]) -> None:
     """Add this group's verbs to ``sub`` (``groups``: other packages' verb groups, e.g. ``bag``)."""
     sty = sub.add_parser("study", help="studies across drawn robots")
     sty_sub = sty.add_subparsers(dest="study", required=True)
-    sr = sty_sub.add_parser("robots", help="each drawn robot calibrated on its own sine bag, every scene replayed "
+    sr = sty_sub.add_parser("robots", help="each drawn robot calibrated on its own calibration bag, every scene replayed "
                                            "(EKF2, EKF3, model), on Dask")  # fmt: skip
     sr.add_argument(
         "--robots",
@@ -77,6 +82,12 @@ def register(sub: Any, groups: dict[str, Any]) -> None:
                     help="LocalCluster worker processes (default: one per core)")  # fmt: skip
     sr.add_argument("--duration", type=DURATION, help="cap every scene at this many seconds (short studies)")
     sr.add_argument("--max-evals", type=MAX_EVALS, default=150, help="noise tuning evaluations per configuration")
+    sr.add_argument(
+        "--calibration-scene",
+        default=CALIBRATION_SCENE,
+        help=f"the scene each robot is calibrated on (default {CALIBRATION_SCENE}; 'sine' as before)",
+    )
+    sr.add_argument("--length-map-form", choices=FORMS, default="parasitic", help="calibrate all's length map fit")
     sr.add_argument("--configs", default="ekf2:rk4:1000,ekf3:sdirk:1000", help="configurations calibrate all tunes")
     sr.add_argument("--out", default=str(DEFAULT_OUT / "study_robots"), help="rows.csv, study.json, boxplots.png")
     sr.add_argument("--force", action="store_true", help="write into a named --out that already holds files")
