@@ -5,7 +5,7 @@ For each robot (plant seeds ``first_seed``, ``first_seed + 1``, ...), one task:
 1. acceptance: on the ideal rig the robot must switch both ways within +-3 kV on its own statics
    (:func:`tplat_sim.analysis.control_study.accepted`); on the realistic rig the assembly step
    already made every robot as built pass (docs/design-notes.md sec. 12);
-2. the calibration scene (``calibration_scene``, by default ``calibration``; noise seed
+2. the calibration scene (``calibration_scene``, by default ``sine``; noise seed
    ``seed + 100``) simulated and ``calibrate all`` run on it (EKF2 rk4 and EKF3 sdirk noise
    tuned) -- a refusal is a row with its reason;
 3. every scene simulated (noise seed ``seed``) and replayed with EKF2 (rk4), EKF3 (sdirk) and
@@ -33,8 +33,9 @@ from tplat_sim.rig_config import DEFAULT_FIDELITY
 SCENES = ("sine", "modulated_sine", "steps", "stairs", "manual_pushing")
 ESTIMATORS = (("ekf2", "rk4"), ("ekf3", "sdirk"), ("model", "sdirk"))
 DOFS = ("q_x_mm", "q_y_mm", "alpha_deg")
-#: the scene each robot is calibrated on (docs/design-notes.md sec. 17; ``sine`` before)
-CALIBRATION_SCENE = "calibration"
+#: the scene each robot is calibrated on by default (``calibration`` is better on the ideal rig, worse in the
+#: median on the realistic one: docs/design-notes.md sec. 17)
+CALIBRATION_SCENE = "sine"
 #: issue 10's targets (EKF2, p90 over the accepted robots)
 TARGETS = {"voltage_scenes_p90": {"alpha_deg": 0.3, "q_x_mm": 0.25, "q_y_mm": 0.1},
            "manual_pushing_p90_alpha_deg": 0.5, "manual_pushing_vs_model": 10.0}  # fmt: skip

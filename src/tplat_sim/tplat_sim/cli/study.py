@@ -85,7 +85,8 @@ def register(sub: Any, groups: dict[str, Any]) -> None:
     sr.add_argument(
         "--calibration-scene",
         default=CALIBRATION_SCENE,
-        help=f"the scene each robot is calibrated on (default {CALIBRATION_SCENE}; 'sine' as before)",
+        help=f"the scene each robot is calibrated on (default {CALIBRATION_SCENE}; 'calibration': the richer "
+        "experiment, better on the ideal rig, docs/design-notes.md sec. 17)",
     )
     sr.add_argument("--length-map-form", choices=FORMS, default="parasitic", help="calibrate all's length map fit")
     sr.add_argument("--configs", default="ekf2:rk4:1000,ekf3:sdirk:1000", help="configurations calibrate all tunes")

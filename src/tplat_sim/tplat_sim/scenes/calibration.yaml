@@ -1,4 +1,4 @@
-# The calibration experiment (issue 10, part 1): what `tplat calibrate all` is documented to run on.
+# A richer calibration experiment than `sine` (issue 10, part 1), for `tplat calibrate all`.
 # `sine` alone has two gaps, both measured on drawn robots (docs/design-notes.md sec. 17):
 # * high voltage only ever on a long DEA: at +-3 kV the platform is already in the well that DEA
 #   pulls to, so the length map (5.10) is never seen at high voltage on a short DEA (a step from
@@ -9,7 +9,10 @@
 # So: the sine of `sine` (20 s), then steps with 4 s holds at +-3 kV (both switches, both wells at
 # 0 V held still, 3 kV on the short DEA) and partial steps within the wells (20 s), then both DEAs
 # driven at once by sines of unrelated frequencies (each DEA's length moves at a fixed voltage of
-# its own; 15 s).
+# its own; 15 s). Measured across drawn robots: better than `sine` on the ideal rig (EKF2 p90 on the
+# voltage scenes 0.21 mm / 0.18 deg against 0.31 / 0.24), worse in the median on the realistic rig
+# (q_x 0.43-0.48 against 0.31-0.37 mm), so `sine` stays the default calibration scene; use this one
+# when `calibrate all` warns that `sine` left a well unvisited.
 name: calibration
 description: Calibration experiment, 55 s - the sine of `sine` (20 s), +-3 kV steps held 4 s and +-2 kV steps (20 s), both DEAs driven independently (15 s)
 duration: 55.0
