@@ -275,12 +275,17 @@ def test_the_length_map_of_drawn_robot_3_holds_on_a_step_from_the_other_well(tmp
         simulate_to_bag(load_scene(scene).with_fidelity("ideal").with_duration(duration), bag, seed=seed,
                         plant_seed=3)  # fmt: skip
         data = load_bag(bag)
-        return length_targets(data, actuator_outputs(data, genb), genb)[:3]
+        dea = actuator_outputs(data, genb)
+        return (*length_targets(data, dea, genb)[:3], data, dea)
 
     c_ref = (genb.dea_c0(0), genb.dea_c0(1))
-    cap, volt, lengths = targets("sine", 20.0, 100)
-    cap_s, volt_s, lengths_s = targets("steps", 12.0, 0)
+    cap, volt, lengths, data, dea = targets("sine", 20.0, 100)
+    cap_s, volt_s, lengths_s, _, _ = targets("steps", 12.0, 0)
     after = np.arange(len(cap_s)) >= 9 * 120  # camera frames after the 3 kV step on DEA 2 (120 fps)
     rms = {form: np.sqrt(np.mean((fit_length_map(cap, volt, lengths, c_ref, form=form)(cap_s, volt_s)
                                   - lengths_s)[after, 1] ** 2)) for form in ("free", "parasitic")}  # fmt: skip
     assert rms["free"] > 3e-4 and rms["parasitic"] < 1e-4, rms
+    # robot 3 needs 2.5 s at 3 kV to switch: its sine never takes it to the negative well, and calibrate all says so
+    cal = Calibration(length_map=fit_length_map(cap, volt, lengths, c_ref))
+    pred = calmod.predicted_accuracy(cal, data, dea, genb)
+    assert pred["well_share"]["negative"] < 0.01 and "hardly visits the negative well" in pred["warning"]
