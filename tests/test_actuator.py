@@ -216,6 +216,12 @@ def test_parasitic_form_extrapolates_where_the_free_form_cannot(genb):
     assert err_parasitic < 5e-5 and err_free > 5 * err_parasitic, (err_free, err_parasitic)  # 0.03 vs 0.41 mm
     with pytest.raises(ValueError, match="form 'cubic' unknown"):
         fit_length_map(cap, volt, lengths, c_ref, form="cubic")
+    # lengths that do not depend on C at all: the parasitic form cannot explain them, its c_p runs to the
+    # search bound (which calibrate all refuses: calibration.refusal_reasons)
+    from tplat_sensing.estimators.length_map import PARASITIC_BOUND
+
+    odd = fit_length_map(cap, volt, 0.03 + 0.002 * volt / 3000, c_ref)
+    assert max(abs(v) for v in odd.info["parasitic_c_over_c_ref"]) >= 0.99 * PARASITIC_BOUND
 
 
 def test_bad_calibration_files(tmp_path):

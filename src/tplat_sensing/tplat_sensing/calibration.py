@@ -45,7 +45,12 @@ import yaml
 from tplat_sensing.bag.data import BagData
 from tplat_sensing.estimators.actuator import ActuatorEstimator, DeaEstimates, run_actuator_stage
 from tplat_sensing.estimators.ekf import INTEGRATORS, MODELS
-from tplat_sensing.estimators.length_map import CalibratedLengthMap, PhysicsLengthMap, fit_length_map
+from tplat_sensing.estimators.length_map import (
+    PARASITIC_BOUND,
+    CalibratedLengthMap,
+    PhysicsLengthMap,
+    fit_length_map,
+)
 from tplat_sensing.estimators.pose import EkfConfig, calibrate_kinematics
 from tplat_sensing.params import TPlatformParams
 from tplat_sensing.tuning import PoseProblem, evaluate_noise, identify_dynamics, pose_cost, tune_noise
@@ -726,6 +731,10 @@ def refusal_reasons(calib: Calibration, data: BagData, dea: DeaEstimates, nomina
     if calib.dynamics is not None and calib.dynamics.fit.get("at_bounds"):
         reasons.append(f"the dynamics fit hit its bounds ({', '.join(calib.dynamics.fit['at_bounds'])}): the data "
                        "do not identify them")  # fmt: skip
+    c_p = calib.length_map.info.get("parasitic_c_over_c_ref", []) if calib.length_map else []
+    if any(not abs(v) < 0.99 * PARASITIC_BOUND for v in c_p):
+        reasons.append(f"the length map's parasitic capacitance hit its bound ({', '.join(f'{v:+.3f}' for v in c_p)} "
+                       "of C_0): the parasitic form does not fit these data (--length-map-form free)")  # fmt: skip
     figures = [*(calib.length_map.info.get("rms_residual_mm", []) if calib.length_map else []),
                *(calib.kinematics.fit.get("rms_residual_mm", []) if calib.kinematics else [])]  # fmt: skip
     if not all(isinstance(v, (int, float)) and math.isfinite(v) for v in figures):

@@ -44,6 +44,8 @@ from tplat_sensing.params import TPlatformParams
 F64 = NDArray[np.float64]
 
 V_REF = 3000.0  # [V] voltage scale of the calibrated map
+#: the ``parasitic`` form's search range of c_p = C_p / C_ref (a fit at its edge is refused by calibrate all)
+PARASITIC_BOUND = 0.5
 #: prior standard deviation of the ``parasitic`` form's deviation coefficients d_n [m]
 DEVIATION_SIGMA = 1e-4
 #: the fit forms of :func:`fit_length_map`
@@ -167,7 +169,7 @@ def _parasitic_fit(vp: F64, c: F64, y: F64, sigma: float) -> tuple[float, F64, F
         a, *_ = np.linalg.lstsq(X, y, rcond=None)
         return a, X @ a - y
 
-    best = minimize_scalar(lambda c_p: float(np.sum(projected(c_p)[1] ** 2)), bounds=(-0.5, 0.5),
+    best = minimize_scalar(lambda c_p: float(np.sum(projected(c_p)[1] ** 2)), bounds=(-PARASITIC_BOUND, PARASITIC_BOUND),
                            method="bounded", options={"xatol": 1e-10})  # fmt: skip
     c_p = float(best.x)
     a, r = projected(c_p)
