@@ -644,7 +644,7 @@ def predicted_accuracy(calib: Calibration, data: BagData, dea: DeaEstimates, nom
         used += 1
         Sz = np.zeros((2, 2))
         for j in range(2):
-            if kin:
+            if kin and "covariance" in kin[j]:  # (files written before the covariance was stored have none)
                 names = kin[j]["parameters"]
                 G = np.empty(len(names))
                 for i, name in enumerate(names):
@@ -655,7 +655,7 @@ def predicted_accuracy(calib: Calibration, data: BagData, dea: DeaEstimates, nom
                     kernels.reduced_lengths(r, p - dp, z)
                     G[i] = (zp - z[j]) / (2 * h)
                 Sz[j, j] += G @ np.asarray(kin[j]["covariance"]) @ G
-            if lm:
+            if lm and "covariance" in lm[j]:
                 cj, vj = ck[j] / calib.length_map.c_ref[j], vk[j] / calib.length_map.v_ref
                 vp = vj ** np.arange(4)
                 c_p = (
