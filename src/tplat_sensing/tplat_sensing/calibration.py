@@ -613,6 +613,7 @@ def predicted_accuracy(calib: Calibration, data: BagData, dea: DeaEstimates, nom
     curve (|det J_r| below :data:`SINGULAR_FRACTION` of the bag's median) are left out.
     """
     from tplat_sensing.models.kernels import kernels
+    from tplat_sensing.models.tplatform import reduced_qy_derivatives
     from tplat_sensing.params import PARAM_NAMES
 
     params = calib.apply_to(nominal)
@@ -627,21 +628,20 @@ def predicted_accuracy(calib: Calibration, data: BagData, dea: DeaEstimates, nom
         kin = calib.kinematics.fit.get("identifiability") if calib.kinematics else None
     lm_info = calib.length_map.info if calib.length_map is not None else {}
     lm = lm_info.get("identifiability_with_prior") or lm_info.get("identifiability")
-    z, Jr, zq = np.empty(2), np.empty((2, 2)), np.empty(3)
-    var = np.zeros(3)
-    h = 1e-7  # [m] finite-difference step of the offsets
-    dets = np.empty(len(q))
+    lm_c_p = (lm_info.get("parasitic_c_over_c_ref", [0.0, 0.0]) if "identifiability_with_prior" in lm_info
+              else [0.0, 0.0])  # the map's covariance is on (d, a) with (c - c_p) or on the free p  # fmt: skip
+    z = np.empty(2)
+    Js = np.empty((len(q), 2, 2))
     for k, qk in enumerate(q):
-        kernels.reduced_length_jacobian(np.array([qk[0], qk[2]]), p, Jr)
-        dets[k] = abs(np.linalg.det(Jr)) if np.all(np.isfinite(Jr)) else 0.0
+        kernels.reduced_length_jacobian(np.array([qk[0], qk[2]]), p, Js[k])
+    dets = np.where(np.isfinite(Js).all(axis=(1, 2)), np.abs(np.linalg.det(Js)), 0.0)
     # near the kinematic inversion's singular curve (crossed during a switch, Fig. 5.6c) the lengths do not
     # hold the pose, the model does: J_r^-1 would blow up there, the EKF does not. Those poses are left out.
     regular = dets > SINGULAR_FRACTION * (np.median(dets) if len(dets) else 0.0)
-    used = 0
-    for qk, ck, vk in zip(q[regular], cap[regular], volt[regular], strict=True):
+    var = np.zeros(3)
+    h = 1e-7  # [m] finite-difference step of the offsets
+    for qk, Jr, ck, vk in zip(q[regular], Js[regular], cap[regular], volt[regular], strict=True):
         r = np.array([qk[0], qk[2]])
-        kernels.reduced_length_jacobian(r, p, Jr)
-        used += 1
         Sz = np.zeros((2, 2))
         for j in range(2):
             if kin and "covariance" in kin[j]:  # (files written before the covariance was stored have none)
@@ -658,24 +658,13 @@ def predicted_accuracy(calib: Calibration, data: BagData, dea: DeaEstimates, nom
             if lm and "covariance" in lm[j]:
                 cj, vj = ck[j] / calib.length_map.c_ref[j], vk[j] / calib.length_map.v_ref
                 vp = vj ** np.arange(4)
-                c_p = (
-                    lm_info.get("parasitic_c_over_c_ref", [0.0, 0.0])[j]
-                    if "identifiability_with_prior" in lm_info
-                    else 0.0
-                )
-                M = np.r_[vp, (cj - c_p) * vp]
+                M = np.r_[vp, (cj - lm_c_p[j]) * vp]
                 Sz[j, j] += M @ np.asarray(lm[j]["covariance"]) @ M
         Ji = np.linalg.inv(Jr)
         Sr = Ji @ Sz @ Ji.T
-        dqy = np.empty(2)
-        for i in range(2):
-            e = np.zeros(2)
-            e[i] = 1e-6
-            kernels.reduced_q(r + e, p, zq)
-            qy_p = zq[1]
-            kernels.reduced_q(r - e, p, zq)
-            dqy[i] = (qy_p - zq[1]) / 2e-6
+        dqy = reduced_qy_derivatives(r, params)[1]  # d q_y / d r of (4.21)
         var += [Sr[0, 0], dqy @ Sr @ dqy, Sr[1, 1]]
+    used = int(regular.sum())
     unc = np.sqrt(var / max(used, 1))
     unc_d = {"q_x_mm": float(unc[0] * 1e3), "q_y_mm": float(unc[1] * 1e3), "alpha_deg": float(np.degrees(unc[2]))}
     rms = {}

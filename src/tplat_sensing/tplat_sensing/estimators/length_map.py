@@ -137,13 +137,9 @@ def fit_length_map(capacitance: F64, voltage: F64, length: F64, c_ref: tuple[flo
         free, *_ = np.linalg.lstsq(X, y, rcond=None)
         sol = free
         if form == "parasitic":
-            c_p, sol, prior_rows = _parasitic_fit(vp, c, y, deviation_sigma)
+            c_p, sol, ident = _parasitic_fit(vp, c, y, deviation_sigma)
             info.setdefault("parasitic_c_over_c_ref", []).append(c_p)
-            # the fit's own Jacobian in the d, a parametrisation, with the prior's rows
-            Jd = np.vstack([np.hstack([vp, vp * (c - c_p)[:, None]]), prior_rows])
-            rd = np.r_[X @ sol - y, prior_rows @ np.r_[sol[:4] + c_p * sol[4:], sol[4:]]]
-            dn = [f"d{n}" for n in range(4)] + [f"a{n}" for n in range(4)]
-            info.setdefault("identifiability_with_prior", []).append(identifiability(Jd, rd, dn, "m"))
+            info.setdefault("identifiability_with_prior", []).append(ident)
         coeffs[j, 0], coeffs[j, 1] = sol[:4], sol[4:]
         info["rms_residual_mm"].append(float(np.sqrt(np.mean((X @ sol - y) ** 2)) * 1e3))
         info["samples"].append(int(ok.sum()))
@@ -154,8 +150,9 @@ def fit_length_map(capacitance: F64, voltage: F64, length: F64, c_ref: tuple[flo
     return CalibratedLengthMap(coeffs, c_ref, v_ref, info=info)
 
 
-def _parasitic_fit(vp: F64, c: F64, y: F64, sigma: float) -> tuple[float, F64, F64]:
-    """One DEA's ``parasitic`` fit: c_p, the 8 coefficients [p_0n, p_1n], and the prior's rows (on d, a).
+def _parasitic_fit(vp: F64, c: F64, y: F64, sigma: float) -> tuple[float, F64, dict[str, Any]]:
+    """One DEA's ``parasitic`` fit: c_p, the 8 coefficients [p_0n, p_1n], and the identifiability of
+    step 2 (its Jacobian in d, a with the prior's rows).
 
     Step 1, l = (c - c_p) vp a: c_p by a bounded search of the least-squares residual over
     a (variable projection). Step 2, l = vp d + (c - c_p) vp a with the prior d ~ N(0, sigma^2):
@@ -176,6 +173,8 @@ def _parasitic_fit(vp: F64, c: F64, y: F64, sigma: float) -> tuple[float, F64, F
     s = float(np.sqrt(np.mean(r**2)))
     prior = np.hstack([np.eye(4) * (s / sigma), np.zeros((4, 4))])
     X = np.vstack([np.hstack([vp, vp * (c - c_p)[:, None]]), prior])
-    da, *_ = np.linalg.lstsq(X, np.r_[y, np.zeros(4)], rcond=None)
+    target = np.r_[y, np.zeros(4)]
+    da, *_ = np.linalg.lstsq(X, target, rcond=None)
     d, a = da[:4], da[4:]
-    return c_p, np.r_[d - c_p * a, a], prior
+    ident = identifiability(X, X @ da - target, [f"d{n}" for n in range(4)] + [f"a{n}" for n in range(4)], "m")
+    return c_p, np.r_[d - c_p * a, a], ident
