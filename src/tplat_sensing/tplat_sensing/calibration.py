@@ -46,6 +46,7 @@ from tplat_sensing.bag.data import BagData
 from tplat_sensing.estimators.actuator import ActuatorEstimator, DeaEstimates, run_actuator_stage
 from tplat_sensing.estimators.ekf import INTEGRATORS, MODELS
 from tplat_sensing.estimators.length_map import (
+    DEFAULT_FORM,
     PARASITIC_BOUND,
     CalibratedLengthMap,
     PhysicsLengthMap,
@@ -469,7 +470,7 @@ def _at_camera_frames(data: BagData, dea: DeaEstimates, skip_s: float) -> tuple[
 
 
 def fit_lengths(data: BagData, dea: DeaEstimates, params: TPlatformParams, bag: str, *,
-                form: str = "parasitic") -> CalibratedLengthMap:  # fmt: skip
+                form: str = DEFAULT_FORM) -> CalibratedLengthMap:  # fmt: skip
     """The length map (5.10) per DEA in ``form`` against the camera (:func:`length_targets`,
     :func:`tplat_sensing.estimators.length_map.fit_length_map`)."""
     cap, volt, target, frames = length_targets(data, dea, params)
@@ -531,7 +532,7 @@ NOISE_METHOD = ("Nelder-Mead in log10(S_f, S_h) of the squared camera pose error
 
 def calibrate_all(data: BagData, nominal: TPlatformParams, configs: Sequence[EkfConfig], *, bag: str,
                   dynamics: bool = True, max_evals: int = 150, seconds: float | None = None,
-                  length_map_form: str = "parasitic", log: Callable[[str], None] = print) -> Calibration:  # fmt: skip
+                  length_map_form: str = DEFAULT_FORM, log: Callable[[str], None] = print) -> Calibration:  # fmt: skip
     """Every stage on one calibration bag: length map, kinematics, dynamics, length map again, noise.
 
     The RLS runs once; each stage re-maps its lengths. The EKF takes the identified dynamics

@@ -36,7 +36,7 @@ from tplat_sensing.bag.data import BagData, load_bag
 from tplat_sensing.calibration import actuator_outputs, calibration_for_bag, fit_lengths
 from tplat_sensing.estimators import capacitance_rls as rls
 from tplat_sensing.estimators.actuator import ActuatorEstimator, DeaEstimates, run_actuator_stage
-from tplat_sensing.estimators.length_map import CalibratedLengthMap, PhysicsLengthMap
+from tplat_sensing.estimators.length_map import DEFAULT_FORM, CalibratedLengthMap, PhysicsLengthMap
 from tplat_sensing.flags import DeaHealth, EkfFlag
 from tplat_sensing.params import TPlatformParams, load_params
 
@@ -134,7 +134,7 @@ def replay_lengths(bag: str | Path, *, calib: str | Path | None = None, params: 
 
 
 def calibrate_lengths(bag: str | Path, *, params: TPlatformParams | None = None,
-                      data: BagData | None = None, form: str = "parasitic") -> CalibratedLengthMap:  # fmt: skip
+                      data: BagData | None = None, form: str = DEFAULT_FORM) -> CalibratedLengthMap:  # fmt: skip
     """Fit the length map (5.10) of each DEA on a calibration bag (the ``sine`` scene).
 
     Targets: camera pivot distances minus 2 l_crj (nominal) at the frame capture times.

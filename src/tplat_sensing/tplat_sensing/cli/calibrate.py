@@ -17,7 +17,7 @@ from tplat_sensing.cli.common import (
     _dumps,
     _load_bag,
 )
-from tplat_sensing.estimators.length_map import FORMS
+from tplat_sensing.estimators.length_map import DEFAULT_FORM, FORMS
 from tplat_sensing.params import ParameterError, TPlatformParams, load_params
 
 
@@ -171,7 +171,7 @@ def register(sub: Any, groups: dict[str, Any]) -> None:
                  "squares, as the thesis)")  # fmt: skip
     cl = stage("lengths", "fit the length map (5.10) against the camera-tracked lengths", cmd_calibrate_lengths)
     cl.add_argument("--json", action="store_true")
-    cl.add_argument("--length-map-form", choices=FORMS, default="parasitic", help=form_help)
+    cl.add_argument("--length-map-form", choices=FORMS, default=DEFAULT_FORM, help=form_help)
     stage("kinematics", "fit the mounting offsets (w_j, v_j, a_j, b_j) to the camera data", cmd_calibrate_kinematics)
     cd = stage(
         "dynamics", "identify l_cr1, l_cr2, d_alpha (multiple shooting) and tau_y (4.21)", cmd_calibrate_dynamics
@@ -187,7 +187,7 @@ def register(sub: Any, groups: dict[str, Any]) -> None:
     )
     ca.add_argument("--seconds", type=DURATION, help="tune on the first SECONDS of the bag only")
     ca.add_argument("--no-dynamics", action="store_true", help="skip the l_cr / d_alpha / tau_y identification")
-    ca.add_argument("--length-map-form", choices=FORMS, default="parasitic", help=form_help)
+    ca.add_argument("--length-map-form", choices=FORMS, default=DEFAULT_FORM, help=form_help)
     ca.add_argument("--write-invalid", action="store_true",
                     help="write a calibration that failed its checks anyway, marked invalid (exit status 1)")  # fmt: skip
     ca.add_argument("--params", default="genb")

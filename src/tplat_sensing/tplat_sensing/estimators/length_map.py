@@ -50,6 +50,7 @@ PARASITIC_BOUND = 0.5
 DEVIATION_SIGMA = 1e-4
 #: the fit forms of :func:`fit_length_map`
 FORMS = ("parasitic", "free")
+DEFAULT_FORM = "parasitic"
 
 
 @dataclass(frozen=True)
@@ -118,7 +119,7 @@ class CalibratedLengthMap:
 
 
 def fit_length_map(capacitance: F64, voltage: F64, length: F64, c_ref: tuple[float, float],
-                   v_ref: float = V_REF, *, form: str = "parasitic",
+                   v_ref: float = V_REF, *, form: str = DEFAULT_FORM,
                    deviation_sigma: float = DEVIATION_SIGMA) -> CalibratedLengthMap:  # fmt: skip
     """Fit of (5.10) per DEA in ``form`` (module docstring): arrays of shape (n, 2); rows with NaN are ignored."""
     if form not in FORMS:

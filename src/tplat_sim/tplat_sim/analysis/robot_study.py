@@ -28,6 +28,7 @@ from typing import Any
 
 import numpy as np
 
+from tplat_sensing.estimators.length_map import DEFAULT_FORM
 from tplat_sim.rig_config import DEFAULT_FIDELITY
 
 SCENES = ("sine", "modulated_sine", "steps", "stairs", "manual_pushing")
@@ -44,7 +45,7 @@ TARGETS = {"voltage_scenes_p90": {"alpha_deg": 0.3, "q_x_mm": 0.25, "q_y_mm": 0.
 def robot_row(plant_seed: int, *, seed: int = 0, fidelity: str = DEFAULT_FIDELITY, scenes: tuple[str, ...] = SCENES,
               duration: float | None = None, max_evals: int = 150, configs: str = "ekf2:rk4:1000,ekf3:sdirk:1000",
               estimators: tuple[tuple[str, str], ...] = ESTIMATORS, calibration_scene: str = CALIBRATION_SCENE,
-              length_map_form: str = "parasitic") -> dict[str, Any]:  # fmt: skip
+              length_map_form: str = DEFAULT_FORM) -> dict[str, Any]:  # fmt: skip
     """One robot: acceptance, calibration on its own calibration bag, every scene replayed (a plain, picklable row)."""
     from tplat_sensing.bag.data import load_bag
     from tplat_sensing.calibration import calibrate_all
@@ -160,7 +161,7 @@ def study_robots(robots: int = 20, *, first_seed: int = 2, seed: int = 0, fideli
                  scenes: tuple[str, ...] = SCENES, workers: int = 2, scheduler: str | None = None,
                  duration: float | None = None, max_evals: int = 150,
                  configs: str = "ekf2:rk4:1000,ekf3:sdirk:1000", all_draws: bool = False,
-                 calibration_scene: str = CALIBRATION_SCENE, length_map_form: str = "parasitic",
+                 calibration_scene: str = CALIBRATION_SCENE, length_map_form: str = DEFAULT_FORM,
                  estimators: tuple[tuple[str, str], ...] = ESTIMATORS, progress: Any = None) -> dict[str, Any]:  # fmt: skip
     """``robots`` accepted robots from ``first_seed`` upwards (``all_draws``: the draws ``first_seed ..
     first_seed + robots - 1``, accepted or not) on Dask; rows sorted by plant seed, and the summary."""

@@ -16,7 +16,7 @@ from tplat_sensing.cli.common import (
     _dumps,
     _number,
 )
-from tplat_sensing.estimators.length_map import FORMS
+from tplat_sensing.estimators.length_map import DEFAULT_FORM, FORMS
 from tplat_sensing.params import ParameterError
 from tplat_sim.analysis.robot_study import CALIBRATION_SCENE
 
@@ -88,7 +88,7 @@ def register(sub: Any, groups: dict[str, Any]) -> None:
         help=f"the scene each robot is calibrated on (default {CALIBRATION_SCENE}; 'calibration': the richer "
         "experiment, better on the ideal rig, docs/design-notes.md sec. 17)",
     )
-    sr.add_argument("--length-map-form", choices=FORMS, default="parasitic", help="calibrate all's length map fit")
+    sr.add_argument("--length-map-form", choices=FORMS, default=DEFAULT_FORM, help="calibrate all's length map fit")
     sr.add_argument("--configs", default="ekf2:rk4:1000,ekf3:sdirk:1000", help="configurations calibrate all tunes")
     sr.add_argument("--out", default=str(DEFAULT_OUT / "study_robots"), help="rows.csv, study.json, boxplots.png")
     sr.add_argument("--force", action="store_true", help="write into a named --out that already holds files")
