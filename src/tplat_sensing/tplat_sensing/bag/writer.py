@@ -22,9 +22,11 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
 import yaml
-from mcap.writer import CompressionType, IndexType, Writer
+from numpy.typing import NDArray
 
+from tplat_sensing.bag.mcap_write import McapWriter
 from tplat_sensing.bag.schemas import schema_text
 
 __all__ = ["BagWriter", "BagWriteError", "QOS_SENSOR_DATA", "QOS_RELIABLE"]
@@ -88,14 +90,10 @@ class BagWriter:
             self.dir.mkdir(parents=True, exist_ok=True)
             self._stage = self.dir
         self._fh = open(self._stage / self.file_name, "wb")
-        # no attachment index: a bag has no attachments, and an empty index group leaves a summary
+        # the bytes of mcap's Writer (zstd chunks; chunk, message and metadata indexes) with a bulk path.
+        # No attachment index: a bag has no attachments, and an empty index group leaves a summary
         # offset pointing at nothing (validators report SUMMARY_OFFSET_WITHOUT_GROUP)
-        self._mcap = Writer(
-            self._fh,
-            chunk_size=chunk_size,
-            compression=CompressionType.ZSTD,
-            index_types=IndexType.CHUNK | IndexType.MESSAGE | IndexType.METADATA,
-        )
+        self._mcap = McapWriter(self._fh, chunk_size=chunk_size)
         self._mcap.start(profile="ros2", library="tplat")
         self._schemas: dict[str, int] = {}
         self._topics: dict[str, _Topic] = {}
@@ -150,6 +148,36 @@ class BagWriter:
         t.count += 1
         self._t_min = log_time_ns if self._t_min is None else min(self._t_min, log_time_ns)
         self._t_max = log_time_ns if self._t_max is None else max(self._t_max, log_time_ns)
+        if self._flush_interval is not None and time.monotonic() - self._last_flush >= self._flush_interval:
+            self.flush()
+
+    def write_many(self, topics: list[str], topic_index: NDArray[np.integer], log_time_ns: NDArray[np.int64],
+                   publish_time_ns: NDArray[np.int64], data: NDArray[np.uint8], offset: NDArray[np.int64],
+                   length: NDArray[np.int64]) -> None:  # fmt: skip
+        """Append messages i = 0..n-1 in this order: the bytes of n :meth:`write` calls.
+
+        Message i is on ``topics[topic_index[i]]`` with payload ``data[offset[i] : offset[i] + length[i]]``.
+        """
+        n = len(topic_index)
+        if n == 0:
+            return
+        try:
+            ts = [self._topics[t] for t in topics]
+        except KeyError as exc:
+            raise BagWriteError(f"{exc.args[0]}: not registered (add_topic first)") from None
+        idx = np.asarray(topic_index)
+        channel = np.empty(n, np.uint16)
+        seq = np.empty(n, np.int64)
+        for k, t in enumerate(ts):
+            sel = np.flatnonzero(idx == k)
+            channel[sel] = t.channel_id
+            seq[sel] = t.count + np.arange(len(sel))
+            t.count += len(sel)
+        log = np.asarray(log_time_ns, np.int64)
+        self._mcap.add_messages(channel, log, publish_time_ns, seq, data, offset, length)
+        lo, hi = int(log.min()), int(log.max())
+        self._t_min = lo if self._t_min is None else min(self._t_min, lo)
+        self._t_max = hi if self._t_max is None else max(self._t_max, hi)
         if self._flush_interval is not None and time.monotonic() - self._last_flush >= self._flush_interval:
             self.flush()
 
