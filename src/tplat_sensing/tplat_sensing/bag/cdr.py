@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["TYPES", "encode", "decode", "CdrError"]
+__all__ = ["TYPES", "encode", "encode_many", "decode", "CdrError"]
 
 ENCAPSULATION = b"\x00\x01\x00\x00"  # CDR_LE, no options
 
@@ -125,6 +125,74 @@ def encode(msgtype: str, msg: dict[str, Any]) -> bytes:
         else:  # pragma: no cover - layout table is static
             raise CdrError(f"unknown field kind {kind}")
     return bytes(buf)
+
+
+def encode_many(msgtype: str, count: int, fields: dict[str, Any], frame_id: str = "") -> np.ndarray:
+    """Serialize ``count`` messages of ``msgtype`` at once: one row of a (count, L) uint8 matrix per message.
+
+    Row i is :func:`encode` of message i (``tests/test_bulk_encode.py`` checks it). ``fields`` holds
+    one array per field with the messages on the first axis: the header as its stamps [ns] (all
+    with the same ``frame_id``), scalars as (count,), fixed arrays as (count, N), sequences as
+    (count, k): every message of a call has the same sequence lengths, hence the same layout.
+    Strings and booleans are not supported (no fixed-layout type of the simulator has them).
+    """
+    try:
+        layout = TYPES[msgtype]
+    except KeyError:
+        raise CdrError(f"no CDR layout for {msgtype}") from None
+    frame = frame_id.encode() + b"\x00"
+    pos = 4
+    plan: list[tuple[int, str, np.ndarray]] = []  # (offset, dtype, values (count, k))
+
+    def align(a: int) -> None:
+        nonlocal pos
+        rem = (pos - 4) % a
+        if rem:
+            pos += a - rem
+
+    for name, kind in layout:
+        value = fields[name]
+        if kind == "header":
+            ns = np.asarray(value, dtype=np.int64).reshape(count)
+            sec, nsec = np.divmod(ns, 1_000_000_000)
+            if count and (sec.min() < -(2**31) or sec.max() >= 2**31):
+                raise CdrError(f"{msgtype}.{name}: a stamp is outside the int32 seconds of builtin_interfaces/Time")
+            align(4)
+            plan.append((pos, "<i4", sec.reshape(count, 1)))
+            plan.append((pos + 4, "<u4", nsec.reshape(count, 1)))
+            plan.append((pos + 8, "<u4", np.full((count, 1), len(frame))))
+            pos += 12
+            plan.append((pos, "u1", np.broadcast_to(np.frombuffer(frame, np.uint8), (count, len(frame)))))
+            pos += len(frame)
+        elif kind in ("u64", "u32", "i32", "f64"):
+            a, dt = {"u64": (8, "<u8"), "u32": (4, "<u4"), "i32": (4, "<i4"), "f64": (8, "<f8")}[kind]
+            align(a)
+            plan.append((pos, dt, np.asarray(value).reshape(count, 1)))
+            pos += a
+        elif kind.startswith(("f64[", "u32[")) and not kind.endswith("[]"):
+            k = int(kind[4:-1])
+            a, dt = (8, "<f8") if kind.startswith("f64") else (4, "<u4")
+            arr = np.asarray(value).reshape(count, -1)
+            if arr.shape[1] != k:
+                raise CdrError(f"{msgtype}.{name}: expected {k} values per message, got {arr.shape[1]}")
+            align(a)
+            plan.append((pos, dt, arr))
+            pos += a * k
+        elif kind in ("f32[]", "u32[]"):
+            arr = np.asarray(value).reshape(count, -1)
+            align(4)
+            plan.append((pos, "<u4", np.full((count, 1), arr.shape[1])))
+            pos += 4
+            plan.append((pos, "<f4" if kind == "f32[]" else "<u4", arr))
+            pos += 4 * arr.shape[1]
+        else:
+            raise CdrError(f"{msgtype}.{name}: {kind} fields are not supported by encode_many")
+    out = np.zeros((count, pos), dtype=np.uint8)
+    out[:, :4] = np.frombuffer(ENCAPSULATION, np.uint8)
+    for off, dt, values in plan:
+        raw = np.ascontiguousarray(values, dtype=dt).view(np.uint8).reshape(count, -1)
+        out[:, off : off + raw.shape[1]] = raw
+    return out
 
 
 def decode(msgtype: str, data: bytes | memoryview) -> dict[str, Any]:
