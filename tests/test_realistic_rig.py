@@ -90,13 +90,15 @@ def test_each_effect_alone_changes_what_it_should():
     assert sim.plant_record["hysteresis"]["per_dea"][0]["k_p_pa"] > 93.48e3  # carried over by C_10 (380 kPa)
     # stretch-dependent series resistance: R_s0 (lambda / lambda_0)^2
     sim = RigSimulator(_scene({"level": "ideal", "resistance_stretch_exponent": 2.0}), plant_seed=2)
-    l_now = sim._lengths[0] * np.array([1.0, 1.1])
+    l_now = sim._lam0 * sim._L1 * np.array([1.0, 1.1])  # the lengths at rest, one stretched 10 %
     r = sim._series_resistance(l_now[:, None])
     np.testing.assert_allclose(r[:, 0], np.asarray(sim.elec.series_resistance) * np.array([1.0, 1.21]))
     # direction-dependent voltage effect on C: C differs between motion up and down at equal v
     sim = RigSimulator(_scene({"level": "ideal", "cap_direction": 0.005}), plant_seed=2)
     v = np.full((2, 2), 3000.0)
-    c, _ = sim._capacitance(np.full((2, 2), 0.038), np.array([[0.01, -0.01], [0.01, -0.01]]), v, np.zeros(2))
+    c, _ = sim._capacitance(
+        np.full((2, 2), 0.038), np.array([[0.01, -0.01], [0.01, -0.01]]), v, np.zeros(2), np.zeros((2, 2))
+    )
     assert c[0, 0] / c[0, 1] == pytest.approx((1 + 0.02 + 0.005 * np.tanh(10)) / (1 + 0.02 - 0.005 * np.tanh(10)))
 
 

@@ -64,7 +64,7 @@ rosbag2_bagfile_information:
     message_count: 44310
   custom_data:
     plant: '{"acceptance": {"accepted": true, "adjustments_tried": 89, "bistable":
-      true, "sweep": {"holds_at_0v": [true, true], "switch_v": [2700.0, 2137.3650000000002]},
+      true, "sweep": {"holds_at_0v": [true, true], "switch_v": [2700.0, 2137.4550000000004]},
       "switch_from_negative_v": -2385.9375, "switch_from_positive_v": 1893.75, "wells_deg":
       [-13.945435397928689, 19.55878208790762]}, "adjustment_m": {"l_cr1": -5e-05,
       "l_cr2": 0.00025}, "attempt": 0, "fidelity": {"assembly": true, "cap_direction":

@@ -21,9 +21,18 @@ import numpy as np
 
 from tplat_sensing.bag import cdr
 from tplat_sensing.bag.writer import QOS_RELIABLE, QOS_SENSOR_DATA
-from tplat_sim.plant import SIM_EPOCH_NS, Block, RigSimulator
+from tplat_sim.plant import SIM_EPOCH_NS, Block, BlockBatch, RigSimulator
 
-__all__ = ["TOPICS", "Outgoing", "block_messages", "OrderedQueue", "full_topic"]
+__all__ = [
+    "TOPICS",
+    "Outgoing",
+    "block_messages",
+    "batch_messages",
+    "MessageGroup",
+    "OrderedQueue",
+    "full_topic",
+    "TIE_RANK",
+]
 
 #: relative topic -> (type, QoS profile, what it is)
 TOPICS: dict[str, tuple[str, str, str]] = {
@@ -114,6 +123,88 @@ def camera_messages(cam, t: np.ndarray, q: np.ndarray, dist: np.ndarray, *, epoc
             "stddev": math.sqrt(2) * sig,
         }
         yield "camera/dea_lengths", stamp, stamp + lat, cdr.encode(TOPICS["camera/dea_lengths"][0], lens)
+
+
+#: Order of messages due at the same publish time, as :class:`OrderedQueue` releases them from the
+#: per-block path: camera frames (pushed a block or more earlier; pose before pivot distances), then
+#: the block's amplifier samples, then its ground truth (by stamp).
+TIE_RANK = {"camera/pose": 0, "camera/dea_lengths": 1, "amplifier/samples": 2, "ground_truth/state": 3}
+
+
+@dataclass
+class MessageGroup:
+    """Messages of one topic with one payload layout: row i of ``payload`` is message i's CDR."""
+
+    topic: str  # relative
+    stamp_ns: np.ndarray  # (k,) int64
+    publish_ns: np.ndarray  # (k,) int64
+    payload: np.ndarray  # (k, L) uint8
+
+
+def _ns(epoch_ns: int, t: np.ndarray) -> np.ndarray:
+    """epoch + round(t * 1e9) per element, as the per-message path's int(round(t * 1e9)) (ties to even)."""
+    return epoch_ns + np.rint(np.asarray(t, float) * 1e9).astype(np.int64)
+
+
+def batch_messages(sim: RigSimulator, batch: BlockBatch, seq0: int, *, epoch_ns: int = SIM_EPOCH_NS,
+                   frame_prefix: str = "") -> list[MessageGroup]:  # fmt: skip
+    """What :func:`block_messages` gives for each block of ``batch`` (blocks seq0, seq0 + 1, ...), bulk-encoded.
+
+    The same stamps, publish times and CDR bytes (``tests/test_sim_batch.py`` checks it), grouped
+    per topic and layout instead of one Python object per message.
+    """
+    fs = sim.adc.sample_rate
+    base = f"{frame_prefix}base_link"
+    nb, bs = batch.count, batch.block_size
+    k_start = batch.k0 + bs * np.arange(nb)
+    block_end = _ns(epoch_ns, (k_start + bs) / fs)
+    groups: list[MessageGroup] = []
+    if batch.voltage is not None:
+        stamps = _ns(epoch_ns, k_start / fs)
+        v = batch.voltage.reshape(2, nb, bs).transpose(1, 0, 2).reshape(nb, 2 * bs)
+        c = batch.current.reshape(2, nb, bs).transpose(1, 0, 2).reshape(nb, 2 * bs)  # type: ignore[union-attr]
+        fields = {"header": stamps, "sequence": seq0 + np.arange(nb), "sample_rate": np.full(nb, fs),
+                  "num_channels": np.full(nb, 2), "samples_per_channel": np.full(nb, bs), "voltage": v, "current": c,
+                  "status": batch.status}  # fmt: skip
+        groups.append(MessageGroup("amplifier/samples", stamps, block_end,
+                                   cdr.encode_many(TOPICS["amplifier/samples"][0], nb, fields, base)))  # fmt: skip
+    if batch.truth and "ground_truth" in sim.scene.outputs:
+        tr = batch.truth
+        m = len(batch.truth_t)
+        stamps = _ns(epoch_ns, batch.truth_t)
+        # each truth sample goes out at the end of its block
+        k_truth = np.rint(batch.truth_t * fs).astype(np.int64)
+        publish = block_end[(k_truth - batch.k0) // bs]
+        fields = {"header": stamps, **{k: tr[k] for k in ("q", "q_dot", "dea_length", "capacitance", "actuation_voltage",
+                                                          "external_force")}}  # fmt: skip
+        groups.append(MessageGroup("ground_truth/state", stamps, publish,
+                                   cdr.encode_many(TOPICS["ground_truth/state"][0], m, fields, base)))  # fmt: skip
+    if len(batch.camera_t):
+        groups.extend(camera_groups(sim.cam, batch.camera_t, batch.camera["q"], batch.camera["pivot_distance"],
+                                    epoch_ns=epoch_ns, frame_prefix=frame_prefix))  # fmt: skip
+    return groups
+
+
+def camera_groups(cam, t: np.ndarray, q: np.ndarray, dist: np.ndarray, *, epoch_ns: int,
+                  frame_prefix: str = "") -> list[MessageGroup]:  # fmt: skip
+    """:func:`camera_messages` bulk-encoded: the pose and pivot-distance groups of frames captured at ``t``."""
+    base = f"{frame_prefix}base_link"
+    m = len(t)
+    sig = cam.position_sigma
+    sig_a = math.sqrt(2) * sig / cam.dot_baseline
+    cov = np.zeros(36)
+    cov[0], cov[7], cov[35] = sig**2, sig**2, sig_a**2
+    stamps = _ns(epoch_ns, t)
+    publish = stamps + int(round(cam.latency * 1e9))
+    orient = np.array([_quat_z(float(a)) for a in q[:, 2]]).reshape(m, 4)  # math.sin/cos, as the per-message path
+    pose = {"header": stamps, "position": np.column_stack([q[:, 0], q[:, 1], np.zeros(m)]), "orientation": orient,
+            "covariance": np.broadcast_to(cov, (m, 36))}  # fmt: skip
+    lens = {"header": stamps, "pivot_distance": dist, "stddev": np.full(m, math.sqrt(2) * sig)}
+    return [
+        MessageGroup("camera/pose", stamps, publish, cdr.encode_many(TOPICS["camera/pose"][0], m, pose, base)),
+        MessageGroup("camera/dea_lengths", stamps, publish,
+                     cdr.encode_many(TOPICS["camera/dea_lengths"][0], m, lens, base)),
+    ]  # fmt: skip
 
 
 class OrderedQueue:

@@ -4,8 +4,10 @@ What the thesis' rig (sec. 4.3.1, 5.1.1, 5.2.1) gives, built from physics rather
 than from the estimators' equations:
 
 * Mechanics: the full 3-DoF model (4.19) of the *true* plant (parameters drawn
-  around the nominal set from ``plant_seed``, see :func:`draw_plant`), advanced one
-  ADC sample (100 us) per step by the L-stable SDIRK3 of :mod:`tplat_sensing.models.stiff`.
+  around the nominal set from ``plant_seed``, see :func:`draw_plant`), advanced in
+  0.5 ms steps (``MECHANICS_SUBSTEPS`` ADC samples) by the L-stable SDIRK3 of
+  :mod:`tplat_sensing.models.stiff` and sampled at every 100 us ADC sample by cubic
+  Hermite interpolation (:func:`advance_sampled`).
 * Amplifier per DEA: command clamped to 0..3 kV, slew-rate limit, first-order
   bandwidth, plus a 1 kHz, 100 V sine injection at the output.
 * DEA circuit per DEA (Fig. 5.2): series resistance R_s, capacitance
@@ -49,7 +51,7 @@ from tplat_sensing.flags import AmpStatus
 from tplat_sensing.models.equilibria import full_critical_points
 from tplat_sensing.models.kernels import kernels as _kernels
 from tplat_sensing.models.rdea import MaxwellLion
-from tplat_sensing.models.stiff import STATE_SCALE, advance, record_step, step_with_retry
+from tplat_sensing.models.stiff import STATE_SCALE, record_step, step_with_retry
 from tplat_sensing.params import TPlatformParams, load_params
 from tplat_sim import robot_build
 from tplat_sim.camera import CameraStub
@@ -200,6 +202,7 @@ def rc_block(v_prev: float, v_act: F64, amp: F64, phase0: F64, omega: float, cap
     return vc
 
 
+_full_rhs = _kernels.full_rhs
 _full_lengths = _kernels.full_lengths
 _full_length_jacobian = _kernels.full_length_jacobian
 
@@ -246,6 +249,110 @@ def advance_hysteretic(x: F64, u_steps: F64, w_steps: F64, p: F64, h: float, sca
             xi[j, 0] = lam_m + (xi[j, 0] - lam_m) * math.exp(-hyst[j, 1] * abs(lam_new - lam_old[j]))
             xi[j, 1] = lam_m + (xi[j, 1] - lam_m) * math.exp(-hyst[j, 3] * h)
             forces[k, j] = F[j]
+    return retries
+
+
+@numba.njit(cache=True, error_model="numpy")
+def advance_sampled(x: F64, u_samples: F64, w_samples: F64, p: F64, ts: float, m: int, scale: F64, hyst: F64,
+                    xi: F64, L1: F64, states: F64, lengths: F64, length_rates: F64, forces: F64) -> int:  # fmt: skip
+    """The rig's mechanics over consecutive samples: SDIRK3 steps of ``m`` samples, sampled by cubic Hermite.
+
+    Step s covers the sample intervals s m .. s m + r - 1 (r = m, fewer only where the input
+    ends). Its input is the mean of u (the mean-square voltage of each interval) and of w over
+    them, so the force program is seen as finely as by per-sample steps. At each sample time
+    the state is the cubic Hermite interpolant between the step's ends (q from q and q_dot,
+    q_dot from q_dot and the accelerations f(x, u, w) at both ends); ``lengths`` (4.7) and
+    ``length_rates`` J q_dot (4.16) are evaluated there. Without hysteresis, m = 1 is
+    :func:`~tplat_sensing.models.stiff.advance` exactly (the sample rows are the states before
+    each step). ``hyst`` (2, 4) adds the Maxwell-Lion force of :func:`advance_hysteretic`, held
+    over each step, but taken at the step's middle (stretch and branches extrapolated by h/2
+    along J q_dot; :func:`advance_hysteretic` takes the start's), and written per sample into
+    ``forces``; a (0, 4) array leaves it out. Returns the retried steps, or -1 if a step failed.
+    """
+    n = u_samples.shape[0]
+    use_h = hyst.shape[0] == 2
+    l = np.empty(2)
+    J = np.empty((2, 3))
+    um = np.empty(2)
+    wm = np.empty(3)
+    w = np.empty(3)
+    F = np.zeros(2)
+    lam_old = np.empty(2)
+    xs = np.empty(6)
+    x0 = np.empty(6)
+    a0 = np.empty(6)
+    a1 = np.empty(6)
+    q = np.empty(3)
+    retries = 0
+    k = 0
+    while k < n:
+        r = min(m, n - k)
+        h = r * ts
+        for i in range(2):
+            acc = 0.0
+            for s in range(r):
+                acc += u_samples[k + s, i]
+            um[i] = acc / r
+        for i in range(3):
+            acc = 0.0
+            for s in range(r):
+                acc += w_samples[k + s, i]
+            wm[i] = acc / r
+        _full_lengths(x[:3], p, l)
+        _full_length_jacobian(x[:3], p, J)
+        if use_h:  # the branch force at the step's middle: stretch and branches extrapolated by h/2
+            for j in range(2):
+                lam = l[j] / L1[j]
+                lam_old[j] = lam
+                lam_mid = lam + 0.5 * h * (J[j, 0] * x[3] + J[j, 1] * x[4] + J[j, 2] * x[5]) / L1[j]
+                lam_a = 0.5 * (lam + lam_mid)
+                xp = lam_a + (xi[j, 0] - lam_a) * math.exp(-hyst[j, 1] * abs(lam_mid - lam))
+                xv = lam_a + (xi[j, 1] - lam_a) * math.exp(-hyst[j, 3] * 0.5 * h)
+                F[j] = (hyst[j, 0] * (lam_mid - xp) + hyst[j, 2] * (lam_mid - xv)) / lam_mid
+        for i in range(3):
+            w[i] = wm[i] - (J[0, i] * F[0] + J[1, i] * F[1]) if use_h else wm[i]
+        x0[:] = x
+        if r > 1:
+            _full_rhs(x0, um, w, p, a0)
+        rr = step_with_retry(x, um, w, p, h, scale, xs)
+        if rr < 0:
+            return -1
+        retries += rr
+        if r > 1:
+            _full_rhs(x, um, w, p, a1)
+        for s in range(r):
+            if s == 0:
+                for i in range(6):
+                    states[k, i] = x0[i]
+                for j in range(2):
+                    lengths[k, j] = l[j]
+                    length_rates[k, j] = J[j, 0] * x0[3] + J[j, 1] * x0[4] + J[j, 2] * x0[5]
+            else:
+                t = s / r
+                h00 = (1.0 + 2.0 * t) * (1.0 - t) * (1.0 - t)
+                h10 = t * (1.0 - t) * (1.0 - t) * h
+                h01 = t * t * (3.0 - 2.0 * t)
+                h11 = t * t * (t - 1.0) * h
+                for i in range(3):
+                    q[i] = h00 * x0[i] + h10 * x0[i + 3] + h01 * x[i] + h11 * x[i + 3]
+                    states[k + s, i] = q[i]
+                    states[k + s, i + 3] = h00 * x0[i + 3] + h10 * a0[i + 3] + h01 * x[i + 3] + h11 * a1[i + 3]
+                _full_lengths(q, p, l)
+                _full_length_jacobian(q, p, J)
+                for j in range(2):
+                    lengths[k + s, j] = l[j]
+                    length_rates[k + s, j] = (J[j, 0] * states[k + s, 3] + J[j, 1] * states[k + s, 4]
+                                              + J[j, 2] * states[k + s, 5])  # fmt: skip
+            for j in range(2):
+                forces[k + s, j] = F[j]
+        if use_h:
+            _full_lengths(x[:3], p, l)
+            for j in range(2):
+                lam_new = l[j] / L1[j]
+                lam_m = 0.5 * (lam_new + lam_old[j])
+                xi[j, 0] = lam_m + (xi[j, 0] - lam_m) * math.exp(-hyst[j, 1] * abs(lam_new - lam_old[j]))
+                xi[j, 1] = lam_m + (xi[j, 1] - lam_m) * math.exp(-hyst[j, 3] * h)
+        k += r
     return retries
 
 
@@ -299,15 +406,45 @@ class Block:
     camera: dict[str, F64] = field(default_factory=dict)
 
 
+@dataclass
+class BlockBatch:
+    """``count`` consecutive blocks of ``block_size`` samples, as whole arrays (the offline writer's unit)."""
+
+    k0: int  # index of the first sample
+    count: int
+    block_size: int
+    voltage: NDArray[np.float32] | None  # (2, count * block_size)
+    current: NDArray[np.float32] | None
+    status: NDArray[np.uint32]  # (count, 2): OR of the flags over each block
+    truth_t: F64 = field(default_factory=lambda: np.empty(0))
+    truth: dict[str, F64] = field(default_factory=dict)
+    camera_t: F64 = field(default_factory=lambda: np.empty(0))
+    camera: dict[str, F64] = field(default_factory=dict)
+
+
+#: Per-sample arrays of :meth:`RigSimulator._generate` with samples on the last axis (the rest: first).
+_SAMPLE_AXIS_LAST = frozenset({"v_act", "flags", "cap", "voltage", "current"})
+
+#: Samples per mechanics step of the rig (0.5 ms): SDIRK3 at 0.5 ms, sampled at 10 kHz by cubic Hermite
+#: interpolation, stays within 6e-8 m and 2.2e-4 deg of 100 us steps (docs/design-notes.md sec. 18)
+MECHANICS_SUBSTEPS = 5
+
+
 class RigSimulator:
     """Deterministic simulation of one scene on one plant, advanced block by block.
 
     The output depends only on (scene, seed, plant_seed, commands), not on how the
-    samples are grouped into blocks: mechanics step per sample, and each noise
-    source has its own random stream consumed in sample order.
+    samples are grouped into blocks: the mechanics step on a fixed grid of
+    ``mechanics_substeps`` samples from the scene's start (:func:`advance_sampled`),
+    everything else is per sample, and each noise source has its own random stream
+    consumed in sample order.
     """
 
-    def __init__(self, scene: Scene, *, seed: int = 0, plant_seed: int = 1, raw_draw: bool = False) -> None:
+    def __init__(self, scene: Scene, *, seed: int = 0, plant_seed: int = 1, raw_draw: bool = False,
+                 mechanics_substeps: int = MECHANICS_SUBSTEPS) -> None:  # fmt: skip
+        if int(mechanics_substeps) < 1:
+            raise ValueError(f"mechanics_substeps must be >= 1, got {mechanics_substeps}")
+        self.mechanics_substeps = int(mechanics_substeps)
         self.scene = scene
         self.seed, self.plant_seed = seed, plant_seed
         self.fidelity = scene.fidelity
@@ -331,7 +468,10 @@ class RigSimulator:
         # one stream per noise source, drawn sample-major: the values never depend on the block size
         self.rng_v = np.random.default_rng([seed, 1])
         self.rng_i = np.random.default_rng([seed, 3])
-        self.k = 0
+        self.k = 0  # samples handed out
+        self._k_gen = 0  # samples generated (up to the mechanics grid ahead of k)
+        self._ahead: dict[str, Any] | None = None
+        self._v_act_prev = np.zeros(2)
         self._amp_state = np.zeros((2, 2))
         self._v_prev = np.zeros(2)
         self._vc = np.zeros(2)
@@ -345,17 +485,15 @@ class RigSimulator:
             raise SceneError(f"scene {scene.name}: the plant has no stable zero-voltage equilibrium")
         well = wells[-1] if scene.initial_well == "positive" else wells[0]
         self.x = np.array([*well.q, 0.0, 0.0, 0.0])
-        self._lengths = np.empty((1, 2))
-        self._rates = np.zeros((1, 2))
-        from tplat_sensing.models.kernels import kernels
-
-        kernels.full_lengths(self.x[:3], self.p, self._lengths[0])
+        l0 = np.empty(2)
+        _kernels.full_lengths(self.x[:3], self.p, l0)
         c0 = np.array([self.params.dea_c0(j) for j in range(2)])
         self._c0 = c0
         self._c0_per_len = c0 / np.array(self.params.L_1)
         self._L1 = np.array(self.params.L_1, float)
-        self._lam0 = self._lengths[0] / self._L1  # R_s(lambda) is relative to the stretch at rest in the well
+        self._lam0 = l0 / self._L1  # R_s(lambda) is relative to the stretch at rest in the well
         self._hyst: F64 | None = None
+        self._xi = np.zeros((2, 2))  # the Maxwell-Lion branches' internal stretches (realistic rig)
         if self.fidelity.hysteresis:
             self._hyst, info = hysteresis_parameters(self.params, self.fidelity.hysteresis_scale)
             self.plant_record["hysteresis"] = info
@@ -398,8 +536,8 @@ class RigSimulator:
         return self.k * self.ts
 
     def _commands(self, t: F64, live: bool) -> tuple[F64, NDArray[np.uint32]]:
-        flags = self._cmd_flags.copy()
-        self._cmd_flags[:] = 0
+        """Commanded voltages (n, 2) and the status bits they cause per channel and sample (2, n)."""
+        flags = np.zeros((2, len(t)), dtype=np.uint32)
         if not live:
             cmd = self.scene.voltages(t)
         elif self._cmd is None or t[0] - self._cmd_time > self.amp.command_timeout:
@@ -410,20 +548,17 @@ class RigSimulator:
             cmd = np.tile(np.asarray(self._cmd), (len(t), 1))
         bad = ~np.isfinite(cmd)
         if bad.any():
-            flags[bad.any(axis=0)] |= STATUS_REJECTED
+            flags[bad.T] |= STATUS_REJECTED
             cmd = np.where(bad, self.amp.v_min, cmd)
         clipped = np.clip(cmd, self.amp.v_min, self.amp.v_max)
-        flags[(clipped != cmd).any(axis=0)] |= STATUS_CLAMPED
+        flags[(clipped != cmd).T] |= STATUS_CLAMPED
         return clipped, flags
 
-    def step(self, n: int, *, live: bool = False) -> Block:
-        """Simulate the next ``n`` samples (fewer at the scene's end)."""
-        n = min(n, self.n_total - self.k)
-        if n <= 0:
-            raise RuntimeError("scene finished")
-        k0 = self.k
+    def _generate(self, n: int, live: bool) -> dict[str, Any]:
+        """Samples k_gen .. k_gen + n - 1, per sample (``n`` ends on the mechanics grid or at the scene's end)."""
+        k0 = self._k_gen
         t = (k0 + np.arange(n)) * self.ts
-        cmd, status = self._commands(t, live)
+        cmd, flags = self._commands(t, live)
         self.calls["amplifier"] += 1
         v_act = np.empty((2, n))
         slew_step = self.amp.slew_rate * self.ts
@@ -435,66 +570,128 @@ class RigSimulator:
             off = (t >= a) & (t < b)
             if off.any():
                 inj[off] = 0.0
-                status |= STATUS_INJECTION_OFF
-        # mechanics: step from sample k to k+1 with the mean-square voltage over the interval
-        u_steps = np.ascontiguousarray((v_act**2).T + (inj**2 / 2.0)[:, None])
+                flags[:, off] |= STATUS_INJECTION_OFF
+        # mechanics: the interval from sample k to k+1 sees the mean-square voltage over it
+        u_samples = np.ascontiguousarray((v_act**2).T + (inj**2 / 2.0)[:, None])
         w_fn = self.scene.external_force(t + 0.5 * self.ts) if self.scene.pushes else None
         if w_fn is not None:
             self.calls["disturbance"] += 1
-        w_steps = np.zeros((n, 3)) if w_fn is None else np.ascontiguousarray(w_fn)
-        states = np.empty((n, 6))
-        lens = np.empty((n, 2))
-        rates = np.empty((n, 2))
-        x_first = self.x.copy()
-        if self._hyst is None:
-            retries = advance(self.x, u_steps, w_steps, self.p, self.ts, STATE_SCALE, states, lens, rates)
-        else:
-            forces = np.empty((n, 2))
-            retries = advance_hysteretic(self.x, u_steps, w_steps, self.p, self.ts, STATE_SCALE, states, lens, rates,
-                                         self._hyst, self._xi, self._L1, forces)  # fmt: skip
-            self.hysteresis_force = forces[-1].copy()
+        w = np.zeros((n, 3)) if w_fn is None else np.ascontiguousarray(w_fn)
+        x_s, l_s, r_s, forces = np.empty((n, 6)), np.empty((n, 2)), np.empty((n, 2)), np.empty((n, 2))
+        hyst = self._hyst if self._hyst is not None else np.empty((0, 4))
+        retries = advance_sampled(self.x, u_samples, w, self.p, self.ts, self.mechanics_substeps, STATE_SCALE, hyst,
+                                  self._xi, self._L1, x_s, l_s, r_s, forces)  # fmt: skip
         self.calls["mechanics"] += 1
         if retries < 0:
             raise RuntimeError(f"mechanics integration failed near t = {t[0]:.4f} s")
-        # values at the block's sample times: the state before each step
-        x_s = np.vstack([x_first, states[:-1]])
-        l_s = np.vstack([self._lengths, lens[:-1]])
-        r_s = np.vstack([self._rates, rates[:-1]])
-        self._lengths, self._rates = lens[-1:].copy(), rates[-1:].copy()
-        cap, cap_dot = self._capacitance(l_s.T, r_s.T, v_act, t)
-        block = Block(k0=k0, t0=float(t[0]), n=n, voltage=None, current=None, status=status)
+        # dv/dt over the interval ending at each sample (the RC solution's piecewise-linear v_act)
+        v_dot = np.diff(v_act, axis=1, prepend=self._v_act_prev[:, None]) / self.ts
+        self._v_act_prev = v_act[:, -1].copy()
+        cap, cap_dot = self._capacitance(l_s.T, r_s.T, v_act, t, v_dot)
+        out: dict[str, Any] = {"t": t, "v_act": v_act, "flags": flags, "x": x_s, "l": l_s, "w": w, "cap": cap,
+                               "forces": forces if self._hyst is not None else None,
+                               "voltage": None, "current": None}  # fmt: skip
         if self.scene.needs_electrical:
             r_ser = self._series_resistance(l_s.T)
-            block.voltage, block.current, sat = self._electrical(t, v_act, inj, cap, cap_dot, r_ser)
-            block.status = block.status | np.where(sat, STATUS_SATURATED, 0).astype(np.uint32)
+            out["voltage"], out["current"], sat = self._electrical(t, v_act, inj, cap, cap_dot, r_ser)
+            flags[sat] |= STATUS_SATURATED
+        self._k_gen += n
+        return out
+
+    def _take(self, n: int, live: bool) -> dict[str, Any]:
+        """The next ``n`` samples: from what was generated ahead, generating up to the mechanics grid as needed."""
+        have = 0 if self._ahead is None else len(self._ahead["t"])
+        if have < n:
+            m = self.mechanics_substeps
+            end = min(-(-(self._k_gen + n - have) // m) * m, self.n_total)
+            new = self._generate(end - self._k_gen, live)
+            if have:
+                new = {key: None if v is None else np.concatenate([self._ahead[key], v], axis=-1 if key in _SAMPLE_AXIS_LAST else 0)
+                       for key, v in new.items()}  # fmt: skip
+            self._ahead = new
+        cur = self._ahead
+        axis_last = _SAMPLE_AXIS_LAST
+        part = {key: None if v is None else (v[..., :n] if key in axis_last else v[:n]) for key, v in cur.items()}
+        rest = len(cur["t"]) - n
+        self._ahead = {key: None if v is None else (v[..., n:] if key in axis_last else v[n:]) for key, v in cur.items()} if rest else None  # fmt: skip
+        if part["forces"] is not None:
+            self.hysteresis_force = part["forces"][-1].copy()
+        return part
+
+    def _truth(self, k0: int, part: dict[str, Any]) -> tuple[F64, dict[str, F64]]:
+        """The 1 kHz ground truth within ``part`` (samples k0 ...)."""
+        n = len(part["t"])
+        dec = int(round(self.adc.sample_rate / 1000.0))
+        sel = np.flatnonzero((k0 + np.arange(n)) % dec == 0)
+        x_s, cap = part["x"], part["cap"]
+        truth = {"q": x_s[sel, :3], "q_dot": x_s[sel, 3:], "dea_length": part["l"][sel], "capacitance": cap.T[sel],
+                 "actuation_voltage": part["v_act"].T[sel], "external_force": part["w"][sel]}  # fmt: skip
+        if part["forces"] is not None:  # the branch force on each DEA over the step from each sample [N]
+            truth["hysteresis_force"] = part["forces"][sel]
+        return part["t"][sel], truth
+
+    def step(self, n: int, *, live: bool = False) -> Block:
+        """Simulate the next ``n`` samples (fewer at the scene's end).
+
+        Live, the command in force when a block is generated holds for all of it; a block size that
+        is not a multiple of ``mechanics_substeps`` generates up to the next multiple ahead (the
+        samples ahead keep that command).
+        """
+        n = min(n, self.n_total - self.k)
+        if n <= 0:
+            raise RuntimeError("scene finished")
+        k0 = self.k
+        part = self._take(n, live)
+        status = np.bitwise_or.reduce(part["flags"], axis=1) | self._cmd_flags
+        self._cmd_flags[:] = 0
+        block = Block(k0=k0, t0=float(part["t"][0]), n=n, voltage=part["voltage"], current=part["current"],
+                      status=status.astype(np.uint32))  # fmt: skip
         if "ground_truth" in self.scene.outputs or self.scene.needs_camera:
-            dec = int(round(self.adc.sample_rate / 1000.0))
-            sel = np.flatnonzero((k0 + np.arange(n)) % dec == 0)
-            block.truth_t = t[sel]
-            block.truth = {"q": x_s[sel, :3], "q_dot": x_s[sel, 3:], "dea_length": l_s[sel], "capacitance": cap.T[sel],
-                           "actuation_voltage": v_act.T[sel], "external_force": w_steps[sel]}  # fmt: skip
-            if self._hyst is not None:  # the branch force on each DEA over the step from each sample [N]
-                block.truth["hysteresis_force"] = forces[sel]
+            block.truth_t, block.truth = self._truth(k0, part)
         if self.scene.needs_camera:
             self._camera(block)
         self.k += n
         return block
 
-    def _capacitance(self, l: F64, ldot: F64, v_act: F64, t: F64) -> tuple[F64, F64]:
+    def step_blocks(self, count: int, block_size: int) -> BlockBatch:
+        """Simulate ``count`` whole blocks of ``block_size`` samples at once (offline; the same samples as ``step``)."""
+        n = count * block_size
+        if count <= 0 or n > self.n_total - self.k:
+            raise RuntimeError(
+                f"step_blocks: {count} blocks of {block_size} do not fit in the scene's remaining samples"
+            )
+        k0 = self.k
+        part = self._take(n, False)
+        status = np.bitwise_or.reduce(part["flags"].reshape(2, count, block_size), axis=2).T.copy()
+        status[0] |= self._cmd_flags
+        self._cmd_flags[:] = 0
+        batch = BlockBatch(k0=k0, count=count, block_size=block_size, voltage=part["voltage"],
+                           current=part["current"], status=status)  # fmt: skip
+        if "ground_truth" in self.scene.outputs or self.scene.needs_camera:
+            batch.truth_t, batch.truth = self._truth(k0, part)
+        if self.scene.needs_camera:
+            self.calls["camera"] += 1
+            fr = self.camera.feed(batch.truth_t, batch.truth["q"])
+            batch.camera_t = fr.t
+            batch.camera = {"q": fr.q, "pivot_distance": fr.pivot_distance, "q_true": fr.q_true, "dropped": fr.dropped}  # type: ignore[dict-item]
+        self.k += n
+        return batch
+
+    def _capacitance(self, l: F64, ldot: F64, v_act: F64, t: F64, v_dot: F64) -> tuple[F64, F64]:
         """C(l, v) = C_0 l / L_1 (1 + kappa(v)) and dC/dt, per channel, shape (2, n).
 
         The realistic rig adds (each by its switch in :class:`FidelityConfig`): a voltage effect
         that depends on the direction of motion, c tanh(l_dot / 1 mm/s) (v / 3 kV)^2, on the DEA's
         C; and a parasitic capacitance in parallel, C_0 (f + d g(t)) with the warm-up
         g(t) = (1 - exp(-t / T)) / (1 - exp(-1)) (d reached at t = T). dC/dt carries the
-        voltage and drift terms exactly; the direction term's switch at a reversal (a sech^2
-        pulse in l_ddot) is left out of dC/dt.
+        voltage and drift terms exactly (``v_dot``: dv/dt over the interval ending at each sample, as
+        the RC solution sees v_act); the direction term's switch at a reversal (a sech^2 pulse in
+        l_ddot) is left out of dC/dt.
         """
         c = self.elec.cap_deviation
         x = v_act / self.elec.cap_deviation_vref
         kappa = c[0] * x + c[1] * x**2 + c[2] * x**3
         dkappa_dv = (c[0] + 2 * c[1] * x + 3 * c[2] * x**2) / self.elec.cap_deviation_vref
-        v_dot = np.gradient(v_act, self.ts, axis=1) if v_act.shape[1] > 1 else np.zeros_like(v_act)
         fid = self.fidelity
         if fid.cap_direction:
             xd = v_act / 3000.0
@@ -525,7 +722,7 @@ class RigSimulator:
         n = len(t)
         omega = 2 * math.pi * self.amp.injection_frequency
         # phase of the injection at the start of each interval (the previous sample time)
-        cycles = ((np.arange(n) + self.k - 1) * self.ts * self.amp.injection_frequency) % 1.0
+        cycles = ((np.arange(n) + self._k_gen - 1) * self.ts * self.amp.injection_frequency) % 1.0
         phase0 = 2 * math.pi * cycles
         g_l = 0.0 if self.elec.leakage_resistance is None else 1.0 / self.elec.leakage_resistance
         v_a = np.empty((2, n))
@@ -539,8 +736,7 @@ class RigSimulator:
         noise_i = self.rng_i.standard_normal((n, 2)).T * self.adc.current_noise
         vm, sat_v = quantize(v_a + noise_v, self.adc.voltage_range, self.adc.voltage_bits)
         im, sat_i = quantize(i_s + noise_i, self.adc.current_range, self.adc.current_bits)
-        sat = (sat_v | sat_i).any(axis=1)
-        return vm.astype(np.float32), im.astype(np.float32), sat
+        return vm.astype(np.float32), im.astype(np.float32), sat_v | sat_i
 
     def _camera(self, block: Block) -> None:
         """Frames captured during this block, from the 1 kHz truth (see :mod:`tplat_sim.camera`)."""

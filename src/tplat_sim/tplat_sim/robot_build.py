@@ -185,8 +185,9 @@ def switching_sweep(params: TPlatformParams, hysteresis_scale: float = 1.0, *, r
                     start: tuple[np.ndarray, float] | None = None) -> dict[str, Any]:  # fmt: skip
     """Actuate the robot as a builder would, hysteresis on: Delta v 0 -> +-v_max (hold) -> 0 (hold), then back.
 
-    The mechanics of the realistic rig (:func:`tplat_sim.plant.advance_hysteretic`, 10 kHz)
-    start at rest in the positive 0-V well; the first ramp goes the way that leaves it. Each
+    The mechanics of the realistic rig (:func:`tplat_sim.plant.advance_sampled` on the simulator's
+    0.5 ms grid, sampled at 10 kHz, hysteresis on) start at rest in the positive 0-V well; the
+    first ramp goes the way that leaves it. Each
     ramp takes ``ramp_s`` and is followed by a ``hold_s`` dwell (a switch takes about 1.5 s).
     Returns, per direction, the |Delta v| at which alpha changed sign (None: no switch up to
     v_max) and whether the platform stayed in the new well back at 0 V. ``start``: the positive
@@ -194,7 +195,7 @@ def switching_sweep(params: TPlatformParams, hysteresis_scale: float = 1.0, *, r
     """
     from tplat_sensing.models.kernels import kernels
     from tplat_sensing.models.stiff import STATE_SCALE
-    from tplat_sim.plant import advance_hysteretic, hysteresis_parameters
+    from tplat_sim.plant import MECHANICS_SUBSTEPS, advance_sampled, hysteresis_parameters
 
     out: dict[str, Any] = {"switch_v": [None, None], "holds_at_0v": [False, False]}
     if start is None:
@@ -222,8 +223,8 @@ def switching_sweep(params: TPlatformParams, hysteresis_scale: float = 1.0, *, r
             n = len(dv)
             u = np.ascontiguousarray(np.column_stack([np.maximum(dv, 0.0) ** 2, np.maximum(-dv, 0.0) ** 2]))
             states, lens, rates, forces = np.empty((n, 6)), np.empty((n, 2)), np.empty((n, 2)), np.empty((n, 2))
-            if advance_hysteretic(x, u, np.zeros((n, 3)), p, h, STATE_SCALE, states, lens, rates, hyst, xi, L1,
-                                  forces) < 0:  # fmt: skip
+            if advance_sampled(x, u, np.zeros((n, 3)), p, h, MECHANICS_SUBSTEPS, STATE_SCALE, hyst, xi, L1, states,
+                               lens, rates, forces) < 0:  # fmt: skip
                 return out
             flipped = np.flatnonzero(np.sign(states[:, 2]) == -side)
             if part is up and len(flipped):
