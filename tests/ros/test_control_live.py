@@ -22,7 +22,16 @@ import pytest
 
 from tplat_sensing.bag.reader import BagReader, bag_info
 from tplat_sensing.calibration import Calibration
-from tplat_sensing.control import CONTROL_SCENES, V_MAX, ControlLoop, Estimate, Reference, WellController
+from tplat_sensing.control import (
+    CONTROL_SCENES,
+    DV_RATE_MAX,
+    STOP_RAMP_V_PER_S,
+    V_MAX,
+    ControlLoop,
+    Estimate,
+    Reference,
+    WellController,
+)
 from tplat_sensing.params import load_params
 from tplat_sensing.replay import replay_pose
 from tplat_sim.offline import DEFAULT_BLOCK_SIZE
@@ -186,9 +195,12 @@ def test_sensing_node_killed_mid_run_the_controller_ramps_the_amplifier_to_zero(
     def peak(b):  # |v| of a block: the 100 V, 1 kHz injection around the actuation voltage
         return float(np.max(np.abs(b["voltage"])))
 
-    # the amplifier's output is the injection alone (actuation 0 V) from 0.2 s after the last pose
-    late = [peak(b) for b in blocks if int(b["header"]["stamp_ns"]) > t_last_pose + 200_000_000]
-    assert late and max(late) < 110.0, late[-3:]
+    # the amplifier's output is the injection alone (actuation 0 V) once the ramp from the stop's voltage has run
+    # at the slower of the stop's ramp and the power stage's slew (3 kV: 150 ms), plus 50 ms for the command's way
+    # to the amplifier (a fixed 0.2 s after the last pose failed under load when the stop came at 3 kV)
+    ramp_ns = int(after[0].max() / min(STOP_RAMP_V_PER_S, DV_RATE_MAX) * 1e9)
+    late = [peak(b) for b in blocks if int(b["header"]["stamp_ns"]) > stop + ramp_ns + 50_000_000]
+    assert late and max(late) < 110.0, (late[-3:], after[0])
     before = [peak(b) for b in blocks if t_last_pose - 200_000_000 < int(b["header"]["stamp_ns"]) < t_last_pose]
     assert before and max(before) > 400.0  # it was driving before the kill
 
