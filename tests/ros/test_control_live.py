@@ -196,10 +196,12 @@ def test_sensing_node_killed_mid_run_the_controller_ramps_the_amplifier_to_zero(
         return float(np.max(np.abs(b["voltage"])))
 
     # the amplifier's output is the injection alone (actuation 0 V) once the ramp from the stop's voltage has run
-    # at the slower of the stop's ramp and the power stage's slew (3 kV: 150 ms), plus 50 ms for the command's way
-    # to the amplifier (a fixed 0.2 s after the last pose failed under load when the stop came at 3 kV)
+    # at the slower of the stop's ramp and the power stage's slew (3 kV: 150 ms), plus 150 ms for the command's way
+    # to the amplifier. The stop's stamp is on the controller's clock (the last pose's stamp plus wall time), which
+    # runs behind the amplifier's samples by the chain's sample-to-command latency: tens of ms under load (a fixed
+    # 0.2 s after the last pose failed when the stop came at 3 kV; stop + ramp + 50 ms failed once at 68 ms)
     ramp_ns = int(after[0].max() / min(STOP_RAMP_V_PER_S, DV_RATE_MAX) * 1e9)
-    late = [peak(b) for b in blocks if int(b["header"]["stamp_ns"]) > stop + ramp_ns + 50_000_000]
+    late = [peak(b) for b in blocks if int(b["header"]["stamp_ns"]) > stop + ramp_ns + 150_000_000]
     assert late and max(late) < 110.0, (late[-3:], after[0])
     before = [peak(b) for b in blocks if t_last_pose - 200_000_000 < int(b["header"]["stamp_ns"]) < t_last_pose]
     assert before and max(before) > 400.0  # it was driving before the kill
