@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from tplat_sensing.models import tplatform as tp
 from tplat_sensing.params import TPlatformParams
 
 F64 = NDArray[np.float64]
@@ -32,19 +33,6 @@ class Frames:
 
 
 _NO_FRAMES = Frames(np.empty(0), np.empty((0, 3)), np.empty((0, 2)), np.empty((0, 3)), 0)
-
-
-def pivot_distances(q: F64, p: TPlatformParams) -> F64:
-    """||p_j - d_j|| for poses q (m, 3), eqs. (4.4)-(4.6): :func:`tplat_sensing.models.tplatform.pivot_vectors` per row [m]."""
-    qx, qy, a = q[:, 0], q[:, 1], q[:, 2]
-    c, s = np.cos(a), np.sin(a)
-    out = np.empty((len(q), 2))
-    for j, (sx, sy, dx, dy) in enumerate(((-p.w_1, p.b_top / 2 - p.v_1, p.a_1, -p.b_1),
-                                          (p.w_2, p.b_top / 2 - p.v_2, -p.a_2, -p.b_2))):  # fmt: skip
-        ex = qx + dx + c * sx - s * sy
-        ey = qy + dy + p.l_b + p.b_top / 2 + s * sx + c * sy
-        out[:, j] = np.hypot(ex, ey)
-    return out
 
 
 class CameraStub:
@@ -88,7 +76,7 @@ class CameraStub:
             noise[i] = self.rng.standard_normal(5)
             dropped[i] = self.rng.random() < self.cfg.drop_probability
         q_meas = qt + noise[:, :3] * np.array([sig, sig, math.sqrt(2) * sig / self.cfg.dot_baseline])
-        dist = pivot_distances(qt, self.params)
+        dist = tp.pivot_distances(qt, self.params)
         dist_meas = dist + noise[:, 3:] * math.sqrt(2) * sig
         keep = ~dropped
         return Frames(tf[keep], q_meas[keep], dist_meas[keep], qt[keep], int(np.count_nonzero(dropped)))

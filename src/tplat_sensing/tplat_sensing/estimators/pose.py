@@ -523,7 +523,7 @@ def calibrate_kinematics(params: TPlatformParams, cam_q: F64, cam_pivot: F64, *,
 
         def residual(x: F64, j: int = j, keys: tuple[str, ...] = keys) -> F64:
             pj = params.replace(**dict(zip(keys, map(float, x), strict=True)))
-            return np.array([np.hypot(*tp.pivot_vectors(qq, pj)[j]) for qq in q]) - d[:, j]
+            return tp.pivot_distances(q, pj)[:, j] - d[:, j]
 
         sol = least_squares(residual, x0, x_scale=1e-3, xtol=1e-12, ftol=1e-12)
         info.setdefault("identifiability", []).append(identifiability(sol.jac, sol.fun, keys, "m"))

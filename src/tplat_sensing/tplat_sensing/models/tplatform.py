@@ -37,6 +37,7 @@ __all__ = [
     "rotation",
     "pivot_vectors",
     "dea_lengths",
+    "pivot_distances",
     "dea_length_jacobian",
     "dea_mechanical_force",
     "dea_capacitance",
@@ -78,6 +79,23 @@ def pivot_vectors(q: ArrayLike, p: TPlatformParams) -> tuple[F64, F64]:
     e1 = np.array([qx + p.a_1, qy - p.b_1 + p.l_b + p.b_top / 2]) + R @ np.array([-p.w_1, p.b_top / 2 - p.v_1])
     e2 = np.array([qx - p.a_2, qy - p.b_2 + p.l_b + p.b_top / 2]) + R @ np.array([p.w_2, p.b_top / 2 - p.v_2])
     return e1, e2
+
+
+def pivot_distances(q: ArrayLike, p: TPlatformParams) -> F64:
+    """||p_j - d_j|| of :func:`pivot_vectors` for many poses at once: q (m, 3) -> (m, 2) [m].
+
+    Rows equal ``np.hypot(*pivot_vectors(q_i, p)[j])`` to rounding (1e-17 m; the rotation is
+    written out instead of a matrix product). The camera stub and the kinematic calibration use it.
+    """
+    q = np.asarray(q, float).reshape(-1, 3)
+    c, s = np.cos(q[:, 2]), np.sin(q[:, 2])
+    out = np.empty((len(q), 2))
+    for j, (dx, dy, sx, sy) in enumerate(((p.a_1, -p.b_1, -p.w_1, p.b_top / 2 - p.v_1),
+                                          (-p.a_2, -p.b_2, p.w_2, p.b_top / 2 - p.v_2))):  # fmt: skip
+        ex = q[:, 0] + dx + c * sx - s * sy
+        ey = q[:, 1] + dy + p.l_b + p.b_top / 2 + s * sx + c * sy
+        out[:, j] = np.hypot(ex, ey)
+    return out
 
 
 def dea_lengths(q: ArrayLike, p: TPlatformParams) -> F64:
