@@ -62,8 +62,10 @@ def test_ekf_accuracy_on_sine(chain, estimator, integrator):
 def test_explicit_euler_diverges_at_1khz_but_never_outputs_nan(chain):
     """Sec. 5.2.4: forward Euler needs several kHz; at 1 kHz the filter diverges, is detected and reset."""
     data, dea, valid, p = chain
-    track = PoseEstimator(p, EkfConfig(integrator="euler")).run(dea.stamp_ns, dea.length, dea.actuation_voltage, valid)
-    assert track.diverged
+    k = int(np.searchsorted(dea.stamp_ns, dea.stamp_ns[0] + 8 * 10**9))  # 8 s: each reset re-solves the equilibria
+    track = PoseEstimator(p, EkfConfig(integrator="euler")).run(dea.stamp_ns[:k], dea.length[:k],
+                                                                 dea.actuation_voltage[:k], valid[:k])  # fmt: skip
+    assert track.diverged and len(track.resets) > 10
     ok = np.isfinite(track.q).all(axis=1)
     assert ok.all()  # every step has a finite pose: diverged steps report the reset state
     assert np.all(np.abs(track.q[ok, 2]) < 1.5)

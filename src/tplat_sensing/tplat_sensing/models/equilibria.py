@@ -223,30 +223,36 @@ def neutral_equilibrium(params: TPlatformParams) -> tuple[F64, F64, bool]:
 
 
 def _reduced_newton(p: F64, u: F64, r0: F64, max_iter: int = 60) -> tuple[F64, bool]:
+    """Damped Newton on the reduced gradient from r0 (2x2 solve and norms written out: it runs per EKF reset)."""
     r = r0.copy()
     g, H = np.empty(2), np.empty((2, 2))
-    scale = np.array([1.0, 1e2])  # N vs N m: alpha-gradient in N m times 100 ~ N per cm
+    scale = 1e2  # N vs N m: alpha-gradient in N m times 100 ~ N per cm
+
+    def size() -> float:
+        return math.hypot(g[0], g[1] * scale)
+
     for _ in range(max_iter):
         kernels.reduced_gradient(r, u, p, g)
         kernels.reduced_hessian(r, u, p, H)
-        try:
-            step = np.linalg.solve(H, -g)
-        except np.linalg.LinAlgError:
+        det = H[0, 0] * H[1, 1] - H[0, 1] * H[1, 0]
+        if det == 0.0 or not math.isfinite(det):
             return r, False
-        m0 = float(np.linalg.norm(g * scale))
+        step = np.array([(H[0, 1] * g[1] - H[1, 1] * g[0]) / det, (H[1, 0] * g[0] - H[0, 0] * g[1]) / det])
+        m0 = size()
         t = 1.0
         while t > 1e-6:
             rn = r + t * step
             kernels.reduced_gradient(rn, u, p, g)
-            if np.linalg.norm(g * scale) < m0 or np.linalg.norm(g * scale) < 1e-12:
+            m = size()
+            if m < m0 or m < 1e-12:
                 break
             t *= 0.5
         r = rn
         if abs(step[0] * t) < 1e-13 and abs(step[1] * t) < 1e-11:
             kernels.reduced_gradient(r, u, p, g)
-            return r, bool(np.linalg.norm(g * scale) < 1e-7)
+            return r, bool(size() < 1e-7)
     kernels.reduced_gradient(r, u, p, g)
-    return r, bool(np.linalg.norm(g * scale) < 1e-7)
+    return r, bool(size() < 1e-7)
 
 
 def reduced_gradient_grid(p: F64, u: F64, qx: F64, alpha: F64) -> F64:
