@@ -53,6 +53,7 @@ from tplat_sensing.estimators.length_map import (
     fit_length_map,
 )
 from tplat_sensing.estimators.pose import EkfConfig, calibrate_kinematics
+from tplat_sensing.fileio import read_yaml
 from tplat_sensing.params import TPlatformParams
 from tplat_sensing.tuning import PoseProblem, evaluate_noise, identify_dynamics, pose_cost, tune_noise
 
@@ -244,7 +245,7 @@ class Calibration:
                 raise CalibrationError(f"{path}: cannot be read as text ({exc})") from None
             source = str(p)
         try:
-            doc = yaml.safe_load(text)
+            doc = read_yaml(text)
         except yaml.YAMLError as exc:
             raise CalibrationError(f"{source}: not valid YAML: {' '.join(str(exc).split())}") from None
         header = "".join(line + "\n" for line in text.splitlines() if line.startswith("#"))
@@ -315,7 +316,7 @@ class Calibration:
             raise CalibrationError(f"{path}: is a directory")
         text = self.header + yaml.safe_dump(self.as_dict(), sort_keys=False)
         if not self.invalid:  # never write what could not be read back (an invalid one is for inspection)
-            Calibration.from_dict(yaml.safe_load(text), str(path))
+            Calibration.from_dict(read_yaml(text), str(path))
         path.parent.mkdir(parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
         try:

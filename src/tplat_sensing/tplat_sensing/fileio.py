@@ -1,4 +1,4 @@
-"""Writes that a killed process cannot leave half done: a temporary file beside the target, then a rename."""
+"""Writes that a killed process cannot leave half done (a temporary file beside the target, then a rename); YAML reads."""
 
 from __future__ import annotations
 
@@ -6,6 +6,17 @@ import os
 import tempfile
 from pathlib import Path
 from typing import Any
+
+import yaml
+
+#: libyaml's safe loader where PyYAML was built with it (the wheels are), else the pure-Python one
+_SAFE_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+
+
+def read_yaml(text: str) -> Any:
+    """``yaml.safe_load`` through libyaml: the same documents, about 10x faster (a 1000-line calibration file
+    took 0.06 s in pure Python, a quarter of a replay's start-up). Raises ``yaml.YAMLError`` as safe_load does."""
+    return yaml.load(text, Loader=_SAFE_LOADER)
 
 
 def _tmp_beside(path: Path) -> Path:

@@ -22,6 +22,8 @@ from typing import Any
 
 import yaml
 
+from tplat_sensing.fileio import read_yaml
+
 __all__ = [
     "PARAM_NAMES",
     "ParameterError",
@@ -402,7 +404,7 @@ def load_params(name_or_path: str | Path = "genb") -> TPlatformParams:
             )
         text, source = path.read_text(), str(path)
     try:
-        data = yaml.safe_load(text)
+        data = read_yaml(text)
     except yaml.YAMLError as exc:
         raise ParameterError(f"{source}: not valid YAML: {exc}") from exc
     return params_from_mapping(data, source=source)

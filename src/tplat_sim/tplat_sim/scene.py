@@ -37,6 +37,7 @@ import numpy as np
 import yaml
 from numpy.typing import NDArray
 
+from tplat_sensing.fileio import read_yaml
 from tplat_sensing.params import ParameterError, load_params
 from tplat_sim import rig_config
 from tplat_sim.rig_config import PUSH_FORCE_LIMIT, PUSH_MOMENT_LIMIT, SceneError, check_range
@@ -366,7 +367,7 @@ def load_scene(name_or_path: str | Path) -> Scene:
             raise SceneError(f"{key}: neither a built-in scene ({', '.join(builtin_scenes())}) nor a file")
         text, source = path.read_text(), str(path)
     try:
-        data = yaml.safe_load(text)
+        data = read_yaml(text)
     except yaml.YAMLError as exc:
         raise SceneError(f"{source}: not valid YAML: {' '.join(str(exc).split())}") from None
     return scene_from_mapping(data, source)

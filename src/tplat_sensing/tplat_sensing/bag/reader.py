@@ -26,6 +26,7 @@ from mcap.records import Channel, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 
 from tplat_sensing.bag import bulk, cdr
+from tplat_sensing.fileio import read_yaml
 
 __all__ = ["BagError", "NotABagError", "BagReader", "BagMessage", "bag_info", "format_info"]
 
@@ -58,7 +59,7 @@ def _bag_files(path: Path) -> tuple[list[Path], dict[str, Any] | None, list[Path
                            "is unknown")  # fmt: skip
         return present, None, []
     try:
-        info = yaml.safe_load(meta_file.read_text())["rosbag2_bagfile_information"]
+        info = read_yaml(meta_file.read_text())["rosbag2_bagfile_information"]
         names = [str(n) for n in info["relative_file_paths"]]
     except (yaml.YAMLError, KeyError, TypeError, UnicodeDecodeError, OSError) as exc:
         raise BagError(f"{meta_file}: not a rosbag2 metadata file ({type(exc).__name__}: {exc})") from None
