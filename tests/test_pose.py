@@ -158,6 +158,17 @@ def test_replay_pose_json_contract():
     assert d["diverged"] is False and d["real_time_factor"] > 0 and d["mean_abs_alpha_err_deg"] > 0
 
 
+def test_replay_ekf3_defaults_to_the_stiff_integrator():
+    """``--estimator ekf3`` without ``--integrator`` runs sdirk (as ``tplat run``): rk4 on the stiff full model
+    diverged at 1 kHz, with about 10 000 resets on each reference bag, when it was the default."""
+    proc = subprocess.run([*TPLAT, "replay", str(BAGS / "steps"), "--estimator", "ekf3", "--json"],
+                          capture_output=True, text=True)  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    d = json.loads(proc.stdout)
+    assert d["integrator"] == "sdirk" and d["resets"] == 0 and not d["diverged"]
+    assert d["rms"]["alpha_deg"] < 0.5 and d["noise"].startswith("tuned ekf3/sdirk")
+
+
 def _stream(p, cfg, dea, valid, n):
     from tplat_sensing.estimators.pose import StreamingEkf
 

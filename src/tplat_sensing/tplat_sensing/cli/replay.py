@@ -142,7 +142,8 @@ def cmd_replay(args: argparse.Namespace) -> int:
         out = _OdometrySink(args) if args.out else None
         sinks = [k for k in (plot, out) if k is not None]
         try:  # streams: read, estimate, score, plot and write in windows (bounded memory)
-            res, _track = replay_pose(args.bag, estimator=args.estimator, integrator=args.integrator, rate_hz=args.rate,
+            integrator = args.integrator or ("sdirk" if args.estimator == "ekf3" else "rk4")  # as tplat run
+            res, _track = replay_pose(args.bag, estimator=args.estimator, integrator=integrator, rate_hz=args.rate,
                                       calib=args.calib, params=load_params(args.params), progress=bar,
                                       augment=args.augment, consistency=args.consistency, keep_track=False,
                                       on_piece=(lambda piece, window: [k(piece, window) for k in sinks]) if sinks else None,
@@ -220,8 +221,9 @@ def register(sub: Any, groups: dict[str, Any]) -> None:
                          "(docs/design-notes.md sec. 14; default none)")  # fmt: skip
     rp.add_argument("--consistency", action="store_true",
                     help="EKF2 on a simulator bag: mean NIS and NEES against their 95 %% chi-square bounds")  # fmt: skip
-    rp.add_argument("--integrator", default="rk4", choices=("euler", "rk4", "rk45", "sdirk"),
-                    help="prediction integrator; sdirk is the stiff one for EKF3 at 1 kHz")  # fmt: skip
+    rp.add_argument("--integrator", choices=("euler", "rk4", "rk45", "sdirk"),
+                    help="prediction integrator (default rk4; sdirk for ekf3, whose full model is stiff: rk4 "
+                         "diverges on it at 1 kHz)")  # fmt: skip
     rp.add_argument(
         "--rate", type=_number(10.0, 1e6, unit=" Hz"), default=1000.0, help="EKF update rate [Hz] (default 1000)"
     )
