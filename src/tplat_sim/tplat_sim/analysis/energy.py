@@ -13,6 +13,11 @@ and dissipation rate (k^2 / eta) (lam - xi) ln(lam / xi) (times |lam_dot| for a 
 both times the roll's volume A L_1. The rig treats the branch force explicitly over each
 100 us step, so the balance closes only up to that discretisation: :func:`energy_balance`
 reports the residual W_el - dE - D relative to W_el.
+
+This checks the per-sample reference mechanics (one SDIRK3 step per 100 us sample, the branch
+force at the step's start). ``tplat sim`` runs the same equations on the 0.5 ms grid of
+:func:`tplat_sim.plant.advance_sampled` (design notes sec. 18); the balance of that grid is
+not checked here, only its convergence to this reference (tests/test_sim_batch.py).
 """
 
 from __future__ import annotations
