@@ -15,7 +15,7 @@ import sys
 import numpy as np
 
 from tplat_sensing.calibration import Calibration, reference_path
-from tplat_sensing.control import V_MAX, Estimate, WellController, dv_to_voltages
+from tplat_sensing.control import SWITCH_MAX_S, V_MAX, Estimate, WellController, dv_to_voltages
 from tplat_sensing.params import load_params
 
 TPLAT = [sys.executable, "-m", "tplat_sim.cli"]
@@ -55,6 +55,38 @@ def test_safe_stop_on_a_stale_nan_or_reset_pose_and_never_a_bad_command():
         assert ctrl.state.mode == "stopped" and ctrl.state.stop_reason, name
         assert all(0.0 <= x <= V_MAX and math.isfinite(x) for v in volts for x in v), name
         assert volts[-1] == (0.0, 0.0), name
+
+
+def _switch_events(alpha_of_t, duration: float) -> tuple[WellController, list[dict]]:
+    """Drive the controller at its 200 Hz tick with alpha(t) from the positive well towards the negative one."""
+    ctrl = _controller()
+    ref = 0.5 * sum(ctrl.map.wells[-1].reachable_alpha())
+    for k in range(int(round(duration / 5e-3))):
+        t = k * 5e-3
+        v = ctrl.update(t, Estimate(t=t, alpha=alpha_of_t(t), alpha_dot=0.0), ref)
+        assert all(0.0 <= x <= V_MAX for x in v)
+    return ctrl, ctrl.state.events
+
+
+def test_a_slow_switch_goes_on_while_it_progresses_and_a_stuck_one_times_out():
+    """A switch attempt lasts SWITCH_TIMEOUT_S at least, then until it stalls (SWITCH_STALL_S without
+    SWITCH_PROGRESS_DEG towards the target well) or SWITCH_MAX_S; the 0-V pause would undo a slow creep."""
+    a0 = math.radians(20.0)
+    # creeping over the saddle-node in 6 s (a well that ends just inside 3 kV): no timeout, 3 kV all along
+    ctrl, ev = _switch_events(lambda t: a0 * (1.0 - t / 6.0), 5.9)
+    assert [e["event"] for e in ev] == ["switch_start"] and ctrl.state.mode == "switch"
+    assert max(ctrl.state.v) == V_MAX
+    # stuck at 15 deg: times out at 3 s, pauses 1 s at 0 V, three attempts, then aborts
+    ctrl, ev = _switch_events(lambda t: math.radians(15.0), 13.0)
+    timeouts = [e for e in ev if e["event"] == "switch_timeout"]
+    starts = [e for e in ev if e["event"] == "switch_start"]
+    assert len(timeouts) == len(starts) == 3 and all(3.0 <= e["after_s"] <= 3.02 for e in timeouts)
+    assert all(abs(s["t"] - e["t"] - 1.0) < 0.01 for e, s in zip(timeouts, starts[1:], strict=False))  # the pause
+    assert ev[-1]["event"] == "switch_aborted" and ctrl.state.mode == "aborted"  # then it regulates where it is
+    # progressing, but too slowly to ever arrive (0.3 deg/s): cut at SWITCH_MAX_S
+    ctrl, ev = _switch_events(lambda t: a0 - math.radians(0.3) * t, 12.5)
+    timeouts = [e for e in ev if e["event"] == "switch_timeout"]
+    assert len(timeouts) == 1 and abs(timeouts[0]["after_s"] - SWITCH_MAX_S) < 0.01
 
 
 def test_closed_loop_switch_and_hold_under_push():

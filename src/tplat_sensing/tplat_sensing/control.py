@@ -17,8 +17,12 @@ alpha and alpha_dot with the estimator's health and returns the DEA voltages.
   ``CAPTURE_FRACTION`` of the way to the reference; then it captures: it regulates on the
   reference in the new well (mode ``capture``), and the switch is achieved once alpha has
   stayed within ``ARRIVED_DEG`` of the reference for ``SETTLE_S`` (open loop: of the map's
-  equilibrium), or has stayed in the new well for ``CAPTURE_MAX_S``. No switch after ``SWITCH_TIMEOUT_S``:
-  0 V for ``RETRY_PAUSE_S``, then again, at most ``MAX_SWITCH_ATTEMPTS`` times; then it
+  equilibrium), or has stayed in the new well for ``CAPTURE_MAX_S``. An attempt runs for at least
+  ``SWITCH_TIMEOUT_S`` and goes on while it makes progress: it times out once alpha has not moved
+  ``SWITCH_PROGRESS_DEG`` further towards the target well for ``SWITCH_STALL_S``, or after
+  ``SWITCH_MAX_S`` (a robot whose well ends just inside 3 kV creeps past the saddle-node for
+  seconds: robot 90 of the control study needs 4.2 s at 3 kV, 2850 V being its limit). Then
+  0 V for ``RETRY_PAUSE_S``, and again, at most ``MAX_SWITCH_ATTEMPTS`` times; then it
   aborts switching (reported) and regulates in the well it is in. A monostable robot (one
   0-V well) reports that switching is impossible.
 * **Safe stop**: the pose older than ``STALE_S`` (20 ms), an estimator reset, the NIS (averaged
@@ -45,7 +49,10 @@ F64 = NDArray[np.float64]
 V_MAX = 3000.0  # [V] the amplifiers' range (VoltageCommand.msg)
 WELL_MARGIN_V = 250.0  # [V] regulation stays this far inside a well's Delta v range
 SWITCH_V = 3000.0  # [V] |Delta v| applied to leave a well
-SWITCH_TIMEOUT_S = 3.0
+SWITCH_TIMEOUT_S = 3.0  # an attempt runs at least this long ...
+SWITCH_STALL_S = 1.0  # ... and then until alpha has made no progress towards the target well for this long
+SWITCH_PROGRESS_DEG = 0.25  # progress: alpha this much further towards the target well than its best so far
+SWITCH_MAX_S = 12.0  # ... or at most this long
 RETRY_PAUSE_S = 1.0
 MAX_SWITCH_ATTEMPTS = 3
 SETTLE_S = 0.2  # a switch is achieved when alpha has stayed near the reference in the new well this long
@@ -182,6 +189,8 @@ class ControllerState:
     mode_since: float = 0.0
     settled_since: float | None = None
     captured_since: float | None = None
+    switch_best: float = 0.0  # [rad] the furthest alpha has come towards the target well (alpha * target) ...
+    progress_since: float = 0.0  # ... and when it last got SWITCH_PROGRESS_DEG further
     dv: float = 0.0  # the Delta v the controller asks for [V]
     v: tuple[float, float] = (0.0, 0.0)  # the DEA voltages applied (slew-limited) [V]
     saturated: bool = False
@@ -271,6 +280,7 @@ class WellController:
                 st.mode = "regulate"
         if st.mode == "regulate" and side_now != target and not self.switch_impossible:
             st.mode, st.mode_since, st.attempts, st.settled_since = "switch", t, st.attempts + 1, None
+            st.switch_best, st.progress_since = est.alpha * target, t
             self._event(t, "switch_start", target=target, attempt=st.attempts)
         if st.mode == "capture" and side_now != target:
             # fell back before it settled: switch again (same attempt, same timeout)
@@ -279,9 +289,9 @@ class WellController:
             ref_new = self._reference_in(self.map.wells[target], alpha_ref)
             if side_now == target and abs(est.alpha) >= CAPTURE_FRACTION * abs(ref_new):
                 st.mode, st.integral, st.settled_since, st.captured_since = "capture", 0.0, None, None
-            elif t - st.mode_since > SWITCH_TIMEOUT_S:
+            elif self._switch_stalled(t, est.alpha * target):
+                self._event(t, "switch_timeout", attempt=st.attempts, after_s=round(t - st.mode_since, 4))
                 st.mode, st.mode_since = "pause", t
-                self._event(t, "switch_timeout", attempt=st.attempts)
             else:
                 # Delta v > 0 drives DEA 1; the well with alpha > 0 is emptied by the sign that moves
                 # its alpha towards 0 (from the map: the side of its Delta v range that ends inside 3 kV)
@@ -335,6 +345,14 @@ class WellController:
             dv = min(max(dv_c, lo), hi)
         st.dv = dv
         return dv_to_voltages(dv)
+
+    def _switch_stalled(self, t: float, toward: float) -> bool:
+        """Has the switching attempt stopped making progress? ``toward``: alpha * target well (rising as it goes)."""
+        st = self.state
+        if toward >= st.switch_best + math.radians(SWITCH_PROGRESS_DEG):
+            st.switch_best, st.progress_since = toward, t
+        elapsed = t - st.mode_since
+        return elapsed > SWITCH_MAX_S or (elapsed > SWITCH_TIMEOUT_S and t - st.progress_since > SWITCH_STALL_S)
 
     @staticmethod
     def _reference_in(well: Well, alpha_ref: float) -> float:
