@@ -43,18 +43,35 @@ def test_safe_stop_on_a_stale_nan_or_reset_pose_and_never_a_bad_command():
     faults = {
         "none": lambda t: None,
         "nan": lambda t: Estimate(t=t, alpha=math.nan, alpha_dot=0.0),
-        "stale": lambda t: Estimate(t=0.2 - 0.05, alpha=ref, alpha_dot=0.0),
+        "stale": lambda t: Estimate(t=0.4 - 0.05, alpha=ref, alpha_dot=0.0),
         "reset": lambda t: Estimate(t=t, alpha=ref, alpha_dot=0.0, reset=True),
     }
     for name, fault in faults.items():
         ctrl = _controller()
-        for k in range(200):  # 0.2 s of regulation in the positive well
+        for k in range(400):  # 0.2 s waiting for trust, then 0.2 s of regulation in the positive well
             v = ctrl.update(k * 1e-3, Estimate(t=k * 1e-3, alpha=ref, alpha_dot=0.0), ref)
         assert ctrl.state.mode == "regulate" and max(v) > 0, name
-        volts = [ctrl.update(0.2 + k * 1e-3, fault(0.2 + k * 1e-3), ref) for k in range(1, 151)]
+        volts = [ctrl.update(0.4 + k * 1e-3, fault(0.4 + k * 1e-3), ref) for k in range(1, 151)]
         assert ctrl.state.mode == "stopped" and ctrl.state.stop_reason, name
         assert all(0.0 <= x <= V_MAX and math.isfinite(x) for v in volts for x in v), name
         assert volts[-1] == (0.0, 0.0), name
+
+
+def test_the_loop_starts_once_the_estimate_is_trusted_and_a_converging_start_is_no_safe_stop():
+    """An estimator converging from its start state (mean NIS far above NIS_MAX for 50 ms, as on robot 36 of
+    the control study) keeps the loop waiting at 0 V; it starts RESUME_S after the estimate is trusted."""
+    ctrl = _controller()
+    ref = 0.5 * sum(ctrl.map.wells[1].reachable_alpha())
+    volts = []
+    for k in range(600):
+        t = k * 1e-3
+        volts.append(ctrl.update(t, Estimate(t=t, alpha=ref, alpha_dot=0.0, nis=400.0 if t < 0.05 else 1.0), ref))
+    ev = ctrl.state.events
+    assert not any(e["event"] == "safe_stop" for e in ev)
+    start = next(e["t"] for e in ev if e["event"] == "start")
+    assert start > 0.05 + 0.2  # the mean NIS (50 ms time constant) first falls below NIS_MAX, then RESUME_S
+    assert all(v == (0.0, 0.0) for v in volts[: int(start * 1e3)]) and max(volts[-1]) > 0
+    assert ctrl.state.mode == "regulate"
 
 
 def _switch_events(alpha_of_t, duration: float) -> tuple[WellController, list[dict]]:
@@ -74,7 +91,7 @@ def test_a_slow_switch_goes_on_while_it_progresses_and_a_stuck_one_times_out():
     a0 = math.radians(20.0)
     # creeping over the saddle-node in 6 s (a well that ends just inside 3 kV): no timeout, 3 kV all along
     ctrl, ev = _switch_events(lambda t: a0 * (1.0 - t / 6.0), 5.9)
-    assert [e["event"] for e in ev] == ["switch_start"] and ctrl.state.mode == "switch"
+    assert [e["event"] for e in ev] == ["start", "switch_start"] and ctrl.state.mode == "switch"
     assert max(ctrl.state.v) == V_MAX
     # stuck at 15 deg: times out at 3 s, pauses 1 s at 0 V, three attempts, then aborts
     ctrl, ev = _switch_events(lambda t: math.radians(15.0), 13.0)
