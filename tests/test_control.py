@@ -200,6 +200,15 @@ def test_a_monostable_robot_is_reported_and_regulated_in_its_one_well():
         assert ctrl.state.mode == "regulate"
     assert loop.state_fields()["switch_impossible"] is True
     assert abs(v[0] - v[1]) < 50.0  # held at the well's own 0-V equilibrium
+    # in a well the map lacks (robot 83 of the control study, whose calibrated map is monostable, after the
+    # flipping push): reported, and the way back is tried with the Delta v that empties that well
+    ctrl = WellController(params)
+    loop = ControlLoop(ctrl, lambda t: alpha)
+    for k in range(600):
+        v = loop.on_estimate(Estimate(t=k * 1e-3, alpha=-alpha, alpha_dot=0.0))
+    events = [e["event"] for e in ctrl.state.events]
+    assert events == ["start", "unmapped_well", "switch_start"] and ctrl.state.mode == "switch"
+    assert np.sign(v[0] - v[1]) == -side and max(v) == V_MAX
 
 
 def test_control_study_accepts_only_bistable_switchable_robots_and_summarises():

@@ -193,6 +193,7 @@ class ControllerState:
     captured_since: float | None = None
     switch_best: float = 0.0  # [rad] the furthest alpha has come towards the target well (alpha * target) ...
     progress_since: float = 0.0  # ... and when it last got SWITCH_PROGRESS_DEG further
+    unmapped_reported: bool = False  # the platform is in a well the map lacks, and that was reported
     dv: float = 0.0  # the Delta v the controller asks for [V]
     v: tuple[float, float] = (0.0, 0.0)  # the DEA voltages applied (slew-limited) [V]
     saturated: bool = False
@@ -285,7 +286,12 @@ class WellController:
             st.attempts = 0
             if st.mode == "aborted":
                 st.mode = "regulate"
-        if st.mode == "regulate" and side_now != target and not self.switch_impossible:
+        unmapped = side_now not in self.map.wells  # in a well the map lacks (a monostable map, a flipping push)
+        if unmapped and not st.unmapped_reported:
+            self._event(t, "unmapped_well", side=side_now)
+        st.unmapped_reported = unmapped
+        # switching between wells needs a bistable map; the way back from a well the map lacks is always tried
+        if st.mode == "regulate" and side_now != target and (unmapped or not self.switch_impossible):
             st.mode, st.mode_since, st.attempts, st.settled_since = "switch", t, st.attempts + 1, None
             st.switch_best, st.progress_since = est.alpha * target, t
             self._event(t, "switch_start", target=target, attempt=st.attempts)
@@ -300,12 +306,7 @@ class WellController:
                 self._event(t, "switch_timeout", attempt=st.attempts, after_s=round(t - st.mode_since, 4))
                 st.mode, st.mode_since = "pause", t
             else:
-                # Delta v > 0 drives DEA 1; the well with alpha > 0 is emptied by the sign that moves
-                # its alpha towards 0 (from the map: the side of its Delta v range that ends inside 3 kV)
-                leave = self.map.wells[-target]
-                lo, hi = leave.dv_range
-                sign = 1.0 if hi < V_MAX and (lo <= -V_MAX or hi < -lo) else -1.0
-                st.dv = sign * SWITCH_V
+                st.dv = self._leave_sign(-target) * SWITCH_V
                 return dv_to_voltages(st.dv)
         if st.mode == "capture":
             # regulating in the new well already; achieved once alpha has settled where the loop aims (the
@@ -330,8 +331,11 @@ class WellController:
                 else:
                     st.mode = "regulate"
             return dv_to_voltages(0.0)
-        # regulate in the present well (the target one, or the one we are in if switching is off)
-        well = self.map.wells.get(side_now) or self.map.wells[target]
+        if unmapped:  # no map of this well to regulate on (the way back has timed out or aborted): hold 0 V
+            st.dv = 0.0
+            return dv_to_voltages(0.0)
+        # regulate in the present well
+        well = self.map.wells[side_now]
         ref = self._reference_in(well, alpha_ref)
         ff = well.feed_forward(ref)
         dv = ff
@@ -352,6 +356,16 @@ class WellController:
             dv = min(max(dv_c, lo), hi)
         st.dv = dv
         return dv_to_voltages(dv)
+
+    def _leave_sign(self, side: int) -> float:
+        """The sign of Delta v that empties the well on ``side``: from the map, the end of its Delta v range
+        that lies inside 3 kV; for a well the map lacks, ``side`` itself (Delta v > 0 drives DEA 1, which
+        pulls alpha negative: so it is on every robot of the control study's draw)."""
+        leave = self.map.wells.get(side)
+        if leave is None:
+            return float(side)
+        lo, hi = leave.dv_range
+        return 1.0 if hi < V_MAX and (lo <= -V_MAX or hi < -lo) else -1.0
 
     def _switch_stalled(self, t: float, toward: float) -> bool:
         """Has the switching attempt stopped making progress? ``toward``: alpha * target well (rising as it goes)."""
