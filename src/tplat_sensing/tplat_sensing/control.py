@@ -24,7 +24,10 @@ alpha and alpha_dot with the estimator's health and returns the DEA voltages.
   seconds: robot 90 of the control study needs 4.2 s at 3 kV, 2850 V being its limit). Then
   0 V for ``RETRY_PAUSE_S``, and again, at most ``MAX_SWITCH_ATTEMPTS`` times; then it
   aborts switching (reported) and regulates in the well it is in. A monostable robot (one
-  0-V well) reports that switching is impossible.
+  0-V well) reports that switching is impossible. Found in a well its map lacks (a calibrated map
+  that is monostable on a bistable robot, after a push that flipped it), the controller reports
+  ``unmapped_well`` and tries the way back as a switch, with the Delta v that empties that well;
+  if that is aborted it holds 0 V there (it has no map of that well to regulate on).
 * **Safe stop**: the pose older than ``STALE_S`` (20 ms), an estimator reset, the NIS (averaged
   over ``NIS_TAU_S``) above ``NIS_MAX``, or the alpha variance above ``ALPHA_VAR_MAX``: both DEAs ramp to 0 V
   (``STOP_RAMP_V_PER_S``) and the reason is reported; control resumes when the estimate is
