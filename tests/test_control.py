@@ -65,7 +65,8 @@ def test_the_loop_starts_once_the_estimate_is_trusted_and_a_converging_start_is_
     volts = []
     for k in range(600):
         t = k * 1e-3
-        volts.append(ctrl.update(t, Estimate(t=t, alpha=ref, alpha_dot=0.0, nis=400.0 if t < 0.05 else 1.0), ref))
+        nis = 0.0 if k == 0 else (400.0 if t < 0.05 else 1.0)  # the first pose has no update (NIS 0 in the loop)
+        volts.append(ctrl.update(t, Estimate(t=t, alpha=ref, alpha_dot=0.0, nis=nis), ref))
     ev = ctrl.state.events
     assert not any(e["event"] == "safe_stop" for e in ev)
     start = next(e["t"] for e in ev if e["event"] == "start")
