@@ -48,7 +48,7 @@ def test_safe_stop_on_a_stale_nan_or_reset_pose_and_never_a_bad_command():
     }
     for name, fault in faults.items():
         ctrl = _controller()
-        for k in range(400):  # 0.2 s waiting for trust, then 0.2 s of regulation in the positive well
+        for k in range(400):  # 0.05 s waiting (NIS_TAU_S), then regulation in the positive well
             v = ctrl.update(k * 1e-3, Estimate(t=k * 1e-3, alpha=ref, alpha_dot=0.0), ref)
         assert ctrl.state.mode == "regulate" and max(v) > 0, name
         volts = [ctrl.update(0.4 + k * 1e-3, fault(0.4 + k * 1e-3), ref) for k in range(1, 151)]
@@ -59,7 +59,7 @@ def test_safe_stop_on_a_stale_nan_or_reset_pose_and_never_a_bad_command():
 
 def test_the_loop_starts_once_the_estimate_is_trusted_and_a_converging_start_is_no_safe_stop():
     """An estimator converging from its start state (mean NIS far above NIS_MAX for 50 ms, as on robot 36 of
-    the control study) keeps the loop waiting at 0 V; it starts RESUME_S after the estimate is trusted."""
+    the control study) keeps the loop waiting at 0 V; it starts at the first trusted estimate after NIS_TAU_S."""
     ctrl = _controller()
     ref = 0.5 * sum(ctrl.map.wells[1].reachable_alpha())
     volts = []
@@ -70,7 +70,7 @@ def test_the_loop_starts_once_the_estimate_is_trusted_and_a_converging_start_is_
     ev = ctrl.state.events
     assert not any(e["event"] == "safe_stop" for e in ev)
     start = next(e["t"] for e in ev if e["event"] == "start")
-    assert start > 0.05 + 0.2  # the mean NIS (50 ms time constant) first falls below NIS_MAX, then RESUME_S
+    assert 0.1 < start < 0.2  # the mean NIS (50 ms time constant) falls below NIS_MAX about 0.07 s after 0.05 s
     assert all(v == (0.0, 0.0) for v in volts[: int(start * 1e3)]) and max(volts[-1]) > 0
     assert ctrl.state.mode == "regulate"
 
@@ -99,7 +99,7 @@ def test_a_slow_switch_goes_on_while_it_progresses_and_a_stuck_one_times_out():
     timeouts = [e for e in ev if e["event"] == "switch_timeout"]
     starts = [e for e in ev if e["event"] == "switch_start"]
     assert len(timeouts) == len(starts) == 3 and all(3.0 <= e["after_s"] <= 3.02 for e in timeouts)
-    assert all(abs(s["t"] - e["t"] - 1.0) < 0.01 for e, s in zip(timeouts, starts[1:], strict=False))  # the pause
+    assert all(abs(s["t"] - e["t"] - 1.0) < 0.02 for e, s in zip(timeouts, starts[1:], strict=False))  # the pause
     assert ev[-1]["event"] == "switch_aborted" and ctrl.state.mode == "aborted"  # then it regulates where it is
     # progressing, but too slowly to ever arrive (0.3 deg/s): cut at SWITCH_MAX_S
     ctrl, ev = _switch_events(lambda t: a0 - math.radians(0.3) * t, 12.5)

@@ -54,6 +54,14 @@ def _count(bag, topic) -> int:
         return 0
 
 
+def _started(bag) -> bool:
+    """Has the controller left its ``waiting`` mode, in a bag that is still being written?"""
+    try:
+        return any(d["mode"] != "waiting" for _t, d in _messages(bag, "controller/state"))
+    except Exception:  # a bag mid-write: a chunk not readable yet
+        return False
+
+
 def _chain(bag, env, scene, duration, *, record, sensing=None, controller=None):
     """Recorder (only ``record``), sensing (no dea/estimates), controller and hardware nodes, as tplat run starts
     them with --controller, but a lighter recording: everything at 1 kHz on two cores made the sensing node lag."""
@@ -158,7 +166,8 @@ def test_sensing_node_killed_mid_run_the_controller_ramps_the_amplifier_to_zero(
         deadline = time.monotonic() + 120
         while time.monotonic() < deadline:  # until the loop has run for a while (the bag is readable as it grows)
             time.sleep(0.5)
-            if _count(bag, "voltage_command") > 500:  # 2.5 s
+            # 2.5 s of commands, and the loop has started (it waits at 0 V until the estimate is trusted)
+            if _count(bag, "voltage_command") > 500 and _started(bag):
                 break
         for name in ("hardware", "controller"):
             assert procs[name].poll() is None, procs[name].stderr.read()[-3000:]

@@ -31,9 +31,9 @@ alpha and alpha_dot with the estimator's health and returns the DEA voltages.
 * **Safe stop**: the pose older than ``STALE_S`` (20 ms), an estimator reset, the NIS (averaged
   over ``NIS_TAU_S``) above ``NIS_MAX``, or the alpha variance above ``ALPHA_VAR_MAX``: both DEAs ramp to 0 V
   (``STOP_RAMP_V_PER_S``) and the reason is reported; control resumes when the estimate is
-  trusted again for ``RESUME_S``. It starts the same way: 0 V until the first estimates have been
-  trusted for ``RESUME_S`` (mode ``waiting``; an estimator converging from its start state does not
-  count as a safe stop).
+  trusted again for ``RESUME_S``. It starts at the first trusted estimate once its mean NIS has
+  seen ``NIS_TAU_S`` of estimates (0 V and mode ``waiting`` until then; an estimator converging from
+  its start state does not count as a safe stop).
 """
 
 from __future__ import annotations
@@ -216,7 +216,8 @@ class WellController:
         self.last_t: float | None = None
         self.switch_impossible = not self.map.bistable
         self.nis_mean = 0.0
-        self.started = False  # no safe stop before the estimate has been trusted for RESUME_S: the loop has not started
+        self.started = False  # no safe stop before the first trusted estimate after NIS_TAU_S: the loop has not started
+        self.first_estimate_t: float | None = None
 
     def _event(self, t: float, kind: str, **info: Any) -> None:
         self.state.events.append({"t": t, "event": kind, **info})
@@ -256,10 +257,12 @@ class WellController:
             self.nis_mean += w * (est.nis - self.nis_mean)
         why = self._trusted(est, t)
         if not self.started:
-            # the loop starts as it resumes after a safe stop: once the estimate has been trusted for
-            # RESUME_S (an estimator converging from its start state is not a reason to stop: it has not begun)
-            st.trusted_since = None if why else (t if st.trusted_since is None else st.trusted_since)
-            if st.trusted_since is None or t - st.trusted_since < RESUME_S:
+            # the loop starts at the first trusted estimate once its mean NIS has seen NIS_TAU_S of estimates
+            # (an estimator converging from its start state is not a reason to stop: it has not begun). Only
+            # the first estimate's time counts, so gaps in the poses under load do not delay the start
+            if est is not None and self.first_estimate_t is None:
+                self.first_estimate_t = t
+            if why or self.first_estimate_t is None or t - self.first_estimate_t < NIS_TAU_S:
                 st.dv = 0.0
                 return dv_to_voltages(0.0)
             self.started = True
