@@ -229,7 +229,8 @@ def test_control_study_accepts_only_bistable_switchable_robots_and_summarises():
                 r[f"{s}/{c}"] = {"tracking_rms": {"alpha_deg": rms if c == "sensorless" else 3 * rms},
                                  "switches": {"commanded": 3, "achieved": 3 if ps != 9 else 2, "uncommanded": 0},
                                  "peak_push_deviation_deg": rms if c == "sensorless" else 2 * rms,
-                                 "recovered_after_flip_s": 0.8, "safe_stops": 0, "max_voltage_v": 3000.0}  # fmt: skip
+                                 "recovered_after_flip_s": 0.8 if ps != 8 else None, "safe_stops": 0,
+                                 "max_voltage_v": 3000.0}  # fmt: skip
         return r
 
     sm = summarise([row(5, 0.2), row(8, 0.4), row(9, 0.3), {"plant_seed": 3, "calibrated": False, "refused": "x"}])
@@ -237,6 +238,8 @@ def test_control_study_accepts_only_bistable_switchable_robots_and_summarises():
     assert sm["track_steps_rms_deg"]["median"] == 0.3 and sm["track_steps_rms_deg"]["worst"] == 0.4
     assert sm["push_ratio_to_openloop"]["worst"] == 0.5
     assert sm["switches_missed"] == 3 and sm["uncommanded_switches"] == 0
+    # robot 8 never came back after the flip: named, not dropped from the recovery figures unseen
+    assert sm["not_back_after_flip"] == [8] and sm["recovered_after_flip_s"]["worst"] == 0.8
 
 
 def test_run_with_a_controller_refuses_what_cannot_work_before_starting_anything():

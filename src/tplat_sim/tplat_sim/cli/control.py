@@ -63,6 +63,9 @@ def cmd_control_study(args: argparse.Namespace) -> int:
             print(f"  {name:32s} median {f(q['median'])}  p90 {f(q['p90'])}  worst {f(q['worst'])}")
     print(f"  switches missed {sm['switches_missed']}, uncommanded {sm['uncommanded_switches']}, "
           f"safe stops {sm['safe_stops']}, max voltage {sm['max_voltage_v']}")  # fmt: skip
+    print(
+        f"  not back in the commanded well after the flip by the scene's end: robots {sm['not_back_after_flip'] or 'none'}"
+    )
     return 0
 
 
