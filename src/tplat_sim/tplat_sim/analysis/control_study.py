@@ -102,12 +102,12 @@ def summarise(rows: list[dict[str, Any]]) -> dict[str, Any]:
     for name, vals in figs.items():
         worst = max((v for v in vals if v is not None), default=None) if vals else None
         out[name] = {"median": _q(vals, 50), "p90": _q(vals, 90), "worst": worst}
-    sw = [r[f"{s}/sensorless"]["switches"] for r in ok for s in SCENES]
     # a robot that is not back in its well by the scene's end has no recovery time: the percentiles leave it
     # out, so it is named here (it is the worst case, not a missing one)
     out["not_back_after_flip"] = [
         r["plant_seed"] for r in ok if r["hold_under_push/sensorless"]["recovered_after_flip_s"] is None
     ]
+    sw = [r[f"{s}/sensorless"]["switches"] for r in ok for s in SCENES]
     out["switches_missed"] = sum(s["commanded"] - s["achieved"] for s in sw if s["commanded"] > s["achieved"])
     out["uncommanded_switches"] = sum(s["uncommanded"] for s in sw)
     out["safe_stops"] = sum(r[f"{s}/sensorless"]["safe_stops"] for r in ok for s in SCENES)
