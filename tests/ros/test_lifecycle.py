@@ -49,9 +49,19 @@ def test_configure_activate_deactivate_cleanup_shutdown(ros_env):
 
     try:
         assert client.wait_for([sensing, hardware], 60.0) == []
+        # what tplat run waits for before the first transition when it records: a subscriber on transition_event
+        events = [f"{sensing}/transition_event", f"{hardware}/transition_event"]
+        assert client.wait_subscribed(events, 0.3) == events
+        from lifecycle_msgs.msg import TransitionEvent
+
+        transitions: list[str] = []
+        node.create_subscription(TransitionEvent, events[1], lambda m: transitions.append(m.goal_state.label), 10)
+        assert client.wait_subscribed([events[1]], 30.0) == []
         assert client.state([sensing, hardware]) == {sensing: "unconfigured", hardware: "unconfigured"}
         assert node.count_publishers("/tplat/pose/odometry") == 0  # construction makes no entity
         assert client.change([sensing, hardware], "configure") == {sensing: True, hardware: True}
+        spin(0.2)
+        assert transitions == ["configuring", "inactive"]
         assert client.state([sensing, hardware]) == {sensing: "inactive", hardware: "inactive"}
         # the same from the command line (tplat lifecycle, for want of ros2 lifecycle)
         cli = subprocess.run([sys.executable, "-m", "tplat_sensing.cli", "lifecycle", sensing], capture_output=True,

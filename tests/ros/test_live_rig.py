@@ -160,10 +160,16 @@ def _check_markers_and_layout(live, odo):
     from lifecycle_msgs.msg import TransitionEvent
     from rclpy.serialization import deserialize_message
 
-    for node in ("sensing", "hardware"):  # the recorder may join after the first event; the last one is 'active'
+    # tplat run sends the first transition once the recorder is on each transition_event (graph count): all four
+    # are recorded in every run seen. The writer may match the recorder a moment after the graph shows it, so the
+    # configure's two may be missed; the activation's two (seconds later) may not. Under load (CI) the recorder once
+    # missed all four, before the launcher waited for it.
+    full = ["configuring", "inactive", "activating", "active"]
+    for node in ("sensing", "hardware"):
         events = [deserialize_message(m.data, TransitionEvent) for m in
                   BagReader(live).messages([f"/tplat/{node}/transition_event"])]  # fmt: skip
-        assert 2 <= len(events) <= 4 and events[-1].goal_state.label == "active", node
+        labels = [e.goal_state.label for e in events]
+        assert len(labels) >= 2 and labels == full[-len(labels) :], (node, labels)
     layout = json.loads((Path(__file__).parents[2] / "docs/foxglove/tplat_layout.json").read_text())
     for path in [p["value"] for c in layout["configById"].values() for p in c.get("paths", [])] + [
             t for c in layout["configById"].values() for t in c.get("topics", {})] + ["/diagnostics"]:  # fmt: skip

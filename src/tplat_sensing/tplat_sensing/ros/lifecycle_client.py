@@ -53,6 +53,18 @@ class LifecycleClient:
                 self.executor.spin_once(timeout_sec=0.05)
         return missing
 
+    def wait_subscribed(self, topics: list[str], timeout: float) -> list[str]:
+        """Wait until every topic has a subscriber on the graph (e.g. the recorder on each node's
+        ``transition_event``, which is volatile: a subscriber that joins later misses the transitions);
+        returns the topics still without one."""
+        deadline = time.monotonic() + timeout
+        missing = list(topics)
+        while missing and time.monotonic() < deadline and self.alive():
+            missing = [t for t in missing if self.node.count_subscribers(t) < 1]
+            if missing:
+                self.executor.spin_once(timeout_sec=0.05)
+        return missing
+
     def _call(self, requests: dict[str, tuple[object, object]], timeout: float) -> dict[str, object | None]:
         futures = {f: client.call_async(req) for f, (client, req) in requests.items()}
         deadline = time.monotonic() + timeout

@@ -93,8 +93,11 @@ def _ros_args(ns: str, params: dict[str, object]) -> list[str]:
 
 
 def bring_up(procs: list[Proc], ns: str, env: dict[str, str], *, timeout: float = 120.0, quiet: bool = False,
-             report: dict | None = None) -> str | None:  # fmt: skip
+             report: dict | None = None, recorded: bool = False) -> str | None:  # fmt: skip
     """Configure every managed node, then activate them (the hardware last); returns why it failed, or None.
+
+    ``recorded``: a recorder runs, so the first transition waits until it has subscribed to every
+    managed node's ``transition_event`` (volatile: it would miss the transitions before it joined).
 
     Nothing is activated unless every configure succeeded, so a bad calibration leaves no
     half-started chain. The transitions go through :class:`~tplat_sensing.ros.lifecycle_client.LifecycleClient`
@@ -119,6 +122,14 @@ def bring_up(procs: list[Proc], ns: str, env: dict[str, str], *, timeout: float 
                 dead = [p.name for p in procs if p.poll() is not None]
                 return (f"node(s) {', '.join(dead)} ended before the chain was up" if dead else
                         f"no lifecycle services from {', '.join(missing)} within {timeout:g} s")  # fmt: skip
+            if recorded:  # the recorder discovers topics every 0.2 s: under load (CI) it once joined after them all
+                unheard = client.wait_subscribed([f"{f}/transition_event" for f in fqn.values()], timeout)
+                dead = [p.name for p in procs if p.poll() is not None]
+                if dead:
+                    return f"node(s) {', '.join(dead)} ended before the chain was up"
+                if unheard and not quiet:
+                    print(f"tplat run: the recorder did not subscribe to {', '.join(unheard)} within {timeout:g} s; "
+                          "their lifecycle transitions are not recorded", file=sys.stderr)  # fmt: skip
 
             def transition(names: list[str], label: str) -> str | None:
                 t0 = time.monotonic()
@@ -267,7 +278,9 @@ def run_scene(scene_ref: str, scene: Scene, *, ns: str = "tplat", record: str | 
 
     old = signal.signal(signal.SIGTERM, on_term)
     try:
-        failure = bring_up(procs, ns, env, timeout=subscriber_timeout, quiet=quiet, report=report)
+        failure = bring_up(
+            procs, ns, env, timeout=subscriber_timeout, quiet=quiet, report=report, recorded=bool(record)
+        )
         if failure:
             print(f"tplat run: {failure}; stopping the nodes", file=sys.stderr)
             status = 1
