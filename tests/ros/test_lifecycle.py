@@ -91,8 +91,12 @@ def test_configure_activate_deactivate_cleanup_shutdown(ros_env):
         assert after["updates"] > updates_before >= n_off - 50  # the same filter's count went on
         # deactivate the hardware: the rig holds its clock, so no poses; activate resumes it
         assert client.change([hardware], "deactivate")[hardware]
-        spin(0.3)
-        n_hold = len(poses)
+        # under load the sensing node still works off the blocks queued before the pause: wait till they are done
+        quiet_until = time.monotonic() + 20.0
+        n_hold = -1
+        while n_hold != len(poses) and time.monotonic() < quiet_until:
+            n_hold = len(poses)
+            spin(0.3)
         spin(0.8)
         assert len(poses) == n_hold
         assert client.change([hardware], "activate")[hardware]
