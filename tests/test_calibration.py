@@ -92,6 +92,10 @@ def _broken(doc: dict, path: tuple, value) -> dict:
         (("version",), 2, "version 2 is not supported"),
         (("kind",), "something", "not a tplat calibration"),
         (("extra_section",), {}, "unknown extra_section"),
+        (("statics", "wells", "1", "dv_v"), [0.0, 200.0, 100.0], r"statics.wells.1.dv_v: expected increasing"),
+        (("statics", "wells", "1", "dv_v"), [0.0, 100.0], "expected a list of at least 3 numbers"),
+        (("statics", "wells", "-1", "alpha_rad"), [-0.2, 0.1, -0.2], r"wells.-1.alpha_rad: 0.1 is outside"),
+        (("statics", "wells", "2"), {}, "unknown 2"),
     ],
 )
 def test_invalid_values_are_refused_naming_the_field(tmp_path, reference_doc, path, value, message):

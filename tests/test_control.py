@@ -13,6 +13,7 @@ import subprocess
 import sys
 
 import numpy as np
+import pytest
 
 from tplat_sensing.calibration import Calibration, reference_path
 from tplat_sensing.control import SWITCH_MAX_S, V_MAX, Estimate, WellController, dv_to_voltages
@@ -266,3 +267,63 @@ def test_the_loop_on_the_default_rig_switches_and_stays_safe():
     assert m["switches"]["achieved"] == m["switches"]["commanded"] == 3 and m["switches"]["uncommanded"] == 0
     assert m["safe_stops"] == 0 and 0 < m["max_voltage_v"] <= V_MAX
     assert m["tracking_rms"]["alpha_deg"] < 1.5 and m["estimate_rms"]["alpha_deg"] <= 0.63, m
+
+
+def _synthetic_sine(fold_v: float = 2000.0, delay_s: float = 1.2):
+    """Camera frames of a 0.1 Hz, 3 kV sine on a bistable platform with known statics: alpha = +-(0.35 -
+    2e-5 (Delta v / V) ... ) per well; it leaves a well ``delay_s`` after Delta v passed +-fold_v."""
+    t = np.arange(0.0, 30.0, 1 / 120)
+    dv = 3000.0 * np.sin(2 * np.pi * 0.1 * t)
+    statics = {1: lambda v: 0.35 - 4e-5 * v - 3e-9 * v**2, -1: lambda v: -0.25 - 4e-5 * v + 3e-9 * v**2}
+    side, since, sides = 1, None, []
+    for v in dv:
+        beyond = v > fold_v if side > 0 else v < -fold_v
+        since = (since if since is not None else 0.0) + 1 / 120 if beyond else None
+        if since is not None and since >= delay_s:
+            side, since = -side, None
+        sides.append(side)
+    sides = np.asarray(sides)
+    alpha = np.where(sides > 0, statics[1](dv), statics[-1](dv))
+    return t, dv, alpha, statics
+
+
+def test_measured_statics_recover_a_known_map_and_stop_before_the_platform_left():
+    from tplat_sensing.control import STATICS_LEAVE_S, fit_well_statics
+
+    t, dv, alpha, statics = _synthetic_sine()
+    st = fit_well_statics(t, dv, alpha)
+    assert set(st.wells) == {1, -1}
+    for side, (g, a) in st.wells.items():
+        g, a = np.asarray(g), np.asarray(a)
+        assert np.max(np.abs(a - statics[side](g))) < math.radians(0.05)  # the medians of exact data, smoothed
+        assert np.all(np.diff(a) < 0)  # alpha falls with Delta v in both wells
+        # it left from beyond the fold after 1.2 s: the map ends where it was STATICS_LEAVE_S before that
+        leave_end = g[-1] if side > 0 else -g[0]
+        assert 2000.0 - 400.0 < leave_end < 2000.0 + 300.0, (side, leave_end)
+        assert st.info["wells"][str(side)]["left_from_v"] and STATICS_LEAVE_S == 1.0
+    # a well whose alpha rises with Delta v (not this platform's physics) is left to the model; so is one not seen
+    flipped = fit_well_statics(t, dv, np.where(alpha > 0, 0.7 - alpha, alpha))
+    assert set(flipped.wells) == {-1} and "does not fall" in flipped.info["wells"]["1"]["left_out"]
+    one = fit_well_statics(t[:200], dv[:200], alpha[:200])
+    assert -1 not in one.wells and "left_out" in one.info["wells"]["-1"]
+
+
+def test_the_well_map_takes_measured_statics_only_inside_the_model_usable_range():
+    from tplat_sensing.control import WellMap, WellStatics
+
+    ideal = Calibration.load(reference_path("ideal"))
+    params = ideal.apply_to(load_params("genb"), use_dynamics=True)
+    model = WellMap(params)
+    grid = tuple(float(v) for v in np.arange(-3000.0, 3001.0, 100.0))
+    wide = {
+        1: (grid, tuple(0.4 - 1e-5 * v for v in grid)),
+        -1: (grid[10:16], tuple(-0.2 - 1e-5 * v for v in grid[10:16])),
+    }
+    both = WellMap(params, statics=WellStatics(wide))
+    w, m = both.wells[1], model.wells[1]
+    assert w.source == "camera" and w.dv_range == m.dv_range  # the model still says where the well ends
+    assert w.usable() == (max(m.usable()[0], -3000.0), min(m.usable()[1], 3000.0))
+    assert w.alpha_at(0.0) == pytest.approx(0.4) and w.feed_forward(0.4 - 1e-5 * 500) == pytest.approx(500.0)
+    assert both.wells[-1].source == "model"  # 500 V measured, not around 0 V: the model keeps the well
+    assert both.wells[-1].dv_range == model.wells[-1].dv_range
+    assert json.loads(json.dumps(both.describe()))["1"]["statics"] == "camera"

@@ -9,6 +9,8 @@ sections, each fitted on a calibration bag of the robot (thesis sec. 4.3.3, 5.2.
 * ``dynamics``: l_cr1, l_cr2, d_alpha (multiple shooting of 4.19) and tau_y (4.21), with
   ``use_in_ekf`` (the open-loop model always takes them);
 * ``noise``: S_f, S_h of (5.5) tuned per estimator configuration;
+* ``statics``: the measured alpha(Delta v) of each well (camera against the actuation voltage), which
+  the controller's well map takes over the model's statics (:func:`tplat_sensing.control.fit_well_statics`);
 * ``prediction``: the pose accuracy the calibration predicts for the robot's other scenes
   (:func:`predicted_accuracy`; information only, no estimator reads it).
 
@@ -43,6 +45,7 @@ import numpy as np
 import yaml
 
 from tplat_sensing.bag.data import BagData
+from tplat_sensing.control import V_MAX, WellStatics, fit_well_statics
 from tplat_sensing.estimators.actuator import ActuatorEstimator, DeaEstimates, run_actuator_stage
 from tplat_sensing.estimators.ekf import INTEGRATORS, MODELS
 from tplat_sensing.estimators.length_map import (
@@ -65,7 +68,7 @@ REFERENCE = "calibration_reference.yaml"  # the realistic rig's reference robot 
 #: the committed reference calibration of each rig fidelity (tplat_sim.rig_config.FIDELITY_LEVELS)
 REFERENCES = {"realistic": REFERENCE, "ideal": "calibration_ideal.yaml"}
 #: The sections' order in a written file.
-SECTIONS = ("length_map", "kinematics", "dynamics", "noise", "prediction")
+SECTIONS = ("length_map", "kinematics", "dynamics", "noise", "statics", "prediction")
 
 
 class CalibrationError(ValueError):
@@ -162,6 +165,39 @@ class DynamicsCalibration:
         }
 
 
+def statics_from_dict(d: Any, where: str) -> WellStatics:
+    """The ``statics`` section: ``wells: {"1": {dv_v: [...], alpha_rad: [...]}, "-1": ...}`` and ``fit``."""
+    d = _mapping(d, where, ("wells", "fit", "method"))
+    wells_doc = _mapping(d.get("wells") or {}, f"{where}.wells", ("1", "-1"))
+    wells = {}
+    for key, w in wells_doc.items():
+        at = f"{where}.wells.{key}"
+        w = _mapping(w, at, ("dv_v", "alpha_rad"))
+        for name in ("dv_v", "alpha_rad"):
+            if not isinstance(w.get(name), list) or len(w[name]) < 3:
+                raise CalibrationError(f"{at}.{name}: expected a list of at least 3 numbers")
+        dv = [_number(x, f"{at}.dv_v", lo=-V_MAX, hi=V_MAX) for x in w["dv_v"]]
+        side = int(key)
+        alpha = [_number(x, f"{at}.alpha_rad", lo=0.0 if side > 0 else -1.0, hi=1.0 if side > 0 else 0.0)
+                 for x in w["alpha_rad"]]  # fmt: skip
+        if any(b <= a for a, b in zip(dv, dv[1:], strict=False)):
+            raise CalibrationError(f"{at}.dv_v: expected increasing values")
+        if len(dv) != len(alpha):
+            raise CalibrationError(f"{at}: dv_v and alpha_rad differ in length")
+        wells[side] = (tuple(dv), tuple(alpha))
+    return WellStatics(
+        wells, {**_info(d.get("fit"), f"{where}.fit"), **({"method": d["method"]} if "method" in d else {})}
+    )
+
+
+def statics_as_dict(st: WellStatics) -> dict[str, Any]:
+    info = dict(st.info)
+    method = info.pop("method", None)
+    return {**({"method": method} if method else {}),
+            "wells": {str(k): {"dv_v": list(dv), "alpha_rad": list(a)} for k, (dv, a) in sorted(st.wells.items())},
+            **({"fit": info} if info else {})}  # fmt: skip
+
+
 @dataclass(frozen=True)
 class NoiseEntry:
     """Tuned S_f (diagonal, per state) and S_h (per DEA, [m^2]) of (5.5) for one EKF configuration."""
@@ -224,6 +260,7 @@ class Calibration:
     dynamics: DynamicsCalibration | None = None
     noise: tuple[NoiseEntry, ...] = ()
     noise_info: dict[str, Any] = field(default_factory=dict, compare=False)  # method, bag
+    statics: WellStatics | None = None  # measured alpha(Delta v) per well, for the controller
     source: str = "<calibration>"
     header: str = ""  # comment lines written above the YAML
     invalid: tuple[str, ...] = ()  # why calibrate all refused it (written only with --write-invalid)
@@ -288,6 +325,7 @@ class Calibration:
             dynamics=None if dyn is None else DynamicsCalibration.from_dict(dyn, where("dynamics")),
             noise=tuple(NoiseEntry.from_dict(e, where(f"noise.configs[{i}]")) for i, e in enumerate(configs)),
             noise_info={k: v for k, v in noise_doc.items() if k != "configs"},
+            statics=None if doc.get("statics") is None else statics_from_dict(doc["statics"], where("statics")),
             source=source,
             header=header,
         )
@@ -305,6 +343,8 @@ class Calibration:
             doc["dynamics"] = self.dynamics.as_dict()
         if self.noise:
             doc["noise"] = {**self.noise_info, "configs": [e.as_dict() for e in self.noise]}
+        if self.statics is not None:
+            doc["statics"] = statics_as_dict(self.statics)
         if self.prediction:
             doc["prediction"] = self.prediction
         return _plain(doc)
@@ -497,6 +537,23 @@ def fit_kinematics(data: BagData, params: TPlatformParams, bag: str) -> Kinemati
                   "a Gaussian prior at the offsets' assembly tolerance (pose.OFFSET_PRIOR_SIGMA)"})  # fmt: skip
 
 
+def fit_statics(data: BagData, dea: DeaEstimates, bag: str) -> WellStatics:
+    """The measured alpha(Delta v) of each well (:func:`tplat_sensing.control.fit_well_statics`): the camera's
+    alpha against the RLS actuation voltages' difference (4.29) at the camera frames."""
+    inside, _cap, volt = _at_camera_frames(data, dea, 0.2)
+    n = min(len(data.camera_q), len(inside))
+    inside = inside[:n]
+    m = int(inside.sum())
+    t = (data.camera_stamp[:n][inside] - data.block_stamp[0]) / 1e9
+    st = fit_well_statics(t, volt[:m, 0] - volt[:m, 1], data.camera_q[:n][inside][:, 2])
+    return WellStatics(st.wells, {"method": STATICS_METHOD, "bag": bag, **st.info})
+
+
+STATICS_METHOD = ("medians of the camera's alpha in 100 V bins of the actuation Delta v per well, the first 1 s "
+                  "of each stay in a well and the last 1 s before it left left out, a cubic fitted through them "
+                  "(tplat_sensing.control.fit_well_statics)")  # fmt: skip
+
+
 def actuator_outputs(data: BagData, params: TPlatformParams) -> DeaEstimates:
     """The RLS over the whole bag, once; the lengths of any map follow by :meth:`DeaEstimates.remapped`."""
     return run_actuator_stage(data, ActuatorEstimator(PhysicsLengthMap.from_params(params)))[0]
@@ -569,7 +626,9 @@ def calibrate_all(data: BagData, nominal: TPlatformParams, configs: Sequence[Ekf
         log(f"  4 EKF2 camera cost without / with the identified dynamics: {costs[0]:.3f} / {costs[1]:.3f}: "
             + ("the EKF uses them (length map refitted with the identified l_cr)" if use
                else "the EKF keeps the nominal dynamics, the open-loop model uses them"))  # fmt: skip
-    log("  5 noise:")
+    calib = calib.with_sections(statics=fit_statics(data, dea, bag))
+    log("  5 statics (the controller's well map): " + statics_summary(calib.statics))
+    log("  6 noise:")
     problem = pose_problem(data, dea, calib, nominal).window(seconds)
     noise = tune_configs(problem, configs, max_evals=max_evals, log=log)
     calib = calib.with_sections(noise=noise, noise_info={"method": NOISE_METHOD, "bag": bag})
@@ -587,6 +646,22 @@ def calibrate_all(data: BagData, nominal: TPlatformParams, configs: Sequence[Ekf
     reasons = refusal_reasons(calib, data, dea, nominal)
     log(f"  calibrated in {time.perf_counter() - t0:.0f} s")
     return calib.with_sections(invalid=tuple(reasons))
+
+
+def statics_summary(st: WellStatics | None) -> str:
+    """One line per well of a statics section: its measured Delta v range and angles, or why it was left out."""
+    if st is None:
+        return "none"
+    parts = []
+    for key, w in sorted(st.info.get("wells", {}).items(), key=lambda kv: -int(kv[0])):
+        side = int(key)
+        if side in st.wells:
+            dv, a = st.wells[side]
+            parts.append(f"well {side:+d}: Delta v {dv[0]:.0f}..{dv[-1]:.0f} V, alpha {math.degrees(a[0]):.2f}.."
+                         f"{math.degrees(a[-1]):.2f} deg (fit RMS {w.get('rms_residual_deg', math.nan):.3f} deg)")  # fmt: skip
+        else:
+            parts.append(f"well {side:+d}: left to the model ({w.get('left_out', 'not measured')})")
+    return "; ".join(parts) or "no well measured"
 
 
 #: poses whose |det dz/dr| is below this fraction of the bag's median are near the singular curve (left out)

@@ -9,6 +9,13 @@ alpha and alpha_dot with the estimator's health and returns the DEA voltages.
   parameters, and the Delta v range over which each well exists. A well's reachable angles
   are its alpha(Delta v) over that range, kept ``WELL_MARGIN_V`` inside its ends, so that
   regulation never empties the well (no uncommanded switch).
+* **Measured statics** (:class:`WellStatics`, the calibration's ``statics`` section): alpha(Delta v) of
+  each well as the camera saw it on the calibration bag (:func:`fit_well_statics`). Where the
+  calibration has them, a well's feed-forward, static gain and reachable angles come from the
+  measurement, over the part of the model's usable range that the measurement covers; the model
+  keeps deciding where the well ends. On the realistic rig the model's statics are off (BCM against
+  the elastica backbone, no hysteresis: 0-V well 15.4 deg against 19.6, half the gain), and the
+  measured map is what the platform does.
 * **Regulation** within a well: feed-forward Delta v = alpha^-1(alpha_ref) from the map,
   plus PI feedback on the alpha error with a derivative term on alpha_dot; the PI's
   integrator stops when the command is at the well's Delta v limits (anti-windup).
@@ -78,8 +85,11 @@ DV_RATE_MAX = 20_000.0  # [V/s] slew limit of each DEA (controller and, in the c
 @dataclass
 class Well:
     side: int  # +1 (alpha > 0) or -1
-    dv: F64  # Delta v grid where the well exists [V]
+    dv: F64  # Delta v grid where the well exists (model) or was measured [V]
     alpha: F64  # its equilibrium alpha there [rad]
+    exists: tuple[float, float] | None = None  # the model's Delta v range of the well, where dv is measured
+    limits: tuple[float, float] | None = None  # the usable Delta v range, where dv is measured
+    source: str = "model"  # model | camera (a calibration's measured statics)
     dalpha_ddv: F64 = field(init=False)  # the static gain d alpha / d Delta v on the grid [rad/V]
     _ff: tuple[F64, F64] | None = field(default=None, init=False, repr=False)
     _reach: tuple[float, float] | None = field(default=None, init=False, repr=False)
@@ -89,10 +99,13 @@ class Well:
 
     @property
     def dv_range(self) -> tuple[float, float]:
-        return float(self.dv[0]), float(self.dv[-1])
+        """The Delta v range where the well exists (the model's: a measurement does not see its ends)."""
+        return self.exists if self.exists is not None else (float(self.dv[0]), float(self.dv[-1]))
 
     def usable(self) -> tuple[float, float]:
         """The Delta v range regulation may use: WELL_MARGIN_V inside the ends where the well vanishes."""
+        if self.limits is not None:
+            return self.limits
         lo, hi = self.dv_range
         lo = lo + (WELL_MARGIN_V if lo > -V_MAX else 0.0)
         hi = hi - (WELL_MARGIN_V if hi < V_MAX else 0.0)
@@ -119,9 +132,14 @@ class Well:
 
 
 class WellMap:
-    """alpha(Delta v) of each 0-V well by continuation of (4.27); the controller's model of the statics."""
+    """alpha(Delta v) of each 0-V well by continuation of (4.27); the controller's model of the statics.
 
-    def __init__(self, params: TPlatformParams, step_v: float = 50.0) -> None:
+    ``statics`` (measured, :class:`WellStatics`): a well the model and the measurement both have takes
+    the measured alpha(Delta v) over the part of the model's usable range that the measurement covers
+    (at least ``STATICS_MIN_SPAN_V`` of it, else the model's well stays).
+    """
+
+    def __init__(self, params: TPlatformParams, step_v: float = 50.0, statics: WellStatics | None = None) -> None:
         self.params = params
         p = params.to_vector()
         wells = sorted((e for e in full_critical_points(params, 0.0) if e.stable), key=lambda e: e.q[2])
@@ -143,15 +161,124 @@ class WellMap:
                     pts[sign * dv] = float(qn[2])
             dvs = np.array(sorted(pts))
             self.wells[side] = Well(side, dvs, np.array([pts[d] for d in dvs]))
+        if statics is not None:
+            for side, well in list(self.wells.items()):
+                if side in statics.wells:
+                    self.wells[side] = _measured_well(well, *statics.wells[side])
 
     @property
     def bistable(self) -> bool:
         return len(self.wells) == 2
 
     def describe(self) -> dict[str, Any]:
-        return {str(s): {"dv_range_v": w.dv_range, "usable_dv_v": w.usable(),
+        return {str(s): {"dv_range_v": w.dv_range, "usable_dv_v": w.usable(), "statics": w.source,
                          "reachable_alpha_deg": [math.degrees(a) for a in w.reachable_alpha()]}
                 for s, w in self.wells.items()}  # fmt: skip
+
+
+def _measured_well(model: Well, dv: tuple[float, ...], alpha: tuple[float, ...]) -> Well:
+    """The model's well with the measured alpha(Delta v) over the part of its usable range the measurement covers."""
+    g, a = np.asarray(dv, float), np.asarray(alpha, float)
+    lo, hi = max(model.usable()[0], float(g[0])), min(model.usable()[1], float(g[-1]))
+    sel = (g >= lo - 1e-9) & (g <= hi + 1e-9)
+    if hi - lo < STATICS_MIN_SPAN_V or sel.sum() < 3:
+        return model
+    return Well(model.side, g[sel], a[sel], exists=model.dv_range, limits=(lo, hi), source="camera")
+
+
+# ---- measured statics (a calibration bag's camera alpha against Delta v) -------------------------------
+
+STATICS_SETTLE_S = 1.0  # frames this long after the platform entered a well are left out (its transient) ...
+STATICS_LEAVE_S = 1.0  # ... and this long before it left (past the saddle-node it creeps, then falls)
+STATICS_BIN_V = 100.0  # Delta v bins of the medians
+STATICS_MIN_FRAMES = 3  # frames a bin needs
+STATICS_MIN_SPAN_V = 500.0  # a well's measured map spans at least this much Delta v (and contains 0 V)
+STATICS_DEGREE = 3  # the polynomial in Delta v fitted to the bins' medians
+
+
+@dataclass(frozen=True)
+class WellStatics:
+    """alpha(Delta v) of each well, measured: side -> (Delta v grid [V], alpha [rad]); ``info``: how and how well."""
+
+    wells: dict[int, tuple[tuple[float, ...], tuple[float, ...]]]
+    info: dict[str, Any] = field(default_factory=dict, compare=False)
+
+
+def fit_well_statics(t: F64, dv: F64, alpha: F64) -> WellStatics:
+    """The measured statics from camera frames (times [s], Delta v [V], alpha [rad]) of a calibration scene.
+
+    The frames are cut into stays in one well (alpha's sign); a stay loses its first ``STATICS_SETTLE_S``
+    (the switch's transient) and, if the platform left the well, its last ``STATICS_LEAVE_S`` (the creep and
+    fall after the saddle-node, which at the sine's sweep rate the platform passes about 1 s before alpha
+    crosses 0). Per well, the medians of alpha in ``STATICS_BIN_V`` bins of Delta v, over the contiguous
+    bins around 0 V; on the side where the platform left the well, up to the nearest Delta v it left
+    from (the most cautious of its stays). A polynomial through the medians smooths them: of degree
+    ``STATICS_DEGREE``, or lower until it is monotone (alpha falls with Delta v in both wells: Delta v > 0
+    drives DEA 1; the hysteresis can bend the medians where stays of different histories overlap). A well
+    is left out (the model's stays) where the measurement spans less than ``STATICS_MIN_SPAN_V``, lacks
+    0 V, or even a line through it does not fall. The sweep's lag makes the map a little steeper than the static one near the
+    well's end; the feedback corrects it.
+    """
+    t, dv, alpha = (np.asarray(x, float) for x in (t, dv, alpha))
+    ok = np.isfinite(t) & np.isfinite(dv) & np.isfinite(alpha)
+    t, dv, alpha = t[ok], dv[ok], alpha[ok]
+    side = np.where(alpha > 0, 1, -1)
+    cuts = np.nonzero(side[1:] != side[:-1])[0] + 1
+    starts, ends = np.r_[0, cuts], np.r_[cuts, len(alpha)]
+    keep = np.zeros(len(alpha), bool)
+    left_from: dict[int, list[float]] = {1: [], -1: []}
+    for i, (a, b) in enumerate(zip(starts, ends, strict=True)):
+        t_in = t[a] if i > 0 else t[0] - STATICS_SETTLE_S  # the first stay began before the recording
+        t_out = t[b - 1] if b < len(alpha) else math.inf
+        k = (t[a:b] >= t_in + STATICS_SETTLE_S) & (t[a:b] <= t_out - STATICS_LEAVE_S)
+        keep[a:b] = k
+        if b < len(alpha) and k.any():  # it left this well: from the Delta v it had reached (leaving side)
+            dvk = dv[a:b][k]
+            left_from[int(side[a])].append(float(dvk.max() if side[a] > 0 else dvk.min()))
+    grid = np.arange(-V_MAX, V_MAX + 1e-9, STATICS_BIN_V)
+    wells: dict[int, tuple[tuple[float, ...], tuple[float, ...]]] = {}
+    info: dict[str, Any] = {"frames": int(len(alpha)), "kept_frames": int(keep.sum()), "wells": {}}
+    for sd in (1, -1):
+        sel = keep & (side == sd)
+        med = np.full(len(grid), np.nan)
+        for j, g in enumerate(grid):
+            s = sel & (np.abs(dv - g) <= STATICS_BIN_V / 2)
+            if s.sum() >= STATICS_MIN_FRAMES:
+                med[j] = np.median(alpha[s])
+        i0 = int(np.argmin(np.abs(grid)))
+        why = ""
+        if not np.isfinite(med[i0]):
+            why = "no frames at 0 V"
+        else:
+            lo = hi = i0
+            while lo > 0 and np.isfinite(med[lo - 1]):
+                lo -= 1
+            while hi < len(grid) - 1 and np.isfinite(med[hi + 1]):
+                hi += 1
+            g, m = grid[lo : hi + 1], med[lo : hi + 1]
+            if left_from[sd]:  # the well's leaving side: Delta v > 0 empties the positive well
+                g_end = min(left_from[sd]) if sd > 0 else max(left_from[sd])
+                inside = g <= g_end + 1e-9 if sd > 0 else g >= g_end - 1e-9
+                g, m = g[inside], m[inside]
+            if len(g) < 3 or g[-1] - g[0] < STATICS_MIN_SPAN_V or not (g[0] <= 0.0 <= g[-1]):
+                why = f"measured over {g[-1] - g[0] if len(g) else 0:.0f} V only"
+            else:
+                for degree in range(min(STATICS_DEGREE, len(g) - 1), 0, -1):  # the highest that is monotone
+                    c = np.polyfit(g / 1000.0, m, degree)
+                    if np.all(np.polyval(np.polyder(c), g / 1000.0) < 0):
+                        break
+                else:
+                    why = "alpha does not fall with Delta v"
+                if not why:
+                    fit = np.polyval(c, g / 1000.0)
+                    wells[sd] = (tuple(float(x) for x in g), tuple(float(x) for x in fit))
+                    info["wells"][str(sd)] = {"dv_v": [float(g[0]), float(g[-1])], "bins": int(len(g)),
+                                              "degree": degree,
+                                              "rms_residual_deg": float(np.degrees(np.sqrt(np.mean((fit - m) ** 2)))),
+                                              "left_from_v": left_from[sd]}  # fmt: skip
+        if why:
+            info["wells"][str(sd)] = {"left_out": why}
+    return WellStatics(wells, info)
 
 
 def dv_to_voltages(dv: float) -> tuple[float, float]:
@@ -208,8 +335,9 @@ class ControllerState:
 class WellController:
     """Switch wells, regulate alpha, stop safely (see the module docstring)."""
 
-    def __init__(self, params: TPlatformParams, cfg: ControllerConfig | None = None, *, feedback: bool = True) -> None:
-        self.map = WellMap(params)
+    def __init__(self, params: TPlatformParams, cfg: ControllerConfig | None = None, *, feedback: bool = True,
+                 statics: WellStatics | None = None) -> None:  # fmt: skip
+        self.map = WellMap(params, statics=statics)
         self.cfg = cfg or ControllerConfig()
         self.feedback = feedback
         self.state = ControllerState()

@@ -116,7 +116,8 @@ def control_sim(scene: str, *, controller: str = "sensorless", estimator: str = 
     ekf = StreamingEkf(params, cfg)
     # the statics need the identified dynamics (l_cr): with the nominal ones the calibrated model of the
     # reference robot has one 0-V well only (the EKF may do without them: its lengths carry the pose)
-    ctrl = WellController(calibration.apply_to(nominal, use_dynamics=True), gains, feedback=controller != "openloop")
+    ctrl = WellController(calibration.apply_to(nominal, use_dynamics=True), gains, feedback=controller != "openloop",
+                          statics=calibration.statics)  # fmt: skip
     ref = Reference(cs, ctrl)
     ia, ida = (1, 3) if estimator == "ekf2" else (2, 5)
     n_steps = int(round(cs.duration * 1000))
@@ -387,8 +388,8 @@ def live_control_metrics(
     # the scene ends with the last plant sample; the controller's safe stop after it (no more poses) is not the run's
     end = int(truth[-1]["header"]["stamp_ns"])
     states = [st for st in states if int(st["header"]["stamp_ns"]) <= end]
-    ctrl = WellController(calibration_for_bag(calib, reader.custom_data()).apply_to(load_params("genb"),
-                                                                                   use_dynamics=True))  # fmt: skip
+    calibration = calibration_for_bag(calib, reader.custom_data())
+    ctrl = WellController(calibration.apply_to(load_params("genb"), use_dynamics=True), statics=calibration.statics)
     ref = Reference(cs, ctrl)
     t0 = sec(states[0]["header"]["stamp_ns"])
     events, prev = [], "waiting"

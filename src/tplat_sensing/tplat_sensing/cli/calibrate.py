@@ -1,4 +1,4 @@
-"""``tplat calibrate lengths|kinematics|dynamics|all`` and ``tplat tune``: calibration on a sine bag (sec. 4.3.3, 5.2.3-5.2.4)."""
+"""``tplat calibrate lengths|kinematics|dynamics|statics|all`` and ``tplat tune``: calibration on a sine bag (sec. 4.3.3, 5.2.3-5.2.4)."""
 
 from __future__ import annotations
 
@@ -64,6 +64,20 @@ def cmd_calibrate_kinematics(args: argparse.Namespace) -> int:
     rms = kin.fit["rms_residual_mm"]
     print(f"wrote {out}: mounting offsets fitted on {kin.fit['frames']} frames, residual RMS "
           f"{rms[0]:.4f} / {rms[1]:.4f} mm")  # fmt: skip
+    return 0
+
+
+def cmd_calibrate_statics(args: argparse.Namespace) -> int:
+    """The measured alpha(Delta v) per well, for the controller's well map (tplat_sensing.control.fit_well_statics)."""
+    from tplat_sensing.calibration import actuator_outputs, fit_statics, statics_summary
+
+    _check_outputs(args, args.output)
+    params = load_params(args.params)
+    data = _load_bag(args)
+    section = fit_statics(data, actuator_outputs(data, params), str(args.bag))
+    out = Path(args.output)
+    _stage_into(out, params, "# tplat calibration\n", statics=section).save(out)
+    print(f"wrote {out}: statics {statics_summary(section)}")
     return 0
 
 
@@ -177,8 +191,9 @@ def register(sub: Any, groups: dict[str, Any]) -> None:
         "dynamics", "identify l_cr1, l_cr2, d_alpha (multiple shooting) and tau_y (4.21)", cmd_calibrate_dynamics
     )
     cd.add_argument("--calib", help="calibration with the length map and kinematics (default: the committed one)")
+    stage("statics", "measure alpha(Delta v) of each well for the controller's well map", cmd_calibrate_statics)
     configs_help = "comma-separated ESTIMATOR:INTEGRATOR:RATE_HZ to tune (default ekf2:rk4:1000,ekf3:sdirk:1000)"
-    ca = cal_sub.add_parser("all", help="every stage (length map, kinematics, dynamics, noise) into one file")
+    ca = cal_sub.add_parser("all", help="every stage (length map, kinematics, dynamics, statics, noise) into one file")
     ca.add_argument("bag")
     ca.add_argument("-o", "--output", required=True, help="calibration YAML to write (replaced)")
     ca.add_argument("--configs", default="ekf2:rk4:1000,ekf3:sdirk:1000", help=configs_help)

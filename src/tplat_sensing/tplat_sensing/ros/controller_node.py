@@ -102,7 +102,7 @@ class ControllerNode(ManagedNode):
         gains = ControllerConfig(kp=float(gp("kp")), ki=float(gp("ki")), kd=float(gp("kd")))
         # the statics with the identified dynamics, as tplat control sim (see control.py)
         ctrl = WellController(calibration.apply_to(load_params(gp("params")), use_dynamics=True), gains,
-                              feedback=self.kind != "openloop")  # fmt: skip
+                              feedback=self.kind != "openloop", statics=calibration.statics)  # fmt: skip
         if program == "constant":
             alpha_ref = math.radians(float(gp("alpha_reference_deg")))
             reference = lambda _t: alpha_ref  # noqa: E731
