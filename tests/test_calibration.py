@@ -96,6 +96,8 @@ def _broken(doc: dict, path: tuple, value) -> dict:
         (("statics", "wells", "1", "dv_v"), [0.0, 100.0], "expected a list of at least 3 numbers"),
         (("statics", "wells", "-1", "alpha_rad"), [-0.2, 0.1, -0.2], r"wells.-1.alpha_rad: 0.1 is outside"),
         (("statics", "wells", "2"), {}, "unknown 2"),
+        (("statics", "wells", "1", "leave_dv_v"), KeyError, "leave_alpha_rad and leave_dv_v go together"),
+        (("statics", "wells", "1", "leave_alpha_rad"), -0.1, r"wells.1.leave_alpha_rad: -0.1 is outside"),
     ],
 )
 def test_invalid_values_are_refused_naming_the_field(tmp_path, reference_doc, path, value, message):

@@ -301,6 +301,10 @@ def test_measured_statics_recover_a_known_map_and_stop_before_the_platform_left(
         leave_end = g[-1] if side > 0 else -g[0]
         assert 2000.0 - 400.0 < leave_end < 2000.0 + 300.0, (side, leave_end)
         assert st.info["wells"][str(side)]["left_from_v"] and STATICS_LEAVE_S == 1.0
+        # where it was 1 s before it left: the most cautious angle over the stays, the furthest Delta v
+        angle, v_far = st.leave[side]
+        assert side * v_far == pytest.approx(max(side * v for v in st.info["wells"][str(side)]["left_from_v"]))
+        assert angle == pytest.approx(statics[side](v_far), abs=math.radians(0.3))
     # a well whose alpha rises with Delta v (not this platform's physics) is left to the model; so is one not seen
     flipped = fit_well_statics(t, dv, np.where(alpha > 0, 0.7 - alpha, alpha))
     assert set(flipped.wells) == {-1} and "does not fall" in flipped.info["wells"]["1"]["left_out"]
@@ -327,3 +331,32 @@ def test_the_well_map_takes_measured_statics_only_inside_the_model_usable_range(
     assert both.wells[-1].source == "model"  # 500 V measured, not around 0 V: the model keeps the well
     assert both.wells[-1].dv_range == model.wells[-1].dv_range
     assert json.loads(json.dumps(both.describe()))["1"]["statics"] == "camera"
+
+
+def test_the_angle_guard_lets_regulation_past_the_usable_range_only_inside_the_guard_angle():
+    from tplat_sensing.control import GUARD_MARGIN_DEG, GUARD_SPAN_DEG, WellMap, WellStatics
+
+    ideal = Calibration.load(reference_path("ideal"))
+    params = ideal.apply_to(load_params("genb"), use_dynamics=True)
+    model = WellMap(params)
+    grid = tuple(float(v) for v in np.arange(-2000.0, 2001.0, 100.0))
+    leave_angle = math.radians(18.0)
+    st = WellStatics({1: (grid, tuple(0.4 - 2e-5 * v for v in grid))}, {}, {1: (leave_angle, 2900.0)})
+    ctrl = WellController(params, statics=st)
+    well = ctrl.map.wells[1]
+    lo, hi = well.usable()
+    assert hi == min(model.wells[1].usable()[1], 2000.0) and well.guard is not None
+    guard = leave_angle + math.radians(GUARD_MARGIN_DEG)
+    assert ctrl._limits(well, guard + math.radians(5.0)) == (lo, 2900.0)  # far inside: up to where it left from
+    assert ctrl._limits(well, guard) == (lo, hi) == ctrl._limits(well, guard - math.radians(3.0))  # at / past it
+    half = ctrl._limits(well, guard + math.radians(GUARD_SPAN_DEG / 2))[1]
+    assert half == pytest.approx(0.5 * (hi + 2900.0))  # continuous in between
+    assert ctrl.map.wells[-1].guard is None and ctrl.map.wells[-1].source == "model"
+    # in the loop: a reference beyond the usable range, the platform far inside the guard: the command goes past
+    # the usable range; once alpha is at the guard it is back inside it (the integrator does not wind up beyond)
+    t, v = 0.0, []
+    for alpha in [guard + math.radians(4.0)] * 400 + [guard - math.radians(0.2)] * 400:
+        t += 0.005
+        ctrl.update(t, Estimate(t=t, alpha=alpha, alpha_dot=0.0), math.radians(15.0))
+        v.append(ctrl.state.dv)
+    assert max(v[:400]) > hi + 100.0 and max(v[-200:]) <= hi + 1e-9

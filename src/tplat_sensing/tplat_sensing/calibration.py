@@ -166,13 +166,14 @@ class DynamicsCalibration:
 
 
 def statics_from_dict(d: Any, where: str) -> WellStatics:
-    """The ``statics`` section: ``wells: {"1": {dv_v: [...], alpha_rad: [...]}, "-1": ...}`` and ``fit``."""
+    """The ``statics`` section: ``wells: {"1": {dv_v: [...], alpha_rad: [...], leave_alpha_rad, leave_dv_v}, "-1":
+    ...}`` and ``fit``; the leave pair (where the platform was last seen before it left the well) is optional."""
     d = _mapping(d, where, ("wells", "fit", "method"))
     wells_doc = _mapping(d.get("wells") or {}, f"{where}.wells", ("1", "-1"))
-    wells = {}
+    wells, leave = {}, {}
     for key, w in wells_doc.items():
         at = f"{where}.wells.{key}"
-        w = _mapping(w, at, ("dv_v", "alpha_rad"))
+        w = _mapping(w, at, ("dv_v", "alpha_rad", "leave_alpha_rad", "leave_dv_v"))
         for name in ("dv_v", "alpha_rad"):
             if not isinstance(w.get(name), list) or len(w[name]) < 3:
                 raise CalibrationError(f"{at}.{name}: expected a list of at least 3 numbers")
@@ -185,16 +186,24 @@ def statics_from_dict(d: Any, where: str) -> WellStatics:
         if len(dv) != len(alpha):
             raise CalibrationError(f"{at}: dv_v and alpha_rad differ in length")
         wells[side] = (tuple(dv), tuple(alpha))
-    return WellStatics(
-        wells, {**_info(d.get("fit"), f"{where}.fit"), **({"method": d["method"]} if "method" in d else {})}
-    )
+        if ("leave_alpha_rad" in w) != ("leave_dv_v" in w):
+            raise CalibrationError(f"{at}: leave_alpha_rad and leave_dv_v go together")
+        if "leave_alpha_rad" in w:
+            leave[side] = (_number(w["leave_alpha_rad"], f"{at}.leave_alpha_rad", lo=0.0 if side > 0 else -1.0,
+                                   hi=1.0 if side > 0 else 0.0),
+                           _number(w["leave_dv_v"], f"{at}.leave_dv_v", lo=-V_MAX, hi=V_MAX))  # fmt: skip
+    info = {**_info(d.get("fit"), f"{where}.fit"), **({"method": d["method"]} if "method" in d else {})}
+    return WellStatics(wells, info, leave)
 
 
 def statics_as_dict(st: WellStatics) -> dict[str, Any]:
     info = dict(st.info)
     method = info.pop("method", None)
     return {**({"method": method} if method else {}),
-            "wells": {str(k): {"dv_v": list(dv), "alpha_rad": list(a)} for k, (dv, a) in sorted(st.wells.items())},
+            "wells": {str(k): {"dv_v": list(dv), "alpha_rad": list(a),
+                               **({"leave_alpha_rad": st.leave[k][0], "leave_dv_v": st.leave[k][1]}
+                                  if k in st.leave else {})}
+                      for k, (dv, a) in sorted(st.wells.items())},
             **({"fit": info} if info else {})}  # fmt: skip
 
 
@@ -546,7 +555,7 @@ def fit_statics(data: BagData, dea: DeaEstimates, bag: str) -> WellStatics:
     m = int(inside.sum())
     t = (data.camera_stamp[:n][inside] - data.block_stamp[0]) / 1e9
     st = fit_well_statics(t, volt[:m, 0] - volt[:m, 1], data.camera_q[:n][inside][:, 2])
-    return WellStatics(st.wells, {"method": STATICS_METHOD, "bag": bag, **st.info})
+    return WellStatics(st.wells, {"method": STATICS_METHOD, "bag": bag, **st.info}, st.leave)
 
 
 STATICS_METHOD = ("medians of the camera's alpha in 100 V bins of the actuation Delta v per well, the first 1 s "
@@ -657,8 +666,10 @@ def statics_summary(st: WellStatics | None) -> str:
         side = int(key)
         if side in st.wells:
             dv, a = st.wells[side]
+            left = (f"; 1 s before it left: up to {st.leave[side][1]:.0f} V, alpha {math.degrees(st.leave[side][0]):.2f}"
+                    " deg at the most cautious" if side in st.leave else "")  # fmt: skip
             parts.append(f"well {side:+d}: Delta v {dv[0]:.0f}..{dv[-1]:.0f} V, alpha {math.degrees(a[0]):.2f}.."
-                         f"{math.degrees(a[-1]):.2f} deg (fit RMS {w.get('rms_residual_deg', math.nan):.3f} deg)")  # fmt: skip
+                         f"{math.degrees(a[-1]):.2f} deg (fit RMS {w.get('rms_residual_deg', math.nan):.3f} deg){left}")  # fmt: skip
         else:
             parts.append(f"well {side:+d}: left to the model ({w.get('left_out', 'not measured')})")
     return "; ".join(parts) or "no well measured"

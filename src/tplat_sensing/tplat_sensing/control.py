@@ -16,6 +16,13 @@ alpha and alpha_dot with the estimator's health and returns the DEA voltages.
   keeps deciding where the well ends. On the realistic rig the model's statics are off (BCM against
   the elastica backbone, no hysteresis: 0-V well 15.4 deg against 19.6, half the gain), and the
   measured map is what the platform does.
+* **Angle guard** beyond the usable range: the hysteresis moves the Delta v at which a well ends by
+  more than a kV (the reference robot on the realistic rig left its positive well from 2533 V when it
+  had no history, from 1290 V after a cycle), the angle it leaves from by less than 1 deg (15.6
+  against 14.8 deg, 1 s before). So on the side that empties the well, regulation may go beyond the
+  usable range, up to the furthest Delta v the platform was measured to leave from, while alpha
+  stays inside the guard angle (``GUARD_MARGIN_DEG`` inside the most cautious measured leave angle);
+  the extra Delta v shrinks continuously to 0 over the last ``GUARD_SPAN_DEG`` before the guard.
 * **Regulation** within a well: feed-forward Delta v = alpha^-1(alpha_ref) from the map,
   plus PI feedback on the alpha error with a derivative term on alpha_dot; the PI's
   integrator stops when the command is at the well's Delta v limits (anti-windup).
@@ -90,6 +97,7 @@ class Well:
     exists: tuple[float, float] | None = None  # the model's Delta v range of the well, where dv is measured
     limits: tuple[float, float] | None = None  # the usable Delta v range, where dv is measured
     source: str = "model"  # model | camera (a calibration's measured statics)
+    guard: tuple[float, float] | None = None  # (guard angle [rad], the leaving-side Delta v limit beyond usable [V])
     dalpha_ddv: F64 = field(init=False)  # the static gain d alpha / d Delta v on the grid [rad/V]
     _ff: tuple[F64, F64] | None = field(default=None, init=False, repr=False)
     _reach: tuple[float, float] | None = field(default=None, init=False, repr=False)
@@ -164,7 +172,7 @@ class WellMap:
         if statics is not None:
             for side, well in list(self.wells.items()):
                 if side in statics.wells:
-                    self.wells[side] = _measured_well(well, *statics.wells[side])
+                    self.wells[side] = _measured_well(well, *statics.wells[side], statics.leave.get(side))
 
     @property
     def bistable(self) -> bool:
@@ -176,14 +184,20 @@ class WellMap:
                 for s, w in self.wells.items()}  # fmt: skip
 
 
-def _measured_well(model: Well, dv: tuple[float, ...], alpha: tuple[float, ...]) -> Well:
+def _measured_well(model: Well, dv: tuple[float, ...], alpha: tuple[float, ...],
+                   leave: tuple[float, float] | None = None) -> Well:  # fmt: skip
     """The model's well with the measured alpha(Delta v) over the part of its usable range the measurement covers."""
     g, a = np.asarray(dv, float), np.asarray(alpha, float)
     lo, hi = max(model.usable()[0], float(g[0])), min(model.usable()[1], float(g[-1]))
     sel = (g >= lo - 1e-9) & (g <= hi + 1e-9)
     if hi - lo < STATICS_MIN_SPAN_V or sel.sum() < 3:
         return model
-    return Well(model.side, g[sel], a[sel], exists=model.dv_range, limits=(lo, hi), source="camera")
+    guard = None
+    if leave is not None:  # beyond the usable range only while alpha stays GUARD_MARGIN_DEG inside the leave angle
+        angle, v_far = leave
+        guard = (angle + model.side * math.radians(GUARD_MARGIN_DEG), v_far)
+    return Well(model.side, g[sel], a[sel], exists=model.dv_range, limits=(lo, hi), source="camera",
+                guard=guard)  # fmt: skip
 
 
 # ---- measured statics (a calibration bag's camera alpha against Delta v) -------------------------------
@@ -194,6 +208,8 @@ STATICS_BIN_V = 100.0  # Delta v bins of the medians
 STATICS_MIN_FRAMES = 3  # frames a bin needs
 STATICS_MIN_SPAN_V = 500.0  # a well's measured map spans at least this much Delta v (and contains 0 V)
 STATICS_DEGREE = 3  # the polynomial in Delta v fitted to the bins' medians
+GUARD_MARGIN_DEG = 0.5  # the guard angle lies this far inside the most cautious measured leave angle ...
+GUARD_SPAN_DEG = 1.0  # ... and the Delta v beyond the usable range shrinks to 0 over this much alpha towards it
 
 
 @dataclass(frozen=True)
@@ -202,6 +218,8 @@ class WellStatics:
 
     wells: dict[int, tuple[tuple[float, ...], tuple[float, ...]]]
     info: dict[str, Any] = field(default_factory=dict, compare=False)
+    # side -> (the most cautious angle [rad] and the furthest Delta v [V] it left the well from)
+    leave: dict[int, tuple[float, float]] = field(default_factory=dict)
 
 
 def fit_well_statics(t: F64, dv: F64, alpha: F64) -> WellStatics:
@@ -227,6 +245,7 @@ def fit_well_statics(t: F64, dv: F64, alpha: F64) -> WellStatics:
     starts, ends = np.r_[0, cuts], np.r_[cuts, len(alpha)]
     keep = np.zeros(len(alpha), bool)
     left_from: dict[int, list[float]] = {1: [], -1: []}
+    left_at: dict[int, list[float]] = {1: [], -1: []}
     for i, (a, b) in enumerate(zip(starts, ends, strict=True)):
         t_in = t[a] if i > 0 else t[0] - STATICS_SETTLE_S  # the first stay began before the recording
         t_out = t[b - 1] if b < len(alpha) else math.inf
@@ -235,6 +254,7 @@ def fit_well_statics(t: F64, dv: F64, alpha: F64) -> WellStatics:
         if b < len(alpha) and k.any():  # it left this well: from the Delta v it had reached (leaving side)
             dvk = dv[a:b][k]
             left_from[int(side[a])].append(float(dvk.max() if side[a] > 0 else dvk.min()))
+            left_at[int(side[a])].append(float(alpha[a:b][k][-1]))
     grid = np.arange(-V_MAX, V_MAX + 1e-9, STATICS_BIN_V)
     wells: dict[int, tuple[tuple[float, ...], tuple[float, ...]]] = {}
     info: dict[str, Any] = {"frames": int(len(alpha)), "kept_frames": int(keep.sum()), "wells": {}}
@@ -278,7 +298,9 @@ def fit_well_statics(t: F64, dv: F64, alpha: F64) -> WellStatics:
                                               "left_from_v": left_from[sd]}  # fmt: skip
         if why:
             info["wells"][str(sd)] = {"left_out": why}
-    return WellStatics(wells, info)
+    leave = {sd: (sd * max(sd * x for x in left_at[sd]), sd * max(sd * x for x in left_from[sd]))
+             for sd in wells if left_at[sd]}  # fmt: skip
+    return WellStatics(wells, info, leave)
 
 
 def dv_to_voltages(dv: float) -> tuple[float, float]:
@@ -481,7 +503,7 @@ class WellController:
             scale = 1.0 / g
             cand_int = st.integral + err * h
             dv_c = ff + scale * (self.cfg.kp * err + self.cfg.ki * cand_int - self.cfg.kd * est.alpha_dot)
-            lo, hi = well.usable()
+            lo, hi = self._limits(well, est.alpha)
             st.saturated = not (lo <= dv_c <= hi)
             # anti-windup: integrate while the command is inside the limits, or when the error drives it back in
             inward = (dv_c > hi and scale * err < 0) or (dv_c < lo and scale * err > 0)
@@ -490,6 +512,19 @@ class WellController:
             dv = min(max(dv_c, lo), hi)
         st.dv = dv
         return dv_to_voltages(dv)
+
+    def _limits(self, well: Well, alpha: float) -> tuple[float, float]:
+        """The Delta v range of regulation: the usable one, and on the side that empties the well, while alpha is
+        inside the guard angle, up to the furthest Delta v the platform was measured to leave from, by the fraction
+        of GUARD_SPAN_DEG that alpha lies inside the guard (0 at the guard: a continuous limit, no chatter)."""
+        lo, hi = well.usable()
+        if well.guard is None:
+            return lo, hi
+        angle, v_far = well.guard
+        inside = min(max(well.side * (alpha - angle) / math.radians(GUARD_SPAN_DEG), 0.0), 1.0)
+        if self._leave_sign(well.side) > 0:
+            return lo, max(hi, hi + inside * (min(v_far, V_MAX) - hi))
+        return min(lo, lo + inside * (max(v_far, -V_MAX) - lo)), hi
 
     def _leave_sign(self, side: int) -> float:
         """The sign of Delta v that empties the well on ``side``: from the map, the end of its Delta v range
