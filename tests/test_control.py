@@ -288,7 +288,7 @@ def _synthetic_sine(fold_v: float = 2000.0, delay_s: float = 1.2):
 
 
 def test_measured_statics_recover_a_known_map_and_stop_before_the_platform_left():
-    from tplat_sensing.control import STATICS_LEAVE_S, fit_well_statics
+    from tplat_sensing.well_statics import STATICS_LEAVE_S, fit_well_statics
 
     t, dv, alpha, statics = _synthetic_sine()
     st = fit_well_statics(t, dv, alpha)
@@ -313,7 +313,8 @@ def test_measured_statics_recover_a_known_map_and_stop_before_the_platform_left(
 
 
 def test_the_well_map_takes_measured_statics_only_inside_the_model_usable_range():
-    from tplat_sensing.control import WellMap, WellStatics
+    from tplat_sensing.control import WellMap
+    from tplat_sensing.well_statics import WellStatics
 
     ideal = Calibration.load(reference_path("ideal"))
     params = ideal.apply_to(load_params("genb"), use_dynamics=True)
@@ -334,7 +335,8 @@ def test_the_well_map_takes_measured_statics_only_inside_the_model_usable_range(
 
 
 def test_the_angle_guard_lets_regulation_past_the_usable_range_only_inside_the_guard_angle():
-    from tplat_sensing.control import GUARD_MARGIN_DEG, GUARD_SPAN_DEG, WellMap, WellStatics
+    from tplat_sensing.control import GUARD_MARGIN_DEG, GUARD_SPAN_DEG, WellMap
+    from tplat_sensing.well_statics import WellStatics
 
     ideal = Calibration.load(reference_path("ideal"))
     params = ideal.apply_to(load_params("genb"), use_dynamics=True)

@@ -10,7 +10,7 @@ sections, each fitted on a calibration bag of the robot (thesis sec. 4.3.3, 5.2.
   ``use_in_ekf`` (the open-loop model always takes them);
 * ``noise``: S_f, S_h of (5.5) tuned per estimator configuration;
 * ``statics``: the measured alpha(Delta v) of each well (camera against the actuation voltage), which
-  the controller's well map takes over the model's statics (:func:`tplat_sensing.control.fit_well_statics`);
+  the controller's well map takes over the model's statics (:func:`tplat_sensing.well_statics.fit_well_statics`);
 * ``prediction``: the pose accuracy the calibration predicts for the robot's other scenes
   (:func:`predicted_accuracy`; information only, no estimator reads it).
 
@@ -45,7 +45,6 @@ import numpy as np
 import yaml
 
 from tplat_sensing.bag.data import BagData
-from tplat_sensing.control import V_MAX, WellStatics, fit_well_statics
 from tplat_sensing.estimators.actuator import ActuatorEstimator, DeaEstimates, run_actuator_stage
 from tplat_sensing.estimators.ekf import INTEGRATORS, MODELS
 from tplat_sensing.estimators.length_map import (
@@ -59,6 +58,7 @@ from tplat_sensing.estimators.pose import EkfConfig, calibrate_kinematics
 from tplat_sensing.fileio import read_yaml
 from tplat_sensing.params import TPlatformParams
 from tplat_sensing.tuning import PoseProblem, evaluate_noise, identify_dynamics, pose_cost, tune_noise
+from tplat_sensing.well_statics import V_MAX, WellStatics, fit_well_statics
 
 KIND = "tplat_calibration"
 VERSION = 1
@@ -547,7 +547,7 @@ def fit_kinematics(data: BagData, params: TPlatformParams, bag: str) -> Kinemati
 
 
 def fit_statics(data: BagData, dea: DeaEstimates, bag: str) -> WellStatics:
-    """The measured alpha(Delta v) of each well (:func:`tplat_sensing.control.fit_well_statics`): the camera's
+    """The measured alpha(Delta v) of each well (:func:`tplat_sensing.well_statics.fit_well_statics`): the camera's
     alpha against the RLS actuation voltages' difference (4.29) at the camera frames."""
     inside, _cap, volt = _at_camera_frames(data, dea, 0.2)
     n = min(len(data.camera_q), len(inside))
@@ -559,8 +559,10 @@ def fit_statics(data: BagData, dea: DeaEstimates, bag: str) -> WellStatics:
 
 
 STATICS_METHOD = ("medians of the camera's alpha in 100 V bins of the actuation Delta v per well, the first 1 s "
-                  "of each stay in a well and the last 1 s before it left left out, a cubic fitted through them "
-                  "(tplat_sensing.control.fit_well_statics)")  # fmt: skip
+                  "of each stay in a well and the last 1 s before it left left out, the polynomial of the highest "
+                  "degree <= 3 that falls monotonically fitted through them; the leave pair: the most cautious alpha "
+                  "and the furthest Delta v 1 s before the platform left the well "
+                  "(tplat_sensing.well_statics.fit_well_statics)")  # fmt: skip
 
 
 def actuator_outputs(data: BagData, params: TPlatformParams) -> DeaEstimates:

@@ -68,7 +68,7 @@ def cmd_calibrate_kinematics(args: argparse.Namespace) -> int:
 
 
 def cmd_calibrate_statics(args: argparse.Namespace) -> int:
-    """The measured alpha(Delta v) per well, for the controller's well map (tplat_sensing.control.fit_well_statics)."""
+    """The measured alpha(Delta v) per well, for the controller's well map (tplat_sensing.well_statics.fit_well_statics)."""
     from tplat_sensing.calibration import actuator_outputs, fit_statics, statics_summary
 
     _check_outputs(args, args.output)

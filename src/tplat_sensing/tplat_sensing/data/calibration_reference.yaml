@@ -792,9 +792,11 @@ noise:
     seconds: 33.779099343999405
     data_seconds: 30.0
 statics:
-  method: medians of the camera's alpha in 100 V bins of the actuation Delta v per
+  method: 'medians of the camera''s alpha in 100 V bins of the actuation Delta v per
     well, the first 1 s of each stay in a well and the last 1 s before it left left
-    out, a cubic fitted through them (tplat_sensing.control.fit_well_statics)
+    out, the polynomial of the highest degree <= 3 that falls monotonically fitted
+    through them; the leave pair: the most cautious alpha and the furthest Delta v
+    1 s before the platform left the well (tplat_sensing.well_statics.fit_well_statics)'
   wells:
     '-1':
       dv_v:
