@@ -308,6 +308,13 @@ def test_measured_statics_recover_a_known_map_and_stop_before_the_platform_left(
     # a well whose alpha rises with Delta v (not this platform's physics) is left to the model; so is one not seen
     flipped = fit_well_statics(t, dv, np.where(alpha > 0, 0.7 - alpha, alpha))
     assert set(flipped.wells) == {-1} and "does not fall" in flipped.info["wells"]["1"]["left_out"]
+    # the RLS's Delta v estimate scatters beyond 3 kV at the peaks: the measurement stays inside the range
+    # (ideal study, robot 81: a leave Delta v of 3000.27 V made calibrate all refuse the robot)
+    t2, dv2, alpha2, _ = _synthetic_sine(fold_v=2400.0, delay_s=2.03)  # leaves 1 s after the 3 kV peak
+    noisy = fit_well_statics(t2, dv2 * 1.001, alpha2)
+    assert max(abs(v) for _a, v in noisy.leave.values()) == pytest.approx(V_MAX)
+    assert all(abs(v) <= V_MAX for g, _a in noisy.wells.values() for v in g)
+    assert all(abs(v) <= V_MAX for _a, v in noisy.leave.values())
     one = fit_well_statics(t[:200], dv[:200], alpha[:200])
     assert -1 not in one.wells and "left_out" in one.info["wells"]["-1"]
 

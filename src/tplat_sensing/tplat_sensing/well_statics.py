@@ -53,7 +53,8 @@ def fit_well_statics(t: F64, dv: F64, alpha: F64) -> WellStatics:
     """
     t, dv, alpha = (np.asarray(x, float) for x in (t, dv, alpha))
     ok = np.isfinite(t) & np.isfinite(dv) & np.isfinite(alpha)
-    t, dv, alpha = t[ok], dv[ok], alpha[ok]
+    # the RLS's actuation voltages are estimates: at 3 kV they scatter a little beyond the amplifiers' range
+    t, dv, alpha = t[ok], np.clip(dv[ok], -V_MAX, V_MAX), alpha[ok]
     side = np.where(alpha > 0, 1, -1)
     cuts = np.nonzero(side[1:] != side[:-1])[0] + 1
     starts, ends = np.r_[0, cuts], np.r_[cuts, len(alpha)]
