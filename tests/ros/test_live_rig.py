@@ -352,3 +352,24 @@ def test_a_command_flood_costs_no_sample_block(tmp_path, ros_env):
     amp = bag_info(bag)["topics"]["/tplat/amplifier/samples"]
     seq = load_bag(bag).sequence
     assert amp["count"] == 2500 and amp["lost_blocks"] == 0, f"{amp['count']} blocks, sequence {seq[:3]}..{seq[-3:]}"
+
+
+def test_run_records_only_the_topics_asked_for_and_from_the_first_block(tmp_path, ros_env):
+    """--record-topics: the bag holds those topics only, and the clock waited for the recorder on each of them
+    (the first block and the first pose are in the bag; tplat demo --control records this way)."""
+    bag = tmp_path / "some"
+    proc = subprocess.run([*TPLAT, "run", "steps", "--duration", "1.5", "--record", str(bag),
+                           "--record-topics", "amplifier/samples", "pose/odometry"],
+                          capture_output=True, text=True, timeout=180, env=ros_env)  # fmt: skip
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    topics = bag_info(bag)["topics"]
+    assert set(topics) == {"/tplat/amplifier/samples", "/tplat/pose/odometry"}
+    assert topics["/tplat/amplifier/samples"]["count"] == 750 and topics["/tplat/amplifier/samples"]["lost_blocks"] == 0
+    blocks = [m.decode() for m in BagReader(bag).messages(["/tplat/amplifier/samples"])]
+    first_pose = next(BagReader(bag).messages(["/tplat/pose/odometry"])).decode()
+    assert blocks[0]["sequence"] == 0
+    assert first_pose["header"]["stamp_ns"] - blocks[0]["header"]["stamp_ns"] <= 2_000_000  # the first ms or two
+    assert topics["/tplat/pose/odometry"]["count"] >= 1400
+    bad = subprocess.run([*TPLAT, "run", "steps", "--record-topics", "pose/odometry"], capture_output=True,
+                         text=True, timeout=60, env=ros_env)  # fmt: skip
+    assert bad.returncode == 2 and "--record-topics needs --record" in bad.stderr

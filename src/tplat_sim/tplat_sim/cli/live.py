@@ -63,6 +63,9 @@ def cmd_run(args: argparse.Namespace) -> int:
     if args.params_file and not Path(args.params_file).is_file():
         print(f"tplat run: error: --params-file {args.params_file}: no such file", file=sys.stderr)
         return 2
+    if args.record_topics and not args.record:
+        print("tplat run: error: --record-topics needs --record", file=sys.stderr)
+        return 2
     return run_scene(args.scene, scene, ns=args.ns, record=args.record, seed=args.seed, plant_seed=args.plant_seed,
                      duration=args.duration, block_size=args.block_size, command_source=args.commands,
                      force=args.force, sensing=not args.no_sensing, calib=args.calib,
@@ -71,7 +74,7 @@ def cmd_run(args: argparse.Namespace) -> int:
                      extra_estimators=("ekf3",) if args.estimator == "both" else (),
                      domain_id=args.domain_id, fidelity=args.fidelity or "", raw_draw=args.raw_draw,
                      controller=args.controller or "", controller_params=controller_params,
-                     params_file=args.params_file)  # fmt: skip
+                     params_file=args.params_file, record_topics=tuple(args.record_topics))  # fmt: skip
 
 
 SOAK_TARGETS = {"lost_blocks": 0, "latency_p99_ms": 5.0, "sensing_cpu_share": 0.5}
@@ -244,6 +247,11 @@ def cmd_demo(args: argparse.Namespace) -> int:
     return 0
 
 
+#: what ``tplat demo --control`` records (the figures of live_control_metrics, its plot, and the camera for a look)
+CONTROL_DEMO_TOPICS = ("amplifier/samples", "ground_truth/state", "pose/odometry", "controller/state", "voltage_command",
+                       "controller/diagnostics", "camera/pose")  # fmt: skip
+
+
 def _demo_control(args: argparse.Namespace, out: Path) -> int:
     """``tplat demo --control``: track_steps live in closed loop on the EKF pose, its figures and plot."""
     from tplat_sim.closed_loop import live_control_metrics, plot_traces
@@ -254,8 +262,11 @@ def _demo_control(args: argparse.Namespace, out: Path) -> int:
     bag = out / f"live_{scene}_sensorless"
     print(f"tplat demo --control: '{scene}' live, closed on the EKF pose (hardware, sensing, controller and "
           "recorder nodes)\n")  # fmt: skip
+    # what the figures and the plot need, not every topic: with all of them (4 kHz of messages) the recorder, the
+    # sensing node and the hardware node outran this 2-core machine, the poses came late and the loop stopped safe
     code = run_scene(scene, control_plant_scene(scene), ns="tplat", record=str(bag), force=True,
-                     controller="sensorless", controller_params={"program": scene}, domain_id=args.domain_id)  # fmt: skip
+                     controller="sensorless", controller_params={"program": scene}, domain_id=args.domain_id,
+                     record_topics=CONTROL_DEMO_TOPICS, sensing_params={"publish_estimates": False})  # fmt: skip
     if code != 0:
         print(f"tplat demo: the live run failed (status {code})", file=sys.stderr)
         return code
@@ -319,6 +330,9 @@ def register(sub: Any, groups: dict[str, Any]) -> None:
         "--ns", type=_namespace, default="tplat", help="namespace (several platforms side by side: tplat1, tplat2)"
     )
     run.add_argument("--record", metavar="DIR", help="record all topics of the namespace into this bag")
+    run.add_argument("--record-topics", nargs="+", metavar="TOPIC", default=(),
+                     help="with --record: only these topics (relative to the namespace, e.g. amplifier/samples "
+                          "pose/odometry); a lighter recording for a loaded machine")  # fmt: skip
     run.add_argument("--seed", type=SEED, default=0)
     run.add_argument("--plant-seed", type=SEED, default=1)
     run.add_argument("--duration", type=DURATION, help="override the scene duration [s]")

@@ -167,7 +167,7 @@ def run_scene(scene_ref: str, scene: Scene, *, ns: str = "tplat", record: str | 
               extra_estimators: tuple[str, ...] = (), subscriber_timeout: float = 120.0,
               domain_id: int | None = None, fidelity: str = "", raw_draw: bool = False,
               controller: str = "", controller_params: dict[str, object] | None = None,
-              params_file: str | None = None) -> int:  # fmt: skip
+              params_file: str | None = None, record_topics: tuple[str, ...] = ()) -> int:  # fmt: skip
     """Run the scene live; returns the exit status (0 = all nodes finished cleanly).
 
     ``sensing_params`` go to the sensing node; ``extra_estimators`` (e.g. ``("ekf3",)``)
@@ -182,7 +182,9 @@ def run_scene(scene_ref: str, scene: Scene, *, ns: str = "tplat", record: str | 
     ``params_file``: a parameter YAML of the user's, loaded by every node after the packaged one and
     the run's settings (keys ``/**/<node>``). ``report`` (a dict) receives each
     node's CPU seconds and lifetime: ``report["cpu"][name] = {"cpu_s", "wall_s"}``, and
-    ``report["lifecycle"]``: the transitions sent and their results.
+    ``report["lifecycle"]``: the transitions sent and their results. ``record_topics``: record only these
+    (names relative to the namespace; default every topic under it): the clock then waits only for the
+    recorder's subscriptions to them, and the lifecycle transitions are recorded only if listed.
     """
     py = sys.executable
     if not calib:  # the reference calibration of the rig this run simulates (ideal or realistic)
@@ -212,8 +214,12 @@ def run_scene(scene_ref: str, scene: Scene, *, ns: str = "tplat", record: str | 
         procs.append(Proc(name, subprocess.Popen(cmd, stdout=out, stderr=None, env=env), started=time.monotonic(),
                           managed=managed))  # fmt: skip
 
+    def recorded(topic: str) -> bool:
+        return bool(record) and (not record_topics or topic in record_topics)
+
     if record:
-        start("recorder", "tplat_sim.ros.recorder", [record, *(["--force"] if force else [])], {})
+        start("recorder", "tplat_sim.ros.recorder", [record, *(["--force"] if force else []),
+                                                      *(["--topics", *record_topics] if record_topics else [])], {})  # fmt: skip
     if scene.needs_camera and camera_node:
         start("camera", "tplat_sim.ros.camera_node", [], common)
     if controller:
@@ -240,8 +246,8 @@ def run_scene(scene_ref: str, scene: Scene, *, ns: str = "tplat", record: str | 
         start("controller", "tplat_sensing.ros.controller_node", [],
               {**({"calib": calib} if calib else {}), "controller": controller, **(controller_params or {})})  # fmt: skip
     hw_params = {**common, "block_size": block_size, "command_source": command_source, "start_delay": 0.5,
-                 "wait_for_subscribers": int(bool(record)) + int(scene.needs_electrical and sensing),
-                 "wait_for_truth_subscribers": int(bool(record)) + int(scene.needs_camera and camera_node),
+                 "wait_for_subscribers": int(recorded("amplifier/samples")) + int(scene.needs_electrical and sensing),
+                 "wait_for_truth_subscribers": int(recorded("ground_truth/state")) + int(scene.needs_camera and camera_node),
                  "camera": not camera_node, "subscriber_timeout": subscriber_timeout}  # fmt: skip
     waits: list[tuple[str, int]] = []
     if record:  # the recorder must be subscribed to the other nodes' outputs too before the clock starts
@@ -253,6 +259,9 @@ def run_scene(scene_ref: str, scene: Scene, *, ns: str = "tplat", record: str | 
             if scene.needs_electrical and sensing else [])  # fmt: skip
         if controller:
             waits += [("pose/health", 2), ("voltage_command", 2), ("controller/state", 1)]
+        # each entry counts the recorder once: not where it does not record the topic (record_topics)
+        waits = [(t, n - int(not recorded(t))) for t, n in waits]
+        waits = [(t, n) for t, n in waits if n > 0]
     if controller:  # the controller subscribes to the pose last, once its well map is built
         waits = [(t, n + int(t == "pose/odometry" or (t == "camera/pose" and controller == "camera")))
                  for t, n in waits]  # fmt: skip
@@ -279,7 +288,13 @@ def run_scene(scene_ref: str, scene: Scene, *, ns: str = "tplat", record: str | 
     old = signal.signal(signal.SIGTERM, on_term)
     try:
         failure = bring_up(
-            procs, ns, env, timeout=subscriber_timeout, quiet=quiet, report=report, recorded=bool(record)
+            procs,
+            ns,
+            env,
+            timeout=subscriber_timeout,
+            quiet=quiet,
+            report=report,
+            recorded=bool(record) and not record_topics,
         )
         if failure:
             print(f"tplat run: {failure}; stopping the nodes", file=sys.stderr)
