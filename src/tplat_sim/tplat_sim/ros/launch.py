@@ -184,7 +184,8 @@ def run_scene(scene_ref: str, scene: Scene, *, ns: str = "tplat", record: str | 
     node's CPU seconds and lifetime: ``report["cpu"][name] = {"cpu_s", "wall_s"}``, and
     ``report["lifecycle"]``: the transitions sent and their results. ``record_topics``: record only these
     (names relative to the namespace; default every topic under it): the clock then waits only for the
-    recorder's subscriptions to them, and the lifecycle transitions are recorded only if listed.
+    recorder's subscriptions to them, and the lifecycle transitions are recorded only if listed (and then
+    not waited for: the first ones may be missed).
     """
     py = sys.executable
     if not calib:  # the reference calibration of the rig this run simulates (ideal or realistic)
