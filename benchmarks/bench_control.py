@@ -45,7 +45,7 @@ def main() -> None:
     ref = 0.5 * (lo + hi)
     noise = rng.normal(0, math.radians(0.2), N)
     regulate_us = _loop_cost(ctrl, ref + noise, ref)
-    measured = WellController(params, statics=calibration.statics)
+    measured = WellController.for_calibration(calibration, load_params("genb"))
     lo_m, hi_m = measured.map.wells[1].reachable_alpha()
     ref_m = 0.5 * (lo_m + hi_m)
     measured_us = _loop_cost(measured, ref_m + noise, ref_m)

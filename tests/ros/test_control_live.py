@@ -119,8 +119,7 @@ def test_live_loop_commands_equal_the_offline_loop_on_the_same_samples(tmp_path,
     _res, track = replay_pose(bag)
     k_of = {int(t): k for k, t in enumerate(track.t_ns)}
     resets = set(track.resets)
-    cal = Calibration.load()
-    ctrl = WellController(cal.apply_to(load_params("genb"), use_dynamics=True), statics=cal.statics)
+    ctrl = WellController.for_calibration(Calibration.load(), load_params("genb"))
     loop = ControlLoop(ctrl, Reference(CONTROL_SCENES["track_sine"], ctrl))
     t0 = int(cmds[0]["header"]["stamp_ns"])
     worst, on_pose, modes = 0.0, 0, 0

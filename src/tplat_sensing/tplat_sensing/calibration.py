@@ -179,8 +179,8 @@ def statics_from_dict(d: Any, where: str) -> WellStatics:
                 raise CalibrationError(f"{at}.{name}: expected a list of at least 3 numbers")
         dv = [_number(x, f"{at}.dv_v", lo=-V_MAX, hi=V_MAX) for x in w["dv_v"]]
         side = int(key)
-        alpha = [_number(x, f"{at}.alpha_rad", lo=0.0 if side > 0 else -1.0, hi=1.0 if side > 0 else 0.0)
-                 for x in w["alpha_rad"]]  # fmt: skip
+        a_lo, a_hi = (0.0, 1.0) if side > 0 else (-1.0, 0.0)  # [rad] alpha keeps the well's sign
+        alpha = [_number(x, f"{at}.alpha_rad", lo=a_lo, hi=a_hi) for x in w["alpha_rad"]]
         if any(b <= a for a, b in zip(dv, dv[1:], strict=False)):
             raise CalibrationError(f"{at}.dv_v: expected increasing values")
         if len(dv) != len(alpha):
@@ -189,9 +189,10 @@ def statics_from_dict(d: Any, where: str) -> WellStatics:
         if ("leave_alpha_rad" in w) != ("leave_dv_v" in w):
             raise CalibrationError(f"{at}: leave_alpha_rad and leave_dv_v go together")
         if "leave_alpha_rad" in w:
-            leave[side] = (_number(w["leave_alpha_rad"], f"{at}.leave_alpha_rad", lo=0.0 if side > 0 else -1.0,
-                                   hi=1.0 if side > 0 else 0.0),
-                           _number(w["leave_dv_v"], f"{at}.leave_dv_v", lo=-V_MAX, hi=V_MAX))  # fmt: skip
+            leave[side] = (
+                _number(w["leave_alpha_rad"], f"{at}.leave_alpha_rad", lo=a_lo, hi=a_hi),
+                _number(w["leave_dv_v"], f"{at}.leave_dv_v", lo=-V_MAX, hi=V_MAX),
+            )
     info = {**_info(d.get("fit"), f"{where}.fit"), **({"method": d["method"]} if "method" in d else {})}
     return WellStatics(wells, info, leave)
 

@@ -56,7 +56,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -64,6 +64,9 @@ from numpy.typing import NDArray
 from tplat_sensing.models.equilibria import dv_to_u, full_critical_points, full_equilibrium
 from tplat_sensing.params import TPlatformParams
 from tplat_sensing.well_statics import STATICS_MIN_SPAN_V, V_MAX, WellStatics
+
+if TYPE_CHECKING:
+    from tplat_sensing.calibration import Calibration
 
 F64 = NDArray[np.float64]
 
@@ -268,6 +271,15 @@ class WellController:
         self.nis_mean = 0.0
         self.started = False  # no safe stop before the first trusted estimate after NIS_TAU_S: the loop has not started
         self.first_estimate_t: float | None = None
+
+    @classmethod
+    def for_calibration(cls, calibration: Calibration, nominal: TPlatformParams, cfg: ControllerConfig | None = None,
+                        *, feedback: bool = True) -> WellController:  # fmt: skip
+        """The controller of a calibrated robot, as the node and ``tplat control sim`` build it: the statics of
+        the calibrated model with the identified dynamics (with the nominal l_cr the reference robot's model has
+        one 0-V well only), and the calibration's measured statics where it has them."""
+        return cls(calibration.apply_to(nominal, use_dynamics=True), cfg, feedback=feedback,
+                   statics=calibration.statics)  # fmt: skip
 
     def _event(self, t: float, kind: str, **info: Any) -> None:
         self.state.events.append({"t": t, "event": kind, **info})

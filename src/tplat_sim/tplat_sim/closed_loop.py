@@ -114,10 +114,8 @@ def control_sim(scene: str, *, controller: str = "sensorless", estimator: str = 
         EkfConfig(estimator=estimator, integrator="sdirk" if estimator == "ekf3" else "rk4", augment=augment)
     )
     ekf = StreamingEkf(params, cfg)
-    # the statics need the identified dynamics (l_cr): with the nominal ones the calibrated model of the
-    # reference robot has one 0-V well only (the EKF may do without them: its lengths carry the pose)
-    ctrl = WellController(calibration.apply_to(nominal, use_dynamics=True), gains, feedback=controller != "openloop",
-                          statics=calibration.statics)  # fmt: skip
+    # the controller's statics take the identified dynamics (the EKF may do without them: its lengths carry the pose)
+    ctrl = WellController.for_calibration(calibration, nominal, gains, feedback=controller != "openloop")
     ref = Reference(cs, ctrl)
     ia, ida = (1, 3) if estimator == "ekf2" else (2, 5)
     n_steps = int(round(cs.duration * 1000))
@@ -388,8 +386,7 @@ def live_control_metrics(
     # the scene ends with the last plant sample; the controller's safe stop after it (no more poses) is not the run's
     end = int(truth[-1]["header"]["stamp_ns"])
     states = [st for st in states if int(st["header"]["stamp_ns"]) <= end]
-    calibration = calibration_for_bag(calib, reader.custom_data())
-    ctrl = WellController(calibration.apply_to(load_params("genb"), use_dynamics=True), statics=calibration.statics)
+    ctrl = WellController.for_calibration(calibration_for_bag(calib, reader.custom_data()), load_params("genb"))
     ref = Reference(cs, ctrl)
     t0 = sec(states[0]["header"]["stamp_ns"])
     events, prev = [], "waiting"

@@ -100,9 +100,8 @@ class ControllerNode(ManagedNode):
             raise ValueError(f"program must be 'constant' or one of {', '.join(CONTROL_SCENES)}, got {program!r}")
         calibration = Calibration.load(gp("calib") or None)
         gains = ControllerConfig(kp=float(gp("kp")), ki=float(gp("ki")), kd=float(gp("kd")))
-        # the statics with the identified dynamics, as tplat control sim (see control.py)
-        ctrl = WellController(calibration.apply_to(load_params(gp("params")), use_dynamics=True), gains,
-                              feedback=self.kind != "openloop", statics=calibration.statics)  # fmt: skip
+        ctrl = WellController.for_calibration(calibration, load_params(gp("params")), gains,
+                                              feedback=self.kind != "openloop")  # fmt: skip
         if program == "constant":
             alpha_ref = math.radians(float(gp("alpha_reference_deg")))
             reference = lambda _t: alpha_ref  # noqa: E731
