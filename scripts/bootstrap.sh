@@ -82,6 +82,15 @@ fi
 # Compiling from cold takes over a minute of CPU; a node that compiled on its first data
 # would stall its callbacks or outlast the hardware node's wait for subscribers. Numba keeps
 # the cache beside the sources (__pycache__) and reloads it in well under a second.
+# Numba checks a cached function against its own source file only: a caller whose file did
+# not change keeps the machine code of a callee that did (an edited kernel, other fast-math
+# flags). So when any source that uses numba changes, every cache file goes first.
+JIT_HASH="$(cd "$ROOT" && grep -rl --include='*.py' numba src | sort | xargs cat | sha256sum | cut -c1-32)"
+if [[ "$(cat "$VENV/.tplat-jit-sources" 2>/dev/null)" != "$JIT_HASH" ]]; then
+  find "$ROOT/src" -path '*/__pycache__/*' \( -name '*.nbi' -o -name '*.nbc' \) -delete
+  rm -f "$VENV/.tplat-kernels"  # and they are compiled again below
+  echo "$JIT_HASH" > "$VENV/.tplat-jit-sources"
+fi
 KERN_HASH="$(cd "$ROOT" && find src -name '*.py' -not -path '*/ros/*' | sort | xargs cat scripts/warm_kernels.py | sha256sum | cut -c1-32)"
 if [[ "$(cat "$VENV/.tplat-kernels" 2>/dev/null)" != "$KERN_HASH" ]]; then
   log "compiling the numba kernels into their cache (first run: ~1 min)"

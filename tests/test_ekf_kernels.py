@@ -1,0 +1,155 @@
+"""The EKF's written-out kernels (issue 12) against the generic code and numpy.
+
+EKF2's step has a path of its own: the fused lengths-and-Jacobian kernel (5.9), the generated
+RK4 covariance transition (5.6b) for A = [[0, I], [A_lo]], the update (5.8) without C's zero
+columns, and the reduced model's f and A compiled with fast-math flags. The sdirk
+prediction's covariance uses one LU factorisation of I - h A. Each is held here to the generic
+loops or to numpy.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from tplat_sensing.estimators import ekf
+from tplat_sensing.models import _generated
+from tplat_sensing.models.kernels import FAST_MATH_KERNELS, kernels
+
+RNG = np.random.default_rng(12)
+
+
+def random_states(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """EKF2 states [q_x, alpha, q_x_dot, alpha_dot] around both wells, and inputs u = v^2."""
+    x = np.column_stack([
+        RNG.uniform(-8e-3, 8e-3, n), RNG.choice([-1.0, 1.0], n) * RNG.uniform(0.05, 0.6, n),
+        RNG.normal(0, 0.02, n), RNG.normal(0, 2.0, n),
+    ])  # fmt: skip
+    return x, RNG.uniform(0, 3000.0, (n, 2)) ** 2
+
+
+def random_covariance(n: int) -> np.ndarray:
+    scale = np.array([1e-5, 1e-3, 1e-3, 0.1, 1e-5, 1e-3][:n])
+    m = RNG.normal(size=(n, n + 2))
+    return (m @ m.T) * np.outer(scale, scale)
+
+
+def test_fused_lengths_and_jacobian_equal_the_separate_kernels(genb):
+    p = genb.to_vector()
+    x, _ = random_states(50)
+    for r in x[:, :2]:
+        z, C = np.empty(2), np.empty((2, 2))
+        kernels.reduced_lengths_jacobian(r, p, z, C)
+        z0, C0 = np.empty(2), np.empty((2, 2))
+        kernels.reduced_lengths(r, p, z0)
+        kernels.reduced_length_jacobian(r, p, C0)
+        np.testing.assert_allclose(z, z0, rtol=1e-14)
+        np.testing.assert_allclose(C, C0, rtol=1e-12, atol=1e-14 * np.abs(C0).max())
+
+
+def test_fast_math_kernels_stay_within_the_rounding_of_the_generated_code(genb):
+    """f and A compiled with FAST_MATH against the same generated code run by Python, on 200 states.
+
+    The tolerance is relative to the force scale max |f[2:]| (f is a difference of forces that
+    cancel; without the flags the compiled f already differs by 8e-12 of it), and per column of A.
+    """
+    if not kernels.jitted:
+        pytest.skip("TPLAT_NO_JIT set: nothing compiled to compare")
+    assert {"reduced_rhs", "reduced_rhs_jacobian"} <= set(FAST_MATH_KERNELS)
+    p, w = genb.to_vector(), np.zeros(3)
+    x, u = random_states(200)
+    worst_f = worst_a = 0.0
+    for xi, ui in zip(x, u, strict=True):
+        f1, A1, f2, A2, f3 = np.empty(4), np.empty((4, 4)), np.empty(4), np.empty((4, 4)), np.empty(4)
+        kernels.reduced_rhs_jacobian(xi, ui, w, p, f1, A1)
+        kernels.reduced_rhs(xi, ui, w, p, f3)
+        _generated.reduced_rhs_jacobian(xi, ui, w, p, f2, A2)
+        scale = np.abs(f2[2:]).max()
+        worst_f = max(worst_f, np.abs(f1 - f2).max() / scale, np.abs(f3 - f2).max() / scale)
+        worst_a = max(worst_a, np.max(np.abs(A1 - A2) / np.abs(A2).max(axis=0)))
+        np.testing.assert_array_equal(A1[:2], [[0, 0, 1, 0], [0, 0, 0, 1]])  # the structure the covariance uses
+    assert worst_f < 1e-9 and worst_a < 1e-10, (worst_f, worst_a)
+
+
+def test_generated_rk4_covariance_equals_the_loop_version():
+    """second_order_rk4_covariance reads only A's lower rows and equals _rk4_covariance to rounding."""
+    for _ in range(20):
+        A = np.zeros((4, 4))
+        A[0, 2] = A[1, 3] = 1.0
+        A[2:] = RNG.normal(size=(2, 4)) * [[3e3, 40.0, 5.0, 0.3], [2e5, 1.4e3, 300.0, 20.0]]
+        P, Sf = random_covariance(4), 10.0 ** RNG.uniform(-9, -1, 4)
+        h = RNG.choice([1e-3, 5e-4, 2e-3])
+        P_loop = P.copy()
+        ekf._rk4_covariance(A, P_loop, Sf, h, np.empty((7, 4, 4)))
+        A_poisoned = A.copy()
+        A_poisoned[:2] = np.nan  # the generated transition knows them: [0, I]
+        P_gen = P.copy()
+        kernels.second_order_rk4_covariance(A_poisoned, P_gen, Sf, h)
+        d = np.sqrt(np.outer(np.diag(P_loop), np.diag(P_loop)))
+        assert np.max(np.abs(P_gen - P_loop) / d) < 1e-13
+        np.testing.assert_array_equal(P_gen, P_gen.T)
+
+
+def joseph_update(x, P, z, h, C, Sh):
+    S = C @ P @ C.T + np.diag(Sh)
+    K = P @ C.T @ np.linalg.inv(S)
+    y = z - h
+    L = np.eye(len(x)) - K @ C
+    return x + K @ y, L @ P @ L.T + K @ np.diag(Sh) @ K.T, float(y @ np.linalg.solve(S, y))
+
+
+def test_reduced_update_equals_the_joseph_form(genb):
+    """EKF2's written-out update against (5.8) in numpy; gated and robust branches too."""
+    p = genb.to_vector()
+    Sh = np.array([2e-10, 3e-10])
+    xs, _ = random_states(30)
+    ws = ekf.workspace(4)
+    for x0 in xs:
+        P0 = random_covariance(4)
+        h, Cr = np.empty(2), np.empty((2, 2))
+        kernels.reduced_lengths_jacobian(x0, p, h, Cr)
+        C = np.zeros((2, 4))
+        C[:, :2] = Cr
+        z = h + RNG.normal(0, 3e-5, 2)
+        x_ref, P_ref, nis_ref = joseph_update(x0, P0, z, h, C, Sh)
+        x, P = x0.copy(), P0.copy()
+        nis = ekf.update(0, x, P, z, p, Sh, 1e30, ws)
+        assert nis == pytest.approx(nis_ref, rel=1e-9)
+        np.testing.assert_allclose(x, x_ref, rtol=0, atol=1e-12 * np.abs(x_ref).max())
+        d = np.sqrt(np.outer(np.diag(P_ref), np.diag(P_ref)))
+        assert np.max(np.abs(P - P_ref) / d) < 1e-9
+        np.testing.assert_array_equal(P, P.T)
+        gate = nis_ref / 2  # beyond the gate: rejected, nothing changes
+        x, P = x0.copy(), P0.copy()
+        assert ekf.update(0, x, P, z, p, Sh, gate, ws) == pytest.approx(nis_ref, rel=1e-9)
+        np.testing.assert_array_equal(x, x0)
+        np.testing.assert_array_equal(P, P0)
+        x, P = x0.copy(), P0.copy()  # robust: used with S_h scaled by NIS / gate
+        ekf.update(0, x, P, z, p, Sh, gate, ws, True)
+        x_rob, P_rob, _ = joseph_update(x0, P0, z, h, C, Sh * nis_ref / gate)
+        np.testing.assert_allclose(x, x_rob, rtol=0, atol=1e-9 * np.abs(x_rob).max())
+        assert np.max(np.abs(P - P_rob) / np.sqrt(np.outer(np.diag(P_rob), np.diag(P_rob)))) < 1e-7
+
+
+@pytest.mark.parametrize("model", [0, 1])
+def test_sdirk_prediction_covariance_is_the_implicit_euler_transition(genb, model):
+    """P+ = (I - h A)^-1 (P + h S_f) (I - h A)^-T, from one LU of I - h A; EKF2's x by that LU too."""
+    p, w = genb.to_vector(), np.zeros(3)
+    n = 4 if model == 0 else 6
+    x_r, u = random_states(10)
+    h = 1e-3
+    ws = ekf.workspace(n)
+    for xr, uk in zip(x_r, u, strict=True):
+        x0 = xr if model == 0 else np.array([xr[0], -2e-4, xr[1], xr[2], 0.0, xr[3]])
+        f, A = np.empty(n), np.empty((n, n))
+        (kernels.reduced_rhs_jacobian if model == 0 else kernels.full_rhs_jacobian)(x0, uk, w, p, f, A)
+        P0, Sf = random_covariance(n), 10.0 ** RNG.uniform(-9, -1, n)
+        x, P = x0.copy(), P0.copy()
+        assert ekf.predict(model, 3, x, P, uk, p, Sf, h, 1e-6, ws) == 1
+        Phi = np.linalg.inv(np.eye(n) - h * A)
+        P_ref = Phi @ (P0 + h * np.diag(Sf)) @ Phi.T
+        d = np.sqrt(np.outer(np.diag(P_ref), np.diag(P_ref)))
+        assert np.max(np.abs(P - P_ref) / d) < 1e-10
+        np.testing.assert_array_equal(P, P.T)
+        if model == 0:
+            np.testing.assert_allclose(x, x0 + np.linalg.solve(np.eye(n) - h * A, h * f), rtol=1e-12, atol=1e-15)
