@@ -16,14 +16,17 @@ Prediction (5.6) over one update interval h:
 * ``rk4``: classic RK4 on x; P through the RK4 transition Phi of the linearisation
   at the prior, P+ = Phi P Phi^T + Q_d (:func:`_rk4_covariance`: RK4 on the
   variational equation; RK4 on (5.6b) itself loses definiteness at 1 kHz). One
-  f + A and three f evaluations per step.
+  f + A and three f evaluations per step. EKF2 has a written-out path
+  (:func:`_predict_reduced_rk4`, :func:`_update_reduced`: generated covariance
+  transition, fused lengths and C, fast-math f and A; the same filter to rounding).
 * ``rk45``: Dormand-Prince 5(4) on x and P together (P rides on the same stages),
   with error control on both (``rk45_tol``; P's error relative to sqrt(P_ii P_mm)).
   Sub-steps are taken as the error estimate demands (sec. 5.2.4).
 * ``sdirk``: for stiff dynamics (EKF3 at 1 kHz, beyond the thesis, which needed
   RK4 at 25.6 kHz): x by the L-stable SDIRK3 of :mod:`tplat_sensing.models.stiff`
   (full model only). P by the implicit-Euler transition Phi = (I - h A)^-1, so
-  P+ = Phi (P + h S_f) Phi^T, which is stable for any step.
+  P+ = Phi (P + h S_f) Phi^T, which is stable for any step (from one LU of I - h A,
+  without forming Phi).
 
 Update (5.8): Joseph form (5.8c). The innovation is gated by its normalised
 squared value (NIS) against ``gate``: a rejected measurement changes neither x
@@ -45,7 +48,7 @@ from numpy.typing import NDArray
 
 from tplat_sensing.flags import EkfFlag
 from tplat_sensing.models.kernels import kernels
-from tplat_sensing.models.stiff import STATE_SCALE, sdirk3_step
+from tplat_sensing.models.stiff import STATE_SCALE, lu_factor, lu_solve, sdirk3_step, sdirk3_step_linearised
 
 F64 = NDArray[np.float64]
 
@@ -78,10 +81,10 @@ _red_fA = kernels.reduced_rhs_jacobian
 _full_fA = kernels.full_rhs_jacobian
 _red_f = kernels.reduced_rhs
 _full_f = kernels.full_rhs
-_red_h = kernels.reduced_lengths
-_red_C = kernels.reduced_length_jacobian
 _full_h = kernels.full_lengths
 _full_C = kernels.full_length_jacobian
+_red_hC = kernels.reduced_lengths_jacobian
+_red_rk4_cov = kernels.second_order_rk4_covariance
 
 # Dormand-Prince 5(4) tableau
 _DP_C = np.array([0.0, 1 / 5, 3 / 10, 4 / 5, 8 / 9, 1.0, 1.0])
@@ -228,6 +231,7 @@ class Workspace(NamedTuple):
     PCt: F64  # (n, 2) P C^T
     T1: F64  # (n, n) scratch: Joseph form (5.8), the definiteness check
     T2: F64  # (n, n) scratch: Joseph form (5.8)
+    piv: NDArray[np.int64]  # (n,) pivots of the LU factors of I - h A (sdirk)
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -235,7 +239,7 @@ def workspace(n: int) -> Workspace:
     """The :class:`Workspace` for n states."""
     return Workspace(np.empty(n), np.empty((n, n)), np.empty((7, n)), np.empty((7, n, n)), np.empty(n),
                      np.empty((n, n)), np.empty(n), np.zeros(3), np.empty(2), np.empty((2, n)), np.empty((n, 2)),
-                     np.empty((n, n)), np.empty((n, n)))  # fmt: skip
+                     np.empty((n, n)), np.empty((n, n)), np.zeros(n, np.int64))  # fmt: skip
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -248,10 +252,40 @@ def _substeps(x: F64, u: F64, w: F64, p: F64, h: float, n_sub: int) -> bool:
 
 
 @numba.njit(cache=True, error_model="numpy")
+def _predict_reduced_rk4(x: F64, P: F64, u: F64, p: F64, Sf: F64, h: float, f: F64, A: F64, kx: F64, xs: F64,
+                         w: F64) -> None:  # fmt: skip
+    """EKF2's RK4 prediction, the ``rk4`` branch of :func:`predict` for the reduced model written out.
+
+    The same arithmetic on x; P by the generated straight-line transition
+    (``second_order_rk4_covariance``, for the reduced model's A = [[0, I], [A_lo]]), which
+    agrees with :func:`_rk4_covariance` to rounding (1e-16 relative) at a third of its cost:
+    the loop version's 4x4 products over runtime bounds were half of the prediction's time
+    after f and A (``tests/test_ekf_kernels.py``, design notes sec. 5).
+    """
+    k1, k2, k3 = kx[0], kx[1], kx[2]
+    _red_fA(x, u, w, p, k1, A)
+    for i in range(4):
+        xs[i] = x[i] + h * 0.5 * k1[i]
+    _red_f(xs, u, w, p, k2)
+    for i in range(4):
+        xs[i] = x[i] + h * 0.5 * k2[i]
+    _red_f(xs, u, w, p, k3)
+    for i in range(4):
+        xs[i] = x[i] + h * k3[i]
+    _red_f(xs, u, w, p, f)
+    for i in range(4):
+        x[i] += h / 6.0 * (k1[i] + 2 * k2[i] + 2 * k3[i] + f[i])
+    _red_rk4_cov(A, P, Sf, h)
+
+
+@numba.njit(cache=True, error_model="numpy")
 def predict(
     model: int, integ: int, x: F64, P: F64, u: F64, p: F64, Sf: F64, h: float, rk45_tol: float, ws: Workspace
 ) -> int:
     """Integrate (5.6a)-(5.6b) over h in place; returns the number of sub-steps (or -1 on failure)."""
+    if model == 0 and integ == 1:
+        _predict_reduced_rk4(x, P, u, p, Sf, h, ws.f, ws.A, ws.kx, ws.x_stage, ws.w)
+        return 1
     n = x.shape[0]
     f, A, kx, kP, xs, Ps, x5, w = ws.f, ws.A, ws.kx, ws.kP, ws.x_stage, ws.P_stage, ws.x5, ws.w
     if integ == 0:  # forward Euler
@@ -340,30 +374,54 @@ def predict(
         return steps
     # integ == 3: SDIRK3 for x (full model), implicit-Euler transition for P
     _fA(model, x, u, w, p, f, A)
-    M = np.eye(n) - h * A
+    lu, piv, v = ws.T1, ws.piv, xs
+    for i in range(n):  # M = I - h A, factorised once for x (reduced model) and P
+        for j in range(n):
+            lu[i, j] = -h * A[i, j]
+        lu[i, i] += 1.0
+    if not lu_factor(lu, piv):
+        return -1
     if model == 1:
         # a step whose Newton iteration fails (fast snap-through near alpha = 0) is
-        # retried as 4, then 16 sub-steps, as the plant does
+        # retried as 4, then 16 sub-steps, as the plant does. The first try reuses f and A.
         for i in range(n):
             x5[i] = x[i]
+            v[i] = f[i]
+        ok = sdirk3_step_linearised(x, u, w, p, h, STATE_SCALE, v, A) >= 0
         n_sub = 1
-        while sdirk3_step(x, u, w, p, h / n_sub, STATE_SCALE) < 0 or not _substeps(x, u, w, p, h, n_sub):
+        while not ok:
             for i in range(n):
                 x[i] = x5[i]
             n_sub *= 4
             if n_sub > 16:
                 return -1
-    else:  # the reduced model is not stiff: one linearised backward-Euler step
-        dx = np.linalg.solve(M, h * f)
+            ok = sdirk3_step(x, u, w, p, h / n_sub, STATE_SCALE) >= 0 and _substeps(x, u, w, p, h, n_sub)
+    else:  # the reduced model is not stiff: one linearised backward-Euler step, x += M^-1 h f
         for i in range(n):
-            x[i] += dx[i]
-    Phi = np.linalg.inv(M)
+            v[i] = h * f[i]
+        lu_solve(lu, piv, v)
+        for i in range(n):
+            x[i] += v[i]
+    # P+ = Phi (P + h S_f) Phi^T with Phi = M^-1: X = Phi (P + h S_f) column by column, then
+    # row i of P+ = Phi X[i]^T; symmetrised
     for i in range(n):
         P[i, i] += h * Sf[i]
-    Pn = Phi @ P @ Phi.T
+    X, Y = Ps, kP[0]
+    for j in range(n):
+        for i in range(n):
+            v[i] = P[i, j]
+        lu_solve(lu, piv, v)
+        for i in range(n):
+            X[i, j] = v[i]
     for i in range(n):
         for j in range(n):
-            P[i, j] = Pn[i, j]
+            v[j] = X[i, j]
+        lu_solve(lu, piv, v)
+        for j in range(n):
+            Y[i, j] = v[j]
+    for i in range(n):
+        for j in range(i, n):
+            P[i, j] = P[j, i] = 0.5 * (Y[i, j] + Y[j, i])
     return 1
 
 
@@ -375,18 +433,68 @@ def measure(model: int, x: F64, p: F64, z_pred: F64, C: F64) -> None:
         for j in range(n):
             C[i, j] = 0.0
     if model == 0:
-        _red_h(x[:2], p, z_pred)
-        _red_C(x[:2], p, C[:, :2])
+        _red_hC(x, p, z_pred, C)  # reads x[0], x[1]; writes C[:, :2]
     elif model == 1:
         _full_h(x[:3], p, z_pred)
         _full_C(x[:3], p, C[:, :3])
     else:  # EKF2 augmented: z = l_DE(q(r)) + b
-        _red_h(x[:2], p, z_pred)
-        _red_C(x[:2], p, C[:, :2])
+        _red_hC(x, p, z_pred, C)
         z_pred[0] += x[6]
         z_pred[1] += x[7]
         C[0, 6] = 1.0
         C[1, 7] = 1.0
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _update_reduced(x: F64, P: F64, z: F64, Sh: F64, gate: float, robust: bool, p: F64, zp: F64, C: F64, K: F64,
+                    T: F64) -> float:  # fmt: skip
+    """:func:`update` for EKF2, written out for its C = [C_r, 0] (the lengths depend on r only).
+
+    The same Joseph form (5.8c) without the products by C's zero columns: with G = K C_r,
+    (I - K C) P = P - G P[:2], and that times (I - K C)^T subtracts G's columns again.
+    """
+    _red_hC(x, p, zp, C)
+    c00, c01, c10, c11 = C[0, 0], C[0, 1], C[1, 0], C[1, 1]
+    y0, y1 = z[0] - zp[0], z[1] - zp[1]
+    for i in range(4):  # P C^T
+        K[i, 0] = P[i, 0] * c00 + P[i, 1] * c01
+        K[i, 1] = P[i, 0] * c10 + P[i, 1] * c11
+    sh0, sh1 = Sh[0], Sh[1]
+    s00 = sh0 + c00 * K[0, 0] + c01 * K[1, 0]
+    s01 = c00 * K[0, 1] + c01 * K[1, 1]
+    s11 = sh1 + c10 * K[0, 1] + c11 * K[1, 1]
+    det = s00 * s11 - s01 * s01
+    if not det > 0.0:
+        return math.inf
+    i00, i01, i11 = s11 / det, -s01 / det, s00 / det
+    nis = y0 * (i00 * y0 + i01 * y1) + y1 * (i01 * y0 + i11 * y1)
+    if not nis <= gate:  # also rejects a NaN innovation
+        if not (robust and math.isfinite(nis)):
+            return nis if math.isfinite(nis) else math.inf
+        sc = nis / gate
+        s00 += sh0 * sc - sh0
+        s11 += sh1 * sc - sh1
+        sh0, sh1 = sh0 * sc, sh1 * sc
+        det = s00 * s11 - s01 * s01
+        i00, i01, i11 = s11 / det, -s01 / det, s00 / det
+    for i in range(4):  # K = P C^T S^-1, x += K y
+        k0 = K[i, 0] * i00 + K[i, 1] * i01
+        k1 = K[i, 0] * i01 + K[i, 1] * i11
+        K[i, 0], K[i, 1] = k0, k1
+        x[i] += k0 * y0 + k1 * y1
+    for i in range(4):  # T = (I - K C) P, with G = K C_r: T = P - G P[:2]
+        g0 = K[i, 0] * c00 + K[i, 1] * c10
+        g1 = K[i, 0] * c01 + K[i, 1] * c11
+        for j in range(4):
+            T[i, j] = P[i, j] - g0 * P[0, j] - g1 * P[1, j]
+    for j in range(4):  # P = T (I - K C)^T + K S_h K^T
+        g0 = K[j, 0] * c00 + K[j, 1] * c10
+        g1 = K[j, 0] * c01 + K[j, 1] * c11
+        for i in range(j + 1):
+            v = T[i, j] - T[i, 0] * g0 - T[i, 1] * g1 + K[i, 0] * sh0 * K[j, 0] + K[i, 1] * sh1 * K[j, 1]
+            P[i, j] = v
+            P[j, i] = v
+    return nis
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -398,6 +506,8 @@ def update(
     With ``robust`` a measurement beyond the gate is not rejected but used with S_h
     scaled by NIS / gate (a bounded correction; re-acquisition after a run of rejections).
     """
+    if model == 0:
+        return _update_reduced(x, P, z, Sh, gate, robust, p, ws.z_pred, ws.C, ws.PCt, ws.T2)
     n = x.shape[0]
     zp, C, PCt, T1, T2 = ws.z_pred, ws.C, ws.PCt, ws.T1, ws.T2
     measure(model, x, p, zp, C)
@@ -467,11 +577,14 @@ def _is_pd(P: F64, L: F64, n_required: int) -> bool:
     and are left out.
     """
     n = P.shape[0]
+    inv = L[n - 1]  # 1/sqrt(P_ii) in L's last row, which the factorisation writes last
     for i in range(n):
         if i >= n_required and P[i, i] == 0.0:  # an inactive optional state (its row and column are zero)
+            inv[i] = 0.0
             continue
         if not (P[i, i] > 0.0 and math.isfinite(P[i, i])):
             return False
+        inv[i] = 1.0 / math.sqrt(P[i, i])
     for i in range(n):
         if i >= n_required and P[i, i] == 0.0:
             L[i, i] = 1.0
@@ -482,10 +595,10 @@ def _is_pd(P: F64, L: F64, n_required: int) -> bool:
                     return False
                 L[i, j] = 0.0
                 continue
-            d = math.sqrt(P[i, i] * P[j, j])
-            if not abs(P[i, j] - P[j, i]) <= 1e-12 * d:
+            c = inv[i] * inv[j]  # 1 / sqrt(P_ii P_jj)
+            if not abs(P[i, j] - P[j, i]) * c <= 1e-12:
                 return False
-            s = P[i, j] / d
+            s = P[i, j] * c
             for k in range(j):
                 s -= L[i, k] * L[j, k]
             if i == j:
@@ -562,13 +675,14 @@ def run(model: int, integ: int, x: F64, P: F64, z: F64, u: F64, valid: NDArray[n
     reacquiring = mem[MEM_REACQUIRING] != 0.0
     reacquire_after = REACQUIRE_AFTER
     stop = z.shape[0]
+    plausible = state_plausible(model, x)
     for k in range(k_start, z.shape[0]):
         fl = 0
         uk = u[k]
         if not (math.isfinite(uk[0]) and math.isfinite(uk[1])):
             uk = zero2
             fl |= FLAG_INVALID
-        if not state_plausible(model, x) or predict(model, integ, x, P, uk, p, Sf, h, rk45_tol, ws) < 0:
+        if not plausible or predict(model, integ, x, P, uk, p, Sf, h, rk45_tol, ws) < 0:
             flags[k] = fl | FLAG_FAILED | FLAG_DIVERGED
             stop = k
             break
@@ -594,7 +708,7 @@ def run(model: int, integ: int, x: F64, P: F64, z: F64, u: F64, valid: NDArray[n
                 reacquiring = False
         else:
             fl |= FLAG_INVALID
-        finite = state_plausible(model, x)
+        plausible = state_plausible(model, x)  # also the next step's precondition
         if not _is_pd(P, ws.T1, 4 if model == EKF2_AUGMENTED else n):
             # P lost definiteness: the prediction failed numerically (an explicit integrator
             # past its stability limit, e.g. EKF3 with rk4 at 1 kHz). Nothing of this step is
@@ -605,7 +719,7 @@ def run(model: int, integ: int, x: F64, P: F64, z: F64, u: F64, valid: NDArray[n
             nis_sum += nis_c - window[nis_count % div_window]
             window[nis_count % div_window] = nis_c
             nis_count += 1
-        if not finite or (fl & FLAG_FAILED) or (nis_count >= div_window and nis_sum / div_window > div_nis):
+        if not plausible or (fl & FLAG_FAILED) or (nis_count >= div_window and nis_sum / div_window > div_nis):
             flags[k] = fl | FLAG_DIVERGED
             stop = k
             break

@@ -15,6 +15,9 @@ Generated functions (p = parameter vector in the order of ``PARAM_NAMES``):
 * reduced model (4.26), xi = [r, r_dot]: reduced_q, reduced_lengths,
   reduced_length_jacobian, reduced_potential, reduced_gradient,
   reduced_hessian, reduced_rhs, reduced_rhs_jacobian
+* fused for the EKF2 step (5.6)-(5.9): reduced_lengths_jacobian (h and C in one
+  pass) and second_order_rk4_covariance (the RK4 covariance transition of any
+  4-state second-order system, A = [[0, I], [A_lo]], written out in scalars)
 """
 
 from __future__ import annotations
@@ -168,6 +171,54 @@ class _Emitter:
         self.chunks.append("\n".join(lines) + "\n")
 
 
+def rk4_covariance_function(n: int = 4) -> str:
+    """Source of ``second_order_rk4_covariance(A, P, Sf, h)``: P <- Phi P Phi^T + Q_d in place.
+
+    The same transition as ``ekf._rk4_covariance`` (RK4 on the variational equation of (5.6a),
+    Q_d by Simpson's rule; see there), for x = [r, r_dot] whose A = df/dx is [[0, I], [A_lo]]:
+    only A's lower n/2 rows are read. Phi P Phi^T + h/6 (S_f + 4 Phi(h/2) S_f Phi(h/2)^T
+    + Phi S_f Phi^T) is regrouped as Phi (P + h/6 S_f) Phi^T + 2h/3 Phi(h/2) S_f Phi(h/2)^T
+    + h/6 S_f, and printed as straight-line scalar code (S_f diagonal, P symmetric).
+    """
+    m = n // 2
+    h = sp.Symbol("h", real=True)
+    A = sp.zeros(n, n)
+    lower = []
+    for i in range(m):
+        A[i, m + i] = 1
+    for i in range(m, n):
+        for j in range(n):
+            A[i, j] = sp.Symbol(f"a{i}{j}", real=True)
+            lower.append((A[i, j], f"A[{i}, {j}]"))
+    P = sp.zeros(n, n)
+    upper = [(i, j) for i in range(n) for j in range(i, n)]
+    for i, j in upper:
+        P[i, j] = P[j, i] = sp.Symbol(f"p{i}{j}", real=True)
+    sf = sp.diag(*[sp.Symbol(f"s{i}", real=True) for i in range(n)])
+    B = h * A
+    B2 = B * B
+    B3 = B * B2
+    B4 = B * B3
+    eye = sp.eye(n)
+    phi = eye + B + B2 / 2 + B3 / 6 + B4 / 24
+    phi_half = eye + B / 2 + B2 / 8 + B3 / 48 + B4 / 384
+    new = phi * (P + h / 6 * sf) * phi.T + 2 * h / 3 * phi_half * sf * phi_half.T + h / 6 * sf
+    repl, reduced = sp.cse([new[i, j] for i, j in upper], symbols=sp.numbered_symbols("c"), order="none")
+    printer = PythonCodePrinter({"standard": "python3"})
+    doc = (f"P <- Phi P Phi^T + Q_d, the RK4 covariance transition of (5.6b) for {n} states with "
+           "A = [[0, I], [A_lo]]; in place.")  # fmt: skip
+    lines = ["def second_order_rk4_covariance(A, P, Sf, h):", f'    """{doc}"""']
+    lines += [f"    {sym} = {ref}" for sym, ref in lower]
+    lines += [f"    p{i}{j} = P[{i}, {j}]" for i, j in upper]
+    lines += [f"    s{i} = Sf[{i}]" for i in range(n)]
+    lines += [f"    {sym} = {printer.doprint(e)}" for sym, e in repl]
+    for (i, j), e in zip(upper, reduced, strict=True):
+        lines.append(f"    P[{i}, {j}] = {printer.doprint(e)}")
+        if i != j:
+            lines.append(f"    P[{j}, {i}] = P[{i}, {j}]")
+    return "\n".join(lines) + "\n"
+
+
 def generate() -> str:
     """Derive all kernels and return the module source."""
     m = _Model()
@@ -205,6 +256,13 @@ def generate() -> str:
         xia + ua + wa,
         [("f_out", m.f_red), ("jac_out", m.f_red.jacobian(m.x_red))],
     )
+    em.function(
+        "reduced_lengths_jacobian",
+        "zeta = l_DE(q(r)) of (4.26) and C = d zeta/dr of (5.9) in one pass; out (2,), jac_out (2, 2).",
+        ra,
+        [("out", m.lengths_r), ("jac_out", m.lengths_r.jacobian(m.r))],
+    )
+    em.chunks.append(rk4_covariance_function(4))
     body = "\n\n".join(em.chunks)
     digest = hashlib.sha256(body.encode()).hexdigest()[:16]
     header = (

@@ -22,7 +22,7 @@ from numpy.typing import ArrayLike, NDArray
 from tplat_sensing.models import _generated
 from tplat_sensing.params import TPlatformParams
 
-__all__ = ["KERNEL_NAMES", "kernels", "ModelKernels"]
+__all__ = ["FAST_MATH", "FAST_MATH_KERNELS", "KERNEL_NAMES", "kernels", "ModelKernels"]
 
 F64 = NDArray[np.float64]
 
@@ -31,7 +31,20 @@ KERNEL_NAMES = (
     "full_rhs", "full_rhs_jacobian",
     "reduced_q", "reduced_lengths", "reduced_length_jacobian", "reduced_potential",
     "reduced_gradient", "reduced_hessian", "reduced_rhs", "reduced_rhs_jacobian",
+    "reduced_lengths_jacobian", "second_order_rk4_covariance",
 )  # fmt: skip
+
+
+#: the kernels of EKF2's step (prediction (5.6) and update (5.8)-(5.9)), compiled with the
+#: floating-point reassociation, contraction (FMA) and reciprocal flags of :data:`FAST_MATH`.
+#: They are used by the estimators only; the simulator's plant and the equilibrium analysis
+#: keep IEEE evaluation order. Their results move at rounding level: the generated f already
+#: loses 1e-11 of its force scale to cancellation when compiled without the flags, and 4e-11 with
+#: them (``tests/test_tplatform.py``); EKF2 about 30 % faster (design notes sec. 5).
+FAST_MATH_KERNELS = ("reduced_rhs", "reduced_rhs_jacobian", "reduced_lengths_jacobian", "second_order_rk4_covariance")
+#: LLVM fast-math flags of :data:`FAST_MATH_KERNELS`: no ``nnan`` / ``ninf``, because the
+#: filter relies on NaN and inf propagating into its divergence checks
+FAST_MATH = frozenset({"contract", "arcp", "reassoc", "nsz"})
 
 
 def _compile() -> SimpleNamespace:
@@ -39,8 +52,11 @@ def _compile() -> SimpleNamespace:
         return SimpleNamespace(**{n: getattr(_generated, n) for n in KERNEL_NAMES}, jitted=False)
     import numba
 
-    jit = numba.njit(cache=True, fastmath=False, nogil=True, error_model="numpy")  # inf/nan, never an exception
-    return SimpleNamespace(**{n: jit(getattr(_generated, n)) for n in KERNEL_NAMES}, jitted=True)
+    def jit(name: str):  # error_model numpy: inf/nan, never an exception
+        fastmath = set(FAST_MATH) if name in FAST_MATH_KERNELS else False
+        return numba.njit(cache=True, fastmath=fastmath, nogil=True, error_model="numpy")(getattr(_generated, name))
+
+    return SimpleNamespace(**{n: jit(n) for n in KERNEL_NAMES}, jitted=True)
 
 
 #: Namespace of the compiled kernels (numba dispatchers; compiled lazily on first call).

@@ -38,7 +38,7 @@ STATE_SCALE = np.array([1e-9, 1e-12, 1e-9, 1e-7, 1e-9, 1e-6])
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _lu_factor(a: F64, piv: NDArray[np.int64]) -> bool:
+def lu_factor(a: F64, piv: NDArray[np.int64]) -> bool:
     """In-place LU factorisation with partial pivoting (small dense matrices)."""
     n = a.shape[0]
     for k in range(n):
@@ -63,8 +63,8 @@ def _lu_factor(a: F64, piv: NDArray[np.int64]) -> bool:
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _lu_solve(lu: F64, piv: NDArray[np.int64], b: F64) -> None:
-    """Solve in place with the factors of :func:`_lu_factor`."""
+def lu_solve(lu: F64, piv: NDArray[np.int64], b: F64) -> None:
+    """Solve in place with the factors of :func:`lu_factor`."""
     n = lu.shape[0]
     for k in range(n):
         p = piv[k]
@@ -87,7 +87,7 @@ def _stage(x_base: F64, y: F64, u: F64, w: F64, p: F64, hg: float, lu: F64, piv:
         _full_rhs(y, u, w, p, f)
         for i in range(6):
             r[i] = x_base[i] + hg * f[i] - y[i]
-        _lu_solve(lu, piv, r)
+        lu_solve(lu, piv, r)
         err = 0.0
         for i in range(6):
             y[i] += r[i]
@@ -108,16 +108,22 @@ def sdirk3_step(x: F64, u: F64, w: F64, p: F64, h: float, scale: F64) -> int:
     """
     f = np.empty(6)
     A = np.empty((6, 6))
+    _full_rhs_jacobian(x, u, w, p, f, A)
+    return sdirk3_step_linearised(x, u, w, p, h, scale, f, A)
+
+
+@numba.njit(cache=True, error_model="numpy")
+def sdirk3_step_linearised(x: F64, u: F64, w: F64, p: F64, h: float, scale: F64, f: F64, A: F64) -> int:
+    """:func:`sdirk3_step` given f(x) and A = df/dx at x (EKF3 has them already); f is overwritten."""
     lu = np.empty((6, 6))
     piv = np.zeros(6, dtype=np.int64)
     r = np.empty(6)
     hg = h * GAMMA
-    _full_rhs_jacobian(x, u, w, p, f, A)
     for i in range(6):
         for j in range(6):
             lu[i, j] = -hg * A[i, j]
         lu[i, i] += 1.0
-    if not _lu_factor(lu, piv):
+    if not lu_factor(lu, piv):
         return -1
     K = np.empty((3, 6))
     base = np.empty(6)
