@@ -232,6 +232,10 @@ def test_control_study_accepts_only_bistable_switchable_robots_and_summarises():
                                  "peak_push_deviation_deg": rms if c == "sensorless" else 2 * rms,
                                  "recovered_after_flip_s": 0.8 if ps != 8 else None, "safe_stops": 0,
                                  "max_voltage_v": 3000.0}  # fmt: skip
+        r["wells"] = {
+            "1": {"reachable_alpha_deg": [14.0, 14.0 + 10 * rms]},
+            "-1": {"reachable_alpha_deg": [-20.0, -10.0]},
+        }
         return r
 
     sm = summarise([row(5, 0.2), row(8, 0.4), row(9, 0.3), {"plant_seed": 3, "calibrated": False, "refused": "x"}])
@@ -241,6 +245,9 @@ def test_control_study_accepts_only_bistable_switchable_robots_and_summarises():
     assert sm["switches_missed"] == 3 and sm["uncommanded_switches"] == 0
     # robot 8 never came back after the flip: named, not dropped from the recovery figures unseen
     assert sm["not_back_after_flip"] == [8] and sm["recovered_after_flip_s"]["worst"] == 0.8
+    # the sine's well (positive): how much of it the controller reports reachable, the narrowest named
+    assert sm["track_sine_well_reachable_deg"]["median"] == pytest.approx(3.0)
+    assert sm["track_sine_well_reachable_deg"]["narrowest"] == pytest.approx(2.0)
 
 
 def test_run_with_a_controller_refuses_what_cannot_work_before_starting_anything():
@@ -341,30 +348,35 @@ def test_the_well_map_takes_measured_statics_only_inside_the_model_usable_range(
     assert json.loads(json.dumps(both.describe()))["1"]["statics"] == "camera"
 
 
-def test_the_angle_guard_lets_regulation_past_the_usable_range_only_inside_the_guard_angle():
-    from tplat_sensing.control import GUARD_MARGIN_DEG, GUARD_SPAN_DEG, WellMap
+def test_the_angle_guard_ends_the_reachable_angles_and_lets_regulation_past_the_usable_range_up_to_it():
+    from tplat_sensing.control import GUARD_MARGIN_DEG, WellMap
     from tplat_sensing.well_statics import WellStatics
 
     ideal = Calibration.load(reference_path("ideal"))
     params = ideal.apply_to(load_params("genb"), use_dynamics=True)
     model = WellMap(params)
     grid = tuple(float(v) for v in np.arange(-2000.0, 2001.0, 100.0))
-    leave_angle = math.radians(18.0)
+    leave_angle = math.radians(21.0)
     st = WellStatics({1: (grid, tuple(0.4 - 2e-5 * v for v in grid))}, {}, {1: (leave_angle, 2900.0)})
     ctrl = WellController(params, statics=st)
     well = ctrl.map.wells[1]
     lo, hi = well.usable()
     assert hi == min(model.wells[1].usable()[1], 2000.0) and well.guard is not None
     guard = leave_angle + math.radians(GUARD_MARGIN_DEG)
-    assert ctrl._limits(well, guard + math.radians(5.0)) == (lo, 2900.0)  # far inside: up to where it left from
-    assert ctrl._limits(well, guard) == (lo, hi) == ctrl._limits(well, guard - math.radians(3.0))  # at / past it
-    half = ctrl._limits(well, guard + math.radians(GUARD_SPAN_DEG / 2))[1]
+    # the map goes on to 0.4 - 2e-5 * 2000 rad = 20.6 deg, beyond the guard: the reachable angles end at the guard
+    assert 0.4 - 2e-5 * hi < guard
+    assert well.reachable_alpha() == pytest.approx((guard, 0.4 - 2e-5 * lo))
+    assert ctrl._reference_in(well, math.radians(15.0)) == pytest.approx(guard)  # the reference is held there
+    assert ctrl._limits(well, guard + math.radians(5.0)) == (lo, 2900.0)  # inside: up to where it left from
+    assert ctrl._limits(well, guard) == (lo, 2900.0)  # at the guard still all of it
+    assert ctrl._limits(well, leave_angle) == (lo, hi) == ctrl._limits(well, leave_angle - math.radians(3.0))
+    half = ctrl._limits(well, guard - math.radians(GUARD_MARGIN_DEG / 2))[1]
     assert half == pytest.approx(0.5 * (hi + 2900.0))  # continuous in between
     assert ctrl.map.wells[-1].guard is None and ctrl.map.wells[-1].source == "model"
-    # in the loop: a reference beyond the usable range, the platform far inside the guard: the command goes past
-    # the usable range; once alpha is at the guard it is back inside it (the integrator does not wind up beyond)
+    # in the loop: a reference beyond the guard is held at the guard; the platform far inside it: the command goes
+    # past the usable range; once alpha is past the leave angle it is back inside it (no wind-up beyond)
     t, v = 0.0, []
-    for alpha in [guard + math.radians(4.0)] * 400 + [guard - math.radians(0.2)] * 400:
+    for alpha in [guard + math.radians(4.0)] * 400 + [leave_angle - math.radians(0.2)] * 400:
         t += 0.005
         ctrl.update(t, Estimate(t=t, alpha=alpha, alpha_dot=0.0), math.radians(15.0))
         v.append(ctrl.state.dv)

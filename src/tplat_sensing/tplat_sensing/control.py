@@ -20,10 +20,14 @@ alpha and alpha_dot with the estimator's health and returns the DEA voltages.
 * **Angle guard** beyond the usable range: the hysteresis moves the Delta v at which a well ends by
   more than a kV (the reference robot on the realistic rig left its positive well from 2533 V when it
   had no history, from 1290 V after a cycle), the angle it leaves from by less than 1 deg (15.6
-  against 14.8 deg, 1 s before). So on the side that empties the well, regulation may go beyond the
-  usable range, up to the furthest Delta v the platform was measured to leave from, while alpha
-  stays inside the guard angle (``GUARD_MARGIN_DEG`` inside the most cautious measured leave angle);
-  the extra Delta v shrinks continuously to 0 over the last ``GUARD_SPAN_DEG`` before the guard.
+  against 14.8 deg, 1 s before). So the guard is an angle: ``GUARD_MARGIN_DEG`` inside the most
+  cautious measured leave angle. The well's reachable angles end there on the leaving side (the
+  reference is clipped to it), and on that side regulation may go beyond the usable range, up to the
+  furthest Delta v the platform was measured to leave from; only if alpha passes the guard does the
+  extra Delta v shrink, continuously, to 0 at the leave angle. (Until stop 25 the extra shrank to 0
+  over the last 1 deg *before* the guard while the reachable angles went on past it: a robot whose
+  platform, without history, needs more than the usable Delta v to reach the guard sat there, short
+  of a reference it could not reach, 1.7 deg off on ``track_sine``.)
 * **Regulation** within a well: feed-forward Delta v = alpha^-1(alpha_ref) from the map,
   plus PI feedback on the alpha error with a derivative term on alpha_dot; the PI's
   integrator stops when the command is at the well's Delta v limits (anti-windup).
@@ -71,8 +75,7 @@ if TYPE_CHECKING:
 F64 = NDArray[np.float64]
 
 WELL_MARGIN_V = 250.0  # [V] regulation stays this far inside a well's Delta v range
-GUARD_MARGIN_DEG = 0.5  # the guard angle lies this far inside the most cautious measured leave angle ...
-GUARD_SPAN_DEG = 1.0  # ... and the Delta v beyond the usable range shrinks to 0 over this much alpha towards it
+GUARD_MARGIN_DEG = 0.5  # the guard angle lies this far inside the most cautious measured leave angle
 SWITCH_V = 3000.0  # [V] |Delta v| applied to leave a well
 SWITCH_TIMEOUT_S = 3.0  # an attempt runs at least this long ...
 SWITCH_STALL_S = 1.0  # ... and then until alpha has made no progress towards the target well for this long
@@ -126,10 +129,18 @@ class Well:
         return lo, hi
 
     def reachable_alpha(self) -> tuple[float, float]:
+        """The angles regulation holds: the map's over the usable range, and with a guard, from the guard
+        angle on the leaving side (the map's angles beyond it lie on another branch of the hysteresis)."""
         if self._reach is None:
             lo, hi = self.usable()
             a = np.interp([lo, hi], self.dv, self.alpha)
-            self._reach = (float(min(a)), float(max(a)))
+            lo_a, hi_a = float(min(a)), float(max(a))
+            if self.guard is not None:
+                if self.side > 0:
+                    lo_a = min(max(lo_a, self.guard[0]), hi_a)
+                else:
+                    hi_a = max(min(hi_a, self.guard[0]), lo_a)
+            self._reach = (lo_a, hi_a)
         return self._reach
 
     def feed_forward(self, alpha_ref: float) -> float:
@@ -426,14 +437,15 @@ class WellController:
         return dv_to_voltages(dv)
 
     def _limits(self, well: Well, alpha: float) -> tuple[float, float]:
-        """The Delta v range of regulation: the usable one, and on the side that empties the well, while alpha is
-        inside the guard angle, up to the furthest Delta v the platform was measured to leave from, by the fraction
-        of GUARD_SPAN_DEG that alpha lies inside the guard (0 at the guard: a continuous limit, no chatter)."""
+        """The Delta v range of regulation: the usable one, and on the side that empties the well up to the
+        furthest Delta v the platform was measured to leave from, while alpha is at the guard angle or inside;
+        past the guard that extra shrinks linearly to 0 at the leave angle (a continuous limit, no chatter)."""
         lo, hi = well.usable()
         if well.guard is None:
             return lo, hi
         angle, v_far = well.guard
-        inside = min(max(well.side * (alpha - angle) / math.radians(GUARD_SPAN_DEG), 0.0), 1.0)
+        # all of it at the guard angle and above; shrinking to 0 at the leave angle GUARD_MARGIN_DEG beyond it
+        inside = min(max(well.side * (alpha - angle) / math.radians(GUARD_MARGIN_DEG) + 1.0, 0.0), 1.0)
         if self._leave_sign(well.side) > 0:
             return lo, max(hi, hi + inside * (min(v_far, V_MAX) - hi))
         return min(lo, lo + inside * (max(v_far, -V_MAX) - lo)), hi
