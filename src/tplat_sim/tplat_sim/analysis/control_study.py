@@ -77,6 +77,7 @@ def robot_row(plant_seed: int, seed: int = 0, fidelity: str = DEFAULT_FIDELITY) 
                 row[f"{scene}/{controller}"] = {k: m[k] for k in (
                     "tracking_rms", "steady_rms_alpha_deg", "switches", "peak_push_deviation_deg",
                     "recovered_after_flip_s", "safe_stops", "switch_aborts", "max_voltage_v", "switch_impossible")}  # fmt: skip
+                row.setdefault("wells", m["wells"])  # the controller's map of the robot: reachable angles per well
     row["wall_s"] = time.perf_counter() - t0
     return row
 
@@ -102,6 +103,15 @@ def summarise(rows: list[dict[str, Any]]) -> dict[str, Any]:
     for name, vals in figs.items():
         worst = max((v for v in vals if v is not None), default=None) if vals else None
         out[name] = {"median": _q(vals, 50), "p90": _q(vals, 90), "worst": worst}
+    # how much of its well the sine could ask for: the reachable range the controller reports (the angle
+    # guard ends it on the leaving side), narrowest = worst
+    from tplat_sensing.control import CONTROL_SCENES
+
+    side = str(CONTROL_SCENES["track_sine"].segments[0][1])
+    widths = [abs(b - a) for r in ok if "wells" in r and side in r["wells"]
+              for a, b in [r["wells"][side]["reachable_alpha_deg"]]]  # fmt: skip
+    out["track_sine_well_reachable_deg"] = {"median": _q(widths, 50), "p10": _q(widths, 10),
+                                            "narrowest": min(widths, default=None)}  # fmt: skip
     # a robot that is not back in its well by the scene's end has no recovery time: the percentiles leave it
     # out, so it is named here (it is the worst case, not a missing one)
     out["not_back_after_flip"] = [

@@ -60,7 +60,7 @@ def cmd_control_study(args: argparse.Namespace) -> int:
     for name, q in sm.items():
         if isinstance(q, dict):
             f = lambda x: "-" if x is None else f"{x:.3f}"  # noqa: E731
-            print(f"  {name:32s} median {f(q['median'])}  p90 {f(q['p90'])}  worst {f(q['worst'])}")
+            print(f"  {name:32s} " + "  ".join(f"{k} {f(v)}" for k, v in q.items()))
     print(f"  switches missed {sm['switches_missed']}, uncommanded {sm['uncommanded_switches']}, "
           f"safe stops {sm['safe_stops']}, max voltage {sm['max_voltage_v']}")  # fmt: skip
     print(
