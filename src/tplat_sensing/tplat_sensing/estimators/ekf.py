@@ -252,6 +252,18 @@ def _substeps(x: F64, u: F64, w: F64, p: F64, h: float, n_sub: int) -> bool:
 
 
 @numba.njit(cache=True, error_model="numpy")
+def _lu_solve_columns(lu: F64, piv: NDArray[np.int64], B: F64, out: F64, v: F64) -> None:
+    """out = M^-1 B column by column, with M's factors from :func:`lu_factor` (v: scratch of len n)."""
+    n = B.shape[0]
+    for j in range(B.shape[1]):
+        for i in range(n):
+            v[i] = B[i, j]
+        lu_solve(lu, piv, v)
+        for i in range(n):
+            out[i, j] = v[i]
+
+
+@numba.njit(cache=True, error_model="numpy")
 def _predict_reduced_rk4(x: F64, P: F64, u: F64, p: F64, Sf: F64, h: float, f: F64, A: F64, kx: F64, xs: F64,
                          w: F64) -> None:  # fmt: skip
     """EKF2's RK4 prediction, the ``rk4`` branch of :func:`predict` for the reduced model written out.
@@ -402,23 +414,12 @@ def predict(
         lu_solve(lu, piv, v)
         for i in range(n):
             x[i] += v[i]
-    # P+ = Phi (P + h S_f) Phi^T with Phi = M^-1: X = Phi (P + h S_f) column by column, then
-    # row i of P+ = Phi X[i]^T; symmetrised
+    # P+ = Phi (P + h S_f) Phi^T with Phi = M^-1: X = Phi (P + h S_f), then Phi X^T = (P+)^T; symmetrised
     for i in range(n):
         P[i, i] += h * Sf[i]
     X, Y = Ps, kP[0]
-    for j in range(n):
-        for i in range(n):
-            v[i] = P[i, j]
-        lu_solve(lu, piv, v)
-        for i in range(n):
-            X[i, j] = v[i]
-    for i in range(n):
-        for j in range(n):
-            v[j] = X[i, j]
-        lu_solve(lu, piv, v)
-        for j in range(n):
-            Y[i, j] = v[j]
+    _lu_solve_columns(lu, piv, P, X, v)
+    _lu_solve_columns(lu, piv, X.T, Y, v)
     for i in range(n):
         for j in range(i, n):
             P[i, j] = P[j, i] = 0.5 * (Y[i, j] + Y[j, i])
