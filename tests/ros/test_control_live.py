@@ -212,8 +212,10 @@ def test_sensing_node_killed_mid_run_the_controller_ramps_the_amplifier_to_zero(
     ramp_ns = int(after[0].max() / min(STOP_RAMP_V_PER_S, DV_RATE_MAX) * 1e9)
     late = [peak(b) for b in blocks if int(b["header"]["stamp_ns"]) > stop + ramp_ns + 150_000_000]
     assert late and max(late) < 110.0, (late[-3:], after[0])
-    before = [peak(b) for b in blocks if t_last_pose - 200_000_000 < int(b["header"]["stamp_ns"]) < t_last_pose]
-    assert before and max(before) > 400.0  # it was driving before the kill
+    # it was driving before the kill: in the last second (the scene's first push drops the command to about 0 V
+    # for half a second; a kill that landed there failed a 200 ms window, 306 V, in a fresh-clone run)
+    before = [peak(b) for b in blocks if t_last_pose - 1_000_000_000 < int(b["header"]["stamp_ns"]) < t_last_pose]
+    assert before and max(before) > 400.0
 
 
 def test_nan_and_stale_poses_never_leave_as_a_bad_command(ros_env):
