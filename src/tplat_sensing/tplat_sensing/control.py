@@ -444,7 +444,7 @@ class WellController:
         if well.guard is None:
             return lo, hi
         angle, v_far = well.guard
-        # all of it at the guard angle and above; shrinking to 0 at the leave angle GUARD_MARGIN_DEG beyond it
+        # all of it at the guard angle and inside it; shrinking to 0 at the leave angle, GUARD_MARGIN_DEG past it
         inside = min(max(well.side * (alpha - angle) / math.radians(GUARD_MARGIN_DEG) + 1.0, 0.0), 1.0)
         if self._leave_sign(well.side) > 0:
             return lo, max(hi, hi + inside * (min(v_far, V_MAX) - hi))
