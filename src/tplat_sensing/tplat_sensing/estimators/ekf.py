@@ -272,7 +272,7 @@ def _predict_reduced_rk4(x: F64, P: F64, u: F64, p: F64, Sf: F64, h: float, f: F
     (``second_order_rk4_covariance``, for the reduced model's A = [[0, I], [A_lo]]), which
     agrees with :func:`_rk4_covariance` to rounding (1e-16 relative) at a third of its cost:
     the loop version's 4x4 products over runtime bounds were half of the prediction's time
-    after f and A (``tests/test_ekf_kernels.py``, design notes sec. 5).
+    after f and A (``tests/test_ekf_kernels.py``, design notes sec. 19).
     """
     k1, k2, k3 = kx[0], kx[1], kx[2]
     _red_fA(x, u, w, p, k1, A)
@@ -447,6 +447,32 @@ def measure(model: int, x: F64, p: F64, z_pred: F64, C: F64) -> None:
 
 
 @numba.njit(cache=True, error_model="numpy")
+def _gated_inverse(s00: float, s01: float, s11: float, y0: float, y1: float, sh0: float, sh1: float, gate: float,
+                   robust: bool) -> tuple[float, bool, float, float, float, float, float]:  # fmt: skip
+    """The gate of :func:`update` on the innovation y and its covariance S = C P C^T + S_h (2x2, symmetric).
+
+    Returns (NIS, use, S^-1 as i00, i01, i11, and the S_h diagonal the update is to use). ``use`` False:
+    rejected, x and P stay; the NIS is inf for a singular S or a NaN innovation. Beyond the gate with
+    ``robust``: used with S_h scaled by NIS / gate.
+    """
+    det = s00 * s11 - s01 * s01
+    if not det > 0.0:
+        return math.inf, False, 0.0, 0.0, 0.0, sh0, sh1
+    i00, i01, i11 = s11 / det, -s01 / det, s00 / det
+    nis = y0 * (i00 * y0 + i01 * y1) + y1 * (i01 * y0 + i11 * y1)
+    if not nis <= gate:  # also rejects a NaN innovation
+        if not (robust and math.isfinite(nis)):
+            return (nis if math.isfinite(nis) else math.inf), False, i00, i01, i11, sh0, sh1
+        sc = nis / gate
+        s00 += sh0 * sc - sh0
+        s11 += sh1 * sc - sh1
+        sh0, sh1 = sh0 * sc, sh1 * sc
+        det = s00 * s11 - s01 * s01
+        i00, i01, i11 = s11 / det, -s01 / det, s00 / det
+    return nis, True, i00, i01, i11, sh0, sh1
+
+
+@numba.njit(cache=True, error_model="numpy")
 def _update_reduced(x: F64, P: F64, z: F64, Sh: F64, gate: float, robust: bool, p: F64, zp: F64, C: F64, K: F64,
                     T: F64) -> float:  # fmt: skip
     """:func:`update` for EKF2, written out for its C = [C_r, 0] (the lengths depend on r only).
@@ -464,20 +490,9 @@ def _update_reduced(x: F64, P: F64, z: F64, Sh: F64, gate: float, robust: bool, 
     s00 = sh0 + c00 * K[0, 0] + c01 * K[1, 0]
     s01 = c00 * K[0, 1] + c01 * K[1, 1]
     s11 = sh1 + c10 * K[0, 1] + c11 * K[1, 1]
-    det = s00 * s11 - s01 * s01
-    if not det > 0.0:
-        return math.inf
-    i00, i01, i11 = s11 / det, -s01 / det, s00 / det
-    nis = y0 * (i00 * y0 + i01 * y1) + y1 * (i01 * y0 + i11 * y1)
-    if not nis <= gate:  # also rejects a NaN innovation
-        if not (robust and math.isfinite(nis)):
-            return nis if math.isfinite(nis) else math.inf
-        sc = nis / gate
-        s00 += sh0 * sc - sh0
-        s11 += sh1 * sc - sh1
-        sh0, sh1 = sh0 * sc, sh1 * sc
-        det = s00 * s11 - s01 * s01
-        i00, i01, i11 = s11 / det, -s01 / det, s00 / det
+    nis, use, i00, i01, i11, sh0, sh1 = _gated_inverse(s00, s01, s11, y0, y1, sh0, sh1, gate, robust)
+    if not use:
+        return nis
     for i in range(4):  # K = P C^T S^-1, x += K y
         k0 = K[i, 0] * i00 + K[i, 1] * i01
         k1 = K[i, 0] * i01 + K[i, 1] * i11
@@ -525,21 +540,9 @@ def update(
         s00 += C[0, k] * PCt[k, 0]
         s01 += C[0, k] * PCt[k, 1]
         s11 += C[1, k] * PCt[k, 1]
-    det = s00 * s11 - s01 * s01
-    if not det > 0.0:
-        return math.inf
-    i00, i01, i11 = s11 / det, -s01 / det, s00 / det
-    nis = y0 * (i00 * y0 + i01 * y1) + y1 * (i01 * y0 + i11 * y1)
-    sh0, sh1 = Sh[0], Sh[1]
-    if not nis <= gate:  # also rejects a NaN innovation
-        if not (robust and math.isfinite(nis)):
-            return nis if math.isfinite(nis) else math.inf
-        sc = nis / gate
-        sh0, sh1 = Sh[0] * sc, Sh[1] * sc
-        s00 += sh0 - Sh[0]
-        s11 += sh1 - Sh[1]
-        det = s00 * s11 - s01 * s01
-        i00, i01, i11 = s11 / det, -s01 / det, s00 / det
+    nis, use, i00, i01, i11, sh0, sh1 = _gated_inverse(s00, s01, s11, y0, y1, Sh[0], Sh[1], gate, robust)
+    if not use:
+        return nis
     # K = P C^T S^-1 (stored in PCt), x += K y
     for i in range(n):
         k0 = PCt[i, 0] * i00 + PCt[i, 1] * i01

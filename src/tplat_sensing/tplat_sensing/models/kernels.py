@@ -39,8 +39,10 @@ KERNEL_NAMES = (
 #: floating-point reassociation, contraction (FMA) and reciprocal flags of :data:`FAST_MATH`.
 #: They are used by the estimators only; the simulator's plant and the equilibrium analysis
 #: keep IEEE evaluation order. Their results move at rounding level: the generated f already
-#: loses 1e-11 of its force scale to cancellation when compiled without the flags, and 4e-11 with
-#: them (``tests/test_tplatform.py``); EKF2 about 30 % faster (design notes sec. 5).
+#: loses 8e-12 of its force scale to cancellation when compiled without the flags, and 4e-11 with
+#: them (``tests/test_ekf_kernels.py``); fA + 3 f 0.76x of their time (design notes sec. 19).
+#: Inlined into the EKF, their reassociation depends on the code around them: an edit of ekf.py
+#: that is bit-neutral without the flags moved EKF2's track by 1e-13 (states) with them.
 FAST_MATH_KERNELS = ("reduced_rhs", "reduced_rhs_jacobian", "reduced_lengths_jacobian", "second_order_rk4_covariance")
 #: LLVM fast-math flags of :data:`FAST_MATH_KERNELS`: no ``nnan`` / ``ninf``, because the
 #: filter relies on NaN and inf propagating into its divergence checks
