@@ -381,3 +381,42 @@ def test_the_angle_guard_ends_the_reachable_angles_and_lets_regulation_past_the_
         ctrl.update(t, Estimate(t=t, alpha=alpha, alpha_dot=0.0), math.radians(15.0))
         v.append(ctrl.state.dv)
     assert max(v[:400]) > hi + 100.0 and max(v[-200:]) <= hi + 1e-9
+
+
+def test_a_well_only_the_measurement_has_enters_the_map_with_its_measured_range_and_guard():
+    """A calibrated model monostable at 0 V on a bistable robot (robots 7, 11 and 16 of the realistic study):
+    the well its calibration bag measured enters the map (source ``camera_only``), with the measured range
+    as its usable one and the angle guard; switching into it is no longer impossible."""
+    from tplat_sensing.control import GUARD_MARGIN_DEG
+    from tplat_sensing.well_statics import WellStatics
+    from tplat_sim.plant import RigSimulator
+    from tplat_sim.scene import load_scene
+
+    params = RigSimulator(load_scene("steps").with_duration(0.01).with_fidelity("ideal"), plant_seed=4).params
+    assert WellController(params).switch_impossible  # the model alone: one well (-1)
+    grid = tuple(float(v) for v in np.arange(-2900.0, 401.0, 100.0))
+    alpha = tuple(math.radians(15.0) - math.radians(1.1e-3) * v for v in grid)  # 18.2 deg at -2.9 kV, 14.6 at 400 V
+    leave = (math.radians(15.06), 1875.0)  # robot 7's most cautious leave angle and furthest leave Delta v
+    ctrl = WellController(params, statics=WellStatics({1: (grid, alpha)}, {}, {1: leave}))
+    assert not ctrl.switch_impossible and ctrl.map.bistable
+    well = ctrl.map.wells[1]
+    assert well.source == "camera_only" and well.usable() == (-2900.0, 400.0)
+    guard = leave[0] + math.radians(GUARD_MARGIN_DEG)
+    assert well.reachable_alpha() == pytest.approx((guard, alpha[0]))  # 15.56 .. 18.19 deg
+    assert ctrl._leave_sign(1) == 1.0 and ctrl._leave_sign(-1) == -1.0  # Delta v > 0 empties the positive well
+    assert ctrl._limits(well, guard + math.radians(1.0)) == (-2900.0, 1875.0)
+    assert json.loads(json.dumps(ctrl.map.describe()))["1"]["statics"] == "camera_only"
+    # in the loop: in the model's well, a reference in the measured one is a switch (Delta v < 0 empties the
+    # negative well); once there, it regulates on the measured map within its limits
+    ref = math.radians(17.0)
+    t, a_neg = 0.0, ctrl.map.wells[-1].alpha_at(0.0)
+    for _ in range(100):
+        t += 0.005
+        ctrl.update(t, Estimate(t=t, alpha=a_neg, alpha_dot=0.0), ref)
+    assert ctrl.state.mode == "switch" and ctrl.state.dv == -3000.0
+    for _ in range(200):
+        t += 0.005
+        ctrl.update(t, Estimate(t=t, alpha=ref, alpha_dot=0.0), ref)
+    assert ctrl.state.mode == "regulate" and ctrl.state.well == 1
+    assert ctrl.state.dv == pytest.approx(well.feed_forward(ref), abs=1.0)  # no error: the feed-forward
+    assert [e["event"] for e in ctrl.state.events][-1] == "switch_done"

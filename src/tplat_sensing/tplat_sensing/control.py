@@ -14,7 +14,9 @@ alpha and alpha_dot with the estimator's health and returns the DEA voltages.
   (:func:`tplat_sensing.well_statics.fit_well_statics`). Where the
   calibration has them, a well's feed-forward, static gain and reachable angles come from the
   measurement, over the part of the model's usable range that the measurement covers; the model
-  keeps deciding where the well ends. On the realistic rig the model's statics are off (BCM against
+  keeps deciding where the well ends. A well that only the measurement has (the calibrated model lost it:
+  monostable at 0 V on a bistable robot) enters the map with its measured range as the usable one and
+  its angle guard (``source`` ``camera_only``). On the realistic rig the model's statics are off (BCM against
   the elastica backbone, no hysteresis: 0-V well 15.4 deg against 19.6, half the gain), and the
   measured map is what the platform does.
 * **Angle guard** beyond the usable range: the hysteresis moves the Delta v at which a well ends by
@@ -105,7 +107,7 @@ class Well:
     alpha: F64  # its equilibrium alpha there [rad]
     exists: tuple[float, float] | None = None  # the model's Delta v range of the well, where dv is measured
     limits: tuple[float, float] | None = None  # the usable Delta v range, where dv is measured
-    source: str = "model"  # model | camera (a calibration's measured statics)
+    source: str = "model"  # model | camera (a calibration's measured statics) | camera_only (no model well)
     guard: tuple[float, float] | None = None  # (guard angle [rad], the leaving-side Delta v limit beyond usable [V])
     dalpha_ddv: F64 = field(init=False)  # the static gain d alpha / d Delta v on the grid [rad/V]
     _ff: tuple[F64, F64] | None = field(default=None, init=False, repr=False)
@@ -161,7 +163,9 @@ class WellMap:
 
     ``statics`` (measured, :class:`WellStatics`): a well the model and the measurement both have takes
     the measured alpha(Delta v) over the part of the model's usable range that the measurement covers
-    (at least ``STATICS_MIN_SPAN_V`` of it, else the model's well stays).
+    (at least ``STATICS_MIN_SPAN_V`` of it, else the model's well stays). A well that only the
+    measurement has (a calibrated model that is monostable at 0 V on a bistable robot) enters with its
+    measured range as its usable one and its angle guard (source ``camera_only``).
     """
 
     def __init__(self, params: TPlatformParams, step_v: float = 50.0, statics: WellStatics | None = None) -> None:
@@ -187,9 +191,12 @@ class WellMap:
             dvs = np.array(sorted(pts))
             self.wells[side] = Well(side, dvs, np.array([pts[d] for d in dvs]))
         if statics is not None:
-            for side, well in list(self.wells.items()):
-                if side in statics.wells:
-                    self.wells[side] = _measured_well(well, *statics.wells[side], statics.leave.get(side))
+            for side in sorted(statics.wells):
+                leave = statics.leave.get(side)
+                if side in self.wells:
+                    self.wells[side] = _measured_well(self.wells[side], *statics.wells[side], leave)
+                else:  # a well only the measurement has (the calibrated model lost it): its measured range
+                    self.wells[side] = _camera_only_well(side, *statics.wells[side], leave)
 
     @property
     def bistable(self) -> bool:
@@ -215,6 +222,15 @@ def _measured_well(model: Well, dv: tuple[float, ...], alpha: tuple[float, ...],
         guard = (angle + model.side * math.radians(GUARD_MARGIN_DEG), v_far)
     return Well(model.side, g[sel], a[sel], exists=model.dv_range, limits=(lo, hi), source="camera",
                 guard=guard)  # fmt: skip
+
+
+def _camera_only_well(side: int, dv: tuple[float, ...], alpha: tuple[float, ...],
+                      leave: tuple[float, float] | None = None) -> Well:  # fmt: skip
+    """A well the model lacks, from its measured alpha(Delta v) alone: usable over the measured range (which
+    ``fit_well_statics`` ends at the nearest Delta v the platform left from), guarded like a measured well."""
+    g, a = np.asarray(dv, float), np.asarray(alpha, float)
+    guard = None if leave is None else (leave[0] + side * math.radians(GUARD_MARGIN_DEG), leave[1])
+    return Well(side, g, a, limits=(float(g[0]), float(g[-1])), source="camera_only", guard=guard)
 
 
 def dv_to_voltages(dv: float) -> tuple[float, float]:
@@ -452,10 +468,11 @@ class WellController:
 
     def _leave_sign(self, side: int) -> float:
         """The sign of Delta v that empties the well on ``side``: from the map, the end of its Delta v range
-        that lies inside 3 kV; for a well the map lacks, ``side`` itself (Delta v > 0 drives DEA 1, which
-        pulls alpha negative: so it is on every robot of the control study's draw)."""
+        that lies inside 3 kV; for a well the map lacks or has from the camera only, ``side`` itself (Delta v > 0
+        drives DEA 1, which pulls alpha negative: so it is on every robot of the control study's draw, and so
+        ``fit_well_statics`` measures the leaving side)."""
         leave = self.map.wells.get(side)
-        if leave is None:
+        if leave is None or leave.source == "camera_only":  # the measurement left it that way (fit_well_statics)
             return float(side)
         lo, hi = leave.dv_range
         return 1.0 if hi < V_MAX and (lo <= -V_MAX or hi < -lo) else -1.0
