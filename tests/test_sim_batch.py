@@ -147,3 +147,25 @@ def test_mechanics_grid_converges_to_the_per_sample_steps(scene: str) -> None:
     assert dq[:, 0].max() < 5e-6 and dq[:, 2].max() < 2e-4  # m, rad (0.011 deg)
     assert dl.max() < 2e-6
     assert dq[:, 2].max() > 0  # a real difference: the grids differ
+
+
+@pytest.mark.parametrize("block_size", [20, 3])  # 3 samples: most blocks carry no truth sample
+def test_messages_per_block_of_a_batch_equal_the_per_block_path(block_size: int) -> None:
+    """The hardware node's scene mode: a batch simulated and bulk-encoded at once, split into the blocks'
+    message lists, equals stepping and encoding block by block (samples, truth, camera frames, order)."""
+    from tplat_sim.outputs import messages_per_block
+
+    scene = load_scene("sine").with_duration(0.6)
+    a, b = RigSimulator(scene, seed=3), RigSimulator(scene, seed=3)
+    count = 50
+    kw = {"epoch_ns": 1_700_000_000_123_456_789, "frame_prefix": "tplat2/"}
+    seq, per_block, batched = 0, [], []
+    for _ in range(3):
+        batched += messages_per_block(b, b.step_blocks(count, block_size), seq, **kw)
+        per_block += [list(block_messages(a, a.step(block_size), seq + i, **kw)) for i in range(count)]
+        seq += count
+    assert per_block == batched
+    topics = {m[0] for msgs in batched for m in msgs}
+    assert topics == {"amplifier/samples", "ground_truth/state", "camera/pose", "camera/dea_lengths"}
+    frames = sum(1 for msgs in batched for m in msgs if m[0] == "camera/pose")
+    assert frames >= 120 * seq * block_size / 1e4 - 1  # 120 fps over the simulated time (10 kHz samples)

@@ -28,6 +28,8 @@ __all__ = [
     "Outgoing",
     "block_messages",
     "batch_messages",
+    "messages_per_block",
+    "SCENE_BATCH_S",
     "MessageGroup",
     "OrderedQueue",
     "full_topic",
@@ -125,6 +127,9 @@ def camera_messages(cam, t: np.ndarray, q: np.ndarray, dist: np.ndarray, *, epoc
         yield "camera/dea_lengths", stamp, stamp + lat, cdr.encode(TOPICS["camera/dea_lengths"][0], lens)
 
 
+#: The hardware node's scene mode simulates and encodes this much of the scene ahead at once (live commands: one block)
+SCENE_BATCH_S = 0.05
+
 #: Order of messages due at the same publish time, as :class:`OrderedQueue` releases them from the
 #: per-block path: camera frames (pushed a block or more earlier; pose before pivot distances), then
 #: the block's amplifier samples, then its ground truth (by stamp).
@@ -147,11 +152,13 @@ def _ns(epoch_ns: int, t: np.ndarray) -> np.ndarray:
 
 
 def batch_messages(sim: RigSimulator, batch: BlockBatch, seq0: int, *, epoch_ns: int = SIM_EPOCH_NS,
-                   frame_prefix: str = "") -> list[MessageGroup]:  # fmt: skip
+                   frame_prefix: str = "", truth: bool | None = None) -> list[MessageGroup]:  # fmt: skip
     """What :func:`block_messages` gives for each block of ``batch`` (blocks seq0, seq0 + 1, ...), bulk-encoded.
 
     The same stamps, publish times and CDR bytes (``tests/test_sim_batch.py`` checks it), grouped
-    per topic and layout instead of one Python object per message.
+    per topic and layout instead of one Python object per message. ``truth``: encode the ground
+    truth (default: if the scene records it; the hardware node publishes it whenever the batch has it,
+    as :func:`block_messages` does, for a camera node).
     """
     fs = sim.adc.sample_rate
     base = f"{frame_prefix}base_link"
@@ -168,7 +175,7 @@ def batch_messages(sim: RigSimulator, batch: BlockBatch, seq0: int, *, epoch_ns:
                   "status": batch.status}  # fmt: skip
         groups.append(MessageGroup("amplifier/samples", stamps, block_end,
                                    cdr.encode_many(TOPICS["amplifier/samples"][0], nb, fields, base)))  # fmt: skip
-    if batch.truth and "ground_truth" in sim.scene.outputs:
+    if batch.truth and ("ground_truth" in sim.scene.outputs if truth is None else truth):
         tr = batch.truth
         m = len(batch.truth_t)
         stamps = _ns(epoch_ns, batch.truth_t)
@@ -183,6 +190,39 @@ def batch_messages(sim: RigSimulator, batch: BlockBatch, seq0: int, *, epoch_ns:
         groups.extend(camera_groups(sim.cam, batch.camera_t, batch.camera["q"], batch.camera["pivot_distance"],
                                     epoch_ns=epoch_ns, frame_prefix=frame_prefix))  # fmt: skip
     return groups
+
+
+def messages_per_block(sim: RigSimulator, batch: BlockBatch, seq0: int, *, epoch_ns: int = SIM_EPOCH_NS,
+                       frame_prefix: str = "") -> list[list[tuple[str, int, int, bytes]]]:  # fmt: skip
+    """For each block of ``batch``, the list :func:`block_messages` yields for it, from one bulk encoding.
+
+    The hardware node's scene mode (its voltages known ahead): ``count`` blocks simulated and encoded at
+    once, then published block by block on the sample clock. A camera frame belongs to the block of the
+    first ground-truth sample at or after its capture time, as :meth:`CameraStub.feed` delivers it when fed
+    block by block (``tests/test_sim_batch.py`` checks the lists equal, also for blocks without truth).
+    """
+    groups = {g.topic: g for g in batch_messages(sim, batch, seq0, epoch_ns=epoch_ns, frame_prefix=frame_prefix,
+                                                 truth=True)}  # fmt: skip
+    fs, k0, bs = sim.adc.sample_rate, batch.k0, batch.block_size
+    out: list[list[tuple[str, int, int, bytes]]] = [[] for _ in range(batch.count)]
+    amp = groups.get("amplifier/samples")
+    if amp is not None:
+        for b in range(batch.count):
+            out[b].append(("amplifier/samples", int(amp.stamp_ns[b]), int(amp.publish_ns[b]), amp.payload[b].tobytes()))
+    truth_block = (np.rint(batch.truth_t * fs).astype(np.int64) - k0) // bs if len(batch.truth_t) else None
+    gt = groups.get("ground_truth/state")
+    if gt is not None and truth_block is not None:
+        for i, b in enumerate(truth_block):
+            out[b].append(("ground_truth/state", int(gt.stamp_ns[i]), int(gt.publish_ns[i]), gt.payload[i].tobytes()))
+    pose, lens = groups.get("camera/pose"), groups.get("camera/dea_lengths")
+    if pose is not None and lens is not None and truth_block is not None:
+        first_truth = np.searchsorted(batch.truth_t, batch.camera_t - 1e-12, side="left")
+        for i, j in enumerate(first_truth):
+            b = int(truth_block[min(int(j), len(truth_block) - 1)])
+            out[b].append(("camera/pose", int(pose.stamp_ns[i]), int(pose.publish_ns[i]), pose.payload[i].tobytes()))
+            out[b].append(("camera/dea_lengths", int(lens.stamp_ns[i]), int(lens.publish_ns[i]),
+                           lens.payload[i].tobytes()))  # fmt: skip
+    return out
 
 
 def camera_groups(cam, t: np.ndarray, q: np.ndarray, dist: np.ndarray, *, epoch_ns: int,

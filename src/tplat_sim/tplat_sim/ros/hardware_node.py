@@ -24,7 +24,12 @@ ramps to 0 V). Each case is flagged in the block status and logged once.
 The simulator core (:class:`tplat_sim.plant.RigSimulator`) computes each block
 ahead; the block is published when its last sample's time has passed on the
 wall clock. Deadlines are absolute from the start, so the sample clock does not
-drift. Messages are the same CDR bytes that ``tplat sim`` writes to bags.
+drift. Messages are the same CDR bytes that ``tplat sim`` writes to bags. With the
+scene's voltage program (``command_source: scene``, the voltages known ahead) it simulates
+and bulk-encodes ``SCENE_BATCH_S`` of blocks at once (:func:`tplat_sim.outputs.messages_per_block`:
+the same messages): at 2 ms blocks the simulation and encoding cost a fifth of stepping block by
+block (``benchmarks/bench_plant.py``), and the node's whole CPU halves (docs/design-notes.md sec. 20).
+With live commands it steps one block at a time, so a command takes effect at the next block.
 """
 
 from __future__ import annotations
@@ -34,6 +39,7 @@ import math
 import sys
 import threading
 import time
+from collections import deque
 
 import numpy as np
 import rclpy
@@ -54,7 +60,7 @@ from tplat_sensing.ros.managed import ManagedNode
 from tplat_sensing.ros.spin import run_node, spin_until_stopped
 from tplat_sensing.ros.stages import MARKER_HISTORY, quiet_pub, quiet_sub
 from tplat_sim.offline import DEFAULT_BLOCK_SIZE, run_info
-from tplat_sim.outputs import OrderedQueue, block_messages
+from tplat_sim.outputs import SCENE_BATCH_S, OrderedQueue, block_messages, messages_per_block
 from tplat_sim.plant import RigSimulator
 from tplat_sim.scene import load_scene
 
@@ -155,6 +161,7 @@ class HardwareNode(ManagedNode):
         self.wait_truth = int(gp("wait_for_truth_subscribers"))
         self.wait_topics = [(t.rsplit(":", 1)[0], int(t.rsplit(":", 1)[1])) for t in gp("wait_for_topics") if ":" in t]
         self.subscriber_timeout = float(gp("subscriber_timeout"))
+        self.scene_batch = max(1, int(round(SCENE_BATCH_S * self.sim.adc.sample_rate / self.block_size)))
         # reliable, with a history of 2 s of blocks. After a stall (a command flood, or other processes
         # taking both cores) the node publishes the blocks it owes in a burst; best effort with the
         # sensor-data depth of 5 lost up to 12 of them on the way to the recorder (1 run in 3 of the
@@ -197,6 +204,7 @@ class HardwareNode(ManagedNode):
             own("subscription", self.create_subscription(VoltageCommand, "voltage_command", self._on_command,
                                                          qos_profile_sensor_data, raw=True, event_callbacks=quiet_sub()))  # fmt: skip
         self.t0_mono = 0.0
+        self.published_k = 0  # samples published so far
         self.lateness: list[float] = []
         self.diag = DiagnosticsPublisher(self, event_callbacks=quiet_pub())
         own("publisher", self.diag.pub)
@@ -228,8 +236,10 @@ class HardwareNode(ManagedNode):
         """/diagnostics: the amplifiers' status over the last second (tplat_sensing.diagnostics.hardware_status)."""
         period, self._period = self._period, {"blocks": 0, "status_bits": 0, "late_max_ms": 0.0}
         dropped = self.command_limit.dropped
+        sim, k = self.sim, self.published_k  # the samples published (scene mode simulates SCENE_BATCH_S ahead)
         fields = {**period, "dropped_commands": dropped - self._dropped_reported, "cpu_share": self.cpu_share()[0],
-                  "samples_simulated_s": self.sim.time, "scene": self.sim.scene.name, "finished": self.sim.done}  # fmt: skip
+                  "samples_simulated_s": k / sim.adc.sample_rate, "scene": sim.scene.name,
+                  "finished": sim.done and k >= sim.k}  # fmt: skip
         self._dropped_reported = dropped
         self.diag.publish(
             [hardware_status(fields, name=self.diag.name("amplifiers"), hardware_id=self.diag.hardware_id)]
@@ -262,6 +272,22 @@ class HardwareNode(ManagedNode):
             self.sim.scene, seed=self.sim.seed, plant_seed=self.sim.plant_seed, raw_draw=self.sim.raw_draw
         )
         list(block_messages(spare, spare.step(self.block_size, live=self.live_commands), 0))
+        if not self.live_commands and spare.n_total - spare.k >= 2 * self.block_size:
+            messages_per_block(spare, spare.step_blocks(2, self.block_size), 1)
+
+    def _simulate(self, seq: int, epoch_ns: int) -> list[tuple[int, np.ndarray, list]]:
+        """The next blocks as (end sample, status bits, messages): a batch of SCENE_BATCH_S in scene mode (the
+        voltages are known ahead), one block with live commands or for the scene's last, shorter block."""
+        sim, bs = self.sim, self.block_size
+        count = 0 if self.live_commands else min(self.scene_batch, (sim.n_total - sim.k) // bs)
+        with self._lock:
+            if count > 1:
+                batch = sim.step_blocks(count, bs)
+                msgs = messages_per_block(sim, batch, seq, epoch_ns=epoch_ns, frame_prefix=self.frame_prefix)
+                return [(batch.k0 + (b + 1) * bs, batch.status[b], msgs[b]) for b in range(count)]
+            block = sim.step(bs, live=self.live_commands)
+        msgs = list(block_messages(sim, block, seq, epoch_ns=epoch_ns, frame_prefix=self.frame_prefix))
+        return [(block.k0 + block.n, block.status, msgs)]
 
     def _release_frames(self, frames: OrderedQueue, epoch_ns: int) -> None:
         """Publish the camera frames whose publish time (capture + latency) has passed on the sample clock."""
@@ -299,8 +325,9 @@ class HardwareNode(ManagedNode):
             self.t0_mono = time.monotonic()
             epoch_ns = time.time_ns()
             frames = OrderedQueue()
+            ahead: deque[tuple[int, np.ndarray, list]] = deque()  # simulated, not yet published
             seq = 0
-            while rclpy.ok() and not self.stopping.is_set() and not self.sim.done:
+            while rclpy.ok() and not self.stopping.is_set() and (ahead or not self.sim.done):
                 if not self.running.is_set():  # inactive: hold the clock, resume on the wall clock
                     held = time.monotonic()
                     self.running.wait()
@@ -308,21 +335,21 @@ class HardwareNode(ManagedNode):
                     self.t0_mono += pause
                     epoch_ns += int(pause * 1e9)
                     continue
-                with self._lock:
-                    block = self.sim.step(self.block_size, live=self.live_commands)
-                if block.status.any() and AmpStatus.STALE_COMMAND & int(np.bitwise_or.reduce(block.status)):
+                if not ahead:  # right after the last publication: a block period to spare
+                    ahead.extend(self._simulate(seq, epoch_ns))
+                k_end, status, msgs = ahead.popleft()
+                if status.any() and AmpStatus.STALE_COMMAND & int(np.bitwise_or.reduce(status)):
                     if AmpStatus.STALE_COMMAND not in self._logged:
                         self._logged.add(AmpStatus.STALE_COMMAND)
                         self.get_logger().warning("voltage commands stale: output ramps to 0 V (logged once)")
-                msgs = list(block_messages(self.sim, block, seq, epoch_ns=epoch_ns, frame_prefix=self.frame_prefix))
-                due = self.t0_mono + (block.k0 + block.n) / fs
+                due = self.t0_mono + k_end / fs
                 delay = due - time.monotonic()
                 if delay > 0:
                     time.sleep(delay)
                 self.lateness.append(time.monotonic() - due)
                 per = self._period
                 per["blocks"] += 1
-                per["status_bits"] |= int(np.bitwise_or.reduce(block.status))
+                per["status_bits"] |= int(np.bitwise_or.reduce(status))
                 per["late_max_ms"] = max(per["late_max_ms"], 1e3 * self.lateness[-1])
                 for rel, stamp, pub, data in msgs:
                     if rel == "amplifier/samples":
@@ -332,6 +359,7 @@ class HardwareNode(ManagedNode):
                     elif rel in self.pub_camera:
                         frames.push(rel, stamp, pub, data)
                 self._release_frames(frames, epoch_ns)
+                self.published_k = k_end
                 seq += 1
             while self.pub_camera and rclpy.ok() and len(frames):  # the last frames' latency
                 time.sleep(0.002)
