@@ -51,6 +51,50 @@ def test_encode_many_equals_encode(msgtype: str, frame_id: str) -> None:
         assert rows[i].tobytes() == cdr.encode(msgtype, msg)
 
 
+FIXED_WITH_STRINGS = [t for t, layout in cdr.TYPES.items() if not any(k.endswith("[]") for _n, k in layout)]
+
+
+@pytest.mark.parametrize("msgtype", FIXED_WITH_STRINGS)
+@pytest.mark.parametrize("frame_id", ["", "a", "ns1/base_link"])
+def test_fixed_encoder_equals_encode(msgtype: str, frame_id: str) -> None:
+    rng = np.random.default_rng(len(frame_id) + len(msgtype))
+    strings = {n: "x" * (len(n) % 5) + n[:3] for n, k in cdr.TYPES[msgtype] if k == "string"}
+    enc = cdr.FixedEncoder(msgtype, frame_id, strings)
+    for _ in range(4):
+        msg: dict = {}
+        for name, kind in cdr.TYPES[msgtype]:
+            if kind == "header":
+                msg[name] = {"stamp_ns": int(rng.integers(0, 2**31 * 10**9)), "frame_id": frame_id}
+            elif kind == "string":
+                msg[name] = strings[name]
+            elif kind == "bool":
+                msg[name] = bool(rng.integers(0, 2))
+            elif kind in ("u64", "u32"):
+                msg[name] = int(rng.integers(0, 2**31))
+            elif kind == "i32":
+                msg[name] = int(rng.integers(-(2**31), 2**31))
+            elif kind == "f64":
+                msg[name] = float(rng.normal())
+            elif kind.startswith("f64["):
+                msg[name] = rng.normal(size=int(kind[4:-1]))
+            else:
+                msg[name] = rng.integers(0, 2**32, int(kind[4:-1]))
+        assert enc.encode(msg) == cdr.encode(msgtype, msg)
+    if "header" in msg:  # the frame is the encoder's
+        with pytest.raises(cdr.CdrError, match="frame_id"):
+            enc.encode({**msg, "header": {"stamp_ns": 1, "frame_id": frame_id + "z"}})
+
+
+def test_fixed_encoder_refuses_sequences_and_wrong_sizes() -> None:
+    with pytest.raises(cdr.CdrError, match="no fixed layout"):
+        cdr.FixedEncoder("tplat_msgs/msg/AmplifierBlock", "base_link")
+    enc = cdr.FixedEncoder("tplat_msgs/msg/VoltageCommand", "b")
+    with pytest.raises(cdr.CdrError, match="expected 2 values"):
+        enc.encode({"header": {"stamp_ns": 0, "frame_id": "b"}, "voltage": [1.0, 2.0, 3.0]})
+    with pytest.raises(cdr.CdrError, match="VoltageCommand"):  # outside int32 seconds
+        enc.encode({"header": {"stamp_ns": 2**31 * 10**9, "frame_id": "b"}, "voltage": [1.0, 2.0]})
+
+
 def test_encode_many_refuses_what_it_cannot_lay_out() -> None:
     with pytest.raises(cdr.CdrError, match="expected 2 values"):
         cdr.encode_many("tplat_msgs/msg/VoltageCommand", 3, {"header": np.zeros(3), "voltage": np.zeros((3, 3))})

@@ -127,6 +127,91 @@ def encode(msgtype: str, msg: dict[str, Any]) -> bytes:
     return bytes(buf)
 
 
+class FixedEncoder:
+    """:func:`encode` of one message type whose strings are fixed (a node's frame ids): one ``struct`` format
+    for the whole payload, one pack call per message (the sensing node encodes four messages per 2 ms block).
+
+    ``frame_id`` is the header's, ``strings`` the other string fields'; a message with other strings is
+    refused, as are types with sequences (no fixed layout). Same bytes as :func:`encode`
+    (``tests/test_sim_batch.py``).
+    """
+
+    _SCALARS = {"u64": (8, "Q"), "u32": (4, "I"), "i32": (4, "i"), "f64": (8, "d"), "bool": (1, "?")}
+
+    def __init__(self, msgtype: str, frame_id: str = "", strings: dict[str, str] | None = None) -> None:
+        try:
+            layout = TYPES[msgtype]
+        except KeyError:
+            raise CdrError(f"no CDR layout for {msgtype}") from None
+        self.msgtype, self.frame_id, self.strings = msgtype, frame_id, dict(strings or {})
+        fmt, pos = ["<"], 4
+        self._fields: list[tuple[str, str, Any]] = []
+
+        def align(a: int) -> None:
+            nonlocal pos
+            rem = (pos - 4) % a
+            if rem:
+                fmt.append(f"{a - rem}x")
+                pos += a - rem
+
+        for name, kind in layout:
+            if kind in ("header", "string"):
+                text = frame_id if kind == "header" else self.strings.get(name)
+                if text is None:
+                    raise CdrError(f"{msgtype}.{name}: a FixedEncoder needs the string's value")
+                raw = text.encode() + b"\x00"
+                align(4)
+                fmt.append(f"iII{len(raw)}s" if kind == "header" else f"I{len(raw)}s")
+                pos += (12 if kind == "header" else 4) + len(raw)
+                self._fields.append((name, kind, raw))
+            elif kind in self._SCALARS:
+                a, code = self._SCALARS[kind]
+                align(a)
+                fmt.append(code)
+                pos += a
+                self._fields.append((name, kind, None))
+            elif kind.startswith(("f64[", "u32[")) and not kind.endswith("[]"):
+                k = int(kind[4:-1])
+                a, dt, code = (8, "<f8", "d") if kind.startswith("f64") else (4, "<u4", "I")
+                align(a)
+                fmt.append(f"{k}{code}")
+                pos += a * k
+                self._fields.append((name, "array", (dt, k)))
+            else:
+                raise CdrError(f"{msgtype}.{name}: {kind} fields have no fixed layout (FixedEncoder)")
+        self._struct = struct.Struct("".join(fmt))
+
+    def encode(self, msg: dict[str, Any]) -> bytes:
+        args: list[Any] = []
+        for name, kind, spec in self._fields:
+            value = msg[name]
+            if kind == "header":
+                if value.get("frame_id", "") != self.frame_id:
+                    raise CdrError(f"{self.msgtype}: frame_id {value.get('frame_id')!r}, encoder for {self.frame_id!r}")
+                sec, nsec = divmod(int(value["stamp_ns"]), 1_000_000_000)
+                args += (sec, nsec, len(spec), spec)
+            elif kind == "string":
+                if str(value) != self.strings[name]:
+                    raise CdrError(f"{self.msgtype}.{name}: {value!r}, encoder for {self.strings[name]!r}")
+                args += (len(spec), spec)
+            elif kind == "array":
+                dt, k = spec
+                arr = np.asarray(value, dtype=dt).reshape(-1)
+                if arr.size != k:
+                    raise CdrError(f"{self.msgtype}.{name}: expected {k} values, got {arr.size}")
+                args += arr.tolist()
+            elif kind == "f64":
+                args.append(float(value))
+            elif kind == "bool":
+                args.append(bool(value))
+            else:
+                args.append(int(value))
+        try:
+            return ENCAPSULATION + self._struct.pack(*args)
+        except struct.error as exc:
+            raise CdrError(f"{self.msgtype}: {exc}") from None
+
+
 def encode_many(msgtype: str, count: int, fields: dict[str, Any], frame_id: str = "") -> np.ndarray:
     """Serialize ``count`` messages of ``msgtype`` at once: one row of a (count, L) uint8 matrix per message.
 

@@ -7,6 +7,7 @@ between the stages). Each builds its stages here, so a parameter means the same 
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -179,14 +180,22 @@ def decode_block(data: bytes) -> tuple[int, int, np.ndarray, np.ndarray, np.ndar
             m["current"].reshape(2, n).astype(np.float64), m["status"] if m["status"].size == 2 else None)  # fmt: skip
 
 
+@functools.cache
+def _encoder(msgtype: str, frame_id: str, child_frame_id: str | None = None) -> cdr.FixedEncoder:
+    """The node's encoder of ``msgtype`` (its frame ids are fixed): the bytes of cdr.encode, a third of the cost."""
+    return cdr.FixedEncoder(msgtype, frame_id, None if child_frame_id is None else {"child_frame_id": child_frame_id})
+
+
 def dea_estimate_cdr(out: DeaEstimates, r: int, frame_id: str) -> bytes:
-    """Row r of the actuator stage's output as a serialized tplat_msgs/DeaEstimate."""
+    """Row r of the actuator stage's output as a serialized tplat_msgs/DeaEstimate (a NaN length is sent as 0)."""
+    length = out.length[r]
     msg = {"header": {"stamp_ns": int(out.stamp_ns[r]), "frame_id": frame_id},
-           "length": np.nan_to_num(out.length[r]), "capacitance": out.capacitance[r], "resistance": out.resistance[r],
+           "length": length if np.isfinite(length).all() else np.nan_to_num(length),
+           "capacitance": out.capacitance[r], "resistance": out.resistance[r],
            "actuation_voltage": out.actuation_voltage[r], "excitation": out.excitation[r],
            "covariance_trace": out.covariance_trace[r], "health": out.health[r],
            "skipped_samples": int(out.skipped[r]), "lost_blocks": int(out.lost_blocks)}  # fmt: skip
-    return cdr.encode(DEA_ESTIMATE, msg)
+    return _encoder(DEA_ESTIMATE, frame_id).encode(msg)
 
 
 def pose_step_cdr(ekf: StreamingEkf, stamp_ns: int, length: np.ndarray, voltage: np.ndarray, valid: bool,
@@ -201,4 +210,4 @@ def pose_step_cdr(ekf: StreamingEkf, stamp_ns: int, length: np.ndarray, voltage:
         return None, None, None
     msg = {"header": {"stamp_ns": stamp_ns, "frame_id": frame_id}, "child_frame_id": child_frame_id,
            **odometry_fields(ekf.cfg.estimator, q, x, P)}  # fmt: skip
-    return cdr.encode(ODOMETRY, msg), P, q
+    return _encoder(ODOMETRY, frame_id, child_frame_id).encode(msg), P, q
