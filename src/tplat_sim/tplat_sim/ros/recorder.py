@@ -23,7 +23,7 @@ import time
 from pathlib import Path
 
 import rclpy
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
@@ -141,8 +141,15 @@ def main(argv: list[str] | None = None) -> int:
         node = Recorder(Path(args.out), topics=args.topics, overwrite=args.force)
         t_end = time.monotonic() + args.duration if args.duration > 0 else None
         print(f"recorder: writing {args.out}", flush=True)
-        while not stop.is_set() and rclpy.ok() and (t_end is None or time.monotonic() < t_end):
-            rclpy.spin_once(node, timeout_sec=0.1)
+        # one executor for the whole run: rclpy.spin_once(node) adds the node to the global executor and
+        # removes it again on every call, which rebuilds the executor's node set once per message
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        try:
+            while not stop.is_set() and rclpy.ok() and (t_end is None or time.monotonic() < t_end):
+                executor.spin_once(timeout_sec=0.1)
+        finally:
+            executor.remove_node(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except BagWriteError as exc:
