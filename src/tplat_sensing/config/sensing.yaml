@@ -41,3 +41,6 @@
     # false: start unconfigured and wait for a lifecycle manager (tplat run drives configure and activate);
     # true: configure and activate at start (a node run alone).
     autostart: true
+    # The executor that spins the node: events (rclpy's EventsExecutor, C++: a third less CPU
+    # in the sensing node) or single (the SingleThreadedExecutor).
+    executor: events

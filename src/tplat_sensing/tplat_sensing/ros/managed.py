@@ -15,7 +15,8 @@ The states and transitions are ROS 2's (design article "Managed nodes"):
 
 ``autostart`` (default true) makes the node configure and activate itself when it is started
 alone; ``tplat run`` starts the nodes with ``autostart:=false`` and drives the transitions
-itself (:mod:`tplat_sensing.ros.lifecycle_client`).
+itself (:mod:`tplat_sensing.ros.lifecycle_client`). ``executor`` picks the executor that spins the
+node (:func:`tplat_sensing.ros.spin.spin_until_stopped`): ``events`` (default) or ``single``.
 """
 
 from __future__ import annotations
@@ -46,6 +47,9 @@ class ManagedNode(LifecycleNode):
         super().__init__(name, **kwargs)
         self.declare_parameter("autostart", True, ParameterDescriptor(
             description="configure and activate at start; false: wait for a lifecycle manager (tplat run)"))  # fmt: skip
+        self.declare_parameter("executor", "events", ParameterDescriptor(
+            description="'events': rclpy's EventsExecutor (C++, a third less CPU in the sensing node); "
+                        "'single': the SingleThreadedExecutor"))  # fmt: skip
         self.active = False
         self.configure_error: str | None = None
         self._owned: list[tuple[str, Any]] = []

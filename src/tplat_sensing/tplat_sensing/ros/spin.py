@@ -14,11 +14,12 @@ import threading
 from collections.abc import Callable
 
 import rclpy
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.lifecycle import TransitionCallbackReturn
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
+from tplat_sensing.params import ParameterError
 from tplat_sensing.ros.managed import CONFIG_ERRORS, ManagedNode
 
 
@@ -26,9 +27,29 @@ class ConfigureFailed(Exception):
     """A managed node started with ``autostart`` could not configure (its message says why)."""
 
 
+EXECUTORS = ("events", "single")
+
+
+def make_executor(node: Node) -> Executor:
+    """The node's executor: its ``executor`` parameter (managed nodes; default ``events``), else single-threaded.
+
+    rclpy's EventsExecutor (experimental, C++) dispatches without rebuilding a wait set in Python per
+    wake-up: 17-21 against 127-136 us of CPU per spin_once on the sensing node, and the node's CPU in a
+    soak 0.39 against 0.54-0.61 of a core (docs/design-notes.md sec. 20).
+    """
+    kind = node.get_parameter("executor").value if node.has_parameter("executor") else "single"
+    if kind not in EXECUTORS:
+        raise ParameterError(f"executor must be one of {', '.join(EXECUTORS)}, got {kind!r}")
+    if kind == "events":
+        from rclpy.experimental import EventsExecutor
+
+        return EventsExecutor(context=node.context)
+    return SingleThreadedExecutor(context=node.context)
+
+
 def spin_until_stopped(node: Node, stop: threading.Event, done: Callable[[], bool] = lambda: False) -> None:
     """Run the node's callbacks until ``stop`` is set (a signal), ``done()`` or the context ends."""
-    executor = SingleThreadedExecutor()
+    executor = make_executor(node)
     executor.add_node(node)
     try:
         while not stop.is_set() and not done() and rclpy.ok():

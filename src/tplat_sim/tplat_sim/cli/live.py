@@ -197,7 +197,7 @@ def cmd_record(args: argparse.Namespace) -> int:
 
     extra = ["--topics", *args.topics] if args.topics else []
     return recorder.main([args.out, *extra, *(["--force"] if args.force else []), "--duration", str(args.duration),
-                          "--ros-args", "-r", f"__ns:=/{args.ns.strip('/')}"])  # fmt: skip
+                          "--executor", args.executor, "--ros-args", "-r", f"__ns:=/{args.ns.strip('/')}"])  # fmt: skip
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
@@ -376,6 +376,8 @@ def register(sub: Any, groups: dict[str, Any]) -> None:
     rec.add_argument("out", help="bag directory to create")
     rec.add_argument("--topics", nargs="*", help="topics (default: everything under the namespace)")
     rec.add_argument("--ns", type=_namespace, default="tplat")
+    rec.add_argument("--executor", choices=("events", "single"), default="events",
+                     help="rclpy's EventsExecutor (C++; default) or the SingleThreadedExecutor")  # fmt: skip
     rec.add_argument(
         "--duration",
         type=_number(0.0, MAX_DURATION_S, unit=" s"),

@@ -122,6 +122,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--topics", nargs="*", help="topics to record (default: all under the namespace)")
     ap.add_argument("--force", action="store_true", help="overwrite an existing bag directory")
     ap.add_argument("--duration", type=float, default=0.0, help="stop after this many seconds (0 = until interrupted)")
+    ap.add_argument("--executor", choices=("events", "single"), default="events",
+                    help="rclpy's EventsExecutor (C++; default) or the SingleThreadedExecutor")  # fmt: skip
     args = ap.parse_args(own)
 
     stop = threading.Event()
@@ -143,7 +145,12 @@ def main(argv: list[str] | None = None) -> int:
         print(f"recorder: writing {args.out}", flush=True)
         # one executor for the whole run: rclpy.spin_once(node) adds the node to the global executor and
         # removes it again on every call, which rebuilds the executor's node set once per message
-        executor = SingleThreadedExecutor()
+        if args.executor == "events":
+            from rclpy.experimental import EventsExecutor
+
+            executor = EventsExecutor()
+        else:
+            executor = SingleThreadedExecutor()
         executor.add_node(node)
         try:
             while not stop.is_set() and rclpy.ok() and (t_end is None or time.monotonic() < t_end):
