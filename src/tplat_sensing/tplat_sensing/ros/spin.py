@@ -34,8 +34,8 @@ def make_executor(node: Node) -> Executor:
     """The node's executor: its ``executor`` parameter (managed nodes; default ``events``), else single-threaded.
 
     rclpy's EventsExecutor (experimental, C++) dispatches without rebuilding a wait set in Python per
-    wake-up: 17-21 against 127-136 us of CPU per spin_once on the sensing node, and the node's CPU in a
-    soak 0.39 against 0.54-0.61 of a core (docs/design-notes.md sec. 20).
+    wake-up: 17-21 against 127-136 us of CPU per spin_once on the sensing node, and the node's CPU in
+    alternating 60 s soaks 0.32-0.39 against 0.51-0.52 of a core (docs/design-notes.md sec. 20).
     """
     kind = node.get_parameter("executor").value if node.has_parameter("executor") else "single"
     if kind not in EXECUTORS:

@@ -182,7 +182,7 @@ def decode_block(data: bytes) -> tuple[int, int, np.ndarray, np.ndarray, np.ndar
 
 @functools.cache
 def _encoder(msgtype: str, frame_id: str, child_frame_id: str | None = None) -> cdr.FixedEncoder:
-    """The node's encoder of ``msgtype`` (its frame ids are fixed): the bytes of cdr.encode, a third of the cost."""
+    """The node's encoder of ``msgtype`` (its frame ids are fixed): the bytes of cdr.encode at half the cost."""
     return cdr.FixedEncoder(msgtype, frame_id, None if child_frame_id is None else {"child_frame_id": child_frame_id})
 
 
