@@ -216,12 +216,8 @@ def _measured_well(model: Well, dv: tuple[float, ...], alpha: tuple[float, ...],
     sel = (g >= lo - 1e-9) & (g <= hi + 1e-9)
     if hi - lo < STATICS_MIN_SPAN_V or sel.sum() < 3:
         return model
-    guard = None
-    if leave is not None:  # beyond the usable range only while alpha stays GUARD_MARGIN_DEG inside the leave angle
-        angle, v_far = leave
-        guard = (angle + model.side * math.radians(GUARD_MARGIN_DEG), v_far)
     return Well(model.side, g[sel], a[sel], exists=model.dv_range, limits=(lo, hi), source="camera",
-                guard=guard)  # fmt: skip
+                guard=_guard(model.side, leave))  # fmt: skip
 
 
 def _camera_only_well(side: int, dv: tuple[float, ...], alpha: tuple[float, ...],
@@ -229,8 +225,16 @@ def _camera_only_well(side: int, dv: tuple[float, ...], alpha: tuple[float, ...]
     """A well the model lacks, from its measured alpha(Delta v) alone: usable over the measured range (which
     ``fit_well_statics`` ends at the nearest Delta v the platform left from), guarded like a measured well."""
     g, a = np.asarray(dv, float), np.asarray(alpha, float)
-    guard = None if leave is None else (leave[0] + side * math.radians(GUARD_MARGIN_DEG), leave[1])
-    return Well(side, g, a, limits=(float(g[0]), float(g[-1])), source="camera_only", guard=guard)
+    return Well(side, g, a, limits=(float(g[0]), float(g[-1])), source="camera_only", guard=_guard(side, leave))
+
+
+def _guard(side: int, leave: tuple[float, float] | None) -> tuple[float, float] | None:
+    """A measured well's angle guard from its leave pair (the most cautious leave angle, the furthest leave
+    Delta v): beyond the usable range only while alpha stays GUARD_MARGIN_DEG inside that angle."""
+    if leave is None:
+        return None
+    angle, v_far = leave
+    return angle + side * math.radians(GUARD_MARGIN_DEG), v_far
 
 
 def dv_to_voltages(dv: float) -> tuple[float, float]:
