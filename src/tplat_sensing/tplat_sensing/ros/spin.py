@@ -14,6 +14,7 @@ import threading
 from collections.abc import Callable
 
 import rclpy
+from rclpy.context import Context
 from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.lifecycle import TransitionCallbackReturn
 from rclpy.node import Node
@@ -38,13 +39,18 @@ def make_executor(node: Node) -> Executor:
     alternating 60 s soaks 0.32-0.39 against 0.51-0.52 of a core (docs/design-notes.md sec. 20).
     """
     kind = node.get_parameter("executor").value if node.has_parameter("executor") else "single"
+    return new_executor(kind, node.context)
+
+
+def new_executor(kind: str, context: Context | None = None) -> Executor:
+    """An executor by name (``EXECUTORS``): ``events`` (rclpy's EventsExecutor) or ``single``."""
     if kind not in EXECUTORS:
         raise ParameterError(f"executor must be one of {', '.join(EXECUTORS)}, got {kind!r}")
     if kind == "events":
         from rclpy.experimental import EventsExecutor
 
-        return EventsExecutor(context=node.context)
-    return SingleThreadedExecutor(context=node.context)
+        return EventsExecutor(context=context)
+    return SingleThreadedExecutor(context=context)
 
 
 def spin_until_stopped(node: Node, stop: threading.Event, done: Callable[[], bool] = lambda: False) -> None:

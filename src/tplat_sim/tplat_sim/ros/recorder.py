@@ -23,7 +23,7 @@ import time
 from pathlib import Path
 
 import rclpy
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
@@ -33,6 +33,7 @@ from tplat_sensing.bag.schemas import schema_text
 from tplat_sensing.bag.writer import QOS_RELIABLE, QOS_SENSOR_DATA, BagWriteError, BagWriter
 from tplat_sensing.diagnostics import recorder_status
 from tplat_sensing.ros.diagnostics_pub import DiagnosticsPublisher
+from tplat_sensing.ros.spin import EXECUTORS, new_executor
 
 IGNORED = ("/rosout", "/parameter_events")
 #: topics outside the namespace that a recording of a platform keeps: /diagnostics (every node's status
@@ -122,7 +123,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--topics", nargs="*", help="topics to record (default: all under the namespace)")
     ap.add_argument("--force", action="store_true", help="overwrite an existing bag directory")
     ap.add_argument("--duration", type=float, default=0.0, help="stop after this many seconds (0 = until interrupted)")
-    ap.add_argument("--executor", choices=("events", "single"), default="events",
+    ap.add_argument("--executor", choices=EXECUTORS, default="events",
                     help="rclpy's EventsExecutor (C++; default) or the SingleThreadedExecutor")  # fmt: skip
     args = ap.parse_args(own)
 
@@ -145,12 +146,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"recorder: writing {args.out}", flush=True)
         # one executor for the whole run: rclpy.spin_once(node) adds the node to the global executor and
         # removes it again on every call, which rebuilds the executor's node set once per message
-        if args.executor == "events":
-            from rclpy.experimental import EventsExecutor
-
-            executor = EventsExecutor()
-        else:
-            executor = SingleThreadedExecutor()
+        executor = new_executor(args.executor)
         executor.add_node(node)
         try:
             while not stop.is_set() and rclpy.ok() and (t_end is None or time.monotonic() < t_end):
