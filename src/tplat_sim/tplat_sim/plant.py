@@ -55,6 +55,7 @@ from tplat_sensing.models.stiff import STATE_SCALE, record_step, step_with_retry
 from tplat_sensing.params import TPlatformParams, load_params
 from tplat_sim import robot_build
 from tplat_sim.camera import CameraStub
+from tplat_sim.elastica_plant import ElasticaStrip, affine_force, elastica_robot, mechanics_vector, step_with_strip
 from tplat_sim.rig_config import (
     AdcConfig,
     AmplifierConfig,
@@ -107,26 +108,54 @@ def draw_plant(
 @functools.lru_cache(maxsize=64)
 def _built_plant(nominal: TPlatformParams, cfg: MismatchConfig, plant_seed: int, fidelity: FidelityConfig,
                  raw_draw: bool) -> tuple[TPlatformParams, dict[str, Any]]:  # fmt: skip
+    twin_misses: list[str] = []
     for attempt in range(robot_build.MAX_ATTEMPTS):
         p = _mismatch_draw(nominal, cfg, plant_seed, attempt)
         if not fidelity.wide_draw:  # the historic record, key for key
-            return p, {"plant_seed": plant_seed, "mismatch": asdict(cfg), "true_params_si": p.as_si_dict(),
-                       "nominal": nominal.name}  # fmt: skip
+            rec = {"plant_seed": plant_seed, "mismatch": asdict(cfg), "true_params_si": p.as_si_dict(),
+                   "nominal": nominal.name}  # fmt: skip
+            if fidelity.backbone == "bcm":
+                return p, rec
+            try:
+                return _on_elastica(p, rec, fidelity)
+            except ValueError as exc:
+                raise SceneError(f"plant seed {plant_seed}: no elastica robot: {exc}") from None
         record: dict[str, Any] = {"plant_seed": plant_seed, "mismatch": asdict(cfg), "nominal": nominal.name}
         p, tolerances = robot_build.tolerance_draw(p, plant_seed, attempt)
         record.update(attempt=attempt, tolerance_draw=tolerances, raw_params_si=p.as_si_dict())
         scale = fidelity.hysteresis_scale if fidelity.hysteresis else None
         raw = robot_build.acceptance(p, scale)
         record["raw_acceptance"] = raw
+        built = None
         if raw_draw or not fidelity.assembly or raw["accepted"]:
             record.update(adjustment_m={"l_cr1": 0.0, "l_cr2": 0.0}, acceptance=raw, true_params_si=p.as_si_dict())
-            return p, record
-        built, acc, (d1, d2) = robot_build.assemble(p, scale)
-        if acc is not None:
-            built = built.replace(name=p.name)
-            record.update(adjustment_m={"l_cr1": d1, "l_cr2": d2}, acceptance=acc, true_params_si=built.as_si_dict())
+            built = p
+        else:
+            cand, acc, (d1, d2) = robot_build.assemble(p, scale)
+            if acc is not None:
+                built = cand.replace(name=p.name)
+                record.update(adjustment_m={"l_cr1": d1, "l_cr2": d2}, acceptance=acc,
+                              true_params_si=built.as_si_dict())  # fmt: skip
+        if built is None:
+            continue
+        if fidelity.backbone == "bcm":
             return built, record
+        try:  # a robot that cannot be built to switch where its model says is rejected, as one that fails acceptance
+            return _on_elastica(built, {**record, "elastica_rejected": list(twin_misses)}, fidelity)
+        except ValueError as exc:
+            if raw_draw or not fidelity.assembly:
+                raise SceneError(f"plant seed {plant_seed}: no elastica robot: {exc}") from None
+            twin_misses.append(str(exc))
     raise SceneError(f"plant seed {plant_seed}: no robot passed acceptance in {robot_build.MAX_ATTEMPTS} draws")
+
+
+def _on_elastica(
+    p: TPlatformParams, record: dict[str, Any], fidelity: FidelityConfig
+) -> tuple[TPlatformParams, dict[str, Any]]:
+    """The elastica twin of a built robot (:func:`~tplat_sim.elastica_plant.elastica_robot`); ValueError if none."""
+    twin, info = elastica_robot(p, fidelity.elastica_ei_scale)
+    return twin, {**record, "bcm_params_si": record["true_params_si"], "true_params_si": twin.as_si_dict(),
+                  "elastica": info}  # fmt: skip
 
 
 def _mismatch_draw(nominal: TPlatformParams, cfg: MismatchConfig, plant_seed: int, attempt: int = 0) -> TPlatformParams:
@@ -254,7 +283,8 @@ def advance_hysteretic(x: F64, u_steps: F64, w_steps: F64, p: F64, h: float, sca
 
 @numba.njit(cache=True, error_model="numpy")
 def advance_sampled(x: F64, u_samples: F64, w_samples: F64, p: F64, ts: float, m: int, scale: F64, hyst: F64,
-                    xi: F64, L1: F64, states: F64, lengths: F64, length_rates: F64, forces: F64) -> int:  # fmt: skip
+                    xi: F64, L1: F64, states: F64, lengths: F64, length_rates: F64, forces: F64,
+                    strip: F64, strip_state: F64, minv: F64) -> int:  # fmt: skip
     """The rig's mechanics over consecutive samples: SDIRK3 steps of ``m`` samples, sampled by cubic Hermite.
 
     Step s covers the sample intervals s m .. s m + r - 1 (r = m, fewer only where the input
@@ -267,7 +297,11 @@ def advance_sampled(x: F64, u_samples: F64, w_samples: F64, p: F64, ts: float, m
     each step). ``hyst`` (2, 4) adds the Maxwell-Lion force of :func:`advance_hysteretic`, held
     over each step, but taken at the step's middle (stretch and branches extrapolated by h/2
     along J q_dot; :func:`advance_hysteretic` takes the start's), and written per sample into
-    ``forces``; a (0, 4) array leaves it out. Returns the retried steps, or -1 if a step failed.
+    ``forces``; a (0, 4) array leaves it out. ``strip`` (8,) replaces the BCM by the elastica strip of
+    :mod:`tplat_sim.elastica_plant` (``p`` must then have E = 0, ``strip_state`` carries the shooting's
+    warm start and linearisation, ``minv`` = 1 / diag(M)): its wrench linearised at each step's predicted midpoint,
+    implicit in the step (:func:`~tplat_sim.elastica_plant.step_with_strip`), also in the Hermite
+    end accelerations; a (0,) array keeps the BCM. Returns the retried steps, or -1 if a step failed.
     """
     n = u_samples.shape[0]
     use_h = hyst.shape[0] == 2
@@ -283,6 +317,10 @@ def advance_sampled(x: F64, u_samples: F64, w_samples: F64, p: F64, ts: float, m
     a0 = np.empty(6)
     a1 = np.empty(6)
     q = np.empty(3)
+    use_s = strip.shape[0] == 8
+    w0 = np.empty(3)
+    Ks = np.empty((3, 3))
+    we = np.empty(3)
     retries = 0
     k = 0
     while k < n:
@@ -312,13 +350,21 @@ def advance_sampled(x: F64, u_samples: F64, w_samples: F64, p: F64, ts: float, m
         for i in range(3):
             w[i] = wm[i] - (J[0, i] * F[0] + J[1, i] * F[1]) if use_h else wm[i]
         x0[:] = x
-        if r > 1:
-            _full_rhs(x0, um, w, p, a0)
-        rr = step_with_retry(x, um, w, p, h, scale, xs)
+        if use_s:
+            rr = step_with_strip(x, um, w, p, h, scale, strip, strip_state, minv, w0, Ks, xs)
+        else:
+            if r > 1:
+                _full_rhs(x0, um, w, p, a0)
+            rr = step_with_retry(x, um, w, p, h, scale, xs)
         if rr < 0:
             return -1
         retries += rr
-        if r > 1:
+        if r > 1 and use_s:  # the step's affine strip force at both ends
+            affine_force(x0, w0, Ks, we)
+            _full_rhs(x0, um, we, p, a0)
+            affine_force(x, w0, Ks, we)
+            _full_rhs(x, um, we, p, a1)
+        elif r > 1:
             _full_rhs(x, um, w, p, a1)
         for s in range(r):
             if s == 0:
@@ -480,11 +526,17 @@ class RigSimulator:
         self._cmd_time = -math.inf
         self._cmd_flags = np.zeros(2, dtype=np.uint32)
         # start at rest in the chosen zero-voltage well of the true plant
-        wells = [e for e in full_critical_points(self.params, 0.0) if e.stable]
-        if not wells:
-            raise SceneError(f"scene {scene.name}: the plant has no stable zero-voltage equilibrium")
-        well = wells[-1] if scene.initial_well == "positive" else wells[0]
-        self.x = np.array([*well.q, 0.0, 0.0, 0.0])
+        self._strip = np.empty(0)  # the BCM backbone of the generated model; else the elastica strip's constants
+        self._strip_state = np.zeros(0)
+        self._minv = 1.0 / np.array([self.params.m_H, self.params.m_H, self.params.J_H])
+        if self.fidelity.backbone == "elastica":
+            self._start_on_elastica(scene)
+        else:
+            wells = [e for e in full_critical_points(self.params, 0.0) if e.stable]
+            if not wells:
+                raise SceneError(f"scene {scene.name}: the plant has no stable zero-voltage equilibrium")
+            well = wells[-1] if scene.initial_well == "positive" else wells[0]
+            self.x = np.array([*well.q, 0.0, 0.0, 0.0])
         l0 = np.empty(2)
         _kernels.full_lengths(self.x[:3], self.p, l0)
         c0 = np.array([self.params.dea_c0(j) for j in range(2)])
@@ -499,6 +551,22 @@ class RigSimulator:
             self.plant_record["hysteresis"] = info
             self._xi = np.column_stack([self._lam0, self._lam0])  # branches relaxed at the start
         self.hysteresis_force = np.zeros(2)  # [N] last step's branch force per DEA (realistic rig)
+
+    def _start_on_elastica(self, scene: Scene) -> None:
+        """The elastica plant (``self.params`` is the robot's elastica twin, :func:`_built_plant`): the model without
+        (4.12), the strip's constants, and the twin's 0-V well on the scene's side."""
+        strip = ElasticaStrip(self.params, self.fidelity.elastica_ei_scale)
+        side = 1.0 if scene.initial_well == "positive" else -1.0
+        found = [w for w in strip.wells(np.zeros(2)) if w.q[2] * side > 0]
+        if not found:
+            raise SceneError(f"scene {scene.name}: the plant on the elastica backbone has no stable zero-voltage "
+                             f"{scene.initial_well} well")  # fmt: skip
+        well = found[0] if side < 0 else found[-1]
+        self.p = mechanics_vector(self.params)
+        self._strip = strip.const
+        self._strip_state = well.state.copy()
+        self.x = np.array([*well.q, 0.0, 0.0, 0.0])
+        self.plant_record["elastica"].update(segments=int(strip.const[4]), initial_well_q=[float(v) for v in well.q])
 
     @staticmethod
     def plant_params(scene: Scene, plant_seed: int, *, raw_draw: bool = False) -> TPlatformParams:
@@ -580,7 +648,8 @@ class RigSimulator:
         x_s, l_s, r_s, forces = np.empty((n, 6)), np.empty((n, 2)), np.empty((n, 2)), np.empty((n, 2))
         hyst = self._hyst if self._hyst is not None else np.empty((0, 4))
         retries = advance_sampled(self.x, u_samples, w, self.p, self.ts, self.mechanics_substeps, STATE_SCALE, hyst,
-                                  self._xi, self._L1, x_s, l_s, r_s, forces)  # fmt: skip
+                                  self._xi, self._L1, x_s, l_s, r_s, forces, self._strip, self._strip_state,
+                                  self._minv)  # fmt: skip
         self.calls["mechanics"] += 1
         if retries < 0:
             raise RuntimeError(f"mechanics integration failed near t = {t[0]:.4f} s")

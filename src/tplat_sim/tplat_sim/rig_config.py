@@ -14,7 +14,8 @@ from dataclasses import dataclass, fields
 from typing import Any
 
 __all__ = ["SceneError", "AmplifierConfig", "ElectricalConfig", "AdcConfig", "CameraConfig", "MismatchConfig",
-           "FidelityConfig", "fidelity_from", "FIDELITY_LEVELS", "DEFAULT_FIDELITY",
+           "FidelityConfig", "fidelity_from", "FIDELITY_LEVELS", "DEFAULT_FIDELITY", "BACKBONES",
+           "ELASTICA_EI_SCALE",
            "V_LIMIT", "SLEW_RATE_LIMIT", "BANDWIDTH_LIMIT_HZ", "PUSH_FORCE_LIMIT", "PUSH_MOMENT_LIMIT",
            "from_dict", "check_range"]  # fmt: skip
 
@@ -186,6 +187,12 @@ class MismatchConfig:
 
 
 FIDELITY_LEVELS = ("ideal", "realistic")
+#: the plant's backbone models (``FidelityConfig.backbone``)
+BACKBONES = ("bcm", "elastica")
+#: EI of the elastica plant's strip over Table B.2's (a BCM-identified value, sec. 4.3.3): the factor that puts the
+#: nominal Gen. B's 0-V wells and switching voltages on the elastica closest to the BCM's, with l_cr refitted too
+#: (tplat_sim.elastica_plant.fit_backbone; docs/design-notes.md sec. 12)
+ELASTICA_EI_SCALE = 2.123
 
 
 @dataclass(frozen=True)
@@ -209,10 +216,15 @@ class FidelityConfig:
     cap_direction: float = 0.0  # C (1 + c tanh(l_dot / 1 mm/s) (v / 3 kV)^2): direction-dependent voltage effect
     wide_draw: bool = False  # manufacturing tolerances of the parameters the calibration does not identify
     assembly: bool = False  # adjust l_cr until the robot passes acceptance (else reject and redraw)
+    backbone: str = "bcm"  # the plant's steel strip: "bcm" (4.12, the estimators' model) or "elastica"
+    elastica_ei_scale: float = ELASTICA_EI_SCALE  # EI of the elastica strip in units of the parameter set's E I
 
     def __post_init__(self) -> None:
         if self.level not in FIDELITY_LEVELS:
             raise SceneError(f"level: {self.level!r} is not one of {', '.join(FIDELITY_LEVELS)}")
+        if self.backbone not in BACKBONES:
+            raise SceneError(f"backbone: {self.backbone!r} is not one of {', '.join(BACKBONES)}")
+        check_range("elastica_ei_scale", self.elastica_ei_scale, 0.2, 10.0)
         for name in ("hysteresis", "wide_draw", "assembly"):
             if not isinstance(getattr(self, name), bool):
                 raise SceneError(f"{name}: expected true or false, got {getattr(self, name)!r}")

@@ -39,6 +39,10 @@ MIN_SWITCH_V = 600.0
 ADJUST_STEP = 0.05e-3  # [m] resolution of the l_cr adjustment (a shim / clamp mark)
 ADJUST_MAX = 0.5e-3  # [m] largest l_cr adjustment a builder makes per DEA
 MAX_ATTEMPTS = 20
+#: the acceptance sweeps run on the BCM backbone (advance_sampled without a strip)
+_BCM = np.empty(0)
+_NO_STRIP_STATE = np.zeros(0)
+_UNIT = np.ones(3)
 
 
 @dataclass(frozen=True)
@@ -224,7 +228,7 @@ def switching_sweep(params: TPlatformParams, hysteresis_scale: float = 1.0, *, r
             u = np.ascontiguousarray(np.column_stack([np.maximum(dv, 0.0) ** 2, np.maximum(-dv, 0.0) ** 2]))
             states, lens, rates, forces = np.empty((n, 6)), np.empty((n, 2)), np.empty((n, 2)), np.empty((n, 2))
             if advance_sampled(x, u, np.zeros((n, 3)), p, h, MECHANICS_SUBSTEPS, STATE_SCALE, hyst, xi, L1, states,
-                               lens, rates, forces) < 0:  # fmt: skip
+                               lens, rates, forces, _BCM, _NO_STRIP_STATE, _UNIT) < 0:  # fmt: skip
                 return out
             flipped = np.flatnonzero(np.sign(states[:, 2]) == -side)
             if part is up and len(flipped):

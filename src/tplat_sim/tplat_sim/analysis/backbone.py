@@ -91,7 +91,20 @@ def backbone_report(params: TPlatformParams, dvs: tuple[float, ...] = REPORT_DV,
                     row["bcm_error"] = {k: row["bcm"][k] - el[-1][k] for k in ("q_x_mm", "q_y_mm", "alpha_deg")}
             rows.append(row)
     return {"params": params.name, "segments": list(ns), "rows": rows,
-            "all_converged": all(r.get("converged_in_n", True) for r in rows)}  # fmt: skip
+            "all_converged": all(r.get("converged_in_n", True) for r in rows),
+            "elastica_plant": elastica_plant_report(params)}  # fmt: skip
+
+
+def elastica_plant_report(params: TPlatformParams) -> dict[str, Any]:
+    """The dynamic plant's elastica twin of ``params`` (tplat_sim.elastica_plant.elastica_robot): its l_cr,
+    wells and switching voltages beside the BCM's, or why there is none."""
+    from tplat_sim.elastica_plant import EI_SCALE, elastica_robot
+
+    try:
+        _built, rec = elastica_robot(params)
+    except ValueError as exc:
+        return {"ei_scale": EI_SCALE, "error": str(exc)}
+    return rec
 
 
 def format_report(res: dict[str, Any]) -> str:
@@ -110,4 +123,17 @@ def format_report(res: dict[str, Any]) -> str:
                      f"{f(b, 'q_x_mm')} {f(e, 'q_x_mm')} {f(b, 'q_y_mm')} {f(e, 'q_y_mm')} {lp} {conv}")  # fmt: skip
     lines.append("")
     lines.append("converged in N (N/2 -> N below 0.05 deg): " + ("yes, every well" if res["all_converged"] else "NO"))
+    ep = res.get("elastica_plant")
+    if ep:
+        lines.append("")
+        if "error" in ep:
+            lines.append(f"elastica plant (EI x {ep['ei_scale']:.3f}): none: {ep['error']}")
+        else:
+            fmt = lambda xs: " / ".join("-" if x is None else f"{x:.1f}" for x in xs)  # noqa: E731
+            lines += [
+                f"elastica plant (EI x {ep['ei_scale']:.3f}, l_cr shifted by "
+                f"{ep['l_cr_shift_m'][0] * 1e3:+.3f} / {ep['l_cr_shift_m'][1] * 1e3:+.3f} mm to switch where the BCM does):",
+                f"  0-V wells [deg]      elastica {fmt(ep['wells_deg'])}   BCM {fmt(ep['bcm_wells_deg'])}",
+                f"  switching dv [V]     elastica {fmt(ep['switch_v'])}   BCM {fmt(ep['bcm_switch_v'])}",
+            ]
     return "\n".join(lines)

@@ -15,7 +15,8 @@ both times the roll's volume A L_1. The rig treats the branch force explicitly o
 reports the residual W_el - dE - D relative to W_el.
 
 This checks the per-sample reference mechanics (one SDIRK3 step per 100 us sample, the branch
-force at the step's start). ``tplat sim`` runs the same equations on the 0.5 ms grid of
+force at the step's start; on the elastica backbone, ``advance_sampled`` per sample, the branch force
+at the step's middle and V_beam the strip's strain energy). ``tplat sim`` runs the same equations on the 0.5 ms grid of
 :func:`tplat_sim.plant.advance_sampled` (design notes sec. 18); the balance of that grid is
 not checked here, only its convergence to this reference (tests/test_sim_batch.py).
 """
@@ -32,17 +33,30 @@ from tplat_sensing.models.kernels import kernels
 from tplat_sensing.models.rdea import branch_states
 from tplat_sensing.models.stiff import STATE_SCALE
 from tplat_sensing.params import TPlatformParams
-from tplat_sim.plant import advance_hysteretic, hysteresis_parameters
+from tplat_sim.plant import advance_hysteretic, advance_sampled, hysteresis_parameters
 
 
 def energy_balance(params: TPlatformParams, dv: np.ndarray, h: float = 1e-4, *, hysteresis_scale: float = 1.0,
-                   q0: np.ndarray | None = None) -> dict[str, Any]:  # fmt: skip
-    """Run the realistic mechanics under the Delta v program ``dv`` (one value per step) and close the balance."""
+                   q0: np.ndarray | None = None, backbone: str = "bcm") -> dict[str, Any]:  # fmt: skip
+    """Run the realistic mechanics under the Delta v program ``dv`` (one value per step) and close the balance.
+
+    ``backbone="elastica"``: ``params`` is an elastica robot (tplat_sim.elastica_plant.elastica_robot); the
+    mechanics are :func:`tplat_sim.plant.advance_sampled` per sample with the strip (branch force at each
+    step's middle), and V_beam is the strip's strain energy (its start and end shapes).
+    """
     from tplat_sensing.models.equilibria import full_critical_points
+    from tplat_sim.elastica_plant import ElasticaStrip
 
     p = params.to_vector()
-    if q0 is None:
+    strip = ElasticaStrip(params) if backbone == "elastica" else None
+    state: np.ndarray | None = None
+    if q0 is None and strip is not None:
+        well = strip.wells(np.zeros(2))[-1]
+        q0, state = np.asarray(well.q), well.state.copy()
+    elif q0 is None:
         q0 = np.asarray(max((e for e in full_critical_points(params, 0.0) if e.stable), key=lambda e: e.q[2]).q)
+    if strip is not None and state is None:
+        state = strip.initial_state(np.asarray(q0, float))
     n = len(dv)
     u = np.ascontiguousarray(np.column_stack([np.maximum(dv, 0.0) ** 2, np.maximum(-dv, 0.0) ** 2]))
     hyst, _info = hysteresis_parameters(params, hysteresis_scale)
@@ -53,7 +67,22 @@ def energy_balance(params: TPlatformParams, dv: np.ndarray, h: float = 1e-4, *, 
     L1 = np.array(params.L_1, float)
     xi = np.column_stack([l0 / L1, l0 / L1])
     states, lens, rates, forces = np.empty((n, 6)), np.empty((n, 2)), np.empty((n, 2)), np.empty((n, 2))
-    if advance_hysteretic(x, u, np.zeros((n, 3)), p, h, STATE_SCALE, states, lens, rates, hyst, xi, L1, forces) < 0:
+    if strip is not None:
+        assert state is not None
+        state0 = state.copy()
+        minv = 1.0 / np.array([params.m_H, params.m_H, params.J_H])
+        smp = np.empty((n, 6)), np.empty((n, 2)), np.empty((n, 2)), np.empty((n, 2))
+        if advance_sampled(x, u, np.zeros((n, 3)), strip.p_mech, h, 1, STATE_SCALE, hyst, xi, L1, *smp, strip.const,
+                           state, minv) < 0:  # fmt: skip
+            raise RuntimeError("mechanics integration failed")
+        # advance_sampled writes the state at each sample's start: shift to the states after each step
+        states[:-1], lens[:-1], rates[:-1] = smp[0][1:], smp[1][1:], smp[2][1:]
+        states[-1] = x
+        kernels.full_lengths(x[:3], p, lens[-1])
+        J = np.empty((2, 3))
+        kernels.full_length_jacobian(x[:3], p, J)
+        rates[-1] = J @ x[3:]
+    elif advance_hysteretic(x, u, np.zeros((n, 3)), p, h, STATE_SCALE, states, lens, rates, hyst, xi, L1, forces) < 0:
         raise RuntimeError("mechanics integration failed")
     X = np.vstack([x_start, states])  # states at t_0 .. t_n
     L = np.vstack([l0, lens])
@@ -76,7 +105,12 @@ def energy_balance(params: TPlatformParams, dv: np.ndarray, h: float = 1e-4, *, 
     branch_energy = np.sum(vol * (psi(k_p, xi_p) + psi(k_v, xi_v)), axis=1)
     # stored mechanical energy: kinetic + Yeoh + beam + gravity (the u-free part of (4.11))
     m = np.array([params.m_H, params.m_H, params.J_H])
-    stored = [0.5 * float(m @ X[k, 3:] ** 2) + tp.potential(X[k, :3], np.zeros(2), params) for k in (0, n)]
+    if strip is None:
+        stored = [0.5 * float(m @ X[k, 3:] ** 2) + tp.potential(X[k, :3], np.zeros(2), params) for k in (0, n)]
+    else:  # the strip's strain energy in place of (4.12)
+        stored = [0.5 * float(m @ X[k, 3:] ** 2) + params.m_H * params.g * float(X[k, 1])
+                  + tp.dea_potential(X[k, :3], np.zeros(2), params) + strip.energy(X[k, :3], st)
+                  for k, st in ((0, state0), (n, state))]  # fmt: skip
     # powers at the step starts, held over the step as the rig holds them (rectangle rule)
     ldot = np.vstack([np.zeros((1, 2)), rates])  # l_dot at t_0 is 0 (rest)
     gamma = np.array([params.gamma_e(0), params.gamma_e(1)])

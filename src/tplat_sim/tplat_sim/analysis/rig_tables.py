@@ -49,19 +49,25 @@ def _replay_all(bags: dict[str, Path], calib: str | Path | None) -> dict[str, An
 
 
 def rig_tables(out_dir: str | Path, *, seed: int = 0, plant_seed: int = 1, max_evals: int = 150,
-               force: bool = False, ideal_bags: str | Path | None = None, log: Any = print) -> dict[str, Any]:  # fmt: skip
-    """Simulate the realistic bags, calibrate on their sine, replay; and the ideal table beside it."""
-    out = Path(out_dir)
+               force: bool = False, ideal_bags: str | Path | None = None, backbone: str = "bcm",
+               log: Any = print) -> dict[str, Any]:  # fmt: skip
+    """Simulate the realistic bags, calibrate on their sine, replay; and the ideal table beside it.
+
+    ``backbone="elastica"``: the realistic rig's plant on the elastica strip (tplat_sim.elastica_plant), whose
+    bags go to ``out_dir`` / "elastica" (the estimators keep the BCM: the beam-model error of docs sec. 12).
+    """
+    fidelity: Any = "realistic" if backbone == "bcm" else {"level": "realistic", "backbone": backbone}
+    out = Path(out_dir) if backbone == "bcm" else Path(out_dir) / backbone
     t0 = time.perf_counter()
     bags = {}
     plant = None
     for scene in SCENES:
         bags[scene] = out / scene
         if not (bags[scene] / "metadata.yaml").is_file() or force:
-            s = simulate_to_bag(load_scene(scene).with_fidelity("realistic"), bags[scene], seed=seed,
+            s = simulate_to_bag(load_scene(scene).with_fidelity(fidelity), bags[scene], seed=seed,
                                 plant_seed=plant_seed, overwrite=True)  # fmt: skip
             plant = s["plant"]
-            log(f"  simulated {scene} (realistic) in {s['wall_s']:.0f} s")
+            log(f"  simulated {scene} (realistic, {backbone} backbone) in {s['wall_s']:.0f} s")
     calib_path = out / "calibration.yaml"
     if not calib_path.is_file() or force:
         nominal = load_params("genb")
@@ -76,14 +82,15 @@ def rig_tables(out_dir: str | Path, *, seed: int = 0, plant_seed: int = 1, max_e
     else:
         refused = list(Calibration.load(calib_path).invalid)
     realistic = _replay_all(bags, calib_path)
-    ideal_dir = out / "ideal" if ideal_bags is None else Path(ideal_bags)
+    ideal_dir = Path(out_dir) / "ideal" if ideal_bags is None else Path(ideal_bags)
     for scene in SCENES:
         if not (ideal_dir / scene / "metadata.yaml").is_file() or (force and ideal_bags is None):
             s = simulate_to_bag(load_scene(scene).with_fidelity("ideal"), ideal_dir / scene, seed=seed,
                                 plant_seed=plant_seed, overwrite=True)  # fmt: skip
             log(f"  simulated {scene} (ideal) in {s['wall_s']:.0f} s")
     ideal = _replay_all({s: ideal_dir / s for s in SCENES}, None)  # None: the ideal reference (the bags' rig)
-    return {"realistic": realistic, "ideal": ideal, "thesis_real_rig": THESIS, "calibration": str(calib_path),
+    return {"realistic": realistic, "ideal": ideal, "thesis_real_rig": THESIS, "backbone": backbone,
+            "calibration": str(calib_path),
             "calibration_refusal_reasons": refused, "plant": plant, "seconds": time.perf_counter() - t0}  # fmt: skip
 
 
@@ -93,8 +100,9 @@ def format_tables(res: dict[str, Any]) -> str:
         return s + (" (div)" if d.get("diverged") else "")
 
     lines = []
+    bb = res.get("backbone", "bcm")
     for title, key in (("ideal rig (plant seed 1, ideal reference calibration)", "ideal"),
-                       ("realistic rig (plant seed 1, calibrated on its sine)", "realistic")):  # fmt: skip
+                       (f"realistic rig, {bb} backbone (plant seed 1, calibrated on its sine)", "realistic")):  # fmt: skip
         lines += [
             f"{title}: RMS q_x mm / q_y mm / alpha deg",
             f"{'scene':16s} {'EKF2':>26s} {'EKF3':>26s} {'Model':>26s}",

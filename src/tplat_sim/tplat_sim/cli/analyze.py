@@ -23,6 +23,7 @@ from tplat_sim.cli.common import (
     _add_param_args,
     _params_from_args,
 )
+from tplat_sim.rig_config import BACKBONES
 
 
 def cmd_analyze_bistability(args: argparse.Namespace) -> int:
@@ -90,7 +91,7 @@ def cmd_analyze_rig_tables(args: argparse.Namespace) -> int:
     if Path(args.out).exists() and not Path(args.out).is_dir():
         raise ParameterError(f"{args.out}: is not a directory")
     log = (lambda _m: None) if args.json else (lambda m: print(m, file=sys.stderr, flush=True))
-    res = rig_tables(args.out, max_evals=int(args.max_evals), force=args.force, log=log)
+    res = rig_tables(args.out, max_evals=int(args.max_evals), force=args.force, backbone=args.backbone, log=log)
     print(_dumps(res) if args.json else format_tables(res))
     return 0
 
@@ -99,6 +100,16 @@ def cmd_analyze_backbone(args: argparse.Namespace) -> int:
     """``tplat analyze backbone``: BCM against elastica equilibria at 0, +-2.5, +-3 kV, convergence in N."""
     from tplat_sim.analysis.backbone import backbone_report, format_report
 
+    if args.fit:
+        from tplat_sim.elastica_plant import fit_backbone
+
+        fit = fit_backbone(_params_from_args(args))
+        print(_dumps(fit) if args.json else
+              f"elastica plant fit: EI x {fit['ei_scale']:.3f}, l_cr shifts {fit['d_l_cr1_mm']:+.3f} / "
+              f"{fit['d_l_cr2_mm']:+.3f} mm; misses: wells {fit['alpha_error_deg'][0]:+.2f} / "
+              f"{fit['alpha_error_deg'][1]:+.2f} deg, switching {fit['switch_error_v'][0]:+.0f} / "
+              f"{fit['switch_error_v'][1]:+.0f} V")  # fmt: skip
+        return 0
     res = backbone_report(_params_from_args(args), n=int(args.segments))
     print(_dumps(res) if args.json else format_report(res))
     return 0 if res["all_converged"] else 1
@@ -217,12 +228,17 @@ def register(sub: Any, groups: dict[str, Any]) -> None:
     _add_param_args(bb)
     bb.add_argument("--segments", type=_number(4, 400, integer=True), default=20,
                     help="N: the elastica is solved with N, 2N and 4N segments (default 20)")  # fmt: skip
+    bb.add_argument("--fit", action="store_true",
+                    help="fit the elastica plant's EI scale and l_cr shifts to the BCM's wells and switching voltages "
+                         "(about 2 min; the source of rig_config.ELASTICA_EI_SCALE)")  # fmt: skip
     bb.add_argument("--json", action="store_true")
     bb.set_defaults(func=cmd_analyze_backbone)
     rt = an_sub.add_parser("rig-tables", help="Table 5.1 on the ideal and the realistic rig, beside the thesis")
     rt.add_argument("--out", default="out/rig_tables", help="realistic bags and calibration (default out/rig_tables)")
     rt.add_argument("--force", action="store_true", help="simulate and calibrate again even if --out has them")
     rt.add_argument("--max-evals", type=MAX_EVALS, default=150, help="noise tuning evaluations (default 150)")
+    rt.add_argument("--backbone", choices=BACKBONES, default="bcm",
+                    help="the realistic rig's backbone: bcm (4.12, the estimators' own) or elastica (bags under --out/elastica)")  # fmt: skip
     rt.add_argument("--json", action="store_true")
     rt.set_defaults(func=cmd_analyze_rig_tables)
     ov = an_sub.add_parser("overview", help="Gen. B physics overview: Table B.2 variants, dynamics, RDEA, plots")

@@ -41,6 +41,10 @@ def _scene_with_overrides(args: argparse.Namespace) -> Any:
         scene = scene.with_duration(args.duration)
     if getattr(args, "fidelity", None):
         scene = scene.with_fidelity(args.fidelity)
+    if getattr(args, "backbone", None):
+        spec = scene.raw.get("fidelity") or {}
+        spec = dict(spec) if isinstance(spec, dict) else {"level": spec}
+        scene = scene.with_fidelity({**spec, "level": scene.fidelity.level, "backbone": args.backbone})
     return scene
 
 
@@ -50,6 +54,14 @@ def _add_fidelity_args(p: argparse.ArgumentParser) -> None:
                         "tolerances, assembly; docs/design-notes.md sec. 12); default: the scene's (realistic unless it says)")  # fmt: skip
     p.add_argument("--raw-draw", action="store_true",
                    help="realistic rig: skip the assembly step (the raw population, which may not switch)")  # fmt: skip
+
+
+def _add_backbone_arg(p: argparse.ArgumentParser) -> None:
+    from tplat_sim.rig_config import BACKBONES
+
+    p.add_argument("--backbone", choices=BACKBONES,
+                   help="the plant's steel strip: bcm (4.12, the estimators' model) or elastica (an independent "
+                        "large-deflection rod, docs/design-notes.md sec. 12); default: the scene's (bcm)")  # fmt: skip
 
 
 def _scene_names() -> tuple[str, ...]:

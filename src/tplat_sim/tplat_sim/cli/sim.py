@@ -17,6 +17,7 @@ from tplat_sensing.cli.common import (
 )
 from tplat_sensing.params import ParameterError
 from tplat_sim.cli.common import (
+    _add_backbone_arg,
     _add_fidelity_args,
     _scene_names,
     _scene_with_overrides,
@@ -89,6 +90,7 @@ def register(sub: Any, groups: dict[str, Any]) -> None:
     sim.add_argument("--force", action="store_true", help="overwrite an existing bag directory")
     sim.add_argument("--json", action="store_true", help="print a JSON summary")
     _add_fidelity_args(sim)
+    _add_backbone_arg(sim)
     sim.add_argument("--load-cell-noise", type=_number(0.0, 1.0, unit=" N"), metavar="N",
                      help="tensile only: RMS force noise of the load cell [N] (default 0.005)")  # fmt: skip
     sim.set_defaults(func=cmd_sim)
