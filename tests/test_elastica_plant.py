@@ -77,7 +77,7 @@ def test_elastica_robot_switches_where_its_bcm_twin_does() -> None:
 
 
 def test_backbone_is_a_checked_fidelity_switch() -> None:
-    assert fidelity_from("realistic").backbone == "bcm"
+    assert fidelity_from("realistic").backbone == "bcm"  # the estimators do not hold on the elastica yet (sec. 12)
     assert fidelity_from({"level": "realistic", "backbone": "elastica"}).backbone == "elastica"
     with pytest.raises(SceneError, match="backbone"):
         fidelity_from({"level": "realistic", "backbone": "timoshenko"})
@@ -150,3 +150,22 @@ def test_energy_balance_of_the_elastica_plant_closes():
     assert r["alpha_range_deg"][0] < -5 < 5 < r["alpha_range_deg"][1]
     assert abs(r["residual_rel"]) < 0.01, r
     assert r["dissipated_by_hysteresis_j"] > 0.1 * r["electrical_work_j"] > 0
+
+
+def test_a_raw_draw_on_the_elastica_takes_the_nominal_shifts_and_a_built_one_is_refitted():
+    """--raw-draw skips assembly, so its elastica robot is not refitted (the nominal fit's l_cr shifts); the built
+    robot is the twin whose switching voltages match its BCM model's, recorded with its BCM parameters."""
+    from tplat_sim.elastica_plant import NOMINAL_L_CR_SHIFT
+    from tplat_sim.plant import draw_plant
+    from tplat_sim.rig_config import MismatchConfig
+
+    ela = fidelity_from({"level": "realistic", "backbone": "elastica"})
+    bcm = fidelity_from({"level": "realistic", "backbone": "bcm"})
+    raw_bcm, _ = draw_plant(GENB, MismatchConfig(), 1, bcm, raw_draw=True)
+    raw_ela, rec = draw_plant(GENB, MismatchConfig(), 1, ela, raw_draw=True)
+    assert rec["elastica"]["refit"] is False
+    assert raw_ela.l_cr1 == pytest.approx(raw_bcm.l_cr1 + NOMINAL_L_CR_SHIFT[0], abs=1e-15)
+    built_bcm, _ = draw_plant(GENB, MismatchConfig(), 1, bcm)
+    built_ela, rec = draw_plant(GENB, MismatchConfig(), 1, ela)
+    assert rec["bcm_params_si"] == built_bcm.as_si_dict() and rec["true_params_si"] == built_ela.as_si_dict()
+    assert built_ela.l_cr2 == pytest.approx(built_bcm.l_cr2 + rec["elastica"]["l_cr_shift_m"][1], abs=1e-15)

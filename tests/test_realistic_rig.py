@@ -52,9 +52,13 @@ def test_fidelity_levels_and_overrides():
 
 
 def test_realistic_robot_is_built_to_pass_acceptance():
-    """Plant seed 1's raw realistic draw is monostable; assembly adjusts l_cr until it switches both ways."""
+    """Plant seed 1's raw realistic draw is monostable; assembly adjusts l_cr until it switches both ways.
+
+    On the BCM (the robot's model); the elastica backbone of the realistic level then builds its twin of that
+    robot (tests/test_elastica_plant.py).
+    """
     genb = load_params("genb")
-    fid = fidelity_from("realistic")
+    fid = fidelity_from({"level": "realistic", "backbone": "bcm"})
     raw_p, raw = draw_plant(genb, MismatchConfig(), 1, fid, raw_draw=True)
     built_p, rec = draw_plant(genb, MismatchConfig(), 1, fid)
     assert not raw["acceptance"]["accepted"] and raw["adjustment_m"] == {"l_cr1": 0.0, "l_cr2": 0.0}
@@ -119,7 +123,9 @@ def test_energy_balance_of_the_realistic_rig_closes_with_hysteresis():
     """
     from tplat_sim.analysis.energy import energy_balance
 
-    p, _ = draw_plant(load_params("genb"), MismatchConfig(), 1, fidelity_from("realistic"))
+    p, _ = draw_plant(
+        load_params("genb"), MismatchConfig(), 1, fidelity_from({"level": "realistic", "backbone": "bcm"})
+    )
     t = np.arange(100_000) * 1e-4
     r = energy_balance(p, 3000.0 * np.sin(2 * np.pi * 0.1 * t))
     assert r["alpha_range_deg"][0] < -5 < 5 < r["alpha_range_deg"][1]  # it switched: the hysteresis loop was run

@@ -55,7 +55,14 @@ from tplat_sensing.models.stiff import STATE_SCALE, record_step, step_with_retry
 from tplat_sensing.params import TPlatformParams, load_params
 from tplat_sim import robot_build
 from tplat_sim.camera import CameraStub
-from tplat_sim.elastica_plant import ElasticaStrip, affine_force, elastica_robot, mechanics_vector, step_with_strip
+from tplat_sim.elastica_plant import (
+    NOMINAL_L_CR_SHIFT,
+    ElasticaStrip,
+    affine_force,
+    elastica_robot,
+    mechanics_vector,
+    step_with_strip,
+)
 from tplat_sim.rig_config import (
     AdcConfig,
     AmplifierConfig,
@@ -117,7 +124,7 @@ def _built_plant(nominal: TPlatformParams, cfg: MismatchConfig, plant_seed: int,
             if fidelity.backbone == "bcm":
                 return p, rec
             try:
-                return _on_elastica(p, rec, fidelity)
+                return _on_elastica(p, rec, fidelity, refit=fidelity.assembly and not raw_draw)
             except ValueError as exc:
                 raise SceneError(f"plant seed {plant_seed}: no elastica robot: {exc}") from None
         record: dict[str, Any] = {"plant_seed": plant_seed, "mismatch": asdict(cfg), "nominal": nominal.name}
@@ -140,20 +147,26 @@ def _built_plant(nominal: TPlatformParams, cfg: MismatchConfig, plant_seed: int,
             continue
         if fidelity.backbone == "bcm":
             return built, record
+        refit = fidelity.assembly and not raw_draw
         try:  # a robot that cannot be built to switch where its model says is rejected, as one that fails acceptance
-            return _on_elastica(built, {**record, "elastica_rejected": list(twin_misses)}, fidelity)
+            return _on_elastica(built, {**record, "elastica_rejected": list(twin_misses)}, fidelity, refit=refit)
         except ValueError as exc:
-            if raw_draw or not fidelity.assembly:
-                raise SceneError(f"plant seed {plant_seed}: no elastica robot: {exc}") from None
             twin_misses.append(str(exc))
     raise SceneError(f"plant seed {plant_seed}: no robot passed acceptance in {robot_build.MAX_ATTEMPTS} draws")
 
 
-def _on_elastica(
-    p: TPlatformParams, record: dict[str, Any], fidelity: FidelityConfig
-) -> tuple[TPlatformParams, dict[str, Any]]:
-    """The elastica twin of a built robot (:func:`~tplat_sim.elastica_plant.elastica_robot`); ValueError if none."""
-    twin, info = elastica_robot(p, fidelity.elastica_ei_scale)
+def _on_elastica(p: TPlatformParams, record: dict[str, Any], fidelity: FidelityConfig, *,
+                 refit: bool = True) -> tuple[TPlatformParams, dict[str, Any]]:  # fmt: skip
+    """The elastica twin of a built robot (:func:`~tplat_sim.elastica_plant.elastica_robot`; ValueError if none).
+
+    ``refit=False`` (a raw draw, no assembly): the nominal fit's l_cr shifts, not refitted to this robot.
+    """
+    if refit:
+        twin, info = elastica_robot(p, fidelity.elastica_ei_scale)
+    else:
+        d = NOMINAL_L_CR_SHIFT
+        twin = p.replace(l_cr1=p.l_cr1 + d[0], l_cr2=p.l_cr2 + d[1])
+        info = {"ei_scale": fidelity.elastica_ei_scale, "l_cr_shift_m": list(d), "refit": False}
     return twin, {**record, "bcm_params_si": record["true_params_si"], "true_params_si": twin.as_si_dict(),
                   "elastica": info}  # fmt: skip
 

@@ -21,6 +21,7 @@ from tplat_sensing.estimators.pose import EkfConfig
 from tplat_sensing.params import load_params
 from tplat_sensing.replay import replay_pose
 from tplat_sim.offline import simulate_to_bag
+from tplat_sim.rig_config import fidelity_from
 from tplat_sim.scene import load_scene
 
 SCENES = ("sine", "modulated_sine", "steps", "stairs", "manual_pushing")
@@ -49,15 +50,18 @@ def _replay_all(bags: dict[str, Path], calib: str | Path | None) -> dict[str, An
 
 
 def rig_tables(out_dir: str | Path, *, seed: int = 0, plant_seed: int = 1, max_evals: int = 150,
-               force: bool = False, ideal_bags: str | Path | None = None, backbone: str = "bcm",
+               force: bool = False, ideal_bags: str | Path | None = None, backbone: str | None = None,
                log: Any = print) -> dict[str, Any]:  # fmt: skip
     """Simulate the realistic bags, calibrate on their sine, replay; and the ideal table beside it.
 
-    ``backbone="elastica"``: the realistic rig's plant on the elastica strip (tplat_sim.elastica_plant), whose
-    bags go to ``out_dir`` / "elastica" (the estimators keep the BCM: the beam-model error of docs sec. 12).
+    ``backbone``: the realistic rig's plant backbone, default the level's (bcm); another one's bags and
+    calibration go to ``out_dir`` / backbone (``elastica``: the strip of tplat_sim.elastica_plant, while the
+    estimators keep the BCM: the beam-model error of docs sec. 12).
     """
-    fidelity: Any = "realistic" if backbone == "bcm" else {"level": "realistic", "backbone": backbone}
-    out = Path(out_dir) if backbone == "bcm" else Path(out_dir) / backbone
+    default = fidelity_from("realistic").backbone
+    backbone = backbone or default
+    fidelity = {"level": "realistic", "backbone": backbone}
+    out = Path(out_dir) if backbone == default else Path(out_dir) / backbone
     t0 = time.perf_counter()
     bags = {}
     plant = None

@@ -237,8 +237,9 @@ def register(sub: Any, groups: dict[str, Any]) -> None:
     rt.add_argument("--out", default="out/rig_tables", help="realistic bags and calibration (default out/rig_tables)")
     rt.add_argument("--force", action="store_true", help="simulate and calibrate again even if --out has them")
     rt.add_argument("--max-evals", type=MAX_EVALS, default=150, help="noise tuning evaluations (default 150)")
-    rt.add_argument("--backbone", choices=BACKBONES, default="bcm",
-                    help="the realistic rig's backbone: bcm (4.12, the estimators' own) or elastica (bags under --out/elastica)")  # fmt: skip
+    rt.add_argument("--backbone", choices=BACKBONES,
+                    help="the realistic rig's backbone (default: the level's, bcm); another one's bags and "
+                         "calibration go to --out/BACKBONE")  # fmt: skip
     rt.add_argument("--json", action="store_true")
     rt.set_defaults(func=cmd_analyze_rig_tables)
     ov = an_sub.add_parser("overview", help="Gen. B physics overview: Table B.2 variants, dynamics, RDEA, plots")

@@ -51,7 +51,8 @@ def _scene_with_overrides(args: argparse.Namespace) -> Any:
 def _add_fidelity_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--fidelity", choices=("ideal", "realistic"),
                    help="the rig: 'ideal' (the estimators' own model) or 'realistic' (hysteresis, parasitics, "
-                        "tolerances, assembly; docs/design-notes.md sec. 12); default: the scene's (realistic unless it says)")  # fmt: skip
+                        "tolerances, assembly; docs/design-notes.md sec. 12); default: the scene's (realistic unless it "
+                        "says)")  # fmt: skip
     p.add_argument("--raw-draw", action="store_true",
                    help="realistic rig: skip the assembly step (the raw population, which may not switch)")  # fmt: skip
 
