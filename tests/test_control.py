@@ -251,11 +251,15 @@ def test_control_study_accepts_only_bistable_switchable_robots_and_summarises():
 
 
 def test_run_with_a_controller_refuses_what_cannot_work_before_starting_anything():
+    """And ``control sim`` its EKF2 states and backbone."""
     cases = {("run", "sine", "--controller", "sensorless"): "needs a finite --alpha-ref",
              ("run", "sine", "--controller", "sensorless", "--alpha-ref", "nan"): "needs a finite --alpha-ref",
              ("run", "track_sine", "--controller", "sensorless", "--alpha-ref", "3"): "its own reference program",
              ("run", "sine", "--controller", "camera", "--no-sensing", "--alpha-ref", "20"): "needs the sensing node",
-             ("run", "sine", "--alpha-ref", "20"): "--alpha-ref needs --controller"}  # fmt: skip
+             ("run", "sine", "--alpha-ref", "20"): "--alpha-ref needs --controller",
+             ("control", "sim", "track_steps", "--augment", "spring"): "a subset of force, moment, bias",
+             ("control", "sim", "track_steps", "--augment", "moment", "--estimator", "ekf3"): "ekf2 only",
+             ("control", "sim", "track_steps", "--backbone", "wood"): "invalid choice"}  # fmt: skip
     for args, why in cases.items():
         proc = subprocess.run([*TPLAT, *args], capture_output=True, text=True, timeout=60)
         assert proc.returncode == 2 and why in proc.stderr and "Traceback" not in proc.stderr, (args, proc.stderr)

@@ -13,6 +13,7 @@ from tplat_sensing.cli.common import (
     _number,
 )
 from tplat_sensing.fileio import atomic_write_text
+from tplat_sim.cli.common import _add_backbone_arg
 
 
 def cmd_control_sim(args: argparse.Namespace) -> int:
@@ -20,9 +21,20 @@ def cmd_control_sim(args: argparse.Namespace) -> int:
     from tplat_sim.closed_loop import control_sim
 
     _check_outputs(args, args.plot)
+    if args.augment:
+        from tplat_sensing.estimators.pose import EkfConfig
+        from tplat_sensing.params import ParameterError
+
+        try:
+            EkfConfig(estimator=args.estimator, augment=args.augment)
+        except ValueError as exc:
+            raise ParameterError(f"--augment: {exc}") from None
+    fidelity: Any = args.fidelity
+    if args.backbone:
+        fidelity = {"level": args.fidelity or "realistic", "backbone": args.backbone}
     m, tr = control_sim(args.scene, controller=args.controller, estimator=args.estimator, plant_seed=args.plant_seed,
-                        seed=args.seed, fidelity=args.fidelity, calib=args.calib, bag_out=args.out,
-                        overwrite=args.force)  # fmt: skip
+                        seed=args.seed, fidelity=fidelity, calib=args.calib, bag_out=args.out,
+                        overwrite=args.force, augment=args.augment or ())  # fmt: skip
     if args.plot:
         from tplat_sim.closed_loop import plot_traces
 
@@ -84,6 +96,10 @@ def register(sub: Any, groups: dict[str, Any]) -> None:
         choices=("ideal", "realistic"),
         help="the plant rig (default realistic); the controller takes that rig's reference calibration",
     )
+    _add_backbone_arg(cs)
+    cs.add_argument("--augment", metavar="STATES",
+                    help="EKF2's optional random-walk states (force, moment, bias; docs/design-notes.md sec. 14), "
+                         "their noise from --calib's entry for that filter")  # fmt: skip
     cs.add_argument("--calib", help="calibration YAML (default: the committed reference-robot calibration)")
     cs.add_argument("--plot", metavar="PNG", help="reference, truth, estimate and voltages")
     cs.add_argument(
