@@ -259,7 +259,8 @@ def test_run_with_a_controller_refuses_what_cannot_work_before_starting_anything
              ("run", "sine", "--alpha-ref", "20"): "--alpha-ref needs --controller",
              ("control", "sim", "track_steps", "--augment", "spring"): "a subset of force, moment, bias",
              ("control", "sim", "track_steps", "--augment", "moment", "--estimator", "ekf3"): "ekf2 only",
-             ("control", "sim", "track_steps", "--backbone", "wood"): "invalid choice"}  # fmt: skip
+             ("control", "sim", "track_steps", "--backbone", "wood"): "invalid choice",
+             ("control", "study", "--augment", "spring"): "a subset of force, moment, bias"}  # fmt: skip
     for args, why in cases.items():
         proc = subprocess.run([*TPLAT, *args], capture_output=True, text=True, timeout=60)
         assert proc.returncode == 2 and why in proc.stderr and "Traceback" not in proc.stderr, (args, proc.stderr)

@@ -169,3 +169,13 @@ def test_a_raw_draw_on_the_elastica_takes_the_nominal_shifts_and_a_built_one_is_
     built_ela, rec = draw_plant(GENB, MismatchConfig(), 1, ela)
     assert rec["bcm_params_si"] == built_bcm.as_si_dict() and rec["true_params_si"] == built_ela.as_si_dict()
     assert built_ela.l_cr2 == pytest.approx(built_bcm.l_cr2 + rec["elastica"]["l_cr_shift_m"][1], abs=1e-15)
+
+
+def test_a_study_accepts_an_elastica_robot_on_its_own_statics():
+    """The studies' acceptance (analysis.control_study.accepted) takes the strip's wells, not its BCM model's."""
+    from tplat_sim.analysis.control_study import accepted
+    from tplat_sim.analysis.robot_study import rig_name
+
+    fid = {"level": "realistic", "backbone": "elastica"}
+    assert accepted(1, fid) == (True, "")
+    assert rig_name(fid) == "realistic (elastica)" and rig_name("ideal") == "ideal"

@@ -80,3 +80,9 @@ def test_study_cli_refuses_bad_arguments_before_starting_workers():
     bad = subprocess.run([*TPLAT, "study", "robots", "--calibration-scene", "lab"], capture_output=True, text=True,
                          timeout=60)  # fmt: skip
     assert bad.returncode == 2 and "--calibration-scene: unknown scene 'lab'" in bad.stderr
+    bad = subprocess.run([*TPLAT, "study", "robots", "--augment", "spring"], capture_output=True, text=True,
+                         timeout=60)  # fmt: skip
+    assert bad.returncode == 2 and "--augment: " in bad.stderr and "Traceback" not in bad.stderr
+    bad = subprocess.run([*TPLAT, "study", "robots", "--backbone", "wood"], capture_output=True, text=True,
+                         timeout=60)  # fmt: skip
+    assert bad.returncode == 2 and "invalid choice" in bad.stderr

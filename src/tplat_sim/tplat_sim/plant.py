@@ -312,9 +312,9 @@ def advance_sampled(x: F64, u_samples: F64, w_samples: F64, p: F64, ts: float, m
     along J q_dot; :func:`advance_hysteretic` takes the start's), and written per sample into
     ``forces``; a (0, 4) array leaves it out. ``strip`` (8,) replaces the BCM by the elastica strip of
     :mod:`tplat_sim.elastica_plant` (``p`` must then have E = 0, ``strip_state`` carries the shooting's
-    warm start and linearisation, ``minv`` = 1 / diag(M)): its wrench linearised at each step's predicted midpoint,
-    implicit in the step (:func:`~tplat_sim.elastica_plant.step_with_strip`), also in the Hermite
-    end accelerations; a (0,) array keeps the BCM. Returns the retried steps, or -1 if a step failed.
+    warm start and linearisation, ``minv`` = 1 / diag(M)): its wrench as a Taylor model re-solved near
+    each step's predicted midpoint, implicit in the step (:func:`~tplat_sim.elastica_plant.step_with_strip`),
+    also in the Hermite end accelerations; a (0,) array keeps the BCM. Returns the retried steps, or -1 if a step failed.
     """
     n = u_samples.shape[0]
     use_h = hyst.shape[0] == 2

@@ -30,14 +30,18 @@ SCENES = ("track_steps", "track_sine", "hold_under_push")
 CONTROLLERS = ("sensorless", "openloop")
 
 
-def accepted(plant_seed: int, fidelity: str = DEFAULT_FIDELITY) -> tuple[bool, str]:
+def accepted(plant_seed: int, fidelity: Any = DEFAULT_FIDELITY) -> tuple[bool, str]:
     """Bistable at 0 V and switchable both ways within +-3 kV (the drawn robot's own statics; on the realistic
-    rig the robot as built, which its assembly step already brought there, docs/design-notes.md sec. 12)."""
+    rig the robot as built, which its assembly step already brought there, docs/design-notes.md sec. 12; on the
+    elastica backbone the strip's statics). ``fidelity``: a level or a ``fidelity`` mapping."""
     from tplat_sensing.control import V_MAX, WellMap
     from tplat_sim.plant import RigSimulator
     from tplat_sim.scene import load_scene
 
-    params = RigSimulator(load_scene("steps").with_duration(0.01).with_fidelity(fidelity), plant_seed=plant_seed).params
+    sim = RigSimulator(load_scene("steps").with_duration(0.01).with_fidelity(fidelity), plant_seed=plant_seed)
+    params = sim.params
+    if sim.fidelity.backbone == "elastica":  # the robot's own statics are the strip's, not its BCM model's
+        return _accepted_on_elastica(params, sim.fidelity.elastica_ei_scale)
     wm = WellMap(params)
     if not wm.bistable:
         return False, "monostable"
@@ -48,8 +52,29 @@ def accepted(plant_seed: int, fidelity: str = DEFAULT_FIDELITY) -> tuple[bool, s
     return True, ""
 
 
-def robot_row(plant_seed: int, seed: int = 0, fidelity: str = DEFAULT_FIDELITY) -> dict[str, Any]:
-    """Calibrate one robot on its own sine bag, then every scene x controller in closed loop."""
+def _accepted_on_elastica(params: Any, ei_scale: float) -> tuple[bool, str]:
+    """:func:`accepted` for an elastica robot: two 0-V wells on the strip, each left within +-3 kV."""
+    import numpy as np
+
+    from tplat_sensing.control import V_MAX
+    from tplat_sim.elastica_plant import ElasticaStrip
+
+    strip = ElasticaStrip(params, ei_scale)
+    wells = strip.wells(np.zeros(2))
+    if len(wells) != 2:
+        return False, "monostable"
+    for well in wells:
+        side = 1.0 if well.q[2] > 0 else -1.0
+        if all(strip.switch_voltage(well, sign, v_max=V_MAX) is None for sign in (-side, side)):
+            return False, f"well {int(side):+d} does not vanish within 3 kV"
+    return True, ""
+
+
+def robot_row(plant_seed: int, seed: int = 0, fidelity: Any = DEFAULT_FIDELITY,
+              augment: tuple[str, ...] = ()) -> dict[str, Any]:  # fmt: skip
+    """Calibrate one robot on its own sine bag, then every scene x controller in closed loop.
+
+    ``augment``: the loops' EKF2 carries these optional states, their noise tuned by the calibration too."""
     from tplat_sensing.calibration import calibrate_all
     from tplat_sensing.estimators.pose import EkfConfig
     from tplat_sensing.params import load_params
@@ -63,7 +88,8 @@ def robot_row(plant_seed: int, seed: int = 0, fidelity: str = DEFAULT_FIDELITY) 
     with tempfile.TemporaryDirectory() as tmp:
         bag = Path(tmp) / "sine"
         simulate_to_bag(load_scene("sine").with_fidelity(fidelity), bag, seed=seed + 100, plant_seed=plant_seed)
-        calib = calibrate_all(load_bag(bag), load_params("genb"), [EkfConfig()], bag=str(bag), log=lambda _m: None)
+        configs = [EkfConfig()] + ([EkfConfig(augment=augment)] if augment else [])
+        calib = calibrate_all(load_bag(bag), load_params("genb"), configs, bag=str(bag), log=lambda _m: None)
         if calib.invalid:
             row.update(calibrated=False, refused="; ".join(calib.invalid), wall_s=time.perf_counter() - t0)
             return row
@@ -73,7 +99,7 @@ def robot_row(plant_seed: int, seed: int = 0, fidelity: str = DEFAULT_FIDELITY) 
         for scene in SCENES:
             for controller in CONTROLLERS:
                 m, _tr = control_sim(scene, controller=controller, plant_seed=plant_seed, seed=seed, calib=str(path),
-                                     fidelity=fidelity)  # fmt: skip
+                                     fidelity=fidelity, augment=augment)  # fmt: skip
                 row[f"{scene}/{controller}"] = {k: m[k] for k in (
                     "tracking_rms", "steady_rms_alpha_deg", "switches", "peak_push_deviation_deg",
                     "recovered_after_flip_s", "safe_stops", "switch_aborts", "max_voltage_v", "switch_impossible")}  # fmt: skip
@@ -127,7 +153,8 @@ def summarise(rows: list[dict[str, Any]]) -> dict[str, Any]:
 
 
 def control_study(robots: int = 20, *, first_seed: int = 2, workers: int = 2, seed: int = 0,
-                  fidelity: str = DEFAULT_FIDELITY, progress: Any = print) -> dict[str, Any]:  # fmt: skip
+                  fidelity: Any = DEFAULT_FIDELITY, augment: tuple[str, ...] = (),
+                  progress: Any = print) -> dict[str, Any]:  # fmt: skip
     """Draw robots from ``first_seed`` upwards until ``robots`` are accepted; run them; rows and summary."""
     t0 = time.perf_counter()
     chosen, skipped = [], []
@@ -140,9 +167,10 @@ def control_study(robots: int = 20, *, first_seed: int = 2, workers: int = 2, se
              f"{len(skipped)} draws not accepted)")  # fmt: skip
     rows: list[dict[str, Any]] = []
     with ProcessPoolExecutor(max_workers=max(1, workers)) as pool:
-        for row in pool.map(robot_row, chosen, [seed] * len(chosen), [fidelity] * len(chosen)):
+        for row in pool.map(robot_row, chosen, [seed] * len(chosen), [fidelity] * len(chosen),
+                            [tuple(augment)] * len(chosen)):  # fmt: skip
             rows.append(row)
             tag = "calibrated" if row.get("calibrated") else f"refused ({row.get('refused')})"
             progress(f"  robot {row['plant_seed']}: {tag}, {row['wall_s']:.0f} s ({len(rows)}/{robots})")
     return {"rows": rows, "not_accepted": skipped, "summary": summarise(rows), "wall_s": time.perf_counter() - t0,
-            "workers": workers, "fidelity": fidelity}  # fmt: skip
+            "workers": workers, "fidelity": fidelity, "augment": list(augment)}  # fmt: skip

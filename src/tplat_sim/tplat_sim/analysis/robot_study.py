@@ -42,7 +42,7 @@ TARGETS = {"voltage_scenes_p90": {"alpha_deg": 0.3, "q_x_mm": 0.25, "q_y_mm": 0.
            "manual_pushing_p90_alpha_deg": 0.5, "manual_pushing_vs_model": 10.0}  # fmt: skip
 
 
-def robot_row(plant_seed: int, *, seed: int = 0, fidelity: str = DEFAULT_FIDELITY, scenes: tuple[str, ...] = SCENES,
+def robot_row(plant_seed: int, *, seed: int = 0, fidelity: Any = DEFAULT_FIDELITY, scenes: tuple[str, ...] = SCENES,
               duration: float | None = None, max_evals: int = 150, configs: str = "ekf2:rk4:1000,ekf3:sdirk:1000",
               estimators: tuple[tuple[str, str], ...] = ESTIMATORS, calibration_scene: str = CALIBRATION_SCENE,
               length_map_form: str = DEFAULT_FORM) -> dict[str, Any]:  # fmt: skip
@@ -92,11 +92,21 @@ def robot_row(plant_seed: int, *, seed: int = 0, fidelity: str = DEFAULT_FIDELIT
             simulate_to_bag(scene_of(name), bag, seed=seed, plant_seed=plant_seed)
             data = load_bag(bag)
             for est, integ in estimators:
-                res, _track = replay_pose(bag, estimator=est, integrator=integ, calib=path, data=data)
+                base, *augment = est.split("+")  # ekf2+moment: EKF2 with that optional state
+                res, _track = replay_pose(bag, estimator=base, integrator=integ, calib=path, data=data,
+                                          augment=tuple(augment))  # fmt: skip
                 row[f"{name}/{est}"] = {**{k: float(res["rms"][k]) for k in DOFS}, "resets": int(res["resets"]),
                                         "diverged": bool(res["diverged"])}  # fmt: skip
     row["wall_s"] = time.perf_counter() - t0
     return row
+
+
+def rig_name(fidelity: Any) -> str:
+    """``realistic``, or ``realistic (elastica)`` for a fidelity mapping with a backbone."""
+    if isinstance(fidelity, dict):
+        extra = ", ".join(f"{v}" if k == "backbone" else f"{k} {v}" for k, v in fidelity.items() if k != "level")
+        return f"{fidelity.get('level', DEFAULT_FIDELITY)} ({extra})" if extra else str(fidelity.get("level"))
+    return str(fidelity)
 
 
 def _stats(values: list[float]) -> dict[str, float | None]:
@@ -157,7 +167,7 @@ def summarise(rows: list[dict[str, Any]]) -> dict[str, Any]:
     return out
 
 
-def study_robots(robots: int = 20, *, first_seed: int = 2, seed: int = 0, fidelity: str = DEFAULT_FIDELITY,
+def study_robots(robots: int = 20, *, first_seed: int = 2, seed: int = 0, fidelity: Any = DEFAULT_FIDELITY,
                  scenes: tuple[str, ...] = SCENES, workers: int = 2, scheduler: str | None = None,
                  duration: float | None = None, max_evals: int = 150,
                  configs: str = "ekf2:rk4:1000,ekf3:sdirk:1000", all_draws: bool = False,
@@ -253,7 +263,7 @@ def write_outputs(res: dict[str, Any], out_dir: str | Path) -> dict[str, str]:
             ax.set_title(s if i == 0 else "")
             if j == 0:
                 ax.set_ylabel(f"RMS {d.replace('_', ' ')}")
-    fig.suptitle(f"{len([r for r in rows if r.get('calibrated')])} calibrated robots, {res['fidelity']} rig")
+    fig.suptitle(f"{len([r for r in rows if r.get('calibrated')])} calibrated robots, {rig_name(res['fidelity'])} rig")
     fig.tight_layout()
     atomic_savefig(fig, out / "boxplots.png")
     plt.close(fig)
@@ -263,7 +273,7 @@ def write_outputs(res: dict[str, Any], out_dir: str | Path) -> dict[str, str]:
 def format_summary(res: dict[str, Any]) -> str:
     sm = res["summary"]
     lines = [f"robot study: {sm['robots']} robots (plant seeds {res['plant_seeds'][0]}..{res['plant_seeds'][1]}, "
-             f"{res['fidelity']} rig), {sm['accepted']} accepted, {sm['calibrated']} calibrated, "
+             f"{rig_name(res['fidelity'])} rig), {sm['accepted']} accepted, {sm['calibrated']} calibrated, "
              f"{res['wall_s']:.0f} s; {len(res.get('not_accepted_draws', []))} draws in between not accepted",
              "RMS median / p90 / worst (q_x mm, q_y mm, alpha deg):"]  # fmt: skip
     for k, t in sm["table"].items():

@@ -16,25 +16,31 @@ from tplat_sensing.fileio import atomic_write_text
 from tplat_sim.cli.common import _add_backbone_arg
 
 
+def _checked_augment(args: argparse.Namespace) -> tuple[str, ...]:
+    """--augment as EKF2's optional states; a clear error (exit 2) before anything starts."""
+    if not args.augment:
+        return ()
+    from tplat_sensing.estimators.pose import EkfConfig
+    from tplat_sensing.params import ParameterError
+
+    try:
+        return EkfConfig(estimator=getattr(args, "estimator", "ekf2"), augment=args.augment).augment
+    except ValueError as exc:
+        raise ParameterError(f"--augment: {exc}") from None
+
+
 def cmd_control_sim(args: argparse.Namespace) -> int:
     """``tplat control sim``: a closed-loop scene offline (plant, RLS, EKF, controller)."""
     from tplat_sim.closed_loop import control_sim
 
     _check_outputs(args, args.plot)
-    if args.augment:
-        from tplat_sensing.estimators.pose import EkfConfig
-        from tplat_sensing.params import ParameterError
-
-        try:
-            EkfConfig(estimator=args.estimator, augment=args.augment)
-        except ValueError as exc:
-            raise ParameterError(f"--augment: {exc}") from None
+    augment = _checked_augment(args)
     fidelity: Any = args.fidelity
     if args.backbone:
         fidelity = {"level": args.fidelity or "realistic", "backbone": args.backbone}
     m, tr = control_sim(args.scene, controller=args.controller, estimator=args.estimator, plant_seed=args.plant_seed,
                         seed=args.seed, fidelity=fidelity, calib=args.calib, bag_out=args.out,
-                        overwrite=args.force, augment=args.augment or ())  # fmt: skip
+                        overwrite=args.force, augment=augment)  # fmt: skip
     if args.plot:
         from tplat_sim.closed_loop import plot_traces
 
@@ -59,8 +65,12 @@ def cmd_control_study(args: argparse.Namespace) -> int:
     from tplat_sim.analysis.control_study import control_study
 
     _check_outputs(args, args.out)
+    augment = _checked_augment(args)
+    fidelity: Any = args.fidelity
+    if args.backbone:
+        fidelity = {"level": args.fidelity or "realistic", "backbone": args.backbone}
     res = control_study(args.robots, first_seed=args.first_seed, workers=args.workers,
-                        **({"fidelity": args.fidelity} if args.fidelity else {}),
+                        **({"fidelity": fidelity} if fidelity else {}), augment=augment,
                         progress=lambda m: print(m, file=sys.stderr, flush=True))  # fmt: skip
     if args.out:
         atomic_write_text(args.out, _dumps(res))
@@ -113,6 +123,9 @@ def register(sub: Any, groups: dict[str, Any]) -> None:
     cst.add_argument("--first-seed", type=SEED, default=2, help="first plant seed drawn (default 2)")
     cst.add_argument("--workers", type=_number(1, 64, integer=True), default=2, help="processes (default 2)")
     cst.add_argument("--fidelity", choices=("ideal", "realistic"), help="the robots' rig (default realistic)")
+    _add_backbone_arg(cst)
+    cst.add_argument("--augment", metavar="STATES",
+                     help="the loops' EKF2 with these optional states, their noise tuned by each robot's calibration")  # fmt: skip
     cst.add_argument("--out", metavar="JSON", help="also write the rows and the summary here")
     cst.add_argument("--force", action="store_true", help="replace an existing --out file")
     cst.add_argument("--json", action="store_true")

@@ -18,7 +18,8 @@ from tplat_sensing.cli.common import (
 )
 from tplat_sensing.estimators.length_map import DEFAULT_FORM, FORMS
 from tplat_sensing.params import ParameterError
-from tplat_sim.analysis.robot_study import CALIBRATION_SCENE
+from tplat_sim.analysis.robot_study import CALIBRATION_SCENE, ESTIMATORS
+from tplat_sim.cli.common import _add_backbone_arg
 
 
 def _robot_study_scenes() -> tuple[str, ...]:
@@ -39,13 +40,28 @@ def cmd_study_robots(args: argparse.Namespace) -> int:
         raise ParameterError(f"--scenes: unknown scene(s) {', '.join(unknown) or '(none given)'}")
     if args.calibration_scene not in builtin_scenes():
         raise ParameterError(f"--calibration-scene: unknown scene {args.calibration_scene!r}")
-    _parse_configs(args.configs)  # a clear error before any worker starts
+    configs = args.configs
+    estimators = ESTIMATORS
+    if args.augment:
+        from tplat_sensing.estimators.pose import EkfConfig
+
+        try:
+            variant = EkfConfig(augment=args.augment).label  # e.g. ekf2+moment
+        except ValueError as exc:
+            raise ParameterError(f"--augment: {exc}") from None
+        if f"{variant}:" not in configs:
+            configs += f",{variant}:rk4:1000"  # its noise tuned with the others
+        estimators = (*ESTIMATORS, (variant, "rk4"))
+    _parse_configs(configs)  # a clear error before any worker starts
+    fidelity: Any = args.fidelity or DEFAULT_FIDELITY
+    if args.backbone:
+        fidelity = {"level": fidelity, "backbone": args.backbone}
     out = Path(args.out)
     if out.exists() and any(out.iterdir()) and not args.force and args.out != str(DEFAULT_OUT / "study_robots"):
         raise ParameterError(f"{out}: exists and holds files (use --force)")
     res = study_robots(args.robots, first_seed=args.first_seed, seed=args.seed, scenes=scenes,
-                       fidelity=args.fidelity or DEFAULT_FIDELITY, workers=args.workers, scheduler=args.scheduler,
-                       duration=args.duration, max_evals=int(args.max_evals), configs=args.configs,
+                       fidelity=fidelity, workers=args.workers, scheduler=args.scheduler,
+                       duration=args.duration, max_evals=int(args.max_evals), configs=configs, estimators=estimators,
                        all_draws=args.all_draws, calibration_scene=args.calibration_scene,
                        length_map_form=args.length_map_form, progress=progress_bar)  # fmt: skip
     res["outputs"] = write_outputs(res, out)
@@ -76,6 +92,10 @@ def register(sub: Any, groups: dict[str, Any]) -> None:
     sr.add_argument("--scenes", default=",".join(_robot_study_scenes()),
                     help="comma-separated scenes replayed (default: the five of Table 5.1)")  # fmt: skip
     sr.add_argument("--fidelity", choices=("ideal", "realistic"), help="the robots' rig (default realistic)")
+    _add_backbone_arg(sr)
+    sr.add_argument("--augment", metavar="STATES",
+                    help="also replay EKF2 with these optional states (e.g. moment), their noise tuned by each "
+                         "robot's calibration (docs/design-notes.md sec. 14)")  # fmt: skip
     sr.add_argument("--scheduler", metavar="ADDRESS", help="an existing Dask scheduler, e.g. tcp://host:8786 "
                                                            "(default: a LocalCluster here)")  # fmt: skip
     sr.add_argument("--workers", type=_number(1, 256, integer=True), default=os.cpu_count() or 1,
