@@ -179,3 +179,24 @@ def test_a_study_accepts_an_elastica_robot_on_its_own_statics():
     fid = {"level": "realistic", "backbone": "elastica"}
     assert accepted(1, fid) == (True, "")
     assert rig_name(fid) == "realistic (elastica)" and rig_name("ideal") == "ideal"
+
+
+def test_rig_tables_lays_out_an_augmented_column_and_refuses_bad_states():
+    import subprocess
+    import sys
+
+    from tplat_sim.analysis.rig_tables import THESIS, format_tables
+
+    cell = {"q_x_mm": 0.3, "q_y_mm": 0.2, "alpha_deg": 0.25, "diverged": False}
+    res = {"ideal": {"sine": {"EKF2": cell, "EKF3": cell, "Model": cell}},
+           "realistic": {"sine": {"EKF2": cell, "EKF2+moment": {**cell, "diverged": True}, "EKF3": cell, "Model": cell}},
+           "thesis_real_rig": THESIS, "backbone": "elastica", "augment": ["moment"]}  # fmt: skip
+    lines = format_tables(res).splitlines()
+    head = next(i for i, line in enumerate(lines) if line.startswith("realistic rig, elastica backbone"))
+    assert lines[head + 1].split() == ["scene", "EKF2", "EKF2+moment", "EKF3", "Model"]
+    assert lines[head + 2].count("/") == 8 and "(div)" in lines[head + 2]
+    ideal_head = next(i for i, line in enumerate(lines) if line.startswith("ideal rig"))
+    assert lines[ideal_head + 1].split() == ["scene", "EKF2", "EKF3", "Model"]
+    bad = subprocess.run([sys.executable, "-m", "tplat_sim.cli", "analyze", "rig-tables", "--augment", "spring"],
+                         capture_output=True, text=True, timeout=60)  # fmt: skip
+    assert bad.returncode == 2 and "--augment: " in bad.stderr and "Traceback" not in bad.stderr

@@ -36,13 +36,17 @@ THESIS = {
 }
 
 
-def _replay_all(bags: dict[str, Path], calib: str | Path | None) -> dict[str, Any]:
+def _replay_all(bags: dict[str, Path], calib: str | Path | None, augment: tuple[str, ...] = ()) -> dict[str, Any]:
+    """Every bag with EKF2, EKF3 and the model; with ``augment`` also EKF2 with those states (column EKF2+...)."""
+    estimators = [(label, est, integ, ()) for label, est, integ in ESTIMATORS]
+    if augment:
+        estimators.insert(1, ("+".join(("EKF2", *augment)), "ekf2", "rk4", augment))
     out: dict[str, Any] = {}
     for scene, bag in bags.items():
         data = load_bag(bag)
         out[scene] = {}
-        for label, est, integ in ESTIMATORS:
-            res, _track = replay_pose(bag, estimator=est, integrator=integ, calib=calib, data=data)
+        for label, est, integ, aug in estimators:
+            res, _track = replay_pose(bag, estimator=est, integrator=integ, calib=calib, data=data, augment=aug)
             r = res["rms"]
             out[scene][label] = {"q_x_mm": r["q_x_mm"], "q_y_mm": r["q_y_mm"], "alpha_deg": r["alpha_deg"],
                                  "diverged": bool(res.get("diverged", False)), "resets": res.get("resets")}  # fmt: skip
@@ -51,7 +55,7 @@ def _replay_all(bags: dict[str, Path], calib: str | Path | None) -> dict[str, An
 
 def rig_tables(out_dir: str | Path, *, seed: int = 0, plant_seed: int = 1, max_evals: int = 150,
                force: bool = False, ideal_bags: str | Path | None = None, backbone: str | None = None,
-               log: Any = print) -> dict[str, Any]:  # fmt: skip
+               augment: tuple[str, ...] = (), log: Any = print) -> dict[str, Any]:  # fmt: skip
     """Simulate the realistic bags, calibrate on their sine, replay; and the ideal table beside it.
 
     ``backbone``: the realistic rig's plant backbone, default the level's (bcm); another one's bags and
@@ -76,6 +80,8 @@ def rig_tables(out_dir: str | Path, *, seed: int = 0, plant_seed: int = 1, max_e
     if not calib_path.is_file() or force:
         nominal = load_params("genb")
         configs = [EkfConfig(estimator="ekf2", integrator="rk4"), EkfConfig(estimator="ekf3", integrator="sdirk")]
+        if augment:
+            configs.append(EkfConfig(estimator="ekf2", integrator="rk4", augment=augment))
         calib = calibrate_all(load_bag(bags["sine"]), nominal, configs, bag=str(bags["sine"]), max_evals=max_evals,
                               log=lambda m: log("  " + m))  # fmt: skip
         calib.with_sections(header="# tplat calibration of the realistic rig (tplat analyze rig-tables)\n",
@@ -85,7 +91,11 @@ def rig_tables(out_dir: str | Path, *, seed: int = 0, plant_seed: int = 1, max_e
         refused = list(calib.invalid)
     else:
         refused = list(Calibration.load(calib_path).invalid)
-    realistic = _replay_all(bags, calib_path)
+    if augment and not Calibration.load(calib_path).noise_for("ekf2", "rk4", 1000.0, augment).augment:
+        raise ValueError(
+            f"{calib_path}: has no noise tuned for EKF2+{'+'.join(augment)} (use --force to calibrate again)"
+        )
+    realistic = _replay_all(bags, calib_path, augment)
     ideal_dir = Path(out_dir) / "ideal" if ideal_bags is None else Path(ideal_bags)
     for scene in SCENES:
         if not (ideal_dir / scene / "metadata.yaml").is_file() or (force and ideal_bags is None):
@@ -94,7 +104,7 @@ def rig_tables(out_dir: str | Path, *, seed: int = 0, plant_seed: int = 1, max_e
             log(f"  simulated {scene} (ideal) in {s['wall_s']:.0f} s")
     ideal = _replay_all({s: ideal_dir / s for s in SCENES}, None)  # None: the ideal reference (the bags' rig)
     return {"realistic": realistic, "ideal": ideal, "thesis_real_rig": THESIS, "backbone": backbone,
-            "calibration": str(calib_path),
+            "augment": list(augment), "calibration": str(calib_path),
             "calibration_refusal_reasons": refused, "plant": plant, "seconds": time.perf_counter() - t0}  # fmt: skip
 
 
@@ -105,14 +115,13 @@ def format_tables(res: dict[str, Any]) -> str:
 
     lines = []
     bb = res.get("backbone", "bcm")
+    cols = ["EKF2", *(["+".join(("EKF2", *res["augment"]))] if res.get("augment") else []), "EKF3", "Model"]
     for title, key in (("ideal rig (plant seed 1, ideal reference calibration)", "ideal"),
                        (f"realistic rig, {bb} backbone (plant seed 1, calibrated on its sine)", "realistic")):  # fmt: skip
-        lines += [
-            f"{title}: RMS q_x mm / q_y mm / alpha deg",
-            f"{'scene':16s} {'EKF2':>26s} {'EKF3':>26s} {'Model':>26s}",
-        ]
+        here = [c for c in cols if c in next(iter(res[key].values()))]
+        lines += [f"{title}: RMS q_x mm / q_y mm / alpha deg", f"{'scene':16s} " + " ".join(f"{c:>26s}" for c in here)]
         for scene, row in res[key].items():
-            lines.append(f"{scene:16s} " + " ".join(f"{cell(row[e]):>26s}" for e in ("EKF2", "EKF3", "Model")))
+            lines.append(f"{scene:16s} " + " ".join(f"{cell(row[e]):>26s}" for e in here))
         lines.append("")
     lines += ["thesis Table 5.1 (real rig)", f"{'scene':16s} {'EKF2':>26s} {'EKF3':>26s} {'Model':>26s}"]
     for scene, row in res["thesis_real_rig"].items():

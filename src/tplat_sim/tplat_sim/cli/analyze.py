@@ -91,7 +91,19 @@ def cmd_analyze_rig_tables(args: argparse.Namespace) -> int:
     if Path(args.out).exists() and not Path(args.out).is_dir():
         raise ParameterError(f"{args.out}: is not a directory")
     log = (lambda _m: None) if args.json else (lambda m: print(m, file=sys.stderr, flush=True))
-    res = rig_tables(args.out, max_evals=int(args.max_evals), force=args.force, backbone=args.backbone, log=log)
+    augment: tuple[str, ...] = ()
+    if args.augment:
+        from tplat_sensing.estimators.pose import EkfConfig
+
+        try:
+            augment = EkfConfig(augment=args.augment).augment
+        except ValueError as exc:
+            raise ParameterError(f"--augment: {exc}") from None
+    try:
+        res = rig_tables(args.out, max_evals=int(args.max_evals), force=args.force, backbone=args.backbone,
+                         augment=augment, log=log)  # fmt: skip
+    except ValueError as exc:
+        raise ParameterError(str(exc)) from None
     print(_dumps(res) if args.json else format_tables(res))
     return 0
 
@@ -240,6 +252,11 @@ def register(sub: Any, groups: dict[str, Any]) -> None:
     rt.add_argument("--backbone", choices=BACKBONES,
                     help="the realistic rig's backbone (default: the level's, bcm); another one's bags and "
                          "calibration go to --out/BACKBONE")  # fmt: skip
+    rt.add_argument(
+        "--augment",
+        metavar="STATES",
+        help="also EKF2 with these optional states (e.g. moment), tuned by the realistic calibration",
+    )
     rt.add_argument("--json", action="store_true")
     rt.set_defaults(func=cmd_analyze_rig_tables)
     ov = an_sub.add_parser("overview", help="Gen. B physics overview: Table B.2 variants, dynamics, RDEA, plots")
