@@ -39,6 +39,9 @@ def warm_rig() -> str:
     advance_hysteretic(x, np.zeros((n, 2)), np.zeros((n, 3)), p, 1e-4, STATE_SCALE, *out, hyst,
                        np.full((2, 2), 1.5), np.array(sim.params.L_1), np.empty((n, 2)))  # fmt: skip
     MaxwellLion().simulate(np.linspace(0.0, 1.0, 5), np.linspace(1.0, 1.2, 5))
+    # the elastica backbone (tplat_sim.elastica_plant): the strip's shooting, its statics and the plant's step
+    ela = RigSimulator(load_scene("steps").with_fidelity({"level": "realistic", "backbone": "elastica"}))
+    ela.step(20)
     return "rig"
 
 
