@@ -565,7 +565,7 @@ class ElasticaStrip:
         return hi
 
 
-def fit_backbone(params: TPlatformParams) -> dict[str, float]:
+def fit_backbone(params: TPlatformParams) -> dict[str, Any]:
     """Re-identify the strip for the elastica plant: EI scale and l_cr1, l_cr2 shifts, by least squares.
 
     Targets: what the BCM (4.12) with ``params`` says of the robot, which is what Table B.2 was
