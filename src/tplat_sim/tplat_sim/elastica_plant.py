@@ -533,6 +533,7 @@ class ElasticaStrip:
         jumps by more than 8 deg in one step (as ``robot_build._switch_voltage`` on the BCM).
         """
         from tplat_sensing.models.equilibria import dv_to_u
+        from tplat_sim.robot_build import first_loss
 
         side = math.copysign(1.0, float(well.q[2]))
 
@@ -544,25 +545,7 @@ class ElasticaStrip:
             ok = w.converged and w.stable and w.q[2] * side > 0 and abs(w.q[2] - w0.q[2]) < math.radians(8.0)
             return ok, w
 
-        lo, w_lo, hi = 0.0, well, None
-        dv = step
-        while dv <= v_max + 1e-9:
-            ok, w = alive(dv, w_lo)
-            if not ok:
-                hi = dv
-                break
-            lo, w_lo = dv, w
-            dv += step
-        if hi is None:
-            return None
-        while hi - lo > 2.0:
-            mid = 0.5 * (lo + hi)
-            ok, w = alive(mid, w_lo)
-            if ok:
-                lo, w_lo = mid, w
-            else:
-                hi = mid
-        return hi
+        return first_loss(alive, well, step, v_max, 2.0)
 
 
 def fit_backbone(params: TPlatformParams) -> dict[str, Any]:

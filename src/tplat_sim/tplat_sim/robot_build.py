@@ -23,6 +23,7 @@ robot that does not switch. A lab adjusts it at assembly or rejects it; so does
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -106,26 +107,32 @@ def _switch_voltage(params: TPlatformParams, q_well: np.ndarray, v_max: float = 
         good = bool(ok and eig.min() > 0 and q[2] * side > 0 and abs(q[2] - q0[2]) < math.radians(8.0))
         return good, q
 
-    lo, q_lo = 0.0, np.asarray(q_well, float)
-    hi = None
-    dv = 150.0
+    return first_loss(alive, np.asarray(q_well, float), 150.0, v_max, 5.0), sign
+
+
+def first_loss(alive: Callable[[float, Any], tuple[bool, Any]], start: Any, step: float, v_max: float,
+               tol: float) -> float | None:  # fmt: skip
+    """The |Delta v| at which a well is lost: ``alive(dv, state)`` -> (still there, its state) marched in
+    ``step`` from 0, each from the last good state, then bisected to ``tol``; None if it holds up to v_max."""
+    lo, s_lo, hi = 0.0, start, None
+    dv = step
     while dv <= v_max + 1e-9:
-        good, q = alive(dv, q_lo)
+        good, s = alive(dv, s_lo)
         if not good:
             hi = dv
             break
-        lo, q_lo = dv, q
-        dv += 150.0
+        lo, s_lo = dv, s
+        dv += step
     if hi is None:
-        return None, sign
-    while hi - lo > 5.0:
+        return None
+    while hi - lo > tol:
         mid = 0.5 * (lo + hi)
-        good, q = alive(mid, q_lo)
+        good, s = alive(mid, s_lo)
         if good:
-            lo, q_lo = mid, q
+            lo, s_lo = mid, s
         else:
             hi = mid
-    return hi, sign
+    return hi
 
 
 def acceptance(
