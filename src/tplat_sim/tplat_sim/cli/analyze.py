@@ -21,6 +21,7 @@ from tplat_sensing.fileio import atomic_write_text
 from tplat_sensing.params import ParameterError, load_params
 from tplat_sim.cli.common import (
     _add_param_args,
+    _checked_augment,
     _params_from_args,
 )
 from tplat_sim.rig_config import BACKBONES
@@ -91,14 +92,7 @@ def cmd_analyze_rig_tables(args: argparse.Namespace) -> int:
     if Path(args.out).exists() and not Path(args.out).is_dir():
         raise ParameterError(f"{args.out}: is not a directory")
     log = (lambda _m: None) if args.json else (lambda m: print(m, file=sys.stderr, flush=True))
-    augment: tuple[str, ...] = ()
-    if args.augment:
-        from tplat_sensing.estimators.pose import EkfConfig
-
-        try:
-            augment = EkfConfig(augment=args.augment).augment
-        except ValueError as exc:
-            raise ParameterError(f"--augment: {exc}") from None
+    augment = _checked_augment(args)
     try:
         res = rig_tables(args.out, max_evals=int(args.max_evals), force=args.force, backbone=args.backbone,
                          augment=augment, log=log)  # fmt: skip

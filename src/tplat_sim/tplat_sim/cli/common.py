@@ -57,6 +57,27 @@ def _add_fidelity_args(p: argparse.ArgumentParser) -> None:
                    help="realistic rig: skip the assembly step (the raw population, which may not switch)")  # fmt: skip
 
 
+def _fidelity_spec(args: argparse.Namespace, default: str | None = None) -> Any:
+    """--fidelity (or ``default``) with --backbone: a level name, a ``fidelity`` mapping, or None."""
+    level = args.fidelity or default
+    if not getattr(args, "backbone", None):
+        return level
+    return {"level": level or "realistic", "backbone": args.backbone}
+
+
+def _checked_augment(args: argparse.Namespace) -> tuple[str, ...]:
+    """--augment as EKF2's optional states; a clear error (exit 2) before anything starts."""
+    if not args.augment:
+        return ()
+    from tplat_sensing.estimators.pose import EkfConfig
+    from tplat_sensing.params import ParameterError
+
+    try:
+        return EkfConfig(estimator=getattr(args, "estimator", "ekf2"), augment=args.augment).augment
+    except ValueError as exc:
+        raise ParameterError(f"--augment: {exc}") from None
+
+
 def _add_backbone_arg(p: argparse.ArgumentParser) -> None:
     from tplat_sim.rig_config import BACKBONES
 

@@ -13,20 +13,7 @@ from tplat_sensing.cli.common import (
     _number,
 )
 from tplat_sensing.fileio import atomic_write_text
-from tplat_sim.cli.common import _add_backbone_arg
-
-
-def _checked_augment(args: argparse.Namespace) -> tuple[str, ...]:
-    """--augment as EKF2's optional states; a clear error (exit 2) before anything starts."""
-    if not args.augment:
-        return ()
-    from tplat_sensing.estimators.pose import EkfConfig
-    from tplat_sensing.params import ParameterError
-
-    try:
-        return EkfConfig(estimator=getattr(args, "estimator", "ekf2"), augment=args.augment).augment
-    except ValueError as exc:
-        raise ParameterError(f"--augment: {exc}") from None
+from tplat_sim.cli.common import _add_backbone_arg, _checked_augment, _fidelity_spec
 
 
 def cmd_control_sim(args: argparse.Namespace) -> int:
@@ -35,9 +22,7 @@ def cmd_control_sim(args: argparse.Namespace) -> int:
 
     _check_outputs(args, args.plot)
     augment = _checked_augment(args)
-    fidelity: Any = args.fidelity
-    if args.backbone:
-        fidelity = {"level": args.fidelity or "realistic", "backbone": args.backbone}
+    fidelity = _fidelity_spec(args)
     m, tr = control_sim(args.scene, controller=args.controller, estimator=args.estimator, plant_seed=args.plant_seed,
                         seed=args.seed, fidelity=fidelity, calib=args.calib, bag_out=args.out,
                         overwrite=args.force, augment=augment)  # fmt: skip
@@ -66,9 +51,7 @@ def cmd_control_study(args: argparse.Namespace) -> int:
 
     _check_outputs(args, args.out)
     augment = _checked_augment(args)
-    fidelity: Any = args.fidelity
-    if args.backbone:
-        fidelity = {"level": args.fidelity or "realistic", "backbone": args.backbone}
+    fidelity = _fidelity_spec(args)
     res = control_study(args.robots, first_seed=args.first_seed, workers=args.workers,
                         **({"fidelity": fidelity} if fidelity else {}), augment=augment,
                         progress=lambda m: print(m, file=sys.stderr, flush=True))  # fmt: skip

@@ -19,7 +19,7 @@ from tplat_sensing.cli.common import (
 from tplat_sensing.estimators.length_map import DEFAULT_FORM, FORMS
 from tplat_sensing.params import ParameterError
 from tplat_sim.analysis.robot_study import CALIBRATION_SCENE, ESTIMATORS
-from tplat_sim.cli.common import _add_backbone_arg
+from tplat_sim.cli.common import _add_backbone_arg, _checked_augment, _fidelity_spec
 
 
 def _robot_study_scenes() -> tuple[str, ...]:
@@ -42,20 +42,14 @@ def cmd_study_robots(args: argparse.Namespace) -> int:
         raise ParameterError(f"--calibration-scene: unknown scene {args.calibration_scene!r}")
     configs = args.configs
     estimators = ESTIMATORS
-    if args.augment:
-        from tplat_sensing.estimators.pose import EkfConfig
-
-        try:
-            variant = EkfConfig(augment=args.augment).label  # e.g. ekf2+moment
-        except ValueError as exc:
-            raise ParameterError(f"--augment: {exc}") from None
+    augment = _checked_augment(args)
+    if augment:
+        variant = "+".join(("ekf2", *augment))  # e.g. ekf2+moment, as EkfConfig.label names it
         if f"{variant}:" not in configs:
             configs += f",{variant}:rk4:1000"  # its noise tuned with the others
         estimators = (*ESTIMATORS, (variant, "rk4"))
     _parse_configs(configs)  # a clear error before any worker starts
-    fidelity: Any = args.fidelity or DEFAULT_FIDELITY
-    if args.backbone:
-        fidelity = {"level": fidelity, "backbone": args.backbone}
+    fidelity = _fidelity_spec(args, DEFAULT_FIDELITY)
     out = Path(args.out)
     if out.exists() and any(out.iterdir()) and not args.force and args.out != str(DEFAULT_OUT / "study_robots"):
         raise ParameterError(f"{out}: exists and holds files (use --force)")
