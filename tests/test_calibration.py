@@ -58,6 +58,35 @@ def test_noise_entry_applies_to_the_config():
     assert isinstance(entry, NoiseEntry) and cfg.s_f3 == entry.s_f and cfg.s_h == entry.s_h
 
 
+def _entry(augment: tuple[str, ...], cost: float, estimator: str = "ekf2") -> NoiseEntry:
+    n = 8 if augment else (4 if estimator == "ekf2" else 6)
+    return NoiseEntry(estimator, "sdirk" if estimator == "ekf3" else "rk4", 1000.0, (1e-6,) * n, (1e-9, 1e-9),
+                      {"cost_after": cost}, augment)  # fmt: skip
+
+
+def test_the_calibration_chooses_an_optional_ekf2_state_only_where_it_pays_and_every_consumer_follows(tmp_path):
+    """choose_ekf2_states: the augmented EKF2 where its tuned cost is >= 10 % below plain EKF2's, else plain;
+    the file records the choice and states_for hands it to whoever names no states ('none' is plain)."""
+    plain, ekf3 = _entry((), 5.0), _entry((), 1.0, "ekf3")  # EKF3's lower cost does not enter the EKF2 choice
+    assert calmod.choose_ekf2_states([plain, _entry(("moment",), 4.4), ekf3]) == (("moment",),
+                                                                               {"ekf2": 5.0, "ekf2+moment": 4.4})  # fmt: skip
+    assert calmod.choose_ekf2_states([plain, _entry(("moment",), 4.6), ekf3])[0] == ()  # 8 % better: not enough
+    assert calmod.choose_ekf2_states([_entry(("moment",), 4.0)]) == ((), {})  # nothing to compare with
+    cal = Calibration.load().with_sections(noise=(plain, _entry(("moment",), 4.0), ekf3),
+                                           noise_info=calmod.noise_info((plain, _entry(("moment",), 4.0), ekf3), "b"))  # fmt: skip
+    back = Calibration.load(cal.save(tmp_path / "c.yaml"))
+    assert back.ekf2_states == ("moment",) and back.noise_info["ekf2_choice"] == {"ekf2": 5.0, "ekf2+moment": 4.0}
+    assert back.states_for("ekf2", None) == ("moment",) and back.states_for("ekf3", None) == ()
+    assert back.states_for("ekf2", "none") == () and back.states_for("ekf2", ("force",)) == ("force",)
+    assert EkfConfig(augment=back.states_for("ekf2", "")).augment == ()
+    assert back.config_with_noise(EkfConfig(augment=back.ekf2_states)).s_f2 == (1e-6,) * 4
+    doc = yaml.safe_load((tmp_path / "c.yaml").read_text())
+    doc["noise"]["ekf2_states"] = ["momentum"]
+    (tmp_path / "bad.yaml").write_text(yaml.safe_dump(doc))
+    with pytest.raises(CalibrationError, match=r"noise.ekf2_states: augment: a subset of"):
+        Calibration.load(tmp_path / "bad.yaml")
+
+
 def _broken(doc: dict, path: tuple, value) -> dict:
     d = copy.deepcopy(doc)
     node = d

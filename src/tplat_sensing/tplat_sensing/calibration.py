@@ -8,7 +8,8 @@ sections, each fitted on a calibration bag of the robot (thesis sec. 4.3.3, 5.2.
 * ``kinematics``: the mounting offsets a_j, b_j, v_j, w_j of (4.5)-(4.7);
 * ``dynamics``: l_cr1, l_cr2, d_alpha (multiple shooting of 4.19) and tau_y (4.21), with
   ``use_in_ekf`` (the open-loop model always takes them);
-* ``noise``: S_f, S_h of (5.5) tuned per estimator configuration;
+* ``noise``: S_f, S_h of (5.5) tuned per estimator configuration, and ``ekf2_states``: the optional EKF2
+  states (e.g. ``[moment]``) this robot's EKF2 runs with unless told otherwise (:func:`choose_ekf2_states`);
 * ``statics``: the measured alpha(Delta v) of each well (camera against the actuation voltage), which
   the controller's well map takes over the model's statics (:func:`tplat_sensing.well_statics.fit_well_statics`);
 * ``prediction``: the pose accuracy the calibration predicts for the robot's other scenes
@@ -326,6 +327,13 @@ class Calibration:
         if not isinstance(invalid, (list, tuple)):
             raise CalibrationError(f"{source}: invalid: expected a list of reasons")
         prediction = _mapping(doc["prediction"], where("prediction")) if doc.get("prediction") is not None else {}
+        states = noise_doc.get("ekf2_states", [])
+        if not (isinstance(states, list) and all(isinstance(a, str) for a in states)):
+            raise CalibrationError(f"{where('noise.ekf2_states')}: a list of optional EKF2 states, got {states!r}")
+        try:
+            EkfConfig(augment=tuple(states))
+        except ValueError as exc:
+            raise CalibrationError(f"{where('noise.ekf2_states')}: {exc}") from None
         return cls(
             invalid=tuple(str(r) for r in invalid),
             prediction=dict(prediction),
@@ -436,6 +444,18 @@ class Calibration:
             if pick:
                 return min(pick, key=lambda e: abs(math.log(e.rate_hz / rate_hz)))
         return None
+
+    @property
+    def ekf2_states(self) -> tuple[str, ...]:
+        """The optional EKF2 states this robot's EKF2 runs with by default (``noise.ekf2_states``; () if none)."""
+        return EkfConfig(augment=tuple(self.noise_info.get("ekf2_states", ()))).augment
+
+    def states_for(self, estimator: str, augment: tuple[str, ...] | str | None) -> tuple[str, ...] | str:
+        """``augment`` as given; None: :attr:`ekf2_states` for EKF2, none for EKF3 (what the CLI and nodes
+        pass when the user names no states; ``--augment none`` is an explicit plain EKF2)."""
+        if augment is None:
+            return self.ekf2_states if estimator == "ekf2" else ()
+        return () if augment == "none" else augment
 
     def config_with_noise(self, cfg: EkfConfig) -> EkfConfig:
         """``cfg`` with the best-fitting tuned S_f/S_h (unchanged if the file has none for its estimator)."""
@@ -596,8 +616,47 @@ def tune_configs(problem: PoseProblem, configs: Sequence[EkfConfig], *, max_eval
     return tuple(entries)
 
 
+#: what ``tplat calibrate all`` and ``tplat tune`` tune by default: plain EKF2 and EKF2+moment, between which
+#: the calibration chooses (:func:`choose_ekf2_states`), and EKF3
+DEFAULT_CONFIGS = "ekf2:rk4:1000,ekf2+moment:rk4:1000,ekf3:sdirk:1000"
+#: an optional EKF2 state is chosen only if it lowers the tuned camera cost of plain EKF2 by this fraction
+STATES_MARGIN = 0.10
+STATES_METHOD = ("the EKF2 entry of the lowest tuned camera cost (tuning.pose_cost) on the calibration bag; "
+                 f"an augmented one only where it is at least {STATES_MARGIN:.0%} below plain EKF2's")  # fmt: skip
+
+
+def choose_ekf2_states(noise: Sequence[NoiseEntry]) -> tuple[tuple[str, ...], dict[str, float]]:
+    """The optional EKF2 states a robot needs, from its tuned EKF2 entries (plain and augmented, same rate).
+
+    A disturbance the reduced model (4.21)-(4.26) lacks (a backbone that is not the BCM (4.12), a push)
+    biases plain EKF2's innovations. An augmented EKF2 (a random-walk moment, force or length bias) takes
+    it up. The choice is the entry of the lowest tuned camera cost on the calibration bag, an augmented
+    one only if it beats plain EKF2 by :data:`STATES_MARGIN` (more states, more to go wrong).
+    Returns the states and the costs compared (label -> cost).
+    """
+    ekf2 = [e for e in noise if e.estimator == "ekf2" and math.isfinite(e.info.get("cost_after", math.nan))]
+    plain = [e for e in ekf2 if not e.augment]
+    if not plain:
+        return (), {}
+    base = min(plain, key=lambda e: abs(math.log(e.rate_hz / 1000.0)))
+    same = [e for e in ekf2 if e.rate_hz == base.rate_hz and e.integrator == base.integrator]
+    costs = {"+".join(("ekf2", *e.augment)): float(e.info["cost_after"]) for e in same}
+    best = min(same, key=lambda e: (e.info["cost_after"], len(e.augment)))
+    if best.augment and best.info["cost_after"] > (1.0 - STATES_MARGIN) * base.info["cost_after"]:
+        best = base
+    return best.augment, costs
+
+
 NOISE_METHOD = ("Nelder-Mead in log10(S_f, S_h) of the squared camera pose error per DoF target "
                 "+ 0.05 log(mean NIS / 2)^2 (tplat_sensing.tuning)")  # fmt: skip
+
+
+def noise_info(noise: Sequence[NoiseEntry], bag: str) -> dict[str, Any]:
+    """The noise section's header: method, bag and the EKF2 states chosen (:func:`choose_ekf2_states`)."""
+    states, costs = choose_ekf2_states(noise)
+    return {"method": NOISE_METHOD, "bag": bag,
+            **({"ekf2_states": list(states), "ekf2_choice": costs, "ekf2_states_method": STATES_METHOD}
+               if len(costs) > 1 else {})}  # fmt: skip
 
 
 def calibrate_all(data: BagData, nominal: TPlatformParams, configs: Sequence[EkfConfig], *, bag: str,
@@ -643,7 +702,11 @@ def calibrate_all(data: BagData, nominal: TPlatformParams, configs: Sequence[Ekf
     log("  6 noise:")
     problem = pose_problem(data, dea, calib, nominal).window(seconds)
     noise = tune_configs(problem, configs, max_evals=max_evals, log=log)
-    calib = calib.with_sections(noise=noise, noise_info={"method": NOISE_METHOD, "bag": bag})
+    calib = calib.with_sections(noise=noise, noise_info=noise_info(noise, bag))
+    if calib.noise_info.get("ekf2_choice"):
+        choice = ", ".join(f"{k} {v:.3f}" for k, v in calib.noise_info["ekf2_choice"].items())
+        log(f"  7 EKF2 states (tuned camera cost: {choice}): "
+            + ("+".join(("ekf2", *calib.ekf2_states)) + " by default"))  # fmt: skip
     log("  identifiability (cond of the fit's Jacobian; standard deviations):")
     for line in identifiability_summary(calib):
         log("    " + line)

@@ -156,7 +156,7 @@ def _concat_tracks(pieces: list[Any], stream: Any) -> Any:
 
 
 def replay_pose(bag: str | Path, *, estimator: str = "ekf2", integrator: str = "rk4", rate_hz: float = 1000.0,
-                augment: tuple[str, ...] | str = (), consistency: bool = False,
+                augment: tuple[str, ...] | str | None = None, consistency: bool = False,
                 calib: str | Path | None = None, params: TPlatformParams | None = None,
                 progress: Callable[[str, float], None] | None = None, data: BagData | None = None,
                 window_s: float = 10.0, keep_track: bool = True, on_piece: Callable[[Any, BagData | None], None] | None = None,
@@ -172,6 +172,7 @@ def replay_pose(bag: str | Path, *, estimator: str = "ekf2", integrator: str = "
     track as it is made (``--plot``, ``--out``); ``keep_track=False`` keeps none and returns
     None for the track. ``started``: the ``time.perf_counter()`` the wall clock of
     ``real_time_factor`` counts from (the CLI: the process start; default: this call).
+    ``augment``: EKF2's optional states; None: the calibration's choice (:attr:`Calibration.ekf2_states`).
     """
     from tplat_sensing.bag.data import iter_bag
     from tplat_sensing.bag.reader import BagReader
@@ -195,7 +196,8 @@ def replay_pose(bag: str | Path, *, estimator: str = "ekf2", integrator: str = "
     actuator.warm_up()
     noise_used = None
     if estimator in ("ekf2", "ekf3"):
-        cfg = EkfConfig(estimator=estimator, integrator=integrator, rate_hz=rate_hz, augment=augment)
+        cfg = EkfConfig(estimator=estimator, integrator=integrator, rate_hz=rate_hz,
+                        augment=calibration.states_for(estimator, augment))  # fmt: skip
         noise = calibration.noise_for(estimator, integrator, rate_hz, cfg.augment)
         cfg = calibration.config_with_noise(cfg)
         noise_used = "default" if noise is None else f"tuned {noise.label}"

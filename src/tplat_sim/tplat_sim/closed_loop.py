@@ -93,7 +93,7 @@ class _LoopBag:
 def control_sim(scene: str, *, controller: str = "sensorless", estimator: str = "ekf2", plant_seed: int = 1,
                 seed: int = 0, fidelity: str | None = None, calib: str | None = None, gains: Any = None,
                 bag_out: str | None = None, overwrite: bool = False, command_delay_s: float = 0.0,
-                augment: tuple[str, ...] | str = (),
+                augment: tuple[str, ...] | str | None = None,
                 progress: Callable[[str], None] | None = None) -> tuple[dict[str, Any], dict[str, np.ndarray]]:  # fmt: skip
     """Run one closed-loop scene; returns the metrics and the traces (t, ref, truth, estimate, voltages).
 
@@ -111,7 +111,11 @@ def control_sim(scene: str, *, controller: str = "sensorless", estimator: str = 
     params = calibration.apply_to(nominal)
     act = ActuatorEstimator(calibration.length_map_for(nominal))
     cfg = calibration.config_with_noise(
-        EkfConfig(estimator=estimator, integrator="sdirk" if estimator == "ekf3" else "rk4", augment=augment)
+        EkfConfig(
+            estimator=estimator,
+            integrator="sdirk" if estimator == "ekf3" else "rk4",
+            augment=calibration.states_for(estimator, augment),
+        )  # None: the calibration's EKF2 states
     )
     ekf = StreamingEkf(params, cfg)
     # the controller's statics take the identified dynamics (the EKF may do without them: its lengths carry the pose)
@@ -226,7 +230,7 @@ def control_sim(scene: str, *, controller: str = "sensorless", estimator: str = 
     for e in ctrl.state.events:  # the controller's clock starts at its first estimate: back to the sim's
         e["t"] += t0
     metrics = control_metrics(cs, traces, ctrl.state.events, t0)
-    metrics.update(controller=controller, estimator=estimator, scene=scene, plant_seed=plant_seed,
+    metrics.update(controller=controller, estimator=estimator, augment=list(cfg.augment), scene=scene, plant_seed=plant_seed,
                    fidelity=sim.fidelity.level, wells=ctrl.map.describe(),
                    switch_impossible=ctrl.switch_impossible, wall_s=time.perf_counter() - t_wall,
                    real_time_factor=(time.perf_counter() - t_wall) / cs.duration)  # fmt: skip

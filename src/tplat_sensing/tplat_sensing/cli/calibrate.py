@@ -8,7 +8,13 @@ import time
 from pathlib import Path
 from typing import Any
 
-from tplat_sensing.calibration import Calibration, CalibrationError, CalibrationFailed, calibration_for_bag
+from tplat_sensing.calibration import (
+    DEFAULT_CONFIGS,
+    Calibration,
+    CalibrationError,
+    CalibrationFailed,
+    calibration_for_bag,
+)
 from tplat_sensing.cli.common import (
     DURATION,
     MAX_EVALS,
@@ -93,7 +99,7 @@ def _parse_configs(text: str) -> list[Any]:
 
 def cmd_tune(args: argparse.Namespace) -> int:
     """``tplat tune BAG -o FILE``: diagonal S_f, S_h per configuration by numerical optimisation (5.2.4)."""
-    from tplat_sensing.calibration import NOISE_METHOD, actuator_outputs, pose_problem, tune_configs
+    from tplat_sensing.calibration import actuator_outputs, noise_info, pose_problem, tune_configs
 
     nominal = load_params(args.params)
     configs = _parse_configs(args.configs)
@@ -105,8 +111,7 @@ def cmd_tune(args: argparse.Namespace) -> int:
     entries = tune_configs(problem, configs, max_evals=args.max_evals, log=(lambda _m: None) if args.json else print)
     out = Path(args.output)
     header = f"# tplat calibration (noise tuned by: tplat tune {args.bag} -o {args.output})\n"
-    calibration.with_sections(noise=entries, noise_info={"method": NOISE_METHOD, "bag": str(args.bag)},
-                              header=header).save(out)  # fmt: skip
+    calibration.with_sections(noise=entries, noise_info=noise_info(entries, str(args.bag)), header=header).save(out)
     if args.json:
         print(_dumps({"output": str(out), "noise": [e.as_dict() for e in entries]}))
     else:
@@ -192,11 +197,14 @@ def register(sub: Any, groups: dict[str, Any]) -> None:
     )
     cd.add_argument("--calib", help="calibration with the length map and kinematics (default: the committed one)")
     stage("statics", "measure alpha(Delta v) of each well for the controller's well map", cmd_calibrate_statics)
-    configs_help = "comma-separated ESTIMATOR:INTEGRATOR:RATE_HZ to tune (default ekf2:rk4:1000,ekf3:sdirk:1000)"
+    configs_help = (
+        f"comma-separated ESTIMATOR[+STATES]:INTEGRATOR:RATE_HZ to tune (default {DEFAULT_CONFIGS}; "
+        "the calibration records which EKF2 variant its robot runs, noise.ekf2_states)"
+    )
     ca = cal_sub.add_parser("all", help="every stage (length map, kinematics, dynamics, statics, noise) into one file")
     ca.add_argument("bag")
     ca.add_argument("-o", "--output", required=True, help="calibration YAML to write (replaced)")
-    ca.add_argument("--configs", default="ekf2:rk4:1000,ekf3:sdirk:1000", help=configs_help)
+    ca.add_argument("--configs", default=DEFAULT_CONFIGS, help=configs_help)
     ca.add_argument(
         "--max-evals", type=MAX_EVALS, default=150, help="filter runs per tuned configuration (default 150)"
     )
@@ -213,7 +221,7 @@ def register(sub: Any, groups: dict[str, Any]) -> None:
     tu.add_argument("bag")
     tu.add_argument("-o", "--output", required=True, help="calibration YAML to write: --calib plus the noise section")
     tu.add_argument("--calib", help="calibration to start from (default: the committed one)")
-    tu.add_argument("--configs", default="ekf2:rk4:1000,ekf3:sdirk:1000", help=configs_help)
+    tu.add_argument("--configs", default=DEFAULT_CONFIGS, help=configs_help)
     tu.add_argument("--max-evals", type=MAX_EVALS, default=150, help="filter runs per configuration (default 150)")
     tu.add_argument("--seconds", type=DURATION, help="tune on the first SECONDS of the bag only")
     tu.add_argument("--params", default="genb")

@@ -216,9 +216,9 @@ def register(sub: Any, groups: dict[str, Any]) -> None:
         "--stage", default="pose", help="pose (default): the whole chain to the pose; lengths: RLS + length map only"
     )
     rp.add_argument("--estimator", default="ekf2", choices=("ekf2", "ekf3", "model", "kinematic"))
-    rp.add_argument("--augment", default="", metavar="STATES",
-                    help="EKF2's optional random-walk states, comma-separated: force, moment, bias "
-                         "(docs/design-notes.md sec. 14; default none)")  # fmt: skip
+    rp.add_argument("--augment", metavar="STATES",
+                    help="EKF2's optional random-walk states, comma-separated: force, moment, bias, or none "
+                         "(docs/design-notes.md sec. 14; default: the calibration's noise.ekf2_states)")  # fmt: skip
     rp.add_argument("--consistency", action="store_true",
                     help="EKF2 on a simulator bag: mean NIS and NEES against their 95 %% chi-square bounds")  # fmt: skip
     rp.add_argument("--integrator", choices=("euler", "rk4", "rk45", "sdirk"),

@@ -142,7 +142,8 @@ def declare_pose_parameters(node: Node) -> None:
     node.declare_parameter("estimator", "ekf2", d("ekf2 (reduced model 4.26) or ekf3 (full model 4.19)"))
     node.declare_parameter("integrator", "rk4", d("euler, rk4, rk45 or sdirk (stiff; for ekf3 at 1 kHz)"))
     node.declare_parameter("rate_hz", 1000.0, d("EKF integration rate [Hz]; sub-steps between measurements"))
-    node.declare_parameter("augment", "", d("EKF2's optional random-walk states: '' or e.g. 'moment', 'force,bias'"))
+    states = "EKF2's optional random-walk states: 'calibration' (its noise.ekf2_states), 'none', or e.g. 'moment'"
+    node.declare_parameter("augment", "calibration", d(states))
     node.declare_parameter("gate", EkfConfig.gate, d("NIS gate of the measurement update"))
     node.declare_parameter("s_f", [0.0], d("process noise diagonal S_f (5.5); [0.0] = tuned value of calib"))
     node.declare_parameter("s_h", [0.0], d("measurement noise diagonal S_h [m^2]; [0.0] = tuned value of calib"))
@@ -151,8 +152,9 @@ def declare_pose_parameters(node: Node) -> None:
 def pose_stage(node: Node, calibration: Calibration) -> StreamingEkf:
     """The EKF of sec. 5.1.2 with the node's parameters; S_f/S_h default to the calibration's tuned ones."""
     gp = lambda n: node.get_parameter(n).value  # noqa: E731
+    states = None if gp("augment") == "calibration" else str(gp("augment"))  # None: the calibration's choice
     cfg = EkfConfig(estimator=gp("estimator"), integrator=gp("integrator"), rate_hz=float(gp("rate_hz")),
-                    gate=float(gp("gate")), augment=str(gp("augment")))  # fmt: skip
+                    gate=float(gp("gate")), augment=calibration.states_for(gp("estimator"), states))  # fmt: skip
     cfg = calibration.config_with_noise(cfg)  # the tuned S_f/S_h, unless the parameters name their own
     s_f, s_h = [float(v) for v in gp("s_f")], [float(v) for v in gp("s_h")]
     if any(s_f) or any(s_h):  # checked as a calibration's noise entry is (length, finite, positive)

@@ -71,10 +71,11 @@ def _accepted_on_elastica(params: Any, ei_scale: float) -> tuple[bool, str]:
 
 
 def robot_row(plant_seed: int, seed: int = 0, fidelity: Any = DEFAULT_FIDELITY,
-              augment: tuple[str, ...] = ()) -> dict[str, Any]:  # fmt: skip
+              augment: tuple[str, ...] | None = None) -> dict[str, Any]:  # fmt: skip
     """Calibrate one robot on its own sine bag, then every scene x controller in closed loop.
 
-    ``augment``: the loops' EKF2 carries these optional states, their noise tuned by the calibration too."""
+    ``augment``: the loops' EKF2 carries these optional states, their noise tuned by the calibration too;
+    None: the calibration tunes plain EKF2 and EKF2+moment and chooses (:func:`choose_ekf2_states`)."""
     from tplat_sensing.calibration import calibrate_all
     from tplat_sensing.estimators.pose import EkfConfig
     from tplat_sensing.params import load_params
@@ -88,7 +89,7 @@ def robot_row(plant_seed: int, seed: int = 0, fidelity: Any = DEFAULT_FIDELITY,
     with tempfile.TemporaryDirectory() as tmp:
         bag = Path(tmp) / "sine"
         simulate_to_bag(load_scene("sine").with_fidelity(fidelity), bag, seed=seed + 100, plant_seed=plant_seed)
-        configs = [EkfConfig()] + ([EkfConfig(augment=augment)] if augment else [])
+        configs = [EkfConfig()] + ([EkfConfig(augment=augment or ("moment",))] if augment != () else [])
         calib = calibrate_all(load_bag(bag), load_params("genb"), configs, bag=str(bag), log=lambda _m: None)
         if calib.invalid:
             row.update(calibrated=False, refused="; ".join(calib.invalid), wall_s=time.perf_counter() - t0)
@@ -96,6 +97,7 @@ def robot_row(plant_seed: int, seed: int = 0, fidelity: Any = DEFAULT_FIDELITY,
         path = Path(tmp) / "calib.yaml"
         calib.save(path)
         row["calibrated"] = True
+        row["ekf2_states"] = list(calib.states_for("ekf2", augment))
         for scene in SCENES:
             for controller in CONTROLLERS:
                 m, _tr = control_sim(scene, controller=controller, plant_seed=plant_seed, seed=seed, calib=str(path),
@@ -153,7 +155,7 @@ def summarise(rows: list[dict[str, Any]]) -> dict[str, Any]:
 
 
 def control_study(robots: int = 20, *, first_seed: int = 2, workers: int = 2, seed: int = 0,
-                  fidelity: Any = DEFAULT_FIDELITY, augment: tuple[str, ...] = (),
+                  fidelity: Any = DEFAULT_FIDELITY, augment: tuple[str, ...] | None = None,
                   progress: Any = print) -> dict[str, Any]:  # fmt: skip
     """Draw robots from ``first_seed`` upwards until ``robots`` are accepted; run them; rows and summary."""
     t0 = time.perf_counter()
@@ -168,9 +170,10 @@ def control_study(robots: int = 20, *, first_seed: int = 2, workers: int = 2, se
     rows: list[dict[str, Any]] = []
     with ProcessPoolExecutor(max_workers=max(1, workers)) as pool:
         for row in pool.map(robot_row, chosen, [seed] * len(chosen), [fidelity] * len(chosen),
-                            [tuple(augment)] * len(chosen)):  # fmt: skip
+                            [None if augment is None else tuple(augment)] * len(chosen)):  # fmt: skip
             rows.append(row)
             tag = "calibrated" if row.get("calibrated") else f"refused ({row.get('refused')})"
             progress(f"  robot {row['plant_seed']}: {tag}, {row['wall_s']:.0f} s ({len(rows)}/{robots})")
     return {"rows": rows, "not_accepted": skipped, "summary": summarise(rows), "wall_s": time.perf_counter() - t0,
-            "workers": workers, "fidelity": fidelity, "augment": list(augment)}  # fmt: skip
+            "workers": workers, "fidelity": fidelity,
+            "augment": "calibrated" if augment is None else list(augment)}  # fmt: skip

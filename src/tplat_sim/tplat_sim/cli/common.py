@@ -65,9 +65,14 @@ def _fidelity_spec(args: argparse.Namespace, default: str | None = None) -> Any:
     return {"level": level or "realistic", "backbone": args.backbone}
 
 
-def _checked_augment(args: argparse.Namespace) -> tuple[str, ...]:
-    """--augment as EKF2's optional states; a clear error (exit 2) before anything starts."""
-    if not args.augment:
+def _checked_augment(args: argparse.Namespace, *, calibrated: bool = False) -> tuple[str, ...] | None:
+    """--augment as EKF2's optional states; a clear error (exit 2) before anything starts.
+
+    Not given: () (plain EKF2), or with ``calibrated`` None (the calibration's ``noise.ekf2_states``);
+    ``none``: plain EKF2."""
+    if args.augment is None:
+        return None if calibrated else ()
+    if args.augment in ("", "none"):
         return ()
     from tplat_sensing.estimators.pose import EkfConfig
     from tplat_sensing.params import ParameterError

@@ -21,7 +21,7 @@ def cmd_control_sim(args: argparse.Namespace) -> int:
     from tplat_sim.closed_loop import control_sim
 
     _check_outputs(args, args.plot)
-    augment = _checked_augment(args)
+    augment = _checked_augment(args, calibrated=True)
     fidelity = _fidelity_spec(args)
     m, tr = control_sim(args.scene, controller=args.controller, estimator=args.estimator, plant_seed=args.plant_seed,
                         seed=args.seed, fidelity=fidelity, calib=args.calib, bag_out=args.out,
@@ -50,7 +50,7 @@ def cmd_control_study(args: argparse.Namespace) -> int:
     from tplat_sim.analysis.control_study import control_study
 
     _check_outputs(args, args.out)
-    augment = _checked_augment(args)
+    augment = _checked_augment(args, calibrated=True)
     fidelity = _fidelity_spec(args)
     res = control_study(args.robots, first_seed=args.first_seed, workers=args.workers,
                         **({"fidelity": fidelity} if fidelity else {}), augment=augment,
@@ -91,8 +91,9 @@ def register(sub: Any, groups: dict[str, Any]) -> None:
     )
     _add_backbone_arg(cs)
     cs.add_argument("--augment", metavar="STATES",
-                    help="EKF2's optional random-walk states (force, moment, bias; docs/design-notes.md sec. 14), "
-                         "their noise from --calib's entry for that filter")  # fmt: skip
+                    help="EKF2's optional random-walk states (force, moment, bias, or none; docs/design-notes.md "
+                         "sec. 14), their noise from --calib's entry for that filter (default: the calibration's "
+                         "noise.ekf2_states)")  # fmt: skip
     cs.add_argument("--calib", help="calibration YAML (default: the committed reference-robot calibration)")
     cs.add_argument("--plot", metavar="PNG", help="reference, truth, estimate and voltages")
     cs.add_argument(
@@ -108,7 +109,8 @@ def register(sub: Any, groups: dict[str, Any]) -> None:
     cst.add_argument("--fidelity", choices=("ideal", "realistic"), help="the robots' rig (default realistic)")
     _add_backbone_arg(cst)
     cst.add_argument("--augment", metavar="STATES",
-                     help="the loops' EKF2 with these optional states, their noise tuned by each robot's calibration")  # fmt: skip
+                     help="the loops' EKF2 with these optional states (or none), their noise tuned by each robot's "
+                          "calibration (default: the states each robot's calibration chooses of none and moment)")  # fmt: skip
     cst.add_argument("--out", metavar="JSON", help="also write the rows and the summary here")
     cst.add_argument("--force", action="store_true", help="replace an existing --out file")
     cst.add_argument("--json", action="store_true")
