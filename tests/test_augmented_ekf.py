@@ -67,8 +67,12 @@ def test_augment_configuration_and_noise_entries():
         NoiseEntry.from_dict({**entry, "s_f": entry["s_f"][:4]}, "short")
     with pytest.raises(CalibrationError, match="augment"):
         NoiseEntry.from_dict({**entry, "estimator": "ekf3"}, "ekf3")
-    # a calibration without augmented entries gives an augmented filter EKF2's tuned terms, its own for the rest
-    cal = Calibration.load()
+    # an augmented filter takes its own tuned entry (the reference tunes EKF2+moment); a calibration without
+    # augmented entries gives it EKF2's tuned terms, its own defaults for the rest
+    ref = Calibration.load()
+    own = ref.noise_for("ekf2", "rk4", 1000.0, ("moment",))
+    assert own.augment == ("moment",) and ref.config_with_noise(EkfConfig(augment="moment")).s_d[1] == own.s_f[5]
+    cal = ref.with_sections(noise=tuple(e for e in ref.noise if not e.augment))
     plain, aug = cal.config_with_noise(EkfConfig()), cal.config_with_noise(EkfConfig(augment="moment"))
     assert aug.s_f2 == plain.s_f2 and aug.s_h == plain.s_h and aug.s_d == EkfConfig().s_d
 
@@ -76,13 +80,14 @@ def test_augment_configuration_and_noise_entries():
 def test_force_state_helps_under_pushes_and_costs_on_voltage_scenes():
     """bags/ (realistic): the force state d_x takes up the pushes the model lacks and lowers EKF2's alpha error on
     manual_pushing by more than 15 %; on sine it costs (q_x is the direction the lengths see worst, and a free
-    force on it loosens the model's hold there), which is why the default has no augmented state."""
-    push, _ = replay_pose(BAGS / "manual_pushing")
+    force on it loosens the model's hold there), which is why the calibration does not tune it by default.
+    Both against plain EKF2 (``none``; the reference calibration's own choice is EKF2+moment)."""
+    push, _ = replay_pose(BAGS / "manual_pushing", augment="none")
     push_f, _ = replay_pose(BAGS / "manual_pushing", augment="force")
     assert push_f["augment"] == ["force"] and "augment" not in push
     assert push_f["rms"]["alpha_deg"] <= 0.85 * push["rms"]["alpha_deg"], (push["rms"], push_f["rms"])
     assert push_f["rms"]["q_x_mm"] < push["rms"]["q_x_mm"] and push_f["resets"] == 0 and not push_f["diverged"]
-    sine, _ = replay_pose(BAGS / "sine")
+    sine, _ = replay_pose(BAGS / "sine", augment="none")
     sine_f, _ = replay_pose(BAGS / "sine", augment="force")
     assert sine_f["rms"]["alpha_deg"] > sine["rms"]["alpha_deg"], (sine["rms"], sine_f["rms"])
 
@@ -100,3 +105,19 @@ def test_consistency_on_the_default_rig_shows_an_overconfident_filter(sine):
     assert res["nees"]["bounds_95"] == [lo, hi] and 3.8 < lo < 4.0 < hi < 4.2 and res["nees"]["n"] > 9000
     assert res["nees"]["mean"] > 3 * hi and not res["nees"]["within"]
     assert 0.5 < res["nis"]["mean"] < 4.0 and res["nis"]["dof"] == 2
+
+
+def test_an_augmented_filters_inactive_states_do_not_read_as_a_lost_positive_definiteness(sine):
+    """EKF2+moment carries force and bias at zero variance: P's smallest eigenvalue over all 8 states is 0, over
+    the estimated ones positive. The nodes' diagnostics (PoseStats) and the replay report the latter; the
+    full-P figure made the live sensing node report 'P not positive definite' (ERROR) every period."""
+    from tplat_sensing.estimators.pose import StreamingEkf, min_active_eig
+
+    data, dea, valid, p = sine
+    ekf = StreamingEkf(p, Calibration.load().config_with_noise(EkfConfig(augment="moment")))
+    out = None
+    for k in range(300):
+        out = ekf.step(int(dea.stamp_ns[k]), dea.length[k], dea.actuation_voltage[k], bool(valid[k])) or out
+    _x, P = out
+    assert P.shape == (8, 8) and np.min(np.linalg.eigvalsh(P)) <= 1e-30
+    assert min_active_eig(ekf.cfg, P) > 0 and min_active_eig(EkfConfig(), P[:4, :4]) > 0

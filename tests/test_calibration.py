@@ -110,8 +110,11 @@ def _broken(doc: dict, path: tuple, value) -> dict:
         (("noise", "configs", 0, "s_f"), 1e-9, "expected a list of 4 numbers"),
         (("noise", "configs", 0, "s_f"), [-1, 1, 1, 1], "must be positive"),
         (("noise", "configs", 0, "s_h"), [0.0, 1e-9], r"s_h\[0\]: must be positive"),
-        (("noise", "configs", 1, "s_f"), [1, 1, 1, 1], "expected a list of 6 numbers"),  # EKF3 has 6 states
+        (("noise", "configs", 1, "s_f"), [1, 1, 1, 1], "expected a list of 8 numbers"),  # EKF2+moment: 8 states
+        (("noise", "configs", 2, "s_f"), [1, 1, 1, 1], "expected a list of 6 numbers"),  # EKF3 has 6 states
         (("noise", "configs", 0, "estimator"), "ekf9", "estimator: must be one of"),
+        (("noise", "configs", 1, "estimator"), [], "estimator: must be one of"),  # was a TypeError (fuzz)
+        (("noise", "ekf2_states"), ["moment", "moment"], "noise.ekf2_states: augment"),
         (("noise", "configs", 0, "rate_hz"), 0, "rate_hz: 0 is outside"),
         (("kinematics", "offsets_m", "a_1"), [0.005, 0.006], "kinematics.offsets_m.a_1: expected a number"),
         (("kinematics", "offsets_m", "a_1"), 5.0, "outside 0 .. 0.1"),

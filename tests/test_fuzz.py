@@ -188,7 +188,8 @@ def reference_calibration() -> dict:
 
 @given(_mutations())
 @example([(0, float("nan"))])
-@example([(269, [])])  # noise.configs[1].estimator: [] (found by the long run: TypeError, unhashable list)
+@example([(830, [])])  # noise.configs[1].estimator: [] (found by the long run: TypeError, unhashable list; the leaf's
+# index moves when the reference is refitted: test_calibration's invalid-values table holds the same case by path)
 def test_a_mutated_calibration_loads_or_names_its_error(reference_calibration, mutations):
     doc = _mutate(reference_calibration, mutations)
     try:
@@ -204,8 +205,9 @@ def test_a_mutated_calibration_loads_or_names_its_error(reference_calibration, m
     assert all(math.isfinite(v) for v in p.to_vector())
     if cal.length_map is not None:
         assert np.all(np.isfinite(cal.length_map(np.array([[1.1e-9, 1.1e-9]]), np.array([[1500.0, 0.0]]))))
-    for e in cal.noise:
-        assert all(v > 0 and math.isfinite(v) for v in e.s_f + e.s_h)
+    for e in cal.noise:  # an augmented entry's inactive states have zero noise (EkfConfig.active)
+        assert all(v > 0 and math.isfinite(v) for v in e.s_f[:4] + e.s_h)
+        assert all(v >= 0 and math.isfinite(v) for v in e.s_f)
 
 
 @given(st.text(max_size=200))

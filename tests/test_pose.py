@@ -140,11 +140,12 @@ def test_manual_pushing_beats_the_model(genb):
 def test_ekf3_follows_the_pushes_through_the_snap(genb):
     """EKF3 (sdirk) on pushing: Newton failures near alpha = 0 are retried in sub-steps, not reset."""
     e3, _ = replay_pose(BAGS / "manual_pushing", estimator="ekf3", integrator="sdirk")
-    e2, _ = replay_pose(BAGS / "manual_pushing")
+    e2, _ = replay_pose(BAGS / "manual_pushing", augment="none")  # plain EKF2: no optional states, as EKF3
     assert e3["resets"] == 0 and not e3["diverged"]
     # within 15 %: EKF3's noise is tuned on sine, which has no pushes. The refit of the reference calibration
     # (parasitic length map, docs/design-notes.md sec. 17) moved its tuned alpha_ddot noise 10x lower, and EKF3
-    # went from 0.81 to 0.87 deg here (EKF2 0.79 before and after): the issue's "EKF3 no worse" is missed on it
+    # went from 0.81 to 0.87 deg here (EKF2 0.79 before and after): the issue's "EKF3 no worse" is missed on it.
+    # The reference's own EKF2 (EKF2+moment, noise.ekf2_states) is 0.71 deg here
     assert e3["rms"]["alpha_deg"] <= 1.15 * e2["rms"]["alpha_deg"], (e3["rms"], e2["rms"])
 
 

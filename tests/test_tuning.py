@@ -82,7 +82,9 @@ def test_committed_calibration_has_every_stage_and_replay_uses_its_noise():
     assert cal.length_map and cal.kinematics and cal.dynamics and cal.noise
     proc = subprocess.run([*TPLAT, "replay", str(BAGS / "stairs"), "--json"], capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
-    assert json.loads(proc.stdout)["noise"].startswith("tuned ekf2/rk4/1000")
+    d = json.loads(proc.stdout)  # EKF2 as the calibration chose it (noise.ekf2_states), with that tuned entry
+    assert d["noise"].startswith(f"tuned {'+'.join(('ekf2', *cal.ekf2_states))}/rk4/1000")
+    assert d.get("augment", []) == list(cal.ekf2_states) and "ekf2_choice" in cal.noise_info
 
 
 def test_calibrate_all_cli_writes_one_file_that_replay_accepts(tmp_path):

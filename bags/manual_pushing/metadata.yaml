@@ -67,11 +67,12 @@ rosbag2_bagfile_information:
       true, "sweep": {"holds_at_0v": [true, true], "switch_v": [2700.0, 2137.4550000000004]},
       "switch_from_negative_v": -2385.9375, "switch_from_positive_v": 1893.75, "wells_deg":
       [-13.945435397928689, 19.55878208790762]}, "adjustment_m": {"l_cr1": -5e-05,
-      "l_cr2": 0.00025}, "attempt": 0, "fidelity": {"assembly": true, "cap_direction":
-      0.005, "drift_time_s": 600.0, "hysteresis": true, "hysteresis_scale": 1.0, "level":
-      "realistic", "parasitic_drift": 0.005, "parasitic_fraction": 0.03, "resistance_stretch_exponent":
-      2.0, "wide_draw": true}, "hysteresis": {"per_dea": [{"area_m2": 8.069957823741511e-06,
-      "eta_p_pa": 27414.031484427545, "eta_v_pa_s": 194256806.8191699, "k_p_pa": 169600.5071584571,
+      "l_cr2": 0.00025}, "attempt": 0, "fidelity": {"assembly": true, "backbone":
+      "bcm", "cap_direction": 0.005, "drift_time_s": 600.0, "elastica_ei_scale": 2.123,
+      "hysteresis": true, "hysteresis_scale": 1.0, "level": "realistic", "parasitic_drift":
+      0.005, "parasitic_fraction": 0.03, "resistance_stretch_exponent": 2.0, "wide_draw":
+      true}, "hysteresis": {"per_dea": [{"area_m2": 8.069957823741511e-06, "eta_p_pa":
+      27414.031484427545, "eta_v_pa_s": 194256806.8191699, "k_p_pa": 169600.5071584571,
       "k_v_pa": 0.02881104036880936}, {"area_m2": 7.997677206278588e-06, "eta_p_pa":
       18410.76985367209, "eta_v_pa_s": 130459373.14577569, "k_p_pa": 113900.64632172514,
       "k_v_pa": 0.019348975862098796}], "scale": 1.0, "source": "Table 3.6, Maxwell-Lion
@@ -120,17 +121,18 @@ rosbag2_bagfile_information:
       0.0193, "drop_probability": 0.01, "latency": 0.008, "mm_per_px": 0.2, "noise_px":
       0.1, "rate": 120.0}, "electrical": {"cap_deviation": [0.0, 0.02, 0.0], "cap_deviation_vref":
       3000.0, "leakage_resistance": null, "series_resistance": [2000.0, 2000.0]},
-      "epoch_ns": 1767225600000000000, "fidelity": {"assembly": true, "cap_direction":
-      0.005, "drift_time_s": 600.0, "hysteresis": true, "hysteresis_scale": 1.0, "level":
-      "realistic", "parasitic_drift": 0.005, "parasitic_fraction": 0.03, "resistance_stretch_exponent":
-      2.0, "wide_draw": true}, "namespace": "tplat", "plant_seed": 1, "raw_draw":
-      false, "scene": {"description": "No voltage; horizontal pushes of +0.15, -0.15,
-      +0.04, -0.04, +0.15 N (2 s each), 22 s", "disturbances": [{"duration": 2.0,
-      "force_x": 0.15, "start": 1.0, "type": "push"}, {"duration": 2.0, "force_x":
-      -0.15, "start": 5.0, "type": "push"}, {"duration": 2.0, "force_x": 0.04, "start":
-      9.0, "type": "push"}, {"duration": 2.0, "force_x": -0.04, "start": 13.0, "type":
-      "push"}, {"duration": 2.0, "force_x": 0.15, "start": 17.0, "type": "push"}],
-      "duration": 22.0, "fidelity": "realistic", "name": "manual_pushing", "outputs":
-      ["amplifier", "camera", "ground_truth"], "params": "genb", "program": {"dv":
-      {"type": "constant", "value": 0.0}}}, "seed": 0}'
+      "epoch_ns": 1767225600000000000, "fidelity": {"assembly": true, "backbone":
+      "bcm", "cap_direction": 0.005, "drift_time_s": 600.0, "elastica_ei_scale": 2.123,
+      "hysteresis": true, "hysteresis_scale": 1.0, "level": "realistic", "parasitic_drift":
+      0.005, "parasitic_fraction": 0.03, "resistance_stretch_exponent": 2.0, "wide_draw":
+      true}, "namespace": "tplat", "plant_seed": 1, "raw_draw": false, "scene": {"description":
+      "No voltage; horizontal pushes of +0.15, -0.15, +0.04, -0.04, +0.15 N (2 s each),
+      22 s", "disturbances": [{"duration": 2.0, "force_x": 0.15, "start": 1.0, "type":
+      "push"}, {"duration": 2.0, "force_x": -0.15, "start": 5.0, "type": "push"},
+      {"duration": 2.0, "force_x": 0.04, "start": 9.0, "type": "push"}, {"duration":
+      2.0, "force_x": -0.04, "start": 13.0, "type": "push"}, {"duration": 2.0, "force_x":
+      0.15, "start": 17.0, "type": "push"}], "duration": 22.0, "fidelity": "realistic",
+      "name": "manual_pushing", "outputs": ["amplifier", "camera", "ground_truth"],
+      "params": "genb", "program": {"dv": {"type": "constant", "value": 0.0}}}, "seed":
+      0}'
   ros_distro: kilted

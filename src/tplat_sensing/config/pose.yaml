@@ -3,9 +3,10 @@
   ros__parameters:
     # ekf2: reduced 2-DoF model (4.26); ekf3: full 3-DoF model (4.19).
     estimator: ekf2
-    # EKF2's optional random-walk states (design notes sec. 14): '' (none), or a comma-separated subset of
+    # EKF2's optional random-walk states (design notes sec. 14): calibration (the calibration's
+    # noise.ekf2_states, the states it chose for its robot), none, or a comma-separated subset of
     # force (d_x on q_x), moment (d_alpha on alpha: pushes, hysteresis), bias (each DEA's length).
-    augment: ""
+    augment: calibration
     # Prediction integrator: euler, rk4, rk45, or sdirk (L-stable; use it for ekf3 at 1 kHz).
     integrator: rk4
     # Integration rate [Hz]; the filter sub-steps between the 1 kHz length estimates.

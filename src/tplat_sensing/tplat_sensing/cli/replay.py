@@ -93,16 +93,17 @@ class _OdometrySink:
         from tplat_sensing.bag import cdr
         from tplat_sensing.estimators.pose import odometry_fields
 
-        n = piece.x.shape[1]
-        kind = "ekf3" if n == 6 else "ekf2"  # the kinematic baseline's r = (q_x, alpha) is laid out as EKF2's
-        m_state = 6 if n == 6 else 4
+        n_x = piece.x.shape[1]
+        kind = "ekf3" if n_x == 6 else "ekf2"  # the kinematic baseline's r = (q_x, alpha) is laid out as EKF2's
+        m_state = 6 if n_x == 6 else 4
+        n = min(n_x, m_state)  # an augmented EKF2 (8 states): its first four are EKF2's, the rest not in Odometry
         for k in range(len(piece.t_ns)):
             if not np.all(np.isfinite(piece.q[k])):
                 continue
             x = np.zeros(m_state)
-            x[:n] = piece.x[k]
+            x[:n] = piece.x[k][:n]
             P = np.zeros((m_state, m_state))  # only the diagonal of P is kept per step
-            P[np.arange(n), np.arange(n)] = np.nan_to_num(piece.p_diag[k][:n]) if piece.p_diag.shape[1] == n else 0.0
+            P[np.arange(n), np.arange(n)] = np.nan_to_num(piece.p_diag[k][:n]) if piece.p_diag.shape[1] == n_x else 0.0
             fields = odometry_fields(kind, piece.q[k], x, P)
             stamp = int(piece.t_ns[k])
             msg = {"header": {"stamp_ns": stamp, "frame_id": "base_link"}, "child_frame_id": "top_plate", **fields}

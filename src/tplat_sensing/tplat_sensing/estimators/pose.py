@@ -106,6 +106,13 @@ class EkfConfig:
         return np.where(self.active(), np.asarray((*base, *self.s_d, *self.s_b), float), 0.0)
 
 
+def min_active_eig(cfg: EkfConfig, P: F64) -> float:
+    """P's smallest eigenvalue over the states ``cfg`` estimates (an augmented EKF2's inactive states have zero
+    variance by design: they are not a P that lost positive definiteness)."""
+    act = cfg.active()
+    return float(np.min(np.linalg.eigvalsh(P[np.ix_(act, act)])))
+
+
 def parse_configs(text: str) -> list[EkfConfig]:
     """``ekf2:rk4:1000,ekf3:sdirk:1000`` as EKF configurations (``ekf2+moment:rk4:1000``: with optional states).
 
@@ -341,8 +348,7 @@ class PoseStream:
 
     @property
     def min_p_eig(self) -> float:
-        act = self.cfg.active()
-        return math.nan if self.P is None else float(np.min(np.linalg.eigvalsh(self.P[np.ix_(act, act)])))
+        return math.nan if self.P is None else min_active_eig(self.cfg, self.P)
 
     def _empty(self) -> PoseTrack:
         n = self.cfg.n

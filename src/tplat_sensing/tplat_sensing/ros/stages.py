@@ -19,7 +19,7 @@ from tplat_sensing.bag import cdr
 from tplat_sensing.calibration import Calibration, NoiseEntry, with_noise
 from tplat_sensing.estimators.actuator import ActuatorEstimator, DeaEstimates
 from tplat_sensing.estimators.capacitance_rls import RlsConfig
-from tplat_sensing.estimators.pose import EkfConfig, StreamingEkf, odometry_fields
+from tplat_sensing.estimators.pose import EkfConfig, StreamingEkf, min_active_eig, odometry_fields
 from tplat_sensing.params import load_params
 
 AMPLIFIER_BLOCK = "tplat_msgs/msg/AmplifierBlock"
@@ -55,7 +55,7 @@ class PoseStats:
     def record(self, P: np.ndarray) -> None:
         self.updates += 1
         if self.updates % 100 == 0:
-            self.min_eig = float(np.min(np.linalg.eigvalsh(P)))
+            self.min_eig = min_active_eig(self.ekf.cfg, P)  # an augmented EKF2: its estimated states only
 
     def fields(self) -> dict:
         return {"min_p_eigenvalue": self.min_eig, "last_nis": self.ekf.last_nis, "resets": self.ekf.resets,
