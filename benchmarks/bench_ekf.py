@@ -3,8 +3,8 @@
 usage: python benchmarks/bench_ekf.py [--bag bags/sine] [--repeats 5]
 Side by side in one run, on the bag's actuator-stage lengths (computed once):
 microseconds per update and the real-time factor (compute s / data s) of the
-kernel alone (``ekf.run``, the prediction and update of every step) for EKF2 RK4 and
-EKF3 SDIRK at 1 kHz. Also the whole ``PoseEstimator.run`` (interpolation, start
+kernel alone (``ekf.run``, the prediction and update of every step) for EKF2 RK4, EKF2+moment
+RK4 (the realistic reference calibration's EKF2, ``noise.ekf2_states``) and EKF3 SDIRK at 1 kHz. Also the whole ``PoseEstimator.run`` (interpolation, start
 state, pose of the state), the RLS + length map stage, and the chain RLS + EKF2.
 Also the readable numpy reference EKF on a few steps, for scale. Targets of
 the issue: EKF2 RK4 at 1 kHz <= 0.001, RLS + length map + EKF2 <= 0.0033,
@@ -25,7 +25,7 @@ from tplat_sensing.calibration import calibration_for_bag
 from tplat_sensing.estimators import ekf
 from tplat_sensing.estimators.actuator import ActuatorEstimator
 from tplat_sensing.estimators.ekf_reference import ReferenceEkf
-from tplat_sensing.estimators.pose import EkfConfig, PoseEstimator, initial_state, interpolate_inputs
+from tplat_sensing.estimators.pose import EkfConfig, PoseEstimator, interpolate_inputs
 from tplat_sensing.params import load_params
 from tplat_sensing.replay import load_bag, run_actuator_stage
 
@@ -47,27 +47,27 @@ def main() -> None:
     seconds = data.duration
     res: dict = {"bag": args.bag, "data_seconds": seconds, "rls_length_map_rtf": rls_s / seconds}
     print(f"{args.bag}: {seconds:.1f} s of data; RLS + length map: RTF {rls_s / seconds:.5f}")
-    for est, integ in (("ekf2", "rk4"), ("ekf3", "sdirk")):
-        cfg = cal.config_with_noise(EkfConfig(estimator=est, integrator=integ))
+    for est, integ, aug in (("ekf2", "rk4", ()), ("ekf2", "rk4", ("moment",)), ("ekf3", "sdirk", ())):
+        cfg = cal.config_with_noise(EkfConfig(estimator=est, integrator=integ, augment=aug))
         pe = PoseEstimator(params, cfg)
         n_upd = len(dea.stamp_ns)
         t_upd = dea.stamp_ns
         z, u, ok = interpolate_inputs(dea.stamp_ns, dea.length, dea.actuation_voltage, valid, t_upd)
-        x0 = initial_state(params, est, z[0], u[0])
+        x0 = pe.initial_state(z[0], u[0])
         p, sf, sh = params.to_vector(), cfg.s_f, np.asarray(cfg.s_h, float)
         n = cfg.n
         xs, pd, nis, fl = np.empty((n_upd, n)), np.empty((n_upd, n)), np.empty(n_upd), np.zeros(n_upd, np.uint32)
         cap = 100 * np.diag(pe.initial_covariance())
 
         def kernel(x0=x0, z=z, u=u, ok=ok, p=p, sf=sf, sh=sh, cfg=cfg, xs=xs, pd=pd, nis=nis, fl=fl, cap=cap, pe=pe):
-            return ekf.run(ekf.MODELS[cfg.estimator], ekf.INTEGRATORS[cfg.integrator], x0.copy(),
+            return ekf.run(cfg.model, ekf.INTEGRATORS[cfg.integrator], x0.copy(),
                            pe.initial_covariance(), z, u, ok, p, sf, sh, 1e-3, cfg.gate, cfg.rk45_tol,
                            cfg.divergence_nis, ekf.new_memory(cfg.divergence_window), 1, xs, pd, nis, fl, cap)  # fmt: skip
 
         assert kernel() == n_upd  # compiled, and no divergence
         k_s = best_of(kernel, args.repeats)
         full_s = best_of(lambda pe=pe: pe.run(dea.stamp_ns, dea.length, dea.actuation_voltage, valid), args.repeats)
-        ref = ReferenceEkf(params, est, sf, sh)
+        ref = ReferenceEkf(params, est, sf, sh, augment=bool(aug))
         m = 30 if integ == "rk4" else 0
         ref_us = np.nan
         if m:  # the reference has Euler and RK4 only
@@ -76,8 +76,8 @@ def main() -> None:
             ref_us = (time.perf_counter() - t0) / m * 1e6
         row = {"kernel_us_per_update": k_s / n_upd * 1e6, "kernel_rtf": k_s / seconds,
                "pose_estimator_rtf": full_s / seconds, "reference_us_per_update": ref_us}  # fmt: skip
-        res[f"{est}_{integ}_1khz"] = row
-        print(f"{est} {integ} @ 1 kHz: kernel {row['kernel_us_per_update']:.3f} us/update, RTF {row['kernel_rtf']:.5f}; "
+        res[f"{cfg.label}_{integ}_1khz"] = row
+        print(f"{cfg.label} {integ} @ 1 kHz: kernel {row['kernel_us_per_update']:.3f} us/update, RTF {row['kernel_rtf']:.5f}; "
               f"PoseEstimator.run RTF {row['pose_estimator_rtf']:.5f}"
               + (f"; numpy reference {ref_us:.0f} us/update" if m else ""))  # fmt: skip
     chain = res["rls_length_map_rtf"] + res["ekf2_rk4_1khz"]["kernel_rtf"]

@@ -80,7 +80,7 @@ def test_generated_rk4_covariance_equals_the_loop_version():
         P, Sf = random_covariance(4), 10.0 ** RNG.uniform(-9, -1, 4)
         h = RNG.choice([1e-3, 5e-4, 2e-3])
         P_loop = P.copy()
-        ekf._rk4_covariance(A, P_loop, Sf, h, np.empty((7, 4, 4)))
+        ekf._rk4_covariance(A, P_loop, Sf, h, np.empty((7, 4, 4)), 4)
         A_poisoned = A.copy()
         A_poisoned[:2] = np.nan  # the generated transition knows them: [0, I]
         P_gen = P.copy()
@@ -153,3 +153,50 @@ def test_sdirk_prediction_covariance_is_the_implicit_euler_transition(genb, mode
         np.testing.assert_array_equal(P, P.T)
         if model == 0:
             np.testing.assert_allclose(x, x0 + np.linalg.solve(np.eye(n) - h * A, h * f), rtol=1e-12, atol=1e-15)
+
+
+def _generic_augmented_rk4(x, P, u, p, Sf, h):
+    """The generic ``rk4`` branch of ekf.predict for the augmented model, step by step (before the written-out
+    :func:`ekf._predict_augmented_rk4`): _augmented_fA, _f stages, the covariance over all eight rows."""
+    n, w = len(x), np.zeros(3)
+    kx, f, A, scratch = np.zeros((4, n)), np.empty(n), np.empty((n, n)), np.empty((7, n, n))
+    for st in range(4):
+        c = 0.0 if st == 0 else (0.5 if st < 3 else 1.0)
+        xs = x + (h * c * kx[st - 1] if st > 0 else 0.0)
+        if st == 0:
+            ekf._augmented_fA(xs, u, p, f, A)
+        else:
+            ekf._f(ekf.EKF2_AUGMENTED, xs, u, w, p, f)
+        kx[st] = f
+    x = x + h / 6.0 * (kx[0] + 2 * kx[1] + 2 * kx[2] + kx[3])
+    ekf._rk4_covariance(A, P, Sf, h, scratch, n)
+    return x, P
+
+
+def test_augmented_rk4_prediction_equals_the_generic_branch(genb):
+    """EKF2+states' written-out RK4 prediction (no allocation; the covariance over A's four nonzero rows) is the
+    generic branch's arithmetic: bit for bit with the moment state alone (the force stays 0, as an inactive state
+    does), to rounding (1e-13) with a force (its df/dd column saw d_x + 1 - 1 before)."""
+    p = genb.to_vector()
+    xr, u = random_states(20)
+    ws = ekf.workspace(ekf.N_AUGMENTED)
+    for k, (x4, uk) in enumerate(zip(xr, u, strict=True)):
+        force = k % 2 == 1
+        x0 = np.r_[x4, 0.3 if force else 0.0, 2e-3, 1e-4, -2e-4]
+        m = RNG.normal(size=(ekf.N_AUGMENTED, ekf.N_AUGMENTED + 2))
+        P0 = (m @ m.T) * np.outer(*2 * [np.array([1e-5, 1e-3, 1e-3, 0.1, 1e-2, 1e-4, 1e-4, 1e-4])])
+        if not force:  # the force inactive: its row and column of P and its noise are zero
+            P0[4, :] = P0[:, 4] = 0.0
+        Sf = 10.0 ** RNG.uniform(-9, -1, ekf.N_AUGMENTED)
+        Sf[4] = Sf[4] if force else 0.0
+        x, P = x0.copy(), P0.copy()
+        assert ekf.predict(ekf.EKF2_AUGMENTED, 1, x, P, uk, p, Sf, 1e-3, 1e-6, ws) == 1
+        x_ref, P_ref = _generic_augmented_rk4(x0.copy(), P0.copy(), uk, p, Sf, 1e-3)
+        if force:
+            np.testing.assert_allclose(x, x_ref, rtol=1e-13, atol=1e-18)
+            d = np.sqrt(np.outer(np.diag(P_ref), np.diag(P_ref))) + 1e-300
+            assert np.max(np.abs(P - P_ref) / d) < 1e-13
+        else:
+            np.testing.assert_array_equal(x, x_ref)
+            np.testing.assert_array_equal(P, P_ref)
+        np.testing.assert_array_equal(x[4:], x0[4:])  # d and b are constant over the step

@@ -175,8 +175,25 @@ def _matmul(X: F64, Y: F64, out: F64) -> None:
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _rk4_covariance(A: F64, P: F64, Sf: F64, h: float, scratch: F64) -> None:
+def _matmul_rows(X: F64, Y: F64, out: F64, m: int) -> None:
+    """out = X Y where only the first m rows of X and Y can be nonzero (the rest of out: zero)."""
+    n = X.shape[0]
+    for i in range(n):
+        for j in range(n):
+            acc = 0.0
+            if i < m:
+                for k in range(m):
+                    acc += X[i, k] * Y[k, j]
+            out[i, j] = acc
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _rk4_covariance(A: F64, P: F64, Sf: F64, h: float, scratch: F64, m: int) -> None:
     """P+ = Phi P Phi^T + Q_d with Phi = the RK4 transition of x_dot = A x over h.
+
+    ``m``: A's rows from m on are zero (an augmented EKF2's random-walk states: m = 4), so are
+    those of its powers, and Phi's are the identity's. The products skip those exact zeros: the
+    same sums without their 0 terms (m = n is the whole product).
 
     RK4 is exact for a linear ODE up to its stability polynomial, so Phi =
     I + hA + (hA)^2/2 + (hA)^3/6 + (hA)^4/24 is RK4 applied to the variational
@@ -192,22 +209,34 @@ def _rk4_covariance(A: F64, P: F64, Sf: F64, h: float, scratch: F64) -> None:
     for i in range(n):
         for j in range(n):
             B[i, j] = h * A[i, j]
-    _matmul(B, B, B2)
-    _matmul(B2, B, B3)
-    _matmul(B3, B, T)  # B^4
+    _matmul_rows(B, B, B2, m)
+    _matmul_rows(B2, B, B3, m)
+    _matmul_rows(B3, B, T, m)  # B^4
     for i in range(n):
         for j in range(n):
             e = 1.0 if i == j else 0.0
             Phi[i, j] = e + B[i, j] + B2[i, j] / 2.0 + B3[i, j] / 6.0 + T[i, j] / 24.0
             Phh[i, j] = e + B[i, j] / 2.0 + B2[i, j] / 8.0 + B3[i, j] / 48.0 + T[i, j] / 384.0
-    _matmul(Phi, P, T)
+    for i in range(n):  # T = Phi P (Phi's rows from m on: the identity's)
+        for j in range(n):
+            if i < m:
+                acc = 0.0
+                for k in range(n):
+                    acc += Phi[i, k] * P[k, j]
+                T[i, j] = acc
+            else:
+                T[i, j] = P[i, j]
     for i in range(n):
         for j in range(i, n):
-            acc = 0.0
-            q = 0.0
-            for k in range(n):
-                acc += T[i, k] * Phi[j, k]
-                q += Sf[k] * (4.0 * Phh[i, k] * Phh[j, k] + Phi[i, k] * Phi[j, k])
+            if j < m:
+                acc = 0.0
+                q = 0.0
+                for k in range(n):
+                    acc += T[i, k] * Phi[j, k]
+                    q += Sf[k] * (4.0 * Phh[i, k] * Phh[j, k] + Phi[i, k] * Phi[j, k])
+            else:  # Phi's and Phh's row j: e_j
+                acc = T[i, j]
+                q = Sf[j] * (4.0 * Phh[i, j] + Phi[i, j])
             if i == j:
                 q += Sf[i]
             v = acc + h / 6.0 * q
@@ -291,12 +320,53 @@ def _predict_reduced_rk4(x: F64, P: F64, u: F64, p: F64, Sf: F64, h: float, f: F
 
 
 @numba.njit(cache=True, error_model="numpy")
+def _predict_augmented_rk4(x: F64, P: F64, u: F64, p: F64, Sf: F64, h: float, f: F64, A: F64, kx: F64, kP: F64,
+                           xs: F64) -> None:  # fmt: skip
+    """The augmented EKF2's RK4 prediction (:data:`EKF2_AUGMENTED`), the ``rk4`` branch of :func:`predict` written out.
+
+    The same arithmetic as that branch with :func:`_augmented_fA` and :func:`_f`, without their
+    allocations: the generated (4.26) kernels read and write the first four entries of the
+    8-state buffers, d and b are constant over the step (their rows of A are zero, so the
+    covariance transition skips them: :func:`_rk4_covariance` with m = 4).
+    """
+    k1, k2, k3, fe, w = kx[0], kx[1], kx[2], kx[4], kx[5]  # kx rows 4-6: free in RK4 (RK45 has 7 stages)
+    w[0], w[1], w[2] = x[4], 0.0, x[5]  # d enters (4.26) as J_qr^T [d_x, 0, d_alpha]
+    for i in range(N_AUGMENTED):
+        k1[i] = k2[i] = k3[i] = f[i] = 0.0  # d/dt [d, b] = 0
+        xs[i] = x[i]
+        for j in range(N_AUGMENTED):
+            A[i, j] = 0.0
+    _red_fA(x, u, w, p, k1, A)
+    for c, wi in ((4, 0), (5, 2)):  # df/dd = f(d + e_i) - f(d): exact up to rounding (f is affine in d)
+        w[wi] += 1.0
+        _red_f(x, u, w, p, fe)
+        w[0], w[2] = x[4], x[5]
+        for i in range(4):
+            A[i, c] = fe[i] - k1[i]
+    for i in range(4):
+        xs[i] = x[i] + h * 0.5 * k1[i]
+    _red_f(xs, u, w, p, k2)
+    for i in range(4):
+        xs[i] = x[i] + h * 0.5 * k2[i]
+    _red_f(xs, u, w, p, k3)
+    for i in range(4):
+        xs[i] = x[i] + h * k3[i]
+    _red_f(xs, u, w, p, f)
+    for i in range(4):
+        x[i] += h / 6.0 * (k1[i] + 2 * k2[i] + 2 * k3[i] + f[i])
+    _rk4_covariance(A, P, Sf, h, kP, 4)
+
+
+@numba.njit(cache=True, error_model="numpy")
 def predict(
     model: int, integ: int, x: F64, P: F64, u: F64, p: F64, Sf: F64, h: float, rk45_tol: float, ws: Workspace
 ) -> int:
     """Integrate (5.6a)-(5.6b) over h in place; returns the number of sub-steps (or -1 on failure)."""
     if model == 0 and integ == 1:
         _predict_reduced_rk4(x, P, u, p, Sf, h, ws.f, ws.A, ws.kx, ws.x_stage, ws.w)
+        return 1
+    if model == EKF2_AUGMENTED and integ == 1:
+        _predict_augmented_rk4(x, P, u, p, Sf, h, ws.f, ws.A, ws.kx, ws.kP, ws.x_stage)
         return 1
     n = x.shape[0]
     f, A, kx, kP, xs, Ps, x5, w = ws.f, ws.A, ws.kx, ws.kP, ws.x_stage, ws.P_stage, ws.x5, ws.w
@@ -321,7 +391,7 @@ def predict(
                 kx[st, i] = f[i]
         for i in range(n):
             x[i] += h / 6.0 * (kx[0, i] + 2 * kx[1, i] + 2 * kx[2, i] + kx[3, i])
-        _rk4_covariance(A, P, Sf, h, kP)
+        _rk4_covariance(A, P, Sf, h, kP, n)
         return 1
     if integ == 2:  # RK45 (Dormand-Prince), error control on x and P
         t = 0.0
