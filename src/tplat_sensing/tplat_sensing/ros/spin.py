@@ -21,14 +21,12 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
 from tplat_sensing.params import ParameterError
+from tplat_sensing.ros import EXECUTORS
 from tplat_sensing.ros.managed import CONFIG_ERRORS, ManagedNode
 
 
 class ConfigureFailed(Exception):
     """A managed node started with ``autostart`` could not configure (its message says why)."""
-
-
-EXECUTORS = ("events", "single")
 
 
 def make_executor(node: Node) -> Executor:

@@ -25,6 +25,7 @@ from tplat_sensing.cli.common import (
     _number,
 )
 from tplat_sensing.params import ParameterError
+from tplat_sensing.ros import EXECUTORS
 from tplat_sim.cli.common import (
     _add_fidelity_args,
     _scene_with_overrides,
@@ -376,7 +377,7 @@ def register(sub: Any, groups: dict[str, Any]) -> None:
     rec.add_argument("out", help="bag directory to create")
     rec.add_argument("--topics", nargs="*", help="topics (default: everything under the namespace)")
     rec.add_argument("--ns", type=_namespace, default="tplat")
-    rec.add_argument("--executor", choices=("events", "single"), default="events",
+    rec.add_argument("--executor", choices=EXECUTORS, default="events",
                      help="rclpy's EventsExecutor (C++; default) or the SingleThreadedExecutor")  # fmt: skip
     rec.add_argument(
         "--duration",

@@ -32,8 +32,9 @@ from tplat_sensing.bag import cdr
 from tplat_sensing.bag.schemas import schema_text
 from tplat_sensing.bag.writer import QOS_RELIABLE, QOS_SENSOR_DATA, BagWriteError, BagWriter
 from tplat_sensing.diagnostics import recorder_status
+from tplat_sensing.ros import EXECUTORS
 from tplat_sensing.ros.diagnostics_pub import DiagnosticsPublisher
-from tplat_sensing.ros.spin import EXECUTORS, new_executor
+from tplat_sensing.ros.spin import new_executor
 
 IGNORED = ("/rosout", "/parameter_events")
 #: topics outside the namespace that a recording of a platform keeps: /diagnostics (every node's status
