@@ -38,10 +38,10 @@ def accepted(plant_seed: int, fidelity: Any = DEFAULT_FIDELITY) -> tuple[bool, s
     from tplat_sim.plant import RigSimulator
     from tplat_sim.scene import load_scene
 
-    sim = RigSimulator(load_scene("steps").with_duration(0.01).with_fidelity(fidelity), plant_seed=plant_seed)
-    params = sim.params
-    if sim.fidelity.backbone == "elastica":  # the robot's own statics are the strip's, not its BCM model's
-        return _accepted_on_elastica(params, sim.fidelity.elastica_ei_scale)
+    scene = load_scene("steps").with_duration(0.01).with_fidelity(fidelity)
+    params = RigSimulator.plant_params(scene, plant_seed)  # the robot as drawn and built; no run started
+    if scene.fidelity.backbone == "elastica":  # the robot's own statics are the strip's, not its BCM model's
+        return _accepted_on_elastica(params, scene.fidelity.elastica_ei_scale)
     wm = WellMap(params)
     if not wm.bistable:
         return False, "monostable"
