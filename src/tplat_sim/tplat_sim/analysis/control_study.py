@@ -176,4 +176,4 @@ def control_study(robots: int = 20, *, first_seed: int = 2, workers: int = 2, se
             progress(f"  robot {row['plant_seed']}: {tag}, {row['wall_s']:.0f} s ({len(rows)}/{robots})")
     return {"rows": rows, "not_accepted": skipped, "summary": summarise(rows), "wall_s": time.perf_counter() - t0,
             "workers": workers, "fidelity": fidelity,
-            "augment": "calibrated" if augment is None else list(augment)}  # fmt: skip
+            "augment": "calibration" if augment is None else list(augment)}  # fmt: skip
