@@ -175,8 +175,10 @@ def _generic_augmented_rk4(x, P, u, p, Sf, h):
 
 def test_augmented_rk4_prediction_equals_the_generic_branch(genb):
     """EKF2+states' written-out RK4 prediction (no allocation; the covariance over A's four nonzero rows) is the
-    generic branch's arithmetic: bit for bit with the moment state alone (the force stays 0, as an inactive state
-    does), to rounding (1e-13) with a force (its df/dd column saw d_x + 1 - 1 before)."""
+    generic branch's arithmetic, to rounding (1e-13): with the moment state alone (the force stays 0, as an
+    inactive state does) and with a force (its df/dd column saw d_x + 1 - 1 before). Not bit for bit: the
+    fast-math kernels round by the code they are inlined into (design notes sec. 19); a fresh build's
+    moment-only steps differed by 1e-15 relative."""
     p = genb.to_vector()
     xr, u = random_states(20)
     ws = ekf.workspace(ekf.N_AUGMENTED)
@@ -192,11 +194,9 @@ def test_augmented_rk4_prediction_equals_the_generic_branch(genb):
         x, P = x0.copy(), P0.copy()
         assert ekf.predict(ekf.EKF2_AUGMENTED, 1, x, P, uk, p, Sf, 1e-3, 1e-6, ws) == 1
         x_ref, P_ref = _generic_augmented_rk4(x0.copy(), P0.copy(), uk, p, Sf, 1e-3)
-        if force:
-            np.testing.assert_allclose(x, x_ref, rtol=1e-13, atol=1e-18)
-            d = np.sqrt(np.outer(np.diag(P_ref), np.diag(P_ref))) + 1e-300
-            assert np.max(np.abs(P - P_ref) / d) < 1e-13
-        else:
-            np.testing.assert_array_equal(x, x_ref)
-            np.testing.assert_array_equal(P, P_ref)
+        np.testing.assert_allclose(x, x_ref, rtol=1e-13, atol=1e-18)
+        d = np.sqrt(np.outer(np.diag(P_ref), np.diag(P_ref))) + 1e-300
+        assert np.max(np.abs(P - P_ref) / d) < 1e-13
+        if not force:  # the inactive force's row and column stay exactly zero
+            assert not P[4].any() and not P[:, 4].any()
         np.testing.assert_array_equal(x[4:], x0[4:])  # d and b are constant over the step
