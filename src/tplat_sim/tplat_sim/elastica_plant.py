@@ -52,7 +52,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from tplat_sensing.models.kernels import kernels as _kernels
-from tplat_sensing.models.stiff import A_TABLE, GAMMA, lu_factor, lu_solve
+from tplat_sensing.models.stiff import external_force, lu_factor, lu_solve, sdirk3_step_linearised
 from tplat_sensing.params import PARAM_NAMES, TPlatformParams
 from tplat_sim.rig_config import ELASTICA_EI_SCALE
 
@@ -248,75 +248,22 @@ def new_state(theta: F64, q: F64) -> F64:
 
 # --------------------------------------------------------------------------- the plant's step
 @numba.njit(cache=True, error_model="numpy")
-def affine_force(y: F64, w0: F64, K: F64, w: F64) -> None:
-    """w = w0 + K y[:3]: the affine generalised force of one step."""
-    for i in range(3):
-        w[i] = w0[i] + K[i, 0] * y[0] + K[i, 1] * y[1] + K[i, 2] * y[2]
-
-
-@numba.njit(cache=True, error_model="numpy")
 def sdirk3_step_affine(x: F64, u: F64, w0: F64, K: F64, p: F64, h: float, scale: F64, minv: F64) -> int:
     """One step of :func:`tplat_sensing.models.stiff.sdirk3_step` with the external force w0 + K q, implicit in q.
 
     The Jacobian of the simplified Newton iterations gets K's term (dq_ddot/dq += M^-1 K), so a
-    stiff external force (the elastica strip's) is as stable as the model's own. Returns Newton
-    iterations, or -1.
+    stiff external force (the elastica strip's) is as stable as the model's own; the step itself is
+    the shared :func:`~tplat_sensing.models.stiff.sdirk3_step_linearised`. Returns Newton iterations, or -1.
     """
     f = np.empty(6)
     A = np.empty((6, 6))
     w = np.empty(3)
-    affine_force(x, w0, K, w)
+    external_force(x, w0, K, w)
     _full_rhs_jacobian(x, u, w, p, f, A)
     for i in range(3):
         for j in range(3):
             A[3 + i, j] += minv[i] * K[i, j]
-    lu = np.empty((6, 6))
-    piv = np.zeros(6, dtype=np.int64)
-    r = np.empty(6)
-    hg = h * GAMMA
-    for i in range(6):
-        for j in range(6):
-            lu[i, j] = -hg * A[i, j]
-        lu[i, i] += 1.0
-    if not lu_factor(lu, piv):
-        return -1
-    Ks = np.empty((3, 6))
-    base = np.empty(6)
-    y = np.empty(6)
-    total = 0
-    for st in range(3):
-        for i in range(6):
-            acc = x[i]
-            for j in range(st):
-                acc += h * A_TABLE[st, j] * Ks[j, i]
-            base[i] = acc
-            y[i] = acc + hg * (f[i] if st == 0 else Ks[st - 1, i])  # predictor
-        converged = False
-        for _ in range(12):
-            affine_force(y, w0, K, w)
-            _full_rhs(y, u, w, p, f)
-            for i in range(6):
-                r[i] = base[i] + hg * f[i] - y[i]
-            lu_solve(lu, piv, r)
-            err = 0.0
-            for i in range(6):
-                y[i] += r[i]
-                e = abs(r[i]) / scale[i]
-                if e > err:
-                    err = e
-            total += 1
-            if err < 1e-3:
-                converged = True
-                break
-        if not converged:
-            return -1
-        affine_force(y, w0, K, w)
-        _full_rhs(y, u, w, p, f)
-        for i in range(6):
-            Ks[st, i] = f[i]
-    for i in range(6):
-        x[i] = y[i]
-    return total
+    return sdirk3_step_linearised(x, u, w0, K, p, h, scale, f, A)
 
 
 @numba.njit(cache=True, error_model="numpy")

@@ -51,14 +51,13 @@ from tplat_sensing.flags import AmpStatus
 from tplat_sensing.models.equilibria import full_critical_points
 from tplat_sensing.models.kernels import kernels as _kernels
 from tplat_sensing.models.rdea import MaxwellLion
-from tplat_sensing.models.stiff import STATE_SCALE, record_step, step_with_retry
+from tplat_sensing.models.stiff import STATE_SCALE, external_force, record_step, step_with_retry
 from tplat_sensing.params import TPlatformParams, load_params
 from tplat_sim import robot_build
 from tplat_sim.camera import CameraStub
 from tplat_sim.elastica_plant import (
     NOMINAL_L_CR_SHIFT,
     ElasticaStrip,
-    affine_force,
     elastica_robot,
     mechanics_vector,
     step_with_strip,
@@ -373,9 +372,9 @@ def advance_sampled(x: F64, u_samples: F64, w_samples: F64, p: F64, ts: float, m
             return -1
         retries += rr
         if r > 1 and use_s:  # the step's affine strip force at both ends
-            affine_force(x0, w0, Ks, we)
+            external_force(x0, w0, Ks, we)
             _full_rhs(x0, um, we, p, a0)
-            affine_force(x, w0, Ks, we)
+            external_force(x, w0, Ks, we)
             _full_rhs(x, um, we, p, a1)
         elif r > 1:
             _full_rhs(x, um, w, p, a1)

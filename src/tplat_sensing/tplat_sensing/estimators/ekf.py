@@ -48,7 +48,14 @@ from numpy.typing import NDArray
 
 from tplat_sensing.flags import EkfFlag
 from tplat_sensing.models.kernels import kernels
-from tplat_sensing.models.stiff import STATE_SCALE, lu_factor, lu_solve, sdirk3_step, sdirk3_step_linearised
+from tplat_sensing.models.stiff import (
+    NO_STIFFNESS,
+    STATE_SCALE,
+    lu_factor,
+    lu_solve,
+    sdirk3_step,
+    sdirk3_step_linearised,
+)
 
 F64 = NDArray[np.float64]
 
@@ -469,7 +476,7 @@ def predict(
         for i in range(n):
             x5[i] = x[i]
             v[i] = f[i]
-        ok = sdirk3_step_linearised(x, u, w, p, h, STATE_SCALE, v, A) >= 0
+        ok = sdirk3_step_linearised(x, u, w, NO_STIFFNESS, p, h, STATE_SCALE, v, A) >= 0
         n_sub = 1
         while not ok:
             for i in range(n):

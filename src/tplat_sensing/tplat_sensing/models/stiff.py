@@ -79,11 +79,28 @@ def lu_solve(lu: F64, piv: NDArray[np.int64], b: F64) -> None:
         b[i] /= lu[i, i]
 
 
+#: no stiffness of the external force (:func:`external_force`): w = w0, the BCM plant's and EKF3's steps
+NO_STIFFNESS = np.zeros((0, 3))
+
+
 @numba.njit(cache=True, error_model="numpy")
-def _stage(x_base: F64, y: F64, u: F64, w: F64, p: F64, hg: float, lu: F64, piv: NDArray[np.int64],
-           f: F64, r: F64, scale: F64) -> int:  # fmt: skip
-    """Solve y = x_base + h gamma f(y) by simplified Newton; y holds the start guess. Returns iterations or -1."""
+def external_force(y: F64, w0: F64, K: F64, w: F64) -> None:
+    """w = w0 + K y[:3], the affine generalised force of one step (an empty K: w = w0)."""
+    if K.shape[0] == 0:
+        for i in range(3):
+            w[i] = w0[i]
+        return
+    for i in range(3):
+        w[i] = w0[i] + K[i, 0] * y[0] + K[i, 1] * y[1] + K[i, 2] * y[2]
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _stage(x_base: F64, y: F64, u: F64, w0: F64, K: F64, w: F64, p: F64, hg: float, lu: F64,
+           piv: NDArray[np.int64], f: F64, r: F64, scale: F64) -> int:  # fmt: skip
+    """Solve y = x_base + h gamma f(y) by simplified Newton, with the force w0 + K y (:func:`external_force`; w:
+    scratch); y holds the start guess. Returns iterations or -1."""
     for it in range(12):
+        external_force(y, w0, K, w)
         _full_rhs(y, u, w, p, f)
         for i in range(6):
             r[i] = x_base[i] + hg * f[i] - y[i]
@@ -109,12 +126,18 @@ def sdirk3_step(x: F64, u: F64, w: F64, p: F64, h: float, scale: F64) -> int:
     f = np.empty(6)
     A = np.empty((6, 6))
     _full_rhs_jacobian(x, u, w, p, f, A)
-    return sdirk3_step_linearised(x, u, w, p, h, scale, f, A)
+    return sdirk3_step_linearised(x, u, w, NO_STIFFNESS, p, h, scale, f, A)
 
 
 @numba.njit(cache=True, error_model="numpy")
-def sdirk3_step_linearised(x: F64, u: F64, w: F64, p: F64, h: float, scale: F64, f: F64, A: F64) -> int:
-    """:func:`sdirk3_step` given f(x) and A = df/dx at x (EKF3 has them already); f is overwritten."""
+def sdirk3_step_linearised(x: F64, u: F64, w0: F64, K: F64, p: F64, h: float, scale: F64, f: F64, A: F64) -> int:
+    """:func:`sdirk3_step` given f(x) and A = df/dx at x (EKF3 has them already); f is overwritten.
+
+    The external force is w0 + K q (:func:`external_force`), implicit in q: a stiff one (the elastica
+    strip's, ``tplat_sim.elastica_plant``) is as stable as the model's own when A holds its term
+    (dq_ddot/dq += M^-1 K). :data:`NO_STIFFNESS`: the constant w0.
+    """
+    w = np.empty(3)
     lu = np.empty((6, 6))
     piv = np.zeros(6, dtype=np.int64)
     r = np.empty(6)
@@ -125,7 +148,7 @@ def sdirk3_step_linearised(x: F64, u: F64, w: F64, p: F64, h: float, scale: F64,
         lu[i, i] += 1.0
     if not lu_factor(lu, piv):
         return -1
-    K = np.empty((3, 6))
+    Ks = np.empty((3, 6))  # the stages' slopes
     base = np.empty(6)
     y = np.empty(6)
     total = 0
@@ -133,16 +156,17 @@ def sdirk3_step_linearised(x: F64, u: F64, w: F64, p: F64, h: float, scale: F64,
         for i in range(6):
             acc = x[i]
             for j in range(st):
-                acc += h * A_TABLE[st, j] * K[j, i]
+                acc += h * A_TABLE[st, j] * Ks[j, i]
             base[i] = acc
-            y[i] = acc + hg * (f[i] if st == 0 else K[st - 1, i])  # predictor
-        n_it = _stage(base, y, u, w, p, hg, lu, piv, f, r, scale)
+            y[i] = acc + hg * (f[i] if st == 0 else Ks[st - 1, i])  # predictor
+        n_it = _stage(base, y, u, w0, K, w, p, hg, lu, piv, f, r, scale)
         if n_it < 0:
             return -1
         total += n_it
+        external_force(y, w0, K, w)
         _full_rhs(y, u, w, p, f)
         for i in range(6):
-            K[st, i] = f[i]
+            Ks[st, i] = f[i]
     for i in range(6):
         x[i] = y[i]
     return total
