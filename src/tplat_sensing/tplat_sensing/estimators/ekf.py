@@ -300,6 +300,23 @@ def _lu_solve_columns(lu: F64, piv: NDArray[np.int64], B: F64, out: F64, v: F64)
 
 
 @numba.njit(cache=True, error_model="numpy")
+def _reduced_rk4_stages(x: F64, u: F64, w: F64, p: F64, h: float, k1: F64, k2: F64, k3: F64, k4: F64,
+                        xs: F64) -> None:  # fmt: skip
+    """RK4's stages 2-4 and its update of the reduced state x[:4] (4.26), given k1 = f(x); w: the external force."""
+    for i in range(4):
+        xs[i] = x[i] + h * 0.5 * k1[i]
+    _red_f(xs, u, w, p, k2)
+    for i in range(4):
+        xs[i] = x[i] + h * 0.5 * k2[i]
+    _red_f(xs, u, w, p, k3)
+    for i in range(4):
+        xs[i] = x[i] + h * k3[i]
+    _red_f(xs, u, w, p, k4)
+    for i in range(4):
+        x[i] += h / 6.0 * (k1[i] + 2 * k2[i] + 2 * k3[i] + k4[i])
+
+
+@numba.njit(cache=True, error_model="numpy")
 def _predict_reduced_rk4(x: F64, P: F64, u: F64, p: F64, Sf: F64, h: float, f: F64, A: F64, kx: F64, xs: F64,
                          w: F64) -> None:  # fmt: skip
     """EKF2's RK4 prediction, the ``rk4`` branch of :func:`predict` for the reduced model written out.
@@ -312,17 +329,7 @@ def _predict_reduced_rk4(x: F64, P: F64, u: F64, p: F64, Sf: F64, h: float, f: F
     """
     k1, k2, k3 = kx[0], kx[1], kx[2]
     _red_fA(x, u, w, p, k1, A)
-    for i in range(4):
-        xs[i] = x[i] + h * 0.5 * k1[i]
-    _red_f(xs, u, w, p, k2)
-    for i in range(4):
-        xs[i] = x[i] + h * 0.5 * k2[i]
-    _red_f(xs, u, w, p, k3)
-    for i in range(4):
-        xs[i] = x[i] + h * k3[i]
-    _red_f(xs, u, w, p, f)
-    for i in range(4):
-        x[i] += h / 6.0 * (k1[i] + 2 * k2[i] + 2 * k3[i] + f[i])
+    _reduced_rk4_stages(x, u, w, p, h, k1, k2, k3, f, xs)
     _red_rk4_cov(A, P, Sf, h)
 
 
@@ -350,17 +357,7 @@ def _predict_augmented_rk4(x: F64, P: F64, u: F64, p: F64, Sf: F64, h: float, f:
         w[0], w[2] = x[4], x[5]
         for i in range(4):
             A[i, c] = fe[i] - k1[i]
-    for i in range(4):
-        xs[i] = x[i] + h * 0.5 * k1[i]
-    _red_f(xs, u, w, p, k2)
-    for i in range(4):
-        xs[i] = x[i] + h * 0.5 * k2[i]
-    _red_f(xs, u, w, p, k3)
-    for i in range(4):
-        xs[i] = x[i] + h * k3[i]
-    _red_f(xs, u, w, p, f)
-    for i in range(4):
-        x[i] += h / 6.0 * (k1[i] + 2 * k2[i] + 2 * k3[i] + f[i])
+    _reduced_rk4_stages(x, u, w, p, h, k1, k2, k3, f, xs)
     _rk4_covariance(A, P, Sf, h, kP, 4)
 
 
