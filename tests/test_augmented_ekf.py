@@ -53,6 +53,7 @@ def test_augmented_kernel_equals_the_readable_reference(sine, augment):
 
 
 def test_augment_configuration_and_noise_entries():
+    assert EkfConfig(augment="none").augment == EkfConfig(augment="").augment == ()  # --augment none
     cfg = EkfConfig(augment="moment,force")
     assert cfg.augment == ("force", "moment") and cfg.n == 8 and cfg.label == "ekf2+force+moment"
     assert cfg.s_f[6] == cfg.s_f[7] == 0.0 and cfg.s_f[4] > 0 and cfg.s_f[5] > 0

@@ -77,7 +77,8 @@ def test_the_calibration_chooses_an_optional_ekf2_state_only_where_it_pays_and_e
     back = Calibration.load(cal.save(tmp_path / "c.yaml"))
     assert back.ekf2_states == ("moment",) and back.noise_info["ekf2_choice"] == {"ekf2": 5.0, "ekf2+moment": 4.0}
     assert back.states_for("ekf2", None) == ("moment",) and back.states_for("ekf3", None) == ()
-    assert back.states_for("ekf2", "none") == () and back.states_for("ekf2", ("force",)) == ("force",)
+    assert EkfConfig(augment=back.states_for("ekf2", "none")).augment == ()  # an explicit plain EKF2
+    assert back.states_for("ekf2", ("force",)) == ("force",)
     assert EkfConfig(augment=back.states_for("ekf2", "")).augment == ()
     assert back.config_with_noise(EkfConfig(augment=back.ekf2_states)).s_f2 == (1e-6,) * 4
     doc = yaml.safe_load((tmp_path / "c.yaml").read_text())

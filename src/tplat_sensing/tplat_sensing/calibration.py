@@ -452,10 +452,10 @@ class Calibration:
 
     def states_for(self, estimator: str, augment: tuple[str, ...] | str | None) -> tuple[str, ...] | str:
         """``augment`` as given; None: :attr:`ekf2_states` for EKF2, none for EKF3 (what the CLI and nodes
-        pass when the user names no states; ``--augment none`` is an explicit plain EKF2)."""
+        pass when the user names no states; ``--augment none`` is an explicit plain EKF2, as EkfConfig reads it)."""
         if augment is None:
             return self.ekf2_states if estimator == "ekf2" else ()
-        return () if augment == "none" else augment
+        return augment
 
     def config_with_noise(self, cfg: EkfConfig) -> EkfConfig:
         """``cfg`` with the best-fitting tuned S_f/S_h (unchanged if the file has none for its estimator)."""

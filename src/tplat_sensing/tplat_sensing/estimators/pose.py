@@ -65,8 +65,9 @@ class EkfConfig:
             raise ValueError(f"integrator must be one of {', '.join(ekf.INTEGRATORS)}, got {self.integrator!r}")
         if not 1.0 <= self.rate_hz <= 1e6:
             raise ValueError(f"rate_hz out of range: {self.rate_hz}")
-        if isinstance(self.augment, str):  # "moment" or "force,bias" (CLI, node parameter)
-            object.__setattr__(self, "augment", tuple(a for a in self.augment.replace("+", ",").split(",") if a))
+        if isinstance(self.augment, str):  # "moment", "force,bias", or "none" (CLI, node parameter)
+            names = "" if self.augment == "none" else self.augment
+            object.__setattr__(self, "augment", tuple(a for a in names.replace("+", ",").split(",") if a))
         bad = [a for a in self.augment if a not in ekf.AUGMENT_STATES]
         if bad or len(set(self.augment)) != len(self.augment):
             raise ValueError(f"augment: a subset of {', '.join(ekf.AUGMENT_STATES)}, got {self.augment!r}")

@@ -72,8 +72,6 @@ def _checked_augment(args: argparse.Namespace, *, calibrated: bool = False) -> t
     ``none``: plain EKF2."""
     if args.augment is None:
         return None if calibrated else ()
-    if args.augment in ("", "none"):
-        return ()
     from tplat_sensing.estimators.pose import EkfConfig
     from tplat_sensing.params import ParameterError
 
