@@ -345,10 +345,8 @@ def _predict_augmented_rk4(x: F64, P: F64, u: F64, p: F64, Sf: F64, h: float, f:
     """
     k1, k2, k3, fe, w = kx[0], kx[1], kx[2], kx[4], kx[5]  # kx rows 4-6: free in RK4 (RK45 has 7 stages)
     w[0], w[1], w[2] = x[4], 0.0, x[5]  # d enters (4.26) as J_qr^T [d_x, 0, d_alpha]
-    for i in range(N_AUGMENTED):
-        k1[i] = k2[i] = k3[i] = f[i] = 0.0  # d/dt [d, b] = 0
-        xs[i] = x[i]
-        for j in range(N_AUGMENTED):
+    for i in range(N_AUGMENTED):  # d/dt [d, b] = 0: A's rows 4-7 (and b's columns) stay zero; the slopes'
+        for j in range(N_AUGMENTED):  # entries 4-7 are never read (x[4:] does not change over the step)
             A[i, j] = 0.0
     _red_fA(x, u, w, p, k1, A)
     for c, wi in ((4, 0), (5, 2)):  # df/dd = f(d + e_i) - f(d): exact up to rounding (f is affine in d)
