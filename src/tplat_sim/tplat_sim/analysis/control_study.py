@@ -75,9 +75,10 @@ def robot_row(plant_seed: int, seed: int = 0, fidelity: Any = DEFAULT_FIDELITY,
     """Calibrate one robot on its own sine bag, then every scene x controller in closed loop.
 
     ``augment``: the loops' EKF2 carries these optional states, their noise tuned by the calibration too;
-    None: the calibration tunes plain EKF2 and EKF2+moment and chooses (:func:`choose_ekf2_states`)."""
-    from tplat_sensing.calibration import calibrate_all
-    from tplat_sensing.estimators.pose import EkfConfig
+    None: the calibration tunes the EKF2 variants of ``calibrate all``'s defaults and chooses
+    (:func:`~tplat_sensing.calibration.choose_ekf2_states`)."""
+    from tplat_sensing.calibration import DEFAULT_CONFIGS, calibrate_all
+    from tplat_sensing.estimators.pose import EkfConfig, parse_configs
     from tplat_sensing.params import load_params
     from tplat_sensing.replay import load_bag
     from tplat_sim.closed_loop import control_sim
@@ -89,7 +90,10 @@ def robot_row(plant_seed: int, seed: int = 0, fidelity: Any = DEFAULT_FIDELITY,
     with tempfile.TemporaryDirectory() as tmp:
         bag = Path(tmp) / "sine"
         simulate_to_bag(load_scene("sine").with_fidelity(fidelity), bag, seed=seed + 100, plant_seed=plant_seed)
-        configs = [EkfConfig()] + ([EkfConfig(augment=augment or ("moment",))] if augment != () else [])
+        if augment is None:  # the loops run EKF2 only: EKF3's entry would cost its tuning for nothing
+            configs = [c for c in parse_configs(DEFAULT_CONFIGS) if c.estimator == "ekf2"]
+        else:
+            configs = [EkfConfig()] + ([EkfConfig(augment=augment)] if augment else [])
         calib = calibrate_all(load_bag(bag), load_params("genb"), configs, bag=str(bag), log=lambda _m: None)
         if calib.invalid:
             row.update(calibrated=False, refused="; ".join(calib.invalid), wall_s=time.perf_counter() - t0)
