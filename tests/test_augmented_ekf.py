@@ -11,12 +11,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tplat_sensing.calibration import Calibration, CalibrationError, NoiseEntry, calibration_for_bag
+from tplat_sensing.calibration import Calibration, CalibrationError, NoiseEntry, calibration_for_bag, with_noise
 from tplat_sensing.estimators.actuator import ActuatorEstimator
 from tplat_sensing.estimators.consistency import chi2_mean_bounds, consistency
+from tplat_sensing.estimators.ekf import N_PARAMS
 from tplat_sensing.estimators.ekf_reference import ReferenceEkf
 from tplat_sensing.estimators.pose import EkfConfig, PoseEstimator, interpolate_inputs
 from tplat_sensing.flags import EkfFlag
+from tplat_sensing.params import load_params
 from tplat_sensing.replay import load_bag, replay_pose, run_actuator_stage
 
 BAGS = Path(__file__).parents[1] / "bags"
@@ -30,18 +32,29 @@ def sine(genb):
     return data, dea, (dea.health == 0).all(axis=1), cal.apply_to(genb)
 
 
-@pytest.mark.parametrize("augment", [("force", "moment", "bias"), ("moment",), ("force", "bias")])
-def test_augmented_kernel_equals_the_readable_reference(sine, augment):
-    """ekf.run (numba; df/dd by differences of the affine f) against ReferenceEkf (df/dd = [0; M_r^-1] of 4.24)."""
+#: a beam-error moment map (N m over alpha in rad) whose range ends inside the slice's alpha (-0.23 to -0.20 rad),
+#: so that both the polynomial and the clip beyond it are exercised
+MAP = {"moment_map": (-7e-4, -9e-3, 5e-3, 0.1), "moment_map_range": (-0.21, 0.3)}
+
+
+@pytest.mark.parametrize("augment,mapped", [(("force", "moment", "bias"), False), (("moment",), False),
+                                            (("force", "bias"), False), (("moment",), True),
+                                            (("force", "moment", "bias"), True)])  # fmt: skip
+def test_augmented_kernel_equals_the_readable_reference(sine, augment, mapped):
+    """ekf.run (numba; df/dd by differences of the affine f) against ReferenceEkf (df/dd = [0; M_r^-1] of 4.24),
+    with and without a moment map g(alpha) (its slope in A's alpha column, constant beyond its range)."""
     _data, dea, _valid, p = sine
-    cfg = EkfConfig(augment=augment, gate=1e12)
+    cfg = EkfConfig(augment=augment, gate=1e12, **(MAP if mapped else {}))
     pe = PoseEstimator(p, cfg)
     sl = slice(3000, 3200)
     track = pe.run(dea.stamp_ns[sl], dea.length[sl], dea.actuation_voltage[sl])
     z, u, _ok = interpolate_inputs(dea.stamp_ns[sl], dea.length[sl], dea.actuation_voltage[sl], np.ones(200, bool),
                                    track.t_ns)  # fmt: skip
-    ref = ReferenceEkf(p, "ekf2", cfg.s_f, np.asarray(cfg.s_h), gate=1e12, augment=True)
+    ref = ReferenceEkf(p, "ekf2", cfg.s_f, np.asarray(cfg.s_h), gate=1e12, augment=True,
+                       **(MAP if mapped else {}))  # fmt: skip
     xs, Ps = ref.run(track.x[0], pe.initial_covariance(), z[1:], u[1:], 1e-3, "rk4")
+    if mapped and augment == ("moment",):  # the slice crosses the map's lower end (with all three: beyond it)
+        assert xs[:, 1].min() < MAP["moment_map_range"][0] < xs[:, 1].max(), (xs[:, 1].min(), xs[:, 1].max())
     assert (
         len(xs) > 150 and not np.any(track.flags & EkfFlag.NOT_PD) and track.min_p_eig > 0
     )  # P PD on the active states
@@ -68,6 +81,22 @@ def test_augment_configuration_and_noise_entries():
         NoiseEntry.from_dict({**entry, "s_f": entry["s_f"][:4]}, "short")
     with pytest.raises(CalibrationError, match="augment"):
         NoiseEntry.from_dict({**entry, "estimator": "ekf3"}, "ekf3")
+    # a moment map goes with the moment state's entry into the filter (and its p: parameters, range, coefficients)
+    mapped = NoiseEntry.from_dict({**entry, "moment_map": [1e-4, -0.014, -0.03], "moment_map_range": [-0.2, 0.45]}, "m")
+    assert mapped.moment_map == (1e-4, -0.014, -0.03) and NoiseEntry.from_dict(mapped.as_dict(), "again") == mapped
+    cfg = with_noise(EkfConfig(augment="moment"), mapped)
+    assert cfg.moment_map == mapped.moment_map and cfg.moment_map_range == (-0.2, 0.45)
+    assert with_noise(EkfConfig(augment="moment"), e).moment_map == ()
+    pe = PoseEstimator(Calibration.load().apply_to(load_params("genb")), cfg)
+    assert len(pe.p) == N_PARAMS + 5 and tuple(pe.p[N_PARAMS:]) == (-0.2, 0.45, 1e-4, -0.014, -0.03)
+    assert len(PoseEstimator(pe.params, EkfConfig(augment="moment")).p) == N_PARAMS  # no map: g = 0
+    for change, message in [({"moment_map": [float("nan"), 0.0]}, r"moment_map\[0\]: must be finite"),
+                            ({"moment_map_range": [0.4, -0.2]}, "moment_map_range: .alpha_lo, alpha_hi."),
+                            ({"moment_map_range": None}, "moment_map_range: expected a list of 2"),
+                            ({"augment": ["force"], "s_f": [1e-8, 1e-4, 1e-3, 10.0, 1e-5, 0.0, 0.0, 0.0]},
+                             "moment_map: needs the moment state")]:  # fmt: skip
+        with pytest.raises(CalibrationError, match=message):
+            NoiseEntry.from_dict({**mapped.as_dict(), **change}, "bad")
     # an augmented filter takes its own tuned entry (the reference tunes EKF2+moment); a calibration without
     # augmented entries gives it EKF2's tuned terms, its own defaults for the rest
     ref = Calibration.load()

@@ -328,3 +328,45 @@ def test_the_length_map_of_drawn_robot_3_holds_on_a_step_from_the_other_well(tmp
     cal = Calibration(length_map=fit_length_map(cap, volt, lengths, c_ref))
     pred = calmod.predicted_accuracy(cal, data, dea, genb)
     assert pred["well_share"]["negative"] < 0.01 and "hardly visits the negative well" in pred["warning"]
+
+
+def test_the_moment_map_is_fitted_tuned_and_kept_only_where_it_lowers_the_tuned_cost(genb):
+    """tune_configs gives EKF2+moment a beam-error moment map g(alpha) (fit_moment_map), tunes the filter again
+    with it, and keeps it only where the tuned camera cost is lower; the map is the part of the moment state that
+    is a function of alpha, over the alpha range of the track; plain EKF2 and EKF3 get none."""
+    from tplat_sensing.replay import load_bag
+    from tplat_sensing.tuning import evaluate_noise
+
+    data, cal = load_bag(BAGS / "sine"), Calibration.load()
+    problem = calmod.pose_problem(data, calmod.actuator_outputs(data, genb), cal, genb).window(8.0)
+    logs: list[str] = []
+    plain, moment = calmod.tune_configs(problem, [EkfConfig(), EkfConfig(augment="moment")], max_evals=12,
+                                        log=logs.append)  # fmt: skip
+    assert "moment_map_fit" not in plain.info and not plain.moment_map
+    fit = moment.info["moment_map_fit"]
+    without, with_map = fit["cost_without_with"]
+    assert fit["kept"] == bool(moment.moment_map) == (with_map < without) and fit["degree"] == calmod.MOMENT_MAP_DEGREE
+    assert any("moment map g(alpha)" in line for line in logs)
+    # the fit itself: the tuned filter's moment state over its alpha, least squares
+    tuned = calmod.with_noise(EkfConfig(augment="moment"), replace_map(moment))
+    coef, (lo, hi) = calmod.fit_moment_map(problem, tuned)
+    _err, track = evaluate_noise(problem, tuned, max_resets=None)
+    a, d = track.x[:, 1], track.x[:, 5]
+    assert (lo, hi) == (a.min(), a.max()) and len(coef) == calmod.MOMENT_MAP_DEGREE + 1
+    resid = d - np.polynomial.polynomial.polyval(a, coef)
+    assert (
+        abs(resid.mean()) < 1e-3 * np.abs(d).max()
+        and np.abs(np.polynomial.polynomial.polyfit(a, resid, 2)).max() < 1e-9
+    )
+    kept = moment if moment.moment_map else replace_map(moment, fit["coefficients"], fit["alpha_range_rad"])
+    back = NoiseEntry.from_dict(kept.as_dict(), "again")
+    assert back.moment_map == tuple(kept.moment_map) and calmod.with_noise(EkfConfig(augment="moment"), back).moment_map
+    with pytest.raises(ValueError, match="needs the moment state"):
+        calmod.fit_moment_map(problem, EkfConfig())
+
+
+def replace_map(entry: NoiseEntry, coef=(), lo_hi=None) -> NoiseEntry:
+    """``entry`` with (or, by default, without) a moment map."""
+    from dataclasses import replace
+
+    return replace(entry, moment_map=tuple(coef), moment_map_range=None if lo_hi is None else tuple(lo_hi))

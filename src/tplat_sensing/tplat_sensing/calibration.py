@@ -10,6 +10,8 @@ sections, each fitted on a calibration bag of the robot (thesis sec. 4.3.3, 5.2.
   ``use_in_ekf`` (the open-loop model always takes them);
 * ``noise``: S_f, S_h of (5.5) tuned per estimator configuration, and ``ekf2_states``: the optional EKF2
   states (e.g. ``[moment]``) this robot's EKF2 runs with unless told otherwise (:func:`choose_ekf2_states`);
+  an EKF2+moment entry may carry a beam-error moment map g(alpha) (``moment_map``, ``moment_map_range``;
+  :func:`fit_moment_map`);
 * ``statics``: the measured alpha(Delta v) of each well (camera against the actuation voltage), which
   the controller's well map takes over the model's statics (:func:`tplat_sensing.well_statics.fit_well_statics`);
 * ``prediction``: the pose accuracy the calibration predicts for the robot's other scenes
@@ -220,6 +222,8 @@ class NoiseEntry:
     s_h: tuple[float, float]
     info: dict[str, Any] = field(default_factory=dict, compare=False)  # rms_before/after, cost, evaluations, ...
     augment: tuple[str, ...] = ()  # EKF2's optional states (EkfConfig.augment): s_f = [EKF2's four, s_d, s_b]
+    moment_map: tuple[float, ...] = ()  # with "moment": g(alpha)'s coefficients [N m] (EkfConfig.moment_map)
+    moment_map_range: tuple[float, float] | None = None  # [rad] the alpha range g was fitted on
 
     @classmethod
     def from_dict(cls, d: Any, where: str) -> NoiseEntry:
@@ -242,8 +246,20 @@ class NoiseEntry:
         if augment and not (min(s_f[:4]) > 0 and min(s_f) >= 0):
             raise CalibrationError(f"{where}.s_f: EKF2's four terms positive, the optional ones >= 0")
         s_h = _vector(d.get("s_h"), f"{where}.s_h", 2, positive=True)
-        info = {k: v for k, v in d.items() if k not in ("estimator", "integrator", "rate_hz", "s_f", "s_h", "augment")}
-        return cls(est, integ, rate, s_f, (s_h[0], s_h[1]), info, augment)
+        mmap, mrange = (), None
+        if d.get("moment_map") is not None:
+            raw = d["moment_map"]
+            n = len(raw) if isinstance(raw, list) else -1
+            mmap = _vector(raw, f"{where}.moment_map", n if 1 <= n <= 8 else 3)
+            lo_hi = _vector(d.get("moment_map_range"), f"{where}.moment_map_range", 2)
+            mrange = (lo_hi[0], lo_hi[1])
+            try:
+                EkfConfig(augment=augment, moment_map=mmap, moment_map_range=mrange)
+            except ValueError as exc:
+                raise CalibrationError(f"{where}.{exc}") from None
+        known = ("estimator", "integrator", "rate_hz", "s_f", "s_h", "augment", "moment_map", "moment_map_range")
+        info = {k: v for k, v in d.items() if k not in known}
+        return cls(est, integ, rate, s_f, (s_h[0], s_h[1]), info, augment, mmap, mrange)
 
     @classmethod
     def from_tuning(cls, result: dict[str, Any]) -> NoiseEntry:
@@ -253,7 +269,10 @@ class NoiseEntry:
     def as_dict(self) -> dict[str, Any]:
         return {"estimator": self.estimator, "integrator": self.integrator, "rate_hz": self.rate_hz,
                 **({"augment": list(self.augment)} if self.augment else {}),
-                "s_f": list(self.s_f), "s_h": list(self.s_h), **self.info}  # fmt: skip
+                "s_f": list(self.s_f), "s_h": list(self.s_h),
+                **({"moment_map": list(self.moment_map), "moment_map_range": list(self.moment_map_range or ())}
+                   if self.moment_map else {}),
+                **self.info}  # fmt: skip
 
     @property
     def label(self) -> str:
@@ -498,7 +517,10 @@ def with_noise(cfg: EkfConfig, entry: NoiseEntry | None) -> EkfConfig:
         sf = tuple(entry.s_f)
         s_d = tuple(sf[4 + i] if sf[4 + i] > 0 else cfg.s_d[i] for i in range(2))
         s_b = tuple(sf[6 + i] if sf[6 + i] > 0 else cfg.s_b[i] for i in range(2))
-        return replace(cfg, s_f2=sf[:4], s_d=s_d, s_b=s_b, s_h=tuple(entry.s_h))
+        cfg = replace(cfg, s_f2=sf[:4], s_d=s_d, s_b=s_b, s_h=tuple(entry.s_h))
+        if entry.moment_map and "moment" in cfg.augment:  # the beam-error map tuned with these terms
+            cfg = replace(cfg, moment_map=entry.moment_map, moment_map_range=entry.moment_map_range)
+        return cfg
     key = "s_f2" if cfg.estimator == "ekf2" else "s_f3"
     return replace(cfg, **{key: tuple(entry.s_f), "s_h": tuple(entry.s_h)})
 
@@ -602,16 +624,81 @@ def pose_problem(data: BagData, dea: DeaEstimates, calib: Calibration, nominal: 
                        data.duration)  # fmt: skip
 
 
+#: the degree of the beam-error moment map g(alpha) (:func:`fit_moment_map`)
+MOMENT_MAP_DEGREE = 2
+MOMENT_MAP_METHOD = (f"least squares of a degree-{MOMENT_MAP_DEGREE} polynomial in alpha to the tuned EKF2+moment "
+                     "filter's moment state over its alpha on the calibration bag; the noise tuned again with it; "
+                     "kept only where the tuned camera cost is lower than without it")  # fmt: skip
+
+
+def fit_moment_map(problem: PoseProblem, cfg: EkfConfig, degree: int = MOMENT_MAP_DEGREE
+                   ) -> tuple[tuple[float, ...], tuple[float, float]]:  # fmt: skip
+    """The beam-error moment map g(alpha) of EKF2+moment (:data:`tplat_sensing.estimators.ekf.N_PARAMS`).
+
+    The random-walk moment d_alpha of a tuned EKF2+moment filter takes up, on the calibration bag,
+    the moment the reduced model (4.21)-(4.26) gets wrong. Where that error depends on the pose (a
+    backbone that is not the BCM (4.12): the strip's moment differs from the BCM's by an amount that
+    changes with alpha, differently in each well), the random walk lags every fast change of alpha
+    (a push, a switch). g is the part of d_alpha that is a function of alpha: a polynomial fitted
+    by least squares to (alpha, d_alpha + g_cfg(alpha)) over the filter's track, on the alpha range
+    that track covers (g is held constant beyond it). Returns (coefficients c_0.., (alpha_lo, alpha_hi)).
+    """
+    if "moment" not in cfg.augment:
+        raise ValueError(f"a moment map needs the moment state, not {cfg.label}")
+    _err, track = evaluate_noise(problem, cfg, max_resets=None)
+    alpha, moment = track.x[:, 1], track.x[:, 5]
+    ok = np.isfinite(alpha) & np.isfinite(moment)
+    if ok.sum() < 10 * (degree + 1):
+        raise CalibrationError(f"moment map: {int(ok.sum())} finite states, too few to fit")
+    lo, hi = cfg.moment_map_range
+    a = alpha[ok]
+    if cfg.moment_map:  # what the filter's own map already carried
+        moment = moment[ok] + np.polynomial.polynomial.polyval(np.clip(a, lo, hi), cfg.moment_map)
+    else:
+        moment = moment[ok]
+    coef = np.polynomial.polynomial.polyfit(a, moment, degree)
+    return tuple(float(c) for c in coef), (float(max(a.min(), -1.5)), float(min(a.max(), 1.5)))
+
+
+def _log_tuned(e: NoiseEntry, log: Callable[[str], None], what: str = "") -> None:
+    b, a = e.info["rms_before"], e.info["rms_after"]
+    log(f"  tuned {e.label}{what} in {e.info['evaluations']} runs ({e.info['seconds']:.0f} s): "
+        f"q_x {b['q_x_mm']:.3f} -> {a['q_x_mm']:.3f} mm, q_y {b['q_y_mm']:.3f} -> {a['q_y_mm']:.3f} mm, "
+        f"alpha {b['alpha_deg']:.3f} -> {a['alpha_deg']:.3f} deg")  # fmt: skip
+
+
 def tune_configs(problem: PoseProblem, configs: Sequence[EkfConfig], *, max_evals: int = 150,
-                 log: Callable[[str], None] = print) -> tuple[NoiseEntry, ...]:  # fmt: skip
-    """S_f/S_h tuned per configuration (:func:`tplat_sensing.tuning.tune_noise`)."""
+                 moment_map: bool = True, log: Callable[[str], None] = print) -> tuple[NoiseEntry, ...]:  # fmt: skip
+    """S_f/S_h tuned per configuration (:func:`tplat_sensing.tuning.tune_noise`).
+
+    ``moment_map``: an EKF2 with the moment state then gets its beam-error map (:func:`fit_moment_map`)
+    and is tuned again with it; the entry keeps the map only if its tuned camera cost is lower.
+    """
     entries = []
     for base in configs:
         e = NoiseEntry.from_tuning(tune_noise(problem, base, max_evals=max_evals))
-        b, a = e.info["rms_before"], e.info["rms_after"]
-        log(f"  tuned {e.label} in {e.info['evaluations']} runs ({e.info['seconds']:.0f} s): "
-            f"q_x {b['q_x_mm']:.3f} -> {a['q_x_mm']:.3f} mm, q_y {b['q_y_mm']:.3f} -> {a['q_y_mm']:.3f} mm, "
-            f"alpha {b['alpha_deg']:.3f} -> {a['alpha_deg']:.3f} deg")  # fmt: skip
+        _log_tuned(e, log)
+        if moment_map and "moment" in base.augment and math.isfinite(e.info["cost_after"]) \
+                and e.info["cost_after"] < 1e12:  # fmt: skip
+            tuned = with_noise(base, e)
+            try:
+                coef, lo_hi = fit_moment_map(problem, tuned)
+            except CalibrationError as exc:
+                log(f"  no moment map for {e.label}: {exc}")
+            else:
+                mapped = replace(tuned, moment_map=coef, moment_map_range=lo_hi)
+                m = NoiseEntry.from_tuning(tune_noise(problem, mapped, max_evals=max_evals))
+                _log_tuned(m, log, " with its moment map")
+                fit = {"method": MOMENT_MAP_METHOD, "degree": MOMENT_MAP_DEGREE, "coefficients": list(coef),
+                       "alpha_range_rad": list(lo_hi), "cost_without_with": [e.info["cost_after"],
+                                                                             m.info["cost_after"]]}  # fmt: skip
+                keep = m.info["cost_after"] < e.info["cost_after"] and bool(m.moment_map)
+                fit["kept"] = keep
+                log(f"  moment map g(alpha) = {' '.join(f'{c:+.3g}' for c in coef)} (ascending, N m over rad) on "
+                    f"{math.degrees(lo_hi[0]):.1f}..{math.degrees(lo_hi[1]):.1f} deg: tuned camera cost "
+                    f"{e.info['cost_after']:.3f} without, {m.info['cost_after']:.3f} with: "
+                    + ("kept" if keep else "left out"))  # fmt: skip
+                e = replace(m if keep else e, info={**(m if keep else e).info, "moment_map_fit": fit})
         entries.append(e)
     return tuple(entries)
 

@@ -132,6 +132,8 @@ def tune_noise(problem: PoseProblem, base: EkfConfig, *, max_evals: int = 150, d
         "estimator": base.estimator, "integrator": base.integrator, "rate_hz": float(base.rate_hz),
         **({"augment": list(base.augment)} if base.augment else {}),
         "s_f": [float(v) for v in best.s_f], "s_h": [float(v) for v in best.s_h],
+        **({"moment_map": list(best.moment_map), "moment_map_range": list(best.moment_map_range)}
+           if best.moment_map else {}),
         "rms_before": before["rms"], "rms_after": after["rms"],
         "mean_nis_after": after["mean_nis"], "cost_before": pose_cost(before, nis_weight),
         "cost_after": pose_cost(after, nis_weight), "evaluations": len(history),

@@ -56,6 +56,7 @@ from tplat_sensing.models.stiff import (
     sdirk3_step,
     sdirk3_step_linearised,
 )
+from tplat_sensing.params import PARAM_NAMES
 
 F64 = NDArray[np.float64]
 
@@ -72,6 +73,13 @@ EKF2_AUGMENTED = 2
 N_AUGMENTED = 8
 #: the optional states (EkfConfig.augment) and their indices in the augmented state
 AUGMENT_STATES = {"force": (4,), "moment": (5,), "bias": (6, 7)}
+#: the augmented kernel's p: the model's parameters (:data:`tplat_sensing.params.PARAM_NAMES`), then, if the
+#: filter has a beam-error moment map (issue 9), [alpha_lo, alpha_hi, c_0, c_1, ..]: g(alpha) = sum_k c_k a^k
+#: [N m] with a = alpha clipped to [alpha_lo, alpha_hi] [rad] (the range it was fitted on; constant beyond).
+#: The moment on alpha is then d_alpha + g(alpha): a model error that depends on the pose (a backbone that
+#: is not the BCM (4.12)), where the random walk d_alpha takes up what g leaves. Nothing after the
+#: parameters: g = 0.
+N_PARAMS = len(PARAM_NAMES)
 
 
 def model_code(estimator: str, augment: tuple[str, ...] = ()) -> int:
@@ -109,15 +117,33 @@ _DP_B4 = np.array([5179 / 57600, 0, 7571 / 16695, 393 / 640, -92097 / 339200, 18
 
 
 @numba.njit(cache=True, error_model="numpy")
+def moment_map(p: F64, alpha: float) -> tuple[float, float]:
+    """g(alpha) and dg/dalpha of the beam-error moment map in p[N_PARAMS:] (:data:`N_PARAMS`); (0, 0) if none."""
+    g = 0.0
+    dg = 0.0
+    if p.shape[0] <= N_PARAMS + 2:
+        return g, dg
+    a = min(max(alpha, p[N_PARAMS]), p[N_PARAMS + 1])
+    for k in range(p.shape[0] - 1, N_PARAMS + 1, -1):  # Horner, from the highest power
+        dg = dg * a + g
+        g = g * a + p[k]
+    if a != alpha:  # clipped: constant beyond the fitted range
+        dg = 0.0
+    return g, dg
+
+
+@numba.njit(cache=True, error_model="numpy")
 def _augmented_fA(x: F64, u: F64, p: F64, f: F64, A: F64) -> None:
     """f and A = df/dx of EKF2 with the random-walk states (:data:`EKF2_AUGMENTED`).
 
     d/dt [d, b] = 0 (their noise is in S_f). The reduced model is affine in w, so
     df/dd = f(d + e_i) - f(d) column by column is exact up to rounding (it is
-    [0; M_r^-1] of (4.24); the reference EKF computes it from M_r).
+    [0; M_r^-1] of (4.24); the reference EKF computes it from M_r). The moment map g(alpha)
+    (:data:`N_PARAMS`) adds df/dd_alpha g'(alpha) to alpha's column.
     """
+    g, dg = moment_map(p, x[1])
     w = np.zeros(3)
-    w[0], w[2] = x[4], x[5]
+    w[0], w[2] = x[4], x[5] + g
     f4, A4, f_e = np.empty(4), np.empty((4, 4)), np.empty(4)
     _red_fA(x[:4], u, w, p, f4, A4)
     for i in range(N_AUGMENTED):
@@ -130,6 +156,8 @@ def _augmented_fA(x: F64, u: F64, p: F64, f: F64, A: F64) -> None:
         w[wi] -= 1.0
         for i in range(4):
             A[i, c] = f_e[i] - f4[i]
+    for i in range(4):
+        A[i, 1] += A[i, 5] * dg
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -150,7 +178,7 @@ def _f(model: int, x: F64, u: F64, w: F64, p: F64, f: F64) -> None:
         _full_f(x, u, w, p, f)
     else:
         wa = np.zeros(3)
-        wa[0], wa[2] = x[4], x[5]
+        wa[0], wa[2] = x[4], x[5] + moment_map(p, x[1])[0]
         f4 = np.empty(4)
         _red_f(x[:4], u, wa, p, f4)
         for i in range(N_AUGMENTED):
@@ -302,15 +330,26 @@ def _lu_solve_columns(lu: F64, piv: NDArray[np.int64], B: F64, out: F64, v: F64)
 @numba.njit(cache=True, error_model="numpy")
 def _reduced_rk4_stages(x: F64, u: F64, w: F64, p: F64, h: float, k1: F64, k2: F64, k3: F64, k4: F64,
                         xs: F64) -> None:  # fmt: skip
-    """RK4's stages 2-4 and its update of the reduced state x[:4] (4.26), given k1 = f(x); w: the external force."""
+    """RK4's stages 2-4 and its update of the reduced state x[:4] (4.26), given k1 = f(x); w: the external force.
+
+    With a moment map in p (:data:`N_PARAMS`; the augmented EKF2), each stage's moment is
+    d_alpha + g(alpha) at that stage's alpha, d_alpha = x[5].
+    """
+    mapped = p.shape[0] > N_PARAMS
     for i in range(4):
         xs[i] = x[i] + h * 0.5 * k1[i]
+    if mapped:
+        w[2] = x[5] + moment_map(p, xs[1])[0]
     _red_f(xs, u, w, p, k2)
     for i in range(4):
         xs[i] = x[i] + h * 0.5 * k2[i]
+    if mapped:
+        w[2] = x[5] + moment_map(p, xs[1])[0]
     _red_f(xs, u, w, p, k3)
     for i in range(4):
         xs[i] = x[i] + h * k3[i]
+    if mapped:
+        w[2] = x[5] + moment_map(p, xs[1])[0]
     _red_f(xs, u, w, p, k4)
     for i in range(4):
         x[i] += h / 6.0 * (k1[i] + 2 * k2[i] + 2 * k3[i] + k4[i])
@@ -344,7 +383,8 @@ def _predict_augmented_rk4(x: F64, P: F64, u: F64, p: F64, Sf: F64, h: float, f:
     covariance transition skips them: :func:`_rk4_covariance` with m = 4).
     """
     k1, k2, k3, fe, w = kx[0], kx[1], kx[2], kx[4], kx[5]  # kx rows 4-6: free in RK4 (RK45 has 7 stages)
-    w[0], w[1], w[2] = x[4], 0.0, x[5]  # d enters (4.26) as J_qr^T [d_x, 0, d_alpha]
+    g, dg = moment_map(p, x[1])
+    w[0], w[1], w[2] = x[4], 0.0, x[5] + g  # d enters (4.26) as J_qr^T [d_x, 0, d_alpha + g(alpha)]
     for i in range(N_AUGMENTED):  # d/dt [d, b] = 0: A's rows 4-7 (and b's columns) stay zero; the slopes'
         for j in range(N_AUGMENTED):  # entries 4-7 are never read (x[4:] does not change over the step)
             A[i, j] = 0.0
@@ -352,9 +392,11 @@ def _predict_augmented_rk4(x: F64, P: F64, u: F64, p: F64, Sf: F64, h: float, f:
     for c, wi in ((4, 0), (5, 2)):  # df/dd = f(d + e_i) - f(d): exact up to rounding (f is affine in d)
         w[wi] += 1.0
         _red_f(x, u, w, p, fe)
-        w[0], w[2] = x[4], x[5]
+        w[0], w[2] = x[4], x[5] + g
         for i in range(4):
             A[i, c] = fe[i] - k1[i]
+    for i in range(4):  # the map's slope: df/dalpha += df/dd_alpha g'(alpha)
+        A[i, 1] += A[i, 5] * dg
     _reduced_rk4_stages(x, u, w, p, h, k1, k2, k3, f, xs)
     _rk4_covariance(A, P, Sf, h, kP, 4)
 

@@ -35,19 +35,30 @@ class ReferenceEkf:
     ``augment`` (EKF2 only): the state goes on with d = [d_x, d_alpha], an external generalised
     force on r = (q_x, alpha) that enters (4.26) as J_qr^T [d_x, 0, d_alpha], and b, a bias of
     each DEA's length (z = l_DE + b), all random walks (:data:`tplat_sensing.estimators.ekf.EKF2_AUGMENTED`).
+    ``moment_map`` (c_0, c_1, ..) and ``moment_map_range``: the beam-error moment g(alpha) = sum_k c_k a^k,
+    a = alpha clipped to the range, added to d_alpha (:data:`tplat_sensing.estimators.ekf.N_PARAMS`).
     """
 
     def __init__(self, params: TPlatformParams, estimator: str, s_f: F64, s_h: F64, gate: float = np.inf,
-                 augment: bool = False) -> None:  # fmt: skip
+                 augment: bool = False, moment_map: tuple[float, ...] = (),
+                 moment_map_range: tuple[float, float] = (-1.5, 1.5)) -> None:  # fmt: skip
         self.params, self.p = params, params.to_vector()
         self.reduced = estimator == "ekf2"
         self.augment = augment and self.reduced
         self.n = 8 if self.augment else (4 if self.reduced else 6)
         self.S_f, self.S_h = np.diag(np.asarray(s_f, float)), np.diag(np.asarray(s_h, float))
         self.gate = gate
+        self.g = np.polynomial.Polynomial(moment_map if moment_map else [0.0])
+        self.g_range = moment_map_range
+
+    def _g(self, alpha: float) -> tuple[float, float]:
+        """g(alpha) and dg/dalpha: constant beyond the map's range."""
+        lo, hi = self.g_range
+        a = min(max(alpha, lo), hi)
+        return float(self.g(a)), (float(self.g.deriv()(a)) if lo <= alpha <= hi else 0.0)
 
     def _w(self, x: F64) -> F64:
-        return np.array([x[4], 0.0, x[5]]) if self.augment else np.zeros(3)
+        return np.array([x[4], 0.0, x[5] + self._g(x[1])[0]]) if self.augment else np.zeros(3)
 
     def f(self, x: F64, u: F64) -> F64:
         """State derivative (5.6a): the reduced (4.26) or full (4.19) model; d and b are constant."""
@@ -65,6 +76,7 @@ class ReferenceEkf:
             A = np.zeros((8, 8))
             A[:4, :4] = A4
             A[2:4, 4:6] = np.linalg.inv(Jqr.T @ tp.mass_matrix(self.params) @ Jqr)
+            A[:4, 1] += A[:4, 5] * self._g(x[1])[1]  # the moment map: df/dalpha += df/dd_alpha g'(alpha)
             return A
         f, A = np.empty(self.n), np.empty((self.n, self.n))
         (gen.reduced_rhs_jacobian if self.reduced else gen.full_rhs_jacobian)(x, u, np.zeros(3), self.p, f, A)

@@ -52,6 +52,11 @@ class EkfConfig:
     # s_d = (d_x [N^2/s], d_alpha [N^2 m^2/s]) and s_b [m^2/s]. Inactive states have zero noise and variance.
     augment: tuple[str, ...] = ()
     s_d: tuple[float, float] = (1e-5, 1e-6)
+    # with "moment": the beam-error moment map g(alpha) = sum_k c_k a^k [N m], a = alpha [rad] clipped to
+    # moment_map_range, coefficients c_0.. ascending (ekf.N_PARAMS); the moment on alpha is d_alpha + g(alpha).
+    # () is g = 0. The calibration fits it (tplat_sensing.calibration.fit_moment_map).
+    moment_map: tuple[float, ...] = ()
+    moment_map_range: tuple[float, float] = (-1.5, 1.5)
     s_b: tuple[float, float] = (1e-12, 1e-12)
     gate: float = 50.0  # NIS gate (chi^2 with 2 dof: 99.9 % at 13.8); 20 rejections in a row re-acquire
     rk45_tol: float = 1e-6
@@ -74,6 +79,15 @@ class EkfConfig:
         object.__setattr__(self, "augment", tuple(a for a in ekf.AUGMENT_STATES if a in self.augment))
         if self.augment and self.estimator != "ekf2":
             raise ValueError(f"augment: the force, moment and bias states exist for ekf2 only, not {self.estimator}")
+        object.__setattr__(self, "moment_map", tuple(float(c) for c in self.moment_map))
+        object.__setattr__(self, "moment_map_range", tuple(float(c) for c in self.moment_map_range))
+        if self.moment_map and "moment" not in self.augment:
+            raise ValueError("moment_map: needs the moment state (augment moment)")
+        if len(self.moment_map) > 8 or not all(math.isfinite(c) for c in self.moment_map):
+            raise ValueError(f"moment_map: at most 8 finite coefficients, got {self.moment_map!r}")
+        lo_hi = self.moment_map_range
+        if not (len(lo_hi) == 2 and -1.5 <= lo_hi[0] < lo_hi[1] <= 1.5):
+            raise ValueError(f"moment_map_range: [alpha_lo, alpha_hi] within +-1.5 rad, got {lo_hi!r}")
 
     @property
     def n(self) -> int:
@@ -218,8 +232,11 @@ class PoseEstimator:
 
     def __init__(self, params: TPlatformParams, cfg: EkfConfig | None = None) -> None:
         self.params = params
-        self.p = params.to_vector()
         self.cfg = cfg or EkfConfig()
+        # the kernel's p: the model's parameters, then an augmented EKF2's moment map (ekf.N_PARAMS)
+        self.p = params.to_vector()
+        if self.cfg.moment_map:
+            self.p = np.r_[self.p, self.cfg.moment_map_range, self.cfg.moment_map]
 
     def initial_covariance(self) -> F64:
         d2 = [1e-6, (math.radians(2.0)) ** 2, 1e-4, 0.05]
@@ -566,7 +583,6 @@ class StreamingEkf:
 
     def __init__(self, params: TPlatformParams, cfg: EkfConfig | None = None, stale_after: float = 0.1) -> None:
         self.params = params
-        self.p = params.to_vector()
         self.cfg = cfg or EkfConfig()
         self.stale_after = stale_after
         self.x: F64 | None = None
@@ -578,6 +594,7 @@ class StreamingEkf:
         self.last_flags = 0
         self._cache: dict = {}
         self._helper = PoseEstimator(params, self.cfg)
+        self.p = self._helper.p  # the model's parameters (and an augmented EKF2's moment map)
         self._p_cap = 100.0 * np.diag(self._helper.initial_covariance())
         self._mem = ekf.new_memory(self.cfg.divergence_window)
         self._model, self._integ = self.cfg.model, ekf.INTEGRATORS[self.cfg.integrator]
