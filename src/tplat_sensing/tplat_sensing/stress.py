@@ -143,8 +143,11 @@ def _config(base: EkfConfig, sc: Scenario) -> EkfConfig:
     return base
 
 
-def p_health(Ps: F64) -> tuple[float, float, int]:
+def p_health(Ps: F64, active: NDArray[np.bool_] | None = None) -> tuple[float, float, int]:
     """Smallest eigenvalue and largest condition number of P's correlation matrix, and steps where P is not SPD.
+
+    ``active``: the states the filter estimates (:meth:`EkfConfig.active`); an augmented EKF2's inactive
+    states have zero variance by design and are left out.
 
     The SPD test and the condition number are taken on the correlation matrix
     D^-1/2 P D^-1/2 (D = diag P): definiteness does not depend on the states' units, but
@@ -155,6 +158,8 @@ def p_health(Ps: F64) -> tuple[float, float, int]:
     """
     if not len(Ps):
         return math.nan, math.nan, 0
+    if active is not None:
+        Ps = Ps[:, active][:, :, active]
     d = np.einsum("kii->ki", Ps)
     asym = np.max(np.abs(Ps - np.transpose(Ps, (0, 2, 1))), axis=(1, 2)) > 1e-12 * np.max(np.abs(d), axis=1)
     bad = asym | np.any(d <= 0, axis=1)

@@ -79,7 +79,7 @@ def long_haul(scene: Scene, hours: float, calib: Calibration, cfg: EkfConfig, *,
             poses[k] = ekf.pose(x)
             Ps.append(P)
         if Ps:
-            e, c, bad = p_health(np.asarray(Ps))
+            e, c, bad = p_health(np.asarray(Ps), ekf.cfg.active())
             totals["non_spd_returned"] += bad
             min_eig, max_cond = min(min_eig, e), max(max_cond, c)
         good = np.all(np.isfinite(poses), axis=1)
@@ -97,7 +97,7 @@ def long_haul(scene: Scene, hours: float, calib: Calibration, cfg: EkfConfig, *,
     wall = time.perf_counter() - t_wall
     divergences = sum(w["divergences"] for w in windows)
     return {
-        "scene": scene.name, "hours": hours, "estimator": cfg.estimator, "integrator": cfg.integrator,
+        "scene": scene.name, "hours": hours, "estimator": cfg.estimator, "integrator": cfg.integrator, "filter": cfg.label,
         "seed": seed, "plant_seed": plant_seed, "window_s": window_s, **totals,
         "divergences": divergences, "filter_resets": ekf.resets, "lost_blocks": actuator.lost_blocks,
         "min_eig_p_correlation": min_eig, "max_cond_p_correlation": max_cond,

@@ -82,8 +82,10 @@ def cmd_stress_long_haul(args: argparse.Namespace) -> int:
         scene = scene.with_fidelity(args.fidelity)
     calib = Calibration.load(args.calib or reference_path(scene.fidelity.level))
     log = (lambda _m: None) if args.json else (lambda m: print("  " + m, flush=True))
-    res = long_haul(scene, args.hours, calib,
-                    EkfConfig(estimator=args.estimator, integrator=args.integrator), seed=args.seed,
+    cfg = EkfConfig(
+        estimator=args.estimator, integrator=args.integrator, augment=calib.states_for(args.estimator, None)
+    )  # EKF2: the calibration's choice of states
+    res = long_haul(scene, args.hours, calib, cfg, seed=args.seed,
                     plant_seed=args.plant_seed, window_s=args.window, progress=log)  # fmt: skip
     print(_dumps(res) if args.json else format_report(res))
     return 0 if res["ok"] else 1
