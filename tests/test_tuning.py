@@ -15,7 +15,7 @@ from tplat_sensing.calibration import Calibration, CalibrationError, actuator_ou
 from tplat_sensing.estimators.pose import EkfConfig
 from tplat_sensing.models.kernels import kernels
 from tplat_sensing.replay import load_bag
-from tplat_sensing.tuning import identify_dynamics, identify_tau_y, pose_cost, tune_noise
+from tplat_sensing.tuning import NIS_WEIGHT, identify_dynamics, identify_tau_y, pose_cost, tune_noise
 
 BAGS = Path(__file__).parents[1] / "bags"
 TPLAT = [sys.executable, "-m", "tplat_sim.cli"]
@@ -55,9 +55,9 @@ def test_tuning_lowers_the_cost_and_never_returns_worse(problem):
     assert res["cost_after"] < res["cost_before"]
     assert res["rms_after"]["q_x_mm"] < res["rms_before"]["q_x_mm"]
     assert len(res["s_f"]) == 4 and len(res["s_h"]) == 2 and all(v > 0 for v in res["s_f"] + res["s_h"])
-    assert pose_cost({"rms": res["rms_after"], "mean_nis": res["mean_nis_after"], "resets": 0}, 0.05) == pytest.approx(
-        res["cost_after"]
-    )
+    assert pose_cost(
+        {"rms": res["rms_after"], "mean_nis": res["mean_nis_after"], "resets": 0}, NIS_WEIGHT
+    ) == pytest.approx(res["cost_after"])
 
 
 def test_noise_lookup_prefers_the_exact_configuration():

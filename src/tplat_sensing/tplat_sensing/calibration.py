@@ -60,7 +60,7 @@ from tplat_sensing.estimators.length_map import (
 from tplat_sensing.estimators.pose import EkfConfig, calibrate_kinematics
 from tplat_sensing.fileio import read_yaml
 from tplat_sensing.params import TPlatformParams
-from tplat_sensing.tuning import PoseProblem, evaluate_noise, identify_dynamics, pose_cost, tune_noise
+from tplat_sensing.tuning import NIS_WEIGHT, PoseProblem, evaluate_noise, identify_dynamics, pose_cost, tune_noise
 from tplat_sensing.well_statics import V_MAX, WellStatics, fit_well_statics
 
 KIND = "tplat_calibration"
@@ -735,7 +735,7 @@ def choose_ekf2_states(noise: Sequence[NoiseEntry]) -> tuple[tuple[str, ...], di
 
 
 NOISE_METHOD = ("Nelder-Mead in log10(S_f, S_h) of the squared camera pose error per DoF target "
-                "+ 0.05 log(mean NIS / 2)^2 (tplat_sensing.tuning)")  # fmt: skip
+                f"+ {NIS_WEIGHT:g} log(mean NIS / 2)^2 (tplat_sensing.tuning)")  # fmt: skip
 
 
 def noise_info(noise: Sequence[NoiseEntry], bag: str) -> dict[str, Any]:

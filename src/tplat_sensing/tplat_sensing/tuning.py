@@ -39,6 +39,11 @@ from tplat_sensing.params import TPlatformParams
 F64 = NDArray[np.float64]
 
 POSE_TARGETS = {"q_x_mm": 0.25, "q_y_mm": 0.1, "alpha_deg": 0.3}  # issue targets: the cost's scale per DoF
+#: the weight of the consistency term nis_weight log(mean NIS / 2)^2 in the tuning's cost. The camera terms alone
+#: overfit the calibration bag: on the elastica reference robot a weight of 0.05 (until stop 29) let EKF2+moment
+#: settle at a mean NIS of 8.5 with an alpha_dot noise of 560 rad^2/s^3, and it did 0.87 deg under pushes; at 2.0 the
+#: tuning finds NIS 2.0, the same accuracy on sine and 0.45 deg under pushes (docs/design-notes.md sec. 12)
+NIS_WEIGHT = 1.0
 
 
 @dataclass
@@ -89,7 +94,7 @@ def pose_cost(err: dict[str, Any], nis_weight: float) -> float:
 
 
 def tune_noise(problem: PoseProblem, base: EkfConfig, *, max_evals: int = 150, decades: float = 3.0,
-               nis_weight: float = 0.05) -> dict[str, Any]:  # fmt: skip
+               nis_weight: float = NIS_WEIGHT) -> dict[str, Any]:  # fmt: skip
     """Diagonal S_f and S_h of ``base``'s estimator minimising the camera pose error (sec. 5.2.4)."""
     from scipy.optimize import minimize
 
