@@ -107,34 +107,42 @@ def test_augment_configuration_and_noise_entries():
     assert aug.s_f2 == plain.s_f2 and aug.s_h == plain.s_h and aug.s_d == EkfConfig().s_d
 
 
-def test_force_state_helps_under_pushes_and_costs_on_voltage_scenes():
-    """bags/ (realistic): the force state d_x takes up the pushes the model lacks and lowers EKF2's alpha error on
-    manual_pushing by more than 15 %; on sine it costs (q_x is the direction the lengths see worst, and a free
-    force on it loosens the model's hold there), which is why the calibration does not tune it by default.
-    Both against plain EKF2 (``none``; the reference calibration's own choice is EKF2+moment)."""
+def test_the_calibrated_moment_state_takes_up_the_beam_error_under_pushes_and_on_voltage_scenes():
+    """bags/ (realistic, the elastica backbone): the reference calibration's EKF2 (EKF2+moment with its moment map
+    g(alpha), noise.ekf2_states) against plain EKF2 (``none``). The beam-model error is a moment that depends on the
+    pose; the map follows a push at once, the random walk takes up the rest: alpha on manual_pushing more than
+    15 % lower, no reset; on sine alpha below 0.7x and q_x below half of plain EKF2's. (Without the map the moment
+    state reset 4 times on manual_pushing; the force state diverges there on this rig: design notes sec. 12.)"""
     push, _ = replay_pose(BAGS / "manual_pushing", augment="none")
-    push_f, _ = replay_pose(BAGS / "manual_pushing", augment="force")
-    assert push_f["augment"] == ["force"] and "augment" not in push
-    assert push_f["rms"]["alpha_deg"] <= 0.85 * push["rms"]["alpha_deg"], (push["rms"], push_f["rms"])
-    assert push_f["rms"]["q_x_mm"] < push["rms"]["q_x_mm"] and push_f["resets"] == 0 and not push_f["diverged"]
+    push_m, _ = replay_pose(BAGS / "manual_pushing")
+    assert push_m["augment"] == ["moment"] and "augment" not in push
+    assert push_m["rms"]["alpha_deg"] <= 0.85 * push["rms"]["alpha_deg"], (push["rms"], push_m["rms"])
+    assert push_m["resets"] == 0 and not push_m["diverged"] and push["resets"] == 0
     sine, _ = replay_pose(BAGS / "sine", augment="none")
-    sine_f, _ = replay_pose(BAGS / "sine", augment="force")
-    assert sine_f["rms"]["alpha_deg"] > sine["rms"]["alpha_deg"], (sine["rms"], sine_f["rms"])
+    sine_m, _ = replay_pose(BAGS / "sine")
+    assert sine_m["rms"]["alpha_deg"] < 0.7 * sine["rms"]["alpha_deg"], (sine["rms"], sine_m["rms"])
+    assert sine_m["rms"]["q_x_mm"] < 0.5 * sine["rms"]["q_x_mm"], (sine["rms"], sine_m["rms"])
 
 
-def test_consistency_on_the_default_rig_shows_an_overconfident_filter(sine):
-    """On the realistic rig the innovations look consistent (mean NIS near its 2) while the state errors are not:
-    the mean NEES is several times its bound (the calibration's biases are not in P). 10 s of sine."""
+def test_consistency_on_the_default_rig_plain_ekf2_is_overconfident_and_the_moment_state_is_not(sine):
+    """On the realistic rig (elastica backbone) plain EKF2's innovations look consistent (mean NIS near its 2) while
+    its state errors are far beyond its P (mean NEES more than 10x its 95 % bound): the beam-model error is in no
+    covariance. The calibration's EKF2+moment with its moment map has its NIS near 2 too and a NEES below its
+    bound (conservative: P covers the errors). 10 s of sine."""
     data, dea, valid, p = sine
     n = 10_000
     cal = calibration_for_bag(None, data.custom)
     args = (dea.stamp_ns[:n], dea.length[:n], dea.actuation_voltage[:n], valid[:n], data.truth_stamp,
             data.truth["q"], data.truth["q_dot"])  # fmt: skip
-    res = consistency(p, cal.config_with_noise(EkfConfig()), *args)
-    lo, hi = chi2_mean_bounds(4, res["nees"]["n"])
-    assert res["nees"]["bounds_95"] == [lo, hi] and 3.8 < lo < 4.0 < hi < 4.2 and res["nees"]["n"] > 9000
-    assert res["nees"]["mean"] > 3 * hi and not res["nees"]["within"]
-    assert 0.5 < res["nis"]["mean"] < 4.0 and res["nis"]["dof"] == 2
+    plain = consistency(p, cal.config_with_noise(EkfConfig(augment="none")), *args)
+    moment = consistency(p, cal.config_with_noise(EkfConfig(augment=cal.ekf2_states)), *args)
+    lo, hi = chi2_mean_bounds(4, plain["nees"]["n"])
+    assert plain["nees"]["bounds_95"] == [lo, hi] and 3.8 < lo < 4.0 < hi < 4.2 and plain["nees"]["n"] > 9000
+    assert moment["filter"] == "ekf2+moment" and plain["filter"] == "ekf2"
+    assert plain["nees"]["mean"] > 10 * hi and not plain["nees"]["within"]
+    assert moment["nees"]["mean"] < hi and moment["nees"]["mean"] < plain["nees"]["mean"] / 20
+    for res in (plain, moment):
+        assert 0.5 < res["nis"]["mean"] < 4.0 and res["nis"]["dof"] == 2
 
 
 def test_an_augmented_filters_inactive_states_do_not_read_as_a_lost_positive_definiteness(sine):

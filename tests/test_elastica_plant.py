@@ -77,8 +77,9 @@ def test_elastica_robot_switches_where_its_bcm_twin_does() -> None:
 
 
 def test_backbone_is_a_checked_fidelity_switch() -> None:
-    assert fidelity_from("realistic").backbone == "bcm"  # the estimators do not hold on the elastica yet (sec. 12)
-    assert fidelity_from({"level": "realistic", "backbone": "elastica"}).backbone == "elastica"
+    assert fidelity_from("realistic").backbone == "elastica"  # the realistic default (design notes sec. 12)
+    assert fidelity_from({"level": "realistic", "backbone": "bcm"}).backbone == "bcm"
+    assert fidelity_from("ideal").backbone == "bcm"  # the estimators' own model
     with pytest.raises(SceneError, match="backbone"):
         fidelity_from({"level": "realistic", "backbone": "timoshenko"})
     with pytest.raises(SceneError, match="elastica_ei_scale"):

@@ -211,11 +211,12 @@ def test_bad_scenes_give_clear_errors(tmp_path):
 
 
 def test_builtin_scenes_switch_wells_as_documented():
-    """Each voltage scene moves the platform across both wells; pushing does it without voltage."""
+    """Each voltage scene moves the platform across both wells; pushing does it without voltage. The default rig's
+    reference robot (elastica backbone) has its 0-V wells at -9.8 / +15.9 deg (design notes sec. 12)."""
     for name in ("sine", "modulated_sine", "steps", "stairs", "manual_pushing"):
         sim = RigSimulator(short(name, load_scene(name).duration, outputs=["ground_truth"]))
         alpha = np.degrees(np.concatenate([b.truth["q"][:, 2] for b in run(sim, 500)]))
-        assert alpha.min() < -10 and alpha.max() > 15, name
+        assert alpha.min() < -8 and alpha.max() > 12, name
 
 
 @pytest.mark.parametrize(

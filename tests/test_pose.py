@@ -116,15 +116,18 @@ def test_baselines_model_and_kinematic(chain):
 
 
 def test_default_rig_is_at_the_thesis_real_rig_level():
-    """bags/ is the realistic rig (hysteresis, parasitics, tolerances; docs/design-notes.md sec. 12) with its
-    own reference calibration: EKF2 on sine within the thesis' real-rig alpha (Table 5.1: 0.63 deg), EKF3
-    better than EKF2 as in the thesis, both far better than the open-loop model."""
+    """bags/ is the realistic rig (hysteresis, parasitics, tolerances, the elastica backbone; docs/design-notes.md
+    sec. 12) with its own reference calibration: the default EKF2 (its calibration's EKF2+moment with the moment
+    map) on sine within the thesis' real-rig alpha (Table 5.1: 0.63 deg), far better than the open-loop model.
+    EKF3, which has no moment state, at 0.26 deg there: no longer better than the default EKF2 as in the thesis
+    (0.23 deg; design notes sec. 12)."""
     e2, _ = replay_pose(BAGS / "sine")
     e3, _ = replay_pose(BAGS / "sine", estimator="ekf3", integrator="sdirk")
     m, _ = replay_pose(BAGS / "sine", estimator="model")
     assert e2["calibration"].endswith(REFERENCE)  # picked from the bag's recorded fidelity
-    assert e2["rms"]["alpha_deg"] <= 0.63 and e2["rms"]["q_x_mm"] <= 1.0 and e2["rms"]["q_y_mm"] <= 0.2, e2["rms"]
-    assert e3["rms"]["alpha_deg"] < e2["rms"]["alpha_deg"] and e3["rms"]["q_x_mm"] < e2["rms"]["q_x_mm"]
+    assert e2["augment"] == ["moment"] and e2["noise"].startswith("tuned ekf2+moment")
+    assert e2["rms"]["alpha_deg"] <= 0.3 and e2["rms"]["q_x_mm"] <= 0.3 and e2["rms"]["q_y_mm"] <= 0.25, e2["rms"]
+    assert e3["rms"]["alpha_deg"] <= 0.35 and e3["rms"]["q_x_mm"] <= 0.4 and e3["resets"] == 0, e3["rms"]
     assert m["rms"]["alpha_deg"] > 4 * e2["rms"]["alpha_deg"]
     assert not e2["diverged"] and not e3["diverged"]
 

@@ -29,7 +29,7 @@ def test_quick_stress_suite_holds_every_invariant():
         # EKF2's stiff mode (about -1470 1/s) puts 100 Hz (h = 10 ms) beyond RK4's stability limit
         # (h |lambda| < 2.8): the filter cannot converge there and must say so by resetting. SDIRK can.
         # With S_h 100x too small EKF2 over-trusts the lengths; on the realistic rig (bags/, with its reduced-model
-        # mismatch) it then diverges and resets (20 times in the quick run), which the invariants allow.
+        # mismatch) it then diverged and reset at the tuning's earlier NIS weight, which the invariants allow.
         if cfg == "ekf2/rk4":
             assert "rate 100 Hz" in unconverged and unconverged <= {"rate 100 Hz", "S_h x0.01"}, unconverged
         else:
@@ -78,15 +78,15 @@ def test_ekf3_explicit_integrators_keep_p_definite_at_1khz():
 
 
 def test_long_haul_short_form_and_its_failure():
-    """``tplat stress long-haul`` (8 h in the docs): 20 s here, on the default (realistic) rig: the errors stay
-    at the thesis' real-rig level (Table 5.1 sine: alpha 0.63 deg) in every window. EKF3/rk4 at 1 kHz must fail
-    it (exit 1)."""
+    """``tplat stress long-haul`` (8 h in the docs): 20 s here, on the default (realistic) rig with the default EKF2
+    (the calibration's EKF2+moment): the errors stay at the thesis' real-rig level (Table 5.1 sine: alpha 0.63 deg)
+    in every window. EKF3/rk4 at 1 kHz must fail it (exit 1)."""
     proc = subprocess.run([*TPLAT, "stress", "long-haul", "--hours", str(20 / 3600), "--window", "10", "--json"],
                           capture_output=True, text=True, timeout=300)  # fmt: skip
     assert proc.returncode == 0, proc.stderr
     res = json.loads(proc.stdout)
     assert res["ok"] and res["divergences"] == 0 and res["non_pd_flagged"] == 0 and res["non_spd_returned"] == 0
-    assert res["steps"] >= 19_900 and len(res["windows"]) == 2
+    assert res["steps"] >= 19_900 and len(res["windows"]) == 2 and res["filter"] == "ekf2+moment"
     assert all(w["alpha_rms_deg"] < 0.63 and w["q_x_rms_mm"] < 1.0 for w in res["windows"]), res["windows"]
     bad = subprocess.run([*TPLAT, "stress", "long-haul", "--hours", "0.001", "--estimator", "ekf3",
                           "--integrator", "rk4", "--json"], capture_output=True, text=True, timeout=300)  # fmt: skip

@@ -244,7 +244,7 @@ class FidelityConfig:
 #: the realistic level's defaults (sources: docs/design-notes.md sec. 12)
 REALISTIC = {"hysteresis": True, "hysteresis_scale": 1.0, "parasitic_fraction": 0.03, "parasitic_drift": 0.005,
              "drift_time_s": 600.0, "resistance_stretch_exponent": 2.0, "cap_direction": 0.005, "wide_draw": True,
-             "assembly": True}  # fmt: skip
+             "assembly": True, "backbone": "elastica"}  # fmt: skip
 
 
 #: the level of a scene without a ``fidelity`` key (``tplat sim``, ``tplat run``, ``make demo``, bags/)

@@ -729,18 +729,18 @@ dynamics:
       l_cr2: 0.0020499999999999997
       d_alpha: 0.0001
       tau_y: -13.37
-    seconds: 3.7958516529999997
+    seconds: 3.878294926000308
     ekf2_cost_without_with:
-    - 0.8966661424698452
-    - 5.3958991665800715
+    - 0.8966661424698443
+    - 5.395899166580077
 noise:
   method: Nelder-Mead in log10(S_f, S_h) of the squared camera pose error per DoF
-    target + 0.05 log(mean NIS / 2)^2 (tplat_sensing.tuning)
+    target + 1 log(mean NIS / 2)^2 (tplat_sensing.tuning)
   bag: out/ideal/sine
   ekf2_states: []
   ekf2_choice:
-    ekf2: 0.5477234496375858
-    ekf2+moment: 1.280309703818459
+    ekf2: 0.5492457675159766
+    ekf2+moment: 1.24374476702724
   ekf2_states_method: the EKF2 entry of the lowest tuned camera cost (tuning.pose_cost)
     on the calibration bag; an augmented one only where it is at least 10% below plain
     EKF2's
@@ -749,26 +749,26 @@ noise:
     integrator: rk4
     rate_hz: 1000.0
     s_f:
-    - 7.781809376291341e-09
-    - 0.0007364294724314915
-    - 0.005000321310171288
-    - 1.8690471036733332
+    - 1.831151594618363e-08
+    - 0.0006794040479665251
+    - 0.004926580981722541
+    - 1.4724240261016572
     s_h:
-    - 1.3732483140861303e-09
-    - 5.562339013356021e-10
+    - 1.317057135953387e-09
+    - 5.323422102367193e-10
     rms_before:
-      q_x_mm: 0.12268719735952267
-      q_y_mm: 0.024898105249114524
+      q_x_mm: 0.12268719735952245
+      q_y_mm: 0.024898105249114514
       alpha_deg: 0.2311830839987575
     rms_after:
-      q_x_mm: 0.1033651545967684
-      q_y_mm: 0.023629321110913953
-      alpha_deg: 0.16993985914733856
-    mean_nis_after: 1.934561756895384
-    cost_before: 0.8975380783198125
-    cost_after: 0.5477234496375858
+      q_x_mm: 0.10372206885501084
+      q_y_mm: 0.023571460763604234
+      alpha_deg: 0.1700733500570492
+    mean_nis_after: 2.025764468094496
+    cost_before: 0.9141048594691891
+    cost_after: 0.5492457675159766
     evaluations: 150
-    seconds: 8.619364767999969
+    seconds: 8.53093871800047
     data_seconds: 30.0
   - estimator: ekf2
     integrator: rk4
@@ -776,57 +776,81 @@ noise:
     augment:
     - moment
     s_f:
-    - 3.0718425381146595e-09
-    - 1.0e-07
-    - 0.0007773111631121647
-    - 2.653766377986188
+    - 1.2038104820551461e-08
+    - 1.7632442067158212e-08
+    - 0.0008033284661603554
+    - 0.21863786317296394
     - 0.0
-    - 2.5075739296184693e-09
+    - 8.692909718711148e-12
     - 0.0
     - 0.0
     s_h:
-    - 4.008519077062544e-09
-    - 4.723337132347802e-10
+    - 4.19594223694823e-09
+    - 4.5468781085462923e-10
+    moment_map:
+    - -0.0009905726281988056
+    - 0.000688536452440274
+    - 0.0005582265122293799
+    moment_map_range:
+    - -0.2796674093233985
+    - 0.4183445345757674
     rms_before:
-      q_x_mm: 0.23325480877353316
-      q_y_mm: 0.03789346227093429
-      alpha_deg: 0.19763699913271315
+      q_x_mm: 0.2174536159124149
+      q_y_mm: 0.03645429664550488
+      alpha_deg: 0.1968559630396859
     rms_after:
-      q_x_mm: 0.21920137971112624
-      q_y_mm: 0.03558848409213211
-      alpha_deg: 0.18610459757938808
-    mean_nis_after: 1.947552808806749
-    cost_before: 1.458821813862097
-    cost_after: 1.280309703818459
+      q_x_mm: 0.21519182087713468
+      q_y_mm: 0.0353493335672959
+      alpha_deg: 0.18441060842257245
+    mean_nis_after: 1.9942363252871353
+    cost_before: 1.3224951355604762
+    cost_after: 1.24374476702724
     evaluations: 150
-    seconds: 19.62598492699999
+    seconds: 13.787922647999949
     data_seconds: 30.0
+    moment_map_fit:
+      method: least squares of a degree-2 polynomial in alpha to the tuned EKF2+moment
+        filter's moment state over its alpha on the calibration bag; the noise tuned
+        again with it; kept only where the tuned camera cost is lower than without
+        it
+      degree: 2
+      coefficients:
+      - -0.0009905726281988056
+      - 0.000688536452440274
+      - 0.0005582265122293799
+      alpha_range_rad:
+      - -0.2796674093233985
+      - 0.4183445345757674
+      cost_without_with:
+      - 1.3211141000988051
+      - 1.24374476702724
+      kept: true
   - estimator: ekf3
     integrator: sdirk
     rate_hz: 1000.0
     s_f:
-    - 2.9423667509794206e-09
-    - 6.321514013503569e-09
-    - 1.4493324147099543e-05
-    - 0.002838845157453415
-    - 0.00041669723798392814
-    - 58.24559592590387
+    - 1.1636788094075676e-09
+    - 6.283829360647941e-09
+    - 7.925838286776223e-06
+    - 0.002126000847559992
+    - 0.00036423071220727737
+    - 81.42108345597983
     s_h:
-    - 1.9270177019867335e-09
-    - 5.047549959708501e-10
+    - 2.5241386609512405e-09
+    - 5.526600166702882e-10
     rms_before:
       q_x_mm: 0.1443971223682128
       q_y_mm: 0.030993333675531465
       alpha_deg: 0.26191446526031636
     rms_after:
-      q_x_mm: 0.08036950743526741
-      q_y_mm: 0.02269116654119143
-      alpha_deg: 0.16184438999319012
-    mean_nis_after: 2.1578789437911143
-    cost_before: 1.1957778982937326
-    cost_after: 0.4461657378248033
+      q_x_mm: 0.07872239192144641
+      q_y_mm: 0.02282249733190302
+      alpha_deg: 0.16438236850931948
+    mean_nis_after: 1.9014726089375644
+    cost_before: 1.2698317615427346
+    cost_after: 0.45403379063156446
     evaluations: 150
-    seconds: 33.813990974000035
+    seconds: 33.39713278999989
     data_seconds: 30.0
 statics:
   method: 'medians of the camera''s alpha in 100 V bins of the actuation Delta v per
@@ -1073,17 +1097,17 @@ prediction:
     alpha_deg: 0.11354797565816453
   rms:
     ekf2/rk4/1000 Hz:
-      q_x_mm: 0.2264371346063485
-      q_y_mm: 0.03644772704837587
-      alpha_deg: 0.20438370410354245
+      q_x_mm: 0.22660028312313155
+      q_y_mm: 0.03641024242380652
+      alpha_deg: 0.20449471185264112
     ekf2+moment/rk4/1000 Hz:
-      q_x_mm: 0.2977224640687718
-      q_y_mm: 0.045129061488204766
-      alpha_deg: 0.21800932093892936
+      q_x_mm: 0.29478287012025745
+      q_y_mm: 0.04494070954582469
+      alpha_deg: 0.2165650370555009
     ekf3/sdirk/1000 Hz:
-      q_x_mm: 0.2169070733501037
-      q_y_mm: 0.03584663205700518
-      alpha_deg: 0.19770369078076147
+      q_x_mm: 0.21630218615111954
+      q_y_mm: 0.03592990920243115
+      alpha_deg: 0.19978665083733907
   well_share:
     positive: 0.5878531073446328
     negative: 0.41214689265536725
