@@ -58,7 +58,7 @@ def rig_tables(out_dir: str | Path, *, seed: int = 0, plant_seed: int = 1, max_e
                augment: tuple[str, ...] = (), log: Any = print) -> dict[str, Any]:  # fmt: skip
     """Simulate the realistic bags, calibrate on their sine, replay; and the ideal table beside it.
 
-    ``backbone``: the realistic rig's plant backbone, default the level's (bcm); another one's bags and
+    ``backbone``: the realistic rig's plant backbone, default the level's (elastica); another one's bags and
     calibration go to ``out_dir`` / backbone (``elastica``: the strip of tplat_sim.elastica_plant, while the
     estimators keep the BCM: the beam-model error of docs sec. 12).
     """

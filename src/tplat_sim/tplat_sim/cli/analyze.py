@@ -244,7 +244,7 @@ def register(sub: Any, groups: dict[str, Any]) -> None:
     rt.add_argument("--force", action="store_true", help="simulate and calibrate again even if --out has them")
     rt.add_argument("--max-evals", type=MAX_EVALS, default=150, help="noise tuning evaluations (default 150)")
     rt.add_argument("--backbone", choices=BACKBONES,
-                    help="the realistic rig's backbone (default: the level's, bcm); another one's bags and "
+                    help="the realistic rig's backbone (default: the level's, elastica); another one's bags and "
                          "calibration go to --out/BACKBONE")  # fmt: skip
     rt.add_argument(
         "--augment",

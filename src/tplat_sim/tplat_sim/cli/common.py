@@ -86,7 +86,7 @@ def _add_backbone_arg(p: argparse.ArgumentParser) -> None:
 
     p.add_argument("--backbone", choices=BACKBONES,
                    help="the plant's steel strip: bcm (4.12, the estimators' model) or elastica (an independent "
-                        "large-deflection rod, docs/design-notes.md sec. 12); default: the scene's (bcm)")  # fmt: skip
+                        "large-deflection rod, docs/design-notes.md sec. 12); default: the scene's (realistic: elastica)")  # fmt: skip
 
 
 def _scene_names() -> tuple[str, ...]:
