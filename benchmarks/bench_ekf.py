@@ -54,7 +54,7 @@ def main() -> None:
         t_upd = dea.stamp_ns
         z, u, ok = interpolate_inputs(dea.stamp_ns, dea.length, dea.actuation_voltage, valid, t_upd)
         x0 = pe.initial_state(z[0], u[0])
-        p, sf, sh = params.to_vector(), cfg.s_f, np.asarray(cfg.s_h, float)
+        p, sf, sh = pe.p, cfg.s_f, np.asarray(cfg.s_h, float)  # pe.p: with an EKF2+moment's moment map
         n = cfg.n
         xs, pd, nis, fl = np.empty((n_upd, n)), np.empty((n_upd, n)), np.empty(n_upd), np.zeros(n_upd, np.uint32)
         cap = 100 * np.diag(pe.initial_covariance())
@@ -67,7 +67,8 @@ def main() -> None:
         assert kernel() == n_upd  # compiled, and no divergence
         k_s = best_of(kernel, args.repeats)
         full_s = best_of(lambda pe=pe: pe.run(dea.stamp_ns, dea.length, dea.actuation_voltage, valid), args.repeats)
-        ref = ReferenceEkf(params, est, sf, sh, augment=bool(aug))
+        ref = ReferenceEkf(params, est, sf, sh, augment=bool(aug), moment_map=cfg.moment_map,
+                           moment_map_range=cfg.moment_map_range)  # fmt: skip
         m = 30 if integ == "rk4" else 0
         ref_us = np.nan
         if m:  # the reference has Euler and RK4 only
