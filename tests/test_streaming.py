@@ -142,7 +142,9 @@ def test_replay_plot_and_out_stream(tmp_path):
     assert len(odo) == int(np.isfinite(track.q).all(axis=1).sum())
     for i in (0, len(odo) // 2, len(odo) - 1):
         assert odo[i]["header"]["stamp_ns"] == track.t_ns[i]
-        np.testing.assert_array_equal(odo[i]["position"][:2], track.q[i, :2])
+        # to rounding, not bits: the CLI's process may run another compiled specialisation of the fast-math
+        # kernels than this one (with cold numba caches they differed by 1 ulp; design notes sec. 19)
+        np.testing.assert_allclose(odo[i]["position"][:2], track.q[i, :2], rtol=0, atol=1e-12)
     n_cam = sum(1 for _ in BagReader(bag).messages(["/tplat/camera/pose"]))
     assert sum(1 for _ in BagReader(out).messages(["/tplat/camera/pose"])) == n_cam
     # the platform markers at 30 Hz, estimate and camera, each drawn at its pose (tplat_sensing.markers)
