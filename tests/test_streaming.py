@@ -160,7 +160,7 @@ def test_replay_plot_and_out_stream(tmp_path):
     assert min(np.diff([t for t, _ in est])) >= 1e9 / 30
     k = {int(t): i for i, t in enumerate(track.t_ns)}[est[5][0]]
     again = platform_markers(track.q[k], Calibration.load().apply_to(load_params("genb")))
-    assert [m.scale for m in est[5][1]] == [m.scale for m in again]
+    np.testing.assert_allclose([m.scale for m in est[5][1]], [m.scale for m in again], rtol=1e-12, atol=0)  # as above
     view = subprocess.run([*TPLAT, "bag", "view", str(out), "-o", str(tmp_path / "v.png"), "--at", "0", "5"],
                           capture_output=True, text=True, timeout=120)  # fmt: skip
     assert view.returncode == 0 and "2 instants" in view.stdout and (tmp_path / "v.png").stat().st_size > 10_000
