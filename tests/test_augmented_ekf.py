@@ -93,6 +93,8 @@ def test_augment_configuration_and_noise_entries():
     for change, message in [({"moment_map": [float("nan"), 0.0]}, r"moment_map\[0\]: must be finite"),
                             ({"moment_map_range": [0.4, -0.2]}, "moment_map_range: .alpha_lo, alpha_hi."),
                             ({"moment_map_range": None}, "moment_map_range: expected a list of 2"),
+                            ({"moment_map": [0.0] * 9}, "moment_map: expected a list of 1 to 8 numbers"),
+                            ({"moment_map": 0.1}, "moment_map: expected a list of 1 to 8 numbers"),
                             ({"augment": ["force"], "s_f": [1e-8, 1e-4, 1e-3, 10.0, 1e-5, 0.0, 0.0, 0.0]},
                              "moment_map: needs the moment state")]:  # fmt: skip
         with pytest.raises(CalibrationError, match=message):

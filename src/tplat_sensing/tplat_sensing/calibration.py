@@ -249,8 +249,9 @@ class NoiseEntry:
         mmap, mrange = (), None
         if d.get("moment_map") is not None:
             raw = d["moment_map"]
-            n = len(raw) if isinstance(raw, list) else -1
-            mmap = _vector(raw, f"{where}.moment_map", n if 1 <= n <= 8 else 3)
+            if not isinstance(raw, list) or not 1 <= len(raw) <= 8:
+                raise CalibrationError(f"{where}.moment_map: expected a list of 1 to 8 numbers, got {raw!r}")
+            mmap = _vector(raw, f"{where}.moment_map", len(raw))
             lo_hi = _vector(d.get("moment_map_range"), f"{where}.moment_map_range", 2)
             mrange = (lo_hi[0], lo_hi[1])
             try:
@@ -650,12 +651,9 @@ def fit_moment_map(problem: PoseProblem, cfg: EkfConfig, degree: int = MOMENT_MA
     ok = np.isfinite(alpha) & np.isfinite(moment)
     if ok.sum() < 10 * (degree + 1):
         raise CalibrationError(f"moment map: {int(ok.sum())} finite states, too few to fit")
-    lo, hi = cfg.moment_map_range
-    a = alpha[ok]
+    a, moment = alpha[ok], moment[ok]
     if cfg.moment_map:  # what the filter's own map already carried
-        moment = moment[ok] + np.polynomial.polynomial.polyval(np.clip(a, lo, hi), cfg.moment_map)
-    else:
-        moment = moment[ok]
+        moment = moment + np.polynomial.polynomial.polyval(np.clip(a, *cfg.moment_map_range), cfg.moment_map)
     coef = np.polynomial.polynomial.polyfit(a, moment, degree)
     return tuple(float(c) for c in coef), (float(max(a.min(), -1.5)), float(min(a.max(), 1.5)))
 
@@ -706,10 +704,11 @@ def tune_configs(problem: PoseProblem, configs: Sequence[EkfConfig], *, max_eval
 #: what ``tplat calibrate all`` and ``tplat tune`` tune by default: plain EKF2 and EKF2+moment, between which
 #: the calibration chooses (:func:`choose_ekf2_states`), and EKF3
 DEFAULT_CONFIGS = "ekf2:rk4:1000,ekf2+moment:rk4:1000,ekf3:sdirk:1000"
-#: an optional EKF2 state is chosen only if it lowers the tuned camera cost of plain EKF2 by this fraction
+#: plain EKF2 is chosen over an augmented one only if its tuned camera cost is this fraction below it
 STATES_MARGIN = 0.10
-STATES_METHOD = ("the EKF2 entry of the lowest tuned camera cost (tuning.pose_cost) on the calibration bag; "
-                 f"an augmented one only where it is at least {STATES_MARGIN:.0%} below plain EKF2's")  # fmt: skip
+STATES_METHOD = ("the augmented EKF2 entry of the lowest tuned camera cost (tuning.pose_cost) on the calibration "
+                 f"bag, unless plain EKF2's cost is at least {STATES_MARGIN:.0%} below it and its alpha RMS "
+                 "is lower too")  # fmt: skip
 
 
 def choose_ekf2_states(noise: Sequence[NoiseEntry]) -> tuple[tuple[str, ...], dict[str, float]]:
@@ -717,8 +716,18 @@ def choose_ekf2_states(noise: Sequence[NoiseEntry]) -> tuple[tuple[str, ...], di
 
     A disturbance the reduced model (4.21)-(4.26) lacks (a backbone that is not the BCM (4.12), a push)
     biases plain EKF2's innovations. An augmented EKF2 (a random-walk moment, force or length bias) takes
-    it up. The choice is the entry of the lowest tuned camera cost on the calibration bag, an augmented
-    one only if it beats plain EKF2 by :data:`STATES_MARGIN` (more states, more to go wrong).
+    it up. The choice is the augmented entry of the lowest tuned camera cost on the calibration bag;
+    plain EKF2 only where its cost is at least :data:`STATES_MARGIN` below that one's and its alpha RMS is
+    lower too. The burden is on plain EKF2 because the calibration bag understates what the states are
+    for, and alpha is what the pose's consumers close their loops on:
+    - the bag has no push, and a q_x bias of the kinematic offsets fills most of either filter's cost;
+    - on the realistic rig the moment state trades some q_x for alpha on some robots (robot 10:
+      q_x 0.38 -> 0.74 mm, alpha 0.42 -> 0.26 deg), and there the cost alone chose plain EKF2, whose
+      loop then tracked steps at 0.44 deg against the moment filter's 0.15 (design notes sec. 14);
+    - across robots the moment state lowered the p90 of alpha and of q_x on every scene and the resets
+      from 30 to 9 (sec. 12), and it keeps P consistent where plain EKF2's NEES is 16x its bound.
+    Where it has nothing to take up (the ideal reference) it loses in both (cost 2.3x, alpha 0.18 against
+    0.17 deg), and plain EKF2 is kept.
     Returns the states and the costs compared (label -> cost).
     """
     ekf2 = [e for e in noise if e.estimator == "ekf2" and math.isfinite(e.info.get("cost_after", math.nan))]
@@ -728,10 +737,19 @@ def choose_ekf2_states(noise: Sequence[NoiseEntry]) -> tuple[tuple[str, ...], di
     base = min(plain, key=lambda e: abs(math.log(e.rate_hz / 1000.0)))
     same = [e for e in ekf2 if e.rate_hz == base.rate_hz and e.integrator == base.integrator]
     costs = {"+".join(("ekf2", *e.augment)): float(e.info["cost_after"]) for e in same}
-    best = min(same, key=lambda e: (e.info["cost_after"], len(e.augment)))
-    if best.augment and best.info["cost_after"] > (1.0 - STATES_MARGIN) * base.info["cost_after"]:
-        best = base
+    augmented = [e for e in same if e.augment]
+    if not augmented:
+        return (), costs
+    best = min(augmented, key=lambda e: (e.info["cost_after"], len(e.augment)))
+    a_plain, a_best = _alpha_rms(base), _alpha_rms(best)  # nan (not recorded): the cost alone decides
+    if base.info["cost_after"] < (1.0 - STATES_MARGIN) * best.info["cost_after"] and not a_plain > a_best:
+        return (), costs
     return best.augment, costs
+
+
+def _alpha_rms(e: NoiseEntry) -> float:
+    """The tuned entry's alpha RMS against the camera on the calibration bag (nan: not recorded)."""
+    return float(e.info.get("rms_after", {}).get("alpha_deg", math.nan))
 
 
 NOISE_METHOD = ("Nelder-Mead in log10(S_f, S_h) of the squared camera pose error per DoF target "

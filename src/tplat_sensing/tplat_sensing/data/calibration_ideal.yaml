@@ -741,9 +741,9 @@ noise:
   ekf2_choice:
     ekf2: 0.5492457675159766
     ekf2+moment: 1.24374476702724
-  ekf2_states_method: the EKF2 entry of the lowest tuned camera cost (tuning.pose_cost)
-    on the calibration bag; an augmented one only where it is at least 10% below plain
-    EKF2's
+  ekf2_states_method: the augmented EKF2 entry of the lowest tuned camera cost (tuning.pose_cost)
+    on the calibration bag, unless plain EKF2's cost is at least 10% below it and
+    its alpha RMS is lower too
   configs:
   - estimator: ekf2
     integrator: rk4

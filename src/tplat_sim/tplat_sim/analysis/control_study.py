@@ -102,6 +102,11 @@ def robot_row(plant_seed: int, seed: int = 0, fidelity: Any = DEFAULT_FIDELITY,
         calib.save(path)
         row["calibrated"] = True
         row["ekf2_states"] = list(calib.states_for("ekf2", augment))
+        # what the choice saw: each EKF2 entry's tuned cost and its camera error on the calibration bag
+        row["ekf2_entries"] = {"+".join(("ekf2", *e.augment)): {"cost": e.info.get("cost_after"),
+                                                               "mean_nis": e.info.get("mean_nis_after"),
+                                                               **e.info.get("rms_after", {})}
+                               for e in calib.noise if e.estimator == "ekf2"}  # fmt: skip
         for scene in SCENES:
             for controller in CONTROLLERS:
                 m, _tr = control_sim(scene, controller=controller, plant_seed=plant_seed, seed=seed, calib=str(path),
