@@ -128,9 +128,9 @@ def test_the_calibrated_moment_state_takes_up_the_beam_error_under_pushes_and_on
 
 def test_consistency_on_the_default_rig_plain_ekf2_is_overconfident_and_the_moment_state_is_not(sine):
     """On the realistic rig (elastica backbone) plain EKF2's innovations look consistent (mean NIS near its 2) while
-    its state errors are far beyond its P (mean NEES more than 10x its 95 % bound): the beam-model error is in no
-    covariance. The calibration's EKF2+moment with its moment map has its NIS near 2 too and a NEES below its
-    bound (conservative: P covers the errors). 10 s of sine."""
+    its state errors are beyond its P (mean NEES 13.7, more than 3x its 95 % bound; 66.8 before the tuner's second
+    start, stop 30): the beam-model error is in no covariance. The calibration's EKF2+moment with its moment map
+    has its NIS near 2 too and a NEES below its bound (conservative: P covers the errors). 10 s of sine."""
     data, dea, valid, p = sine
     n = 10_000
     cal = calibration_for_bag(None, data.custom)
@@ -141,8 +141,8 @@ def test_consistency_on_the_default_rig_plain_ekf2_is_overconfident_and_the_mome
     lo, hi = chi2_mean_bounds(4, plain["nees"]["n"])
     assert plain["nees"]["bounds_95"] == [lo, hi] and 3.8 < lo < 4.0 < hi < 4.2 and plain["nees"]["n"] > 9000
     assert moment["filter"] == "ekf2+moment" and plain["filter"] == "ekf2"
-    assert plain["nees"]["mean"] > 10 * hi and not plain["nees"]["within"]
-    assert moment["nees"]["mean"] < hi and moment["nees"]["mean"] < plain["nees"]["mean"] / 20
+    assert plain["nees"]["mean"] > 3 * hi and not plain["nees"]["within"]
+    assert moment["nees"]["mean"] < hi and moment["nees"]["mean"] < plain["nees"]["mean"] / 5
     for res in (plain, moment):
         assert 0.5 < res["nis"]["mean"] < 4.0 and res["nis"]["dof"] == 2
 

@@ -15,7 +15,7 @@ from tplat_sensing.calibration import Calibration, CalibrationError, actuator_ou
 from tplat_sensing.estimators.pose import EkfConfig
 from tplat_sensing.models.kernels import kernels
 from tplat_sensing.replay import load_bag
-from tplat_sensing.tuning import NIS_WEIGHT, identify_dynamics, identify_tau_y, pose_cost, tune_noise
+from tplat_sensing.tuning import NIS_WEIGHT, NOISE_STARTS, identify_dynamics, identify_tau_y, pose_cost, tune_noise
 
 BAGS = Path(__file__).parents[1] / "bags"
 TPLAT = [sys.executable, "-m", "tplat_sim.cli"]
@@ -58,6 +58,27 @@ def test_tuning_lowers_the_cost_and_never_returns_worse(problem):
     assert pose_cost(
         {"rms": res["rms_after"], "mean_nis": res["mean_nis_after"], "resets": 0}, NIS_WEIGHT
     ) == pytest.approx(res["cost_after"])
+
+
+def test_tuning_starts_from_the_lowest_cost_start_and_records_it(problem):
+    """tune_noise runs Nelder-Mead from the given configuration, and again from the cheapest extra start where
+    that start is already below the tuned cost (a poor local optimum); it keeps the lower result."""
+    poor = EkfConfig(s_f2=(1e-6, 1e-2, 1e-1, 100.0))
+    good = NOISE_STARTS[("ekf2", ())]["ideal reference"]  # the ideal reference's tuned values: its own rig here
+    res = tune_noise(problem, poor, max_evals=12, starts={"poor again": (poor.s_f2, poor.s_h), "good": good})
+    costs = res["start_costs"]
+    assert set(costs) == {"given", "poor again", "good"} and res["start"] == "good"
+    assert costs["good"] < costs["given"] == pytest.approx(costs["poor again"]) == pytest.approx(res["cost_before"])
+    assert res["cost_after"] <= costs["good"] < res["tuned_costs"]["given"]  # never worse than the start taken
+    assert set(res["tuned_costs"]) == {"given", "good"} and res["cost_after"] == min(res["tuned_costs"].values())
+    kept = tune_noise(
+        problem, EkfConfig(s_f2=good[0], s_h=good[1]), max_evals=12, starts={"poor": (poor.s_f2, poor.s_h)}
+    )
+    assert kept["start"] == "given" and kept["start_costs"]["poor"] > kept["start_costs"]["given"]
+    assert set(kept["tuned_costs"]) == {"given"}  # no start below the tuned cost: one run
+    with pytest.raises(ValueError, match="S_f needs 4"):
+        tune_noise(problem, poor, max_evals=12, starts={"ekf3's": NOISE_STARTS[("ekf3", ())]["ideal reference"]})
+    assert set(NOISE_STARTS) == {("ekf2", ()), ("ekf2", ("moment",)), ("ekf3", ())}
 
 
 def test_noise_lookup_prefers_the_exact_configuration():

@@ -662,7 +662,9 @@ def _log_tuned(e: NoiseEntry, log: Callable[[str], None], what: str = "") -> Non
     b, a = e.info["rms_before"], e.info["rms_after"]
     log(f"  tuned {e.label}{what} in {e.info['evaluations']} runs ({e.info['seconds']:.0f} s): "
         f"q_x {b['q_x_mm']:.3f} -> {a['q_x_mm']:.3f} mm, q_y {b['q_y_mm']:.3f} -> {a['q_y_mm']:.3f} mm, "
-        f"alpha {b['alpha_deg']:.3f} -> {a['alpha_deg']:.3f} deg")  # fmt: skip
+        f"alpha {b['alpha_deg']:.3f} -> {a['alpha_deg']:.3f} deg"
+        + (f"; tuned again from the {e.info['start']}'s noise: cost {e.info['tuned_costs']['given']:.3f} -> "
+           f"{e.info['cost_after']:.3f}" if e.info.get("start", "given") != "given" else ""))  # fmt: skip
 
 
 def tune_configs(problem: PoseProblem, configs: Sequence[EkfConfig], *, max_evals: int = 150,
@@ -753,7 +755,8 @@ def _alpha_rms(e: NoiseEntry) -> float:
 
 
 NOISE_METHOD = ("Nelder-Mead in log10(S_f, S_h) of the squared camera pose error per DoF target "
-                f"+ {NIS_WEIGHT:g} log(mean NIS / 2)^2 (tplat_sensing.tuning)")  # fmt: skip
+                f"+ {NIS_WEIGHT:g} log(mean NIS / 2)^2 from the defaults, and again from the reference "
+                "calibrations' values where one is below that result (tplat_sensing.tuning.NOISE_STARTS)")  # fmt: skip
 
 
 def noise_info(noise: Sequence[NoiseEntry], bag: str) -> dict[str, Any]:

@@ -13,7 +13,8 @@
   the squared pose error against the camera, per DoF relative to its target
   (0.25 mm, 0.1 mm, 0.3 deg), plus a weak term (log(mean NIS / 2))^2. The pose
   error depends only on the ratio of S_f to S_h. The NIS term fixes their absolute
-  scale, which the gate needs.
+  scale, which the gate needs. A second run starts from the reference calibrations'
+  values (:data:`NOISE_STARTS`) where one of them beats the first run's optimum.
 
 The real rig has no ground truth; like the thesis, everything here uses the
 camera only.
@@ -44,6 +45,23 @@ POSE_TARGETS = {"q_x_mm": 0.25, "q_y_mm": 0.1, "alpha_deg": 0.3}  # issue target
 #: settle at a mean NIS of 8.5 with an alpha_dot noise of 560 rad^2/s^3, and it did 0.87 deg under pushes; at 2.0 the
 #: tuning finds NIS 2.0, the same accuracy on sine and 0.45 deg under pushes (docs/design-notes.md sec. 12)
 NIS_WEIGHT = 1.0
+#: where else the noise tuning may start, per configuration (estimator, optional states): S_f, S_h as the committed
+#: reference calibrations tuned them at stop 29 (the reference robot, plant seed 1, on the ideal and the realistic
+#: rig). :func:`tune_noise` runs Nelder-Mead again from the cheapest of them where that start is already below the
+#: cost it tuned to from the configuration's own values. From those alone the simplex settled in a poor region on
+#: some drawn robots: robot 11's EKF3 at cost 22.2 (mean NIS 42; 25 resets on a new noise seed of its own
+#: calibration scene), where the realistic reference's values as the start gave 3.07 and no reset. Starting from
+#: the cheapest start instead of the given one lost elsewhere (robot 7's EKF2+moment: 16.0 against 11.5 and 2.2 deg
+#: on a new noise seed), so the given start always runs (docs/design-notes.md sec. 14).
+NOISE_STARTS: dict[tuple[str, tuple[str, ...]], dict[str, tuple[tuple[float, ...], tuple[float, float]]]] = {
+    ("ekf2", ()): {"ideal reference": ((1.83e-8, 6.79e-4, 4.93e-3, 1.47), (1.32e-9, 5.32e-10)),
+                   "realistic reference": ((2.11e-9, 2.01e-6, 1.79e-5, 5.63e3), (4.11e-8, 4.75e-8))},
+    ("ekf2", ("moment",)): {
+        "ideal reference": ((1.2e-8, 1.76e-8, 8.03e-4, 0.219, 0.0, 8.69e-12, 0.0, 0.0), (4.2e-9, 4.55e-10)),
+        "realistic reference": ((1e-8, 4.03e-3, 0.256, 2.92e-3, 0.0, 1.55e-4, 0.0, 0.0), (6.87e-8, 4.88e-8))},
+    ("ekf3", ()): {"ideal reference": ((1.16e-9, 6.28e-9, 7.93e-6, 2.13e-3, 3.64e-4, 81.4), (2.52e-9, 5.53e-10)),
+                   "realistic reference": ((5.97e-8, 5.03e-10, 0.1, 7.18e-5, 1.42e-7, 26.0), (3.73e-8, 3.54e-8))},
+}  # fmt: skip
 
 
 @dataclass
@@ -94,8 +112,16 @@ def pose_cost(err: dict[str, Any], nis_weight: float) -> float:
 
 
 def tune_noise(problem: PoseProblem, base: EkfConfig, *, max_evals: int = 150, decades: float = 3.0,
-               nis_weight: float = NIS_WEIGHT) -> dict[str, Any]:  # fmt: skip
-    """Diagonal S_f and S_h of ``base``'s estimator minimising the camera pose error (sec. 5.2.4)."""
+               nis_weight: float = NIS_WEIGHT, starts: dict[str, tuple[tuple[float, ...], tuple[float, float]]]
+               | None = None) -> dict[str, Any]:  # fmt: skip
+    """Diagonal S_f and S_h of ``base``'s estimator minimising the camera pose error (sec. 5.2.4).
+
+    Nelder-Mead runs from ``base``, within ``decades`` of it. Then each of ``starts`` (label -> (S_f,
+    S_h); None: :data:`NOISE_STARTS` for ``base``'s configuration) costs one filter run; where the
+    cheapest of them is already below the tuned cost, the optimum found is a poor local one, and
+    Nelder-Mead runs again from that start. The lower tuned cost is returned, with its ``start``, every
+    start's cost (``start_costs``) and each run's result (``tuned_costs``).
+    """
     from scipy.optimize import minimize
 
     sf_all = np.asarray(base.s_f, float)
@@ -123,16 +149,37 @@ def tune_noise(problem: PoseProblem, base: EkfConfig, *, max_evals: int = 150, d
         history.append(c)
         return c
 
+    def nelder_mead(x0: F64, first: dict[str, Any], first_cfg: EkfConfig) -> tuple[EkfConfig, dict[str, Any]]:
+        simplex = np.vstack([x0] + [x0 + np.eye(len(x0))[i] for i in range(len(x0))])
+        bounds = [(v - decades, v + decades) for v in x0]
+        sol = minimize(objective, x0, method="Nelder-Mead", bounds=bounds,
+                       options={"maxfev": max_evals, "initial_simplex": simplex, "xatol": 0.02, "fatol": 1e-4})  # fmt: skip
+        best = cfg_of(sol.x)
+        after, _ = evaluate_noise(problem, best)
+        if pose_cost(after, nis_weight) > pose_cost(first, nis_weight):  # never worse than where it started
+            return first_cfg, first
+        return best, after
+
     t0 = time.perf_counter()
     before, _ = evaluate_noise(problem, base)
-    simplex = np.vstack([x0] + [x0 + np.eye(len(x0))[i] for i in range(len(x0))])
-    bounds = [(v - decades, v + decades) for v in x0]
-    sol = minimize(objective, x0, method="Nelder-Mead", bounds=bounds,
-                   options={"maxfev": max_evals, "initial_simplex": simplex, "xatol": 0.02, "fatol": 1e-4})  # fmt: skip
-    best = cfg_of(sol.x)
-    after, _ = evaluate_noise(problem, best)
-    if pose_cost(after, nis_weight) > pose_cost(before, nis_weight):  # never return something worse than the start
-        best, after = base, before
+    best, after = nelder_mead(x0, before, base)
+    start_costs, tuned_costs = {"given": pose_cost(before, nis_weight)}, {"given": pose_cost(after, nis_weight)}
+    extra = NOISE_STARTS.get((base.estimator, tuple(base.augment)), {}) if starts is None else starts
+    points, start_err = {}, {}
+    for label, (sf, sh) in extra.items():
+        if len(sf) != len(sf_all) or len(sh) != len(sh0):
+            raise ValueError(f"noise start {label!r}: S_f needs {len(sf_all)} terms and S_h {len(sh0)}")
+        x = np.log10(np.r_[np.asarray(sf, float)[on], np.asarray(sh, float)])
+        points[label] = x
+        start_err[label] = evaluate_noise(problem, cfg_of(x))[0]
+        start_costs[label] = pose_cost(start_err[label], nis_weight)
+    start = "given"
+    other = min(points, key=lambda k: start_costs[k], default=None)
+    if other is not None and start_costs[other] < tuned_costs["given"]:  # the optimum found is a poor local one
+        cfg2, after2 = nelder_mead(points[other], start_err[other], cfg_of(points[other]))
+        tuned_costs[other] = pose_cost(after2, nis_weight)
+        if tuned_costs[other] < tuned_costs["given"]:
+            best, after, start = cfg2, after2, other
     return {
         "estimator": base.estimator, "integrator": base.integrator, "rate_hz": float(base.rate_hz),
         **({"augment": list(base.augment)} if base.augment else {}),
@@ -142,6 +189,7 @@ def tune_noise(problem: PoseProblem, base: EkfConfig, *, max_evals: int = 150, d
         "rms_before": before["rms"], "rms_after": after["rms"],
         "mean_nis_after": after["mean_nis"], "cost_before": pose_cost(before, nis_weight),
         "cost_after": pose_cost(after, nis_weight), "evaluations": len(history),
+        "start": start, "start_costs": start_costs, "tuned_costs": tuned_costs,
         "seconds": time.perf_counter() - t0, "data_seconds": problem.duration,
     }  # fmt: skip
 

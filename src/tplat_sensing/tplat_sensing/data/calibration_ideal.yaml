@@ -729,18 +729,19 @@ dynamics:
       l_cr2: 0.0020499999999999997
       d_alpha: 0.0001
       tau_y: -13.37
-    seconds: 3.878294926000308
+    seconds: 4.267852869001217
     ekf2_cost_without_with:
     - 0.8966661424698443
     - 5.395899166580077
 noise:
   method: Nelder-Mead in log10(S_f, S_h) of the squared camera pose error per DoF
-    target + 1 log(mean NIS / 2)^2 (tplat_sensing.tuning)
+    target + 1 log(mean NIS / 2)^2 from the defaults, and again from the reference
+    calibrations' values where one is below that result (tplat_sensing.tuning.NOISE_STARTS)
   bag: out/ideal/sine
   ekf2_states: []
   ekf2_choice:
-    ekf2: 0.5492457675159766
-    ekf2+moment: 1.24374476702724
+    ekf2: 0.5464325817244596
+    ekf2+moment: 1.1578431193962422
   ekf2_states_method: the augmented EKF2 entry of the lowest tuned camera cost (tuning.pose_cost)
     on the calibration bag, unless plain EKF2's cost is at least 10% below it and
     its alpha RMS is lower too
@@ -749,26 +750,34 @@ noise:
     integrator: rk4
     rate_hz: 1000.0
     s_f:
-    - 1.831151594618363e-08
-    - 0.0006794040479665251
-    - 0.004926580981722541
-    - 1.4724240261016572
+    - 1.2464129618534696e-09
+    - 0.000713093393397696
+    - 0.004868029899566561
+    - 0.10783568283641741
     s_h:
-    - 1.317057135953387e-09
-    - 5.323422102367193e-10
+    - 1.33016688361748e-09
+    - 5.427856926416019e-10
     rms_before:
       q_x_mm: 0.12268719735952245
       q_y_mm: 0.024898105249114514
       alpha_deg: 0.2311830839987575
     rms_after:
-      q_x_mm: 0.10372206885501084
-      q_y_mm: 0.023571460763604234
-      alpha_deg: 0.1700733500570492
-    mean_nis_after: 2.025764468094496
+      q_x_mm: 0.10306802114063436
+      q_y_mm: 0.023622692119208474
+      alpha_deg: 0.16987581909227292
+    mean_nis_after: 1.991301828237799
     cost_before: 0.9141048594691891
-    cost_after: 0.5492457675159766
-    evaluations: 150
-    seconds: 8.53093871800047
+    cost_after: 0.5464325817244596
+    evaluations: 300
+    start: ideal reference
+    start_costs:
+      given: 0.9141048594691891
+      ideal reference: 0.5492384509332915
+      realistic reference: 14.659037067786894
+    tuned_costs:
+      given: 0.5492457675159766
+      ideal reference: 0.5464325817244596
+    seconds: 16.875071250000474
     data_seconds: 30.0
   - estimator: ekf2
     integrator: rk4
@@ -776,37 +785,38 @@ noise:
     augment:
     - moment
     s_f:
-    - 1.2038104820551461e-08
-    - 1.7632442067158212e-08
-    - 0.0008033284661603554
-    - 0.21863786317296394
+    - 5.421268675496243e-08
+    - 4.051178731426618e-08
+    - 0.0015840269912662137
+    - 0.06682102016646052
     - 0.0
-    - 8.692909718711148e-12
+    - 9.169041007129014e-14
     - 0.0
     - 0.0
     s_h:
-    - 4.19594223694823e-09
-    - 4.5468781085462923e-10
-    moment_map:
-    - -0.0009905726281988056
-    - 0.000688536452440274
-    - 0.0005582265122293799
-    moment_map_range:
-    - -0.2796674093233985
-    - 0.4183445345757674
+    - 4.774277817795271e-09
+    - 4.3223443374925734e-10
     rms_before:
-      q_x_mm: 0.2174536159124149
-      q_y_mm: 0.03645429664550488
-      alpha_deg: 0.1968559630396859
+      q_x_mm: 0.23325480877353322
+      q_y_mm: 0.03789346227093428
+      alpha_deg: 0.1976369991327133
     rms_after:
-      q_x_mm: 0.21519182087713468
-      q_y_mm: 0.0353493335672959
-      alpha_deg: 0.18441060842257245
-    mean_nis_after: 1.9942363252871353
-    cost_before: 1.3224951355604762
-    cost_after: 1.24374476702724
-    evaluations: 150
-    seconds: 13.787922647999949
+      q_x_mm: 0.19943365389074713
+      q_y_mm: 0.03285108598837843
+      alpha_deg: 0.19291780877983083
+    mean_nis_after: 1.991562402792921
+    cost_before: 1.6621448461874562
+    cost_after: 1.1578431193962422
+    evaluations: 300
+    start: ideal reference
+    start_costs:
+      given: 1.6621448461874562
+      ideal reference: 1.3163577241318252
+      realistic reference: 20.221817809430046
+    tuned_costs:
+      given: 1.3211141000988051
+      ideal reference: 1.1578431193962422
+    seconds: 27.23689769500197
     data_seconds: 30.0
     moment_map_fit:
       method: least squares of a degree-2 polynomial in alpha to the tuned EKF2+moment
@@ -815,42 +825,50 @@ noise:
         it
       degree: 2
       coefficients:
-      - -0.0009905726281988056
-      - 0.000688536452440274
-      - 0.0005582265122293799
+      - -0.0008682043522859475
+      - 6.0607764569078294e-05
+      - -0.00031153195723895237
       alpha_range_rad:
-      - -0.2796674093233985
+      - -0.2798399945857801
       - 0.4183445345757674
       cost_without_with:
-      - 1.3211141000988051
-      - 1.24374476702724
-      kept: true
+      - 1.1578431193962422
+      - 1.1646860768274636
+      kept: false
   - estimator: ekf3
     integrator: sdirk
     rate_hz: 1000.0
     s_f:
-    - 1.1636788094075676e-09
-    - 6.283829360647941e-09
-    - 7.925838286776223e-06
-    - 0.002126000847559992
-    - 0.00036423071220727737
-    - 81.42108345597983
+    - 2.2717202182171886e-09
+    - 7.395874426826079e-09
+    - 2.1399381703523723e-06
+    - 0.003196134103274468
+    - 0.0019984370180082998
+    - 72.39779887138423
     s_h:
-    - 2.5241386609512405e-09
-    - 5.526600166702882e-10
+    - 2.078889264769839e-09
+    - 5.319797433752782e-10
     rms_before:
       q_x_mm: 0.1443971223682128
       q_y_mm: 0.030993333675531465
       alpha_deg: 0.26191446526031636
     rms_after:
-      q_x_mm: 0.07872239192144641
-      q_y_mm: 0.02282249733190302
-      alpha_deg: 0.16438236850931948
-    mean_nis_after: 1.9014726089375644
+      q_x_mm: 0.08014692139632777
+      q_y_mm: 0.022760592860375316
+      alpha_deg: 0.1615376174569365
+    mean_nis_after: 1.9947080054757622
     cost_before: 1.2698317615427346
-    cost_after: 0.45403379063156446
-    evaluations: 150
-    seconds: 33.39713278999989
+    cost_after: 0.4445257411305401
+    evaluations: 300
+    start: ideal reference
+    start_costs:
+      given: 1.2698317615427346
+      ideal reference: 0.45401822669007186
+      realistic reference: 17.609448875843576
+    tuned_costs:
+      given: 0.45403379063156446
+      ideal reference: 0.4445257411305401
+    seconds: 66.67542153199975
     data_seconds: 30.0
 statics:
   method: 'medians of the camera''s alpha in 100 V bins of the actuation Delta v per
@@ -1097,17 +1115,17 @@ prediction:
     alpha_deg: 0.11354797565816453
   rms:
     ekf2/rk4/1000 Hz:
-      q_x_mm: 0.22660028312313155
-      q_y_mm: 0.03641024242380652
-      alpha_deg: 0.20449471185264112
+      q_x_mm: 0.226301652061504
+      q_y_mm: 0.03644342977532631
+      alpha_deg: 0.2043304595216723
     ekf2+moment/rk4/1000 Hz:
-      q_x_mm: 0.29478287012025745
-      q_y_mm: 0.04494070954582469
-      alpha_deg: 0.2165650370555009
+      q_x_mm: 0.2834840437275687
+      q_y_mm: 0.043003323609298615
+      alpha_deg: 0.22385357651929197
     ekf3/sdirk/1000 Hz:
-      q_x_mm: 0.21630218615111954
-      q_y_mm: 0.03592990920243115
-      alpha_deg: 0.19978665083733907
+      q_x_mm: 0.21682469820855027
+      q_y_mm: 0.03589061964059682
+      alpha_deg: 0.1974526389535746
   well_share:
     positive: 0.5878531073446328
     negative: 0.41214689265536725

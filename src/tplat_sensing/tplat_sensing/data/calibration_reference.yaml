@@ -729,19 +729,20 @@ dynamics:
       l_cr2: 0.0020499999999999997
       d_alpha: 0.0001
       tau_y: -13.37
-    seconds: 5.375516563999554
+    seconds: 9.554329020000296
     ekf2_cost_without_with:
     - 20.635205330376873
     - 91.07075015810395
 noise:
   method: Nelder-Mead in log10(S_f, S_h) of the squared camera pose error per DoF
-    target + 1 log(mean NIS / 2)^2 (tplat_sensing.tuning)
+    target + 1 log(mean NIS / 2)^2 from the defaults, and again from the reference
+    calibrations' values where one is below that result (tplat_sensing.tuning.NOISE_STARTS)
   bag: bags/sine
   ekf2_states:
   - moment
   ekf2_choice:
-    ekf2: 14.591555513426679
-    ekf2+moment: 5.337006378450008
+    ekf2: 12.111131118887505
+    ekf2+moment: 5.336124315856129
   ekf2_states_method: the augmented EKF2 entry of the lowest tuned camera cost (tuning.pose_cost)
     on the calibration bag, unless plain EKF2's cost is at least 10% below it and
     its alpha RMS is lower too
@@ -750,26 +751,34 @@ noise:
     integrator: rk4
     rate_hz: 1000.0
     s_f:
-    - 2.1103002416963848e-09
-    - 2.0120398433060345e-06
-    - 1.7873410884357998e-05
-    - 5634.803862378368
+    - 2.0741205470428928e-06
+    - 2.3980435900125713e-06
+    - 0.017899999999999895
+    - 1406.0884365344873
     s_h:
-    - 4.1110900866549266e-08
-    - 4.7538890829754115e-08
+    - 4.647717875705307e-08
+    - 3.593138818193562e-08
     rms_before:
       q_x_mm: 0.7169690218478312
       q_y_mm: 0.24158768557568255
       alpha_deg: 0.7691962029292639
     rms_after:
-      q_x_mm: 0.660936020662511
-      q_y_mm: 0.24547480728472948
-      alpha_deg: 0.37666100290521437
-    mean_nis_after: 1.9930002679484018
+      q_x_mm: 0.5175308494216717
+      q_y_mm: 0.2274852366457863
+      alpha_deg: 0.4821658904244352
+    mean_nis_after: 2.5939199984477415
     cost_before: 34.85448450094849
-    cost_after: 14.591555513426679
-    evaluations: 150
-    seconds: 8.234546732999661
+    cost_after: 12.111131118887505
+    evaluations: 300
+    start: realistic reference
+    start_costs:
+      given: 34.85448450094849
+      ideal reference: 154.283243598722
+      realistic reference: 14.591542240714608
+    tuned_costs:
+      given: 14.591555513426679
+      realistic reference: 12.111131118887505
+    seconds: 16.89994895899872
     data_seconds: 30.0
   - estimator: ekf2
     integrator: rk4
@@ -777,37 +786,44 @@ noise:
     augment:
     - moment
     s_f:
-    - 1.0e-08
-    - 0.004028471116170814
-    - 0.2555351762354913
-    - 0.0029199563146897136
+    - 9.100218705637768e-10
+    - 0.003936641642895213
+    - 0.257455408363557
+    - 0.16996186957574455
     - 0.0
-    - 0.0001551834904096044
+    - 9.283508269461536e-05
     - 0.0
     - 0.0
     s_h:
-    - 6.865600810110893e-08
-    - 4.8758480124197046e-08
+    - 6.968369975883567e-08
+    - 4.864545831374436e-08
     moment_map:
-    - -0.0003742911892795028
-    - -0.012784644334229397
-    - -0.011908937852445822
+    - -0.0002093388651772721
+    - -0.015763259691383265
+    - -0.022092353726656643
     moment_map_range:
-    - -0.1805930864265914
+    - -0.19011255302610194
     - 0.4639154949531201
     rms_before:
-      q_x_mm: 0.42223845818846834
-      q_y_mm: 0.21479441460289855
-      alpha_deg: 0.3775260360554191
+      q_x_mm: 0.2526780049437327
+      q_y_mm: 0.19314579882534985
+      alpha_deg: 0.22305056523902805
     rms_after:
-      q_x_mm: 0.25001249922952423
-      q_y_mm: 0.19225310017157435
-      alpha_deg: 0.22625433773952627
-    mean_nis_after: 1.5293371095871433
-    cost_before: 9.06120272625482
-    cost_after: 5.337006378450008
+      q_x_mm: 0.25088013034064494
+      q_y_mm: 0.1928451774418048
+      alpha_deg: 0.21966788847243582
+    mean_nis_after: 1.5236937171968266
+    cost_before: 5.377613541489354
+    cost_after: 5.336124315856129
     evaluations: 150
-    seconds: 14.923345746999985
+    start: given
+    start_costs:
+      given: 5.377613541489354
+      ideal reference: 1000000000000.0
+      realistic reference: 5.35286071172464
+    tuned_costs:
+      given: 5.336124315856129
+    seconds: 16.213089074997697
     data_seconds: 30.0
     moment_map_fit:
       method: least squares of a degree-2 polynomial in alpha to the tuned EKF2+moment
@@ -816,15 +832,15 @@ noise:
         it
       degree: 2
       coefficients:
-      - -0.0003742911892795028
-      - -0.012784644334229397
-      - -0.011908937852445822
+      - -0.0002093388651772721
+      - -0.015763259691383265
+      - -0.022092353726656643
       alpha_range_rad:
-      - -0.1805930864265914
+      - -0.19011255302610194
       - 0.4639154949531201
       cost_without_with:
-      - 9.099039666238168
-      - 5.337006378450008
+      - 5.342615788400025
+      - 5.336124315856129
       kept: true
   - estimator: ekf3
     integrator: sdirk
@@ -851,7 +867,14 @@ noise:
     cost_before: 43.30974538952033
     cost_after: 6.852977798914757
     evaluations: 150
-    seconds: 39.46778800100037
+    start: given
+    start_costs:
+      given: 43.30974538952033
+      ideal reference: 81.26324065263107
+      realistic reference: 6.853126350133949
+    tuned_costs:
+      given: 6.852977798914757
+    seconds: 41.49983806399905
     data_seconds: 30.0
 statics:
   method: 'medians of the camera''s alpha in 100 V bins of the actuation Delta v per
@@ -1076,13 +1099,13 @@ prediction:
     alpha_deg: 0.14607891697609995
   rms:
     ekf2/rk4/1000 Hz:
-      q_x_mm: 0.7224398490234826
-      q_y_mm: 0.24737552611571517
-      alpha_deg: 0.4039957439063835
+      q_x_mm: 0.5940716220717785
+      q_y_mm: 0.22953497075901352
+      alpha_deg: 0.5038084912679606
     ekf2+moment/rk4/1000 Hz:
-      q_x_mm: 0.3841733486576989
-      q_y_mm: 0.1946741493756508
-      alpha_deg: 0.26931408305334115
+      q_x_mm: 0.38473854998897117
+      q_y_mm: 0.19525888551385562
+      alpha_deg: 0.2638049112712817
     ekf3/sdirk/1000 Hz:
       q_x_mm: 0.41632302172584007
       q_y_mm: 0.21835352050136755
