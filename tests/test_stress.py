@@ -29,13 +29,22 @@ def test_quick_stress_suite_holds_every_invariant():
         # EKF2's stiff mode (about -1470 1/s) puts 100 Hz (h = 10 ms) beyond RK4's stability limit
         # (h |lambda| < 2.8): the filter cannot converge there and must say so by resetting. SDIRK can.
         # With S_h 100x too small EKF2 over-trusts the lengths; on the realistic rig (bags/, with its reduced-model
-        # mismatch) it then diverged and reset at the tuning's earlier NIS weight, which the invariants allow.
+        # mismatch) it then diverges and resets, which the invariants allow. With S_f 100x too large it leans on
+        # the lengths alone, which resolve q_x poorly: off by degrees and millimetres without a reset, but its P
+        # says so (below).
         if cfg == "ekf2/rk4":
-            assert "rate 100 Hz" in unconverged and unconverged <= {"rate 100 Hz", "S_h x0.01"}, unconverged
+            assert "rate 100 Hz" in unconverged and unconverged <= {"rate 100 Hz", "S_h x0.01", "S_f x100"}, unconverged
         else:
             assert unconverged == set(), unconverged
+    ekf2_runs = [r for r in res["runs"] if r["estimator"] == "ekf2"]
+    assert all(r.get("augment") == ["moment"] for r in ekf2_runs)  # the calibration's EKF2, as the nodes run it
+    noisy = next(r for r in ekf2_runs if r["scenario"] == "S_f x100")
+    if not noisy["converged"]:
+        assert noisy["resets"] == 0 and noisy["honest_uncertainty"] and noisy["ok"]
+        assert max(noisy["error_over_sigma_last_s"].values()) <= 3.0
     slow = next(r for r in res["runs"] if r["scenario"] == "rate 100 Hz" and r["integrator"] == "rk4")
     assert slow["resets"] > 10 and slow["reset_within_bound"]
+    assert not slow["honest_uncertainty"]  # the criterion can fail: at 100 Hz EKF2's error is beyond its P
     assert all(r["nonfinite_outputs"] == 0 and r["non_spd_steps"] == 0 for r in res["runs"])
     stale = next(r for r in res["runs"] if r["scenario"] == "stamp +0.5 s")
     assert stale["resets"] == 1 and stale["reacquire_s"] < 1.0  # the stale gap restarts the filter, it re-acquires

@@ -20,6 +20,10 @@ eigenvalue and the largest condition number of P's correlation matrix (see :func
 the resets, and the invariants: no non-finite state or P ever returned
 (what the node would publish), P symmetric positive definite at every accepted step, and a run
 that does not converge has reported a divergence (a reset) within ``RESET_BOUND_S`` of the fault.
+A mis-set filter (noise, rate) that neither converges nor resets passes only if its own P says it
+does not know: its error over the last second within ``HONEST_SIGMAS`` standard deviations. With
+100x S_f the realistic reference's EKF2 + moment is 3.2 deg and 6.1 mm off (the lengths alone resolve
+q_x poorly) without a reset (stop 30; docs/design-notes.md sec. 14).
 """
 
 from __future__ import annotations
@@ -47,6 +51,9 @@ CONVERGED_ALPHA_DEG = 3.0
 CONVERGED_QX_MM = 3.0
 REACQUIRED = (0.25, 0.25)  # [deg, mm] error above the nominal run's that counts as re-acquired
 RESET_BOUND_S = 2.0  # a run that does not converge must have reset within this long after the fault
+#: a mis-set filter (noise, rate) that neither converges nor resets must at least say it does not know: its
+#: error over the last second within this many of its own standard deviations (RMS of error / sigma), per DoF
+HONEST_SIGMAS = 3.0
 FAULT_AT_S = 3.0  # faults start here (the filter has settled)
 
 
@@ -133,9 +140,11 @@ def _perturbed_stream(s: Stream, sc: Scenario) -> tuple[Stream, int]:
 
 
 def _config(base: EkfConfig, sc: Scenario) -> EkfConfig:
-    if sc.kind == "s_f":
-        key = "s_f2" if base.estimator == "ekf2" else "s_f3"
-        return replace(base, **{key: tuple(x * sc.value for x in base.s_f)})
+    if sc.kind == "s_f":  # every term, an augmented EKF2's optional states' too (inactive ones have none)
+        scaled = lambda terms: tuple(x * sc.value for x in terms)  # noqa: E731
+        if base.estimator == "ekf2":
+            return replace(base, s_f2=scaled(base.s_f2), s_d=scaled(base.s_d), s_b=scaled(base.s_b))
+        return replace(base, s_f3=scaled(base.s_f3))
     if sc.kind == "s_h":
         return replace(base, s_h=tuple(x * sc.value for x in base.s_h))
     if sc.kind == "rate":
@@ -197,6 +206,8 @@ def run_scenario(params: TPlatformParams, cfg: EkfConfig, stream: Stream, sc: Sc
     nonfinite = 0
     Ps = np.zeros((n, cfg.n, cfg.n))
     reset_steps: list[int] = []
+    sigma = np.full((n, 2), np.nan)  # the filter's own standard deviation of q_x and alpha
+    i_alpha = 1 if cfg.estimator == "ekf2" else 2
     t0 = time.perf_counter()
     for k in range(n):
         resets_before = ekf.resets
@@ -220,8 +231,9 @@ def run_scenario(params: TPlatformParams, cfg: EkfConfig, stream: Stream, sc: Sc
         accepted[k] = True
         Ps[k] = P
         poses[k] = ekf.pose(x)
+        sigma[k] = np.sqrt(np.abs([P[0, 0], P[i_alpha, i_alpha]]))
     wall = time.perf_counter() - t0
-    min_eig, cond, non_spd = p_health(Ps[accepted])
+    min_eig, cond, non_spd = p_health(Ps[accepted], cfg.active())
     # errors against the ground truth at the accepted measurement times
     t_true = s.t if s.t_true is None else s.t_true
     tq = np.column_stack([np.interp(t_true, truth_t, truth_q[:, j]) for j in range(3)])
@@ -247,26 +259,33 @@ def run_scenario(params: TPlatformParams, cfg: EkfConfig, stream: Stream, sc: Sc
     if k_fault < n:  # a fault: the divergence it causes must be reported (a reset) within RESET_BOUND_S
         fault_t = s.t[k_fault]
         reset_in_bound = any(0 <= (s.t[r] - fault_t) / 1e9 <= RESET_BOUND_S for r in reset_steps)
-    else:  # a setting (noise, rate): a filter that does not converge must at least say so by resetting
+    else:  # a setting (noise, rate): a filter that does not converge must say so, by resetting or by its P
         reset_in_bound = bool(reset_steps)
+    z_last = np.sqrt(np.nanmean((err[last][:, [0, 2]] / sigma[last]) ** 2, axis=0)) if last.any() else [math.inf] * 2
+    honest = k_fault >= n and bool(np.all(np.asarray(z_last) <= HONEST_SIGMAS))
     return {
-        "estimator": cfg.estimator, "integrator": cfg.integrator, "rate_hz": cfg.rate_hz, "scenario": sc.name,
+        "estimator": cfg.estimator, **({"augment": list(cfg.augment)} if cfg.augment else {}),
+        "integrator": cfg.integrator, "rate_hz": cfg.rate_hz, "scenario": sc.name,
         "converged": converged, "final_rms_error": {"alpha_deg": alpha_last, "q_x_mm": qx_last},
         "reacquire_s": reacquire, "resets": ekf.resets, "rejected_out_of_order": ekf.rejected_order,
         "min_eig_p_correlation": min_eig, "max_cond_p_correlation": cond,
         "nonfinite_outputs": nonfinite, "non_spd_steps": non_spd, "accepted_steps": int(accepted.sum()),
         "reset_within_bound": reset_in_bound,
-        "ok": nonfinite == 0 and non_spd == 0 and (converged or reset_in_bound),
+        "error_over_sigma_last_s": {"q_x": float(z_last[0]), "alpha": float(z_last[1])}, "honest_uncertainty": honest,
+        "ok": nonfinite == 0 and non_spd == 0 and (converged or reset_in_bound or honest),
         "seconds": wall, "_abs_error": (t_true[accepted], np.abs(err[accepted])),
     }  # fmt: skip
 
 
 def stress_estimators(data: BagData, calib: Calibration, nominal: TPlatformParams, *, quick: bool = False,
                       clamp_data: BagData | None = None, progress: Callable[[str], None] | None = None,
-                      configs: tuple[tuple[str, str], ...] | None = None) -> dict[str, Any]:  # fmt: skip
+                      configs: tuple[tuple[str, str], ...] | None = None,
+                      augment: tuple[str, ...] | str | None = None) -> dict[str, Any]:  # fmt: skip
     """The whole sweep; ``clamp_data``: a bag with one DEA at the clamp (the ``clamp`` scenario).
 
     ``configs``: (estimator, integrator) pairs to run (default: all, or EKF2/rk4 and EKF3/sdirk if ``quick``).
+    EKF2 runs with the calibration's optional states (:meth:`Calibration.states_for`), as the nodes do;
+    ``augment``: these instead (``none``: plain EKF2).
     """
     params = calib.apply_to(nominal)
     stream = measurements(data, calib, nominal)
@@ -274,7 +293,8 @@ def stress_estimators(data: BagData, calib: Calibration, nominal: TPlatformParam
         configs = CONFIGS_QUICK if quick else CONFIGS_FULL
     runs = []
     for est, integ in configs:
-        base = calib.config_with_noise(EkfConfig(estimator=est, integrator=integ))
+        base = calib.config_with_noise(EkfConfig(estimator=est, integrator=integ,
+                                                 augment=calib.states_for(est, augment if est == "ekf2" else ())))  # fmt: skip
         reference = None
         for sc in SCENARIOS:  # nominal first: the others' re-acquisition is measured against it
             r = run_scenario(params, base, stream, sc, data.truth_stamp, data.truth["q"], reference)
@@ -315,7 +335,8 @@ def format_table(res: dict[str, Any]) -> str:
              f"{'min eig R':>10s} {'max cond R':>10s} {'NaN':>4s} {'!SPD':>4s}  result"]  # fmt: skip
     for r in res["runs"]:
         re = "-" if r["reacquire_s"] is None else f"{r['reacquire_s']:.2f}"
-        lines.append(f"{r['estimator'] + '/' + r['integrator']:14s} {r['scenario']:26s} "
+        label = "+".join((r["estimator"], *r.get("augment", ()))) + "/" + r["integrator"]
+        lines.append(f"{label:14s} {r['scenario']:26s} "
                      f"{'yes' if r['converged'] else 'no':>4s} {re:>7s} {r['resets']:6d} "
                      f"{r['min_eig_p_correlation']:10.2e} {r['max_cond_p_correlation']:10.2e} {r['nonfinite_outputs']:4d} "
                      f"{r['non_spd_steps']:4d}  {'ok' if r['ok'] else 'FAILED'}")  # fmt: skip

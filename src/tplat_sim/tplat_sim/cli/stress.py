@@ -60,6 +60,7 @@ def cmd_stress_estimators(args: argparse.Namespace) -> int:
         clamp_data=clamp,
         progress=log,
         configs=tuple(args.config) if args.config else None,
+        augment=args.augment,
     )
     res["seconds"] = time.perf_counter() - t0
     if args.json:
@@ -98,6 +99,8 @@ def register(sub: Any, groups: dict[str, Any]) -> None:
     se = st_sub.add_parser("estimators", help="EKF2/EKF3 per integrator under bad starts, noise, rates, input faults")
     se.add_argument("--quick", action="store_true", help="EKF2 rk4 and EKF3 sdirk on the first 8 s (about a minute)")
     se.add_argument("--bag", default="bags/steps", help="simulator bag with ground truth (default bags/steps)")
+    se.add_argument("--augment", metavar="STATES",
+                    help="EKF2's optional states (none: plain EKF2; default: the calibration's choice, as the nodes run)")  # fmt: skip
     se.add_argument("--calib", help="calibration YAML (default: the committed reference-robot calibration)")
     se.add_argument(
         "--config",
