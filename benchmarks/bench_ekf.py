@@ -6,7 +6,8 @@ microseconds per update and the real-time factor (compute s / data s) of the
 kernel alone (``ekf.run``, the prediction and update of every step) for EKF2 RK4, EKF2+moment
 RK4 (the realistic reference calibration's EKF2, ``noise.ekf2_states``) and EKF3 SDIRK at 1 kHz. Also the whole ``PoseEstimator.run`` (interpolation, start
 state, pose of the state), the RLS + length map stage, and the chain RLS + EKF2.
-Also the readable numpy reference EKF on a few steps, for scale. Targets of
+Also the readable numpy reference EKF on a few steps, for scale, and the augmented EKF2's
+covariance transition: the loop version against the generated straight-line one. Targets of
 the issue: EKF2 RK4 at 1 kHz <= 0.001, RLS + length map + EKF2 <= 0.0033,
 EKF3 at 1 kHz <= 0.01. Best of ``repeats``.
 """
@@ -28,6 +29,49 @@ from tplat_sensing.estimators.ekf_reference import ReferenceEkf
 from tplat_sensing.estimators.pose import EkfConfig, PoseEstimator, interpolate_inputs
 from tplat_sensing.params import load_params
 from tplat_sensing.replay import load_bag, run_actuator_stage
+
+
+def covariance_side_by_side(repeats: int, calls: int = 200_000) -> dict[str, float]:
+    """us per call of the augmented EKF2's covariance transition: the loop version (``ekf._rk4_covariance``,
+    m = 4) against the generated ``augmented_rk4_covariance``, and plain EKF2's generated 4 x 4, in one run."""
+    import numba
+
+    from tplat_sensing.models.kernels import kernels
+
+    rng = np.random.default_rng(0)
+    A = np.zeros((8, 8))
+    A[0, 2] = A[1, 3] = 1.0
+    A[2:4, :6] = rng.normal(size=(2, 6)) * 0.1
+    m = rng.normal(size=(8, 10))
+    P, Sf, scratch = m @ m.T * 1e-8, np.full(8, 1e-9), np.empty((7, 8, 8))
+    loop_cov, gen8, gen4 = ekf._rk4_covariance, kernels.augmented_rk4_covariance, kernels.second_order_rk4_covariance
+
+    @numba.njit
+    def loop(n, A, P0, Sf, scratch):  # P reset each call: the same input every time
+        P = P0.copy()
+        for _ in range(n):
+            P[:] = P0
+            loop_cov(A, P, Sf, 1e-3, scratch, 4)
+
+    @numba.njit
+    def generated(n, A, P0, Sf):
+        P = P0.copy()
+        for _ in range(n):
+            P[:] = P0
+            gen8(A, P, Sf, 1e-3)
+
+    @numba.njit
+    def generated_4x4(n, A, P0, Sf):
+        P = P0.copy()
+        for _ in range(n):
+            P[:] = P0
+            gen4(A, P, Sf, 1e-3)
+
+    cases = {"loop": (loop, (A, P, Sf, scratch)), "generated": (generated, (A, P, Sf)),
+             "generated_4x4": (generated_4x4, (A[:4, :4].copy(), P[:4, :4].copy(), Sf[:4].copy()))}  # fmt: skip
+    for f, a in cases.values():
+        f(10, *a)
+    return {k: best_of(lambda f=f, a=a: f(calls, *a), repeats) / calls * 1e6 for k, (f, a) in cases.items()}
 
 
 def main() -> None:
@@ -81,6 +125,11 @@ def main() -> None:
         print(f"{cfg.label} {integ} @ 1 kHz: kernel {row['kernel_us_per_update']:.3f} us/update, RTF {row['kernel_rtf']:.5f}; "
               f"PoseEstimator.run RTF {row['pose_estimator_rtf']:.5f}"
               + (f"; numpy reference {ref_us:.0f} us/update" if m else ""))  # fmt: skip
+    res["augmented_covariance_us"] = cov = covariance_side_by_side(args.repeats)
+    print(
+        f"augmented EKF2's RK4 covariance (8 x 8): loop {cov['loop']:.3f} us, generated {cov['generated']:.3f} us "
+        f"({cov['loop'] / cov['generated']:.2f}x); plain EKF2's generated 4 x 4 {cov['generated_4x4']:.3f} us"
+    )
     chain = res["rls_length_map_rtf"] + res["ekf2_rk4_1khz"]["kernel_rtf"]
     res["chain_rls_ekf2_rtf"] = chain
     print(f"chain RLS + length map + EKF2 RK4 kernel: RTF {chain:.5f}")

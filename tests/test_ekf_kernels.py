@@ -29,7 +29,7 @@ def random_states(n: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 def random_covariance(n: int) -> np.ndarray:
-    scale = np.array([1e-5, 1e-3, 1e-3, 0.1, 1e-5, 1e-3][:n])
+    scale = np.array([1e-5, 1e-3, 1e-3, 0.1, 1e-5, 1e-3, 1e-5, 1e-5][:n])  # 8: EKF2's, then d_x, d_alpha, b_1, b_2
     m = RNG.normal(size=(n, n + 2))
     return (m @ m.T) * np.outer(scale, scale)
 
@@ -87,6 +87,34 @@ def test_generated_rk4_covariance_equals_the_loop_version():
         kernels.second_order_rk4_covariance(A_poisoned, P_gen, Sf, h)
         d = np.sqrt(np.outer(np.diag(P_loop), np.diag(P_loop)))
         assert np.max(np.abs(P_gen - P_loop) / d) < 1e-13
+        np.testing.assert_array_equal(P_gen, P_gen.T)
+
+
+def test_generated_augmented_rk4_covariance_equals_the_loop_version():
+    """augmented_rk4_covariance (EKF2 + [d_x, d_alpha, b_1, b_2]) reads only A's rows 2-3, columns 0-5, and
+    equals _rk4_covariance over A's four nonzero rows to rounding; with the moment state alone (d_x and the
+    biases inactive: their rows and columns of P zero) they stay zero."""
+    for k in range(20):
+        A = np.zeros((8, 8))
+        A[0, 2] = A[1, 3] = 1.0
+        A[2:4, :6] = RNG.normal(size=(2, 6)) * [[3e3, 40.0, 5.0, 0.3, 1e3, 30.0], [2e5, 1.4e3, 300.0, 20.0, 1e4, 3e3]]
+        P, Sf = random_covariance(8), 10.0 ** RNG.uniform(-9, -1, 8)
+        if k % 2:  # the moment filter: only [q_x, alpha, q_x_dot, alpha_dot, d_alpha] estimated
+            off = [4, 6, 7]
+            P[off, :] = P[:, off] = 0.0
+            Sf[off] = 0.0
+        h = RNG.choice([1e-3, 5e-4, 2e-3])
+        P_loop = P.copy()
+        ekf._rk4_covariance(A, P_loop, Sf, h, np.empty((7, 8, 8)), 4)
+        A_poisoned = A.copy()
+        A_poisoned[:2] = A_poisoned[4:] = np.nan  # the generated transition knows them: [0, I, 0] and zero
+        A_poisoned[2:4, 6:] = np.nan  # the biases do not enter (4.26)
+        P_gen = P.copy()
+        kernels.augmented_rk4_covariance(A_poisoned, P_gen, Sf, h)
+        d = np.sqrt(np.outer(np.diag(P_loop), np.diag(P_loop)))
+        on = np.diag(P_loop) > 0
+        assert np.max(np.abs(P_gen - P_loop)[np.ix_(on, on)] / d[np.ix_(on, on)]) < 1e-13
+        np.testing.assert_array_equal(P_gen[~on], 0.0)
         np.testing.assert_array_equal(P_gen, P_gen.T)
 
 

@@ -100,6 +100,7 @@ _full_h = kernels.full_lengths
 _full_C = kernels.full_length_jacobian
 _red_hC = kernels.reduced_lengths_jacobian
 _red_rk4_cov = kernels.second_order_rk4_covariance
+_aug_rk4_cov = kernels.augmented_rk4_covariance
 
 # Dormand-Prince 5(4) tableau
 _DP_C = np.array([0.0, 1 / 5, 3 / 10, 4 / 5, 8 / 9, 1.0, 1.0])
@@ -336,23 +337,21 @@ def _reduced_rk4_stages(x: F64, u: F64, w: F64, p: F64, h: float, k1: F64, k2: F
     d_alpha + g(alpha) at that stage's alpha, d_alpha = x[5].
     """
     mapped = p.shape[0] > N_PARAMS
-    for i in range(4):
-        xs[i] = x[i] + h * 0.5 * k1[i]
-    if mapped:
-        w[2] = x[5] + moment_map(p, xs[1])[0]
-    _red_f(xs, u, w, p, k2)
-    for i in range(4):
-        xs[i] = x[i] + h * 0.5 * k2[i]
-    if mapped:
-        w[2] = x[5] + moment_map(p, xs[1])[0]
-    _red_f(xs, u, w, p, k3)
-    for i in range(4):
-        xs[i] = x[i] + h * k3[i]
-    if mapped:
-        w[2] = x[5] + moment_map(p, xs[1])[0]
-    _red_f(xs, u, w, p, k4)
+    _rk4_stage(x, k1, h * 0.5, u, w, p, mapped, xs, k2)
+    _rk4_stage(x, k2, h * 0.5, u, w, p, mapped, xs, k3)
+    _rk4_stage(x, k3, h, u, w, p, mapped, xs, k4)
     for i in range(4):
         x[i] += h / 6.0 * (k1[i] + 2 * k2[i] + 2 * k3[i] + k4[i])
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _rk4_stage(x: F64, k: F64, c: float, u: F64, w: F64, p: F64, mapped: bool, xs: F64, out: F64) -> None:
+    """out = f(x[:4] + c k) of (4.26); with a moment map, that stage's moment d_alpha + g(alpha)."""
+    for i in range(4):
+        xs[i] = x[i] + c * k[i]
+    if mapped:
+        w[2] = x[5] + moment_map(p, xs[1])[0]
+    _red_f(xs, u, w, p, out)
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -373,14 +372,15 @@ def _predict_reduced_rk4(x: F64, P: F64, u: F64, p: F64, Sf: F64, h: float, f: F
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _predict_augmented_rk4(x: F64, P: F64, u: F64, p: F64, Sf: F64, h: float, f: F64, A: F64, kx: F64, kP: F64,
+def _predict_augmented_rk4(x: F64, P: F64, u: F64, p: F64, Sf: F64, h: float, f: F64, A: F64, kx: F64,
                            xs: F64) -> None:  # fmt: skip
     """The augmented EKF2's RK4 prediction (:data:`EKF2_AUGMENTED`), the ``rk4`` branch of :func:`predict` written out.
 
     The same arithmetic as that branch with :func:`_augmented_fA` and :func:`_f`, without their
     allocations: the generated (4.26) kernels read and write the first four entries of the
-    8-state buffers, d and b are constant over the step (their rows of A are zero, so the
-    covariance transition skips them: :func:`_rk4_covariance` with m = 4).
+    8-state buffers, d and b are constant over the step (their rows of A are zero). P by the
+    generated straight-line transition for that structure (``augmented_rk4_covariance``: A's rows
+    2-3, columns 0-5), which agrees with :func:`_rk4_covariance` (m = 4) to rounding.
     """
     k1, k2, k3, fe, w = kx[0], kx[1], kx[2], kx[4], kx[5]  # kx rows 4-6: free in RK4 (RK45 has 7 stages)
     g, dg = moment_map(p, x[1])
@@ -398,7 +398,7 @@ def _predict_augmented_rk4(x: F64, P: F64, u: F64, p: F64, Sf: F64, h: float, f:
     for i in range(4):  # the map's slope: df/dalpha += df/dd_alpha g'(alpha)
         A[i, 1] += A[i, 5] * dg
     _reduced_rk4_stages(x, u, w, p, h, k1, k2, k3, f, xs)
-    _rk4_covariance(A, P, Sf, h, kP, 4)
+    _aug_rk4_cov(A, P, Sf, h)
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -410,7 +410,7 @@ def predict(
         _predict_reduced_rk4(x, P, u, p, Sf, h, ws.f, ws.A, ws.kx, ws.x_stage, ws.w)
         return 1
     if model == EKF2_AUGMENTED and integ == 1:
-        _predict_augmented_rk4(x, P, u, p, Sf, h, ws.f, ws.A, ws.kx, ws.kP, ws.x_stage)
+        _predict_augmented_rk4(x, P, u, p, Sf, h, ws.f, ws.A, ws.kx, ws.x_stage)
         return 1
     n = x.shape[0]
     f, A, kx, kP, xs, Ps, x5, w = ws.f, ws.A, ws.kx, ws.kP, ws.x_stage, ws.P_stage, ws.x5, ws.w

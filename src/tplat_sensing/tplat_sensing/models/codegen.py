@@ -171,7 +171,7 @@ class _Emitter:
         self.chunks.append("\n".join(lines) + "\n")
 
 
-def rk4_covariance_function(n: int = 4) -> str:
+def rk4_covariance_function(n: int = 4, forcing: int = 0, passive: int = 0) -> str:
     """Source of ``second_order_rk4_covariance(A, P, Sf, h)``: P <- Phi P Phi^T + Q_d in place.
 
     The same transition as ``ekf._rk4_covariance`` (RK4 on the variational equation of (5.6a),
@@ -179,17 +179,24 @@ def rk4_covariance_function(n: int = 4) -> str:
     only A's lower n/2 rows are read. Phi P Phi^T + h/6 (S_f + 4 Phi(h/2) S_f Phi(h/2)^T
     + Phi S_f Phi^T) is regrouped as Phi (P + h/6 S_f) Phi^T + 2h/3 Phi(h/2) S_f Phi(h/2)^T
     + h/6 S_f, and printed as straight-line scalar code (S_f diagonal, P symmetric).
+
+    ``forcing``, ``passive``: random-walk states appended to x (the augmented EKF2), constant over the
+    step, so their rows of A are zero: ``forcing`` of them enter r_ddot (A_lo has n + forcing columns:
+    the external force d of (4.26)), ``passive`` ones do not (the length biases b of (5.9)). Then the
+    function is ``augmented_rk4_covariance``.
     """
     m = n // 2
     h = sp.Symbol("h", real=True)
-    A = sp.zeros(n, n)
+    n_all = n + forcing + passive
+    A = sp.zeros(n_all, n_all)
     lower = []
     for i in range(m):
         A[i, m + i] = 1
     for i in range(m, n):
-        for j in range(n):
+        for j in range(n + forcing):
             A[i, j] = sp.Symbol(f"a{i}{j}", real=True)
             lower.append((A[i, j], f"A[{i}, {j}]"))
+    n = n_all
     P = sp.zeros(n, n)
     upper = [(i, j) for i in range(n) for j in range(i, n)]
     for i, j in upper:
@@ -205,9 +212,16 @@ def rk4_covariance_function(n: int = 4) -> str:
     new = phi * (P + h / 6 * sf) * phi.T + 2 * h / 3 * phi_half * sf * phi_half.T + h / 6 * sf
     repl, reduced = sp.cse([new[i, j] for i, j in upper], symbols=sp.numbered_symbols("c"), order="none")
     printer = PythonCodePrinter({"standard": "python3"})
-    doc = (f"P <- Phi P Phi^T + Q_d, the RK4 covariance transition of (5.6b) for {n} states with "
-           "A = [[0, I], [A_lo]]; in place.")  # fmt: skip
-    lines = ["def second_order_rk4_covariance(A, P, Sf, h):", f'    """{doc}"""']
+    if forcing or passive:
+        name = "augmented_rk4_covariance"
+        doc = (f"P <- Phi P Phi^T + Q_d, the RK4 covariance transition of (5.6b) for {n} states: [r, r_dot] "
+               f"with A = [[0, I, 0], [A_lo]] and {forcing + passive} random walks (A's rows zero), the first "
+               f"{forcing} of them in A_lo; in place.")  # fmt: skip
+    else:
+        name = "second_order_rk4_covariance"
+        doc = (f"P <- Phi P Phi^T + Q_d, the RK4 covariance transition of (5.6b) for {n} states with "
+               "A = [[0, I], [A_lo]]; in place.")  # fmt: skip
+    lines = [f"def {name}(A, P, Sf, h):", f'    """{doc}"""']
     lines += [f"    {sym} = {ref}" for sym, ref in lower]
     lines += [f"    p{i}{j} = P[{i}, {j}]" for i, j in upper]
     lines += [f"    s{i} = Sf[{i}]" for i in range(n)]
@@ -263,6 +277,7 @@ def generate() -> str:
         [("out", m.lengths_r), ("jac_out", m.lengths_r.jacobian(m.r))],
     )
     em.chunks.append(rk4_covariance_function(4))
+    em.chunks.append(rk4_covariance_function(4, forcing=2, passive=2))  # EKF2 + [d_x, d_alpha, b_1, b_2]
     body = "\n\n".join(em.chunks)
     digest = hashlib.sha256(body.encode()).hexdigest()[:16]
     header = (
