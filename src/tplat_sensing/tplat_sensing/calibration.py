@@ -727,9 +727,9 @@ def choose_ekf2_states(noise: Sequence[NoiseEntry]) -> tuple[tuple[str, ...], di
       q_x 0.38 -> 0.74 mm, alpha 0.42 -> 0.26 deg), and there the cost alone chose plain EKF2, whose
       loop then tracked steps at 0.44 deg against the moment filter's 0.15 (design notes sec. 14);
     - across robots the moment state lowered the p90 of alpha and of q_x on every scene and the resets
-      from 30 to 9 (sec. 12), and it keeps P consistent where plain EKF2's NEES is 16x its bound.
-    Where it has nothing to take up (the ideal reference) it loses in both (cost 2.3x, alpha 0.18 against
-    0.17 deg), and plain EKF2 is kept.
+      from 30 to 9 (sec. 12), and it keeps P consistent where plain EKF2's NEES is 3-16x its bound.
+    Where it has nothing to take up (the ideal reference) it loses in both (cost 2.1x, alpha 0.193 against
+    0.170 deg), and plain EKF2 is kept.
     Returns the states and the costs compared (label -> cost).
     """
     ekf2 = [e for e in noise if e.estimator == "ekf2" and math.isfinite(e.info.get("cost_after", math.nan))]

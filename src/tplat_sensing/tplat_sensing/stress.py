@@ -12,8 +12,8 @@ on the actuator-level outputs of a simulated bag, once per scenario:
 * one DEA at the 3 kV clamp for the whole run (a simulated scene, ``clamp``).
 
 Per run: whether it converged (RMS error against the ground truth over the last second: alpha
-within 3 deg and q_x within 3 mm; the tuned filter has 0.15 deg and 0.07 mm, a filter with 100x
-the tuned S_f 1.5 deg and 2.8 mm, a diverged one is tens of degrees off; and no reset in the last 2 s), the time to
+within 3 deg and q_x within 3 mm; on bags/steps the reference's default EKF2 has 0.13 deg and 0.13 mm, a
+diverged filter is tens of degrees off; and no reset in the last 2 s), the time to
 re-acquire after the fault (from then on the error within 0.25 deg / 0.25 mm of the nominal
 run's at the same time), the smallest
 eigenvalue and the largest condition number of P's correlation matrix (see :func:`p_health`),
