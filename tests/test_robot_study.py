@@ -10,7 +10,7 @@ import sys
 
 import pytest
 
-from tplat_sim.analysis.robot_study import study_robots, summarise, write_outputs
+from tplat_sim.analysis.robot_study import ESTIMATORS, study_robots, summarise, write_outputs
 
 TPLAT = [sys.executable, "-m", "tplat_sim.cli"]
 
@@ -23,7 +23,8 @@ def _strip(rows):
 def test_the_study_does_not_depend_on_the_number_of_workers(tmp_path):
     """Two ideal-rig robots (plant seeds 2, 3), 6 s of steps, on 1 and on 2 Dask workers: the same rows."""
     kw = {"first_seed": 2, "fidelity": "ideal", "scenes": ("steps",), "duration": 6.0, "max_evals": 3,
-          "configs": "ekf2:rk4:1000", "all_draws": True}  # fmt: skip
+          "configs": "ekf2:rk4:1000,ekf2+moment:rk4:1000", "all_draws": True,
+          "estimators": (*ESTIMATORS, ("ekf2+moment", "rk4"))}  # fmt: skip
     one = study_robots(2, workers=1, **kw)
     two = study_robots(2, workers=2, **kw)
     assert [r["plant_seed"] for r in two["rows"]] == [2, 3]
@@ -32,8 +33,14 @@ def test_the_study_does_not_depend_on_the_number_of_workers(tmp_path):
     # fit, refused for v_2 < 0 without the offsets' prior, is within the tolerances now)
     r2, r3 = two["rows"]
     assert not r2["accepted"] and r3["accepted"] and r3["calibrated"]
-    assert set(r3) >= {"steps/ekf2", "steps/ekf3", "steps/model"} and not r3["steps/ekf2"]["diverged"]
+    assert set(r3) >= {"steps/ekf2", "steps/ekf2+none", "steps/ekf2+moment", "steps/ekf3", "steps/model"}
+    assert not r3["steps/ekf2"]["diverged"]
+    # the ekf2 column is the EKF2 this robot's calibration chose, as the nodes and tplat replay run it
+    chosen = "+".join(r3["ekf2_states"]) or "none"
+    assert r3["steps/ekf2"] == r3[f"steps/ekf2+{chosen}"]
+    assert r3["predicted"]["ekf2"] == r3["predicted"][f"ekf2+{chosen}"]
     sm = two["summary"]
+    assert sm["ekf2_states"] == {chosen: 1}
     assert sm["accepted"] == 1 and sm["calibrated"] == 1 and sm["table"]["steps/ekf2"]["alpha_deg"]["n"] == 1
     out = write_outputs(two, tmp_path / "study")
     header = (tmp_path / "study" / "rows.csv").read_text().splitlines()[0]

@@ -6,10 +6,12 @@ For each robot (plant seeds ``first_seed``, ``first_seed + 1``, ...), one task:
    (:func:`tplat_sim.analysis.control_study.accepted`); on the realistic rig the assembly step
    already made every robot as built pass (docs/design-notes.md sec. 12);
 2. the calibration scene (``calibration_scene``, by default ``sine``; noise seed
-   ``seed + 100``) simulated and ``calibrate all`` run on it (EKF2 rk4 and EKF3 sdirk noise
-   tuned) -- a refusal is a row with its reason;
-3. every scene simulated (noise seed ``seed``) and replayed with EKF2 (rk4), EKF3 (sdirk) and
-   the open-loop model, all at 1 kHz, against the camera.
+   ``seed + 100``) simulated and ``calibrate all`` run on it (by default the configurations it tunes
+   for a user, :data:`tplat_sensing.calibration.DEFAULT_CONFIGS`, so it also chooses the EKF2's
+   optional states) -- a refusal is a row with its reason;
+3. every scene simulated (noise seed ``seed``) and replayed with the calibration's EKF2 (rk4; column
+   ``ekf2``, what the nodes and ``tplat replay`` run), plain EKF2 (``ekf2+none``), EKF3 (sdirk) and
+   the open-loop model, all at 1 kHz, against the camera. The issue's checks score the ``ekf2`` column.
 
 Tasks run on Dask distributed: a LocalCluster of ``workers`` single-threaded processes, or the
 scheduler at ``scheduler`` (``tcp://host:8786``). Every task is a pure function of its seeds,
@@ -28,11 +30,14 @@ from typing import Any
 
 import numpy as np
 
+from tplat_sensing.calibration import DEFAULT_CONFIGS
 from tplat_sensing.estimators.length_map import DEFAULT_FORM
 from tplat_sim.rig_config import DEFAULT_FIDELITY
 
 SCENES = ("sine", "modulated_sine", "steps", "stairs", "manual_pushing")
-ESTIMATORS = (("ekf2", "rk4"), ("ekf3", "sdirk"), ("model", "sdirk"))
+#: the columns: ``ekf2`` is the calibration's EKF2 (its ``noise.ekf2_states``, as the nodes and ``tplat replay``
+#: run it), ``ekf2+none`` plain EKF2, ``ekf2+STATES`` EKF2 with those optional states forced
+ESTIMATORS = (("ekf2", "rk4"), ("ekf2+none", "rk4"), ("ekf3", "sdirk"), ("model", "sdirk"))
 DOFS = ("q_x_mm", "q_y_mm", "alpha_deg")
 #: the scene each robot is calibrated on by default (``calibration`` is better on the ideal rig, worse in the
 #: median on the realistic one: docs/design-notes.md sec. 17)
@@ -43,7 +48,7 @@ TARGETS = {"voltage_scenes_p90": {"alpha_deg": 0.3, "q_x_mm": 0.25, "q_y_mm": 0.
 
 
 def robot_row(plant_seed: int, *, seed: int = 0, fidelity: Any = DEFAULT_FIDELITY, scenes: tuple[str, ...] = SCENES,
-              duration: float | None = None, max_evals: int = 150, configs: str = "ekf2:rk4:1000,ekf3:sdirk:1000",
+              duration: float | None = None, max_evals: int = 150, configs: str = DEFAULT_CONFIGS,
               estimators: tuple[tuple[str, str], ...] = ESTIMATORS, calibration_scene: str = CALIBRATION_SCENE,
               length_map_form: str = DEFAULT_FORM) -> dict[str, Any]:  # fmt: skip
     """One robot: acceptance, calibration on its own calibration bag, every scene replayed (a plain, picklable row)."""
@@ -82,19 +87,27 @@ def robot_row(plant_seed: int, *, seed: int = 0, fidelity: Any = DEFAULT_FIDELIT
             return row
         path = calib.save(Path(tmp) / "calibration.yaml")
         pred = calib.prediction
-        row["predicted"] = {}  # per estimator, its first tuned configuration's prediction
+        row["ekf2_states"] = list(calib.ekf2_states)
+        chosen = "+".join(("ekf2", *calib.ekf2_states))
+        tuned = {"+".join((e.estimator, *e.augment)) for e in calib.noise}  # the filters, as the columns name them
+        row["predicted"] = {}  # per column (ekf2: the calibration's EKF2), its first tuned configuration's prediction
         for e in calib.noise:
             if e.label in pred.get("rms", {}):
-                row["predicted"].setdefault(e.estimator, pred["rms"][e.label])
+                filt = "+".join((e.estimator, *e.augment))
+                for col in ("ekf2+none" if filt == "ekf2" else filt, *(("ekf2",) if filt == chosen else ())):
+                    row["predicted"].setdefault(col, pred["rms"][e.label])
         row["well_share"] = pred.get("well_share", {})
         for name in scenes:
             bag = Path(tmp) / name
             simulate_to_bag(scene_of(name), bag, seed=seed, plant_seed=plant_seed)
             data = load_bag(bag)
             for est, integ in estimators:
-                base, *augment = est.split("+")  # ekf2+moment: EKF2 with that optional state
+                base, *forced = est.split("+")  # ekf2+moment: EKF2 with that optional state; ekf2+none: plain
+                augment = tuple(a for a in forced if a != "none") if forced else None  # None: the calibration's
+                if augment is not None and "+".join((base, *augment)) not in tuned:
+                    continue  # a variant this calibration did not tune (not in ``configs``)
                 res, _track = replay_pose(bag, estimator=base, integrator=integ, calib=path, data=data,
-                                          augment=tuple(augment))  # fmt: skip
+                                          augment=augment)  # fmt: skip
                 row[f"{name}/{est}"] = {**{k: float(res["rms"][k]) for k in DOFS}, "resets": int(res["resets"]),
                                         "diverged": bool(res["diverged"])}  # fmt: skip
     row["wall_s"] = time.perf_counter() - t0
@@ -130,6 +143,9 @@ def summarise(rows: list[dict[str, Any]]) -> dict[str, Any]:
                                                                "reason": r.get("refused", "")}
                                                               for r in rows if not r.get("calibrated")],
                            "table": table}  # fmt: skip
+    # the EKF2 each calibration chose (its optional states; none: plain EKF2), counted over the robots
+    chosen = ["+".join(r["ekf2_states"]) or "none" for r in ok if "ekf2_states" in r]
+    out["ekf2_states"] = {c: chosen.count(c) for c in sorted(set(chosen))}
     out["resets"] = sum(r[k]["resets"] for r in ok for k in keys if not k.endswith("/model"))
     out["diverged"] = sum(r[k]["diverged"] for r in ok for k in keys if not k.endswith("/model"))
     out["not_accepted"] = {"calibrated": len(other),
@@ -170,7 +186,7 @@ def summarise(rows: list[dict[str, Any]]) -> dict[str, Any]:
 def study_robots(robots: int = 20, *, first_seed: int = 2, seed: int = 0, fidelity: Any = DEFAULT_FIDELITY,
                  scenes: tuple[str, ...] = SCENES, workers: int = 2, scheduler: str | None = None,
                  duration: float | None = None, max_evals: int = 150,
-                 configs: str = "ekf2:rk4:1000,ekf3:sdirk:1000", all_draws: bool = False,
+                 configs: str = DEFAULT_CONFIGS, all_draws: bool = False,
                  calibration_scene: str = CALIBRATION_SCENE, length_map_form: str = DEFAULT_FORM,
                  estimators: tuple[tuple[str, str], ...] = ESTIMATORS, progress: Any = None) -> dict[str, Any]:  # fmt: skip
     """``robots`` accepted robots from ``first_seed`` upwards (``all_draws``: the draws ``first_seed ..
@@ -245,12 +261,15 @@ def write_outputs(res: dict[str, Any], out_dir: str | Path) -> dict[str, str]:
     out.mkdir(parents=True, exist_ok=True)
     rows = res["rows"]
     keys = sorted({k for r in rows for k in r if "/" in k})
-    cols = ["plant_seed", "accepted", "calibrated", "refused", "wall_s"] + [f"{k}/{d}" for k in keys for d in DOFS]
+    head = ["plant_seed", "accepted", "calibrated", "refused", "wall_s", "ekf2_states"]
+    cols = head + [f"{k}/{d}" for k in keys for d in DOFS]
     with open(out / "rows.csv", "w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(cols)
         for r in rows:
-            w.writerow([r.get(c, "") for c in cols[:5]] + [r[k][d] if k in r else "" for k in keys for d in DOFS])
+            w.writerow([r.get(c, "") for c in head[:5]] + ["+".join(r["ekf2_states"]) or "none" if "ekf2_states" in r
+                                                            else ""]
+                       + [r[k][d] if k in r else "" for k in keys for d in DOFS])  # fmt: skip
     atomic_write_text(out / "study.json", json.dumps(res, indent=1, default=float))
     scenes = [s for s in res["scenes"] if any(f"{s}/ekf2" in r for r in rows)]
     fig, axes = plt.subplots(len(DOFS), max(len(scenes), 1), figsize=(3.2 * max(len(scenes), 1), 7), squeeze=False)
@@ -280,6 +299,9 @@ def format_summary(res: dict[str, Any]) -> str:
         cells = "   ".join(f"{d.split('_')[0] if d != 'alpha_deg' else 'alpha'} {t[d]['median']:.3f}/{t[d]['p90']:.3f}"
                            f"/{t[d]['worst']:.3f}" for d in DOFS if t[d]["median"] is not None)  # fmt: skip
         lines.append(f"  {k:24s} {cells}")
+    if sm.get("ekf2_states"):
+        lines.append("  ekf2 is each calibration's EKF2; its optional states: "
+                     + ", ".join(f"{k} on {v}" for k, v in sm["ekf2_states"].items()))  # fmt: skip
     for r in sm["refused"]:
         lines.append(f"  refused robot {r['plant_seed']}: {r['reason']}")
     lines.append(f"checks: {sm['checks']}; resets {sm['resets']}, diverged {sm['diverged']}")

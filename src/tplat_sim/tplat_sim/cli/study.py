@@ -7,6 +7,7 @@ import os
 from pathlib import Path
 from typing import Any
 
+from tplat_sensing.calibration import DEFAULT_CONFIGS
 from tplat_sensing.cli.calibrate import _parse_configs
 from tplat_sensing.cli.common import (
     DEFAULT_OUT,
@@ -43,7 +44,7 @@ def cmd_study_robots(args: argparse.Namespace) -> int:
     configs = args.configs
     estimators = ESTIMATORS
     augment = _checked_augment(args)
-    if augment:
+    if augment:  # a column with these states forced (ekf2+none, plain EKF2, is one of the defaults)
         variant = "+".join(("ekf2", *augment))  # e.g. ekf2+moment, as EkfConfig.label names it
         if f"{variant}:" not in configs:
             configs += f",{variant}:rk4:1000"  # its noise tuned with the others
@@ -88,8 +89,9 @@ def register(sub: Any, groups: dict[str, Any]) -> None:
     sr.add_argument("--fidelity", choices=("ideal", "realistic"), help="the robots' rig (default realistic)")
     _add_backbone_arg(sr)
     sr.add_argument("--augment", metavar="STATES",
-                    help="also replay EKF2 with these optional states (e.g. moment), their noise tuned by each "
-                         "robot's calibration (docs/design-notes.md sec. 14)")  # fmt: skip
+                    help="also replay EKF2 with these optional states forced (e.g. moment; none: plain EKF2, a "
+                         "default column), their noise tuned by each robot's calibration (docs/design-notes.md "
+                         "sec. 14)")  # fmt: skip
     sr.add_argument("--scheduler", metavar="ADDRESS", help="an existing Dask scheduler, e.g. tcp://host:8786 "
                                                            "(default: a LocalCluster here)")  # fmt: skip
     sr.add_argument("--workers", type=_number(1, 256, integer=True), default=os.cpu_count() or 1,
@@ -103,7 +105,9 @@ def register(sub: Any, groups: dict[str, Any]) -> None:
         "experiment, better on the ideal rig, docs/design-notes.md sec. 17)",
     )
     sr.add_argument("--length-map-form", choices=FORMS, default=DEFAULT_FORM, help="calibrate all's length map fit")
-    sr.add_argument("--configs", default="ekf2:rk4:1000,ekf3:sdirk:1000", help="configurations calibrate all tunes")
+    sr.add_argument("--configs", default=DEFAULT_CONFIGS,
+                    help=f"configurations calibrate all tunes (default {DEFAULT_CONFIGS}, as calibrate all's); the "
+                         "ekf2 column is the EKF2 the calibration chooses, ekf2+none plain EKF2")  # fmt: skip
     sr.add_argument("--out", default=str(DEFAULT_OUT / "study_robots"), help="rows.csv, study.json, boxplots.png")
     sr.add_argument("--force", action="store_true", help="write into a named --out that already holds files")
     sr.add_argument("--json", action="store_true", help="print the summary as JSON")
