@@ -220,11 +220,60 @@ def test_augmented_rk4_prediction_equals_the_generic_branch(genb):
         Sf = 10.0 ** RNG.uniform(-9, -1, ekf.N_AUGMENTED)
         Sf[4] = Sf[4] if force else 0.0
         x, P = x0.copy(), P0.copy()
-        assert ekf.predict(ekf.EKF2_AUGMENTED, 1, x, P, uk, p, Sf, 1e-3, 1e-6, ws) == 1
-        x_ref, P_ref = _generic_augmented_rk4(x0.copy(), P0.copy(), uk, p, Sf, 1e-3)
+        n_sub = ekf.predict(ekf.EKF2_AUGMENTED, 1, x, P, uk, p, Sf, 1e-3, 1e-6, ws)  # > 1: beyond RK4's stability
+        x_ref, P_ref = x0.copy(), P0.copy()
+        for _ in range(n_sub):
+            x_ref, P_ref = _generic_augmented_rk4(x_ref, P_ref, uk, p, Sf, 1e-3 / n_sub)
         np.testing.assert_allclose(x, x_ref, rtol=1e-13, atol=1e-18)
         d = np.sqrt(np.outer(np.diag(P_ref), np.diag(P_ref))) + 1e-300
         assert np.max(np.abs(P - P_ref) / d) < 1e-13
         if not force:  # the inactive force's row and column stay exactly zero
             assert not P[4].any() and not P[:, 4].any()
         np.testing.assert_array_equal(x[4:], x0[4:])  # d and b are constant over the step
+
+
+def test_an_ekf2_rk4_step_beyond_rk4s_stability_is_split_into_sub_steps(genb):
+    """Where the reduced model's fast damping mode puts lambda h beyond RK4's stability (|lambda h| > 2.785 on the
+    real axis; drawn realistic robots pushed past alpha = 19.5 deg at 1 kHz), one RK4 step amplifies that mode and
+    the filter's alpha_dot runs away (their resets on manual_pushing, design notes sec. 14). The step is then k
+    equal sub-steps: bit for bit k kernel steps of h / k, the readable reference's split to rounding, and bounded
+    where the unsplit step runs away. Elsewhere it is the single step it always was."""
+    from tplat_sensing.estimators.ekf_reference import ReferenceEkf
+
+    stiff = genb.replace(eta_h=tuple(3.0 * e for e in genb.eta_h))  # the drawn robots' damping is higher
+    p = stiff.to_vector()
+    f, A = np.zeros(4), np.zeros((4, 4))
+    xr, u = random_states(60)
+    for x, uk in zip(xr, u, strict=True):  # the rate: A's largest |eigenvalue|, within 3 %
+        _generated.reduced_rhs_jacobian(x, uk, np.zeros(3), p, f, A)
+        lam = np.max(np.abs(np.linalg.eigvals(A)))
+        assert abs(ekf.damping_rate(A) - lam) < 0.03 * lam
+    x0, u0, h = np.array([0.0, 0.45, 0.0, 0.0]), np.zeros(2), 1e-3
+    _generated.reduced_rhs_jacobian(x0, u0, np.zeros(3), p, f, A)
+    assert ekf.damping_rate(A) * h > 2.785  # beyond RK4's stability
+    Sf, ws = np.array([0.0, 0.0, 1e-6, 1e-2]), ekf.workspace(4)
+    P0 = np.diag([1e-8, 1e-6, 1e-6, 1e-3])
+    x, P = x0.copy(), P0.copy()
+    k = ekf.predict(0, 1, x, P, u0, p, Sf, h, 1e-6, ws)
+    assert 2 <= k <= 4
+    xk, Pk = x0.copy(), P0.copy()
+    for _ in range(k):
+        assert ekf.predict(0, 1, xk, Pk, u0, p, Sf, h / k, 1e-6, ws) == 1
+    np.testing.assert_array_equal(x, xk)
+    np.testing.assert_array_equal(P, Pk)
+    ref = ReferenceEkf(stiff, "ekf2", Sf, np.array([1e-8, 1e-8]))
+    x_ref, P_ref = ref.predict(x0.copy(), P0.copy(), u0, h, "rk4")
+    np.testing.assert_allclose(x, x_ref, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(P, P_ref, rtol=1e-10, atol=1e-20)
+    # the augmented EKF2 splits by the same rule (its velocity block is the reduced model's)
+    xa, Pa = np.r_[x0, 0.0, 0.0, 0.0, 0.0], np.diag([1e-8, 1e-6, 1e-6, 1e-3, 0.0, 1e-8, 0.0, 0.0])
+    assert ekf.predict(ekf.EKF2_AUGMENTED, 1, xa, Pa, u0, p, np.r_[Sf, 0.0, 1e-9, 0.0, 0.0], h, 1e-6,
+                       ekf.workspace(ekf.N_AUGMENTED)) == k  # fmt: skip
+    np.testing.assert_allclose(xa[:4], x, rtol=1e-13, atol=1e-18)
+    # 40 steps: unsplit, the fast mode grows by |R(lambda h)| > 1 per step; split, the state stays put
+    xs, Ps, xu, Pu = x0.copy(), P0.copy(), x0.copy(), P0.copy()
+    for _ in range(40):
+        ekf.predict(0, 1, xs, Ps, u0, p, Sf, h, 1e-6, ws)
+        ekf._predict_reduced_rk4(xu, Pu, u0, p, Sf, h, ws.f, ws.A, ws.kx, ws.x_stage, ws.w, np.inf)
+    assert abs(xs[3]) < 10.0 and abs(xs[1] - x0[1]) < 0.05
+    assert not abs(xu[3]) < 1e3  # rad/s, or not finite

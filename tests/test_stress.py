@@ -27,13 +27,13 @@ def test_quick_stress_suite_holds_every_invariant():
         unconverged = {r["scenario"] for r in res["runs"]
                        if f"{r['estimator']}/{r['integrator']}" == cfg and not r["converged"]}  # fmt: skip
         # EKF2's stiff mode (about -1470 1/s) puts 100 Hz (h = 10 ms) beyond RK4's stability limit
-        # (h |lambda| < 2.8): the filter cannot converge there and must say so by resetting. SDIRK can.
+        # (h |lambda| < 2.8): its RK4 step is split into sub-steps there (ekf.rk4_substeps), and it converges.
         # With S_h 100x too small EKF2 over-trusts the lengths; on the realistic rig (bags/, with its reduced-model
         # mismatch) it then diverges and resets, which the invariants allow. With S_f 100x too large it leans on
         # the lengths alone, which resolve q_x poorly: off by degrees and millimetres without a reset, but its P
         # says so (below).
         if cfg == "ekf2/rk4":
-            assert "rate 100 Hz" in unconverged and unconverged <= {"rate 100 Hz", "S_h x0.01", "S_f x100"}, unconverged
+            assert unconverged <= {"S_h x0.01", "S_f x100"}, unconverged
         else:
             assert unconverged == set(), unconverged
     ekf2_runs = [r for r in res["runs"] if r["estimator"] == "ekf2"]
@@ -43,8 +43,11 @@ def test_quick_stress_suite_holds_every_invariant():
         assert noisy["resets"] == 0 and noisy["honest_uncertainty"] and noisy["ok"]
         assert max(noisy["error_over_sigma_last_s"].values()) <= 3.0
     slow = next(r for r in res["runs"] if r["scenario"] == "rate 100 Hz" and r["integrator"] == "rk4")
-    assert slow["resets"] > 10 and slow["reset_within_bound"]
-    assert not slow["honest_uncertainty"]  # the criterion can fail: at 100 Hz EKF2's error is beyond its P
+    assert slow["converged"] and slow["resets"] == 0  # the split RK4 steps (before the split: 799 resets)
+    tight = next(r for r in ekf2_runs if r["scenario"] == "S_h x0.01")
+    if not tight["converged"]:  # the criterion can fail: over-trusting the lengths, EKF2's error is beyond its P
+        assert tight["resets"] > 10 and tight["reset_within_bound"] and not tight["honest_uncertainty"]
+    assert any(not r["honest_uncertainty"] for r in res["runs"] if r["scenario"].startswith(("S_", "rate")))
     assert all(r["nonfinite_outputs"] == 0 and r["non_spd_steps"] == 0 for r in res["runs"])
     stale = next(r for r in res["runs"] if r["scenario"] == "stamp +0.5 s")
     assert stale["resets"] == 1 and stale["reacquire_s"] < 1.0  # the stale gap restarts the filter, it re-acquires

@@ -19,6 +19,10 @@ Prediction (5.6) over one update interval h:
   f + A and three f evaluations per step. EKF2 has a written-out path
   (:func:`_predict_reduced_rk4`, :func:`_update_reduced`: generated covariance
   transition, fused lengths and C, fast-math f and A; the same filter to rounding).
+  EKF2's RK4 step is split into equal sub-steps where the model's fast damping mode
+  puts it beyond RK4's stability (:data:`RK4_STIFF_LIMIT`, :func:`rk4_substeps`): that
+  mode's rate grows with |alpha| and, on stiffer drawn robots, passes 2.785 / h at 1 kHz
+  near alpha = 19.5 deg. Elsewhere the step is the single step, bit for bit.
 * ``rk45``: Dormand-Prince 5(4) on x and P together (P rides on the same stages),
   with error control on both (``rk45_tol``; P's error relative to sqrt(P_ii P_mm)).
   Sub-steps are taken as the error estimate demands (sec. 5.2.4).
@@ -354,33 +358,73 @@ def _rk4_stage(x: F64, k: F64, c: float, u: F64, w: F64, p: F64, mapped: bool, x
     _red_f(xs, u, w, p, out)
 
 
+#: RK4 is stable on the negative real axis up to |lambda h| = 2.785. EKF2's RK4 step is split into equal
+#: sub-steps where the reduced model's fastest damping rate (:func:`damping_rate`) times h exceeds this
+#: (:func:`rk4_substeps`). The rate grows with |alpha|: on drawn realistic robots it passes 2.785 / h at
+#: 1 kHz near alpha = 19.5 deg, where pushes take the platform (docs/design-notes.md sec. 14, stop 31).
+RK4_STIFF_LIMIT = 2.5
+
+
+@numba.njit(cache=True, error_model="numpy")
+def damping_rate(A: F64) -> float:
+    """The largest |eigenvalue| of the velocity block A[2:4, 2:4] of the reduced model's A (4.26), (5.7) [1/s].
+
+    That block is -M_r^-1 D_r plus the velocity terms of the Coriolis part; its eigenvalue of largest
+    magnitude is within 2 % of A's own on the drawn robots (the fast, overdamped mode of the DEAs'
+    viscosity on alpha). Closed form of the 2x2 eigenvalues: |tr| / 2 + sqrt(tr^2 / 4 - det) for a
+    real pair, sqrt(det) for a complex one.
+    """
+    a, b, c, d = A[2, 2], A[2, 3], A[3, 2], A[3, 3]
+    tr = a + d
+    disc = 0.25 * tr * tr - (a * d - b * c)
+    if disc >= 0.0:
+        return 0.5 * abs(tr) + math.sqrt(disc)
+    return math.sqrt(a * d - b * c)
+
+
+@numba.njit(cache=True, error_model="numpy")
+def rk4_substeps(A: F64, h: float, limit: float) -> int:
+    """1 if :func:`damping_rate` (A) h is within ``limit``, else the sub-steps that bring each to half of it or less."""
+    lam_h = damping_rate(A) * h
+    if not lam_h > limit:  # also a NaN rate: the step runs, and the caller's checks catch it
+        return 1
+    return min(int(math.ceil(2.0 * lam_h / limit)), 1000)
+
+
 @numba.njit(cache=True, error_model="numpy")
 def _predict_reduced_rk4(x: F64, P: F64, u: F64, p: F64, Sf: F64, h: float, f: F64, A: F64, kx: F64, xs: F64,
-                         w: F64) -> None:  # fmt: skip
+                         w: F64, limit: float) -> int:  # fmt: skip
     """EKF2's RK4 prediction, the ``rk4`` branch of :func:`predict` for the reduced model written out.
 
     The same arithmetic on x; P by the generated straight-line transition
     (``second_order_rk4_covariance``, for the reduced model's A = [[0, I], [A_lo]]), which
     agrees with :func:`_rk4_covariance` to rounding (1e-16 relative) at a third of its cost:
     the loop version's 4x4 products over runtime bounds were half of the prediction's time
-    after f and A (``tests/test_ekf_kernels.py``, design notes sec. 19).
+    after f and A (``tests/test_ekf_kernels.py``, design notes sec. 19). Returns 1; or, where the
+    step is too stiff for RK4 (:func:`rk4_substeps` beyond ``limit``), the sub-steps it needs,
+    with x and P untouched.
     """
     k1, k2, k3 = kx[0], kx[1], kx[2]
     _red_fA(x, u, w, p, k1, A)
+    k = rk4_substeps(A, h, limit)
+    if k > 1:
+        return k
     _reduced_rk4_stages(x, u, w, p, h, k1, k2, k3, f, xs)
     _red_rk4_cov(A, P, Sf, h)
+    return 1
 
 
 @numba.njit(cache=True, error_model="numpy")
 def _predict_augmented_rk4(x: F64, P: F64, u: F64, p: F64, Sf: F64, h: float, f: F64, A: F64, kx: F64,
-                           xs: F64) -> None:  # fmt: skip
+                           xs: F64, limit: float) -> int:  # fmt: skip
     """The augmented EKF2's RK4 prediction (:data:`EKF2_AUGMENTED`), the ``rk4`` branch of :func:`predict` written out.
 
     The same arithmetic as that branch with :func:`_augmented_fA` and :func:`_f`, without their
     allocations: the generated (4.26) kernels read and write the first four entries of the
     8-state buffers, d and b are constant over the step (their rows of A are zero). P by the
     generated straight-line transition for that structure (``augmented_rk4_covariance``: A's rows
-    2-3, columns 0-5), which agrees with :func:`_rk4_covariance` (m = 4) to rounding.
+    2-3, columns 0-5), which agrees with :func:`_rk4_covariance` (m = 4) to rounding. Returns as
+    :func:`_predict_reduced_rk4` (the sub-steps a too stiff step needs, x and P untouched).
     """
     k1, k2, k3, fe, w = kx[0], kx[1], kx[2], kx[4], kx[5]  # kx rows 4-6: free in RK4 (RK45 has 7 stages)
     g, dg = moment_map(p, x[1])
@@ -389,6 +433,9 @@ def _predict_augmented_rk4(x: F64, P: F64, u: F64, p: F64, Sf: F64, h: float, f:
         for j in range(N_AUGMENTED):  # entries 4-7 are never read (x[4:] does not change over the step)
             A[i, j] = 0.0
     _red_fA(x, u, w, p, k1, A)
+    k = rk4_substeps(A, h, limit)  # A's velocity block is _red_fA's alone (the force columns are 4-5)
+    if k > 1:
+        return k
     for c, wi in ((4, 0), (5, 2)):  # df/dd = f(d + e_i) - f(d): exact up to rounding (f is affine in d)
         w[wi] += 1.0
         _red_f(x, u, w, p, fe)
@@ -399,19 +446,38 @@ def _predict_augmented_rk4(x: F64, P: F64, u: F64, p: F64, Sf: F64, h: float, f:
         A[i, 1] += A[i, 5] * dg
     _reduced_rk4_stages(x, u, w, p, h, k1, k2, k3, f, xs)
     _aug_rk4_cov(A, P, Sf, h)
+    return 1
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _ekf2_rk4_sub_steps(model: int, x: F64, P: F64, u: F64, p: F64, Sf: F64, h: float, ws: Workspace, k: int) -> None:
+    """EKF2's (plain or augmented) written-out RK4 prediction over h as k equal sub-steps, each run as it comes."""
+    for _ in range(k):
+        if model == 0:
+            _predict_reduced_rk4(x, P, u, p, Sf, h / k, ws.f, ws.A, ws.kx, ws.x_stage, ws.w, math.inf)
+        else:
+            _predict_augmented_rk4(x, P, u, p, Sf, h / k, ws.f, ws.A, ws.kx, ws.x_stage, math.inf)
 
 
 @numba.njit(cache=True, error_model="numpy")
 def predict(
     model: int, integ: int, x: F64, P: F64, u: F64, p: F64, Sf: F64, h: float, rk45_tol: float, ws: Workspace
 ) -> int:
-    """Integrate (5.6a)-(5.6b) over h in place; returns the number of sub-steps (or -1 on failure)."""
+    """Integrate (5.6a)-(5.6b) over h in place; returns the number of sub-steps (or -1 on failure).
+
+    EKF2's RK4 step is split into equal sub-steps where it would be beyond RK4's stability
+    (:data:`RK4_STIFF_LIMIT`); elsewhere it is one step, bit for bit as before the split existed.
+    """
     if model == 0 and integ == 1:
-        _predict_reduced_rk4(x, P, u, p, Sf, h, ws.f, ws.A, ws.kx, ws.x_stage, ws.w)
-        return 1
+        k = _predict_reduced_rk4(x, P, u, p, Sf, h, ws.f, ws.A, ws.kx, ws.x_stage, ws.w, RK4_STIFF_LIMIT)
+        if k > 1:  # too stiff for one RK4 step (x, P untouched)
+            _ekf2_rk4_sub_steps(model, x, P, u, p, Sf, h, ws, k)
+        return k
     if model == EKF2_AUGMENTED and integ == 1:
-        _predict_augmented_rk4(x, P, u, p, Sf, h, ws.f, ws.A, ws.kx, ws.x_stage)
-        return 1
+        k = _predict_augmented_rk4(x, P, u, p, Sf, h, ws.f, ws.A, ws.kx, ws.x_stage, RK4_STIFF_LIMIT)
+        if k > 1:
+            _ekf2_rk4_sub_steps(model, x, P, u, p, Sf, h, ws, k)
+        return k
     n = x.shape[0]
     f, A, kx, kP, xs, Ps, x5, w = ws.f, ws.A, ws.kx, ws.kP, ws.x_stage, ws.P_stage, ws.x5, ws.w
     if integ == 0:  # forward Euler

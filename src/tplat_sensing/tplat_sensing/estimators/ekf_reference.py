@@ -7,7 +7,8 @@ and C (5.9) come from the symbolic derivation (:mod:`tplat_sensing.models._gener
 run as plain Python here). ``tests/test_pose.py`` checks that
 :func:`tplat_sensing.estimators.ekf.run` gives the same states and covariances.
 About 1000 times slower than the kernel. Euler and RK4 (P through the RK4
-transition of the linearisation at the step's start, as in the kernel) only.
+transition of the linearisation at the step's start, as in the kernel; EKF2's RK4 step split
+where it is beyond RK4's stability, by the kernel's rule with numpy's eigenvalues) only.
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
+from tplat_sensing.estimators.ekf import RK4_STIFF_LIMIT
 from tplat_sensing.models import _generated as gen
 from tplat_sensing.models import tplatform as tp
 from tplat_sensing.params import TPlatformParams
@@ -109,6 +111,17 @@ class ReferenceEkf:
         A = self.A(x, u)
         if integrator == "euler":
             return x + h * self.f(x, u), P + h * self.pdot(A, P)
+        if self.reduced:  # EKF2's RK4 beyond its stability (the DEAs' fast damping mode): k equal sub-steps
+            lam_h = float(np.max(np.abs(np.linalg.eigvals(A[2:4, 2:4])))) * h
+            if lam_h > RK4_STIFF_LIMIT:
+                k = math.ceil(2.0 * lam_h / RK4_STIFF_LIMIT)
+                for _ in range(k):
+                    x, P = self._rk4(x, P, u, h / k, self.A(x, u))
+                return x, P
+        return self._rk4(x, P, u, h, A)
+
+    def _rk4(self, x: F64, P: F64, u: F64, h: float, A: F64) -> tuple[F64, F64]:
+        """One RK4 step on x; P through the RK4 transition of A, the linearisation at the step's start."""
         k1 = self.f(x, u)
         k2 = self.f(x + h / 2 * k1, u)
         k3 = self.f(x + h / 2 * k2, u)
