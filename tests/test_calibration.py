@@ -210,8 +210,10 @@ def test_calibrate_all_runs_the_rls_once(monkeypatch, genb, ideal_bags, ideal_ca
     # the pose accuracy it predicts: the tuned in-sample RMS with the calibration's uncertainty on top
     pred = cal.prediction
     unc, rms, tuned = pred["calibration_uncertainty_rms"], pred["rms"][cal.noise[0].label], cal.noise[0].info
+    # q_x and q_y: the published pose's, with the entry's position map (fit_position_map)
+    mapped = dict(zip(("q_x_mm", "q_y_mm"), tuned["position_map_fit"]["rms_with_mm"], strict=True))
     for d in ("q_x_mm", "q_y_mm", "alpha_deg"):
-        assert 0 < unc[d] < rms[d] and rms[d] == pytest.approx(np.hypot(tuned["rms_after"][d], unc[d]))
+        assert 0 < unc[d] < rms[d] and rms[d] == pytest.approx(np.hypot(mapped.get(d, tuned["rms_after"][d]), unc[d]))
     assert min(pred["well_share"].values()) > 0.2 and "warning" not in pred  # the sine switches both ways
     assert Calibration.from_dict(cal.as_dict()).prediction == pred
 
@@ -380,3 +382,76 @@ def replace_map(entry: NoiseEntry, coef=(), lo_hi=None) -> NoiseEntry:
     from dataclasses import replace
 
     return replace(entry, moment_map=tuple(coef), moment_map_range=None if lo_hi is None else tuple(lo_hi))
+
+
+def test_the_position_map_recovers_a_kinematic_error_the_filter_cannot_see(genb, ideal_bags, ideal_calibration):
+    """fit_position_map: a camera whose q_x, q_y differ from the model's by known functions of alpha (what a
+    strip that is not the BCM (4.12) does to the reduced kinematics) gives a map equal to those functions on
+    the alpha range of the bag; the published pose then carries it, and the filter's states do not change."""
+    from dataclasses import replace
+
+    from tplat_sensing.estimators.pose import PoseEstimator, position_offsets
+    from tplat_sensing.replay import load_bag
+    from tplat_sensing.tuning import evaluate_noise
+
+    data = load_bag(ideal_bags / "sine")
+    problem = calmod.pose_problem(data, calmod.actuator_outputs(data, genb), ideal_calibration, genb).window(10.0)
+    a = problem.cam_q[:, 2]
+    true_x, true_y = 2e-4 - 1.5e-3 * a + 4e-3 * a**2, -1e-4 + 6e-3 * a**2  # [m]
+    shifted = replace(problem, cam_q=problem.cam_q + np.column_stack([true_x, true_y, 0 * a]))
+    cfg = replace(ideal_calibration.config_with_noise(EkfConfig(augment="none")), position_map=())
+    pmap, fit = calmod.fit_position_map(shifted, cfg)
+    lo, hi = pmap["alpha_range_rad"]
+    assert lo < -0.15 and hi > 0.15 and fit["degree"] == calmod.POSITION_MAP_DEGREE  # the sine switches both ways
+    # least squares is linear in the camera: the shifted bag's map is the bag's own (the ideal calibration's
+    # remaining bias, tenths of a mm) plus the known functions, at the filter's alpha (its error of a few mrad
+    # times their slope: < 20 um)
+    own, _fit = calmod.fit_position_map(problem, cfg)
+    assert own["alpha_range_rad"] == [lo, hi]
+    grid = np.linspace(lo, hi, 50)
+    mapped = replace(cfg, position_map=(tuple(pmap["q_x_m"]), tuple(pmap["q_y_m"])), position_map_range=(lo, hi))
+    off = position_offsets(mapped, grid) - position_offsets(
+        replace(mapped, position_map=(tuple(own["q_x_m"]), tuple(own["q_y_m"]))), grid
+    )
+    p = np.polynomial.polynomial
+    np.testing.assert_allclose(off[:, 0], p.polyval(grid, [2e-4, -1.5e-3, 4e-3]), atol=2e-5)
+    np.testing.assert_allclose(off[:, 1], p.polyval(grid, [-1e-4, 0.0, 6e-3]), atol=2e-5)
+    without, with_map = fit["rms_without_mm"], fit["rms_with_mm"]
+    assert with_map[0] < 0.5 * without[0] and with_map[1] < 0.5 * without[1], fit
+    err_map, track_map = evaluate_noise(shifted, mapped, max_resets=None)
+    err, track = evaluate_noise(shifted, cfg, max_resets=None)
+    np.testing.assert_array_equal(track_map.x, track.x)  # the filter itself is the same
+    np.testing.assert_allclose(track_map.q[:, :2] - track.q[:, :2], position_offsets(mapped, track.q[:, 2]), atol=0)
+    assert (
+        err_map["rms"]["q_x_mm"] < 0.5 * err["rms"]["q_x_mm"] and err_map["rms"]["alpha_deg"] == err["rms"]["alpha_deg"]
+    )
+    # beyond the fitted range: the tangent line at the nearer end (continuous, no polynomial blow-up)
+    d = [p.polyder(mapped.position_map[k]) for k in range(2)]
+    beyond = position_offsets(mapped, np.array([hi + 0.2, lo - 0.2]))
+    at = position_offsets(mapped, np.array([hi, lo]))
+    for k in range(2):
+        np.testing.assert_allclose(beyond[:, k], at[:, k] + [0.2 * p.polyval(hi, d[k]), -0.2 * p.polyval(lo, d[k])])
+    # an entry carries it through the file to every consumer of config_with_noise
+    entry = replace(ideal_calibration.noise_for("ekf2", "rk4", 1000.0), position_map=pmap)
+    back = NoiseEntry.from_dict(entry.as_dict(), "again")
+    assert back.position_map == pmap
+    assert calmod.with_noise(EkfConfig(augment="none"), back).position_map == mapped.position_map
+    assert PoseEstimator(genb, calmod.with_noise(EkfConfig(augment="moment"), back)).cfg.position_map == ()
+
+
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        ({"q_x_m": [float("nan"), 0.0]}, r"position_map.q_x_m\[0\]: must be finite"),
+        ({"q_y_m": [0.0] * 9}, "position_map.q_y_m: expected a list of 1 to 8 numbers"),
+        ({"alpha_range_rad": [0.3, -0.2]}, r"position_map_range: \[alpha_lo, alpha_hi\]"),
+        ({"alpha_range_rad": None}, "alpha_range_rad: expected a list of 2"),
+        ({"q_z_m": [0.0]}, "position_map: unknown q_z_m"),
+    ],
+)
+def test_a_malformed_position_map_is_refused_naming_the_field(change, message):
+    entry = {"estimator": "ekf2", "integrator": "rk4", "rate_hz": 1000.0, "s_f": [1e-8, 1e-4, 1e-3, 10.0],
+             "s_h": [1e-9, 1e-9], "position_map": {"q_x_m": [1e-4, 0.0], "q_y_m": [0.0], "alpha_range_rad": [-0.2, 0.3],
+                                                    **change}}  # fmt: skip
+    with pytest.raises(CalibrationError, match=message):
+        NoiseEntry.from_dict(entry, "noise[0]")

@@ -11,7 +11,8 @@ sections, each fitted on a calibration bag of the robot (thesis sec. 4.3.3, 5.2.
 * ``noise``: S_f, S_h of (5.5) tuned per estimator configuration, and ``ekf2_states``: the optional EKF2
   states (e.g. ``[moment]``) this robot's EKF2 runs with unless told otherwise (:func:`choose_ekf2_states`);
   an EKF2+moment entry may carry a beam-error moment map g(alpha) (``moment_map``, ``moment_map_range``;
-  :func:`fit_moment_map`);
+  :func:`fit_moment_map`), and every entry a position map dq(alpha) of its published pose
+  (``position_map``; :func:`fit_position_map`);
 * ``statics``: the measured alpha(Delta v) of each well (camera against the actuation voltage), which
   the controller's well map takes over the model's statics (:func:`tplat_sensing.well_statics.fit_well_statics`);
 * ``prediction``: the pose accuracy the calibration predicts for the robot's other scenes
@@ -57,7 +58,7 @@ from tplat_sensing.estimators.length_map import (
     PhysicsLengthMap,
     fit_length_map,
 )
-from tplat_sensing.estimators.pose import EkfConfig, calibrate_kinematics
+from tplat_sensing.estimators.pose import EkfConfig, calibrate_kinematics, position_offsets
 from tplat_sensing.fileio import read_yaml
 from tplat_sensing.params import TPlatformParams
 from tplat_sensing.tuning import NIS_WEIGHT, PoseProblem, evaluate_noise, identify_dynamics, pose_cost, tune_noise
@@ -224,6 +225,9 @@ class NoiseEntry:
     augment: tuple[str, ...] = ()  # EKF2's optional states (EkfConfig.augment): s_f = [EKF2's four, s_d, s_b]
     moment_map: tuple[float, ...] = ()  # with "moment": g(alpha)'s coefficients [N m] (EkfConfig.moment_map)
     moment_map_range: tuple[float, float] | None = None  # [rad] the alpha range g was fitted on
+    # the position map dq(alpha) of the published pose (EkfConfig.position_map, :func:`fit_position_map`):
+    # {"q_x_m": [c_0..], "q_y_m": [c_0..], "alpha_range_rad": [lo, hi]}; empty: none
+    position_map: dict[str, Any] = field(default_factory=dict)
 
     @classmethod
     def from_dict(cls, d: Any, where: str) -> NoiseEntry:
@@ -258,9 +262,25 @@ class NoiseEntry:
                 EkfConfig(augment=augment, moment_map=mmap, moment_map_range=mrange)
             except ValueError as exc:
                 raise CalibrationError(f"{where}.{exc}") from None
-        known = ("estimator", "integrator", "rate_hz", "s_f", "s_h", "augment", "moment_map", "moment_map_range")
+        pmap: dict[str, Any] = {}
+        if d.get("position_map") is not None:
+            w = f"{where}.position_map"
+            raw = _mapping(d["position_map"], w, ("q_x_m", "q_y_m", "alpha_range_rad"))
+            for key in ("q_x_m", "q_y_m"):
+                c = raw.get(key)
+                if not isinstance(c, list) or not 1 <= len(c) <= 8:
+                    raise CalibrationError(f"{w}.{key}: expected a list of 1 to 8 numbers, got {c!r}")
+                pmap[key] = list(_vector(c, f"{w}.{key}", len(c)))
+            pmap["alpha_range_rad"] = list(_vector(raw.get("alpha_range_rad"), f"{w}.alpha_range_rad", 2))
+            try:
+                EkfConfig(position_map=(tuple(pmap["q_x_m"]), tuple(pmap["q_y_m"])),
+                          position_map_range=tuple(pmap["alpha_range_rad"]))  # fmt: skip
+            except ValueError as exc:
+                raise CalibrationError(f"{where}.{exc}") from None
+        known = ("estimator", "integrator", "rate_hz", "s_f", "s_h", "augment", "moment_map", "moment_map_range",
+                 "position_map")  # fmt: skip
         info = {k: v for k, v in d.items() if k not in known}
-        return cls(est, integ, rate, s_f, (s_h[0], s_h[1]), info, augment, mmap, mrange)
+        return cls(est, integ, rate, s_f, (s_h[0], s_h[1]), info, augment, mmap, mrange, pmap)
 
     @classmethod
     def from_tuning(cls, result: dict[str, Any]) -> NoiseEntry:
@@ -273,6 +293,7 @@ class NoiseEntry:
                 "s_f": list(self.s_f), "s_h": list(self.s_h),
                 **({"moment_map": list(self.moment_map), "moment_map_range": list(self.moment_map_range or ())}
                    if self.moment_map else {}),
+                **({"position_map": {k: list(v) for k, v in self.position_map.items()}} if self.position_map else {}),
                 **self.info}  # fmt: skip
 
     @property
@@ -507,9 +528,13 @@ def calibration_for_bag(calib: str | Path | None, custom: dict[str, Any]) -> Cal
 
 
 def with_noise(cfg: EkfConfig, entry: NoiseEntry | None) -> EkfConfig:
-    """``cfg`` with S_f/S_h of ``entry`` (unchanged if None)."""
+    """``cfg`` with S_f/S_h of ``entry`` (unchanged if None), and its position map where the entry has one."""
     if entry is None:
         return cfg
+    if entry.position_map and entry.augment == cfg.augment:  # fitted on this very filter's pose
+        pm = entry.position_map
+        cfg = replace(cfg, position_map=(tuple(pm["q_x_m"]), tuple(pm["q_y_m"])),
+                      position_map_range=tuple(pm["alpha_range_rad"]))  # fmt: skip
     if cfg.augment and entry.estimator == cfg.estimator and not entry.augment and len(entry.s_f) == 4:
         return replace(cfg, s_f2=tuple(entry.s_f), s_h=tuple(entry.s_h))  # the augmented terms as configured
     if entry.estimator != cfg.estimator or len(entry.s_f) != cfg.n:
@@ -658,6 +683,51 @@ def fit_moment_map(problem: PoseProblem, cfg: EkfConfig, degree: int = MOMENT_MA
     return tuple(float(c) for c in coef), (float(max(a.min(), -1.5)), float(min(a.max(), 1.5)))
 
 
+#: the degree of the position map's polynomials dq_x(alpha), dq_y(alpha) (:func:`fit_position_map`)
+POSITION_MAP_DEGREE = 3
+POSITION_MAP_METHOD = (f"least squares of degree-{POSITION_MAP_DEGREE} polynomials in the filter's alpha to the "
+                       "camera's q_x and q_y minus the tuned filter's, at the calibration bag's camera frames "
+                       "(after the first 0.5 s); tangent lines beyond the alpha range fitted on; the filter "
+                       "itself unchanged")  # fmt: skip
+
+
+def fit_position_map(problem: PoseProblem, cfg: EkfConfig, degree: int = POSITION_MAP_DEGREE
+                     ) -> tuple[dict[str, Any], dict[str, Any]]:  # fmt: skip
+    """The position map dq(alpha) of a tuned filter's published pose (:attr:`EkfConfig.position_map`).
+
+    The reduced model's kinematics (4.5)-(4.7), (4.21) with the BCM (4.12) are an effective model:
+    where the robot's strip is not the BCM (the realistic rig's elastica; the thesis' hardware),
+    EKF2's q_y(r) is off by an amount that grows with |alpha| (design notes sec. 14: -0.46 mm past
+    17 deg on bags/manual_pushing), and the filter's q_x, fitted to lengths that this q_y also
+    shifts, takes a bias of its own. Both are functions of the pose. The map is that part: the
+    camera's q_x, q_y minus the filter's at each camera frame of the calibration bag, fitted by
+    least squares with polynomials in the filter's alpha. It corrects the published pose only; the
+    filter's state, innovations and covariance are its own. Returns ({"q_x_m", "q_y_m",
+    "alpha_range_rad"}, the fit's record: RMS of q_x, q_y without and with the map, frames).
+    """
+    base = replace(cfg, position_map=())
+    _err, track = evaluate_noise(problem, base, max_resets=None)
+    t0 = track.t_ns[0]
+    sel = (problem.cam_t >= t0 + 500_000_000) & (problem.cam_t <= track.t_ns[-1])
+    tc, te = (problem.cam_t[sel] - t0).astype(float), (track.t_ns - t0).astype(float)
+    est = np.column_stack([np.interp(tc, te, track.q[:, j]) for j in range(3)])
+    resid = problem.cam_q[sel, :2] - est[:, :2]
+    ok = np.isfinite(resid).all(axis=1) & np.isfinite(est[:, 2])
+    if ok.sum() < 20 * (degree + 1):
+        raise CalibrationError(f"position map: {int(ok.sum())} camera frames with a finite estimate, too few to fit")
+    a, resid = est[ok, 2], resid[ok]
+    lo_hi = [float(max(a.min(), -1.5)), float(min(a.max(), 1.5))]
+    if not lo_hi[1] - lo_hi[0] > math.radians(1.0):
+        raise CalibrationError(f"position map: the filter's alpha spans only {math.degrees(np.ptp(a)):.2f} deg")
+    coef = [np.polynomial.polynomial.polyfit(a, resid[:, k], degree) for k in range(2)]
+    pmap = {"q_x_m": [float(c) for c in coef[0]], "q_y_m": [float(c) for c in coef[1]], "alpha_range_rad": lo_hi}
+    mapped = replace(base, position_map=(tuple(pmap["q_x_m"]), tuple(pmap["q_y_m"])), position_map_range=tuple(lo_hi))
+    after = resid - position_offsets(mapped, a)
+    rms = lambda r: [float(np.sqrt(np.mean(r[:, k] ** 2)) * 1e3) for k in range(2)]  # noqa: E731
+    return pmap, {"method": POSITION_MAP_METHOD, "degree": degree, "frames": int(ok.sum()),
+                  "rms_without_mm": rms(resid), "rms_with_mm": rms(after)}  # fmt: skip
+
+
 def _log_tuned(e: NoiseEntry, log: Callable[[str], None], what: str = "") -> None:
     b, a = e.info["rms_before"], e.info["rms_after"]
     log(f"  tuned {e.label}{what} in {e.info['evaluations']} runs ({e.info['seconds']:.0f} s): "
@@ -668,11 +738,14 @@ def _log_tuned(e: NoiseEntry, log: Callable[[str], None], what: str = "") -> Non
 
 
 def tune_configs(problem: PoseProblem, configs: Sequence[EkfConfig], *, max_evals: int = 150,
-                 moment_map: bool = True, log: Callable[[str], None] = print) -> tuple[NoiseEntry, ...]:  # fmt: skip
+                 moment_map: bool = True, position_map: bool = True,
+                 log: Callable[[str], None] = print) -> tuple[NoiseEntry, ...]:  # fmt: skip
     """S_f/S_h tuned per configuration (:func:`tplat_sensing.tuning.tune_noise`).
 
     ``moment_map``: an EKF2 with the moment state then gets its beam-error map (:func:`fit_moment_map`)
     and is tuned again with it; the entry keeps the map only if its tuned camera cost is lower.
+    ``position_map``: then every tuned entry gets the position map of its published pose
+    (:func:`fit_position_map`; the noise and the costs the EKF2 choice compares are those without it).
     """
     entries = []
     for base in configs:
@@ -699,6 +772,17 @@ def tune_configs(problem: PoseProblem, configs: Sequence[EkfConfig], *, max_eval
                     f"{e.info['cost_after']:.3f} without, {m.info['cost_after']:.3f} with: "
                     + ("kept" if keep else "left out"))  # fmt: skip
                 e = replace(m if keep else e, info={**(m if keep else e).info, "moment_map_fit": fit})
+        if position_map and math.isfinite(e.info["cost_after"]) and e.info["cost_after"] < 1e12:
+            try:
+                pmap, fit = fit_position_map(problem, with_noise(base, e))
+            except CalibrationError as exc:
+                log(f"  no position map for {e.label}: {exc}")
+            else:
+                e = replace(e, position_map=pmap, info={**e.info, "position_map_fit": fit})
+                w, wo = fit["rms_with_mm"], fit["rms_without_mm"]
+                log(f"  position map dq(alpha) of {e.label} on {math.degrees(pmap['alpha_range_rad'][0]):.1f}.."
+                    f"{math.degrees(pmap['alpha_range_rad'][1]):.1f} deg: camera RMS q_x {wo[0]:.3f} -> {w[0]:.3f} "
+                    f"mm, q_y {wo[1]:.3f} -> {w[1]:.3f} mm")  # fmt: skip
         entries.append(e)
     return tuple(entries)
 
@@ -931,7 +1015,9 @@ def predicted_accuracy(calib: Calibration, data: BagData, dea: DeaEstimates, nom
     unc_d = {"q_x_mm": float(unc[0] * 1e3), "q_y_mm": float(unc[1] * 1e3), "alpha_deg": float(np.degrees(unc[2]))}
     rms = {}
     for e in calib.noise:
-        after = e.info.get("rms_after") or {}
+        after = dict(e.info.get("rms_after") or {})
+        if "position_map_fit" in e.info:  # the published pose carries the map
+            after["q_x_mm"], after["q_y_mm"] = e.info["position_map_fit"]["rms_with_mm"]
         rms[e.label] = {k: float(math.hypot(float(after.get(k, math.nan)), unc_d[k])) for k in unc_d}
     alpha = data.camera_q[inside, 2]
     share = {"positive": float(np.mean(alpha > 0)), "negative": float(np.mean(alpha < 0))} if len(alpha) else {}

@@ -58,6 +58,12 @@ class EkfConfig:
     moment_map: tuple[float, ...] = ()
     moment_map_range: tuple[float, float] = (-1.5, 1.5)
     s_b: tuple[float, float] = (1e-12, 1e-12)
+    # the position map dq(alpha) (a calibrated output correction, not part of the filter): the published q_x
+    # and q_y are the filter's plus polynomials in its alpha [rad], coefficients ascending [m], on
+    # position_map_range and their tangents beyond it ((q_x coefficients, q_y coefficients); () is none).
+    # The calibration fits it to the camera (tplat_sensing.calibration.fit_position_map).
+    position_map: tuple[tuple[float, ...], tuple[float, ...]] | tuple[()] = ()
+    position_map_range: tuple[float, float] = (-1.5, 1.5)
     gate: float = 50.0  # NIS gate (chi^2 with 2 dof: 99.9 % at 13.8); 20 rejections in a row re-acquire
     rk45_tol: float = 1e-6
     divergence_window: int = 500  # updates
@@ -88,6 +94,16 @@ class EkfConfig:
         lo_hi = self.moment_map_range
         if not (len(lo_hi) == 2 and -1.5 <= lo_hi[0] < lo_hi[1] <= 1.5):
             raise ValueError(f"moment_map_range: [alpha_lo, alpha_hi] within +-1.5 rad, got {lo_hi!r}")
+        if self.position_map:
+            pmap = tuple(tuple(float(c) for c in part) for part in self.position_map)
+            if len(pmap) != 2 or not all(1 <= len(c) <= 8 and all(map(math.isfinite, c)) for c in pmap):
+                raise ValueError("position_map: (q_x coefficients, q_y coefficients), 1 to 8 finite numbers each, "
+                                 f"got {self.position_map!r}")  # fmt: skip
+            object.__setattr__(self, "position_map", pmap)
+        object.__setattr__(self, "position_map_range", tuple(float(c) for c in self.position_map_range))
+        lo_hi = self.position_map_range
+        if not (len(lo_hi) == 2 and -1.5 <= lo_hi[0] < lo_hi[1] <= 1.5):
+            raise ValueError(f"position_map_range: [alpha_lo, alpha_hi] within +-1.5 rad, got {lo_hi!r}")
 
     @property
     def n(self) -> int:
@@ -119,6 +135,24 @@ class EkfConfig:
         if not self.augment:
             return np.asarray(base, float)
         return np.where(self.active(), np.asarray((*base, *self.s_d, *self.s_b), float), 0.0)
+
+
+def position_offsets(cfg: EkfConfig, alpha: F64) -> F64:
+    """The position map's (dq_x, dq_y) [m] at each alpha [rad] (:attr:`EkfConfig.position_map`; zeros without one).
+
+    Inside ``position_map_range`` the polynomials; beyond it their tangent lines at the nearer end, so
+    the offset stays continuous with a continuous slope and grows no faster than linearly where the
+    calibration bag never went (a push past its angles).
+    """
+    alpha = np.asarray(alpha, float)
+    out = np.zeros((len(alpha), 2))
+    if not cfg.position_map:
+        return out
+    poly = np.polynomial.polynomial
+    a = np.clip(alpha, *cfg.position_map_range)
+    for k, coef in enumerate(cfg.position_map):
+        out[:, k] = poly.polyval(a, coef) + (alpha - a) * poly.polyval(a, poly.polyder(coef))
+    return out
 
 
 def min_active_eig(cfg: EkfConfig, P: F64) -> float:
@@ -264,10 +298,14 @@ class PoseEstimator:
         return np.r_[x, 0.0, 0.0, 0.0, 0.0] if self.cfg.augment else x
 
     def pose_of_state(self, xs: F64) -> F64:
+        """The published pose (q_x, q_y, alpha) of each state: EKF2's q_y from (4.21), plus the position map."""
         if self.cfg.estimator == "ekf3":
-            return xs[:, :3].copy()
-        q = np.full((len(xs), 3), np.nan)
-        ekf.reduced_poses(np.ascontiguousarray(xs), self.p, q)
+            q = xs[:, :3].copy()
+        else:
+            q = np.full((len(xs), 3), np.nan)
+            ekf.reduced_poses(np.ascontiguousarray(xs), self.p, q)
+        if self.cfg.position_map:
+            q[:, :2] += position_offsets(self.cfg, q[:, 2])
         return q
 
 
@@ -675,7 +713,9 @@ def odometry_fields(estimator: str, q: F64, x: F64, P: F64) -> dict[str, Any]:
 
     REP 103: x right, y up in the platform plane, alpha as yaw about z. The pose
     covariance holds the state's (q_x, [q_y,] alpha) block at (x, [y,] yaw), the twist
-    covariance the rate block. EKF2 has no q_y state: q_y(r) of (4.22) follows from r.
+    covariance the rate block. EKF2 has no q_y state: q_y(r) of (4.22) follows from r. ``q`` is the
+    published pose (with the position map's offsets, :func:`position_offsets`); the covariances are the
+    filter's (the map's own uncertainty is not in them).
     """
     pc = np.zeros((6, 6))
     tc = np.zeros((6, 6))
