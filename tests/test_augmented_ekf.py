@@ -113,8 +113,10 @@ def test_the_calibrated_moment_state_takes_up_the_beam_error_under_pushes_and_on
     """bags/ (realistic, the elastica backbone): the reference calibration's EKF2 (EKF2+moment with its moment map
     g(alpha), noise.ekf2_states) against plain EKF2 (``none``). The beam-model error is a moment that depends on the
     pose; the map follows a push at once, the random walk takes up the rest: alpha on manual_pushing more than
-    15 % lower, no reset; on sine alpha below 0.7x and q_x below half of plain EKF2's. (Without the map the moment
-    state reset 4 times on manual_pushing; the force state diverges there on this rig: design notes sec. 12.)"""
+    15 % lower, no reset; on sine alpha below 0.7x of plain EKF2's. q_x and q_y are each filter's position map's
+    (calibration.fit_position_map): both within 0.25 / 0.1 mm on sine (before the map, stop 31: q_x 0.251 and 0.518
+    mm, the moment state's below half of plain's). (Without the moment map the moment state reset 4 times on
+    manual_pushing; the force state diverges there on this rig: design notes sec. 12.)"""
     push, _ = replay_pose(BAGS / "manual_pushing", augment="none")
     push_m, _ = replay_pose(BAGS / "manual_pushing")
     assert push_m["augment"] == ["moment"] and "augment" not in push
@@ -123,7 +125,8 @@ def test_the_calibrated_moment_state_takes_up_the_beam_error_under_pushes_and_on
     sine, _ = replay_pose(BAGS / "sine", augment="none")
     sine_m, _ = replay_pose(BAGS / "sine")
     assert sine_m["rms"]["alpha_deg"] < 0.7 * sine["rms"]["alpha_deg"], (sine["rms"], sine_m["rms"])
-    assert sine_m["rms"]["q_x_mm"] < 0.5 * sine["rms"]["q_x_mm"], (sine["rms"], sine_m["rms"])
+    for r in (sine["rms"], sine_m["rms"]):
+        assert r["q_x_mm"] <= 0.25 and r["q_y_mm"] <= 0.1, (sine["rms"], sine_m["rms"])
 
 
 def test_consistency_on_the_default_rig_plain_ekf2_is_overconfident_and_the_moment_state_is_not(sine):

@@ -729,7 +729,7 @@ dynamics:
       l_cr2: 0.0020499999999999997
       d_alpha: 0.0001
       tau_y: -13.37
-    seconds: 4.267852869001217
+    seconds: 4.589547719000052
     ekf2_cost_without_with:
     - 0.8966661424698443
     - 5.395899166580077
@@ -741,7 +741,7 @@ noise:
   ekf2_states: []
   ekf2_choice:
     ekf2: 0.5464325817244596
-    ekf2+moment: 1.1578431193962422
+    ekf2+moment: 1.1578431193962417
   ekf2_states_method: the augmented EKF2 entry of the lowest tuned camera cost (tuning.pose_cost)
     on the calibration bag, unless plain EKF2's cost is at least 10% below it and
     its alpha RMS is lower too
@@ -757,6 +757,20 @@ noise:
     s_h:
     - 1.33016688361748e-09
     - 5.427856926416019e-10
+    position_map:
+      q_x_m:
+      - 0.00020719119121192722
+      - -0.0001579640128257005
+      - -0.0025136117403477434
+      - 0.004685177102378491
+      q_y_m:
+      - -1.6566331791470468e-05
+      - 3.799036680887613e-05
+      - 0.00027835917728491797
+      - -0.0006759710271820457
+      alpha_range_rad:
+      - -0.2829003758316943
+      - 0.4154175621437485
     rms_before:
       q_x_mm: 0.12268719735952245
       q_y_mm: 0.024898105249114514
@@ -777,8 +791,21 @@ noise:
     tuned_costs:
       given: 0.5492457675159766
       ideal reference: 0.5464325817244596
-    seconds: 16.875071250000474
+    seconds: 19.787350257999947
     data_seconds: 30.0
+    position_map_fit:
+      method: least squares of degree-3 polynomials in the filter's alpha to the camera's
+        q_x and q_y minus the tuned filter's, at the calibration bag's camera frames
+        (after the first 0.5 s); tangent lines beyond the alpha range fitted on; the
+        filter itself unchanged
+      degree: 3
+      frames: 3504
+      rms_without_mm:
+      - 0.1030680211406344
+      - 0.02362269211920848
+      rms_with_mm:
+      - 0.06708500929591205
+      - 0.022858481546414938
   - estimator: ekf2
     integrator: rk4
     rate_hz: 1000.0
@@ -796,27 +823,41 @@ noise:
     s_h:
     - 4.774277817795271e-09
     - 4.3223443374925734e-10
+    position_map:
+      q_x_m:
+      - 0.0002649647120906618
+      - -0.0005411693370393125
+      - -0.0013582662761824342
+      - 0.004680417061802718
+      q_y_m:
+      - -2.1215516272423733e-05
+      - 9.980724305782277e-05
+      - 4.308542733083279e-05
+      - -0.00034763418468558414
+      alpha_range_rad:
+      - -0.27875632754736507
+      - 0.4134469431390812
     rms_before:
-      q_x_mm: 0.23325480877353322
-      q_y_mm: 0.03789346227093428
-      alpha_deg: 0.1976369991327133
+      q_x_mm: 0.23325480877353344
+      q_y_mm: 0.037893462270934326
+      alpha_deg: 0.19763699913271338
     rms_after:
-      q_x_mm: 0.19943365389074713
+      q_x_mm: 0.19943365389074716
       q_y_mm: 0.03285108598837843
-      alpha_deg: 0.19291780877983083
-    mean_nis_after: 1.991562402792921
-    cost_before: 1.6621448461874562
-    cost_after: 1.1578431193962422
+      alpha_deg: 0.19291780877983072
+    mean_nis_after: 1.9915624027929184
+    cost_before: 1.6621448461874593
+    cost_after: 1.1578431193962417
     evaluations: 300
     start: ideal reference
     start_costs:
-      given: 1.6621448461874562
-      ideal reference: 1.3163577241318252
-      realistic reference: 20.221817809430046
+      given: 1.6621448461874593
+      ideal reference: 1.3163577241318254
+      realistic reference: 20.221817809430053
     tuned_costs:
-      given: 1.3211141000988051
-      ideal reference: 1.1578431193962422
-    seconds: 27.23689769500197
+      given: 1.321114100098805
+      ideal reference: 1.1578431193962417
+    seconds: 34.18580908199988
     data_seconds: 30.0
     moment_map_fit:
       method: least squares of a degree-2 polynomial in alpha to the tuned EKF2+moment
@@ -825,16 +866,29 @@ noise:
         it
       degree: 2
       coefficients:
-      - -0.0008682043522859475
-      - 6.0607764569078294e-05
-      - -0.00031153195723895237
+      - -0.0008682043522859471
+      - 6.0607764569079236e-05
+      - -0.000311531957238953
       alpha_range_rad:
-      - -0.2798399945857801
+      - -0.27983999458577996
       - 0.4183445345757674
       cost_without_with:
-      - 1.1578431193962422
-      - 1.1646860768274636
+      - 1.1578431193962417
+      - 1.164686076827462
       kept: false
+    position_map_fit:
+      method: least squares of degree-3 polynomials in the filter's alpha to the camera's
+        q_x and q_y minus the tuned filter's, at the calibration bag's camera frames
+        (after the first 0.5 s); tangent lines beyond the alpha range fitted on; the
+        filter itself unchanged
+      degree: 3
+      frames: 3504
+      rms_without_mm:
+      - 0.19943365389074685
+      - 0.03285108598837843
+      rms_with_mm:
+      - 0.0560673398342244
+      - 0.022555420716176833
   - estimator: ekf3
     integrator: sdirk
     rate_hz: 1000.0
@@ -848,6 +902,20 @@ noise:
     s_h:
     - 2.078889264769839e-09
     - 5.319797433752782e-10
+    position_map:
+      q_x_m:
+      - 6.130225297473918e-05
+      - 8.399264817772522e-05
+      - -0.0009317919102967405
+      - 0.001500875244468367
+      q_y_m:
+      - -3.882537097795274e-06
+      - -5.621746960420111e-07
+      - 7.05568006094564e-05
+      - -0.00016098338802629945
+      alpha_range_rad:
+      - -0.2836563237331512
+      - 0.4151404596584125
     rms_before:
       q_x_mm: 0.1443971223682128
       q_y_mm: 0.030993333675531465
@@ -868,8 +936,21 @@ noise:
     tuned_costs:
       given: 0.45403379063156446
       ideal reference: 0.4445257411305401
-    seconds: 66.67542153199975
+    seconds: 67.51039572799982
     data_seconds: 30.0
+    position_map_fit:
+      method: least squares of degree-3 polynomials in the filter's alpha to the camera's
+        q_x and q_y minus the tuned filter's, at the calibration bag's camera frames
+        (after the first 0.5 s); tangent lines beyond the alpha range fitted on; the
+        filter itself unchanged
+      degree: 3
+      frames: 3504
+      rms_without_mm:
+      - 0.0801469213963278
+      - 0.02276059286037532
+      rms_with_mm:
+      - 0.06615911289717556
+      - 0.02254291816194039
 statics:
   method: 'medians of the camera''s alpha in 100 V bins of the actuation Delta v per
     well, the first 1 s of each stay in a well and the last 1 s before it left left
@@ -1115,16 +1196,16 @@ prediction:
     alpha_deg: 0.11354797565816453
   rms:
     ekf2/rk4/1000 Hz:
-      q_x_mm: 0.226301652061504
-      q_y_mm: 0.03644342977532631
+      q_x_mm: 0.21234363474366819
+      q_y_mm: 0.0359527769363928
       alpha_deg: 0.2043304595216723
     ekf2+moment/rk4/1000 Hz:
-      q_x_mm: 0.2834840437275687
-      q_y_mm: 0.043003323609298615
-      alpha_deg: 0.22385357651929197
+      q_x_mm: 0.20912428682485965
+      q_y_mm: 0.035760858414109205
+      alpha_deg: 0.22385357651929186
     ekf3/sdirk/1000 Hz:
-      q_x_mm: 0.21682469820855027
-      q_y_mm: 0.03589061964059682
+      q_x_mm: 0.21205293905829503
+      q_y_mm: 0.03575297400337723
       alpha_deg: 0.1974526389535746
   well_share:
     positive: 0.5878531073446328

@@ -729,10 +729,10 @@ dynamics:
       l_cr2: 0.0020499999999999997
       d_alpha: 0.0001
       tau_y: -13.37
-    seconds: 9.554329020000296
+    seconds: 6.623979125999995
     ekf2_cost_without_with:
-    - 20.635205330376873
-    - 91.07075015810395
+    - 20.636894011580477
+    - 81.73749088671691
 noise:
   method: Nelder-Mead in log10(S_f, S_h) of the squared camera pose error per DoF
     target + 1 log(mean NIS / 2)^2 from the defaults, and again from the reference
@@ -742,7 +742,7 @@ noise:
   - moment
   ekf2_choice:
     ekf2: 12.111131118887505
-    ekf2+moment: 5.336124315856129
+    ekf2+moment: 5.336124315856132
   ekf2_states_method: the augmented EKF2 entry of the lowest tuned camera cost (tuning.pose_cost)
     on the calibration bag, unless plain EKF2's cost is at least 10% below it and
     its alpha RMS is lower too
@@ -758,28 +758,55 @@ noise:
     s_h:
     - 4.647717875705307e-08
     - 3.593138818193562e-08
+    position_map:
+      q_x_m:
+      - 6.67802085219912e-05
+      - -0.00011416075749319393
+      - 0.004038695400225635
+      - -0.05630452814834289
+      q_y_m:
+      - -6.937224178366405e-06
+      - 8.956052644668016e-05
+      - -0.004517464980748174
+      - -0.002009274291539724
+      alpha_range_rad:
+      - -0.19191977522915277
+      - 0.2850532362679406
     rms_before:
-      q_x_mm: 0.7169690218478312
-      q_y_mm: 0.24158768557568255
-      alpha_deg: 0.7691962029292639
+      q_x_mm: 0.7170548887007392
+      q_y_mm: 0.241594872958803
+      alpha_deg: 0.7691594177883769
     rms_after:
       q_x_mm: 0.5175308494216717
       q_y_mm: 0.2274852366457863
       alpha_deg: 0.4821658904244352
     mean_nis_after: 2.5939199984477415
-    cost_before: 34.85448450094849
+    cost_before: 34.8561156996697
     cost_after: 12.111131118887505
     evaluations: 300
     start: realistic reference
     start_costs:
-      given: 34.85448450094849
-      ideal reference: 154.283243598722
+      given: 34.8561156996697
+      ideal reference: 141.11111188390066
       realistic reference: 14.591542240714608
     tuned_costs:
       given: 14.591555513426679
       realistic reference: 12.111131118887505
-    seconds: 16.89994895899872
+    seconds: 19.327114775999917
     data_seconds: 30.0
+    position_map_fit:
+      method: least squares of degree-3 polynomials in the filter's alpha to the camera's
+        q_x and q_y minus the tuned filter's, at the calibration bag's camera frames
+        (after the first 0.5 s); tangent lines beyond the alpha range fitted on; the
+        filter itself unchanged
+      degree: 3
+      frames: 3504
+      rms_without_mm:
+      - 0.5175308494216713
+      - 0.22748523664578596
+      rms_with_mm:
+      - 0.07855664370114294
+      - 0.026814993045391144
   - estimator: ekf2
     integrator: rk4
     rate_hz: 1000.0
@@ -798,32 +825,46 @@ noise:
     - 6.968369975883567e-08
     - 4.864545831374436e-08
     moment_map:
-    - -0.0002093388651772721
+    - -0.00020933886517727373
     - -0.015763259691383265
-    - -0.022092353726656643
+    - -0.022092353726656546
     moment_map_range:
     - -0.19011255302610194
     - 0.4639154949531201
+    position_map:
+      q_x_m:
+      - -0.0001056669873528734
+      - -0.002098314245062744
+      - 0.0040592665280200285
+      - 0.03253356932114234
+      q_y_m:
+      - -2.5225766407619917e-05
+      - -0.00034020349259505407
+      - -0.004383493631117348
+      - 0.007913869486112841
+      alpha_range_rad:
+      - -0.18881513165543157
+      - 0.2869359125693986
     rms_before:
-      q_x_mm: 0.2526780049437327
-      q_y_mm: 0.19314579882534985
+      q_x_mm: 0.25267800494373255
+      q_y_mm: 0.19314579882534968
       alpha_deg: 0.22305056523902805
     rms_after:
-      q_x_mm: 0.25088013034064494
-      q_y_mm: 0.1928451774418048
-      alpha_deg: 0.21966788847243582
-    mean_nis_after: 1.5236937171968266
-    cost_before: 5.377613541489354
-    cost_after: 5.336124315856129
+      q_x_mm: 0.25088013034064593
+      q_y_mm: 0.19284517744180463
+      alpha_deg: 0.21966788847243615
+    mean_nis_after: 1.5236937171968268
+    cost_before: 5.377613541489347
+    cost_after: 5.336124315856132
     evaluations: 150
     start: given
     start_costs:
-      given: 5.377613541489354
+      given: 5.377613541489347
       ideal reference: 1000000000000.0
-      realistic reference: 5.35286071172464
+      realistic reference: 5.352860711724631
     tuned_costs:
-      given: 5.336124315856129
-    seconds: 16.213089074997697
+      given: 5.336124315856132
+    seconds: 16.508007717000055
     data_seconds: 30.0
     moment_map_fit:
       method: least squares of a degree-2 polynomial in alpha to the tuned EKF2+moment
@@ -832,16 +873,29 @@ noise:
         it
       degree: 2
       coefficients:
-      - -0.0002093388651772721
+      - -0.00020933886517727373
       - -0.015763259691383265
-      - -0.022092353726656643
+      - -0.022092353726656546
       alpha_range_rad:
       - -0.19011255302610194
       - 0.4639154949531201
       cost_without_with:
-      - 5.342615788400025
-      - 5.336124315856129
+      - 5.3426157884000105
+      - 5.336124315856132
       kept: true
+    position_map_fit:
+      method: least squares of degree-3 polynomials in the filter's alpha to the camera's
+        q_x and q_y minus the tuned filter's, at the calibration bag's camera frames
+        (after the first 0.5 s); tangent lines beyond the alpha range fitted on; the
+        filter itself unchanged
+      degree: 3
+      frames: 3504
+      rms_without_mm:
+      - 0.25088013034064544
+      - 0.1928451774418046
+      rms_with_mm:
+      - 0.1817185431505565
+      - 0.030643161856492202
   - estimator: ekf3
     integrator: sdirk
     rate_hz: 1000.0
@@ -855,6 +909,20 @@ noise:
     s_h:
     - 3.7250982196563255e-08
     - 3.5364194209566645e-08
+    position_map:
+      q_x_m:
+      - 0.00014415731283571345
+      - -0.0003685903671227353
+      - 0.0012439114594538542
+      - -0.02642832615440101
+      q_y_m:
+      - -1.0046932623204763e-05
+      - 7.19338610294417e-05
+      - -0.004612273011083775
+      - -0.0009032864777468716
+      alpha_range_rad:
+      - -0.1866856292762564
+      - 0.28041669606021763
     rms_before:
       q_x_mm: 0.8031897127300616
       q_y_mm: 0.20836731259100447
@@ -874,8 +942,21 @@ noise:
       realistic reference: 6.853126350133949
     tuned_costs:
       given: 6.852977798914757
-    seconds: 41.49983806399905
+    seconds: 40.94151772999999
     data_seconds: 30.0
+    position_map_fit:
+      method: least squares of degree-3 polynomials in the filter's alpha to the camera's
+        q_x and q_y minus the tuned filter's, at the calibration bag's camera frames
+        (after the first 0.5 s); tangent lines beyond the alpha range fitted on; the
+        filter itself unchanged
+      degree: 3
+      frames: 3504
+      rms_without_mm:
+      - 0.29705546009298894
+      - 0.21619780296244778
+      rms_with_mm:
+      - 0.06797309456515524
+      - 0.022926822770920452
 statics:
   method: 'medians of the camera''s alpha in 100 V bins of the actuation Delta v per
     well, the first 1 s of each stay in a well and the last 1 s before it left left
@@ -1099,16 +1180,16 @@ prediction:
     alpha_deg: 0.14607891697609995
   rms:
     ekf2/rk4/1000 Hz:
-      q_x_mm: 0.5940716220717785
-      q_y_mm: 0.22953497075901352
+      q_x_mm: 0.30208286664004197
+      q_y_mm: 0.040691691554618055
       alpha_deg: 0.5038084912679606
     ekf2+moment/rk4/1000 Hz:
-      q_x_mm: 0.38473854998897117
-      q_y_mm: 0.19525888551385562
-      alpha_deg: 0.2638049112712817
+      q_x_mm: 0.34366341232758213
+      q_y_mm: 0.04331019831535036
+      alpha_deg: 0.26380491127128197
     ekf3/sdirk/1000 Hz:
-      q_x_mm: 0.41632302172584007
-      q_y_mm: 0.21835352050136755
+      q_x_mm: 0.29950501436977744
+      q_y_mm: 0.038241458025564286
       alpha_deg: 0.29627947706287877
   well_share:
     positive: 0.5457627118644067
