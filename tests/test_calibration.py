@@ -425,12 +425,19 @@ def test_the_position_map_recovers_a_kinematic_error_the_filter_cannot_see(genb,
     assert (
         err_map["rms"]["q_x_mm"] < 0.5 * err["rms"]["q_x_mm"] and err_map["rms"]["alpha_deg"] == err["rms"]["alpha_deg"]
     )
-    # beyond the fitted range: the tangent line at the nearer end (continuous, no polynomial blow-up)
+    # beyond the fitted range: the tangent line at the nearer end for up to POSITION_MAP_REACH, constant further
+    from tplat_sensing.estimators.pose import POSITION_MAP_REACH
+
     d = [p.polyder(mapped.position_map[k]) for k in range(2)]
-    beyond = position_offsets(mapped, np.array([hi + 0.2, lo - 0.2]))
+    step = 0.5 * POSITION_MAP_REACH
+    beyond = position_offsets(mapped, np.array([hi + step, lo - step]))
+    far = position_offsets(mapped, np.array([hi + 3 * POSITION_MAP_REACH, lo - 3 * POSITION_MAP_REACH]))
+    edge = position_offsets(mapped, np.array([hi + POSITION_MAP_REACH, lo - POSITION_MAP_REACH]))
     at = position_offsets(mapped, np.array([hi, lo]))
     for k in range(2):
-        np.testing.assert_allclose(beyond[:, k], at[:, k] + [0.2 * p.polyval(hi, d[k]), -0.2 * p.polyval(lo, d[k])])
+        np.testing.assert_allclose(beyond[:, k], at[:, k] + [step * p.polyval(hi, d[k]), -step * p.polyval(lo, d[k])])
+        np.testing.assert_allclose(edge[:, k], at[:, k] + 2 * (beyond[:, k] - at[:, k]))
+    np.testing.assert_array_equal(far, edge)
     # an entry carries it through the file to every consumer of config_with_noise
     entry = replace(ideal_calibration.noise_for("ekf2", "rk4", 1000.0), position_map=pmap)
     back = NoiseEntry.from_dict(entry.as_dict(), "again")

@@ -137,21 +137,28 @@ class EkfConfig:
         return np.where(self.active(), np.asarray((*base, *self.s_d, *self.s_b), float), 0.0)
 
 
+#: [rad] how far beyond its fitted alpha range the position map follows its tangent lines (constant further out)
+POSITION_MAP_REACH = math.radians(10.0)
+
+
 def position_offsets(cfg: EkfConfig, alpha: F64) -> F64:
     """The position map's (dq_x, dq_y) [m] at each alpha [rad] (:attr:`EkfConfig.position_map`; zeros without one).
 
-    Inside ``position_map_range`` the polynomials; beyond it their tangent lines at the nearer end, so
-    the offset stays continuous with a continuous slope and grows no faster than linearly where the
-    calibration bag never went (a push past its angles).
+    Inside ``position_map_range`` the polynomials; beyond it their tangent lines at the nearer end for up
+    to :data:`POSITION_MAP_REACH`, then constant. The offset stays continuous; a push a few degrees past
+    the calibration bag's angles takes the tangent, and a well the bag never visited (a robot that stayed
+    in one well on its calibration scene) does not take a line extrapolated across 20-30 deg.
     """
     alpha = np.asarray(alpha, float)
     out = np.zeros((len(alpha), 2))
     if not cfg.position_map:
         return out
     poly = np.polynomial.polynomial
-    a = np.clip(alpha, *cfg.position_map_range)
+    lo, hi = cfg.position_map_range
+    a = np.clip(alpha, lo, hi)
+    reach = np.clip(alpha, lo - POSITION_MAP_REACH, hi + POSITION_MAP_REACH)
     for k, coef in enumerate(cfg.position_map):
-        out[:, k] = poly.polyval(a, coef) + (alpha - a) * poly.polyval(a, poly.polyder(coef))
+        out[:, k] = poly.polyval(a, coef) + (reach - a) * poly.polyval(a, poly.polyder(coef))
     return out
 
 
