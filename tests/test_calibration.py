@@ -438,6 +438,10 @@ def test_the_position_map_recovers_a_kinematic_error_the_filter_cannot_see(genb,
         np.testing.assert_allclose(beyond[:, k], at[:, k] + [step * p.polyval(hi, d[k]), -step * p.polyval(lo, d[k])])
         np.testing.assert_allclose(edge[:, k], at[:, k] + 2 * (beyond[:, k] - at[:, k]))
     np.testing.assert_array_equal(far, edge)
+    # the live path (one pose per update, Python floats) is the offline path's, inside, beyond and far out
+    points = np.array([lo, 0.5 * (lo + hi), hi, hi + step, lo - step, hi + 3 * POSITION_MAP_REACH])
+    single = np.vstack([position_offsets(mapped, points[i : i + 1]) for i in range(len(points))])
+    np.testing.assert_allclose(single, position_offsets(mapped, points), rtol=1e-13, atol=1e-18)
     # an entry carries it through the file to every consumer of config_with_noise
     entry = replace(ideal_calibration.noise_for("ekf2", "rk4", 1000.0), position_map=pmap)
     back = NoiseEntry.from_dict(entry.as_dict(), "again")

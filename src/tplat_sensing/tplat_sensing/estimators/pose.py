@@ -153,13 +153,26 @@ def position_offsets(cfg: EkfConfig, alpha: F64) -> F64:
     out = np.zeros((len(alpha), 2))
     if not cfg.position_map:
         return out
-    poly = np.polynomial.polynomial
     lo, hi = cfg.position_map_range
-    a = np.clip(alpha, lo, hi)
-    reach = np.clip(alpha, lo - POSITION_MAP_REACH, hi + POSITION_MAP_REACH)
+    if len(alpha) == 1:  # the live path (StreamingEkf.pose, every update): Python floats, ~2 us instead of ~75
+        x = float(alpha[0])
+        a, reach = min(max(x, lo), hi), min(max(x, lo - POSITION_MAP_REACH), hi + POSITION_MAP_REACH)
+    else:
+        a = np.clip(alpha, lo, hi)
+        reach = np.clip(alpha, lo - POSITION_MAP_REACH, hi + POSITION_MAP_REACH)
     for k, coef in enumerate(cfg.position_map):
-        out[:, k] = poly.polyval(a, coef) + (reach - a) * poly.polyval(a, poly.polyder(coef))
+        value, slope = _value_and_slope(coef, a)
+        out[:, k] = value + (reach - a) * slope
     return out
+
+
+def _value_and_slope(coef: tuple[float, ...], a: Any) -> tuple[Any, Any]:
+    """sum_k c_k a^k and its derivative by Horner's scheme (``a`` a float or an array)."""
+    value, slope = 0.0 * a, 0.0 * a
+    for c in reversed(coef):
+        slope = slope * a + value
+        value = value * a + c
+    return value, slope
 
 
 def min_active_eig(cfg: EkfConfig, P: F64) -> float:
