@@ -58,7 +58,7 @@ from tplat_sensing.estimators.length_map import (
     PhysicsLengthMap,
     fit_length_map,
 )
-from tplat_sensing.estimators.pose import EkfConfig, calibrate_kinematics, position_offsets
+from tplat_sensing.estimators.pose import EkfConfig, calibrate_kinematics, poses_at_camera, position_offsets
 from tplat_sensing.fileio import read_yaml
 from tplat_sensing.params import TPlatformParams
 from tplat_sensing.tuning import NIS_WEIGHT, PoseProblem, evaluate_noise, identify_dynamics, pose_cost, tune_noise
@@ -115,6 +115,13 @@ def _vector(value: Any, where: str, n: int, *, positive: bool = False) -> tuple[
     if not isinstance(value, (list, tuple)) or len(value) != n:
         raise CalibrationError(f"{where}: expected a list of {n} numbers, got {value!r}")
     return tuple(_number(v, f"{where}[{i}]", positive=positive) for i, v in enumerate(value))
+
+
+def _coefficients(value: Any, where: str) -> tuple[float, ...]:
+    """A polynomial's coefficients in a file: a list of 1 to 8 finite numbers."""
+    if not isinstance(value, list) or not 1 <= len(value) <= 8:
+        raise CalibrationError(f"{where}: expected a list of 1 to 8 numbers, got {value!r}")
+    return _vector(value, where, len(value))
 
 
 def _info(value: Any, where: str) -> dict[str, Any]:
@@ -252,10 +259,7 @@ class NoiseEntry:
         s_h = _vector(d.get("s_h"), f"{where}.s_h", 2, positive=True)
         mmap, mrange = (), None
         if d.get("moment_map") is not None:
-            raw = d["moment_map"]
-            if not isinstance(raw, list) or not 1 <= len(raw) <= 8:
-                raise CalibrationError(f"{where}.moment_map: expected a list of 1 to 8 numbers, got {raw!r}")
-            mmap = _vector(raw, f"{where}.moment_map", len(raw))
+            mmap = _coefficients(d["moment_map"], f"{where}.moment_map")
             lo_hi = _vector(d.get("moment_map_range"), f"{where}.moment_map_range", 2)
             mrange = (lo_hi[0], lo_hi[1])
             try:
@@ -267,14 +271,10 @@ class NoiseEntry:
             w = f"{where}.position_map"
             raw = _mapping(d["position_map"], w, ("q_x_m", "q_y_m", "alpha_range_rad"))
             for key in ("q_x_m", "q_y_m"):
-                c = raw.get(key)
-                if not isinstance(c, list) or not 1 <= len(c) <= 8:
-                    raise CalibrationError(f"{w}.{key}: expected a list of 1 to 8 numbers, got {c!r}")
-                pmap[key] = list(_vector(c, f"{w}.{key}", len(c)))
+                pmap[key] = list(_coefficients(raw.get(key), f"{w}.{key}"))
             pmap["alpha_range_rad"] = list(_vector(raw.get("alpha_range_rad"), f"{w}.alpha_range_rad", 2))
             try:
-                EkfConfig(position_map=(tuple(pmap["q_x_m"]), tuple(pmap["q_y_m"])),
-                          position_map_range=tuple(pmap["alpha_range_rad"]))  # fmt: skip
+                EkfConfig(**position_map_fields(pmap))
             except ValueError as exc:
                 raise CalibrationError(f"{where}.{exc}") from None
         known = ("estimator", "integrator", "rate_hz", "s_f", "s_h", "augment", "moment_map", "moment_map_range",
@@ -527,14 +527,18 @@ def calibration_for_bag(calib: str | Path | None, custom: dict[str, Any]) -> Cal
     return Calibration.load(None if level in (None, "realistic") else reference_path(level))
 
 
+def position_map_fields(pmap: dict[str, Any]) -> dict[str, Any]:
+    """A file's position map ({"q_x_m", "q_y_m", "alpha_range_rad"}) as :class:`EkfConfig`'s fields."""
+    return {"position_map": (tuple(pmap["q_x_m"]), tuple(pmap["q_y_m"])),
+            "position_map_range": tuple(pmap["alpha_range_rad"])}  # fmt: skip
+
+
 def with_noise(cfg: EkfConfig, entry: NoiseEntry | None) -> EkfConfig:
     """``cfg`` with S_f/S_h of ``entry`` (unchanged if None), and its position map where the entry has one."""
     if entry is None:
         return cfg
     if entry.position_map and entry.augment == cfg.augment:  # fitted on this very filter's pose
-        pm = entry.position_map
-        cfg = replace(cfg, position_map=(tuple(pm["q_x_m"]), tuple(pm["q_y_m"])),
-                      position_map_range=tuple(pm["alpha_range_rad"]))  # fmt: skip
+        cfg = replace(cfg, **position_map_fields(entry.position_map))
     if cfg.augment and entry.estimator == cfg.estimator and not entry.augment and len(entry.s_f) == 4:
         return replace(cfg, s_f2=tuple(entry.s_f), s_h=tuple(entry.s_h))  # the augmented terms as configured
     if entry.estimator != cfg.estimator or len(entry.s_f) != cfg.n:
@@ -707,10 +711,7 @@ def fit_position_map(problem: PoseProblem, cfg: EkfConfig, degree: int = POSITIO
     """
     base = replace(cfg, position_map=())
     _err, track = evaluate_noise(problem, base, max_resets=None)
-    t0 = track.t_ns[0]
-    sel = (problem.cam_t >= t0 + 500_000_000) & (problem.cam_t <= track.t_ns[-1])
-    tc, te = (problem.cam_t[sel] - t0).astype(float), (track.t_ns - t0).astype(float)
-    est = np.column_stack([np.interp(tc, te, track.q[:, j]) for j in range(3)])
+    sel, est = poses_at_camera(track, problem.cam_t, 0.5)
     resid = problem.cam_q[sel, :2] - est[:, :2]
     ok = np.isfinite(resid).all(axis=1) & np.isfinite(est[:, 2])
     if ok.sum() < 20 * (degree + 1):
@@ -721,8 +722,7 @@ def fit_position_map(problem: PoseProblem, cfg: EkfConfig, degree: int = POSITIO
         raise CalibrationError(f"position map: the filter's alpha spans only {math.degrees(np.ptp(a)):.2f} deg")
     coef = [np.polynomial.polynomial.polyfit(a, resid[:, k], degree) for k in range(2)]
     pmap = {"q_x_m": [float(c) for c in coef[0]], "q_y_m": [float(c) for c in coef[1]], "alpha_range_rad": lo_hi}
-    mapped = replace(base, position_map=(tuple(pmap["q_x_m"]), tuple(pmap["q_y_m"])), position_map_range=tuple(lo_hi))
-    after = resid - position_offsets(mapped, a)
+    after = resid - position_offsets(replace(base, **position_map_fields(pmap)), a)
     rms = lambda r: [float(np.sqrt(np.mean(r[:, k] ** 2)) * 1e3) for k in range(2)]  # noqa: E731
     return pmap, {"method": POSITION_MAP_METHOD, "degree": degree, "frames": int(ok.sum()),
                   "rms_without_mm": rms(resid), "rms_with_mm": rms(after)}  # fmt: skip

@@ -60,7 +60,8 @@ class EkfConfig:
     s_b: tuple[float, float] = (1e-12, 1e-12)
     # the position map dq(alpha) (a calibrated output correction, not part of the filter): the published q_x
     # and q_y are the filter's plus polynomials in its alpha [rad], coefficients ascending [m], on
-    # position_map_range and their tangents beyond it ((q_x coefficients, q_y coefficients); () is none).
+    # position_map_range, their tangents for up to POSITION_MAP_REACH beyond it, constant further out
+    # ((q_x coefficients, q_y coefficients); () is none; position_offsets).
     # The calibration fits it to the camera (tplat_sensing.calibration.fit_position_map).
     position_map: tuple[tuple[float, ...], tuple[float, ...]] | tuple[()] = ()
     position_map_range: tuple[float, float] = (-1.5, 1.5)
@@ -86,24 +87,19 @@ class EkfConfig:
         if self.augment and self.estimator != "ekf2":
             raise ValueError(f"augment: the force, moment and bias states exist for ekf2 only, not {self.estimator}")
         object.__setattr__(self, "moment_map", tuple(float(c) for c in self.moment_map))
-        object.__setattr__(self, "moment_map_range", tuple(float(c) for c in self.moment_map_range))
         if self.moment_map and "moment" not in self.augment:
             raise ValueError("moment_map: needs the moment state (augment moment)")
         if len(self.moment_map) > 8 or not all(math.isfinite(c) for c in self.moment_map):
             raise ValueError(f"moment_map: at most 8 finite coefficients, got {self.moment_map!r}")
-        lo_hi = self.moment_map_range
-        if not (len(lo_hi) == 2 and -1.5 <= lo_hi[0] < lo_hi[1] <= 1.5):
-            raise ValueError(f"moment_map_range: [alpha_lo, alpha_hi] within +-1.5 rad, got {lo_hi!r}")
+        object.__setattr__(self, "moment_map_range", _checked_alpha_range("moment_map_range", self.moment_map_range))
         if self.position_map:
             pmap = tuple(tuple(float(c) for c in part) for part in self.position_map)
             if len(pmap) != 2 or not all(1 <= len(c) <= 8 and all(map(math.isfinite, c)) for c in pmap):
                 raise ValueError("position_map: (q_x coefficients, q_y coefficients), 1 to 8 finite numbers each, "
                                  f"got {self.position_map!r}")  # fmt: skip
             object.__setattr__(self, "position_map", pmap)
-        object.__setattr__(self, "position_map_range", tuple(float(c) for c in self.position_map_range))
-        lo_hi = self.position_map_range
-        if not (len(lo_hi) == 2 and -1.5 <= lo_hi[0] < lo_hi[1] <= 1.5):
-            raise ValueError(f"position_map_range: [alpha_lo, alpha_hi] within +-1.5 rad, got {lo_hi!r}")
+        object.__setattr__(self, "position_map_range",
+                           _checked_alpha_range("position_map_range", self.position_map_range))  # fmt: skip
 
     @property
     def n(self) -> int:
@@ -135,6 +131,14 @@ class EkfConfig:
         if not self.augment:
             return np.asarray(base, float)
         return np.where(self.active(), np.asarray((*base, *self.s_d, *self.s_b), float), 0.0)
+
+
+def _checked_alpha_range(name: str, value: tuple[float, ...]) -> tuple[float, float]:
+    """A map's alpha range [lo, hi] [rad] as floats, within +-1.5 rad and increasing, or a ValueError naming it."""
+    lo_hi = tuple(float(c) for c in value)
+    if not (len(lo_hi) == 2 and -1.5 <= lo_hi[0] < lo_hi[1] <= 1.5):
+        raise ValueError(f"{name}: [alpha_lo, alpha_hi] within +-1.5 rad, got {lo_hi!r}")
+    return lo_hi[0], lo_hi[1]
 
 
 #: [rad] how far beyond its fitted alpha range the position map follows its tangent lines (constant further out)
@@ -554,13 +558,18 @@ def kinematic_inversion(params: TPlatformParams, t_meas: NDArray[np.int64], leng
                      np.zeros(n_upd, np.uint32), singular_steps=singular)  # fmt: skip
 
 
-def pose_errors(track: PoseTrack, cam_t: NDArray[np.int64], cam_q: F64, skip_s: float = 0.5) -> dict[str, Any]:
-    """RMS errors per DoF against the camera poses (Table 5.1 layout) and the mean |alpha| error."""
+def poses_at_camera(track: PoseTrack, cam_t: NDArray[np.int64], skip_s: float = 0.5) -> tuple[NDArray[np.bool_], F64]:
+    """The camera frames the track covers after its first ``skip_s`` (mask over ``cam_t``) and its poses there."""
     t0 = track.t_ns[0]
     sel = (cam_t >= t0 + skip_s * 1e9) & (cam_t <= track.t_ns[-1])
     tc = (cam_t[sel] - t0).astype(float)
     te = (track.t_ns - t0).astype(float)
-    est = np.column_stack([np.interp(tc, te, track.q[:, j]) for j in range(3)])
+    return sel, np.column_stack([np.interp(tc, te, track.q[:, j]) for j in range(3)])
+
+
+def pose_errors(track: PoseTrack, cam_t: NDArray[np.int64], cam_q: F64, skip_s: float = 0.5) -> dict[str, Any]:
+    """RMS errors per DoF against the camera poses (Table 5.1 layout) and the mean |alpha| error."""
+    sel, est = poses_at_camera(track, cam_t, skip_s)
     err = est - cam_q[sel]
     err = err[np.isfinite(err).all(axis=1)]  # an aborted track has NaN poses after it stopped
     rms = np.sqrt(np.mean(err**2, axis=0)) if len(err) else np.full(3, np.nan)
