@@ -33,7 +33,9 @@ from tplat_sensing.replay import load_bag, run_actuator_stage
 
 def covariance_side_by_side(repeats: int, calls: int = 200_000) -> dict[str, float]:
     """us per call of the augmented EKF2's covariance transition: the loop version (``ekf._rk4_covariance``,
-    m = 4) against the generated ``augmented_rk4_covariance``, and plain EKF2's generated 4 x 4, in one run."""
+    m = 4) against the generated ``augmented_rk4_covariance``, the moment state's alone
+    (``moment_rk4_covariance``, on a P with the force and the biases inactive), and plain EKF2's generated 4 x 4,
+    in one run."""
     import numba
 
     from tplat_sensing.models.kernels import kernels
@@ -45,6 +47,9 @@ def covariance_side_by_side(repeats: int, calls: int = 200_000) -> dict[str, flo
     m = rng.normal(size=(8, 10))
     P, Sf, scratch = m @ m.T * 1e-8, np.full(8, 1e-9), np.empty((7, 8, 8))
     loop_cov, gen8, gen4 = ekf._rk4_covariance, kernels.augmented_rk4_covariance, kernels.second_order_rk4_covariance
+    gen_moment = kernels.moment_rk4_covariance
+    P_moment = P.copy()
+    P_moment[[4, 6, 7], :] = P_moment[:, [4, 6, 7]] = 0.0
 
     @numba.njit
     def loop(n, A, P0, Sf, scratch):  # P reset each call: the same input every time
@@ -61,6 +66,13 @@ def covariance_side_by_side(repeats: int, calls: int = 200_000) -> dict[str, flo
             gen8(A, P, Sf, 1e-3)
 
     @numba.njit
+    def generated_moment(n, A, P0, Sf):
+        P = P0.copy()
+        for _ in range(n):
+            P[:] = P0
+            gen_moment(A, P, Sf, 1e-3)
+
+    @numba.njit
     def generated_4x4(n, A, P0, Sf):
         P = P0.copy()
         for _ in range(n):
@@ -68,6 +80,7 @@ def covariance_side_by_side(repeats: int, calls: int = 200_000) -> dict[str, flo
             gen4(A, P, Sf, 1e-3)
 
     cases = {"loop": (loop, (A, P, Sf, scratch)), "generated": (generated, (A, P, Sf)),
+             "generated_moment": (generated_moment, (A, P_moment, Sf)),
              "generated_4x4": (generated_4x4, (A[:4, :4].copy(), P[:4, :4].copy(), Sf[:4].copy()))}  # fmt: skip
     for f, a in cases.values():
         f(10, *a)
@@ -128,7 +141,8 @@ def main() -> None:
     res["augmented_covariance_us"] = cov = covariance_side_by_side(args.repeats)
     print(
         f"augmented EKF2's RK4 covariance (8 x 8): loop {cov['loop']:.3f} us, generated {cov['generated']:.3f} us "
-        f"({cov['loop'] / cov['generated']:.2f}x); plain EKF2's generated 4 x 4 {cov['generated_4x4']:.3f} us"
+        f"({cov['loop'] / cov['generated']:.2f}x); the moment state alone {cov['generated_moment']:.3f} us; "
+        f"plain EKF2's generated 4 x 4 {cov['generated_4x4']:.3f} us"
     )
     chain = res["rls_length_map_rtf"] + res["ekf2_rk4_1khz"]["kernel_rtf"]
     res["chain_rls_ekf2_rtf"] = chain

@@ -47,6 +47,32 @@ def test_fused_lengths_and_jacobian_equal_the_separate_kernels(genb):
         np.testing.assert_allclose(C, C0, rtol=1e-12, atol=1e-14 * np.abs(C0).max())
 
 
+def test_fused_forcing_kernel_equals_f_a_and_the_difference_of_f_in_w(genb):
+    """reduced_rhs_jacobian_forcing (the augmented EKF2's f, A and B = df/d[w_x, w_alpha] in one pass): f and A
+    equal reduced_rhs_jacobian's, and B equals f(w + e_i) - f(w), exact up to rounding because (4.26) is affine
+    in w; B's position rows are zero. With a nonzero w (the forces d_x, d_alpha + g(alpha) of the filter)."""
+    p = genb.to_vector()
+    x, u = random_states(50)
+    for xi, ui in zip(x, u, strict=True):
+        w = np.array([RNG.normal(0, 0.3), 0.0, RNG.normal(0, 3e-3)])
+        f, A, B = np.empty(4), np.empty((4, 4)), np.empty((4, 2))
+        kernels.reduced_rhs_jacobian_forcing(xi, ui, w, p, f, A, B)
+        f0, A0 = np.empty(4), np.empty((4, 4))
+        kernels.reduced_rhs_jacobian(xi, ui, w, p, f0, A0)
+        scale = np.abs(f0[2:]).max()
+        np.testing.assert_allclose(f, f0, rtol=0, atol=1e-9 * scale)
+        assert np.max(np.abs(A - A0) / np.abs(A0).max(axis=0)) < 1e-10
+        for c, wi in ((0, 0), (1, 2)):
+            fe = np.empty(4)
+            w_e = w.copy()
+            w_e[wi] += 1.0
+            _generated.reduced_rhs(xi, ui, w_e, p, fe)
+            f_ref = np.empty(4)
+            _generated.reduced_rhs(xi, ui, w, p, f_ref)
+            np.testing.assert_allclose(B[:, c], fe - f_ref, rtol=1e-6, atol=1e-9 * scale)
+        np.testing.assert_array_equal(B[:2], 0.0)
+
+
 def test_fast_math_kernels_stay_within_the_rounding_of_the_generated_code(genb):
     """f and A compiled with FAST_MATH against the same generated code run by Python, on 200 states.
 
@@ -55,7 +81,7 @@ def test_fast_math_kernels_stay_within_the_rounding_of_the_generated_code(genb):
     """
     if not kernels.jitted:
         pytest.skip("TPLAT_NO_JIT set: nothing compiled to compare")
-    assert {"reduced_rhs", "reduced_rhs_jacobian"} <= set(FAST_MATH_KERNELS)
+    assert {"reduced_rhs", "reduced_rhs_jacobian", "reduced_rhs_jacobian_forcing"} <= set(FAST_MATH_KERNELS)
     p, w = genb.to_vector(), np.zeros(3)
     x, u = random_states(200)
     worst_f = worst_a = 0.0
@@ -93,7 +119,8 @@ def test_generated_rk4_covariance_equals_the_loop_version():
 def test_generated_augmented_rk4_covariance_equals_the_loop_version():
     """augmented_rk4_covariance (EKF2 + [d_x, d_alpha, b_1, b_2]) reads only A's rows 2-3, columns 0-5, and
     equals _rk4_covariance over A's four nonzero rows to rounding; with the moment state alone (d_x and the
-    biases inactive: their rows and columns of P zero) they stay zero."""
+    biases inactive: their rows and columns of P zero) they stay zero, and moment_rk4_covariance gives the
+    same without reading or writing them."""
     for k in range(20):
         A = np.zeros((8, 8))
         A[0, 2] = A[1, 3] = 1.0
@@ -116,6 +143,14 @@ def test_generated_augmented_rk4_covariance_equals_the_loop_version():
         assert np.max(np.abs(P_gen - P_loop)[np.ix_(on, on)] / d[np.ix_(on, on)]) < 1e-13
         np.testing.assert_array_equal(P_gen[~on], 0.0)
         np.testing.assert_array_equal(P_gen, P_gen.T)
+        if k % 2:  # moment_rk4_covariance: the same over [r, r_dot, d_alpha] at (0, 1, 2, 3, 5), the rest untouched
+            A_poisoned[2:4, 4] = np.nan
+            P_mom = P.copy()
+            P_mom[off, :] = P_mom[:, off] = np.nan  # neither read nor written
+            kernels.moment_rk4_covariance(A_poisoned, P_mom, Sf, h)
+            assert np.max(np.abs(P_mom - P_loop)[np.ix_(on, on)] / d[np.ix_(on, on)]) < 1e-13
+            assert np.isnan(P_mom[off]).all() and np.isnan(P_mom[:, off]).all()
+            np.testing.assert_array_equal(P_mom[np.ix_(on, on)], P_mom[np.ix_(on, on)].T)
 
 
 def joseph_update(x, P, z, h, C, Sh):
@@ -157,6 +192,53 @@ def test_reduced_update_equals_the_joseph_form(genb):
         x_rob, P_rob, _ = joseph_update(x0, P0, z, h, C, Sh * nis_ref / gate)
         np.testing.assert_allclose(x, x_rob, rtol=0, atol=1e-9 * np.abs(x_rob).max())
         assert np.max(np.abs(P - P_rob) / np.sqrt(np.outer(np.diag(P_rob), np.diag(P_rob)))) < 1e-7
+
+
+def test_augmented_update_equals_the_joseph_form(genb):
+    """The augmented EKF2's written-out update (C_r in columns 0-1, the identity in the biases' columns) against
+    (5.8) in numpy: every state active, the moment alone, the biases alone; gated and robust branches too. The
+    inactive states' rows and columns of P stay exactly zero, and their entries of x do not move."""
+    p = genb.to_vector()
+    Sh = np.array([2e-10, 3e-10])
+    xs, _ = random_states(30)
+    n = ekf.N_AUGMENTED
+    ws = ekf.workspace(n)
+    for k, x4 in enumerate(xs):
+        off = ([], [4, 6, 7], [4, 5])[k % 3]  # all active; EKF2 + moment; EKF2 + biases
+        x0 = np.r_[x4, 0.0 if 4 in off else 0.3, 0.0 if 5 in off else 2e-3, 0.0 if 6 in off else 1e-4,
+                   0.0 if 7 in off else -2e-4]  # fmt: skip
+        P0 = random_covariance(n)
+        P0[off, :] = P0[:, off] = 0.0
+        h, Cr = np.empty(2), np.empty((2, 2))
+        kernels.reduced_lengths_jacobian(x0, p, h, Cr)
+        h += x0[6:8]
+        C = np.zeros((2, n))
+        C[:, :2] = Cr
+        C[0, 6] = C[1, 7] = 1.0
+        z = h + RNG.normal(0, 3e-5, 2)
+        x_ref, P_ref, nis_ref = joseph_update(x0, P0, z, h, C, Sh)
+        x, P = x0.copy(), P0.copy()
+        ws.PCt[:] = ws.T2[:] = ws.CP[:] = np.nan  # scratch from an earlier call must not matter
+        assert ekf.update(ekf.EKF2_AUGMENTED, x, P, z, p, Sh, 1e30, ws) == pytest.approx(nis_ref, rel=1e-9)
+        np.testing.assert_allclose(x, x_ref, rtol=0, atol=1e-12 * np.abs(x_ref).max())
+        on = np.diag(P_ref) > 0
+        d = np.sqrt(np.outer(np.diag(P_ref), np.diag(P_ref))) + 1e-300
+        assert np.max((np.abs(P - P_ref) / d)[np.ix_(on, on)]) < 1e-9
+        np.testing.assert_array_equal(P[~on], 0.0)
+        np.testing.assert_array_equal(P[:, ~on], 0.0)
+        np.testing.assert_array_equal(x[~on], x0[~on])
+        np.testing.assert_array_equal(P, P.T)
+        gate = nis_ref / 2  # beyond the gate: rejected, nothing changes
+        x, P = x0.copy(), P0.copy()
+        assert ekf.update(ekf.EKF2_AUGMENTED, x, P, z, p, Sh, gate, ws) == pytest.approx(nis_ref, rel=1e-9)
+        np.testing.assert_array_equal(x, x0)
+        np.testing.assert_array_equal(P, P0)
+        x, P = x0.copy(), P0.copy()  # robust: used with S_h scaled by NIS / gate
+        ekf.update(ekf.EKF2_AUGMENTED, x, P, z, p, Sh, gate, ws, True)
+        x_rob, P_rob, _ = joseph_update(x0, P0, z, h, C, Sh * nis_ref / gate)
+        np.testing.assert_allclose(x, x_rob, rtol=0, atol=1e-9 * np.abs(x_rob).max())
+        d = np.sqrt(np.outer(np.diag(P_rob), np.diag(P_rob))) + 1e-300
+        assert np.max((np.abs(P - P_rob) / d)[np.ix_(on, on)]) < 1e-7
 
 
 @pytest.mark.parametrize("model", [0, 1])

@@ -97,6 +97,7 @@ def model_code(estimator: str, augment: tuple[str, ...] = ()) -> int:
 
 
 _red_fA = kernels.reduced_rhs_jacobian
+_red_fAB = kernels.reduced_rhs_jacobian_forcing
 _full_fA = kernels.full_rhs_jacobian
 _red_f = kernels.reduced_rhs
 _full_f = kernels.full_rhs
@@ -105,6 +106,7 @@ _full_C = kernels.full_length_jacobian
 _red_hC = kernels.reduced_lengths_jacobian
 _red_rk4_cov = kernels.second_order_rk4_covariance
 _aug_rk4_cov = kernels.augmented_rk4_covariance
+_moment_rk4_cov = kernels.moment_rk4_covariance
 
 # Dormand-Prince 5(4) tableau
 _DP_C = np.array([0.0, 1 / 5, 3 / 10, 4 / 5, 8 / 9, 1.0, 1.0])
@@ -141,28 +143,23 @@ def moment_map(p: F64, alpha: float) -> tuple[float, float]:
 def _augmented_fA(x: F64, u: F64, p: F64, f: F64, A: F64) -> None:
     """f and A = df/dx of EKF2 with the random-walk states (:data:`EKF2_AUGMENTED`).
 
-    d/dt [d, b] = 0 (their noise is in S_f). The reduced model is affine in w, so
-    df/dd = f(d + e_i) - f(d) column by column is exact up to rounding (it is
-    [0; M_r^-1] of (4.24); the reference EKF computes it from M_r). The moment map g(alpha)
+    d/dt [d, b] = 0 (their noise is in S_f). The reduced model is affine in w, and d enters (4.26) as
+    w = [d_x, 0, d_alpha + g(alpha)], so df/dd is the generated df/dw (``reduced_rhs_jacobian_forcing``,
+    [0; M_r^-1 J_qr^T] of (4.24); the reference EKF computes it from M_r). The moment map g(alpha)
     (:data:`N_PARAMS`) adds df/dd_alpha g'(alpha) to alpha's column.
     """
     g, dg = moment_map(p, x[1])
     w = np.zeros(3)
     w[0], w[2] = x[4], x[5] + g
-    f4, A4, f_e = np.empty(4), np.empty((4, 4)), np.empty(4)
-    _red_fA(x[:4], u, w, p, f4, A4)
+    f4, A4, B = np.empty(4), np.empty((4, 4)), np.empty((4, 2))
+    _red_fAB(x[:4], u, w, p, f4, A4, B)
     for i in range(N_AUGMENTED):
         f[i] = f4[i] if i < 4 else 0.0
         for j in range(N_AUGMENTED):
             A[i, j] = A4[i, j] if (i < 4 and j < 4) else 0.0
-    for c, wi in ((4, 0), (5, 2)):
-        w[wi] += 1.0
-        _red_f(x[:4], u, w, p, f_e)
-        w[wi] -= 1.0
-        for i in range(4):
-            A[i, c] = f_e[i] - f4[i]
     for i in range(4):
-        A[i, 1] += A[i, 5] * dg
+        A[i, 4], A[i, 5] = B[i, 0], B[i, 1]
+        A[i, 1] += B[i, 1] * dg
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -297,10 +294,12 @@ class Workspace(NamedTuple):
     w: F64  # (3,) external generalised force on (q_x, q_y, alpha): zero in the filter
     z_pred: F64  # (2,) predicted lengths h(x) of (5.7)
     C: F64  # (2, n) measurement Jacobian dh/dx
-    PCt: F64  # (n, 2) P C^T
+    PCt: F64  # (n, 2) P C^T; the augmented EKF2's df/dw in its prediction
     T1: F64  # (n, n) scratch: Joseph form (5.8), the definiteness check
     T2: F64  # (n, n) scratch: Joseph form (5.8)
     piv: NDArray[np.int64]  # (n,) pivots of the LU factors of I - h A (sdirk)
+    CP: F64  # (2, n) C P (the augmented EKF2's update)
+    active: NDArray[np.int64]  # (n,) indices of the active states (the augmented EKF2's update)
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -308,7 +307,8 @@ def workspace(n: int) -> Workspace:
     """The :class:`Workspace` for n states."""
     return Workspace(np.empty(n), np.empty((n, n)), np.empty((7, n)), np.empty((7, n, n)), np.empty(n),
                      np.empty((n, n)), np.empty(n), np.zeros(3), np.empty(2), np.empty((2, n)), np.empty((n, 2)),
-                     np.empty((n, n)), np.empty((n, n)), np.zeros(n, np.int64))  # fmt: skip
+                     np.empty((n, n)), np.empty((n, n)), np.zeros(n, np.int64), np.empty((2, n)),
+                     np.zeros(n, np.int64))  # fmt: skip
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -416,36 +416,36 @@ def _predict_reduced_rk4(x: F64, P: F64, u: F64, p: F64, Sf: F64, h: float, f: F
 
 @numba.njit(cache=True, error_model="numpy")
 def _predict_augmented_rk4(x: F64, P: F64, u: F64, p: F64, Sf: F64, h: float, f: F64, A: F64, kx: F64,
-                           xs: F64, limit: float) -> int:  # fmt: skip
+                           xs: F64, B: F64, limit: float) -> int:  # fmt: skip
     """The augmented EKF2's RK4 prediction (:data:`EKF2_AUGMENTED`), the ``rk4`` branch of :func:`predict` written out.
 
     The same arithmetic as that branch with :func:`_augmented_fA` and :func:`_f`, without their
     allocations: the generated (4.26) kernels read and write the first four entries of the
-    8-state buffers, d and b are constant over the step (their rows of A are zero). P by the
+    8-state buffers (B, (4, 2) or more rows: scratch for df/dw), d and b are constant over the step
+    (their rows of A are zero). P by the
     generated straight-line transition for that structure (``augmented_rk4_covariance``: A's rows
-    2-3, columns 0-5), which agrees with :func:`_rk4_covariance` (m = 4) to rounding. Returns as
+    2-3, columns 0-5; ``moment_rk4_covariance`` over [r, r_dot, d_alpha] where the force and the
+    biases are inactive), which agrees with :func:`_rk4_covariance` (m = 4) to rounding. Returns as
     :func:`_predict_reduced_rk4` (the sub-steps a too stiff step needs, x and P untouched).
     """
-    k1, k2, k3, fe, w = kx[0], kx[1], kx[2], kx[4], kx[5]  # kx rows 4-6: free in RK4 (RK45 has 7 stages)
+    k1, k2, k3, w = kx[0], kx[1], kx[2], kx[5]  # kx rows 4-6: free in RK4 (RK45 has 7 stages)
     g, dg = moment_map(p, x[1])
     w[0], w[1], w[2] = x[4], 0.0, x[5] + g  # d enters (4.26) as J_qr^T [d_x, 0, d_alpha + g(alpha)]
     for i in range(N_AUGMENTED):  # d/dt [d, b] = 0: A's rows 4-7 (and b's columns) stay zero; the slopes'
         for j in range(N_AUGMENTED):  # entries 4-7 are never read (x[4:] does not change over the step)
             A[i, j] = 0.0
-    _red_fA(x, u, w, p, k1, A)
-    k = rk4_substeps(A, h, limit)  # A's velocity block is _red_fA's alone (the force columns are 4-5)
+    _red_fAB(x, u, w, p, k1, A, B)  # A[:4, :4], and df/dw of the forces on q_x and alpha in B
+    k = rk4_substeps(A, h, limit)  # A's velocity block (the force columns are 4-5)
     if k > 1:
         return k
-    for c, wi in ((4, 0), (5, 2)):  # df/dd = f(d + e_i) - f(d): exact up to rounding (f is affine in d)
-        w[wi] += 1.0
-        _red_f(x, u, w, p, fe)
-        w[0], w[2] = x[4], x[5] + g
-        for i in range(4):
-            A[i, c] = fe[i] - k1[i]
-    for i in range(4):  # the map's slope: df/dalpha += df/dd_alpha g'(alpha)
-        A[i, 1] += A[i, 5] * dg
+    for i in range(4):  # df/dd = df/dw (f is affine in w); the map's slope: df/dalpha += df/dd_alpha g'(alpha)
+        A[i, 4], A[i, 5] = B[i, 0], B[i, 1]
+        A[i, 1] += B[i, 1] * dg
     _reduced_rk4_stages(x, u, w, p, h, k1, k2, k3, f, xs)
-    _aug_rk4_cov(A, P, Sf, h)
+    if P[4, 4] == 0.0 and P[6, 6] == 0.0 and P[7, 7] == 0.0:  # the moment state alone: its 5 x 5 transition
+        _moment_rk4_cov(A, P, Sf, h)  # (the inactive rows and columns are zero, and stay so)
+    else:
+        _aug_rk4_cov(A, P, Sf, h)
     return 1
 
 
@@ -456,7 +456,7 @@ def _ekf2_rk4_sub_steps(model: int, x: F64, P: F64, u: F64, p: F64, Sf: F64, h: 
         if model == 0:
             _predict_reduced_rk4(x, P, u, p, Sf, h / k, ws.f, ws.A, ws.kx, ws.x_stage, ws.w, math.inf)
         else:
-            _predict_augmented_rk4(x, P, u, p, Sf, h / k, ws.f, ws.A, ws.kx, ws.x_stage, math.inf)
+            _predict_augmented_rk4(x, P, u, p, Sf, h / k, ws.f, ws.A, ws.kx, ws.x_stage, ws.PCt, math.inf)
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -474,7 +474,7 @@ def predict(
             _ekf2_rk4_sub_steps(model, x, P, u, p, Sf, h, ws, k)
         return k
     if model == EKF2_AUGMENTED and integ == 1:
-        k = _predict_augmented_rk4(x, P, u, p, Sf, h, ws.f, ws.A, ws.kx, ws.x_stage, RK4_STIFF_LIMIT)
+        k = _predict_augmented_rk4(x, P, u, p, Sf, h, ws.f, ws.A, ws.kx, ws.x_stage, ws.PCt, RK4_STIFF_LIMIT)
         if k > 1:
             _ekf2_rk4_sub_steps(model, x, P, u, p, Sf, h, ws, k)
         return k
@@ -694,6 +694,59 @@ def _update_reduced(x: F64, P: F64, z: F64, Sh: F64, gate: float, robust: bool, 
 
 
 @numba.njit(cache=True, error_model="numpy")
+def _update_augmented(x: F64, P: F64, z: F64, Sh: F64, gate: float, robust: bool, p: F64, zp: F64, C: F64, K: F64,
+                      T: F64, CP: F64, active: NDArray[np.int64]) -> float:  # fmt: skip
+    """:func:`update` for the augmented EKF2 (:data:`EKF2_AUGMENTED`), written out for its C.
+
+    z = l_DE(q(r)) + b (5.9): C is C_r in columns 0-1, the identity in the biases' columns 6-7 and zero
+    elsewhere. The same Joseph form (5.8c) as the generic branch without the products by C's zero
+    columns: (I - K C) P = P - K (C P), and that times (I - K C)^T subtracts (T C^T) K^T. Rows and
+    columns are run over the active states only: an inactive optional state's row and column of P are
+    zero (:func:`_is_pd` holds them to it), so its gain, correction and row stay zero.
+    """
+    n = x.shape[0]
+    m = 0
+    for i in range(n):
+        if i < 4 or P[i, i] != 0.0:
+            active[m] = i
+            m += 1
+    _red_hC(x, p, zp, C)  # writes C[:, :2]; h = zp + b
+    c00, c01, c10, c11 = C[0, 0], C[0, 1], C[1, 0], C[1, 1]
+    y0, y1 = z[0] - (zp[0] + x[6]), z[1] - (zp[1] + x[7])
+    for j in range(n):  # C P = (P C^T)^T (every column: the biases' rows are read below)
+        CP[0, j] = c00 * P[0, j] + c01 * P[1, j] + P[6, j]
+        CP[1, j] = c10 * P[0, j] + c11 * P[1, j] + P[7, j]
+    s00 = Sh[0] + c00 * CP[0, 0] + c01 * CP[0, 1] + CP[0, 6]
+    s01 = c10 * CP[0, 0] + c11 * CP[0, 1] + CP[0, 7]
+    s11 = Sh[1] + c10 * CP[1, 0] + c11 * CP[1, 1] + CP[1, 7]
+    nis, use, i00, i01, i11, sh0, sh1 = _gated_inverse(s00, s01, s11, y0, y1, Sh[0], Sh[1], gate, robust)
+    if not use:
+        return nis
+    for a in range(m):  # K = P C^T S^-1, x += K y
+        i = active[a]
+        k0 = CP[0, i] * i00 + CP[1, i] * i01
+        k1 = CP[0, i] * i01 + CP[1, i] * i11
+        K[i, 0], K[i, 1] = k0, k1
+        x[i] += k0 * y0 + k1 * y1
+    for a in range(m):  # T = (I - K C) P = P - K (C P), every column of the active rows
+        i = active[a]
+        k0, k1 = K[i, 0], K[i, 1]
+        for j in range(n):
+            T[i, j] = P[i, j] - k0 * CP[0, j] - k1 * CP[1, j]
+    for a in range(m):  # P = T (I - K C)^T + K S_h K^T = T - (T C^T) K^T + K S_h K^T
+        i = active[a]
+        tc0 = c00 * T[i, 0] + c01 * T[i, 1] + T[i, 6]
+        tc1 = c10 * T[i, 0] + c11 * T[i, 1] + T[i, 7]
+        ki0, ki1 = K[i, 0] * sh0, K[i, 1] * sh1
+        for b in range(a, m):
+            j = active[b]
+            v = T[i, j] - tc0 * K[j, 0] - tc1 * K[j, 1] + ki0 * K[j, 0] + ki1 * K[j, 1]
+            P[i, j] = v
+            P[j, i] = v
+    return nis
+
+
+@numba.njit(cache=True, error_model="numpy")
 def update(
     model: int, x: F64, P: F64, z: F64, p: F64, Sh: F64, gate: float, ws: Workspace, robust: bool = False
 ) -> float:
@@ -704,6 +757,8 @@ def update(
     """
     if model == 0:
         return _update_reduced(x, P, z, Sh, gate, robust, p, ws.z_pred, ws.C, ws.PCt, ws.T2)
+    if model == EKF2_AUGMENTED:
+        return _update_augmented(x, P, z, Sh, gate, robust, p, ws.z_pred, ws.C, ws.PCt, ws.T2, ws.CP, ws.active)
     n = x.shape[0]
     zp, C, PCt, T1, T2 = ws.z_pred, ws.C, ws.PCt, ws.T1, ws.T2
     measure(model, x, p, zp, C)

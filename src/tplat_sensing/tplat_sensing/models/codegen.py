@@ -14,10 +14,13 @@ Generated functions (p = parameter vector in the order of ``PARAM_NAMES``):
   full_potential, full_gradient, full_hessian, full_rhs, full_rhs_jacobian
 * reduced model (4.26), xi = [r, r_dot]: reduced_q, reduced_lengths,
   reduced_length_jacobian, reduced_potential, reduced_gradient,
-  reduced_hessian, reduced_rhs, reduced_rhs_jacobian
+  reduced_hessian, reduced_rhs, reduced_rhs_jacobian, reduced_rhs_jacobian_forcing (f, A and
+  df/dw of the forces on q_x and alpha, for the augmented EKF2)
 * fused for the EKF2 step (5.6)-(5.9): reduced_lengths_jacobian (h and C in one
   pass) and second_order_rk4_covariance (the RK4 covariance transition of any
-  4-state second-order system, A = [[0, I], [A_lo]], written out in scalars)
+  4-state second-order system, A = [[0, I], [A_lo]], written out in scalars), with the
+  random-walk states of the augmented EKF2: augmented_rk4_covariance (all four) and
+  moment_rk4_covariance (the moment state alone)
 """
 
 from __future__ import annotations
@@ -171,7 +174,9 @@ class _Emitter:
         self.chunks.append("\n".join(lines) + "\n")
 
 
-def rk4_covariance_function(n: int = 4, forcing: int = 0, passive: int = 0) -> str:
+def rk4_covariance_function(
+    n: int = 4, forcing: int = 0, passive: int = 0, layout: tuple[int, ...] | None = None, name: str | None = None
+) -> str:
     """Source of ``second_order_rk4_covariance(A, P, Sf, h)``: P <- Phi P Phi^T + Q_d in place.
 
     The same transition as ``ekf._rk4_covariance`` (RK4 on the variational equation of (5.6a),
@@ -184,10 +189,17 @@ def rk4_covariance_function(n: int = 4, forcing: int = 0, passive: int = 0) -> s
     step, so their rows of A are zero: ``forcing`` of them enter r_ddot (A_lo has n + forcing columns:
     the external force d of (4.26)), ``passive`` ones do not (the length biases b of (5.9)). Then the
     function is ``augmented_rk4_covariance``.
+
+    ``layout``: where the states lie in the caller's A, P and S_f (default: 0, 1, ..); the rest of P is
+    neither read nor written. ``moment_rk4_covariance`` is the augmented EKF2 with the moment state alone,
+    [r, r_dot, d_alpha] at (0, 1, 2, 3, 5) of the eight-state buffers.
     """
     m = n // 2
     h = sp.Symbol("h", real=True)
     n_all = n + forcing + passive
+    at = tuple(range(n_all)) if layout is None else layout
+    if len(at) != n_all:
+        raise ValueError(f"layout {at} does not place {n_all} states")
     A = sp.zeros(n_all, n_all)
     lower = []
     for i in range(m):
@@ -195,7 +207,7 @@ def rk4_covariance_function(n: int = 4, forcing: int = 0, passive: int = 0) -> s
     for i in range(m, n):
         for j in range(n + forcing):
             A[i, j] = sp.Symbol(f"a{i}{j}", real=True)
-            lower.append((A[i, j], f"A[{i}, {j}]"))
+            lower.append((A[i, j], f"A[{at[i]}, {at[j]}]"))
     n = n_all
     P = sp.zeros(n, n)
     upper = [(i, j) for i in range(n) for j in range(i, n)]
@@ -213,23 +225,25 @@ def rk4_covariance_function(n: int = 4, forcing: int = 0, passive: int = 0) -> s
     repl, reduced = sp.cse([new[i, j] for i, j in upper], symbols=sp.numbered_symbols("c"), order="none")
     printer = PythonCodePrinter({"standard": "python3"})
     if forcing or passive:
-        name = "augmented_rk4_covariance"
+        name = name or "augmented_rk4_covariance"
         doc = (f"P <- Phi P Phi^T + Q_d, the RK4 covariance transition of (5.6b) for {n} states: [r, r_dot] "
                f"with A = [[0, I, 0], [A_lo]] and {forcing + passive} random walks (A's rows zero), the first "
                f"{forcing} of them in A_lo; in place.")  # fmt: skip
+        if layout is not None:
+            doc = doc[:-1] + f", at {tuple(at)} of A, P and S_f (the rest of P untouched)."
     else:
-        name = "second_order_rk4_covariance"
+        name = name or "second_order_rk4_covariance"
         doc = (f"P <- Phi P Phi^T + Q_d, the RK4 covariance transition of (5.6b) for {n} states with "
                "A = [[0, I], [A_lo]]; in place.")  # fmt: skip
     lines = [f"def {name}(A, P, Sf, h):", f'    """{doc}"""']
     lines += [f"    {sym} = {ref}" for sym, ref in lower]
-    lines += [f"    p{i}{j} = P[{i}, {j}]" for i, j in upper]
-    lines += [f"    s{i} = Sf[{i}]" for i in range(n)]
+    lines += [f"    p{i}{j} = P[{at[i]}, {at[j]}]" for i, j in upper]
+    lines += [f"    s{i} = Sf[{at[i]}]" for i in range(n)]
     lines += [f"    {sym} = {printer.doprint(e)}" for sym, e in repl]
     for (i, j), e in zip(upper, reduced, strict=True):
-        lines.append(f"    P[{i}, {j}] = {printer.doprint(e)}")
+        lines.append(f"    P[{at[i]}, {at[j]}] = {printer.doprint(e)}")
         if i != j:
-            lines.append(f"    P[{j}, {i}] = P[{i}, {j}]")
+            lines.append(f"    P[{at[j]}, {at[i]}] = P[{at[i]}, {at[j]}]")
     return "\n".join(lines) + "\n"
 
 
@@ -271,6 +285,17 @@ def generate() -> str:
         [("f_out", m.f_red), ("jac_out", m.f_red.jacobian(m.x_red))],
     )
     em.function(
+        "reduced_rhs_jacobian_forcing",
+        "f_xi, A = df_xi/dxi and B = df_xi/d[w_x, w_alpha] in one pass, eqs. (4.26), (5.7): the augmented "
+        "EKF2's forces on q_x and alpha (f is affine in w); f (4,), A (4, 4), B (4, 2).",
+        xia + ua + wa,
+        [
+            ("f_out", m.f_red),
+            ("jac_out", m.f_red.jacobian(m.x_red)),
+            ("b_out", m.f_red.jacobian(sp.Matrix([m.w[0], m.w[2]]))),
+        ],  # fmt: skip
+    )
+    em.function(
         "reduced_lengths_jacobian",
         "zeta = l_DE(q(r)) of (4.26) and C = d zeta/dr of (5.9) in one pass; out (2,), jac_out (2, 2).",
         ra,
@@ -278,6 +303,7 @@ def generate() -> str:
     )
     em.chunks.append(rk4_covariance_function(4))
     em.chunks.append(rk4_covariance_function(4, forcing=2, passive=2))  # EKF2 + [d_x, d_alpha, b_1, b_2]
+    em.chunks.append(rk4_covariance_function(4, forcing=1, layout=(0, 1, 2, 3, 5), name="moment_rk4_covariance"))
     body = "\n\n".join(em.chunks)
     digest = hashlib.sha256(body.encode()).hexdigest()[:16]
     header = (
