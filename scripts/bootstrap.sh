@@ -97,4 +97,9 @@ if [[ "$(cat "$VENV/.tplat-kernels" 2>/dev/null)" != "$KERN_HASH" ]]; then
   "$VENV/bin/python" "$ROOT/scripts/warm_kernels.py"
   echo "$KERN_HASH" > "$VENV/.tplat-kernels"
 fi
+# --- 6. byte code ----------------------------------------------------------------------
+# Python does not write .pyc files where PYTHONDONTWRITEBYTECODE is set (as on this project's
+# machines), and then compiles every tplat module from source at each start: 0.16 s of a replay's
+# 0.8-1.1 s start-up. compileall writes them regardless and skips the files that are up to date.
+"$VENV/bin/python" -m compileall -q "$ROOT/src" > /dev/null
 log "ready ($VENV, $WS/install)"
