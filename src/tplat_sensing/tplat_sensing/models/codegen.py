@@ -126,8 +126,147 @@ class _Model:
         rhs = -self.grad_r - coriolis - Dr * rd + Jqr.T * sp.Matrix(self.w)
         det = Mr[0, 0] * Mr[1, 1] - Mr[0, 1] * Mr[1, 0]
         Mr_inv = sp.Matrix([[Mr[1, 1], -Mr[0, 1]], [-Mr[1, 0], Mr[0, 0]]]) / det
+        # expanded f of (4.26): the generated kernels take f and A from _ReducedLayers; this is their check
+        # (tests/test_tplatform.py: test_layered_reduced_kernels_equal_the_expanded_model)
         self.f_red = sp.Matrix.vstack(rd, Mr_inv * rhs)
         self.x_red = sp.Matrix.vstack(r, rd)
+
+
+class _Layers:
+    """Definitions in order, each a small expression of the variables and of earlier definitions.
+
+    ``let`` names an expression; ``d`` differentiates through the definitions by the chain rule
+    (forward mode, memoised per definition and variable), so a derivative is again a short list of
+    definitions instead of the expanded expression that sympy's ``diff`` of the whole model gives.
+    Derivatives of cos, sin and square roots are written back in terms of their definitions
+    (d cos(a) = -s da with s = sin(a) defined).
+    """
+
+    def __init__(self) -> None:
+        self.defs: list[tuple[sp.Symbol, sp.Expr]] = []
+        self.expr: dict[sp.Symbol, sp.Expr] = {}
+        self.order: dict[sp.Symbol, int] = {}  # iteration in definition order: the output must not depend on hashing
+        self.back: dict[sp.Expr, sp.Symbol] = {}
+        self.memo: dict[tuple[sp.Symbol, sp.Symbol], sp.Expr] = {}
+
+    def let(self, expr: sp.Expr, name: str | None = None) -> sp.Expr:
+        expr = sp.sympify(expr)
+        if expr.is_Atom:
+            return expr
+        sym = sp.Symbol(name or f"d{len(self.defs)}", real=True)
+        if sym in self.expr:
+            raise ValueError(f"{sym} is defined twice")
+        self.order[sym] = len(self.defs)
+        self.defs.append((sym, expr))
+        self.expr[sym] = expr
+        if isinstance(expr, (sp.cos, sp.sin)) or (expr.is_Pow and not expr.exp.is_Integer):
+            self.back[expr] = sym
+        return sym
+
+    def d(self, e: sp.Expr, v: sp.Symbol) -> sp.Expr:
+        """d e / d v, e an expression of variables and defined symbols."""
+        e = sp.sympify(e)
+        if e in self.expr:
+            if (e, v) not in self.memo:
+                self.memo[(e, v)] = self.let(self.d(self.expr[e], v))
+            return self.memo[(e, v)]
+        out = sp.diff(e, v)
+        for m in sorted(e.free_symbols & self.expr.keys(), key=self.order.__getitem__):
+            dm = self.d(m, v)
+            if dm != 0:
+                out += sp.diff(e, m) * dm
+        return out.subs(self.back) if self.back else out
+
+
+class _ReducedLayers:
+    """The reduced model (4.21)-(4.26) written in layers (:class:`_Layers`), for f and A = df/dx (5.7).
+
+    The same equations as :class:`_Model`'s reduced model, evaluated through their intermediates:
+    q_y(r) (4.21) with its gradient and Hessian (J_qr of (4.22), the Coriolis term of (4.23)), the
+    pivot vectors and lengths (4.7)-(4.9) with J = dl/dq (4.16), each DEA's force dV_DE/dl of (3.62)
+    as a scalar, the BCM's gradient (4.12) through nu, u_x and its quotient, D q_dot (4.25), M_r
+    (4.24) and its 2 x 2 solve. A by the chain rule through them: f + A cost 0.37x the expanded
+    derivation's, f 0.76x (design notes sec. 19).
+    """
+
+    def __init__(self) -> None:
+        L = self.L = _Layers()
+        P = _symbols()
+        rx, ra, drx, dra = self.x = sp.symbols("r_x r_a dr_x dr_a", real=True)
+        u1, u2 = self.u = sp.symbols("u_1 u_2", real=True)
+        wx, wy, wa = self.w = sp.symbols("w_x w_y w_a", real=True)
+        lb, bt, m, J_H = P["l_b"], P["b_top"], P["m_H"], P["J_H"]
+        c, s = L.let(sp.cos(ra), "c"), L.let(sp.sin(ra), "s")
+        inv_lb = L.let(1 / lb, "inv_lb")
+        k = L.let(bt / 2 * inv_lb, "k")
+        Pm = sp.Matrix([[sp.Rational(6, 5), -sp.Rational(1, 10)], [-sp.Rational(1, 10), sp.Rational(2, 15)]])
+        Q = sp.Matrix([[-sp.Rational(1, 700), sp.Rational(1, 1400)], [sp.Rational(1, 1400), -sp.Rational(11, 6300)]])
+        # (4.21): q_y(r) = nu^T Gamma nu + tau_y l_b / (E A) - b_top / 2 (1 - cos alpha), nu = [-k s - r_x / l_b, alpha]
+        Gam = -lb / 2 * Pm - P["tau_y"] * lb**3 / (P["E"] * P["I"]) * Q
+        g00, g01, g11 = L.let(Gam[0, 0], "gam00"), L.let(Gam[0, 1], "gam01"), L.let(Gam[1, 1], "gam11")
+        nu0 = L.let(-k * s - rx * inv_lb, "nu0")
+        qy = L.let(g00 * nu0**2 + 2 * g01 * nu0 * ra + g11 * ra**2 + P["tau_y"] * lb / (P["E"] * P["A"])
+                   - bt / 2 * (1 - c), "qy")  # fmt: skip
+        gx, ga = L.let(L.d(qy, rx), "qy_x"), L.let(L.d(qy, ra), "qy_a")  # J_qr's middle row (4.22)
+        hxx, hxa, haa = L.d(gx, rx), L.d(gx, ra), L.d(ga, ra)
+        # (4.7)-(4.9), (4.16): pivot vectors, lengths, J = dl/dq; (3.62): each DEA's force dV_DE/dl
+        Jq, F, visc = [], [], []
+        for j, tag, sg in ((0, "1", 1), (1, "2", -1)):
+            hv = bt / 2 - P[f"v_{tag}"]
+            wj = P[f"w_{tag}"]
+            ex = L.let(rx + sg * P[f"a_{tag}"] - sg * wj * c - hv * s, f"e{tag}x")
+            ey = L.let(qy - P[f"b_{tag}"] + lb + bt / 2 - sg * wj * s + hv * c, f"e{tag}y")
+            n = L.let(sp.sqrt(ex**2 + ey**2), f"n{tag}")
+            inv_n = L.let(1 / n, f"inv_n{tag}")
+            lj = L.let(n - 2 * P[f"l_cr{tag}"], f"l{tag}")
+            Jq.append((L.let(ex * inv_n, f"J{tag}x"), L.let(ey * inv_n, f"J{tag}y"),
+                       L.let((ex * (sg * wj * s - hv * c) + ey * (-sg * wj * c - hv * s)) * inv_n, f"J{tag}a")))  # fmt: skip
+            area = L.let(sp.pi * (P[f"R_o_{tag}"] ** 2 - P[f"R_i_{tag}"] ** 2), f"area{tag}")
+            L1, L3 = P[f"L_1_{tag}"], P[f"L_3_{tag}"]
+            inv_l = L.let(1 / lj, f"inv_l{tag}")
+            inv1 = L.let(2 * L1 * inv_l + lj**2 / L1**2 - 3, f"I{tag}")  # the Yeoh invariant of (3.62)
+            dinv1 = L.let(-2 * L1 * inv_l**2 + 2 * lj / L1**2, f"dI{tag}")
+            gamma = L.let(
+                P["eps_0"] * P["eps_r"] * P["eta_b"] * P[f"alpha_e_{tag}"] * area / (2 * L3**2), f"gamma{tag}"
+            )
+            yeoh = P[f"C_{tag}1"] + 2 * P[f"C_{tag}2"] * inv1 + 3 * P[f"C_{tag}3"] * inv1**2
+            F.append(L.let(area * L1 * yeoh * dinv1 - gamma * (u1, u2)[j], f"F{tag}"))
+            visc.append(L.let(P[f"eta_{tag}"] * area * inv_l, f"visc{tag}"))  # (4.14)
+        # (4.12): V_b = E I / (2 l_b) (nu^T G nu + num^2 / den), num = u_x + nu^T P nu / 2, den = I / (A l_b^2) - nu^T Q nu
+        ux = L.let(k * (1 - c) + qy * inv_lb, "ux")
+        nuv = sp.Matrix([nu0, ra])
+        num = L.let(ux + (nuv.T * Pm * nuv)[0, 0] / 2, "num")
+        inv_den = L.let(1 / (P["I"] / (P["A"] * lb**2) - (nuv.T * Q * nuv)[0, 0]), "inv_den")
+        eil = L.let(P["E"] * P["I"] / (2 * lb), "eil")
+        G = sp.Matrix([[12, -6], [-6, 4]])
+        Gn, Pn, Qn = G * nuv, Pm * nuv, Q * nuv
+        r1, r2 = L.let(2 * num * inv_den, "bq1"), L.let(2 * num**2 * inv_den**2, "bq2")
+        dV_nu = [L.let(eil * (2 * Gn[i] + r1 * Pn[i] + r2 * Qn[i]), f"dVb_nu{i}") for i in range(2)]
+        dV_ux = L.let(eil * r1, "dVb_ux")
+        # dV/dq (4.17): nu0 = -k sin(alpha) - q_x / l_b, u_x = k (1 - cos(alpha)) + q_y / l_b
+        gq = [L.let(-inv_lb * dV_nu[0] + Jq[0][0] * F[0] + Jq[1][0] * F[1], "gq_x"),
+              L.let(m * P["g"] + inv_lb * dV_ux + Jq[0][1] * F[0] + Jq[1][1] * F[1], "gq_y"),
+              L.let(-k * c * dV_nu[0] + dV_nu[1] + k * s * dV_ux + Jq[0][2] * F[0] + Jq[1][2] * F[1], "gq_a")]  # fmt: skip
+        # (4.25): D q_dot with q_dot = J_qr r_dot, D = diag(d) + J^T diag(eta A / l) J
+        vy = L.let(gx * drx + ga * dra, "qd_y")
+        ld = [L.let(Jq[j][0] * drx + Jq[j][1] * vy + Jq[j][2] * dra, f"ld{j + 1}") for j in range(2)]
+        qd = (drx, vy, dra)
+        Dv = [L.let(P[dn] * qd[i] + sum(visc[j] * Jq[j][i] * ld[j] for j in range(2)), f"Dqd{i}")
+              for i, dn in enumerate(("d_x", "d_y", "d_alpha"))]  # fmt: skip
+        cor = L.let(
+            m * (hxx * drx**2 + 2 * hxa * drx * dra + haa * dra**2), "cor"
+        )  # (4.23): m_H grad q_y (r_dot^T H r_dot)
+        # (4.26): M_r r_ddot = J_qr^T (-dV/dq - D q_dot + w) - m_H grad q_y (r_dot^T H r_dot)
+        gy = L.let(-gq[1] - Dv[1] + wy, "rhs_y")
+        rhs0 = L.let(-gq[0] - Dv[0] + wx + gx * (gy - cor), "rhs0")
+        rhs1 = L.let(-gq[2] - Dv[2] + wa + ga * (gy - cor), "rhs1")
+        m00, m01, m11 = L.let(m + m * gx**2, "Mr00"), L.let(m * gx * ga, "Mr01"), L.let(J_H + m * ga**2, "Mr11")
+        idet = L.let(1 / (m00 * m11 - m01**2), "inv_det")
+        self.f = sp.Matrix([drx, dra, L.let((m11 * rhs0 - m01 * rhs1) * idet, "rdd_x"),
+                            L.let((m00 * rhs1 - m01 * rhs0) * idet, "rdd_a")])  # fmt: skip
+
+    def jacobian(self, wrt) -> sp.Matrix:
+        return sp.Matrix(len(self.f), len(wrt), lambda i, j: self.L.d(self.f[i], wrt[j]))
 
 
 class _Emitter:
@@ -171,6 +310,32 @@ class _Emitter:
                     k += 1
         if scalar is not None:
             lines.append(f"    return {self.printer.doprint(reduced[k])}")
+        self.chunks.append("\n".join(lines) + "\n")
+
+    def layered(self, name: str, doc: str, L: _Layers, args: list[tuple[str, list[sp.Symbol]]],
+                outputs: list[tuple[str, sp.Matrix]]) -> None:  # fmt: skip
+        """A function of :class:`_Layers`: the definitions the outputs need, in order, then the outputs."""
+        exprs = [e for _, mat in outputs for e in mat]
+        need: set[sp.Symbol] = set()
+        stack = [x for e in exprs for x in sp.sympify(e).free_symbols]
+        while stack:
+            x = stack.pop()
+            if x in L.expr and x not in need:
+                need.add(x)
+                stack.extend(L.expr[x].free_symbols)
+        used = set().union(*(sp.sympify(e).free_symbols for e in exprs), *(L.expr[x].free_symbols for x in need))
+        sig = [a for a, _ in args] + ["p"] + [o for o, _ in outputs]
+        lines = [f"def {name}({', '.join(sig)}):", f'    """{doc}"""']
+        for arg, syms in args:
+            lines += [f"    {x.name} = {arg}[{i}]" for i, x in enumerate(syms) if x in used]
+        lines += [f"    {pn} = p[{i}]" for i, pn in enumerate(PARAM_NAMES) if sp.Symbol(pn, real=True) in used]
+        lines += [f"    {x} = {self.printer.doprint(e)}" for x, e in L.defs if x in need]
+        for oname, mat in outputs:
+            rows, cols = mat.shape
+            for i in range(rows):
+                for j in range(cols):
+                    idx = f"{i}" if cols == 1 else f"{i}, {j}"
+                    lines.append(f"    {oname}[{idx}] = {self.printer.doprint(mat[i, j])}")
         self.chunks.append("\n".join(lines) + "\n")
 
 
@@ -256,7 +421,6 @@ def generate() -> str:
     wa = [("w", list(m.w))]
     xa = [("x", [m.qx, m.qy, m.al, m.dqx, m.dqy, m.dal])]
     ra = [("r", [m.rx, m.ra])]
-    xia = [("xi", [m.rx, m.ra, m.drx, m.dra])]
     em.function("full_lengths", "DEA lengths l_DE(q), eq. (4.7).", qa, [("out", m.lengths)])
     em.function("full_length_jacobian", "J(q) = dl_DE/dq, eq. (4.16); out (2, 3).", qa, [("out", m.J)])
     em.function("full_potential", "Total potential V(q, u), eq. (4.11).", qa + ua, [], scalar=m.V)
@@ -275,25 +439,24 @@ def generate() -> str:
     em.function("reduced_potential", "V(q(r), u), eq. (4.28).", ra + ua, [], scalar=m.V_r)
     em.function("reduced_gradient", "dV(q(r))/dr = J_qr^T dV/dq, eq. (4.28); out (2,).", ra + ua, [("out", m.grad_r)])
     em.function("reduced_hessian", "d^2 V(q(r)) / dr^2; out (2, 2).", ra + ua, [("out", sp.hessian(m.V_r, m.r))])
-    em.function(
-        "reduced_rhs", "f_xi(xi, u) + external force w, eq. (4.26); out (4,).", xia + ua + wa, [("out", m.f_red)]
-    )
-    em.function(
+    lay = _ReducedLayers()  # f and A of (4.26) through the model's intermediates (sec. 19)
+    lxa = [("xi", list(lay.x))] + [("u", list(lay.u))] + [("w", list(lay.w))]
+    A_red = lay.jacobian(lay.x)
+    em.layered("reduced_rhs", "f_xi(xi, u) + external force w, eq. (4.26); out (4,).", lay.L, lxa, [("out", lay.f)])
+    em.layered(
         "reduced_rhs_jacobian",
         "f_xi and A = df_xi/dxi, eqs. (4.26), (5.7); f (4,), A (4, 4).",
-        xia + ua + wa,
-        [("f_out", m.f_red), ("jac_out", m.f_red.jacobian(m.x_red))],
+        lay.L,
+        lxa,
+        [("f_out", lay.f), ("jac_out", A_red)],
     )
-    em.function(
+    em.layered(
         "reduced_rhs_jacobian_forcing",
         "f_xi, A = df_xi/dxi and B = df_xi/d[w_x, w_alpha] in one pass, eqs. (4.26), (5.7): the augmented "
         "EKF2's forces on q_x and alpha (f is affine in w); f (4,), A (4, 4), B (4, 2).",
-        xia + ua + wa,
-        [
-            ("f_out", m.f_red),
-            ("jac_out", m.f_red.jacobian(m.x_red)),
-            ("b_out", m.f_red.jacobian(sp.Matrix([m.w[0], m.w[2]]))),
-        ],  # fmt: skip
+        lay.L,
+        lxa,
+        [("f_out", lay.f), ("jac_out", A_red), ("b_out", lay.jacobian([lay.w[0], lay.w[2]]))],
     )
     em.function(
         "reduced_lengths_jacobian",
