@@ -123,7 +123,11 @@ _DP_B5 = np.array([35 / 384, 0, 500 / 1113, 125 / 192, -2187 / 6784, 11 / 84, 0]
 _DP_B4 = np.array([5179 / 57600, 0, 7571 / 16695, 393 / 640, -92097 / 339200, 187 / 2100, 1 / 40])
 
 
-@numba.njit(cache=True, error_model="numpy")
+# The helpers of EKF2's step (the prediction, the update, their parts and the checks) are inlined into
+# :func:`run` at numba's IR level (inline="always"): as separate compiled functions, each call passed and
+# reference-counted its array arguments, 0.35 us of EKF2's 1.43 us per update (design notes sec. 19).
+# The generated model kernels stay calls (they keep their own fast-math flags).
+@numba.njit(cache=True, error_model="numpy", inline="always")
 def moment_map(p: F64, alpha: float) -> tuple[float, float]:
     """g(alpha) and dg/dalpha of the beam-error moment map in p[N_PARAMS:] (:data:`N_PARAMS`); (0, 0) if none."""
     g = 0.0
@@ -332,7 +336,7 @@ def _lu_solve_columns(lu: F64, piv: NDArray[np.int64], B: F64, out: F64, v: F64)
             out[i, j] = v[i]
 
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy", inline="always")
 def _reduced_rk4_stages(x: F64, u: F64, w: F64, p: F64, h: float, k1: F64, k2: F64, k3: F64, k4: F64,
                         xs: F64) -> None:  # fmt: skip
     """RK4's stages 2-4 and its update of the reduced state x[:4] (4.26), given k1 = f(x); w: the external force.
@@ -348,7 +352,7 @@ def _reduced_rk4_stages(x: F64, u: F64, w: F64, p: F64, h: float, k1: F64, k2: F
         x[i] += h / 6.0 * (k1[i] + 2 * k2[i] + 2 * k3[i] + k4[i])
 
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy", inline="always")
 def _rk4_stage(x: F64, k: F64, c: float, u: F64, w: F64, p: F64, mapped: bool, xs: F64, out: F64) -> None:
     """out = f(x[:4] + c k) of (4.26); with a moment map, that stage's moment d_alpha + g(alpha)."""
     for i in range(4):
@@ -365,7 +369,7 @@ def _rk4_stage(x: F64, k: F64, c: float, u: F64, w: F64, p: F64, mapped: bool, x
 RK4_STIFF_LIMIT = 2.5
 
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy", inline="always")
 def damping_rate(A: F64) -> float:
     """The largest |eigenvalue| of the velocity block A[2:4, 2:4] of the reduced model's A (4.26), (5.7) [1/s].
 
@@ -382,7 +386,7 @@ def damping_rate(A: F64) -> float:
     return math.sqrt(a * d - b * c)
 
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy", inline="always")
 def rk4_substeps(A: F64, h: float, limit: float) -> int:
     """1 if :func:`damping_rate` (A) h is within ``limit``, else the sub-steps that bring each to half of it or less."""
     lam_h = damping_rate(A) * h
@@ -391,7 +395,7 @@ def rk4_substeps(A: F64, h: float, limit: float) -> int:
     return min(int(math.ceil(2.0 * lam_h / limit)), 1000)
 
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy", inline="always")
 def _predict_reduced_rk4(x: F64, P: F64, u: F64, p: F64, Sf: F64, h: float, f: F64, A: F64, kx: F64, xs: F64,
                          w: F64, limit: float) -> int:  # fmt: skip
     """EKF2's RK4 prediction, the ``rk4`` branch of :func:`predict` for the reduced model written out.
@@ -414,7 +418,7 @@ def _predict_reduced_rk4(x: F64, P: F64, u: F64, p: F64, Sf: F64, h: float, f: F
     return 1
 
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy", inline="always")
 def _predict_augmented_rk4(x: F64, P: F64, u: F64, p: F64, Sf: F64, h: float, f: F64, A: F64, kx: F64,
                            xs: F64, B: F64, limit: float) -> int:  # fmt: skip
     """The augmented EKF2's RK4 prediction (:data:`EKF2_AUGMENTED`), the ``rk4`` branch of :func:`predict` written out.
@@ -459,7 +463,7 @@ def _ekf2_rk4_sub_steps(model: int, x: F64, P: F64, u: F64, p: F64, Sf: F64, h: 
             _predict_augmented_rk4(x, P, u, p, Sf, h / k, ws.f, ws.A, ws.kx, ws.x_stage, ws.PCt, math.inf)
 
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy", inline="always")
 def predict(
     model: int, integ: int, x: F64, P: F64, u: F64, p: F64, Sf: F64, h: float, rk45_tol: float, ws: Workspace
 ) -> int:
@@ -626,7 +630,7 @@ def measure(model: int, x: F64, p: F64, z_pred: F64, C: F64) -> None:
         C[1, 7] = 1.0
 
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy", inline="always")
 def _gated_inverse(s00: float, s01: float, s11: float, y0: float, y1: float, sh0: float, sh1: float, gate: float,
                    robust: bool) -> tuple[float, bool, float, float, float, float, float]:  # fmt: skip
     """The gate of :func:`update` on the innovation y and its covariance S = C P C^T + S_h (2x2, symmetric).
@@ -652,7 +656,7 @@ def _gated_inverse(s00: float, s01: float, s11: float, y0: float, y1: float, sh0
     return nis, True, i00, i01, i11, sh0, sh1
 
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy", inline="always")
 def _update_reduced(x: F64, P: F64, z: F64, Sh: F64, gate: float, robust: bool, p: F64, zp: F64, C: F64, K: F64,
                     T: F64) -> float:  # fmt: skip
     """:func:`update` for EKF2, written out for its C = [C_r, 0] (the lengths depend on r only).
@@ -693,7 +697,7 @@ def _update_reduced(x: F64, P: F64, z: F64, Sh: F64, gate: float, robust: bool, 
     return nis
 
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy", inline="always")
 def _update_augmented(x: F64, P: F64, z: F64, Sh: F64, gate: float, robust: bool, p: F64, zp: F64, C: F64, K: F64,
                       T: F64, CP: F64, active: NDArray[np.int64]) -> float:  # fmt: skip
     """:func:`update` for the augmented EKF2 (:data:`EKF2_AUGMENTED`), written out for its C.
@@ -746,7 +750,7 @@ def _update_augmented(x: F64, P: F64, z: F64, Sh: F64, gate: float, robust: bool
     return nis
 
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy", inline="always")
 def update(
     model: int, x: F64, P: F64, z: F64, p: F64, Sh: F64, gate: float, ws: Workspace, robust: bool = False
 ) -> float:
@@ -804,7 +808,7 @@ def update(
 PD_PIVOT_MIN = 1e-13
 
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy", inline="always")
 def _is_pd(P: F64, L: F64, n_required: int) -> bool:
     """Is P symmetric positive definite, judged on its correlation matrix D^-1/2 P D^-1/2?
 
@@ -849,7 +853,7 @@ def _is_pd(P: F64, L: F64, n_required: int) -> bool:
     return True
 
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy", inline="always")
 def state_plausible(model: int, x: F64) -> bool:
     """Inside the platform's physical range (|q_x|, |q_y| < 0.1 m, |alpha| < 1.5 rad, rates < 100 SI)?
 
