@@ -232,6 +232,8 @@ class _Decoder:
         self.size = rows_bytes.shape[1]
 
     def _view(self, loc: I64, pos: int, width: int, dt: str) -> np.ndarray:
+        if len(loc) == self.P.shape[0]:  # every row (loc is sorted and unique): a strided view, no copy
+            return self.P[:, pos : pos + width].view(dt)  # (unaligned where the layout is: numpy reads it so)
         return np.ascontiguousarray(self.P[loc, pos : pos + width]).view(dt)
 
     def _fits(self, loc: I64, need: int) -> bool:
@@ -298,6 +300,9 @@ class _Decoder:
 def _assemble(n: int, pieces: dict[str, list[tuple[I64, np.ndarray]]]) -> dict[str, np.ndarray]:
     out: dict[str, np.ndarray] = {}
     for key, parts in pieces.items():
+        if len(parts) == 1 and len(parts[0][0]) == n and parts[0][1].dtype.kind != "O":
+            out[key] = parts[0][1]  # every row in one piece (rows are sorted and unique: 0..n-1)
+            continue
         shapes = {v.shape[1:] for _, v in parts}
         dtypes = {v.dtype for _, v in parts}
         if len(shapes) == 1 and len(dtypes) == 1 and next(iter(dtypes)).kind != "O":
