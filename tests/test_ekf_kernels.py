@@ -302,6 +302,7 @@ def test_augmented_rk4_prediction_equals_the_generic_branch(genb):
         Sf = 10.0 ** RNG.uniform(-9, -1, ekf.N_AUGMENTED)
         Sf[4] = Sf[4] if force else 0.0
         x, P = x0.copy(), P0.copy()
+        ws.A[:] = np.nan  # the entries of A that the written-out step does not write, it does not read
         n_sub = ekf.predict(ekf.EKF2_AUGMENTED, 1, x, P, uk, p, Sf, 1e-3, 1e-6, ws)  # > 1: beyond RK4's stability
         x_ref, P_ref = x0.copy(), P0.copy()
         for _ in range(n_sub):

@@ -435,9 +435,8 @@ def _predict_augmented_rk4(x: F64, P: F64, u: F64, p: F64, Sf: F64, h: float, f:
     k1, k2, k3, w = kx[0], kx[1], kx[2], kx[5]  # kx rows 4-6: free in RK4 (RK45 has 7 stages)
     g, dg = moment_map(p, x[1])
     w[0], w[1], w[2] = x[4], 0.0, x[5] + g  # d enters (4.26) as J_qr^T [d_x, 0, d_alpha + g(alpha)]
-    for i in range(N_AUGMENTED):  # d/dt [d, b] = 0: A's rows 4-7 (and b's columns) stay zero; the slopes'
-        for j in range(N_AUGMENTED):  # entries 4-7 are never read (x[4:] does not change over the step)
-            A[i, j] = 0.0
+    # d/dt [d, b] = 0: A's rows 4-7 and b's columns are zero, and neither the step-size check nor the generated
+    # transition reads them (they are not written); the slopes' entries 4-7 are never read either
     _red_fAB(x, u, w, p, k1, A, B)  # A[:4, :4], and df/dw of the forces on q_x and alpha in B
     k = rk4_substeps(A, h, limit)  # A's velocity block (the force columns are 4-5)
     if k > 1:
