@@ -95,6 +95,15 @@ def test_fast_math_kernels_stay_within_the_rounding_of_the_generated_code(genb):
         worst_a = max(worst_a, np.max(np.abs(A1 - A2) / np.abs(A2).max(axis=0)))
         np.testing.assert_array_equal(A1[:2], [[0, 0, 1, 0], [0, 0, 0, 1]])  # the structure the covariance uses
     assert worst_f < 1e-9 and worst_a < 1e-10, (worst_f, worst_a)
+    for xr, ui in zip(x[:50], u[:50], strict=True):  # EKF3's layered full model, at q_y near its equilibrium
+        xi = np.array([xr[0], -2e-4, xr[1], xr[2], 1e-3, xr[3]])
+        f1, A1, f2, A2, f3 = np.empty(6), np.empty((6, 6)), np.empty(6), np.empty((6, 6)), np.empty(6)
+        kernels.full_rhs_jacobian_layered(xi, ui, w, p, f1, A1)
+        kernels.full_rhs_layered(xi, ui, w, p, f3)
+        _generated.full_rhs_jacobian_layered(xi, ui, w, p, f2, A2)
+        scale = np.abs(f2[3:]).max()
+        assert max(np.abs(f1 - f2).max(), np.abs(f3 - f2).max()) < 1e-9 * scale
+        assert np.max(np.abs(A1 - A2) / (np.abs(A2).max(axis=0) + 1e-300)) < 1e-10
 
 
 def test_generated_rk4_covariance_equals_the_loop_version():

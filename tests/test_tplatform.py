@@ -153,11 +153,13 @@ def test_generated_kernels_are_up_to_date():
 
 
 @pytest.mark.slow
-def test_layered_reduced_kernels_equal_the_expanded_model(genb):
-    """reduced_rhs, reduced_rhs_jacobian and reduced_rhs_jacobian_forcing come from the layered derivation
-    (codegen._ReducedLayers: (4.26) through its intermediates, A by the chain rule). Held to the expanded sympy
-    model (codegen._Model.f_red) evaluated in 40-digit arithmetic, with A and B by central differences there
-    (step 1e-15 of each variable's scale: truncation below 1e-25), at states of both wells and nonzero w."""
+def test_layered_kernels_equal_the_expanded_model(genb):
+    """The layered kernels (codegen._ReducedLayers, _FullLayers: (4.26) and (4.19) through their intermediates,
+    A by the chain rule): reduced_rhs, reduced_rhs_jacobian and reduced_rhs_jacobian_forcing (EKF2's), and
+    full_rhs_layered, full_rhs_jacobian_layered (EKF3's). Held to the expanded sympy model (codegen._Model's
+    f_red, f_full, from which the plant's full_rhs is generated) in 40-digit arithmetic, with A and B by
+    central differences there (steps 1e-15 of each variable's scale: truncation below 1e-25), at states of
+    both wells and nonzero w."""
     import mpmath
     import sympy as sp
 
@@ -165,44 +167,56 @@ def test_layered_reduced_kernels_equal_the_expanded_model(genb):
 
     m = codegen._Model()
     params = [sp.Symbol(n, real=True) for n in PARAM_NAMES]
-    xs = [m.rx, m.ra, m.drx, m.dra]
-    ws = list(m.w)
-    f_mp = sp.lambdify(xs + [m.u1, m.u2] + ws + params, list(m.f_red), modules="mpmath")
     p = genb.to_vector()
     rng = np.random.default_rng(5)
-    scale = np.array([1e-3, 0.1, 1e-2, 1.0, 0.1, 1e-2])  # r_x, alpha, rates, w_x, w_alpha
+    cases = (  # variables, their scales, expanded f, the layered kernels (f alone, f and A[, B])
+        ([m.rx, m.ra, m.drx, m.dra], [1e-3, 0.1, 1e-2, 1.0], m.f_red, "reduced"),
+        ([m.qx, m.qy, m.al, m.dqx, m.dqy, m.dal], [1e-3, 1e-5, 0.1, 1e-2, 1e-4, 1.0], m.f_full, "full"),
+    )
     with mpmath.workdps(40):
         pm = [mpmath.mpf(float(v)) for v in p]
-        for _ in range(6):
-            x = np.array([rng.uniform(-8e-3, 8e-3), rng.choice([-1, 1]) * rng.uniform(0.05, 0.6),
-                          rng.normal(0, 0.02), rng.normal(0, 2.0)])  # fmt: skip
-            u, w = (
-                rng.uniform(0, 3000, 2) ** 2,
-                np.array([rng.normal(0, 0.3), rng.normal(0, 0.05), rng.normal(0, 3e-3)]),
-            )
-            args = [mpmath.mpf(float(v)) for v in (*x, *u, *w)]
+        for xs, x_scale, f_expr, kind in cases:
+            nx = len(xs)
+            f_mp = sp.lambdify(xs + [m.u1, m.u2] + list(m.w) + params, list(f_expr), modules="mpmath")
+            scale = np.r_[x_scale, 0.1, 1e-2]  # then w_x, w_alpha
+            for _ in range(6):
+                alpha = rng.choice([-1, 1]) * rng.uniform(0.05, 0.6)
+                x = (np.array([rng.uniform(-8e-3, 8e-3), alpha, rng.normal(0, 0.02), rng.normal(0, 2.0)]) if nx == 4
+                     else np.array([rng.uniform(-8e-3, 8e-3), rng.normal(-2e-4, 1e-4), alpha, rng.normal(0, 0.02),
+                                    rng.normal(0, 1e-3), rng.normal(0, 2.0)]))  # fmt: skip
+                u = rng.uniform(0, 3000, 2) ** 2
+                w = np.array([rng.normal(0, 0.3), rng.normal(0, 0.05), rng.normal(0, 3e-3)])
+                args = [mpmath.mpf(float(v)) for v in (*x, *u, *w)]
 
-            def f_at(a):
-                return np.array([float(v) for v in f_mp(*a, *pm)])
+                def d_at(i, h, args=args, f_mp=f_mp):
+                    a_p, a_m = list(args), list(args)
+                    a_p[i] += h
+                    a_m[i] -= h
+                    diff = mpmath.matrix(f_mp(*a_p, *pm)) - mpmath.matrix(f_mp(*a_m, *pm))
+                    return np.array([float(v) for v in diff / (2 * h)])
 
-            def d_at(i, h, args=args):
-                a_p, a_m = list(args), list(args)
-                a_p[i] += h
-                a_m[i] -= h
-                return np.array([float(v) for v in (mpmath.matrix(f_mp(*a_p, *pm)) - mpmath.matrix(f_mp(*a_m, *pm)))
-                                 / (2 * h)])  # fmt: skip
-
-            f_ref = f_at(args)
-            A_ref = np.column_stack([d_at(i, mpmath.mpf(1e-15) * scale[i]) for i in range(4)])
-            B_ref = np.column_stack([d_at(i, mpmath.mpf(1e-15) * scale[k]) for k, i in ((4, 6), (5, 8))])
-            f0, f1, A1, f2, A2, B2 = (np.empty(4), np.empty(4), np.empty((4, 4)), np.empty(4), np.empty((4, 4)),
-                                      np.empty((4, 2)))  # fmt: skip
-            _generated.reduced_rhs(x, u, w, p, f0)
-            _generated.reduced_rhs_jacobian(x, u, w, p, f1, A1)
-            _generated.reduced_rhs_jacobian_forcing(x, u, w, p, f2, A2, B2)
-            fs = np.abs(f_ref[2:]).max()  # f is a difference of forces that cancel: rounding relative to their scale
-            for f in (f0, f1, f2):
-                assert np.abs(f - f_ref).max() < 1e-12 * fs
-            for A in (A1, A2):
-                assert np.max(np.abs(A - A_ref) / np.abs(A_ref).max(axis=0)) < 1e-11
-            assert np.max(np.abs(B2 - B_ref) / np.abs(B_ref).max(axis=0)) < 1e-12
+                f_ref = np.array([float(v) for v in f_mp(*args, *pm)])
+                A_ref = np.column_stack([d_at(i, mpmath.mpf(1e-15) * scale[i]) for i in range(nx)])
+                B_ref = np.column_stack(
+                    [d_at(i, mpmath.mpf(1e-15) * scale[nx + k]) for k, i in ((0, nx + 2), (1, nx + 4))]
+                )
+                fs = np.abs(f_ref[nx // 2 :]).max()  # f is a difference of forces that cancel: rounding to their scale
+                got_f, got_A = [np.empty(nx)], []
+                if kind == "reduced":
+                    _generated.reduced_rhs(x, u, w, p, got_f[0])
+                    for fn in (_generated.reduced_rhs_jacobian, _generated.reduced_rhs_jacobian_forcing):
+                        f, A, B = np.empty(4), np.empty((4, 4)), np.empty((4, 2))
+                        fn(x, u, w, p, f, A, *((B,) if fn is _generated.reduced_rhs_jacobian_forcing else ()))
+                        got_f.append(f)
+                        got_A.append(A)
+                    assert np.max(np.abs(B - B_ref) / np.abs(B_ref).max(axis=0)) < 1e-12
+                else:
+                    _generated.full_rhs_layered(x, u, w, p, got_f[0])
+                    f, A = np.empty(6), np.empty((6, 6))
+                    _generated.full_rhs_jacobian_layered(x, u, w, p, f, A)
+                    got_f.append(f)
+                    got_A.append(A)
+                for f in got_f:
+                    assert np.abs(f - f_ref).max() < 1e-12 * fs, kind
+                for A in got_A:
+                    assert np.max(np.abs(A - A_ref) / (np.abs(A_ref).max(axis=0) + 1e-300)) < 1e-11, kind

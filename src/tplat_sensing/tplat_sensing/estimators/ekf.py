@@ -44,6 +44,7 @@ model's equilibrium (:class:`tplat_sensing.estimators.pose.PoseEstimator`).
 from __future__ import annotations
 
 import math
+import types
 from typing import NamedTuple
 
 import numba
@@ -51,15 +52,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from tplat_sensing.flags import EkfFlag
+from tplat_sensing.models import stiff
 from tplat_sensing.models.kernels import kernels
-from tplat_sensing.models.stiff import (
-    NO_STIFFNESS,
-    STATE_SCALE,
-    lu_factor,
-    lu_solve,
-    sdirk3_step,
-    sdirk3_step_linearised,
-)
+from tplat_sensing.models.stiff import NO_STIFFNESS, STATE_SCALE, lu_factor, lu_solve
 from tplat_sensing.params import PARAM_NAMES
 
 F64 = NDArray[np.float64]
@@ -98,9 +93,34 @@ def model_code(estimator: str, augment: tuple[str, ...] = ()) -> int:
 
 _red_fA = kernels.reduced_rhs_jacobian
 _red_fAB = kernels.reduced_rhs_jacobian_forcing
-_full_fA = kernels.full_rhs_jacobian
+_full_fA = kernels.full_rhs_jacobian_layered  # EKF3's own (4.19): the plant keeps full_rhs_jacobian (IEEE)
 _red_f = kernels.reduced_rhs
-_full_f = kernels.full_rhs
+_full_f = kernels.full_rhs_layered
+
+
+def _for_ekf3(dispatcher, name: str, inline: bool = False, **bindings):
+    """A function of :mod:`~tplat_sensing.models.stiff` compiled again with some of its globals rebound.
+
+    The plant's SDIRK3 evaluates the expanded full model (``full_rhs``, IEEE order: the bags depend on
+    its bits); EKF3 runs the same code on its layered kernels (``full_rhs_layered``, 0.64x of f's time,
+    design notes sec. 19). ``name`` is its own numba cache entry (the cache is keyed by qualified name).
+    """
+    fn = dispatcher.py_func
+    twin = types.FunctionType(fn.__code__, {**fn.__globals__, **bindings}, name, fn.__defaults__)
+    twin.__qualname__ = name
+    return numba.njit(cache=True, error_model="numpy", inline="always" if inline else "never")(twin)
+
+
+_ekf3_external_force = _for_ekf3(stiff.external_force, "ekf3_external_force", inline=True)
+_ekf3_lu_solve = _for_ekf3(stiff.lu_solve, "ekf3_lu_solve", inline=True)
+_ekf3_lu_factor = _for_ekf3(stiff.lu_factor, "ekf3_lu_factor", inline=True)
+_ekf3_stage = _for_ekf3(stiff._stage, "ekf3_stage", inline=True, _full_rhs=_full_f,
+                        external_force=_ekf3_external_force, lu_solve=_ekf3_lu_solve)  # fmt: skip
+_ekf3_sdirk3_step_linearised = _for_ekf3(stiff.sdirk3_step_linearised, "ekf3_sdirk3_step_linearised",
+                                         inline=True, _stage=_ekf3_stage, _full_rhs=_full_f,
+                                         external_force=_ekf3_external_force, lu_factor=_ekf3_lu_factor)  # fmt: skip
+_ekf3_sdirk3_step = _for_ekf3(stiff.sdirk3_step, "ekf3_sdirk3_step", _full_rhs_jacobian=_full_fA,
+                              sdirk3_step_linearised=_ekf3_sdirk3_step_linearised)  # fmt: skip
 _full_h = kernels.full_lengths
 _full_C = kernels.full_length_jacobian
 _red_hC = kernels.reduced_lengths_jacobian
@@ -319,7 +339,7 @@ def workspace(n: int) -> Workspace:
 def _substeps(x: F64, u: F64, w: F64, p: F64, h: float, n_sub: int) -> bool:
     """The remaining n_sub - 1 SDIRK3 sub-steps of h / n_sub (the first one is done)."""
     for _ in range(n_sub - 1):
-        if sdirk3_step(x, u, w, p, h / n_sub, STATE_SCALE) < 0:
+        if _ekf3_sdirk3_step(x, u, w, p, h / n_sub, STATE_SCALE) < 0:
             return False
     return True
 
@@ -481,6 +501,15 @@ def predict(
         if k > 1:
             _ekf2_rk4_sub_steps(model, x, P, u, p, Sf, h, ws, k)
         return k
+    return _predict_other(model, integ, x, P, u, p, Sf, h, rk45_tol, ws)
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _predict_other(
+    model: int, integ: int, x: F64, P: F64, u: F64, p: F64, Sf: F64, h: float, rk45_tol: float, ws: Workspace
+) -> int:
+    """:func:`predict` for every model and integrator but EKF2's RK4: a call of its own, so that the EKF2 step
+    inlined into :func:`run` stays compact (EKF3's SDIRK3, inlined here, is several times its size)."""
     n = x.shape[0]
     f, A, kx, kP, xs, Ps, x5, w = ws.f, ws.A, ws.kx, ws.kP, ws.x_stage, ws.P_stage, ws.x5, ws.w
     if integ == 0:  # forward Euler
@@ -582,7 +611,7 @@ def predict(
         for i in range(n):
             x5[i] = x[i]
             v[i] = f[i]
-        ok = sdirk3_step_linearised(x, u, w, NO_STIFFNESS, p, h, STATE_SCALE, v, A) >= 0
+        ok = _ekf3_sdirk3_step_linearised(x, u, w, NO_STIFFNESS, p, h, STATE_SCALE, v, A) >= 0
         n_sub = 1
         while not ok:
             for i in range(n):
@@ -590,7 +619,7 @@ def predict(
             n_sub *= 4
             if n_sub > 16:
                 return -1
-            ok = sdirk3_step(x, u, w, p, h / n_sub, STATE_SCALE) >= 0 and _substeps(x, u, w, p, h, n_sub)
+            ok = _ekf3_sdirk3_step(x, u, w, p, h / n_sub, STATE_SCALE) >= 0 and _substeps(x, u, w, p, h, n_sub)
     else:  # the reduced model is not stiff: one linearised backward-Euler step, x += M^-1 h f
         for i in range(n):
             v[i] = h * f[i]
@@ -762,6 +791,13 @@ def update(
         return _update_reduced(x, P, z, Sh, gate, robust, p, ws.z_pred, ws.C, ws.PCt, ws.T2)
     if model == EKF2_AUGMENTED:
         return _update_augmented(x, P, z, Sh, gate, robust, p, ws.z_pred, ws.C, ws.PCt, ws.T2, ws.CP, ws.active)
+    return _update_other(model, x, P, z, p, Sh, gate, ws, robust)
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _update_other(model: int, x: F64, P: F64, z: F64, p: F64, Sh: F64, gate: float, ws: Workspace,
+                  robust: bool) -> float:  # fmt: skip
+    """:func:`update` for EKF3 (C over all states): a call of its own, as :func:`_predict_other`."""
     n = x.shape[0]
     zp, C, PCt, T1, T2 = ws.z_pred, ws.C, ws.PCt, ws.T1, ws.T2
     measure(model, x, p, zp, C)

@@ -11,7 +11,8 @@ Python, which :mod:`tplat_sensing.models.kernels` compiles with numba.
 Generated functions (p = parameter vector in the order of ``PARAM_NAMES``):
 
 * full model (4.19), x = [q, q_dot]:   full_lengths, full_length_jacobian,
-  full_potential, full_gradient, full_hessian, full_rhs, full_rhs_jacobian
+  full_potential, full_gradient, full_hessian, full_rhs, full_rhs_jacobian (the plant's),
+  and full_rhs_layered, full_rhs_jacobian_layered (EKF3's: through the model's intermediates)
 * reduced model (4.26), xi = [r, r_dot]: reduced_q, reduced_lengths,
   reduced_length_jacobian, reduced_potential, reduced_gradient,
   reduced_hessian, reduced_rhs, reduced_rhs_jacobian, reduced_rhs_jacobian_forcing (f, A and
@@ -178,6 +179,59 @@ class _Layers:
         return out.subs(self.back) if self.back else out
 
 
+_PM = sp.Matrix([[sp.Rational(6, 5), -sp.Rational(1, 10)], [-sp.Rational(1, 10), sp.Rational(2, 15)]])  # (4.12)
+_QM = sp.Matrix([[-sp.Rational(1, 700), sp.Rational(1, 1400)], [sp.Rational(1, 1400), -sp.Rational(11, 6300)]])
+
+
+def _layered_forces(L: _Layers, P: dict[str, sp.Symbol], q: tuple, u: tuple, c: sp.Symbol, s: sp.Symbol,
+                    k: sp.Expr, inv_lb: sp.Expr, nu0: sp.Expr) -> tuple[list, list, list, list]:  # fmt: skip
+    """The platform's generalised forces in layers: dV/dq (4.17) at q = (q_x, q_y, alpha), and what D (4.14) needs.
+
+    u: the squared actuation voltages; c, s: cos and sin of alpha; k = b_top / (2 l_b); nu0 = -k s - q_x / l_b (4.12). Returns J = dl/dq per DEA
+    (4.16), the DEAs' forces dV_DE/dl (3.62), their viscous coefficients eta A / l, and dV/dq.
+    """
+    qx, qy, al = q
+    u1, u2 = u
+    lb, bt, m, Pm, Q = P["l_b"], P["b_top"], P["m_H"], _PM, _QM
+    # (4.7)-(4.9), (4.16): pivot vectors, lengths, J = dl/dq; (3.62): each DEA's force dV_DE/dl
+    Jq, F, visc = [], [], []
+    for j, tag, sg in ((0, "1", 1), (1, "2", -1)):
+        hv = bt / 2 - P[f"v_{tag}"]
+        wj = P[f"w_{tag}"]
+        ex = L.let(qx + sg * P[f"a_{tag}"] - sg * wj * c - hv * s, f"e{tag}x")
+        ey = L.let(qy - P[f"b_{tag}"] + lb + bt / 2 - sg * wj * s + hv * c, f"e{tag}y")
+        n = L.let(sp.sqrt(ex**2 + ey**2), f"n{tag}")
+        inv_n = L.let(1 / n, f"inv_n{tag}")
+        lj = L.let(n - 2 * P[f"l_cr{tag}"], f"l{tag}")
+        Jq.append((L.let(ex * inv_n, f"J{tag}x"), L.let(ey * inv_n, f"J{tag}y"),
+                   L.let((ex * (sg * wj * s - hv * c) + ey * (-sg * wj * c - hv * s)) * inv_n, f"J{tag}a")))  # fmt: skip
+        area = L.let(sp.pi * (P[f"R_o_{tag}"] ** 2 - P[f"R_i_{tag}"] ** 2), f"area{tag}")
+        L1, L3 = P[f"L_1_{tag}"], P[f"L_3_{tag}"]
+        inv_l = L.let(1 / lj, f"inv_l{tag}")
+        inv1 = L.let(2 * L1 * inv_l + lj**2 / L1**2 - 3, f"I{tag}")  # the Yeoh invariant of (3.62)
+        dinv1 = L.let(-2 * L1 * inv_l**2 + 2 * lj / L1**2, f"dI{tag}")
+        gamma = L.let(P["eps_0"] * P["eps_r"] * P["eta_b"] * P[f"alpha_e_{tag}"] * area / (2 * L3**2), f"gamma{tag}")
+        yeoh = P[f"C_{tag}1"] + 2 * P[f"C_{tag}2"] * inv1 + 3 * P[f"C_{tag}3"] * inv1**2
+        F.append(L.let(area * L1 * yeoh * dinv1 - gamma * (u1, u2)[j], f"F{tag}"))
+        visc.append(L.let(P[f"eta_{tag}"] * area * inv_l, f"visc{tag}"))  # (4.14)
+    # (4.12): V_b = E I / (2 l_b) (nu^T G nu + num^2 / den), num = u_x + nu^T P nu / 2, den = I / (A l_b^2) - nu^T Q nu
+    ux = L.let(k * (1 - c) + qy * inv_lb, "ux")
+    nuv = sp.Matrix([nu0, al])
+    num = L.let(ux + (nuv.T * Pm * nuv)[0, 0] / 2, "num")
+    inv_den = L.let(1 / (P["I"] / (P["A"] * lb**2) - (nuv.T * Q * nuv)[0, 0]), "inv_den")
+    eil = L.let(P["E"] * P["I"] / (2 * lb), "eil")
+    G = sp.Matrix([[12, -6], [-6, 4]])
+    Gn, Pn, Qn = G * nuv, Pm * nuv, Q * nuv
+    r1, r2 = L.let(2 * num * inv_den, "bq1"), L.let(2 * num**2 * inv_den**2, "bq2")
+    dV_nu = [L.let(eil * (2 * Gn[i] + r1 * Pn[i] + r2 * Qn[i]), f"dVb_nu{i}") for i in range(2)]
+    dV_ux = L.let(eil * r1, "dVb_ux")
+    # dV/dq (4.17): nu0 = -k sin(alpha) - q_x / l_b, u_x = k (1 - cos(alpha)) + q_y / l_b
+    gq = [L.let(-inv_lb * dV_nu[0] + Jq[0][0] * F[0] + Jq[1][0] * F[1], "gq_x"),
+          L.let(m * P["g"] + inv_lb * dV_ux + Jq[0][1] * F[0] + Jq[1][1] * F[1], "gq_y"),
+          L.let(-k * c * dV_nu[0] + dV_nu[1] + k * s * dV_ux + Jq[0][2] * F[0] + Jq[1][2] * F[1], "gq_a")]  # fmt: skip
+    return Jq, F, visc, gq
+
+
 class _ReducedLayers:
     """The reduced model (4.21)-(4.26) written in layers (:class:`_Layers`), for f and A = df/dx (5.7).
 
@@ -199,8 +253,7 @@ class _ReducedLayers:
         c, s = L.let(sp.cos(ra), "c"), L.let(sp.sin(ra), "s")
         inv_lb = L.let(1 / lb, "inv_lb")
         k = L.let(bt / 2 * inv_lb, "k")
-        Pm = sp.Matrix([[sp.Rational(6, 5), -sp.Rational(1, 10)], [-sp.Rational(1, 10), sp.Rational(2, 15)]])
-        Q = sp.Matrix([[-sp.Rational(1, 700), sp.Rational(1, 1400)], [sp.Rational(1, 1400), -sp.Rational(11, 6300)]])
+        Pm, Q = _PM, _QM
         # (4.21): q_y(r) = nu^T Gamma nu + tau_y l_b / (E A) - b_top / 2 (1 - cos alpha), nu = [-k s - r_x / l_b, alpha]
         Gam = -lb / 2 * Pm - P["tau_y"] * lb**3 / (P["E"] * P["I"]) * Q
         g00, g01, g11 = L.let(Gam[0, 0], "gam00"), L.let(Gam[0, 1], "gam01"), L.let(Gam[1, 1], "gam11")
@@ -209,44 +262,7 @@ class _ReducedLayers:
                    - bt / 2 * (1 - c), "qy")  # fmt: skip
         gx, ga = L.let(L.d(qy, rx), "qy_x"), L.let(L.d(qy, ra), "qy_a")  # J_qr's middle row (4.22)
         hxx, hxa, haa = L.d(gx, rx), L.d(gx, ra), L.d(ga, ra)
-        # (4.7)-(4.9), (4.16): pivot vectors, lengths, J = dl/dq; (3.62): each DEA's force dV_DE/dl
-        Jq, F, visc = [], [], []
-        for j, tag, sg in ((0, "1", 1), (1, "2", -1)):
-            hv = bt / 2 - P[f"v_{tag}"]
-            wj = P[f"w_{tag}"]
-            ex = L.let(rx + sg * P[f"a_{tag}"] - sg * wj * c - hv * s, f"e{tag}x")
-            ey = L.let(qy - P[f"b_{tag}"] + lb + bt / 2 - sg * wj * s + hv * c, f"e{tag}y")
-            n = L.let(sp.sqrt(ex**2 + ey**2), f"n{tag}")
-            inv_n = L.let(1 / n, f"inv_n{tag}")
-            lj = L.let(n - 2 * P[f"l_cr{tag}"], f"l{tag}")
-            Jq.append((L.let(ex * inv_n, f"J{tag}x"), L.let(ey * inv_n, f"J{tag}y"),
-                       L.let((ex * (sg * wj * s - hv * c) + ey * (-sg * wj * c - hv * s)) * inv_n, f"J{tag}a")))  # fmt: skip
-            area = L.let(sp.pi * (P[f"R_o_{tag}"] ** 2 - P[f"R_i_{tag}"] ** 2), f"area{tag}")
-            L1, L3 = P[f"L_1_{tag}"], P[f"L_3_{tag}"]
-            inv_l = L.let(1 / lj, f"inv_l{tag}")
-            inv1 = L.let(2 * L1 * inv_l + lj**2 / L1**2 - 3, f"I{tag}")  # the Yeoh invariant of (3.62)
-            dinv1 = L.let(-2 * L1 * inv_l**2 + 2 * lj / L1**2, f"dI{tag}")
-            gamma = L.let(
-                P["eps_0"] * P["eps_r"] * P["eta_b"] * P[f"alpha_e_{tag}"] * area / (2 * L3**2), f"gamma{tag}"
-            )
-            yeoh = P[f"C_{tag}1"] + 2 * P[f"C_{tag}2"] * inv1 + 3 * P[f"C_{tag}3"] * inv1**2
-            F.append(L.let(area * L1 * yeoh * dinv1 - gamma * (u1, u2)[j], f"F{tag}"))
-            visc.append(L.let(P[f"eta_{tag}"] * area * inv_l, f"visc{tag}"))  # (4.14)
-        # (4.12): V_b = E I / (2 l_b) (nu^T G nu + num^2 / den), num = u_x + nu^T P nu / 2, den = I / (A l_b^2) - nu^T Q nu
-        ux = L.let(k * (1 - c) + qy * inv_lb, "ux")
-        nuv = sp.Matrix([nu0, ra])
-        num = L.let(ux + (nuv.T * Pm * nuv)[0, 0] / 2, "num")
-        inv_den = L.let(1 / (P["I"] / (P["A"] * lb**2) - (nuv.T * Q * nuv)[0, 0]), "inv_den")
-        eil = L.let(P["E"] * P["I"] / (2 * lb), "eil")
-        G = sp.Matrix([[12, -6], [-6, 4]])
-        Gn, Pn, Qn = G * nuv, Pm * nuv, Q * nuv
-        r1, r2 = L.let(2 * num * inv_den, "bq1"), L.let(2 * num**2 * inv_den**2, "bq2")
-        dV_nu = [L.let(eil * (2 * Gn[i] + r1 * Pn[i] + r2 * Qn[i]), f"dVb_nu{i}") for i in range(2)]
-        dV_ux = L.let(eil * r1, "dVb_ux")
-        # dV/dq (4.17): nu0 = -k sin(alpha) - q_x / l_b, u_x = k (1 - cos(alpha)) + q_y / l_b
-        gq = [L.let(-inv_lb * dV_nu[0] + Jq[0][0] * F[0] + Jq[1][0] * F[1], "gq_x"),
-              L.let(m * P["g"] + inv_lb * dV_ux + Jq[0][1] * F[0] + Jq[1][1] * F[1], "gq_y"),
-              L.let(-k * c * dV_nu[0] + dV_nu[1] + k * s * dV_ux + Jq[0][2] * F[0] + Jq[1][2] * F[1], "gq_a")]  # fmt: skip
+        Jq, F, visc, gq = _layered_forces(L, P, (rx, qy, ra), (u1, u2), c, s, k, inv_lb, nu0)
         # (4.25): D q_dot with q_dot = J_qr r_dot, D = diag(d) + J^T diag(eta A / l) J
         vy = L.let(gx * drx + ga * dra, "qd_y")
         ld = [L.let(Jq[j][0] * drx + Jq[j][1] * vy + Jq[j][2] * dra, f"ld{j + 1}") for j in range(2)]
@@ -264,6 +280,37 @@ class _ReducedLayers:
         idet = L.let(1 / (m00 * m11 - m01**2), "inv_det")
         self.f = sp.Matrix([drx, dra, L.let((m11 * rhs0 - m01 * rhs1) * idet, "rdd_x"),
                             L.let((m00 * rhs1 - m01 * rhs0) * idet, "rdd_a")])  # fmt: skip
+
+    def jacobian(self, wrt) -> sp.Matrix:
+        return sp.Matrix(len(self.f), len(wrt), lambda i, j: self.L.d(self.f[i], wrt[j]))
+
+
+class _FullLayers:
+    """The full model (4.19) written in layers (:class:`_Layers`), for EKF3's f and A = df/dx (5.7).
+
+    x = [q, q_dot]; q_dot_dot = M^-1 (-dV/dq - D q_dot + w) with the forces of :func:`_layered_forces` and
+    D = diag(d) + J^T diag(eta A / l) J (4.14). The same equations as :class:`_Model`'s ``f_full``, which the
+    simulator's plant evaluates (expanded, in IEEE order: its bags do not depend on this derivation).
+    """
+
+    def __init__(self) -> None:
+        L = self.L = _Layers()
+        P = _symbols()
+        qx, qy, al, dqx, dqy, dal = self.x = sp.symbols("q_x q_y alpha dq_x dq_y dalpha", real=True)
+        self.u = sp.symbols("u_1 u_2", real=True)
+        wx, wy, wa = self.w = sp.symbols("w_x w_y w_a", real=True)
+        c, s = L.let(sp.cos(al), "c"), L.let(sp.sin(al), "s")
+        inv_lb = L.let(1 / P["l_b"], "inv_lb")
+        k = L.let(P["b_top"] / 2 * inv_lb, "k")
+        nu0 = L.let(-k * s - qx * inv_lb, "nu0")
+        Jq, F, visc, gq = _layered_forces(L, P, (qx, qy, al), self.u, c, s, k, inv_lb, nu0)
+        qd = (dqx, dqy, dal)
+        ld = [L.let(Jq[j][0] * dqx + Jq[j][1] * dqy + Jq[j][2] * dal, f"ld{j + 1}") for j in range(2)]
+        Dv = [L.let(P[dn] * qd[i] + sum(visc[j] * Jq[j][i] * ld[j] for j in range(2)), f"Dqd{i}")
+              for i, dn in enumerate(("d_x", "d_y", "d_alpha"))]  # fmt: skip
+        inv_m, inv_j = L.let(1 / P["m_H"], "inv_m"), L.let(1 / P["J_H"], "inv_J")
+        self.f = sp.Matrix([dqx, dqy, dal, L.let((-gq[0] - Dv[0] + wx) * inv_m, "qdd_x"),
+                            L.let((-gq[1] - Dv[1] + wy) * inv_m, "qdd_y"), L.let((-gq[2] - Dv[2] + wa) * inv_j, "qdd_a")])  # fmt: skip
 
     def jacobian(self, wrt) -> sp.Matrix:
         return sp.Matrix(len(self.f), len(wrt), lambda i, j: self.L.d(self.f[i], wrt[j]))
@@ -457,6 +504,17 @@ def generate() -> str:
         lay.L,
         lxa,
         [("f_out", lay.f), ("jac_out", A_red), ("b_out", lay.jacobian([lay.w[0], lay.w[2]]))],
+    )
+    full = _FullLayers()  # EKF3's f and A of (4.19) through the intermediates; the plant keeps full_rhs (IEEE)
+    fxa = [("x", list(full.x))] + [("u", list(full.u))] + [("w", list(full.w))]
+    em.layered("full_rhs_layered", "f_x(x, u) + external force w, eq. (4.19), for EKF3; out (6,).", full.L, fxa,
+               [("out", full.f)])  # fmt: skip
+    em.layered(
+        "full_rhs_jacobian_layered",
+        "f_x and A = df_x/dx, eqs. (4.19), (5.7), for EKF3; f (6,), A (6, 6).",
+        full.L,
+        fxa,
+        [("f_out", full.f), ("jac_out", full.jacobian(full.x))],
     )
     em.function(
         "reduced_lengths_jacobian",

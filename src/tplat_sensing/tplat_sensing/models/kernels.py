@@ -28,7 +28,7 @@ F64 = NDArray[np.float64]
 
 KERNEL_NAMES = (
     "full_lengths", "full_length_jacobian", "full_potential", "full_gradient", "full_hessian",
-    "full_rhs", "full_rhs_jacobian",
+    "full_rhs", "full_rhs_jacobian", "full_rhs_layered", "full_rhs_jacobian_layered",
     "reduced_q", "reduced_lengths", "reduced_length_jacobian", "reduced_potential",
     "reduced_gradient", "reduced_hessian", "reduced_rhs", "reduced_rhs_jacobian", "reduced_rhs_jacobian_forcing",
     "reduced_lengths_jacobian", "second_order_rk4_covariance", "augmented_rk4_covariance", "moment_rk4_covariance",
@@ -44,7 +44,8 @@ KERNEL_NAMES = (
 #: Inlined into the EKF, their reassociation depends on the code around them: an edit of ekf.py
 #: that is bit-neutral without the flags moved EKF2's track by 1e-13 (states) with them.
 FAST_MATH_KERNELS = ("reduced_rhs", "reduced_rhs_jacobian", "reduced_rhs_jacobian_forcing", "reduced_lengths_jacobian",
-                     "second_order_rk4_covariance", "augmented_rk4_covariance", "moment_rk4_covariance")  # fmt: skip
+                     "second_order_rk4_covariance", "augmented_rk4_covariance", "moment_rk4_covariance",
+                     "full_rhs_layered", "full_rhs_jacobian_layered")  # fmt: skip
 #: LLVM fast-math flags of :data:`FAST_MATH_KERNELS`: no ``nnan`` / ``ninf``, because the
 #: filter relies on NaN and inf propagating into its divergence checks
 FAST_MATH = frozenset({"contract", "arcp", "reassoc", "nsz"})
