@@ -239,7 +239,7 @@ class _ReducedLayers:
     q_y(r) (4.21) with its gradient and Hessian (J_qr of (4.22), the Coriolis term of (4.23)), the
     pivot vectors and lengths (4.7)-(4.9) with J = dl/dq (4.16), each DEA's force dV_DE/dl of (3.62)
     as a scalar, the BCM's gradient (4.12) through nu, u_x and its quotient, D q_dot (4.25), M_r
-    (4.24) and its 2 x 2 solve. A by the chain rule through them: f + A cost 0.37x the expanded
+    (4.24) and its 2 x 2 solve. A by the chain rule through them: f + A cost 0.35x the expanded
     derivation's, f 0.76x (design notes sec. 19).
     """
 
