@@ -321,6 +321,28 @@ class _Emitter:
         self.printer = PythonCodePrinter({"fully_qualified_modules": True, "standard": "python3"})
         self.chunks: list[str] = []
 
+    def _head(self, name: str, doc: str, args: list[tuple[str, list[sp.Symbol]]], outputs: list[tuple[str, sp.Matrix]],
+              used: set[sp.Symbol]) -> list[str]:  # fmt: skip
+        """The signature, the docstring, and the reads of the arguments and parameters the body uses."""
+        sig = [a for a, _ in args] + ["p"] + [o for o, _ in outputs]
+        lines = [f"def {name}({', '.join(sig)}):", f'    """{doc}"""']
+        for arg, syms in args:
+            lines += [f"    {x.name} = {arg}[{i}]" for i, x in enumerate(syms) if x in used]
+        lines += [f"    {pn} = p[{i}]" for i, pn in enumerate(PARAM_NAMES) if sp.Symbol(pn, real=True) in used]
+        return lines
+
+    def _stores(self, outputs: list[tuple[str, sp.Matrix]], exprs: list[sp.Expr]) -> list[str]:
+        """``out[i, j] = ...`` for each output matrix, its entries in ``exprs`` in row-major order."""
+        lines, k = [], 0
+        for oname, mat in outputs:
+            rows, cols = mat.shape
+            for i in range(rows):
+                for j in range(cols):
+                    idx = f"{i}" if cols == 1 else f"{i}, {j}"
+                    lines.append(f"    {oname}[{idx}] = {self.printer.doprint(exprs[k])}")
+                    k += 1
+        return lines
+
     def function(
         self,
         name: str,
@@ -336,27 +358,11 @@ class _Emitter:
             exprs.append(scalar)
         repl, reduced = sp.cse(exprs, symbols=sp.numbered_symbols("t"), order="none")
         used = set().union(*(e.free_symbols for e in reduced)) | set().union(*(e.free_symbols for _, e in repl))
-        sig = [a for a, _ in args] + ["p"] + [o for o, _ in outputs]
-        lines = [f"def {name}({', '.join(sig)}):", f'    """{doc}"""']
-        for arg, syms in args:
-            for i, s in enumerate(syms):
-                if s in used:
-                    lines.append(f"    {s.name} = {arg}[{i}]")
-        for i, pname in enumerate(PARAM_NAMES):
-            if sp.Symbol(pname, real=True) in used:
-                lines.append(f"    {pname} = p[{i}]")
-        for sym, e in repl:
-            lines.append(f"    {sym} = {self.printer.doprint(e)}")
-        k = 0
-        for oname, mat in outputs:
-            rows, cols = mat.shape
-            for i in range(rows):
-                for j in range(cols):
-                    idx = f"{i}" if cols == 1 else f"{i}, {j}"
-                    lines.append(f"    {oname}[{idx}] = {self.printer.doprint(reduced[k])}")
-                    k += 1
+        lines = self._head(name, doc, args, outputs, used)
+        lines += [f"    {sym} = {self.printer.doprint(e)}" for sym, e in repl]
+        lines += self._stores(outputs, reduced)
         if scalar is not None:
-            lines.append(f"    return {self.printer.doprint(reduced[k])}")
+            lines.append(f"    return {self.printer.doprint(reduced[-1])}")
         self.chunks.append("\n".join(lines) + "\n")
 
     def layered(self, name: str, doc: str, L: _Layers, args: list[tuple[str, list[sp.Symbol]]],
@@ -371,18 +377,9 @@ class _Emitter:
                 need.add(x)
                 stack.extend(L.expr[x].free_symbols)
         used = set().union(*(sp.sympify(e).free_symbols for e in exprs), *(L.expr[x].free_symbols for x in need))
-        sig = [a for a, _ in args] + ["p"] + [o for o, _ in outputs]
-        lines = [f"def {name}({', '.join(sig)}):", f'    """{doc}"""']
-        for arg, syms in args:
-            lines += [f"    {x.name} = {arg}[{i}]" for i, x in enumerate(syms) if x in used]
-        lines += [f"    {pn} = p[{i}]" for i, pn in enumerate(PARAM_NAMES) if sp.Symbol(pn, real=True) in used]
+        lines = self._head(name, doc, args, outputs, used)
         lines += [f"    {x} = {self.printer.doprint(e)}" for x, e in L.defs if x in need]
-        for oname, mat in outputs:
-            rows, cols = mat.shape
-            for i in range(rows):
-                for j in range(cols):
-                    idx = f"{i}" if cols == 1 else f"{i}, {j}"
-                    lines.append(f"    {oname}[{idx}] = {self.printer.doprint(mat[i, j])}")
+        lines += self._stores(outputs, exprs)
         self.chunks.append("\n".join(lines) + "\n")
 
 
