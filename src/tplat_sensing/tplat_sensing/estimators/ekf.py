@@ -446,8 +446,8 @@ def _predict_augmented_rk4(x: F64, P: F64, u: F64, p: F64, Sf: F64, h: float, f:
     The same arithmetic as that branch with :func:`_augmented_fA` and :func:`_f`, without their
     allocations: the generated (4.26) kernels read and write the first four entries of the
     8-state buffers (B, (4, 2) or more rows: scratch for df/dw), d and b are constant over the step
-    (their rows of A are zero). P by the
-    generated straight-line transition for that structure (``augmented_rk4_covariance``: A's rows
+    (their rows of A are zero; the step writes and reads only A[:4, :6]). P by the generated straight-line
+    transition for that structure (``augmented_rk4_covariance``: A's rows
     2-3, columns 0-5; ``moment_rk4_covariance`` over [r, r_dot, d_alpha] where the force and the
     biases are inactive), which agrees with :func:`_rk4_covariance` (m = 4) to rounding. Returns as
     :func:`_predict_reduced_rk4` (the sub-steps a too stiff step needs, x and P untouched).

@@ -35,10 +35,10 @@ KERNEL_NAMES = (
 )  # fmt: skip
 
 
-#: the kernels of EKF2's step (prediction (5.6) and update (5.8)-(5.9)), compiled with the
-#: floating-point reassociation, contraction (FMA) and reciprocal flags of :data:`FAST_MATH`.
-#: They are used by the estimators only; the simulator's plant and the equilibrium analysis
-#: keep IEEE evaluation order. Their results move at rounding level: the generated f already
+#: the kernels of EKF2's step (prediction (5.6) and update (5.8)-(5.9)) and EKF3's f and A (the layered
+#: full model), compiled with the floating-point reassociation, contraction (FMA) and reciprocal flags
+#: of :data:`FAST_MATH`. They are used by the estimators only; the simulator's plant (``full_rhs``) and
+#: the equilibrium analysis keep IEEE evaluation order. Their results move at rounding level: the generated f already
 #: loses 8e-12 of its force scale to cancellation when compiled without the flags, and 4e-11 with
 #: them (``tests/test_ekf_kernels.py``); fA + 3 f 0.76x of their time (design notes sec. 19).
 #: Inlined into the EKF, their reassociation depends on the code around them: an edit of ekf.py
