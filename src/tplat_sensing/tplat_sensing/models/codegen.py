@@ -43,6 +43,12 @@ def _symbols() -> dict[str, sp.Symbol]:
     return {name: sp.Symbol(name, real=True) for name in PARAM_NAMES}
 
 
+_PM = sp.Matrix(
+    [[sp.Rational(6, 5), -sp.Rational(1, 10)], [-sp.Rational(1, 10), sp.Rational(2, 15)]]
+)  # (4.12): the BCM's P and Q
+_QM = sp.Matrix([[-sp.Rational(1, 700), sp.Rational(1, 1400)], [sp.Rational(1, 1400), -sp.Rational(11, 6300)]])
+
+
 class _Model:
     """The T-Platform equations in sympy."""
 
@@ -69,8 +75,7 @@ class _Model:
         ux = bt / (2 * lb) * (1 - c) + self.qy / lb
         nu = sp.Matrix([-bt / (2 * lb) * s - self.qx / lb, self.al])
         G = sp.Matrix([[12, -6], [-6, 4]])
-        Pm = sp.Matrix([[sp.Rational(6, 5), -sp.Rational(1, 10)], [-sp.Rational(1, 10), sp.Rational(2, 15)]])
-        Q = sp.Matrix([[-sp.Rational(1, 700), sp.Rational(1, 1400)], [sp.Rational(1, 1400), -sp.Rational(11, 6300)]])
+        Pm, Q = _PM, _QM
         quad = lambda Mx: (nu.T * Mx * nu)[0, 0]  # noqa: E731
         V_b = P["E"] * P["I"] / (2 * lb) * (quad(G) + (ux + quad(Pm) / 2) ** 2 / (P["I"] / (P["A"] * lb**2) - quad(Q)))
         # (4.13) DEA potential, read as (3.62) per DEA
@@ -178,9 +183,9 @@ class _Layers:
                 out += sp.diff(e, m) * dm
         return out.subs(self.back) if self.back else out
 
-
-_PM = sp.Matrix([[sp.Rational(6, 5), -sp.Rational(1, 10)], [-sp.Rational(1, 10), sp.Rational(2, 15)]])  # (4.12)
-_QM = sp.Matrix([[-sp.Rational(1, 700), sp.Rational(1, 1400)], [sp.Rational(1, 1400), -sp.Rational(11, 6300)]])
+    def jacobian(self, f: sp.Matrix, wrt: list[sp.Symbol]) -> sp.Matrix:
+        """df/dwrt through the definitions (:meth:`d` entry by entry)."""
+        return sp.Matrix(len(f), len(wrt), lambda i, j: self.d(f[i], wrt[j]))
 
 
 def _layered_forces(L: _Layers, P: dict[str, sp.Symbol], q: tuple, u: tuple, c: sp.Symbol, s: sp.Symbol,
@@ -281,9 +286,6 @@ class _ReducedLayers:
         self.f = sp.Matrix([drx, dra, L.let((m11 * rhs0 - m01 * rhs1) * idet, "rdd_x"),
                             L.let((m00 * rhs1 - m01 * rhs0) * idet, "rdd_a")])  # fmt: skip
 
-    def jacobian(self, wrt) -> sp.Matrix:
-        return sp.Matrix(len(self.f), len(wrt), lambda i, j: self.L.d(self.f[i], wrt[j]))
-
 
 class _FullLayers:
     """The full model (4.19) written in layers (:class:`_Layers`), for EKF3's f and A = df/dx (5.7).
@@ -311,9 +313,6 @@ class _FullLayers:
         inv_m, inv_j = L.let(1 / P["m_H"], "inv_m"), L.let(1 / P["J_H"], "inv_J")
         self.f = sp.Matrix([dqx, dqy, dal, L.let((-gq[0] - Dv[0] + wx) * inv_m, "qdd_x"),
                             L.let((-gq[1] - Dv[1] + wy) * inv_m, "qdd_y"), L.let((-gq[2] - Dv[2] + wa) * inv_j, "qdd_a")])  # fmt: skip
-
-    def jacobian(self, wrt) -> sp.Matrix:
-        return sp.Matrix(len(self.f), len(wrt), lambda i, j: self.L.d(self.f[i], wrt[j]))
 
 
 class _Emitter:
@@ -485,7 +484,7 @@ def generate() -> str:
     em.function("reduced_hessian", "d^2 V(q(r)) / dr^2; out (2, 2).", ra + ua, [("out", sp.hessian(m.V_r, m.r))])
     lay = _ReducedLayers()  # f and A of (4.26) through the model's intermediates (sec. 19)
     lxa = [("xi", list(lay.x))] + [("u", list(lay.u))] + [("w", list(lay.w))]
-    A_red = lay.jacobian(lay.x)
+    A_red = lay.L.jacobian(lay.f, lay.x)
     em.layered("reduced_rhs", "f_xi(xi, u) + external force w, eq. (4.26); out (4,).", lay.L, lxa, [("out", lay.f)])
     em.layered(
         "reduced_rhs_jacobian",
@@ -500,7 +499,7 @@ def generate() -> str:
         "EKF2's forces on q_x and alpha (f is affine in w); f (4,), A (4, 4), B (4, 2).",
         lay.L,
         lxa,
-        [("f_out", lay.f), ("jac_out", A_red), ("b_out", lay.jacobian([lay.w[0], lay.w[2]]))],
+        [("f_out", lay.f), ("jac_out", A_red), ("b_out", lay.L.jacobian(lay.f, [lay.w[0], lay.w[2]]))],
     )
     full = _FullLayers()  # EKF3's f and A of (4.19) through the intermediates; the plant keeps full_rhs (IEEE)
     fxa = [("x", list(full.x))] + [("u", list(full.u))] + [("w", list(full.w))]
@@ -511,7 +510,7 @@ def generate() -> str:
         "f_x and A = df_x/dx, eqs. (4.19), (5.7), for EKF3; f (6,), A (6, 6).",
         full.L,
         fxa,
-        [("f_out", full.f), ("jac_out", full.jacobian(full.x))],
+        [("f_out", full.f), ("jac_out", full.L.jacobian(full.f, full.x))],
     )
     em.function(
         "reduced_lengths_jacobian",
