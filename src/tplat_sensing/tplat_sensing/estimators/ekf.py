@@ -181,6 +181,13 @@ def _augmented_fA(x: F64, u: F64, p: F64, f: F64, A: F64) -> None:
         f[i] = f4[i] if i < 4 else 0.0
         for j in range(N_AUGMENTED):
             A[i, j] = A4[i, j] if (i < 4 and j < 4) else 0.0
+    _force_columns(A, B, dg)
+
+
+@numba.njit(cache=True, error_model="numpy", inline="always")
+def _force_columns(A: F64, B: F64, dg: float) -> None:
+    """A's columns of [d_x, d_alpha] from B = df/d[w_x, w_alpha] (f is affine in w, d enters it as w), and the moment
+    map's slope on alpha's column: df/dalpha += df/dd_alpha g'(alpha)."""
     for i in range(4):
         A[i, 4], A[i, 5] = B[i, 0], B[i, 1]
         A[i, 1] += B[i, 1] * dg
@@ -461,9 +468,7 @@ def _predict_augmented_rk4(x: F64, P: F64, u: F64, p: F64, Sf: F64, h: float, f:
     k = rk4_substeps(A, h, limit)  # A's velocity block (the force columns are 4-5)
     if k > 1:
         return k
-    for i in range(4):  # df/dd = df/dw (f is affine in w); the map's slope: df/dalpha += df/dd_alpha g'(alpha)
-        A[i, 4], A[i, 5] = B[i, 0], B[i, 1]
-        A[i, 1] += B[i, 1] * dg
+    _force_columns(A, B, dg)
     _reduced_rk4_stages(x, u, w, p, h, k1, k2, k3, f, xs)
     if P[4, 4] == 0.0 and P[6, 6] == 0.0 and P[7, 7] == 0.0:  # the moment state alone: its 5 x 5 transition
         _moment_rk4_cov(A, P, Sf, h)  # (the inactive rows and columns are zero, and stay so)
