@@ -58,26 +58,17 @@ def covariance_side_by_side(repeats: int, calls: int = 200_000) -> dict[str, flo
             P[:] = P0
             loop_cov(A, P, Sf, 1e-3, scratch, 4)
 
-    @numba.njit
-    def generated(n, A, P0, Sf):
-        P = P0.copy()
-        for _ in range(n):
-            P[:] = P0
-            gen8(A, P, Sf, 1e-3)
+    def generated_loop(kernel):  # a loop over one generated transition (the kernel: a numba dispatcher)
+        @numba.njit
+        def timed(n, A, P0, Sf):
+            P = P0.copy()
+            for _ in range(n):
+                P[:] = P0
+                kernel(A, P, Sf, 1e-3)
 
-    @numba.njit
-    def generated_moment(n, A, P0, Sf):
-        P = P0.copy()
-        for _ in range(n):
-            P[:] = P0
-            gen_moment(A, P, Sf, 1e-3)
+        return timed
 
-    @numba.njit
-    def generated_4x4(n, A, P0, Sf):
-        P = P0.copy()
-        for _ in range(n):
-            P[:] = P0
-            gen4(A, P, Sf, 1e-3)
+    generated, generated_moment, generated_4x4 = (generated_loop(k) for k in (gen8, gen_moment, gen4))
 
     cases = {"loop": (loop, (A, P, Sf, scratch)), "generated": (generated, (A, P, Sf)),
              "generated_moment": (generated_moment, (A, P_moment, Sf)),
