@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from tplat_sensing.estimators import ekf
-from tplat_sensing.models import _generated
+from tplat_sensing.models import _generated, stiff
 from tplat_sensing.models.kernels import FAST_MATH_KERNELS, kernels
 
 RNG = np.random.default_rng(12)
@@ -26,6 +26,16 @@ def random_states(n: int) -> tuple[np.ndarray, np.ndarray]:
         RNG.normal(0, 0.02, n), RNG.normal(0, 2.0, n),
     ])  # fmt: skip
     return x, RNG.uniform(0, 3000.0, (n, 2)) ** 2
+
+
+def full_states(x: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """EKF3 states [q, q_dot] from EKF2's: q_y on the beam's quasi-static q_y(r) of (4.21), q_y_dot 0."""
+    out = np.empty((len(x), 6))
+    q = np.empty(3)
+    for k, xr in enumerate(x):
+        kernels.reduced_q(xr[:2], p, q)
+        out[k] = [q[0], q[1], q[2], xr[2], 0.0, xr[3]]
+    return out
 
 
 def random_covariance(n: int) -> np.ndarray:
@@ -45,6 +55,15 @@ def test_fused_lengths_and_jacobian_equal_the_separate_kernels(genb):
         kernels.reduced_length_jacobian(r, p, C0)
         np.testing.assert_allclose(z, z0, rtol=1e-14)
         np.testing.assert_allclose(C, C0, rtol=1e-12, atol=1e-14 * np.abs(C0).max())
+    for x6 in full_states(x, p):  # EKF3's: h and C_q of (4.7), (4.16) from the state, C's columns 3-5 untouched
+        z, C = np.empty(2), np.full((2, 6), np.nan)
+        kernels.full_lengths_jacobian(x6, p, z, C)
+        z0, C0 = np.empty(2), np.empty((2, 3))
+        kernels.full_lengths(x6[:3], p, z0)
+        kernels.full_length_jacobian(x6[:3], p, C0)
+        np.testing.assert_allclose(z, z0, rtol=1e-14)
+        np.testing.assert_allclose(C[:, :3], C0, rtol=1e-12, atol=1e-14 * np.abs(C0).max())
+        assert np.isnan(C[:, 3:]).all()
 
 
 def test_fused_forcing_kernel_equals_f_a_and_the_difference_of_f_in_w(genb):
@@ -203,6 +222,42 @@ def test_reduced_update_equals_the_joseph_form(genb):
         assert np.max(np.abs(P - P_rob) / np.sqrt(np.outer(np.diag(P_rob), np.diag(P_rob)))) < 1e-7
 
 
+def test_full_update_equals_the_joseph_form(genb):
+    """EKF3's written-out update (C = [C_q, 0]) against (5.8) in numpy; gated and robust branches too. C's
+    columns 3-5 are neither read nor written (NaN there stays NaN)."""
+    p = genb.to_vector()
+    Sh = np.array([2e-10, 3e-10])
+    xr, _ = random_states(30)
+    ws = ekf.workspace(6)
+    for x0 in full_states(xr, p):
+        P0 = random_covariance(6)
+        h, Cq = np.empty(2), np.empty((2, 3))
+        kernels.full_lengths(x0[:3], p, h)
+        kernels.full_length_jacobian(x0[:3], p, Cq)
+        C = np.zeros((2, 6))
+        C[:, :3] = Cq
+        z = h + RNG.normal(0, 3e-5, 2)
+        x_ref, P_ref, nis_ref = joseph_update(x0, P0, z, h, C, Sh)
+        x, P = x0.copy(), P0.copy()
+        ws.C[:] = ws.PCt[:] = ws.T2[:] = np.nan
+        assert ekf.update(1, x, P, z, p, Sh, 1e30, ws) == pytest.approx(nis_ref, rel=1e-9)
+        assert np.isnan(ws.C[:, 3:]).all()
+        np.testing.assert_allclose(x, x_ref, rtol=0, atol=1e-12 * np.abs(x_ref).max())
+        d = np.sqrt(np.outer(np.diag(P_ref), np.diag(P_ref)))
+        assert np.max(np.abs(P - P_ref) / d) < 1e-9
+        np.testing.assert_array_equal(P, P.T)
+        gate = nis_ref / 2  # beyond the gate: rejected, nothing changes
+        x, P = x0.copy(), P0.copy()
+        assert ekf.update(1, x, P, z, p, Sh, gate, ws) == pytest.approx(nis_ref, rel=1e-9)
+        np.testing.assert_array_equal(x, x0)
+        np.testing.assert_array_equal(P, P0)
+        x, P = x0.copy(), P0.copy()  # robust: used with S_h scaled by NIS / gate
+        ekf.update(1, x, P, z, p, Sh, gate, ws, True)
+        x_rob, P_rob, _ = joseph_update(x0, P0, z, h, C, Sh * nis_ref / gate)
+        np.testing.assert_allclose(x, x_rob, rtol=0, atol=1e-9 * np.abs(x_rob).max())
+        assert np.max(np.abs(P - P_rob) / np.sqrt(np.outer(np.diag(P_rob), np.diag(P_rob)))) < 1e-7
+
+
 def test_augmented_update_equals_the_joseph_form(genb):
     """The augmented EKF2's written-out update (C_r in columns 0-1, the identity in the biases' columns) against
     (5.8) in numpy: every state active, the moment alone, the biases alone; gated and robust branches too. The
@@ -272,6 +327,78 @@ def test_sdirk_prediction_covariance_is_the_implicit_euler_transition(genb, mode
         np.testing.assert_array_equal(P, P.T)
         if model == 0:
             np.testing.assert_allclose(x, x0 + np.linalg.solve(np.eye(n) - h * A, h * f), rtol=1e-12, atol=1e-15)
+
+
+def test_the_model_jacobians_are_second_order(genb):
+    """A = [[0, I], [A_21, A_22]] exactly, as the block LU of EKF3's and EKF2's sdirk steps assumes
+    (:func:`ekf._ekf3_lu_factor`): the layered kernels write the upper blocks as literal 0 and 1."""
+    p, w = genb.to_vector(), np.zeros(3)
+    xr, u = random_states(20)
+    for x4, x6, uk in zip(xr, full_states(xr, p), u, strict=True):
+        for fA, x0 in ((kernels.reduced_rhs_jacobian, x4), (kernels.full_rhs_jacobian_layered, x6)):
+            n, m = len(x0), len(x0) // 2
+            f, A = np.empty(n), np.full((n, n), np.nan)
+            fA(x0, uk, w, p, f, A)
+            np.testing.assert_array_equal(A[:m], np.hstack([np.zeros((m, m)), np.eye(m)]))
+            assert np.isfinite(A).all()
+
+
+@pytest.mark.parametrize("n", [4, 6])
+def test_the_second_order_block_lu_solves_like_numpy(n):
+    """EKF3's LU of M = I - c A through the Schur complement (:func:`ekf._ekf3_lu_factor`), its vector and matrix
+    solves, against numpy: well and badly scaled lower blocks, a zero leading pivot of S (row swaps), and a
+    singular S (refused)."""
+    m = n // 2
+    for k in range(40):
+        c = (1e-3, 1e-3 * stiff.GAMMA, 2.5e-4)[k % 3]
+        A = np.zeros((n, n))
+        A[:m, m:] = np.eye(m)
+        A[m:] = RNG.normal(size=(m, n)) * 10.0 ** RNG.uniform(0, 8, (m, 1))
+        if k % 4 == 3:  # S[0, 0] = 0: the factor must swap rows
+            A[m, m] = (1.0 - c * c * A[m, 0]) / c
+        M = np.eye(n) - c * A
+        lu, piv = M.copy(), np.zeros(n, np.int64)
+        assert ekf._ekf3_lu_factor(lu, piv)
+        b = RNG.normal(size=n)
+        x = b.copy()
+        ekf._ekf3_lu_solve(lu, piv, x)
+        x_ref = np.linalg.solve(M, b)
+        np.testing.assert_allclose(x, x_ref, rtol=1e-9, atol=1e-12 * np.abs(x_ref).max())
+        B = RNG.normal(size=(n, n))
+        X = B.copy()
+        ekf._lu_solve_matrix(lu, piv, X)
+        X_ref = np.linalg.solve(M, B)
+        np.testing.assert_allclose(X, X_ref, rtol=1e-9, atol=1e-12 * np.abs(X_ref).max())
+    A = np.zeros((n, n))  # S = M_22 + c M_21 = 0: singular
+    A[:m, m:] = np.eye(m)
+    A[m:, m:] = np.eye(m) / 1e-3
+    assert not ekf._ekf3_lu_factor(np.eye(n) - 1e-3 * A, np.zeros(n, np.int64))
+
+
+def test_ekf3s_sdirk_step_is_the_plants_to_its_newton_tolerance(genb):
+    """EKF3's SDIRK3 step (the linearised predictor, the stages' slopes from their solutions, the block LU, the
+    layered kernels and :data:`ekf.EKF3_NEWTON_SCALE`) against the plant's (stiff.py as the bags use it), from
+    states on the beam's quasi-static q_y: within 1e-3 of EKF3's scale per component, in fewer iterations."""
+    p, w = genb.to_vector(), np.zeros(3)
+    xr, u = random_states(40)
+    iters = []
+    for x0, uk in zip(full_states(xr, p), u, strict=True):
+        f, A = np.empty(6), np.empty((6, 6))
+        kernels.full_rhs_jacobian(x0, uk, w, p, f, A)
+        x_plant = x0.copy()
+        n_plant = stiff.sdirk3_step_linearised(x_plant, uk, w, stiff.NO_STIFFNESS, p, 1e-3, stiff.STATE_SCALE,
+                                               f.copy(), A)  # fmt: skip
+        kernels.full_rhs_jacobian_layered(x0, uk, w, p, f, A)
+        x_ekf = x0.copy()
+        n_ekf = ekf._ekf3_sdirk3_step_linearised(x_ekf, uk, w, stiff.NO_STIFFNESS, p, 1e-3, ekf.EKF3_NEWTON_SCALE,
+                                                 f, A)  # fmt: skip
+        if n_plant < 0:  # a snap-through the plant's step too cannot take in one step: EKF3 retries it
+            continue
+        assert n_ekf > 0
+        assert np.all(np.abs(x_ekf - x_plant) <= 1e-3 * ekf.EKF3_NEWTON_SCALE)
+        iters.append((n_plant, n_ekf))
+    n_plant, n_ekf = np.array(iters).T
+    assert len(iters) >= 30 and n_ekf.mean() < 0.7 * n_plant.mean()
 
 
 def _generic_augmented_rk4(x, P, u, p, Sf, h):

@@ -98,6 +98,15 @@ _red_f = kernels.reduced_rhs
 _full_f = kernels.full_rhs_layered
 
 
+#: EKF3's Newton test (:func:`tplat_sensing.models.stiff._stage` stops at a correction below 1e-3 of it):
+#: 1e5 x the plant's :data:`~tplat_sensing.models.stiff.STATE_SCALE`, i.e. 1e-10 m in q_y and 1e-7 m/s in
+#: q_y_dot. On the states of an EKF3 run of bags/sine its step differs from a converged one by at most
+#: 6.7e-4 of the reference calibration's process noise per 1 ms step, sqrt(S_f h) (q_y_dot; the other
+#: states <= 6.3e-5), in 6.2 Newton iterations per step; the plant's step takes 15.3 there, and 1e4 x
+#: would take 7.6 (``out/probe/ekf3_scale.py``; design notes sec. 19, stop 34).
+EKF3_NEWTON_SCALE = 1e5 * STATE_SCALE
+
+
 def _for_ekf3(dispatcher, name: str, inline: bool = False, **bindings):
     """A function of :mod:`~tplat_sensing.models.stiff` compiled again with some of its globals rebound.
 
@@ -111,19 +120,85 @@ def _for_ekf3(dispatcher, name: str, inline: bool = False, **bindings):
     return numba.njit(cache=True, error_model="numpy", inline="always" if inline else "never")(twin)
 
 
+@numba.njit(cache=True, error_model="numpy", inline="always")
+def _ekf3_lu_factor(a: F64, piv: NDArray[np.int64]) -> bool:
+    """Factor M = I - c A in place for a second-order system, A = [[0, I], [A_21, A_22]] in m = n/2 blocks:
+    EKF3's (4.19) (its SDIRK3 stages, c = h gamma, and the covariance transition, c = h) and EKF2's (4.26).
+
+    M = [[I, -c I], [M_21, M_22]] is solved through its Schur complement S = M_22 + c M_21 (m x m), whose LU
+    (partial pivoting, the pivots' reciprocals on the diagonal, its row swaps in piv[:m], applied to M_21's rows
+    too) replaces M_22; M_21 and M_12 = -c I stay. 6 x 6 becomes 3 x 3 (design notes sec. 19, stop 34). The
+    kernels write A's upper blocks as exact 0 and 1 (``tests/test_ekf_kernels.py``); a zero pivot: False.
+    """
+    n = a.shape[0]
+    m = n // 2
+    c = -a[0, m]
+    for i in range(m, n):
+        for j in range(m, n):
+            a[i, j] += c * a[i, j - m]
+    for k in range(m):
+        kk = m + k
+        q = k
+        big = abs(a[kk, kk])
+        for i in range(k + 1, m):
+            if abs(a[m + i, kk]) > big:
+                big = abs(a[m + i, kk])
+                q = i
+        if big == 0.0:
+            return False
+        piv[k] = q
+        if q != k:
+            for j in range(n):
+                a[kk, j], a[m + q, j] = a[m + q, j], a[kk, j]
+        d = 1.0 / a[kk, kk]
+        a[kk, kk] = d
+        for i in range(m + k + 1, n):
+            a[i, kk] *= d
+            g = a[i, kk]
+            for j in range(kk + 1, n):
+                a[i, j] -= g * a[kk, j]
+    return True
+
+
+@numba.njit(cache=True, error_model="numpy", inline="always")
+def _ekf3_lu_solve(lu: F64, piv: NDArray[np.int64], b: F64) -> None:
+    """b = M^-1 b in place with the factors of :func:`_ekf3_lu_factor`: S d_2 = b_2 - M_21 b_1, d_1 = b_1 + c d_2."""
+    n = lu.shape[0]
+    m = n // 2
+    c = -lu[0, m]
+    for k in range(m):
+        q = piv[k]
+        if q != k:
+            b[m + k], b[m + q] = b[m + q], b[m + k]
+    for i in range(m, n):
+        acc = b[i]
+        for j in range(m):
+            acc -= lu[i, j] * b[j]
+        b[i] = acc
+    for i in range(m, n):
+        for j in range(m, i):
+            b[i] -= lu[i, j] * b[j]
+    for i in range(n - 1, m - 1, -1):
+        for j in range(i + 1, n):
+            b[i] -= lu[i, j] * b[j]
+        b[i] *= lu[i, i]
+    for i in range(m):
+        b[i] += c * b[m + i]
+
+
 _ekf3_external_force = _for_ekf3(stiff.external_force, "ekf3_external_force", inline=True)
-_ekf3_lu_solve = _for_ekf3(stiff.lu_solve, "ekf3_lu_solve", inline=True)
-_ekf3_lu_factor = _for_ekf3(stiff.lu_factor, "ekf3_lu_factor", inline=True)
 _ekf3_stage = _for_ekf3(stiff._stage, "ekf3_stage", inline=True, _full_rhs=_full_f,
                         external_force=_ekf3_external_force, lu_solve=_ekf3_lu_solve)  # fmt: skip
 _ekf3_sdirk3_step_linearised = _for_ekf3(stiff.sdirk3_step_linearised, "ekf3_sdirk3_step_linearised",
                                          inline=True, _stage=_ekf3_stage, _full_rhs=_full_f,
-                                         external_force=_ekf3_external_force, lu_factor=_ekf3_lu_factor)  # fmt: skip
+                                         external_force=_ekf3_external_force, lu_factor=_ekf3_lu_factor,
+                                         lu_solve=_ekf3_lu_solve, ESTIMATOR_STEP=True)  # fmt: skip
 _ekf3_sdirk3_step = _for_ekf3(stiff.sdirk3_step, "ekf3_sdirk3_step", _full_rhs_jacobian=_full_fA,
                               sdirk3_step_linearised=_ekf3_sdirk3_step_linearised)  # fmt: skip
 _full_h = kernels.full_lengths
 _full_C = kernels.full_length_jacobian
 _red_hC = kernels.reduced_lengths_jacobian
+_full_hC = kernels.full_lengths_jacobian
 _red_rk4_cov = kernels.second_order_rk4_covariance
 _aug_rk4_cov = kernels.augmented_rk4_covariance
 _moment_rk4_cov = kernels.moment_rk4_covariance
@@ -232,17 +307,6 @@ def _pdot(A: F64, P: F64, Sf: F64, out: F64) -> None:
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _matmul(X: F64, Y: F64, out: F64) -> None:
-    n = X.shape[0]
-    for i in range(n):
-        for j in range(n):
-            acc = 0.0
-            for k in range(n):
-                acc += X[i, k] * Y[k, j]
-            out[i, j] = acc
-
-
-@numba.njit(cache=True, error_model="numpy")
 def _matmul_rows(X: F64, Y: F64, out: F64, m: int) -> None:
     """out = X Y where only the first m rows of X and Y can be nonzero (the rest of out: zero)."""
     n = X.shape[0]
@@ -346,21 +410,58 @@ def workspace(n: int) -> Workspace:
 def _substeps(x: F64, u: F64, w: F64, p: F64, h: float, n_sub: int) -> bool:
     """The remaining n_sub - 1 SDIRK3 sub-steps of h / n_sub (the first one is done)."""
     for _ in range(n_sub - 1):
-        if _ekf3_sdirk3_step(x, u, w, p, h / n_sub, STATE_SCALE) < 0:
+        if _ekf3_sdirk3_step(x, u, w, p, h / n_sub, EKF3_NEWTON_SCALE) < 0:
             return False
     return True
 
 
+@numba.njit(cache=True, error_model="numpy", inline="always")
+def _lu_solve_matrix(lu: F64, piv: NDArray[np.int64], B: F64) -> None:
+    """B = M^-1 B in place, with M's factors from :func:`_ekf3_lu_factor`: :func:`_ekf3_lu_solve` on every
+    column at once, row by row."""
+    n, ncol = B.shape
+    m = n // 2
+    c = -lu[0, m]
+    for k in range(m):
+        q = piv[k]
+        if q != k:
+            for j in range(ncol):
+                B[m + k, j], B[m + q, j] = B[m + q, j], B[m + k, j]
+    for i in range(m, n):
+        for k in range(m):
+            g = lu[i, k]
+            for j in range(ncol):
+                B[i, j] -= g * B[k, j]
+    for i in range(m, n):
+        for k in range(m, i):
+            g = lu[i, k]
+            for j in range(ncol):
+                B[i, j] -= g * B[k, j]
+    for i in range(n - 1, m - 1, -1):
+        for k in range(i + 1, n):
+            g = lu[i, k]
+            for j in range(ncol):
+                B[i, j] -= g * B[k, j]
+        d = lu[i, i]
+        for j in range(ncol):
+            B[i, j] *= d
+    for i in range(m):
+        for j in range(ncol):
+            B[i, j] += c * B[m + i, j]
+
+
 @numba.njit(cache=True, error_model="numpy")
-def _lu_solve_columns(lu: F64, piv: NDArray[np.int64], B: F64, out: F64, v: F64) -> None:
-    """out = M^-1 B column by column, with M's factors from :func:`lu_factor` (v: scratch of len n)."""
+def _lu_solve_columns(lu: F64, piv: NDArray[np.int64], B: F64) -> None:
+    """B = M^-1 B in place, column by column, with M's factors from :func:`~tplat_sensing.models.stiff.lu_factor`
+    (any M: the augmented EKF2's sdirk prediction)."""
     n = B.shape[0]
+    v = np.empty(n)
     for j in range(B.shape[1]):
         for i in range(n):
             v[i] = B[i, j]
         lu_solve(lu, piv, v)
         for i in range(n):
-            out[i, j] = v[i]
+            B[i, j] = v[i]
 
 
 @numba.njit(cache=True, error_model="numpy", inline="always")
@@ -608,7 +709,8 @@ def _predict_other(
         for j in range(n):
             lu[i, j] = -h * A[i, j]
         lu[i, i] += 1.0
-    if not lu_factor(lu, piv):
+    second_order = model != EKF2_AUGMENTED  # A = [[0, I], [A_21, A_22]]: the block LU of _ekf3_lu_factor
+    if not (_ekf3_lu_factor(lu, piv) if second_order else lu_factor(lu, piv)):
         return -1
     if model == 1:
         # a step whose Newton iteration fails (fast snap-through near alpha = 0) is
@@ -616,7 +718,7 @@ def _predict_other(
         for i in range(n):
             x5[i] = x[i]
             v[i] = f[i]
-        ok = _ekf3_sdirk3_step_linearised(x, u, w, NO_STIFFNESS, p, h, STATE_SCALE, v, A) >= 0
+        ok = _ekf3_sdirk3_step_linearised(x, u, w, NO_STIFFNESS, p, h, EKF3_NEWTON_SCALE, v, A) >= 0
         n_sub = 1
         while not ok:
             for i in range(n):
@@ -624,19 +726,33 @@ def _predict_other(
             n_sub *= 4
             if n_sub > 16:
                 return -1
-            ok = _ekf3_sdirk3_step(x, u, w, p, h / n_sub, STATE_SCALE) >= 0 and _substeps(x, u, w, p, h, n_sub)
+            ok = _ekf3_sdirk3_step(x, u, w, p, h / n_sub, EKF3_NEWTON_SCALE) >= 0 and _substeps(x, u, w, p, h, n_sub)
     else:  # the reduced model is not stiff: one linearised backward-Euler step, x += M^-1 h f
         for i in range(n):
             v[i] = h * f[i]
-        lu_solve(lu, piv, v)
+        if second_order:
+            _ekf3_lu_solve(lu, piv, v)
+        else:
+            lu_solve(lu, piv, v)
         for i in range(n):
             x[i] += v[i]
     # P+ = Phi (P + h S_f) Phi^T with Phi = M^-1: X = Phi (P + h S_f), then Phi X^T = (P+)^T; symmetrised
-    for i in range(n):
-        P[i, i] += h * Sf[i]
     X, Y = Ps, kP[0]
-    _lu_solve_columns(lu, piv, P, X, v)
-    _lu_solve_columns(lu, piv, X.T, Y, v)
+    for i in range(n):
+        for j in range(n):
+            X[i, j] = P[i, j]
+        X[i, i] += h * Sf[i]
+    if second_order:
+        _lu_solve_matrix(lu, piv, X)
+    else:
+        _lu_solve_columns(lu, piv, X)
+    for i in range(n):
+        for j in range(n):
+            Y[i, j] = X[j, i]
+    if second_order:
+        _lu_solve_matrix(lu, piv, Y)
+    else:
+        _lu_solve_columns(lu, piv, Y)
     for i in range(n):
         for j in range(i, n):
             P[i, j] = P[j, i] = 0.5 * (Y[i, j] + Y[j, i])
@@ -731,6 +847,50 @@ def _update_reduced(x: F64, P: F64, z: F64, Sh: F64, gate: float, robust: bool, 
 
 
 @numba.njit(cache=True, error_model="numpy", inline="always")
+def _update_full(x: F64, P: F64, z: F64, Sh: F64, gate: float, robust: bool, p: F64, zp: F64, C: F64, K: F64,
+                 T: F64) -> float:  # fmt: skip
+    """:func:`update` for EKF3, written out for its C = [C_q, 0] (the lengths (4.7) depend on q only).
+
+    :func:`_update_reduced`'s Joseph form (5.8c) with three columns of C: G = K C_q, (I - K C) P = P - G P[:3].
+    C's columns 3-5 are neither read nor written.
+    """
+    _full_hC(x, p, zp, C)  # reads x[:3], writes C[:, :3]
+    c00, c01, c02, c10, c11, c12 = C[0, 0], C[0, 1], C[0, 2], C[1, 0], C[1, 1], C[1, 2]
+    y0, y1 = z[0] - zp[0], z[1] - zp[1]
+    for i in range(6):  # P C^T
+        K[i, 0] = P[i, 0] * c00 + P[i, 1] * c01 + P[i, 2] * c02
+        K[i, 1] = P[i, 0] * c10 + P[i, 1] * c11 + P[i, 2] * c12
+    sh0, sh1 = Sh[0], Sh[1]
+    s00 = sh0 + c00 * K[0, 0] + c01 * K[1, 0] + c02 * K[2, 0]
+    s01 = c00 * K[0, 1] + c01 * K[1, 1] + c02 * K[2, 1]
+    s11 = sh1 + c10 * K[0, 1] + c11 * K[1, 1] + c12 * K[2, 1]
+    nis, use, i00, i01, i11, sh0, sh1 = _gated_inverse(s00, s01, s11, y0, y1, sh0, sh1, gate, robust)
+    if not use:
+        return nis
+    for i in range(6):  # K = P C^T S^-1, x += K y
+        k0 = K[i, 0] * i00 + K[i, 1] * i01
+        k1 = K[i, 0] * i01 + K[i, 1] * i11
+        K[i, 0], K[i, 1] = k0, k1
+        x[i] += k0 * y0 + k1 * y1
+    for i in range(6):  # T = (I - K C) P, with G = K C_q: T = P - G P[:3]
+        g0 = K[i, 0] * c00 + K[i, 1] * c10
+        g1 = K[i, 0] * c01 + K[i, 1] * c11
+        g2 = K[i, 0] * c02 + K[i, 1] * c12
+        for j in range(6):
+            T[i, j] = P[i, j] - g0 * P[0, j] - g1 * P[1, j] - g2 * P[2, j]
+    for j in range(6):  # P = T (I - K C)^T + K S_h K^T
+        g0 = K[j, 0] * c00 + K[j, 1] * c10
+        g1 = K[j, 0] * c01 + K[j, 1] * c11
+        g2 = K[j, 0] * c02 + K[j, 1] * c12
+        for i in range(j + 1):
+            v = (T[i, j] - T[i, 0] * g0 - T[i, 1] * g1 - T[i, 2] * g2 + K[i, 0] * sh0 * K[j, 0]
+                 + K[i, 1] * sh1 * K[j, 1])  # fmt: skip
+            P[i, j] = v
+            P[j, i] = v
+    return nis
+
+
+@numba.njit(cache=True, error_model="numpy", inline="always")
 def _update_augmented(x: F64, P: F64, z: F64, Sh: F64, gate: float, robust: bool, p: F64, zp: F64, C: F64, K: F64,
                       T: F64, CP: F64, active: NDArray[np.int64]) -> float:  # fmt: skip
     """:func:`update` for the augmented EKF2 (:data:`EKF2_AUGMENTED`), written out for its C.
@@ -802,45 +962,8 @@ def update(
 @numba.njit(cache=True, error_model="numpy")
 def _update_other(model: int, x: F64, P: F64, z: F64, p: F64, Sh: F64, gate: float, ws: Workspace,
                   robust: bool) -> float:  # fmt: skip
-    """:func:`update` for EKF3 (C over all states): a call of its own, as :func:`_predict_other`."""
-    n = x.shape[0]
-    zp, C, PCt, T1, T2 = ws.z_pred, ws.C, ws.PCt, ws.T1, ws.T2
-    measure(model, x, p, zp, C)
-    y0, y1 = z[0] - zp[0], z[1] - zp[1]
-    for i in range(n):  # P C^T
-        a0 = 0.0
-        a1 = 0.0
-        for k in range(n):
-            a0 += P[i, k] * C[0, k]
-            a1 += P[i, k] * C[1, k]
-        PCt[i, 0], PCt[i, 1] = a0, a1
-    s00, s01, s11 = Sh[0], 0.0, Sh[1]
-    for k in range(n):
-        s00 += C[0, k] * PCt[k, 0]
-        s01 += C[0, k] * PCt[k, 1]
-        s11 += C[1, k] * PCt[k, 1]
-    nis, use, i00, i01, i11, sh0, sh1 = _gated_inverse(s00, s01, s11, y0, y1, Sh[0], Sh[1], gate, robust)
-    if not use:
-        return nis
-    # K = P C^T S^-1 (stored in PCt), x += K y
-    for i in range(n):
-        k0 = PCt[i, 0] * i00 + PCt[i, 1] * i01
-        k1 = PCt[i, 0] * i01 + PCt[i, 1] * i11
-        PCt[i, 0], PCt[i, 1] = k0, k1
-        x[i] += k0 * y0 + k1 * y1
-    # Joseph form: (I - K C) P (I - K C)^T + K S_h K^T
-    for i in range(n):
-        for j in range(n):
-            T1[i, j] = (1.0 if i == j else 0.0) - PCt[i, 0] * C[0, j] - PCt[i, 1] * C[1, j]
-    _matmul(T1, P, T2)
-    for i in range(n):
-        for j in range(i, n):
-            acc = PCt[i, 0] * sh0 * PCt[j, 0] + PCt[i, 1] * sh1 * PCt[j, 1]
-            for k in range(n):
-                acc += T2[i, k] * T1[j, k]
-            P[i, j] = acc
-            P[j, i] = acc
-    return nis
+    """:func:`update` for EKF3 (:func:`_update_full`, model 1): a call of its own, as :func:`_predict_other`."""
+    return _update_full(x, P, z, Sh, gate, robust, p, ws.z_pred, ws.C, ws.PCt, ws.T2)
 
 
 #: smallest Cholesky pivot of P's correlation matrix that counts as definite: below it P is

@@ -2,7 +2,7 @@
 
 Regenerate with ``python -m tplat_sensing.models.codegen``. Plain scalar Python;
 tplat_sensing.models.kernels compiles these functions with numba.
-Body digest: 900af8c86bfd5fe0
+Body digest: 0e26baa2e347df9c
 """
 
 # ruff: noqa
@@ -3162,6 +3162,54 @@ def reduced_lengths_jacobian(r, p, out, jac_out):
     jac_out[0, 1] = t36*(t39*(2*r_a*t13 + 2*r_a*t42 - 2*t1 + 2*t17*t20 + 2*t20*t43 - t40 - t44 - 2*t5) + (1/2)*t6*(-2*t7 + 2*t8))
     jac_out[1, 0] = t45*(-a_2 + r_x - t30 + t38*t47 + t46)
     jac_out[1, 1] = t45*((1/2)*t31*(-2*t32 - 2*t33) + t47*(2*r_a*t42 + 2*t14 + 2*t20*t43 + 2*t21 - 2*t30 - t40 - t44 + 2*t46))
+
+
+def full_lengths_jacobian(q, p, out, jac_out):
+    """l_DE(q) of (4.7) and C_q = J(q) of (4.16), EKF3's (5.9), in one pass; reads q[:3] (a state x will do), writes out (2,) and jac_out[:, :3]."""
+    q_x = q[0]
+    q_y = q[1]
+    alpha = q[2]
+    a_1 = p[0]
+    a_2 = p[1]
+    b_1 = p[2]
+    b_2 = p[3]
+    v_1 = p[4]
+    v_2 = p[5]
+    w_1 = p[6]
+    w_2 = p[7]
+    l_b = p[8]
+    b_top = p[9]
+    l_cr1 = p[10]
+    l_cr2 = p[11]
+    t0 = math.cos(alpha)
+    t1 = t0*w_1
+    t2 = (1/2)*b_top
+    t3 = t2 - v_1
+    t4 = math.sin(alpha)
+    t5 = t3*t4
+    t6 = a_1 + q_x - t1 - t5
+    t7 = t0*t3
+    t8 = t4*w_1
+    t9 = l_b + q_y + t2
+    t10 = -b_1 + t7 - t8 + t9
+    t11 = math.sqrt(t10**2 + t6**2)
+    t12 = t2 - v_2
+    t13 = t12*t4
+    t14 = -a_2 + q_x + t0*w_2 - t13
+    t15 = t4*w_2
+    t16 = t0*t12
+    t17 = -b_2 + t15 + t16 + t9
+    t18 = math.sqrt(t14**2 + t17**2)
+    t19 = 1/t11
+    t20 = 1/t18
+    out[0] = -2*l_cr1 + t11
+    out[1] = -2*l_cr2 + t18
+    jac_out[0, 0] = t19*t6
+    jac_out[0, 1] = t10*t19
+    jac_out[0, 2] = t19*((1/2)*t10*(-2*t1 - 2*t5) + (1/2)*t6*(-2*t7 + 2*t8))
+    jac_out[1, 0] = t14*t20
+    jac_out[1, 1] = t17*t20
+    jac_out[1, 2] = t20*((1/2)*t14*(-2*t15 - 2*t16) + (1/2)*t17*(2*t0*w_2 - 2*t13))
 
 
 def second_order_rk4_covariance(A, P, Sf, h):

@@ -18,7 +18,7 @@ Generated functions (p = parameter vector in the order of ``PARAM_NAMES``):
   reduced_hessian, reduced_rhs, reduced_rhs_jacobian, reduced_rhs_jacobian_forcing (f, A and
   df/dw of the forces on q_x and alpha, for the augmented EKF2)
 * fused for the EKF2 step (5.6)-(5.9): reduced_lengths_jacobian (h and C in one
-  pass) and second_order_rk4_covariance (the RK4 covariance transition of any
+  pass; EKF3's full_lengths_jacobian alike) and second_order_rk4_covariance (the RK4 covariance transition of any
   4-state second-order system, A = [[0, I], [A_lo]], written out in scalars), with the
   random-walk states of the augmented EKF2: augmented_rk4_covariance (all four) and
   moment_rk4_covariance (the moment state alone)
@@ -517,6 +517,13 @@ def generate() -> str:
         "zeta = l_DE(q(r)) of (4.26) and C = d zeta/dr of (5.9) in one pass; out (2,), jac_out (2, 2).",
         ra,
         [("out", m.lengths_r), ("jac_out", m.lengths_r.jacobian(m.r))],
+    )
+    em.function(
+        "full_lengths_jacobian",
+        "l_DE(q) of (4.7) and C_q = J(q) of (4.16), EKF3's (5.9), in one pass; reads q[:3] (a state x will do), "
+        "writes out (2,) and jac_out[:, :3].",
+        qa,
+        [("out", m.lengths), ("jac_out", m.J)],
     )
     em.chunks.append(rk4_covariance_function(4))
     em.chunks.append(rk4_covariance_function(4, forcing=2, passive=2))  # EKF2 + [d_x, d_alpha, b_1, b_2]

@@ -32,6 +32,7 @@ KERNEL_NAMES = (
     "reduced_q", "reduced_lengths", "reduced_length_jacobian", "reduced_potential",
     "reduced_gradient", "reduced_hessian", "reduced_rhs", "reduced_rhs_jacobian", "reduced_rhs_jacobian_forcing",
     "reduced_lengths_jacobian", "second_order_rk4_covariance", "augmented_rk4_covariance", "moment_rk4_covariance",
+    "full_lengths_jacobian",
 )  # fmt: skip
 
 
@@ -45,7 +46,7 @@ KERNEL_NAMES = (
 #: that is bit-neutral without the flags moved EKF2's track by 1e-13 (states) with them.
 FAST_MATH_KERNELS = ("reduced_rhs", "reduced_rhs_jacobian", "reduced_rhs_jacobian_forcing", "reduced_lengths_jacobian",
                      "second_order_rk4_covariance", "augmented_rk4_covariance", "moment_rk4_covariance",
-                     "full_rhs_layered", "full_rhs_jacobian_layered")  # fmt: skip
+                     "full_rhs_layered", "full_rhs_jacobian_layered", "full_lengths_jacobian")  # fmt: skip
 #: LLVM fast-math flags of :data:`FAST_MATH_KERNELS`: no ``nnan`` / ``ninf``, because the
 #: filter relies on NaN and inf propagating into its divergence checks
 FAST_MATH = frozenset({"contract", "arcp", "reassoc", "nsz"})

@@ -10,6 +10,12 @@ L-stable, stiffly accurate, order 3. It uses simplified
 Newton iterations on the exact Jacobian of the compiled kernels, with one LU
 factorisation of (I - h gamma A) per step. ``tests/test_plant.py`` checks it
 against scipy's adaptive Radau at tight tolerance.
+
+EKF3 compiles the same step again (``estimators.ekf._for_ekf3``) with :data:`ESTIMATOR_STEP` set, the
+variant of Hairer & Wanner, *Solving ODEs II*, sec. IV.8: each stage's Newton iteration starts from one
+Newton step of the linearisation at the previous stage's solution (not from an explicit Euler guess,
+the stiff axial mode's worst start), and the stages' slopes come from their solutions,
+K_i = (Y_i - base_i) / (h gamma), not from another f(Y_i). The plant keeps the original bits.
 """
 
 from __future__ import annotations
@@ -35,6 +41,10 @@ _full_length_jacobian = kernels.full_length_jacobian
 
 # scale of each state component for the Newton convergence test [m, m, rad, m/s, m/s, rad/s]
 STATE_SCALE = np.array([1e-9, 1e-12, 1e-9, 1e-7, 1e-9, 1e-6])
+
+#: False: the plant's step (bags depend on its bits). EKF3's copy of the step is compiled with True
+#: (a compile-time constant to numba): the linearised predictor and the slopes from the stages' solutions.
+ESTIMATOR_STEP = False
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -131,7 +141,7 @@ def sdirk3_step(x: F64, u: F64, w: F64, p: F64, h: float, scale: F64) -> int:
 
 @numba.njit(cache=True, error_model="numpy")
 def sdirk3_step_linearised(x: F64, u: F64, w0: F64, K: F64, p: F64, h: float, scale: F64, f: F64, A: F64) -> int:
-    """:func:`sdirk3_step` given f(x) and A = df/dx at x (EKF3 has them already); f is overwritten.
+    """:func:`sdirk3_step` given f(x) and A = df/dx at x (EKF3 has them already); f is overwritten (scratch).
 
     The external force is w0 + K q (:func:`external_force`), implicit in q: a stiff one (the elastica
     strip's, ``tplat_sim.elastica_plant``) is as stable as the model's own when A holds its term
@@ -148,7 +158,7 @@ def sdirk3_step_linearised(x: F64, u: F64, w0: F64, K: F64, p: F64, h: float, sc
         lu[i, i] += 1.0
     if not lu_factor(lu, piv):
         return -1
-    Ks = np.empty((3, 6))  # the stages' slopes
+    Ks = np.empty((2, 6))  # the first two stages' slopes (the third's is not needed)
     base = np.empty(6)
     y = np.empty(6)
     total = 0
@@ -158,15 +168,29 @@ def sdirk3_step_linearised(x: F64, u: F64, w0: F64, K: F64, p: F64, h: float, sc
             for j in range(st):
                 acc += h * A_TABLE[st, j] * Ks[j, i]
             base[i] = acc
-            y[i] = acc + hg * (f[i] if st == 0 else Ks[st - 1, i])  # predictor
+            slope = f[i] if st == 0 else Ks[st - 1, i]
+            if ESTIMATOR_STEP:  # residual of y = base + h gamma f(y) linearised at x or the last stage's y
+                r[i] = acc - (x[i] if st == 0 else y[i]) + hg * slope
+            else:
+                y[i] = acc + hg * slope  # predictor
+        if ESTIMATOR_STEP:
+            lu_solve(lu, piv, r)
+            for i in range(6):
+                y[i] = (x[i] if st == 0 else y[i]) + r[i]
         n_it = _stage(base, y, u, w0, K, w, p, hg, lu, piv, f, r, scale)
         if n_it < 0:
             return -1
         total += n_it
-        external_force(y, w0, K, w)
-        _full_rhs(y, u, w, p, f)
-        for i in range(6):
-            Ks[st, i] = f[i]
+        if st == 2:  # stiffly accurate: x_new = Y_3, whose slope is never needed
+            break
+        if ESTIMATOR_STEP:
+            for i in range(6):
+                Ks[st, i] = (y[i] - base[i]) / hg
+        else:
+            external_force(y, w0, K, w)
+            _full_rhs(y, u, w, p, f)
+            for i in range(6):
+                Ks[st, i] = f[i]
     for i in range(6):
         x[i] = y[i]
     return total
