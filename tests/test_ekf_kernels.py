@@ -305,6 +305,32 @@ def test_augmented_update_equals_the_joseph_form(genb):
         assert np.max((np.abs(P - P_rob) / d)[np.ix_(on, on)]) < 1e-7
 
 
+def test_the_moment_only_update_is_the_augmented_update_bit_for_bit(genb):
+    """The default EKF2's update (the moment state alone: ``ekf._update_moment``, which ``update`` takes when the
+    force and the biases are inactive) gives the bits of the general augmented update on the same input."""
+    p = genb.to_vector()
+    Sh = np.array([2e-10, 3e-10])
+    xs, _ = random_states(30)
+    ws = ekf.workspace(ekf.N_AUGMENTED)
+    for k, x4 in enumerate(xs):
+        x0 = np.r_[x4, 0.0, 2e-3, 0.0, 0.0]
+        P0 = random_covariance(ekf.N_AUGMENTED)
+        P0[[4, 6, 7], :] = P0[:, [4, 6, 7]] = 0.0
+        h, Cr = np.empty(2), np.empty((2, 2))
+        kernels.reduced_lengths_jacobian(x0, p, h, Cr)
+        z = h + RNG.normal(0, 3e-5, 2)
+        gate, robust = (1e30, False) if k % 3 else (1.0, bool(k % 2))  # used; beyond the gate: rejected or robust
+        out = []
+        for fn in (ekf._update_moment, ekf._update_augmented):
+            x, P = x0.copy(), P0.copy()
+            args = (x, P, z, Sh, gate, robust, p, ws.z_pred, ws.C, ws.PCt, ws.T2, ws.CP)
+            nis = fn(*args) if fn is ekf._update_moment else fn(*args, ws.active)
+            out.append((nis, x, P))
+        assert out[0][0] == out[1][0]
+        np.testing.assert_array_equal(out[0][1], out[1][1])
+        np.testing.assert_array_equal(out[0][2], out[1][2])
+
+
 @pytest.mark.parametrize("model", [0, 1])
 def test_sdirk_prediction_covariance_is_the_implicit_euler_transition(genb, model):
     """P+ = (I - h A)^-1 (P + h S_f) (I - h A)^-T, from one LU of I - h A; EKF2's x by that LU too."""
@@ -331,7 +357,7 @@ def test_sdirk_prediction_covariance_is_the_implicit_euler_transition(genb, mode
 
 def test_the_model_jacobians_are_second_order(genb):
     """A = [[0, I], [A_21, A_22]] exactly, as the block LU of EKF3's and EKF2's sdirk steps assumes
-    (:func:`ekf._ekf3_lu_factor`): the layered kernels write the upper blocks as literal 0 and 1."""
+    (:func:`ekf._second_order_lu_factor`): the layered kernels write the upper blocks as literal 0 and 1."""
     p, w = genb.to_vector(), np.zeros(3)
     xr, u = random_states(20)
     for x4, x6, uk in zip(xr, full_states(xr, p), u, strict=True):
@@ -345,7 +371,7 @@ def test_the_model_jacobians_are_second_order(genb):
 
 @pytest.mark.parametrize("n", [4, 6])
 def test_the_second_order_block_lu_solves_like_numpy(n):
-    """EKF3's LU of M = I - c A through the Schur complement (:func:`ekf._ekf3_lu_factor`), its vector and matrix
+    """EKF3's LU of M = I - c A through the Schur complement (:func:`ekf._second_order_lu_factor`), its vector and matrix
     solves, against numpy: well and badly scaled lower blocks, a zero leading pivot of S (row swaps), and a
     singular S (refused)."""
     m = n // 2
@@ -358,21 +384,21 @@ def test_the_second_order_block_lu_solves_like_numpy(n):
             A[m, m] = (1.0 - c * c * A[m, 0]) / c
         M = np.eye(n) - c * A
         lu, piv = M.copy(), np.zeros(n, np.int64)
-        assert ekf._ekf3_lu_factor(lu, piv)
+        assert ekf._second_order_lu_factor(lu, piv)
         b = RNG.normal(size=n)
         x = b.copy()
-        ekf._ekf3_lu_solve(lu, piv, x)
+        ekf._second_order_lu_solve(lu, piv, x)
         x_ref = np.linalg.solve(M, b)
         np.testing.assert_allclose(x, x_ref, rtol=1e-9, atol=1e-12 * np.abs(x_ref).max())
         B = RNG.normal(size=(n, n))
         X = B.copy()
-        ekf._lu_solve_matrix(lu, piv, X)
+        ekf._second_order_lu_solve_matrix(lu, piv, X)
         X_ref = np.linalg.solve(M, B)
         np.testing.assert_allclose(X, X_ref, rtol=1e-9, atol=1e-12 * np.abs(X_ref).max())
     A = np.zeros((n, n))  # S = M_22 + c M_21 = 0: singular
     A[:m, m:] = np.eye(m)
     A[m:, m:] = np.eye(m) / 1e-3
-    assert not ekf._ekf3_lu_factor(np.eye(n) - 1e-3 * A, np.zeros(n, np.int64))
+    assert not ekf._second_order_lu_factor(np.eye(n) - 1e-3 * A, np.zeros(n, np.int64))
 
 
 def test_ekf3s_sdirk_step_is_the_plants_to_its_newton_tolerance(genb):

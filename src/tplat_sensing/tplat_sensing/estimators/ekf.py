@@ -121,7 +121,7 @@ def _for_ekf3(dispatcher, name: str, inline: bool = False, **bindings):
 
 
 @numba.njit(cache=True, error_model="numpy", inline="always")
-def _ekf3_lu_factor(a: F64, piv: NDArray[np.int64]) -> bool:
+def _second_order_lu_factor(a: F64, piv: NDArray[np.int64]) -> bool:
     """Factor M = I - c A in place for a second-order system, A = [[0, I], [A_21, A_22]] in m = n/2 blocks:
     EKF3's (4.19) (its SDIRK3 stages, c = h gamma, and the covariance transition, c = h) and EKF2's (4.26).
 
@@ -161,8 +161,8 @@ def _ekf3_lu_factor(a: F64, piv: NDArray[np.int64]) -> bool:
 
 
 @numba.njit(cache=True, error_model="numpy", inline="always")
-def _ekf3_lu_solve(lu: F64, piv: NDArray[np.int64], b: F64) -> None:
-    """b = M^-1 b in place with the factors of :func:`_ekf3_lu_factor`: S d_2 = b_2 - M_21 b_1, d_1 = b_1 + c d_2."""
+def _second_order_lu_solve(lu: F64, piv: NDArray[np.int64], b: F64) -> None:
+    """b = M^-1 b in place with the factors of :func:`_second_order_lu_factor`: S d_2 = b_2 - M_21 b_1, d_1 = b_1 + c d_2."""
     n = lu.shape[0]
     m = n // 2
     c = -lu[0, m]
@@ -188,11 +188,11 @@ def _ekf3_lu_solve(lu: F64, piv: NDArray[np.int64], b: F64) -> None:
 
 _ekf3_external_force = _for_ekf3(stiff.external_force, "ekf3_external_force", inline=True)
 _ekf3_stage = _for_ekf3(stiff._stage, "ekf3_stage", inline=True, _full_rhs=_full_f,
-                        external_force=_ekf3_external_force, lu_solve=_ekf3_lu_solve)  # fmt: skip
+                        external_force=_ekf3_external_force, lu_solve=_second_order_lu_solve)  # fmt: skip
 _ekf3_sdirk3_step_linearised = _for_ekf3(stiff.sdirk3_step_linearised, "ekf3_sdirk3_step_linearised",
                                          inline=True, _stage=_ekf3_stage, _full_rhs=_full_f,
-                                         external_force=_ekf3_external_force, lu_factor=_ekf3_lu_factor,
-                                         lu_solve=_ekf3_lu_solve, ESTIMATOR_STEP=True)  # fmt: skip
+                                         external_force=_ekf3_external_force, lu_factor=_second_order_lu_factor,
+                                         lu_solve=_second_order_lu_solve, ESTIMATOR_STEP=True)  # fmt: skip
 _ekf3_sdirk3_step = _for_ekf3(stiff.sdirk3_step, "ekf3_sdirk3_step", _full_rhs_jacobian=_full_fA,
                               sdirk3_step_linearised=_ekf3_sdirk3_step_linearised)  # fmt: skip
 _full_h = kernels.full_lengths
@@ -416,8 +416,8 @@ def _substeps(x: F64, u: F64, w: F64, p: F64, h: float, n_sub: int) -> bool:
 
 
 @numba.njit(cache=True, error_model="numpy", inline="always")
-def _lu_solve_matrix(lu: F64, piv: NDArray[np.int64], B: F64) -> None:
-    """B = M^-1 B in place, with M's factors from :func:`_ekf3_lu_factor`: :func:`_ekf3_lu_solve` on every
+def _second_order_lu_solve_matrix(lu: F64, piv: NDArray[np.int64], B: F64) -> None:
+    """B = M^-1 B in place, with M's factors from :func:`_second_order_lu_factor`: :func:`_second_order_lu_solve` on every
     column at once, row by row."""
     n, ncol = B.shape
     m = n // 2
@@ -709,8 +709,8 @@ def _predict_other(
         for j in range(n):
             lu[i, j] = -h * A[i, j]
         lu[i, i] += 1.0
-    second_order = model != EKF2_AUGMENTED  # A = [[0, I], [A_21, A_22]]: the block LU of _ekf3_lu_factor
-    if not (_ekf3_lu_factor(lu, piv) if second_order else lu_factor(lu, piv)):
+    second_order = model != EKF2_AUGMENTED  # A = [[0, I], [A_21, A_22]]: the block LU of _second_order_lu_factor
+    if not (_second_order_lu_factor(lu, piv) if second_order else lu_factor(lu, piv)):
         return -1
     if model == 1:
         # a step whose Newton iteration fails (fast snap-through near alpha = 0) is
@@ -731,7 +731,7 @@ def _predict_other(
         for i in range(n):
             v[i] = h * f[i]
         if second_order:
-            _ekf3_lu_solve(lu, piv, v)
+            _second_order_lu_solve(lu, piv, v)
         else:
             lu_solve(lu, piv, v)
         for i in range(n):
@@ -743,14 +743,14 @@ def _predict_other(
             X[i, j] = P[i, j]
         X[i, i] += h * Sf[i]
     if second_order:
-        _lu_solve_matrix(lu, piv, X)
+        _second_order_lu_solve_matrix(lu, piv, X)
     else:
         _lu_solve_columns(lu, piv, X)
     for i in range(n):
         for j in range(n):
             Y[i, j] = X[j, i]
     if second_order:
-        _lu_solve_matrix(lu, piv, Y)
+        _second_order_lu_solve_matrix(lu, piv, Y)
     else:
         _lu_solve_columns(lu, piv, Y)
     for i in range(n):
@@ -891,6 +891,54 @@ def _update_full(x: F64, P: F64, z: F64, Sh: F64, gate: float, robust: bool, p: 
 
 
 @numba.njit(cache=True, error_model="numpy", inline="always")
+def _update_moment(x: F64, P: F64, z: F64, Sh: F64, gate: float, robust: bool, p: F64, zp: F64, C: F64, K: F64,
+                   T: F64, CP: F64) -> float:  # fmt: skip
+    """:func:`_update_augmented` for the moment state alone (the default EKF2: the force and the biases inactive,
+    their rows and columns of P zero), over the active states 0-3 and 5 without the scan for them.
+
+    The same products in the same order, less the terms that are exact zeros there (the biases' rows of P and
+    of T): the same bits on the same input (``tests/test_ekf_kernels.py``). Inside :func:`run`, where LLVM inlines
+    the fast-math kernels into the code around them, the replays' RMS moved by 3e-15 relative.
+    """
+    _red_hC(x, p, zp, C)  # writes C[:, :2]
+    c00, c01, c10, c11 = C[0, 0], C[0, 1], C[1, 0], C[1, 1]
+    y0, y1 = z[0] - (zp[0] + x[6]), z[1] - (zp[1] + x[7])
+    for b in range(5):  # C P over the active columns
+        j = b + (b == 4)
+        CP[0, j] = c00 * P[0, j] + c01 * P[1, j]
+        CP[1, j] = c10 * P[0, j] + c11 * P[1, j]
+    s00 = Sh[0] + c00 * CP[0, 0] + c01 * CP[0, 1]
+    s01 = c10 * CP[0, 0] + c11 * CP[0, 1]
+    s11 = Sh[1] + c10 * CP[1, 0] + c11 * CP[1, 1]
+    nis, use, i00, i01, i11, sh0, sh1 = _gated_inverse(s00, s01, s11, y0, y1, Sh[0], Sh[1], gate, robust)
+    if not use:
+        return nis
+    for a in range(5):  # K = P C^T S^-1, x += K y
+        i = a + (a == 4)
+        k0 = CP[0, i] * i00 + CP[1, i] * i01
+        k1 = CP[0, i] * i01 + CP[1, i] * i11
+        K[i, 0], K[i, 1] = k0, k1
+        x[i] += k0 * y0 + k1 * y1
+    for a in range(5):  # T = P - K (C P) over the active block
+        i = a + (a == 4)
+        k0, k1 = K[i, 0], K[i, 1]
+        for b in range(5):
+            j = b + (b == 4)
+            T[i, j] = P[i, j] - k0 * CP[0, j] - k1 * CP[1, j]
+    for a in range(5):  # P = T - (T C^T) K^T + K S_h K^T
+        i = a + (a == 4)
+        tc0 = c00 * T[i, 0] + c01 * T[i, 1]
+        tc1 = c10 * T[i, 0] + c11 * T[i, 1]
+        ki0, ki1 = K[i, 0] * sh0, K[i, 1] * sh1
+        for b in range(a, 5):
+            j = b + (b == 4)
+            v = T[i, j] - tc0 * K[j, 0] - tc1 * K[j, 1] + ki0 * K[j, 0] + ki1 * K[j, 1]
+            P[i, j] = v
+            P[j, i] = v
+    return nis
+
+
+@numba.njit(cache=True, error_model="numpy", inline="always")
 def _update_augmented(x: F64, P: F64, z: F64, Sh: F64, gate: float, robust: bool, p: F64, zp: F64, C: F64, K: F64,
                       T: F64, CP: F64, active: NDArray[np.int64]) -> float:  # fmt: skip
     """:func:`update` for the augmented EKF2 (:data:`EKF2_AUGMENTED`), written out for its C.
@@ -955,6 +1003,8 @@ def update(
     if model == 0:
         return _update_reduced(x, P, z, Sh, gate, robust, p, ws.z_pred, ws.C, ws.PCt, ws.T2)
     if model == EKF2_AUGMENTED:
+        if P[4, 4] == 0.0 and P[6, 6] == 0.0 and P[7, 7] == 0.0:  # the moment state alone (the default)
+            return _update_moment(x, P, z, Sh, gate, robust, p, ws.z_pred, ws.C, ws.PCt, ws.T2, ws.CP)
         return _update_augmented(x, P, z, Sh, gate, robust, p, ws.z_pred, ws.C, ws.PCt, ws.T2, ws.CP, ws.active)
     return _update_other(model, x, P, z, p, Sh, gate, ws, robust)
 
