@@ -212,6 +212,7 @@ def test_calibrate_all_runs_the_rls_once(monkeypatch, genb, ideal_bags, ideal_ca
     unc, rms, tuned = pred["calibration_uncertainty_rms"], pred["rms"][cal.noise[0].label], cal.noise[0].info
     # q_x and q_y: the published pose's, with the entry's position map (fit_position_map)
     mapped = dict(zip(("q_x_mm", "q_y_mm"), tuned["position_map_fit"]["rms_with_mm"], strict=True))
+    mapped["alpha_deg"] = tuned["position_map_fit"]["alpha_rms_without_with_deg"][1]
     for d in ("q_x_mm", "q_y_mm", "alpha_deg"):
         assert 0 < unc[d] < rms[d] and rms[d] == pytest.approx(np.hypot(mapped.get(d, tuned["rms_after"][d]), unc[d]))
     assert min(pred["well_share"].values()) > 0.2 and "warning" not in pred  # the sine switches both ways
@@ -385,9 +386,10 @@ def replace_map(entry: NoiseEntry, coef=(), lo_hi=None) -> NoiseEntry:
 
 
 def test_the_position_map_recovers_a_kinematic_error_the_filter_cannot_see(genb, ideal_bags, ideal_calibration):
-    """fit_position_map: a camera whose q_x, q_y differ from the model's by known functions of alpha (what a
-    strip that is not the BCM (4.12) does to the reduced kinematics) gives a map equal to those functions on
-    the alpha range of the bag; the published pose then carries it, and the filter's states do not change."""
+    """fit_position_map: a camera whose q_x, q_y and alpha differ from the model's by known functions of alpha
+    (what a strip that is not the BCM (4.12) does to the reduced kinematics) gives a map equal to those
+    functions on the alpha range of the bag; the published pose then carries it, and the filter's states do
+    not change. A file's map without the alpha polynomial (before stop 34) still loads, with dalpha = 0."""
     from dataclasses import replace
 
     from tplat_sensing.estimators.pose import PoseEstimator, position_offsets
@@ -398,7 +400,8 @@ def test_the_position_map_recovers_a_kinematic_error_the_filter_cannot_see(genb,
     problem = calmod.pose_problem(data, calmod.actuator_outputs(data, genb), ideal_calibration, genb).window(10.0)
     a = problem.cam_q[:, 2]
     true_x, true_y = 2e-4 - 1.5e-3 * a + 4e-3 * a**2, -1e-4 + 6e-3 * a**2  # [m]
-    shifted = replace(problem, cam_q=problem.cam_q + np.column_stack([true_x, true_y, 0 * a]))
+    true_a = 3e-3 - 1e-2 * a + 4e-2 * a**2  # [rad]: 0.17 deg at 0, 0.5 deg at 0.2 rad
+    shifted = replace(problem, cam_q=problem.cam_q + np.column_stack([true_x, true_y, true_a]))
     cfg = replace(ideal_calibration.config_with_noise(EkfConfig(augment="none")), position_map=())
     pmap, fit = calmod.fit_position_map(shifted, cfg)
     lo, hi = pmap["alpha_range_rad"]
@@ -409,32 +412,35 @@ def test_the_position_map_recovers_a_kinematic_error_the_filter_cannot_see(genb,
     own, _fit = calmod.fit_position_map(problem, cfg)
     assert own["alpha_range_rad"] == [lo, hi]
     grid = np.linspace(lo, hi, 50)
-    mapped = replace(cfg, position_map=(tuple(pmap["q_x_m"]), tuple(pmap["q_y_m"])), position_map_range=(lo, hi))
+    keys = ("q_x_m", "q_y_m", "alpha_rad")
+    mapped = replace(cfg, position_map=tuple(tuple(pmap[k]) for k in keys), position_map_range=(lo, hi))
     off = position_offsets(mapped, grid) - position_offsets(
-        replace(mapped, position_map=(tuple(own["q_x_m"]), tuple(own["q_y_m"]))), grid
+        replace(mapped, position_map=tuple(tuple(own[k]) for k in keys)), grid
     )
     p = np.polynomial.polynomial
     np.testing.assert_allclose(off[:, 0], p.polyval(grid, [2e-4, -1.5e-3, 4e-3]), atol=2e-5)
     np.testing.assert_allclose(off[:, 1], p.polyval(grid, [-1e-4, 0.0, 6e-3]), atol=2e-5)
+    np.testing.assert_allclose(off[:, 2], p.polyval(grid, [3e-3, -1e-2, 4e-2]), atol=2e-4)  # 0.01 deg
     without, with_map = fit["rms_without_mm"], fit["rms_with_mm"]
     assert with_map[0] < 0.5 * without[0] and with_map[1] < 0.5 * without[1], fit
+    alpha_without, alpha_with = fit["alpha_rms_without_with_deg"]
+    assert alpha_with < 0.5 * alpha_without, fit
     err_map, track_map = evaluate_noise(shifted, mapped, max_resets=None)
     err, track = evaluate_noise(shifted, cfg, max_resets=None)
     np.testing.assert_array_equal(track_map.x, track.x)  # the filter itself is the same
-    np.testing.assert_allclose(track_map.q[:, :2] - track.q[:, :2], position_offsets(mapped, track.q[:, 2]), atol=0)
-    assert (
-        err_map["rms"]["q_x_mm"] < 0.5 * err["rms"]["q_x_mm"] and err_map["rms"]["alpha_deg"] == err["rms"]["alpha_deg"]
-    )
+    np.testing.assert_allclose(track_map.q - track.q, position_offsets(mapped, track.q[:, 2]), atol=1e-15)
+    assert err_map["rms"]["q_x_mm"] < 0.5 * err["rms"]["q_x_mm"]
+    assert err_map["rms"]["alpha_deg"] < 0.5 * err["rms"]["alpha_deg"]
     # beyond the fitted range: the tangent line at the nearer end for up to POSITION_MAP_REACH, constant further
     from tplat_sensing.estimators.pose import POSITION_MAP_REACH
 
-    d = [p.polyder(mapped.position_map[k]) for k in range(2)]
+    d = [p.polyder(mapped.position_map[k]) for k in range(3)]
     step = 0.5 * POSITION_MAP_REACH
     beyond = position_offsets(mapped, np.array([hi + step, lo - step]))
     far = position_offsets(mapped, np.array([hi + 3 * POSITION_MAP_REACH, lo - 3 * POSITION_MAP_REACH]))
     edge = position_offsets(mapped, np.array([hi + POSITION_MAP_REACH, lo - POSITION_MAP_REACH]))
     at = position_offsets(mapped, np.array([hi, lo]))
-    for k in range(2):
+    for k in range(3):
         np.testing.assert_allclose(beyond[:, k], at[:, k] + [step * p.polyval(hi, d[k]), -step * p.polyval(lo, d[k])])
         np.testing.assert_allclose(edge[:, k], at[:, k] + 2 * (beyond[:, k] - at[:, k]))
     np.testing.assert_array_equal(far, edge)
@@ -448,6 +454,13 @@ def test_the_position_map_recovers_a_kinematic_error_the_filter_cannot_see(genb,
     assert back.position_map == pmap
     assert calmod.with_noise(EkfConfig(augment="none"), back).position_map == mapped.position_map
     assert PoseEstimator(genb, calmod.with_noise(EkfConfig(augment="moment"), back)).cfg.position_map == ()
+    old_file = {k: v for k, v in entry.as_dict().items()}  # a map of q_x and q_y only: dalpha = 0
+    old_file["position_map"] = {k: v for k, v in old_file["position_map"].items() if k != "alpha_rad"}
+    old = calmod.with_noise(EkfConfig(augment="none"), NoiseEntry.from_dict(old_file, "old"))
+    assert len(old.position_map) == 2
+    off_old = position_offsets(old, grid)
+    np.testing.assert_array_equal(off_old[:, :2], position_offsets(mapped, grid)[:, :2])
+    np.testing.assert_array_equal(off_old[:, 2], 0.0)
 
 
 @pytest.mark.parametrize(
@@ -458,6 +471,7 @@ def test_the_position_map_recovers_a_kinematic_error_the_filter_cannot_see(genb,
         ({"alpha_range_rad": [0.3, -0.2]}, r"position_map_range: \[alpha_lo, alpha_hi\]"),
         ({"alpha_range_rad": None}, "alpha_range_rad: expected a list of 2"),
         ({"q_z_m": [0.0]}, "position_map: unknown q_z_m"),
+        ({"alpha_rad": [0.0, float("inf")]}, r"position_map.alpha_rad\[1\]: must be finite"),
     ],
 )
 def test_a_malformed_position_map_is_refused_naming_the_field(change, message):

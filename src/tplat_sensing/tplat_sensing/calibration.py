@@ -233,7 +233,7 @@ class NoiseEntry:
     moment_map: tuple[float, ...] = ()  # with "moment": g(alpha)'s coefficients [N m] (EkfConfig.moment_map)
     moment_map_range: tuple[float, float] | None = None  # [rad] the alpha range g was fitted on
     # the position map dq(alpha) of the published pose (EkfConfig.position_map, :func:`fit_position_map`):
-    # {"q_x_m": [c_0..], "q_y_m": [c_0..], "alpha_range_rad": [lo, hi]}; empty: none
+    # {"q_x_m": [c_0..], "q_y_m": [c_0..], "alpha_rad": [c_0..] (optional), "alpha_range_rad": [lo, hi]}; empty: none
     position_map: dict[str, Any] = field(default_factory=dict)
 
     @classmethod
@@ -269,9 +269,10 @@ class NoiseEntry:
         pmap: dict[str, Any] = {}
         if d.get("position_map") is not None:
             w = f"{where}.position_map"
-            raw = _mapping(d["position_map"], w, ("q_x_m", "q_y_m", "alpha_range_rad"))
-            for key in ("q_x_m", "q_y_m"):
-                pmap[key] = list(_coefficients(raw.get(key), f"{w}.{key}"))
+            raw = _mapping(d["position_map"], w, ("q_x_m", "q_y_m", "alpha_rad", "alpha_range_rad"))
+            for key in ("q_x_m", "q_y_m", "alpha_rad"):
+                if key != "alpha_rad" or raw.get(key) is not None:  # alpha's is optional (files before stop 34)
+                    pmap[key] = list(_coefficients(raw.get(key), f"{w}.{key}"))
             pmap["alpha_range_rad"] = list(_vector(raw.get("alpha_range_rad"), f"{w}.alpha_range_rad", 2))
             try:
                 EkfConfig(**position_map_fields(pmap))
@@ -528,8 +529,8 @@ def calibration_for_bag(calib: str | Path | None, custom: dict[str, Any]) -> Cal
 
 
 def position_map_fields(pmap: dict[str, Any]) -> dict[str, Any]:
-    """A file's position map ({"q_x_m", "q_y_m", "alpha_range_rad"}) as :class:`EkfConfig`'s fields."""
-    return {"position_map": (tuple(pmap["q_x_m"]), tuple(pmap["q_y_m"])),
+    """A file's position map ({"q_x_m", "q_y_m", ["alpha_rad",] "alpha_range_rad"}) as :class:`EkfConfig`'s fields."""
+    return {"position_map": tuple(tuple(pmap[k]) for k in ("q_x_m", "q_y_m", "alpha_rad") if k in pmap),
             "position_map_range": tuple(pmap["alpha_range_rad"])}  # fmt: skip
 
 
@@ -687,10 +688,10 @@ def fit_moment_map(problem: PoseProblem, cfg: EkfConfig, degree: int = MOMENT_MA
     return tuple(float(c) for c in coef), (float(max(a.min(), -1.5)), float(min(a.max(), 1.5)))
 
 
-#: the degree of the position map's polynomials dq_x(alpha), dq_y(alpha) (:func:`fit_position_map`)
+#: the degree of the position map's polynomials dq_x(alpha), dq_y(alpha), dalpha(alpha) (:func:`fit_position_map`)
 POSITION_MAP_DEGREE = 3
 POSITION_MAP_METHOD = (f"least squares of degree-{POSITION_MAP_DEGREE} polynomials in the filter's alpha to the "
-                       "camera's q_x and q_y minus the tuned filter's, at the calibration bag's camera frames "
+                       "camera's q_x, q_y and alpha minus the tuned filter's, at the calibration bag's camera frames "
                        "(after the first 0.5 s); tangent lines beyond the alpha range fitted on; the filter "
                        "itself unchanged")  # fmt: skip
 
@@ -705,27 +706,32 @@ def fit_position_map(problem: PoseProblem, cfg: EkfConfig, degree: int = POSITIO
     17 deg on bags/manual_pushing), and the filter's q_x, fitted to lengths that this q_y also
     shifts, takes a bias of its own. Both are functions of the pose. The map is that part: the
     camera's q_x, q_y minus the filter's at each camera frame of the calibration bag, fitted by
-    least squares with polynomials in the filter's alpha. It corrects the published pose only; the
-    filter's state, innovations and covariance are its own. Returns ({"q_x_m", "q_y_m",
-    "alpha_range_rad"}, the fit's record: RMS of q_x, q_y without and with the map, frames).
+    least squares with polynomials in the filter's alpha. The same holds for alpha: on the realistic rig
+    its error is a bias of a few tenths of a degree that differs between the wells (robot 12 of the robot
+    study: +0.33 deg in its positive well, -0.16 deg in its negative one on `steps`; design notes sec. 14,
+    stop 34), so alpha gets its polynomial too. It corrects the published pose only; the filter's state,
+    innovations and covariance are its own. Returns ({"q_x_m", "q_y_m", "alpha_rad", "alpha_range_rad"},
+    the fit's record: RMS of q_x, q_y [mm] and alpha [deg] without and with the map, frames).
     """
     base = replace(cfg, position_map=())
     _err, track = evaluate_noise(problem, base, max_resets=None)
     sel, est = poses_at_camera(track, problem.cam_t, 0.5)
-    resid = problem.cam_q[sel, :2] - est[:, :2]
-    ok = np.isfinite(resid).all(axis=1) & np.isfinite(est[:, 2])
+    resid = problem.cam_q[sel, :3] - est[:, :3]
+    ok = np.isfinite(resid).all(axis=1)
     if ok.sum() < 20 * (degree + 1):
         raise CalibrationError(f"position map: {int(ok.sum())} camera frames with a finite estimate, too few to fit")
     a, resid = est[ok, 2], resid[ok]
     lo_hi = [float(max(a.min(), -1.5)), float(min(a.max(), 1.5))]
     if not lo_hi[1] - lo_hi[0] > math.radians(1.0):
         raise CalibrationError(f"position map: the filter's alpha spans only {math.degrees(np.ptp(a)):.2f} deg")
-    coef = [np.polynomial.polynomial.polyfit(a, resid[:, k], degree) for k in range(2)]
-    pmap = {"q_x_m": [float(c) for c in coef[0]], "q_y_m": [float(c) for c in coef[1]], "alpha_range_rad": lo_hi}
+    coef = [[float(c) for c in np.polynomial.polynomial.polyfit(a, resid[:, k], degree)] for k in range(3)]
+    pmap = {"q_x_m": coef[0], "q_y_m": coef[1], "alpha_rad": coef[2], "alpha_range_rad": lo_hi}
     after = resid - position_offsets(replace(base, **position_map_fields(pmap)), a)
     rms = lambda r: [float(np.sqrt(np.mean(r[:, k] ** 2)) * 1e3) for k in range(2)]  # noqa: E731
+    rms_alpha = lambda r: float(np.degrees(np.sqrt(np.mean(r[:, 2] ** 2))))  # noqa: E731
     return pmap, {"method": POSITION_MAP_METHOD, "degree": degree, "frames": int(ok.sum()),
-                  "rms_without_mm": rms(resid), "rms_with_mm": rms(after)}  # fmt: skip
+                  "rms_without_mm": rms(resid), "rms_with_mm": rms(after),
+                  "alpha_rms_without_with_deg": [rms_alpha(resid), rms_alpha(after)]}  # fmt: skip
 
 
 def _log_tuned(e: NoiseEntry, log: Callable[[str], None], what: str = "") -> None:
@@ -780,9 +786,10 @@ def tune_configs(problem: PoseProblem, configs: Sequence[EkfConfig], *, max_eval
             else:
                 e = replace(e, position_map=pmap, info={**e.info, "position_map_fit": fit})
                 w, wo = fit["rms_with_mm"], fit["rms_without_mm"]
+                aw = fit["alpha_rms_without_with_deg"]
                 log(f"  position map dq(alpha) of {e.label} on {math.degrees(pmap['alpha_range_rad'][0]):.1f}.."
                     f"{math.degrees(pmap['alpha_range_rad'][1]):.1f} deg: camera RMS q_x {wo[0]:.3f} -> {w[0]:.3f} "
-                    f"mm, q_y {wo[1]:.3f} -> {w[1]:.3f} mm")  # fmt: skip
+                    f"mm, q_y {wo[1]:.3f} -> {w[1]:.3f} mm, alpha {aw[0]:.3f} -> {aw[1]:.3f} deg")  # fmt: skip
         entries.append(e)
     return tuple(entries)
 
@@ -1018,6 +1025,8 @@ def predicted_accuracy(calib: Calibration, data: BagData, dea: DeaEstimates, nom
         after = dict(e.info.get("rms_after") or {})
         if "position_map_fit" in e.info:  # the published pose carries the map
             after["q_x_mm"], after["q_y_mm"] = e.info["position_map_fit"]["rms_with_mm"]
+            if "alpha_rms_without_with_deg" in e.info["position_map_fit"]:  # maps with alpha (stop 34 on)
+                after["alpha_deg"] = e.info["position_map_fit"]["alpha_rms_without_with_deg"][1]
         rms[e.label] = {k: float(math.hypot(float(after.get(k, math.nan)), unc_d[k])) for k in unc_d}
     alpha = data.camera_q[inside, 2]
     share = {"positive": float(np.mean(alpha > 0)), "negative": float(np.mean(alpha < 0))} if len(alpha) else {}

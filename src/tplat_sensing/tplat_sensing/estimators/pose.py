@@ -58,12 +58,12 @@ class EkfConfig:
     moment_map: tuple[float, ...] = ()
     moment_map_range: tuple[float, float] = (-1.5, 1.5)
     s_b: tuple[float, float] = (1e-12, 1e-12)
-    # the position map dq(alpha) (a calibrated output correction, not part of the filter): the published q_x
-    # and q_y are the filter's plus polynomials in its alpha [rad], coefficients ascending [m], on
-    # position_map_range, their tangents for up to POSITION_MAP_REACH beyond it, constant further out
-    # ((q_x coefficients, q_y coefficients); () is none; position_offsets).
+    # the position map dq(alpha) (a calibrated output correction, not part of the filter): the published q_x,
+    # q_y and alpha are the filter's plus polynomials in its alpha [rad], coefficients ascending [m, m, rad],
+    # on position_map_range, their tangents for up to POSITION_MAP_REACH beyond it, constant further out
+    # ((q_x coefficients, q_y coefficients[, alpha coefficients]); () is none; position_offsets).
     # The calibration fits it to the camera (tplat_sensing.calibration.fit_position_map).
-    position_map: tuple[tuple[float, ...], tuple[float, ...]] | tuple[()] = ()
+    position_map: tuple[tuple[float, ...], ...] = ()
     position_map_range: tuple[float, float] = (-1.5, 1.5)
     gate: float = 50.0  # NIS gate (chi^2 with 2 dof: 99.9 % at 13.8); 20 rejections in a row re-acquire
     rk45_tol: float = 1e-6
@@ -94,9 +94,9 @@ class EkfConfig:
         object.__setattr__(self, "moment_map_range", _checked_alpha_range("moment_map_range", self.moment_map_range))
         if self.position_map:
             pmap = tuple(tuple(float(c) for c in part) for part in self.position_map)
-            if len(pmap) != 2 or not all(1 <= len(c) <= 8 and all(map(math.isfinite, c)) for c in pmap):
-                raise ValueError("position_map: (q_x coefficients, q_y coefficients), 1 to 8 finite numbers each, "
-                                 f"got {self.position_map!r}")  # fmt: skip
+            if len(pmap) not in (2, 3) or not all(1 <= len(c) <= 8 and all(map(math.isfinite, c)) for c in pmap):
+                raise ValueError("position_map: (q_x coefficients, q_y coefficients[, alpha coefficients]), 1 to 8 "
+                                 f"finite numbers each, got {self.position_map!r}")  # fmt: skip
             object.__setattr__(self, "position_map", pmap)
         object.__setattr__(self, "position_map_range",
                            _checked_alpha_range("position_map_range", self.position_map_range))  # fmt: skip
@@ -146,7 +146,8 @@ POSITION_MAP_REACH = math.radians(10.0)
 
 
 def position_offsets(cfg: EkfConfig, alpha: F64) -> F64:
-    """The position map's (dq_x, dq_y) [m] at each alpha [rad] (:attr:`EkfConfig.position_map`; zeros without one).
+    """The position map's (dq_x, dq_y, dalpha) [m, m, rad] at each alpha [rad] (:attr:`EkfConfig.position_map`;
+    zeros without one, and dalpha zero for a map of q_x and q_y only).
 
     Inside ``position_map_range`` the polynomials; beyond it their tangent lines at the nearer end for up
     to :data:`POSITION_MAP_REACH`, then constant. The offset stays continuous; a push a few degrees past
@@ -154,7 +155,7 @@ def position_offsets(cfg: EkfConfig, alpha: F64) -> F64:
     in one well on its calibration scene) does not take a line extrapolated across 20-30 deg.
     """
     alpha = np.asarray(alpha, float)
-    out = np.zeros((len(alpha), 2))
+    out = np.zeros((len(alpha), 3))
     if not cfg.position_map:
         return out
     lo, hi = cfg.position_map_range
@@ -322,14 +323,15 @@ class PoseEstimator:
         return np.r_[x, 0.0, 0.0, 0.0, 0.0] if self.cfg.augment else x
 
     def pose_of_state(self, xs: F64) -> F64:
-        """The published pose (q_x, q_y, alpha) of each state: EKF2's q_y from (4.21), plus the position map."""
+        """The published pose (q_x, q_y, alpha) of each state: EKF2's q_y from (4.21), plus the position map (all
+        three at the filter's alpha; the twist stays the filter's)."""
         if self.cfg.estimator == "ekf3":
             q = xs[:, :3].copy()
         else:
             q = np.full((len(xs), 3), np.nan)
             ekf.reduced_poses(np.ascontiguousarray(xs), self.p, q)
         if self.cfg.position_map:
-            q[:, :2] += position_offsets(self.cfg, q[:, 2])
+            q += position_offsets(self.cfg, q[:, 2])
         return q
 
 
