@@ -172,12 +172,15 @@ def control_sim(scene: str, *, controller: str = "sensorless", estimator: str = 
                 if res is None:
                     continue
                 x_est, P = res
+                pose = ekf.pose(x_est)  # the published pose (position map included), as the live node's odometry
                 if rec is not None:
                     stamp = int(out.stamp_ns[j])
                     rec.message("pose/odometry", "nav_msgs/msg/Odometry", stamp,
                                 {"header": {"stamp_ns": stamp, "frame_id": "base_link"}, "child_frame_id": "top_plate",
-                                 **odometry_fields(estimator, ekf.pose(x_est), x_est, P)})  # fmt: skip
-                est = Estimate(t=(int(out.stamp_ns[j]) - SIM_EPOCH_NS) / 1e9, alpha=float(x_est[ia]),
+                                 **odometry_fields(estimator, pose, x_est, P)})  # fmt: skip
+                # alpha as the live controller reads it from pose/odometry (the yaw: the published alpha, with the
+                # position map's dalpha); alpha_dot and the variance are the filter's (the odometry's twist, covariance)
+                est = Estimate(t=(int(out.stamp_ns[j]) - SIM_EPOCH_NS) / 1e9, alpha=float(pose[2]),
                                alpha_dot=float(x_est[ida]), alpha_var=float(P[ia, ia]), nis=ekf.last_nis
                                if math.isfinite(ekf.last_nis) else 0.0, reset=ekf.resets > resets)  # fmt: skip
                 if controller != "camera":
