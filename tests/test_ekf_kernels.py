@@ -305,32 +305,6 @@ def test_augmented_update_equals_the_joseph_form(genb):
         assert np.max((np.abs(P - P_rob) / d)[np.ix_(on, on)]) < 1e-7
 
 
-def test_the_moment_only_update_is_the_augmented_update_bit_for_bit(genb):
-    """The default EKF2's update (the moment state alone: ``ekf._update_moment``, which ``update`` takes when the
-    force and the biases are inactive) gives the bits of the general augmented update on the same input."""
-    p = genb.to_vector()
-    Sh = np.array([2e-10, 3e-10])
-    xs, _ = random_states(30)
-    ws = ekf.workspace(ekf.N_AUGMENTED)
-    for k, x4 in enumerate(xs):
-        x0 = np.r_[x4, 0.0, 2e-3, 0.0, 0.0]
-        P0 = random_covariance(ekf.N_AUGMENTED)
-        P0[[4, 6, 7], :] = P0[:, [4, 6, 7]] = 0.0
-        h, Cr = np.empty(2), np.empty((2, 2))
-        kernels.reduced_lengths_jacobian(x0, p, h, Cr)
-        z = h + RNG.normal(0, 3e-5, 2)
-        gate, robust = (1e30, False) if k % 3 else (1.0, bool(k % 2))  # used; beyond the gate: rejected or robust
-        out = []
-        for fn in (ekf._update_moment, ekf._update_augmented):
-            x, P = x0.copy(), P0.copy()
-            args = (x, P, z, Sh, gate, robust, p, ws.z_pred, ws.C, ws.PCt, ws.T2, ws.CP)
-            nis = fn(*args) if fn is ekf._update_moment else fn(*args, ws.active)
-            out.append((nis, x, P))
-        assert out[0][0] == out[1][0]
-        np.testing.assert_array_equal(out[0][1], out[1][1])
-        np.testing.assert_array_equal(out[0][2], out[1][2])
-
-
 @pytest.mark.parametrize("model", [0, 1])
 def test_sdirk_prediction_covariance_is_the_implicit_euler_transition(genb, model):
     """P+ = (I - h A)^-1 (P + h S_f) (I - h A)^-T, from one LU of I - h A; EKF2's x by that LU too."""

@@ -891,54 +891,6 @@ def _update_full(x: F64, P: F64, z: F64, Sh: F64, gate: float, robust: bool, p: 
 
 
 @numba.njit(cache=True, error_model="numpy", inline="always")
-def _update_moment(x: F64, P: F64, z: F64, Sh: F64, gate: float, robust: bool, p: F64, zp: F64, C: F64, K: F64,
-                   T: F64, CP: F64) -> float:  # fmt: skip
-    """:func:`_update_augmented` for the moment state alone (the default EKF2: the force and the biases inactive,
-    their rows and columns of P zero), over the active states 0-3 and 5 without the scan for them.
-
-    The same products in the same order, less the terms that are exact zeros there (the biases' rows of P and
-    of T): the same bits on the same input (``tests/test_ekf_kernels.py``). Inside :func:`run`, where LLVM inlines
-    the fast-math kernels into the code around them, the replays' RMS moved by 3e-15 relative.
-    """
-    _red_hC(x, p, zp, C)  # writes C[:, :2]
-    c00, c01, c10, c11 = C[0, 0], C[0, 1], C[1, 0], C[1, 1]
-    y0, y1 = z[0] - (zp[0] + x[6]), z[1] - (zp[1] + x[7])
-    for b in range(5):  # C P over the active columns
-        j = b + (b == 4)
-        CP[0, j] = c00 * P[0, j] + c01 * P[1, j]
-        CP[1, j] = c10 * P[0, j] + c11 * P[1, j]
-    s00 = Sh[0] + c00 * CP[0, 0] + c01 * CP[0, 1]
-    s01 = c10 * CP[0, 0] + c11 * CP[0, 1]
-    s11 = Sh[1] + c10 * CP[1, 0] + c11 * CP[1, 1]
-    nis, use, i00, i01, i11, sh0, sh1 = _gated_inverse(s00, s01, s11, y0, y1, Sh[0], Sh[1], gate, robust)
-    if not use:
-        return nis
-    for a in range(5):  # K = P C^T S^-1, x += K y
-        i = a + (a == 4)
-        k0 = CP[0, i] * i00 + CP[1, i] * i01
-        k1 = CP[0, i] * i01 + CP[1, i] * i11
-        K[i, 0], K[i, 1] = k0, k1
-        x[i] += k0 * y0 + k1 * y1
-    for a in range(5):  # T = P - K (C P) over the active block
-        i = a + (a == 4)
-        k0, k1 = K[i, 0], K[i, 1]
-        for b in range(5):
-            j = b + (b == 4)
-            T[i, j] = P[i, j] - k0 * CP[0, j] - k1 * CP[1, j]
-    for a in range(5):  # P = T - (T C^T) K^T + K S_h K^T
-        i = a + (a == 4)
-        tc0 = c00 * T[i, 0] + c01 * T[i, 1]
-        tc1 = c10 * T[i, 0] + c11 * T[i, 1]
-        ki0, ki1 = K[i, 0] * sh0, K[i, 1] * sh1
-        for b in range(a, 5):
-            j = b + (b == 4)
-            v = T[i, j] - tc0 * K[j, 0] - tc1 * K[j, 1] + ki0 * K[j, 0] + ki1 * K[j, 1]
-            P[i, j] = v
-            P[j, i] = v
-    return nis
-
-
-@numba.njit(cache=True, error_model="numpy", inline="always")
 def _update_augmented(x: F64, P: F64, z: F64, Sh: F64, gate: float, robust: bool, p: F64, zp: F64, C: F64, K: F64,
                       T: F64, CP: F64, active: NDArray[np.int64]) -> float:  # fmt: skip
     """:func:`update` for the augmented EKF2 (:data:`EKF2_AUGMENTED`), written out for its C.
@@ -1003,8 +955,6 @@ def update(
     if model == 0:
         return _update_reduced(x, P, z, Sh, gate, robust, p, ws.z_pred, ws.C, ws.PCt, ws.T2)
     if model == EKF2_AUGMENTED:
-        if P[4, 4] == 0.0 and P[6, 6] == 0.0 and P[7, 7] == 0.0:  # the moment state alone (the default)
-            return _update_moment(x, P, z, Sh, gate, robust, p, ws.z_pred, ws.C, ws.PCt, ws.T2, ws.CP)
         return _update_augmented(x, P, z, Sh, gate, robust, p, ws.z_pred, ws.C, ws.PCt, ws.T2, ws.CP, ws.active)
     return _update_other(model, x, P, z, p, Sh, gate, ws, robust)
 
