@@ -133,7 +133,7 @@ def control_sim(scene: str, *, controller: str = "sensorless", estimator: str = 
     loop: ControlLoop | None = None
     t0 = 0.0
     v = (0.0, 0.0)
-    x_est = None
+    x_est, pose = None, None  # the newest estimate and its published pose
     t_wall = time.perf_counter()
     rec = _LoopBag(bag_out, sim, overwrite) if bag_out else None
     pending: deque[tuple[float, tuple[float, float]]] = deque()  # commands in flight (command_delay_s)
@@ -218,7 +218,7 @@ def control_sim(scene: str, *, controller: str = "sensorless", estimator: str = 
                 tr["alpha"].append(float(q_true[2]))
                 tr["q_x"].append(float(q_true[0]))
                 tr["alpha_est"].append(float("nan") if est is None else est.alpha)
-                tr["q_x_est"].append(float("nan") if x_est is None else float(ekf.pose(x_est)[0]))
+                tr["q_x_est"].append(float("nan") if pose is None else float(pose[0]))
                 tr["v1"].append(v[0])
                 tr["v2"].append(v[1])
             if progress is not None and k % 5000 == 0 and k:
