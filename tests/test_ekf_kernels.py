@@ -189,6 +189,30 @@ def joseph_update(x, P, z, h, C, Sh):
     return x + K @ y, L @ P @ L.T + K @ np.diag(Sh) @ K.T, float(y @ np.linalg.solve(S, y))
 
 
+def check_update_against_joseph(model, x0, P0, z, h, C, Sh, p, ws, before=None):
+    """``ekf.update(model, ...)`` against (5.8) in numpy: used, beyond the gate (rejected: nothing changes) and
+    robust (used with S_h scaled by NIS / gate). ``before(ws)`` runs before the first update."""
+    x_ref, P_ref, nis_ref = joseph_update(x0, P0, z, h, C, Sh)
+    x, P = x0.copy(), P0.copy()
+    if before is not None:
+        before(ws)
+    assert ekf.update(model, x, P, z, p, Sh, 1e30, ws) == pytest.approx(nis_ref, rel=1e-9)
+    np.testing.assert_allclose(x, x_ref, rtol=0, atol=1e-12 * np.abs(x_ref).max())
+    d = np.sqrt(np.outer(np.diag(P_ref), np.diag(P_ref)))
+    assert np.max(np.abs(P - P_ref) / d) < 1e-9
+    np.testing.assert_array_equal(P, P.T)
+    gate = nis_ref / 2  # beyond the gate: rejected, nothing changes
+    x, P = x0.copy(), P0.copy()
+    assert ekf.update(model, x, P, z, p, Sh, gate, ws) == pytest.approx(nis_ref, rel=1e-9)
+    np.testing.assert_array_equal(x, x0)
+    np.testing.assert_array_equal(P, P0)
+    x, P = x0.copy(), P0.copy()  # robust: used with S_h scaled by NIS / gate
+    ekf.update(model, x, P, z, p, Sh, gate, ws, True)
+    x_rob, P_rob, _ = joseph_update(x0, P0, z, h, C, Sh * nis_ref / gate)
+    np.testing.assert_allclose(x, x_rob, rtol=0, atol=1e-9 * np.abs(x_rob).max())
+    assert np.max(np.abs(P - P_rob) / np.sqrt(np.outer(np.diag(P_rob), np.diag(P_rob)))) < 1e-7
+
+
 def test_reduced_update_equals_the_joseph_form(genb):
     """EKF2's written-out update against (5.8) in numpy; gated and robust branches too."""
     p = genb.to_vector()
@@ -202,24 +226,7 @@ def test_reduced_update_equals_the_joseph_form(genb):
         C = np.zeros((2, 4))
         C[:, :2] = Cr
         z = h + RNG.normal(0, 3e-5, 2)
-        x_ref, P_ref, nis_ref = joseph_update(x0, P0, z, h, C, Sh)
-        x, P = x0.copy(), P0.copy()
-        nis = ekf.update(0, x, P, z, p, Sh, 1e30, ws)
-        assert nis == pytest.approx(nis_ref, rel=1e-9)
-        np.testing.assert_allclose(x, x_ref, rtol=0, atol=1e-12 * np.abs(x_ref).max())
-        d = np.sqrt(np.outer(np.diag(P_ref), np.diag(P_ref)))
-        assert np.max(np.abs(P - P_ref) / d) < 1e-9
-        np.testing.assert_array_equal(P, P.T)
-        gate = nis_ref / 2  # beyond the gate: rejected, nothing changes
-        x, P = x0.copy(), P0.copy()
-        assert ekf.update(0, x, P, z, p, Sh, gate, ws) == pytest.approx(nis_ref, rel=1e-9)
-        np.testing.assert_array_equal(x, x0)
-        np.testing.assert_array_equal(P, P0)
-        x, P = x0.copy(), P0.copy()  # robust: used with S_h scaled by NIS / gate
-        ekf.update(0, x, P, z, p, Sh, gate, ws, True)
-        x_rob, P_rob, _ = joseph_update(x0, P0, z, h, C, Sh * nis_ref / gate)
-        np.testing.assert_allclose(x, x_rob, rtol=0, atol=1e-9 * np.abs(x_rob).max())
-        assert np.max(np.abs(P - P_rob) / np.sqrt(np.outer(np.diag(P_rob), np.diag(P_rob)))) < 1e-7
+        check_update_against_joseph(0, x0, P0, z, h, C, Sh, p, ws)
 
 
 def test_full_update_equals_the_joseph_form(genb):
@@ -229,6 +236,10 @@ def test_full_update_equals_the_joseph_form(genb):
     Sh = np.array([2e-10, 3e-10])
     xr, _ = random_states(30)
     ws = ekf.workspace(6)
+
+    def poison(ws):  # scratch from an earlier call must not matter, and C's columns 3-5 stay unread and unwritten
+        ws.C[:] = ws.PCt[:] = ws.T2[:] = np.nan
+
     for x0 in full_states(xr, p):
         P0 = random_covariance(6)
         h, Cq = np.empty(2), np.empty((2, 3))
@@ -237,25 +248,8 @@ def test_full_update_equals_the_joseph_form(genb):
         C = np.zeros((2, 6))
         C[:, :3] = Cq
         z = h + RNG.normal(0, 3e-5, 2)
-        x_ref, P_ref, nis_ref = joseph_update(x0, P0, z, h, C, Sh)
-        x, P = x0.copy(), P0.copy()
-        ws.C[:] = ws.PCt[:] = ws.T2[:] = np.nan
-        assert ekf.update(1, x, P, z, p, Sh, 1e30, ws) == pytest.approx(nis_ref, rel=1e-9)
+        check_update_against_joseph(1, x0, P0, z, h, C, Sh, p, ws, before=poison)
         assert np.isnan(ws.C[:, 3:]).all()
-        np.testing.assert_allclose(x, x_ref, rtol=0, atol=1e-12 * np.abs(x_ref).max())
-        d = np.sqrt(np.outer(np.diag(P_ref), np.diag(P_ref)))
-        assert np.max(np.abs(P - P_ref) / d) < 1e-9
-        np.testing.assert_array_equal(P, P.T)
-        gate = nis_ref / 2  # beyond the gate: rejected, nothing changes
-        x, P = x0.copy(), P0.copy()
-        assert ekf.update(1, x, P, z, p, Sh, gate, ws) == pytest.approx(nis_ref, rel=1e-9)
-        np.testing.assert_array_equal(x, x0)
-        np.testing.assert_array_equal(P, P0)
-        x, P = x0.copy(), P0.copy()  # robust: used with S_h scaled by NIS / gate
-        ekf.update(1, x, P, z, p, Sh, gate, ws, True)
-        x_rob, P_rob, _ = joseph_update(x0, P0, z, h, C, Sh * nis_ref / gate)
-        np.testing.assert_allclose(x, x_rob, rtol=0, atol=1e-9 * np.abs(x_rob).max())
-        assert np.max(np.abs(P - P_rob) / np.sqrt(np.outer(np.diag(P_rob), np.diag(P_rob)))) < 1e-7
 
 
 def test_augmented_update_equals_the_joseph_form(genb):
