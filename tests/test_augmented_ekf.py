@@ -1,4 +1,4 @@
-"""EKF2 with optional random-walk states (issue 10, part 2): force, moment, length bias.
+"""EKF2 and EKF3 with optional random-walk states (issue 10, part 2): force, moment, length bias.
 
 The kernel against the readable reference (exact Jacobians, inactive states included), the
 configuration and noise-entry checks, and what the states do on the default (realistic) rig.
@@ -65,22 +65,74 @@ def test_augmented_kernel_equals_the_readable_reference(sine, augment, mapped):
     assert np.all(track.p_diag[:, off] == 0.0) and np.all(track.x[:, off] == 0.0)  # inactive: exactly frozen
 
 
+@pytest.mark.parametrize("augment", [("force", "moment", "bias"), ("moment",), ("force", "bias")])
+def test_augmented_ekf3_kernel_equals_the_readable_reference(sine, augment):
+    """EKF3's augmented kernel (df/dd = [0; M^-1 E] of (4.10), z = l_DE(q) + b) against ReferenceEkf, with RK4 at
+    25.6 kHz (the reference has no SDIRK3; EKF3's RK4 is stable there), inactive states included."""
+    _data, dea, _valid, p = sine
+    cfg = EkfConfig(estimator="ekf3", integrator="rk4", rate_hz=25600.0, augment=augment, gate=1e12)
+    pe = PoseEstimator(p, cfg)
+    sl = slice(3000, 3008)  # 8 ms: 180 steps
+    track = pe.run(dea.stamp_ns[sl], dea.length[sl], dea.actuation_voltage[sl])
+    z, u, _ok = interpolate_inputs(dea.stamp_ns[sl], dea.length[sl], dea.actuation_voltage[sl], np.ones(8, bool),
+                                   track.t_ns)  # fmt: skip
+    ref = ReferenceEkf(p, "ekf3", cfg.s_f, np.asarray(cfg.s_h), gate=1e12, augment=True)
+    xs, Ps = ref.run(track.x[0], pe.initial_covariance(), z[1:], u[1:], 1.0 / 25600.0, "rk4")
+    assert len(xs) > 150 and not np.any(track.flags & EkfFlag.NOT_PD) and track.min_p_eig > 0
+    np.testing.assert_allclose(track.x[1:], xs, rtol=0, atol=1e-9)
+    on = cfg.active()
+    np.testing.assert_allclose(track.p_diag[1:, on], np.diagonal(Ps, axis1=1, axis2=2)[:, on], rtol=1e-6, atol=0)
+    assert np.all(track.p_diag[:, ~on] == 0.0) and np.all(track.x[:, ~on] == 0.0)  # inactive: exactly frozen
+    assert np.ptp(track.x[:, list(range(6, 10))][:, on[6:]], axis=0).min() > 0  # the active ones do move
+
+
+def test_augmented_ekf3_sdirk_with_its_optional_states_switched_off_is_plain_ekf3(sine, monkeypatch):
+    """EKF3's SDIRK3 step with the force held from the state (the random walk's mean over the step) and the general
+    LU of the 10 x 10 I - h A: with every optional state's noise and start variance zero, the plain EKF3 of the
+    block LU (to rounding), over 4 s of the default rig's sine, no reset in either."""
+    _data, dea, _valid, p = sine
+    plain = Calibration.load().config_with_noise(EkfConfig(estimator="ekf3", integrator="sdirk"))
+    off = EkfConfig(**{**plain.__dict__, "augment": ("force", "moment", "bias"), "s_d": (0.0, 0.0), "s_b": (0.0, 0.0)})
+    P0 = np.diag(np.r_[np.diag(PoseEstimator(p, plain).initial_covariance()), np.zeros(4)])
+    original = PoseEstimator.initial_covariance
+    monkeypatch.setattr(PoseEstimator, "initial_covariance", lambda self: P0.copy() if self.cfg.augment
+                        else original(self))  # fmt: skip
+    sl = slice(0, 4000)
+    a = PoseEstimator(p, plain).run(dea.stamp_ns[sl], dea.length[sl], dea.actuation_voltage[sl])
+    b = PoseEstimator(p, off).run(dea.stamp_ns[sl], dea.length[sl], dea.actuation_voltage[sl])
+    assert not a.resets and not b.resets and len(a.x) == len(b.x) > 3900
+    scale = np.abs(a.x).max(axis=0)
+    np.testing.assert_allclose(b.x[:, :6], a.x, rtol=0, atol=1e-10 * scale.max())
+    np.testing.assert_allclose(b.x[:, :6] / scale, a.x / scale, rtol=0, atol=1e-10)
+    np.testing.assert_allclose(b.p_diag[:, :6], a.p_diag, rtol=1e-9, atol=0)
+    assert np.all(b.x[:, 6:] == 0.0) and np.all(b.p_diag[:, 6:] == 0.0)
+
+
 def test_augment_configuration_and_noise_entries():
     assert EkfConfig(augment="none").augment == EkfConfig(augment="").augment == ()  # --augment none
     cfg = EkfConfig(augment="moment,force")
     assert cfg.augment == ("force", "moment") and cfg.n == 8 and cfg.label == "ekf2+force+moment"
     assert cfg.s_f[6] == cfg.s_f[7] == 0.0 and cfg.s_f[4] > 0 and cfg.s_f[5] > 0
-    for bad in ({"augment": "drag"}, {"augment": ("bias", "bias")}, {"estimator": "ekf3", "augment": "moment"}):
+    for bad in ({"augment": "drag"}, {"augment": ("bias", "bias")}):
         with pytest.raises(ValueError, match="augment"):
             EkfConfig(**bad)
+    cfg3 = EkfConfig(estimator="ekf3", augment="moment")  # EKF3's six states, then the same four optional ones
+    assert cfg3.n == 10 and cfg3.label == "ekf3+moment" and list(np.flatnonzero(~cfg3.active())) == [6, 8, 9]
+    assert cfg3.s_f[7] == cfg3.s_d[1] and cfg3.s_f[6] == 0.0 and tuple(cfg3.s_f[:6]) == cfg3.s_f3
+    with pytest.raises(ValueError, match="moment_map: EKF2's"):
+        EkfConfig(estimator="ekf3", augment="moment", moment_map=(0.0, 0.1))
     entry = {"estimator": "ekf2", "integrator": "rk4", "rate_hz": 1000.0, "augment": ["moment"],
              "s_f": [1e-8, 1e-4, 1e-3, 10.0, 0.0, 2e-6, 0.0, 0.0], "s_h": [1e-9, 1e-9]}  # fmt: skip
     e = NoiseEntry.from_dict(entry, "entry")
     assert e.augment == ("moment",) and NoiseEntry.from_dict(e.as_dict(), "again") == e
     with pytest.raises(CalibrationError, match="s_f"):
         NoiseEntry.from_dict({**entry, "s_f": entry["s_f"][:4]}, "short")
-    with pytest.raises(CalibrationError, match="augment"):
-        NoiseEntry.from_dict({**entry, "estimator": "ekf3"}, "ekf3")
+    with pytest.raises(CalibrationError, match="s_f: expected a list of 10"):
+        NoiseEntry.from_dict({**entry, "estimator": "ekf3"}, "ekf3")  # EKF3+moment's S_f has 6 + 4 terms
+    e3 = NoiseEntry.from_dict({**entry, "estimator": "ekf3", "integrator": "sdirk",
+                               "s_f": [1e-8, 1e-9, 1e-4, 1e-3, 1e-4, 10.0, 0.0, 2e-6, 0.0, 0.0]}, "ekf3")  # fmt: skip
+    c3 = with_noise(EkfConfig(estimator="ekf3", integrator="sdirk", augment="moment"), e3)
+    assert c3.s_f3 == (1e-8, 1e-9, 1e-4, 1e-3, 1e-4, 10.0) and c3.s_d[1] == 2e-6 and c3.s_f[7] == 2e-6
     # a moment map goes with the moment state's entry into the filter (and its p: parameters, range, coefficients)
     mapped = NoiseEntry.from_dict({**entry, "moment_map": [1e-4, -0.014, -0.03], "moment_map_range": [-0.2, 0.45]}, "m")
     assert mapped.moment_map == (1e-4, -0.014, -0.03) and NoiseEntry.from_dict(mapped.as_dict(), "again") == mapped
@@ -148,6 +200,23 @@ def test_consistency_on_the_default_rig_plain_ekf2_is_overconfident_and_the_mome
     assert moment["nees"]["mean"] < hi and moment["nees"]["mean"] < plain["nees"]["mean"] / 5
     for res in (plain, moment):
         assert 0.5 < res["nis"]["mean"] < 4.0 and res["nis"]["dof"] == 2
+
+
+def test_consistency_of_ekf3_on_its_six_states(sine):
+    """EKF3's NEES is over its base state [q, q_dot] (6 dof; EKF3+moment's moment has no truth and is left out).
+    On the realistic rig its NIS is near 2 while the state errors are far beyond its P (stop 35: mean NEES
+    6e4-8e4 on 10 s of sine; per state, q_y's squared error is 150x its variance: the BCM's q_y error on the
+    elastica, design notes sec. 14, which no state of the full model takes up)."""
+    data, dea, valid, p = sine
+    n = 10_000
+    cal = calibration_for_bag(None, data.custom)
+    args = (dea.stamp_ns[:n], dea.length[:n], dea.actuation_voltage[:n], valid[:n], data.truth_stamp,
+            data.truth["q"], data.truth["q_dot"])  # fmt: skip
+    for aug in ("none", "moment"):
+        res = consistency(p, cal.config_with_noise(EkfConfig(estimator="ekf3", integrator="sdirk", augment=aug)), *args)
+        assert res["nees"]["dof"] == 6 and res["nees"]["bounds_95"] == list(chi2_mean_bounds(6, res["nees"]["n"]))
+        assert res["nees"]["n"] > 9000 and 0.5 < res["nis"]["mean"] < 4.0
+        assert res["nees"]["mean"] > 100 * res["nees"]["bounds_95"][1]  # overconfident, as measured
 
 
 def test_an_augmented_filters_inactive_states_do_not_read_as_a_lost_positive_definiteness(sine):

@@ -61,32 +61,42 @@ def test_noise_entry_applies_to_the_config():
 def _entry(
     augment: tuple[str, ...], cost: float, estimator: str = "ekf2", alpha_deg: float | None = None
 ) -> NoiseEntry:
-    n = 8 if augment else (4 if estimator == "ekf2" else 6)
+    n = (4 if estimator == "ekf2" else 6) + (4 if augment else 0)
     info = {"cost_after": cost, **({"rms_after": {"alpha_deg": alpha_deg}} if alpha_deg is not None else {})}
     return NoiseEntry(estimator, "sdirk" if estimator == "ekf3" else "rk4", 1000.0, (1e-6,) * n, (1e-9, 1e-9),
                       info, augment)  # fmt: skip
 
 
 def test_the_calibration_chooses_an_optional_ekf2_state_only_where_it_pays_and_every_consumer_follows(tmp_path):
-    """choose_ekf2_states: the augmented EKF2 unless plain EKF2's tuned cost is >= 10 % below it and its alpha
-    lower too; the file records the choice and states_for hands it to whoever names no states ('none' is plain)."""
+    """choose_states: the augmented EKF2 unless plain EKF2's tuned cost is >= 10 % below it and its alpha
+    lower too (EKF3 by the same rule, each among its own entries); the file records the choices and states_for
+    hands them to whoever names no states ('none' is plain)."""
     plain, ekf3 = _entry((), 5.0), _entry((), 1.0, "ekf3")  # EKF3's lower cost does not enter the EKF2 choice
-    assert calmod.choose_ekf2_states([plain, _entry(("moment",), 4.4), ekf3]) == (("moment",),
+    assert calmod.choose_states([plain, _entry(("moment",), 4.4), ekf3]) == (("moment",),
                                                                                {"ekf2": 5.0, "ekf2+moment": 4.4})  # fmt: skip
-    assert calmod.choose_ekf2_states([plain, _entry(("moment",), 5.4), ekf3])[0] == ("moment",)  # plain 7 % lower
-    assert calmod.choose_ekf2_states([plain, _entry(("moment",), 5.6), ekf3])[0] == ()  # plain 11 % lower
-    assert calmod.choose_ekf2_states([plain, _entry(("force",), 5.2), _entry(("moment",), 4.9)])[0] == ("moment",)
-    assert calmod.choose_ekf2_states([plain, ekf3]) == ((), {"ekf2": 5.0})  # nothing augmented to choose
+    assert calmod.choose_states([plain, _entry(("moment",), 5.4), ekf3])[0] == ("moment",)  # plain 7 % lower
+    assert calmod.choose_states([plain, _entry(("moment",), 5.6), ekf3])[0] == ()  # plain 11 % lower
+    assert calmod.choose_states([plain, _entry(("force",), 5.2), _entry(("moment",), 4.9)])[0] == ("moment",)
+    assert calmod.choose_states([plain, ekf3]) == ((), {"ekf2": 5.0})  # nothing augmented to choose
     # a plain EKF2 whose lower cost is its q_x while the moment filter tracks alpha better (robot 10 of the
     # control study: 8.24 against 12.93, alpha 0.42 against 0.26 deg): the moment filter
     lower_cost = _entry((), 8.24, alpha_deg=0.42)
-    assert calmod.choose_ekf2_states([lower_cost, _entry(("moment",), 12.93, alpha_deg=0.26)])[0] == ("moment",)
-    assert calmod.choose_ekf2_states([lower_cost, _entry(("moment",), 12.93, alpha_deg=0.45)])[0] == ()
+    assert calmod.choose_states([lower_cost, _entry(("moment",), 12.93, alpha_deg=0.26)])[0] == ("moment",)
+    assert calmod.choose_states([lower_cost, _entry(("moment",), 12.93, alpha_deg=0.45)])[0] == ()
     cal = Calibration.load().with_sections(noise=(plain, _entry(("moment",), 4.0), ekf3),
                                            noise_info=calmod.noise_info((plain, _entry(("moment",), 4.0), ekf3), "b"))  # fmt: skip
     back = Calibration.load(cal.save(tmp_path / "c.yaml"))
     assert back.ekf2_states == ("moment",) and back.noise_info["ekf2_choice"] == {"ekf2": 5.0, "ekf2+moment": 4.0}
     assert back.states_for("ekf2", None) == ("moment",) and back.states_for("ekf3", None) == ()
+    assert "ekf3_states" not in back.noise_info  # one EKF3 entry: nothing to choose, plain EKF3
+    ekf3_moment = _entry(("moment",), 0.95, "ekf3")
+    assert calmod.choose_states([plain, ekf3, ekf3_moment], "ekf3") == (("moment",), {"ekf3": 1.0, "ekf3+moment": 0.95})
+    assert calmod.choose_states([plain, ekf3, _entry(("moment",), 1.2, "ekf3")], "ekf3")[0] == ()  # plain 17 % lower
+    both = (plain, _entry(("moment",), 4.0), ekf3, ekf3_moment)
+    again = Calibration.load(Calibration.load().with_sections(noise=both, noise_info=calmod.noise_info(both, "b"))
+                             .save(tmp_path / "c3.yaml"))  # fmt: skip
+    assert again.states_for("ekf3", None) == ("moment",) and again.states_for("ekf3", "none") == "none"
+    assert again.config_with_noise(EkfConfig(estimator="ekf3", augment="moment")).s_f3 == (1e-6,) * 6
     assert EkfConfig(augment=back.states_for("ekf2", "none")).augment == ()  # an explicit plain EKF2
     assert back.states_for("ekf2", ("force",)) == ("force",)
     assert EkfConfig(augment=back.states_for("ekf2", "")).augment == ()

@@ -258,7 +258,6 @@ def test_run_with_a_controller_refuses_what_cannot_work_before_starting_anything
              ("run", "sine", "--controller", "camera", "--no-sensing", "--alpha-ref", "20"): "needs the sensing node",
              ("run", "sine", "--alpha-ref", "20"): "--alpha-ref needs --controller",
              ("control", "sim", "track_steps", "--augment", "spring"): "a subset of force, moment, bias",
-             ("control", "sim", "track_steps", "--augment", "moment", "--estimator", "ekf3"): "ekf2 only",
              ("control", "sim", "track_steps", "--backbone", "wood"): "invalid choice",
              ("control", "study", "--augment", "spring"): "a subset of force, moment, bias"}  # fmt: skip
     for args, why in cases.items():

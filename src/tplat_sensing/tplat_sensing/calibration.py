@@ -8,8 +8,8 @@ sections, each fitted on a calibration bag of the robot (thesis sec. 4.3.3, 5.2.
 * ``kinematics``: the mounting offsets a_j, b_j, v_j, w_j of (4.5)-(4.7);
 * ``dynamics``: l_cr1, l_cr2, d_alpha (multiple shooting of 4.19) and tau_y (4.21), with
   ``use_in_ekf`` (the open-loop model always takes them);
-* ``noise``: S_f, S_h of (5.5) tuned per estimator configuration, and ``ekf2_states``: the optional EKF2
-  states (e.g. ``[moment]``) this robot's EKF2 runs with unless told otherwise (:func:`choose_ekf2_states`);
+* ``noise``: S_f, S_h of (5.5) tuned per estimator configuration, and ``ekf2_states`` (``ekf3_states``): the
+  optional states (e.g. ``[moment]``) this robot's EKF2 (EKF3) runs with unless told otherwise (:func:`choose_states`);
   an EKF2+moment entry may carry a beam-error moment map g(alpha) (``moment_map``, ``moment_map_range``;
   :func:`fit_moment_map`), and every entry a position map dq(alpha) of its published pose
   (``position_map``; :func:`fit_position_map`);
@@ -229,7 +229,7 @@ class NoiseEntry:
     s_f: tuple[float, ...]
     s_h: tuple[float, float]
     info: dict[str, Any] = field(default_factory=dict, compare=False)  # rms_before/after, cost, evaluations, ...
-    augment: tuple[str, ...] = ()  # EKF2's optional states (EkfConfig.augment): s_f = [EKF2's four, s_d, s_b]
+    augment: tuple[str, ...] = ()  # optional states (EkfConfig.augment): s_f = [EKF2's four or EKF3's six, s_d, s_b]
     moment_map: tuple[float, ...] = ()  # with "moment": g(alpha)'s coefficients [N m] (EkfConfig.moment_map)
     moment_map_range: tuple[float, float] | None = None  # [rad] the alpha range g was fitted on
     # the position map dq(alpha) of the published pose (EkfConfig.position_map, :func:`fit_position_map`):
@@ -247,15 +247,15 @@ class NoiseEntry:
         rate = _number(d.get("rate_hz"), f"{where}.rate_hz", lo=1.0, hi=1e6)
         augment = d.get("augment", [])
         if not (isinstance(augment, list) and all(isinstance(a, str) for a in augment)):
-            raise CalibrationError(f"{where}.augment: a list of optional EKF2 states, got {augment!r}")
+            raise CalibrationError(f"{where}.augment: a list of optional EKF states, got {augment!r}")
         try:
             augment = EkfConfig(estimator=est, augment=tuple(augment)).augment
         except ValueError as exc:
             raise CalibrationError(f"{where}.{exc}") from None
-        s_f = _vector(d.get("s_f"), f"{where}.s_f", 8 if augment else (4 if est == "ekf2" else 6),
-                      positive=not augment)  # fmt: skip
-        if augment and not (min(s_f[:4]) > 0 and min(s_f) >= 0):
-            raise CalibrationError(f"{where}.s_f: EKF2's four terms positive, the optional ones >= 0")
+        n_model = 4 if est == "ekf2" else 6
+        s_f = _vector(d.get("s_f"), f"{where}.s_f", n_model + 4 if augment else n_model, positive=not augment)
+        if augment and not (min(s_f[:n_model]) > 0 and min(s_f) >= 0):
+            raise CalibrationError(f"{where}.s_f: {est.upper()}'s {n_model} terms positive, the optional ones >= 0")
         s_h = _vector(d.get("s_h"), f"{where}.s_h", 2, positive=True)
         mmap, mrange = (), None
         if d.get("moment_map") is not None:
@@ -263,7 +263,7 @@ class NoiseEntry:
             lo_hi = _vector(d.get("moment_map_range"), f"{where}.moment_map_range", 2)
             mrange = (lo_hi[0], lo_hi[1])
             try:
-                EkfConfig(augment=augment, moment_map=mmap, moment_map_range=mrange)
+                EkfConfig(estimator=est, augment=augment, moment_map=mmap, moment_map_range=mrange)
             except ValueError as exc:
                 raise CalibrationError(f"{where}.{exc}") from None
         pmap: dict[str, Any] = {}
@@ -369,13 +369,15 @@ class Calibration:
         if not isinstance(invalid, (list, tuple)):
             raise CalibrationError(f"{source}: invalid: expected a list of reasons")
         prediction = _mapping(doc["prediction"], where("prediction")) if doc.get("prediction") is not None else {}
-        states = noise_doc.get("ekf2_states", [])
-        if not (isinstance(states, list) and all(isinstance(a, str) for a in states)):
-            raise CalibrationError(f"{where('noise.ekf2_states')}: a list of optional EKF2 states, got {states!r}")
-        try:
-            EkfConfig(augment=tuple(states))
-        except ValueError as exc:
-            raise CalibrationError(f"{where('noise.ekf2_states')}: {exc}") from None
+        for est in MODELS:
+            states = noise_doc.get(f"{est}_states", [])
+            if not (isinstance(states, list) and all(isinstance(a, str) for a in states)):
+                raise CalibrationError(f"{where(f'noise.{est}_states')}: a list of optional {est.upper()} states, "
+                                       f"got {states!r}")  # fmt: skip
+            try:
+                EkfConfig(estimator=est, augment=tuple(states))
+            except ValueError as exc:
+                raise CalibrationError(f"{where(f'noise.{est}_states')}: {exc}") from None
         return cls(
             invalid=tuple(str(r) for r in invalid),
             prediction=dict(prediction),
@@ -490,13 +492,18 @@ class Calibration:
     @property
     def ekf2_states(self) -> tuple[str, ...]:
         """The optional EKF2 states this robot's EKF2 runs with by default (``noise.ekf2_states``; () if none)."""
-        return EkfConfig(augment=tuple(self.noise_info.get("ekf2_states", ()))).augment
+        return self.default_states("ekf2")
+
+    def default_states(self, estimator: str) -> tuple[str, ...]:
+        """The optional states this robot's ``estimator`` runs with by default (``noise.<estimator>_states``, which
+        :func:`choose_states` wrote; () if none: files without EKF3's choice run plain EKF3)."""
+        return EkfConfig(estimator=estimator, augment=tuple(self.noise_info.get(f"{estimator}_states", ()))).augment
 
     def states_for(self, estimator: str, augment: tuple[str, ...] | str | None) -> tuple[str, ...] | str:
-        """``augment`` as given; None: :attr:`ekf2_states` for EKF2, none for EKF3 (what the CLI and nodes
-        pass when the user names no states; ``--augment none`` is an explicit plain EKF2, as EkfConfig reads it)."""
+        """``augment`` as given; None: :meth:`default_states` (what the CLI and nodes pass when the user names no
+        states; ``--augment none`` is an explicit plain filter, as EkfConfig reads it)."""
         if augment is None:
-            return self.ekf2_states if estimator == "ekf2" else ()
+            return self.default_states(estimator)
         return augment
 
     def config_with_noise(self, cfg: EkfConfig) -> EkfConfig:
@@ -540,19 +547,20 @@ def with_noise(cfg: EkfConfig, entry: NoiseEntry | None) -> EkfConfig:
         return cfg
     if entry.position_map and entry.augment == cfg.augment:  # fitted on this very filter's pose
         cfg = replace(cfg, **position_map_fields(entry.position_map))
-    if cfg.augment and entry.estimator == cfg.estimator and not entry.augment and len(entry.s_f) == 4:
-        return replace(cfg, s_f2=tuple(entry.s_f), s_h=tuple(entry.s_h))  # the augmented terms as configured
+    key = "s_f2" if cfg.estimator == "ekf2" else "s_f3"
+    n_model = cfg.n - 4 if cfg.augment else cfg.n  # the model's own states (EKF2's four, EKF3's six)
+    if cfg.augment and entry.estimator == cfg.estimator and not entry.augment and len(entry.s_f) == n_model:
+        return replace(cfg, **{key: tuple(entry.s_f), "s_h": tuple(entry.s_h)})  # the augmented terms as configured
     if entry.estimator != cfg.estimator or len(entry.s_f) != cfg.n:
         raise CalibrationError(f"noise entry {entry.label}: S_f needs {cfg.n} values for {cfg.label}")
     if cfg.augment:  # the entry's terms of the states cfg has (an inactive state's noise is zero anyway)
         sf = tuple(entry.s_f)
-        s_d = tuple(sf[4 + i] if sf[4 + i] > 0 else cfg.s_d[i] for i in range(2))
-        s_b = tuple(sf[6 + i] if sf[6 + i] > 0 else cfg.s_b[i] for i in range(2))
-        cfg = replace(cfg, s_f2=sf[:4], s_d=s_d, s_b=s_b, s_h=tuple(entry.s_h))
+        s_d = tuple(sf[n_model + i] if sf[n_model + i] > 0 else cfg.s_d[i] for i in range(2))
+        s_b = tuple(sf[n_model + 2 + i] if sf[n_model + 2 + i] > 0 else cfg.s_b[i] for i in range(2))
+        cfg = replace(cfg, **{key: sf[:n_model]}, s_d=s_d, s_b=s_b, s_h=tuple(entry.s_h))
         if entry.moment_map and "moment" in cfg.augment:  # the beam-error map tuned with these terms
             cfg = replace(cfg, moment_map=entry.moment_map, moment_map_range=entry.moment_map_range)
         return cfg
-    key = "s_f2" if cfg.estimator == "ekf2" else "s_f3"
     return replace(cfg, **{key: tuple(entry.s_f), "s_h": tuple(entry.s_h)})
 
 
@@ -757,7 +765,7 @@ def tune_configs(problem: PoseProblem, configs: Sequence[EkfConfig], *, max_eval
     for base in configs:
         e = NoiseEntry.from_tuning(tune_noise(problem, base, max_evals=max_evals))
         _log_tuned(e, log)
-        if moment_map and "moment" in base.augment and math.isfinite(e.info["cost_after"]) \
+        if moment_map and "moment" in base.augment and base.estimator == "ekf2" and math.isfinite(e.info["cost_after"]) \
                 and e.info["cost_after"] < 1e12:  # fmt: skip
             tuned = with_noise(base, e)
             try:
@@ -794,18 +802,20 @@ def tune_configs(problem: PoseProblem, configs: Sequence[EkfConfig], *, max_eval
     return tuple(entries)
 
 
-#: what ``tplat calibrate all`` and ``tplat tune`` tune by default: plain EKF2 and EKF2+moment, between which
-#: the calibration chooses (:func:`choose_ekf2_states`), and EKF3
-DEFAULT_CONFIGS = "ekf2:rk4:1000,ekf2+moment:rk4:1000,ekf3:sdirk:1000"
+#: what ``tplat calibrate all`` and ``tplat tune`` tune by default: plain EKF2 and EKF2+moment, and plain EKF3 and
+#: EKF3+moment, between which the calibration chooses per estimator (:func:`choose_states`)
+DEFAULT_CONFIGS = "ekf2:rk4:1000,ekf2+moment:rk4:1000,ekf3:sdirk:1000,ekf3+moment:sdirk:1000"
 #: plain EKF2 is chosen over an augmented one only if its tuned camera cost is this fraction below it
 STATES_MARGIN = 0.10
-STATES_METHOD = ("the augmented EKF2 entry of the lowest tuned camera cost (tuning.pose_cost) on the calibration "
-                 f"bag, unless plain EKF2's cost is at least {STATES_MARGIN:.0%} below it and its alpha RMS "
+STATES_METHOD = ("the augmented entry of the lowest tuned camera cost (tuning.pose_cost) on the calibration "
+                 f"bag, unless the plain filter's cost is at least {STATES_MARGIN:.0%} below it and its alpha RMS "
                  "is lower too")  # fmt: skip
 
 
-def choose_ekf2_states(noise: Sequence[NoiseEntry]) -> tuple[tuple[str, ...], dict[str, float]]:
-    """The optional EKF2 states a robot needs, from its tuned EKF2 entries (plain and augmented, same rate).
+def choose_states(noise: Sequence[NoiseEntry], estimator: str = "ekf2") -> tuple[tuple[str, ...], dict[str, float]]:
+    """The optional states a robot's ``estimator`` needs, from its tuned entries (plain and augmented, same rate).
+
+    Written for EKF2 (below); EKF3 chooses by the same rule: a push is the same missing force to the full model.
 
     A disturbance the reduced model (4.21)-(4.26) lacks (a backbone that is not the BCM (4.12), a push)
     biases plain EKF2's innovations. An augmented EKF2 (a random-walk moment, force or length bias) takes
@@ -823,13 +833,13 @@ def choose_ekf2_states(noise: Sequence[NoiseEntry]) -> tuple[tuple[str, ...], di
     0.170 deg), and plain EKF2 is kept.
     Returns the states and the costs compared (label -> cost).
     """
-    ekf2 = [e for e in noise if e.estimator == "ekf2" and math.isfinite(e.info.get("cost_after", math.nan))]
-    plain = [e for e in ekf2 if not e.augment]
+    tuned = [e for e in noise if e.estimator == estimator and math.isfinite(e.info.get("cost_after", math.nan))]
+    plain = [e for e in tuned if not e.augment]
     if not plain:
         return (), {}
     base = min(plain, key=lambda e: abs(math.log(e.rate_hz / 1000.0)))
-    same = [e for e in ekf2 if e.rate_hz == base.rate_hz and e.integrator == base.integrator]
-    costs = {"+".join(("ekf2", *e.augment)): float(e.info["cost_after"]) for e in same}
+    same = [e for e in tuned if e.rate_hz == base.rate_hz and e.integrator == base.integrator]
+    costs = {"+".join((estimator, *e.augment)): float(e.info["cost_after"]) for e in same}
     augmented = [e for e in same if e.augment]
     if not augmented:
         return (), costs
@@ -851,11 +861,13 @@ NOISE_METHOD = ("Nelder-Mead in log10(S_f, S_h) of the squared camera pose error
 
 
 def noise_info(noise: Sequence[NoiseEntry], bag: str) -> dict[str, Any]:
-    """The noise section's header: method, bag and the EKF2 states chosen (:func:`choose_ekf2_states`)."""
-    states, costs = choose_ekf2_states(noise)
-    return {"method": NOISE_METHOD, "bag": bag,
-            **({"ekf2_states": list(states), "ekf2_choice": costs, "ekf2_states_method": STATES_METHOD}
-               if len(costs) > 1 else {})}  # fmt: skip
+    """The noise section's header: method, bag and the EKF2 and EKF3 states chosen (:func:`choose_states`)."""
+    info: dict[str, Any] = {"method": NOISE_METHOD, "bag": bag}
+    for est in MODELS:
+        states, costs = choose_states(noise, est)
+        if len(costs) > 1:
+            info.update({f"{est}_states": list(states), f"{est}_choice": costs, f"{est}_states_method": STATES_METHOD})
+    return info
 
 
 def calibrate_all(data: BagData, nominal: TPlatformParams, configs: Sequence[EkfConfig], *, bag: str,
@@ -902,10 +914,11 @@ def calibrate_all(data: BagData, nominal: TPlatformParams, configs: Sequence[Ekf
     problem = pose_problem(data, dea, calib, nominal).window(seconds)
     noise = tune_configs(problem, configs, max_evals=max_evals, log=log)
     calib = calib.with_sections(noise=noise, noise_info=noise_info(noise, bag))
-    if calib.noise_info.get("ekf2_choice"):
-        choice = ", ".join(f"{k} {v:.3f}" for k, v in calib.noise_info["ekf2_choice"].items())
-        log(f"  7 EKF2 states (tuned camera cost: {choice}): "
-            + ("+".join(("ekf2", *calib.ekf2_states)) + " by default"))  # fmt: skip
+    for est in MODELS:
+        if calib.noise_info.get(f"{est}_choice"):
+            choice = ", ".join(f"{k} {v:.3f}" for k, v in calib.noise_info[f"{est}_choice"].items())
+            log(f"  7 {est.upper()} states (tuned camera cost: {choice}): "
+                + ("+".join((est, *calib.default_states(est))) + " by default"))  # fmt: skip
     log("  identifiability (cond of the fit's Jacobian; standard deviations):")
     for line in identifiability_summary(calib):
         log("    " + line)

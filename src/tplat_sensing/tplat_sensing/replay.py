@@ -172,7 +172,7 @@ def replay_pose(bag: str | Path, *, estimator: str = "ekf2", integrator: str = "
     track as it is made (``--plot``, ``--out``); ``keep_track=False`` keeps none and returns
     None for the track. ``started``: the ``time.perf_counter()`` the wall clock of
     ``real_time_factor`` counts from (the CLI: the process start; default: this call).
-    ``augment``: EKF2's optional states; None: the calibration's choice (:attr:`Calibration.ekf2_states`).
+    ``augment``: the optional states; None: the calibration's choice (:meth:`Calibration.default_states`).
     """
     from tplat_sensing.bag.data import iter_bag
     from tplat_sensing.bag.reader import BagReader
@@ -183,8 +183,8 @@ def replay_pose(bag: str | Path, *, estimator: str = "ekf2", integrator: str = "
     nominal = params or load_params("genb")
     if estimator not in ("ekf2", "ekf3", "model", "kinematic"):
         raise ValueError(f"estimator must be ekf2, ekf3, model or kinematic, got {estimator!r}")
-    if consistency and estimator != "ekf2":
-        raise ValueError("consistency needs --estimator ekf2 and a bag with ground_truth/state")
+    if consistency and estimator not in ("ekf2", "ekf3"):
+        raise ValueError("consistency needs --estimator ekf2 or ekf3 and a bag with ground_truth/state")
     whole = data is not None or consistency or estimator == "kinematic"
     if whole and data is None:
         data = load_bag(bag, progress=progress, truth=consistency, allow_truncated=allow_truncated)
@@ -279,11 +279,11 @@ def replay_pose(bag: str | Path, *, estimator: str = "ekf2", integrator: str = "
     stability: dict[str, Any] = {"p_not_positive_definite_steps": counts["not_pd"]}
     if seconds >= 180.0 and t_end_ns is not None:  # long runs: does the error grow? first vs last minute
         stability.update(errs.minutes(t_end_ns))
-    if consistency:  # mean NIS and NEES against their chi-square bounds (EKF2 on a simulator bag)
+    if consistency:  # mean NIS and NEES against their chi-square bounds (EKF2 or EKF3 on a simulator bag)
         from tplat_sensing.estimators.consistency import consistency as nis_nees
 
         if not len(data.truth_stamp) or dea_all is None:
-            raise ValueError("consistency needs --estimator ekf2 and a bag with ground_truth/state")
+            raise ValueError("consistency needs a bag with ground_truth/state")
         dea, valid = dea_all
         stability["consistency"] = nis_nees(p, cfg, dea.stamp_ns, dea.length, dea.actuation_voltage, valid,
                                             data.truth_stamp, data.truth["q"], data.truth["q_dot"])  # fmt: skip

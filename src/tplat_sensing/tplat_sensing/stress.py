@@ -140,11 +140,10 @@ def _perturbed_stream(s: Stream, sc: Scenario) -> tuple[Stream, int]:
 
 
 def _config(base: EkfConfig, sc: Scenario) -> EkfConfig:
-    if sc.kind == "s_f":  # every term, an augmented EKF2's optional states' too (inactive ones have none)
+    if sc.kind == "s_f":  # every term, an augmented filter's optional states' too (inactive ones have none)
         scaled = lambda terms: tuple(x * sc.value for x in terms)  # noqa: E731
-        if base.estimator == "ekf2":
-            return replace(base, s_f2=scaled(base.s_f2), s_d=scaled(base.s_d), s_b=scaled(base.s_b))
-        return replace(base, s_f3=scaled(base.s_f3))
+        model = {"s_f2": scaled(base.s_f2)} if base.estimator == "ekf2" else {"s_f3": scaled(base.s_f3)}
+        return replace(base, **model, s_d=scaled(base.s_d), s_b=scaled(base.s_b))
     if sc.kind == "s_h":
         return replace(base, s_h=tuple(x * sc.value for x in base.s_h))
     if sc.kind == "rate":
@@ -284,8 +283,8 @@ def stress_estimators(data: BagData, calib: Calibration, nominal: TPlatformParam
     """The whole sweep; ``clamp_data``: a bag with one DEA at the clamp (the ``clamp`` scenario).
 
     ``configs``: (estimator, integrator) pairs to run (default: all, or EKF2/rk4 and EKF3/sdirk if ``quick``).
-    EKF2 runs with the calibration's optional states (:meth:`Calibration.states_for`), as the nodes do;
-    ``augment``: these instead (``none``: plain EKF2).
+    EKF2 and EKF3 run with the calibration's optional states (:meth:`Calibration.states_for`), as the nodes
+    do; ``augment``: EKF2's instead (``none``: plain EKF2).
     """
     params = calib.apply_to(nominal)
     stream = measurements(data, calib, nominal)
@@ -294,7 +293,7 @@ def stress_estimators(data: BagData, calib: Calibration, nominal: TPlatformParam
     runs = []
     for est, integ in configs:
         base = calib.config_with_noise(EkfConfig(estimator=est, integrator=integ,
-                                                 augment=calib.states_for(est, augment if est == "ekf2" else ())))  # fmt: skip
+                                                 augment=calib.states_for(est, augment if est == "ekf2" else None)))  # fmt: skip
         reference = None
         for sc in SCENARIOS:  # nominal first: the others' re-acquisition is measured against it
             r = run_scenario(params, base, stream, sc, data.truth_stamp, data.truth["q"], reference)

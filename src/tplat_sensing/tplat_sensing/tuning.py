@@ -134,12 +134,13 @@ def tune_noise(problem: PoseProblem, base: EkfConfig, *, max_evals: int = 150, d
     def cfg_of(x: F64) -> EkfConfig:
         v = [float(a) for a in 10.0 ** np.asarray(x, float)]
         key = "s_f2" if base.estimator == "ekf2" else "s_f3"
-        if base.augment:  # S_f = [EKF2's four, s_d (2), s_b (2)]: the active optional states' noise is tuned too
+        if base.augment:  # S_f = [the model's 4 or 6, s_d (2), s_b (2)]: the active optional states' noise is tuned too
+            m = base.n - 4
             full = sf_all.copy()
             full[on] = v[:n_f]
-            full = np.where(on, full, np.r_[base.s_f2, base.s_d, base.s_b])
-            return EkfConfig(**{**base.__dict__, key: tuple(full[:4]), "s_d": tuple(full[4:6]),
-                                "s_b": tuple(full[6:8]), "s_h": tuple(v[n_f:])})  # fmt: skip
+            full = np.where(on, full, np.r_[base.s_f2 if m == 4 else base.s_f3, base.s_d, base.s_b])
+            return EkfConfig(**{**base.__dict__, key: tuple(full[:m]), "s_d": tuple(full[m : m + 2]),
+                                "s_b": tuple(full[m + 2 :]), "s_h": tuple(v[n_f:])})  # fmt: skip
         return EkfConfig(**{**base.__dict__, key: tuple(v[:n_f]), "s_h": tuple(v[n_f:])})
 
     history: list[float] = []

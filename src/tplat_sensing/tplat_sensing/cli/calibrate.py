@@ -199,7 +199,7 @@ def register(sub: Any, groups: dict[str, Any]) -> None:
     stage("statics", "measure alpha(Delta v) of each well for the controller's well map", cmd_calibrate_statics)
     configs_help = (
         f"comma-separated ESTIMATOR[+STATES]:INTEGRATOR:RATE_HZ to tune (default {DEFAULT_CONFIGS}; "
-        "the calibration records which EKF2 variant its robot runs, noise.ekf2_states)"
+        "the calibration records which EKF2 and EKF3 variant its robot runs, noise.ekf2_states and ekf3_states)"
     )
     ca = cal_sub.add_parser("all", help="every stage (length map, kinematics, dynamics, statics, noise) into one file")
     ca.add_argument("bag")

@@ -94,9 +94,9 @@ class _OdometrySink:
         from tplat_sensing.estimators.pose import odometry_fields
 
         n_x = piece.x.shape[1]
-        kind = "ekf3" if n_x == 6 else "ekf2"  # the kinematic baseline's r = (q_x, alpha) is laid out as EKF2's
-        m_state = 6 if n_x == 6 else 4
-        n = min(n_x, m_state)  # an augmented EKF2 (8 states): its first four are EKF2's, the rest not in Odometry
+        kind = "ekf3" if n_x in (6, 10) else "ekf2"  # the kinematic baseline's r = (q_x, alpha) is laid out as EKF2's
+        m_state = 6 if kind == "ekf3" else 4
+        n = min(n_x, m_state)  # augmented (8, 10 states): the model's first four or six; the rest not in Odometry
         for k in range(len(piece.t_ns)):
             if not np.all(np.isfinite(piece.q[k])):
                 continue
@@ -218,10 +218,11 @@ def register(sub: Any, groups: dict[str, Any]) -> None:
     )
     rp.add_argument("--estimator", default="ekf2", choices=("ekf2", "ekf3", "model", "kinematic"))
     rp.add_argument("--augment", metavar="STATES",
-                    help="EKF2's optional random-walk states, comma-separated: force, moment, bias, or none "
-                         "(docs/design-notes.md sec. 14; default: the calibration's noise.ekf2_states)")  # fmt: skip
+                    help="the EKF's optional random-walk states, comma-separated: force, moment, bias, or none "
+                         "(docs/design-notes.md sec. 14; default: the calibration's noise.ekf2_states, or "
+                         "ekf3_states for --estimator ekf3)")  # fmt: skip
     rp.add_argument("--consistency", action="store_true",
-                    help="EKF2 on a simulator bag: mean NIS and NEES against their 95 %% chi-square bounds")  # fmt: skip
+                    help="EKF2 or EKF3 on a simulator bag: mean NIS and NEES against their 95 %% chi-square bounds")  # fmt: skip
     rp.add_argument("--integrator", choices=("euler", "rk4", "rk45", "sdirk"),
                     help="prediction integrator (default rk4; sdirk for ekf3, whose full model is stiff: rk4 "
                          "diverges on it at 1 kHz)")  # fmt: skip

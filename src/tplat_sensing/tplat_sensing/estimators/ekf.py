@@ -1,7 +1,9 @@
 """Continuous-discrete extended Kalman filter of the T-Platform, thesis eqs. (5.5)-(5.9).
 
 EKF2 runs on the reduced model (4.26), state xi = [q_x, alpha, q_x_dot, alpha_dot].
-EKF3 runs on the full model (4.19), state x = [q, q_dot]. Input: u = squared
+EKF3 runs on the full model (4.19), state x = [q, q_dot]. Either may carry optional
+random-walk states after its own (an external force, a length bias: :data:`EKF2_AUGMENTED`,
+:data:`EKF3_AUGMENTED`). Input: u = squared
 actuation voltages (injection removed, from the actuator-level stage).
 Measurement: z = DEA lengths l_DE. The A (5.7) and C (5.9) Jacobians are exact:
 they come from the symbolic kernels.
@@ -70,8 +72,16 @@ MODELS = {"ekf2": 0, "ekf3": 1}
 #: and the definiteness check leaves it out (:func:`_is_pd`).
 EKF2_AUGMENTED = 2
 N_AUGMENTED = 8
-#: the optional states (EkfConfig.augment) and their indices in the augmented state
+#: the optional states (EkfConfig.augment) and their indices in EKF2's augmented state (:func:`augment_indices`)
 AUGMENT_STATES = {"force": (4,), "moment": (5,), "bias": (6, 7)}
+#: kernel model code of EKF3 augmented with the same random-walk states:
+#: x = [q_x, q_y, alpha, q_x_dot, q_y_dot, alpha_dot, d_x, d_alpha, b_1, b_2]. d enters the full model (4.19)
+#: as the external generalised force w = [d_x, 0, d_alpha] on q, so df/dd = [0; M^-1 e_x, M^-1 e_alpha] with
+#: the constant M = diag(m_H, m_H, J_H) of (4.10); z = l_DE(q) + b. Inactive states as in EKF2's. No moment map:
+#: it is EKF2's calibration of the reduced model's beam error.
+EKF3_AUGMENTED = 3
+N_AUGMENTED3 = 10
+_I_M_H, _I_J_H = PARAM_NAMES.index("m_H"), PARAM_NAMES.index("J_H")
 #: the augmented kernel's p: the model's parameters (:data:`tplat_sensing.params.PARAM_NAMES`), then, if the
 #: filter has a beam-error moment map (issue 9), [alpha_lo, alpha_hi, c_0, c_1, ..]: g(alpha) = sum_k c_k a^k
 #: [N m] with a = alpha clipped to [alpha_lo, alpha_hi] [rad] (the range it was fitted on; constant beyond).
@@ -82,13 +92,18 @@ N_PARAMS = len(PARAM_NAMES)
 
 
 def model_code(estimator: str, augment: tuple[str, ...] = ()) -> int:
-    """The kernel's model code of an estimator; any ``augment`` states (of :data:`AUGMENT_STATES`): EKF2's
-    augmented kernel, in which the states not asked for are inactive."""
+    """The kernel's model code of an estimator; with any ``augment`` states (of :data:`AUGMENT_STATES`) its
+    augmented kernel (:data:`EKF2_AUGMENTED`, :data:`EKF3_AUGMENTED`), in which the states not asked for are
+    inactive."""
     if augment:
-        if estimator != "ekf2":
-            raise ValueError(f"the augmented states exist for ekf2 only, not {estimator!r}")
-        return EKF2_AUGMENTED
+        return EKF2_AUGMENTED if estimator == "ekf2" else EKF3_AUGMENTED
     return MODELS[estimator]
+
+
+def augment_indices(estimator: str, name: str) -> tuple[int, ...]:
+    """The indices of optional state ``name`` (:data:`AUGMENT_STATES`) in ``estimator``'s augmented state: after
+    EKF2's four states or EKF3's six."""
+    return tuple(i + (0 if estimator == "ekf2" else 2) for i in AUGMENT_STATES[name])
 
 
 _red_fA = kernels.reduced_rhs_jacobian
@@ -259,6 +274,27 @@ def _augmented_fA(x: F64, u: F64, p: F64, f: F64, A: F64) -> None:
     _force_columns(A, B, dg)
 
 
+@numba.njit(cache=True, error_model="numpy")
+def _full_augmented_fA(x: F64, u: F64, p: F64, f: F64, A: F64) -> None:
+    """f and A = df/dx of EKF3 with the random-walk states (:data:`EKF3_AUGMENTED`).
+
+    The full model (4.19) at w = [d_x, 0, d_alpha]: its f and A (which do not depend on w but through f) in
+    the first six rows and columns; w enters q_ddot as M^-1 w (4.10), so df/dd_x = e_3 / m_H and
+    df/dd_alpha = e_5 / J_H; d/dt [d, b] = 0 (their noise is in S_f).
+    """
+    w = np.zeros(3)
+    w[0], w[2] = x[6], x[7]
+    _full_fA(x, u, w, p, f, A)  # reads x[:6], writes f[:6] and A[:6, :6]
+    for i in range(N_AUGMENTED3):
+        if i >= 6:
+            f[i] = 0.0
+        for j in range(N_AUGMENTED3):
+            if i >= 6 or j >= 6:
+                A[i, j] = 0.0
+    A[3, 6] = 1.0 / p[_I_M_H]
+    A[5, 7] = 1.0 / p[_I_J_H]
+
+
 @numba.njit(cache=True, error_model="numpy", inline="always")
 def _force_columns(A: F64, B: F64, dg: float) -> None:
     """A's columns of [d_x, d_alpha] from B = df/d[w_x, w_alpha] (f is affine in w, d enters it as w), and the moment
@@ -274,8 +310,10 @@ def _fA(model: int, x: F64, u: F64, w: F64, p: F64, f: F64, A: F64) -> None:
         _red_fA(x, u, w, p, f, A)
     elif model == 1:
         _full_fA(x, u, w, p, f, A)
-    else:
+    elif model == EKF2_AUGMENTED:
         _augmented_fA(x, u, p, f, A)
+    else:
+        _full_augmented_fA(x, u, p, f, A)
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -284,6 +322,12 @@ def _f(model: int, x: F64, u: F64, w: F64, p: F64, f: F64) -> None:
         _red_f(x, u, w, p, f)
     elif model == 1:
         _full_f(x, u, w, p, f)
+    elif model == EKF3_AUGMENTED:
+        wa = np.zeros(3)
+        wa[0], wa[2] = x[6], x[7]
+        _full_f(x, u, wa, p, f)  # writes f[:6]
+        for i in range(6, N_AUGMENTED3):
+            f[i] = 0.0
     else:
         wa = np.zeros(3)
         wa[0], wa[2] = x[4], x[5] + moment_map(p, x[1])[0]
@@ -709,12 +753,16 @@ def _predict_other(
         for j in range(n):
             lu[i, j] = -h * A[i, j]
         lu[i, i] += 1.0
-    second_order = model != EKF2_AUGMENTED  # A = [[0, I], [A_21, A_22]]: the block LU of _second_order_lu_factor
+    second_order = model < EKF2_AUGMENTED  # A = [[0, I], [A_21, A_22]]: the block LU of _second_order_lu_factor
     if not (_second_order_lu_factor(lu, piv) if second_order else lu_factor(lu, piv)):
         return -1
-    if model == 1:
+    if model == 1 or model == EKF3_AUGMENTED:
         # a step whose Newton iteration fails (fast snap-through near alpha = 0) is
         # retried as 4, then 16 sub-steps, as the plant does. The first try reuses f and A.
+        # SDIRK3 reads and writes x[:6] (and f's, A's first six): augmented, the force d is held over the step
+        # (a random walk's mean), and x[6:] is untouched.
+        if model == EKF3_AUGMENTED:
+            w[0], w[2] = x[6], x[7]
         for i in range(n):
             x5[i] = x[i]
             v[i] = f[i]
@@ -771,12 +819,18 @@ def measure(model: int, x: F64, p: F64, z_pred: F64, C: F64) -> None:
     elif model == 1:
         _full_h(x[:3], p, z_pred)
         _full_C(x[:3], p, C[:, :3])
-    else:  # EKF2 augmented: z = l_DE(q(r)) + b
+    elif model == EKF2_AUGMENTED:  # z = l_DE(q(r)) + b
         _red_hC(x, p, z_pred, C)
         z_pred[0] += x[6]
         z_pred[1] += x[7]
         C[0, 6] = 1.0
         C[1, 7] = 1.0
+    else:  # EKF3 augmented: z = l_DE(q) + b
+        _full_hC(x, p, z_pred, C)
+        z_pred[0] += x[8]
+        z_pred[1] += x[9]
+        C[0, 8] = 1.0
+        C[1, 9] = 1.0
 
 
 @numba.njit(cache=True, error_model="numpy", inline="always")
@@ -944,6 +998,54 @@ def _update_augmented(x: F64, P: F64, z: F64, Sh: F64, gate: float, robust: bool
 
 
 @numba.njit(cache=True, error_model="numpy", inline="always")
+def _update_full_augmented(x: F64, P: F64, z: F64, Sh: F64, gate: float, robust: bool, p: F64, zp: F64, C: F64,
+                           K: F64, T: F64, CP: F64, active: NDArray[np.int64]) -> float:  # fmt: skip
+    """:func:`update` for the augmented EKF3 (:data:`EKF3_AUGMENTED`): :func:`_update_augmented`'s Joseph form
+    (5.8c) for its C, C_q (4.7) in columns 0-2 and the identity in the biases' columns 8-9, over the active
+    states."""
+    n = x.shape[0]
+    m = 0
+    for i in range(n):
+        if i < 6 or P[i, i] != 0.0:
+            active[m] = i
+            m += 1
+    _full_hC(x, p, zp, C)  # writes C[:, :3]; h = zp + b
+    c00, c01, c02, c10, c11, c12 = C[0, 0], C[0, 1], C[0, 2], C[1, 0], C[1, 1], C[1, 2]
+    y0, y1 = z[0] - (zp[0] + x[8]), z[1] - (zp[1] + x[9])
+    for j in range(n):  # C P
+        CP[0, j] = c00 * P[0, j] + c01 * P[1, j] + c02 * P[2, j] + P[8, j]
+        CP[1, j] = c10 * P[0, j] + c11 * P[1, j] + c12 * P[2, j] + P[9, j]
+    s00 = Sh[0] + c00 * CP[0, 0] + c01 * CP[0, 1] + c02 * CP[0, 2] + CP[0, 8]
+    s01 = c10 * CP[0, 0] + c11 * CP[0, 1] + c12 * CP[0, 2] + CP[0, 9]
+    s11 = Sh[1] + c10 * CP[1, 0] + c11 * CP[1, 1] + c12 * CP[1, 2] + CP[1, 9]
+    nis, use, i00, i01, i11, sh0, sh1 = _gated_inverse(s00, s01, s11, y0, y1, Sh[0], Sh[1], gate, robust)
+    if not use:
+        return nis
+    for a in range(m):  # K = P C^T S^-1, x += K y
+        i = active[a]
+        k0 = CP[0, i] * i00 + CP[1, i] * i01
+        k1 = CP[0, i] * i01 + CP[1, i] * i11
+        K[i, 0], K[i, 1] = k0, k1
+        x[i] += k0 * y0 + k1 * y1
+    for a in range(m):  # T = (I - K C) P = P - K (C P)
+        i = active[a]
+        k0, k1 = K[i, 0], K[i, 1]
+        for j in range(n):
+            T[i, j] = P[i, j] - k0 * CP[0, j] - k1 * CP[1, j]
+    for a in range(m):  # P = T - (T C^T) K^T + K S_h K^T
+        i = active[a]
+        tc0 = c00 * T[i, 0] + c01 * T[i, 1] + c02 * T[i, 2] + T[i, 8]
+        tc1 = c10 * T[i, 0] + c11 * T[i, 1] + c12 * T[i, 2] + T[i, 9]
+        ki0, ki1 = K[i, 0] * sh0, K[i, 1] * sh1
+        for b in range(a, m):
+            j = active[b]
+            v = T[i, j] - tc0 * K[j, 0] - tc1 * K[j, 1] + ki0 * K[j, 0] + ki1 * K[j, 1]
+            P[i, j] = v
+            P[j, i] = v
+    return nis
+
+
+@numba.njit(cache=True, error_model="numpy", inline="always")
 def update(
     model: int, x: F64, P: F64, z: F64, p: F64, Sh: F64, gate: float, ws: Workspace, robust: bool = False
 ) -> float:
@@ -962,7 +1064,10 @@ def update(
 @numba.njit(cache=True, error_model="numpy")
 def _update_other(model: int, x: F64, P: F64, z: F64, p: F64, Sh: F64, gate: float, ws: Workspace,
                   robust: bool) -> float:  # fmt: skip
-    """:func:`update` for EKF3 (:func:`_update_full`, model 1): a call of its own, as :func:`_predict_other`."""
+    """:func:`update` for EKF3 (:func:`_update_full`, model 1; :func:`_update_full_augmented`): a call of its own,
+    as :func:`_predict_other`."""
+    if model == EKF3_AUGMENTED:
+        return _update_full_augmented(x, P, z, Sh, gate, robust, p, ws.z_pred, ws.C, ws.PCt, ws.T2, ws.CP, ws.active)
     return _update_full(x, P, z, Sh, gate, robust, p, ws.z_pred, ws.C, ws.PCt, ws.T2)
 
 
@@ -1032,6 +1137,10 @@ def state_plausible(model: int, x: F64) -> bool:
     if model == EKF2_AUGMENTED:  # and a force below 10 N / 1 N m, a length bias below 10 mm
         return (abs(x[0]) < 0.1 and abs(x[1]) < 1.5 and abs(x[2]) < 100.0 and abs(x[3]) < 100.0
                 and abs(x[4]) < 10.0 and abs(x[5]) < 1.0 and abs(x[6]) < 0.01 and abs(x[7]) < 0.01)  # fmt: skip
+    if model == EKF3_AUGMENTED:
+        if not (abs(x[6]) < 10.0 and abs(x[7]) < 1.0 and abs(x[8]) < 0.01 and abs(x[9]) < 0.01):
+            return False
+        half = 3
     for i in range(half):
         if abs(x[i]) > (1.5 if i == 2 else 0.1) or abs(x[half + i]) > 100.0:
             return False
@@ -1115,7 +1224,7 @@ def run(model: int, integ: int, x: F64, P: F64, z: F64, u: F64, valid: NDArray[n
         else:
             fl |= FLAG_INVALID
         plausible = state_plausible(model, x)  # also the next step's precondition
-        if not _is_pd(P, ws.T1, 4 if model == EKF2_AUGMENTED else n):
+        if not _is_pd(P, ws.T1, 4 if model == EKF2_AUGMENTED else (6 if model == EKF3_AUGMENTED else n)):
             # P lost definiteness: the prediction failed numerically (an explicit integrator
             # past its stability limit, e.g. EKF3 with rk4 at 1 kHz). Nothing of this step is
             # published; the caller restarts the filter, as on divergence.

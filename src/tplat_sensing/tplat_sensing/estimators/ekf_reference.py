@@ -34,9 +34,10 @@ def rk4_transition(A: F64, t: float) -> F64:
 class ReferenceEkf:
     """x, P of EKF2 (state [q_x, alpha, q_x_dot, alpha_dot]) or EKF3 (state [q, q_dot]).
 
-    ``augment`` (EKF2 only): the state goes on with d = [d_x, d_alpha], an external generalised
-    force on r = (q_x, alpha) that enters (4.26) as J_qr^T [d_x, 0, d_alpha], and b, a bias of
-    each DEA's length (z = l_DE + b), all random walks (:data:`tplat_sensing.estimators.ekf.EKF2_AUGMENTED`).
+    ``augment``: the state goes on with d = [d_x, d_alpha], an external generalised force that enters
+    (4.26) as J_qr^T [d_x, 0, d_alpha] (EKF2) or (4.19) as [d_x, 0, d_alpha] (EKF3), and b, a bias of
+    each DEA's length (z = l_DE + b), all random walks (:data:`tplat_sensing.estimators.ekf.EKF2_AUGMENTED`,
+    :data:`~tplat_sensing.estimators.ekf.EKF3_AUGMENTED`).
     ``moment_map`` (c_0, c_1, ..) and ``moment_map_range``: the beam-error moment g(alpha) = sum_k c_k a^k,
     a = alpha clipped to the range, added to d_alpha (:data:`tplat_sensing.estimators.ekf.N_PARAMS`).
     """
@@ -46,8 +47,9 @@ class ReferenceEkf:
                  moment_map_range: tuple[float, float] = (-1.5, 1.5)) -> None:  # fmt: skip
         self.params, self.p = params, params.to_vector()
         self.reduced = estimator == "ekf2"
-        self.augment = augment and self.reduced
-        self.n = 8 if self.augment else (4 if self.reduced else 6)
+        self.augment = augment
+        self.m = 4 if self.reduced else 6  # the model's own states
+        self.n = self.m + 4 if augment else self.m
         self.S_f, self.S_h = np.diag(np.asarray(s_f, float)), np.diag(np.asarray(s_h, float))
         self.gate = gate
         self.g = np.polynomial.Polynomial(moment_map if moment_map else [0.0])
@@ -60,16 +62,28 @@ class ReferenceEkf:
         return float(self.g(a)), (float(self.g.deriv()(a)) if lo <= alpha <= hi else 0.0)
 
     def _w(self, x: F64) -> F64:
-        return np.array([x[4], 0.0, x[5] + self._g(x[1])[0]]) if self.augment else np.zeros(3)
+        if not self.augment:
+            return np.zeros(3)
+        m = self.m
+        return np.array([x[m], 0.0, x[m + 1] + (self._g(x[1])[0] if self.reduced else 0.0)])
 
     def f(self, x: F64, u: F64) -> F64:
         """State derivative (5.6a): the reduced (4.26) or full (4.19) model; d and b are constant."""
         if self.augment:
-            return np.r_[tp.reduced_rhs(x[:4], u, self.params, self._w(x)), np.zeros(4)]
+            model = tp.reduced_rhs if self.reduced else tp.full_rhs
+            return np.r_[model(x[: self.m], u, self.params, self._w(x)), np.zeros(4)]
         return tp.reduced_rhs(x, u, self.params) if self.reduced else tp.full_rhs(x, u, self.params)
 
     def A(self, x: F64, u: F64) -> F64:
-        """A = df/dx (5.7), exact; augmented, df/dd = [0; M_r^-1] with M_r = J_qr^T M J_qr (4.24)."""
+        """A = df/dx (5.7), exact; augmented, df/dd = [0; M_r^-1] with M_r = J_qr^T M J_qr (4.24), or
+        [0; M^-1 E] with E = [e_x, e_alpha] for the full model."""
+        if self.augment and not self.reduced:
+            f6, A6 = np.empty(6), np.empty((6, 6))
+            gen.full_rhs_jacobian(x[:6], u, self._w(x), self.p, f6, A6)
+            A = np.zeros((10, 10))
+            A[:6, :6] = A6
+            A[3:6, 6:8] = np.linalg.inv(tp.mass_matrix(self.params)) @ np.array([[1.0, 0.0], [0.0, 0.0], [0.0, 1.0]])
+            return A
         if self.augment:
             f4, A4 = np.empty(4), np.empty((4, 4))
             gen.reduced_rhs_jacobian(x[:4], u, self._w(x), self.p, f4, A4)
@@ -87,7 +101,8 @@ class ReferenceEkf:
     def h(self, x: F64) -> F64:
         """Measurement model: DEA lengths (4.7) at q(r) (4.22) or q (plus the bias when augmented)."""
         if self.augment:
-            return tp.reduced_lengths(x[:2], self.params) + x[6:8]
+            q_lengths = tp.reduced_lengths(x[:2], self.params) if self.reduced else tp.dea_lengths(x[:3], self.params)
+            return q_lengths + x[self.m + 2 : self.m + 4]
         return tp.reduced_lengths(x[:2], self.params) if self.reduced else tp.dea_lengths(x[:3], self.params)
 
     def C(self, x: F64) -> F64:
@@ -101,6 +116,8 @@ class ReferenceEkf:
                 C[:, 6:8] = np.eye(2)
         else:
             C[:, :3] = tp.dea_length_jacobian(x[:3], self.params)
+            if self.augment:
+                C[:, 8:10] = np.eye(2)
         return C
 
     def pdot(self, A: F64, P: F64) -> F64:

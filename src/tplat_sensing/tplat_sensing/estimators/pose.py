@@ -47,9 +47,10 @@ class EkfConfig:
     # EKF3 [q_x, q_y, alpha, q_x_dot, q_y_dot, alpha_dot]
     s_f3: tuple[float, ...] = (1e-8, 1e-9, 1e-4, 1e-3, 1e-4, 10.0)
     s_h: tuple[float, float] = (1.2e-9, 1.2e-9)  # [m^2] variance of the lengths (~0.035 mm RMS)
-    # EKF2 augmented (issue 10 part 2, ekf.EKF2_AUGMENTED): random-walk states, any of "force" (d_x on q_x
-    # [N]), "moment" (d_alpha on alpha [N m]) and "bias" (b_j of each DEA's length [m]); their noise densities
-    # s_d = (d_x [N^2/s], d_alpha [N^2 m^2/s]) and s_b [m^2/s]. Inactive states have zero noise and variance.
+    # EKF2 or EKF3 augmented (issue 10 part 2, ekf.EKF2_AUGMENTED, ekf.EKF3_AUGMENTED): random-walk states, any of
+    # "force" (d_x on q_x [N]), "moment" (d_alpha on alpha [N m]) and "bias" (b_j of each DEA's length [m]); their
+    # noise densities s_d = (d_x [N^2/s], d_alpha [N^2 m^2/s]) and s_b [m^2/s]. Inactive states have zero noise and
+    # variance.
     augment: tuple[str, ...] = ()
     s_d: tuple[float, float] = (1e-5, 1e-6)
     # with "moment": the beam-error moment map g(alpha) = sum_k c_k a^k [N m], a = alpha [rad] clipped to
@@ -84,11 +85,11 @@ class EkfConfig:
         if bad or len(set(self.augment)) != len(self.augment):
             raise ValueError(f"augment: a subset of {', '.join(ekf.AUGMENT_STATES)}, got {self.augment!r}")
         object.__setattr__(self, "augment", tuple(a for a in ekf.AUGMENT_STATES if a in self.augment))
-        if self.augment and self.estimator != "ekf2":
-            raise ValueError(f"augment: the force, moment and bias states exist for ekf2 only, not {self.estimator}")
         object.__setattr__(self, "moment_map", tuple(float(c) for c in self.moment_map))
         if self.moment_map and "moment" not in self.augment:
             raise ValueError("moment_map: needs the moment state (augment moment)")
+        if self.moment_map and self.estimator != "ekf2":
+            raise ValueError(f"moment_map: EKF2's (the reduced model's beam error), not {self.estimator}'s")
         if len(self.moment_map) > 8 or not all(math.isfinite(c) for c in self.moment_map):
             raise ValueError(f"moment_map: at most 8 finite coefficients, got {self.moment_map!r}")
         object.__setattr__(self, "moment_map_range", _checked_alpha_range("moment_map_range", self.moment_map_range))
@@ -103,7 +104,9 @@ class EkfConfig:
 
     @property
     def n(self) -> int:
-        return ekf.N_AUGMENTED if self.augment else (4 if self.estimator == "ekf2" else 6)
+        if self.augment:
+            return ekf.N_AUGMENTED if self.estimator == "ekf2" else ekf.N_AUGMENTED3
+        return 4 if self.estimator == "ekf2" else 6
 
     @property
     def model(self) -> int:
@@ -119,14 +122,14 @@ class EkfConfig:
         """Which of the state's entries are estimated (all but the inactive optional states)."""
         on = np.ones(self.n, bool)
         if self.augment:
-            on[4:] = False
+            on[self.n - 4 :] = False
             for name in self.augment:
-                on[list(ekf.AUGMENT_STATES[name])] = True
+                on[list(ekf.augment_indices(self.estimator, name))] = True
         return on
 
     @property
     def s_f(self) -> F64:
-        """S_f's diagonal over the whole state (the augmented states' random walks after EKF2's four)."""
+        """S_f's diagonal over the whole state (the augmented states' random walks after EKF2's four or EKF3's six)."""
         base = self.s_f2 if self.estimator == "ekf2" else self.s_f3
         if not self.augment:
             return np.asarray(base, float)
@@ -300,9 +303,10 @@ class PoseEstimator:
     def initial_covariance(self) -> F64:
         d2 = [1e-6, (math.radians(2.0)) ** 2, 1e-4, 0.05]
         d3 = [1e-6, 1e-8, (math.radians(2.0)) ** 2, 1e-4, 1e-6, 0.05]
+        d = d2 if self.cfg.estimator == "ekf2" else d3
         if self.cfg.augment:  # force 0.05 N, moment 0.5 mN m, length bias 0.2 mm (1 sigma) at the start
-            d2 = list(np.where(self.cfg.active(), [*d2, 0.05**2, 5e-4**2, 2e-4**2, 2e-4**2], 0.0))
-        return np.diag(d2 if self.cfg.estimator == "ekf2" else d3)
+            d = list(np.where(self.cfg.active(), [*d, 0.05**2, 5e-4**2, 2e-4**2, 2e-4**2], 0.0))
+        return np.diag(d)
 
     def run(self, t_meas: NDArray[np.int64], lengths: F64, voltages: F64, valid: NDArray[np.bool_] | None = None,
             *, updates: bool = True, max_resets: int | None = None) -> PoseTrack:  # fmt: skip

@@ -142,7 +142,10 @@ def declare_pose_parameters(node: Node) -> None:
     node.declare_parameter("estimator", "ekf2", d("ekf2 (reduced model 4.26) or ekf3 (full model 4.19)"))
     node.declare_parameter("integrator", "rk4", d("euler, rk4, rk45 or sdirk (stiff; for ekf3 at 1 kHz)"))
     node.declare_parameter("rate_hz", 1000.0, d("EKF integration rate [Hz]; sub-steps between measurements"))
-    states = "EKF2's optional random-walk states: 'calibration' (its noise.ekf2_states), 'none', or e.g. 'moment'"
+    states = (
+        "the EKF's optional random-walk states: 'calibration' (its noise.ekf2_states, or ekf3_states for "
+        "ekf3), 'none', or e.g. 'moment'"
+    )
     node.declare_parameter("augment", "calibration", d(states))
     node.declare_parameter("gate", EkfConfig.gate, d("NIS gate of the measurement update"))
     node.declare_parameter("s_f", [0.0], d("process noise diagonal S_f (5.5); [0.0] = tuned value of calib"))

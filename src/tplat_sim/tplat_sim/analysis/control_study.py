@@ -76,7 +76,7 @@ def robot_row(plant_seed: int, seed: int = 0, fidelity: Any = DEFAULT_FIDELITY,
 
     ``augment``: the loops' EKF2 carries these optional states, their noise tuned by the calibration too;
     None: the calibration tunes the EKF2 variants of ``calibrate all``'s defaults and chooses
-    (:func:`~tplat_sensing.calibration.choose_ekf2_states`)."""
+    (:func:`~tplat_sensing.calibration.choose_states`)."""
     from tplat_sensing.calibration import DEFAULT_CONFIGS, calibrate_all
     from tplat_sensing.estimators.pose import EkfConfig, parse_configs
     from tplat_sensing.params import load_params

@@ -36,8 +36,16 @@ from tplat_sim.rig_config import DEFAULT_FIDELITY
 
 SCENES = ("sine", "modulated_sine", "steps", "stairs", "manual_pushing")
 #: the columns: ``ekf2`` is the calibration's EKF2 (its ``noise.ekf2_states``, as the nodes and ``tplat replay``
-#: run it), ``ekf2+none`` plain EKF2, ``ekf2+STATES`` EKF2 with those optional states forced
-ESTIMATORS = (("ekf2", "rk4"), ("ekf2+none", "rk4"), ("ekf3", "sdirk"), ("model", "sdirk"))
+#: run it), ``ekf2+none`` plain EKF2, ``ekf2+STATES`` EKF2 with those optional states forced; ``ekf3`` and
+#: ``ekf3+none``, ``ekf3+moment`` the same for EKF3 (``noise.ekf3_states``)
+ESTIMATORS = (
+    ("ekf2", "rk4"),
+    ("ekf2+none", "rk4"),
+    ("ekf3", "sdirk"),
+    ("ekf3+none", "sdirk"),
+    ("ekf3+moment", "sdirk"),
+    ("model", "sdirk"),
+)
 DOFS = ("q_x_mm", "q_y_mm", "alpha_deg")
 #: the scene each robot is calibrated on by default (``calibration`` is better on the ideal rig, worse in the
 #: median on the realistic one: docs/design-notes.md sec. 17)
@@ -88,13 +96,15 @@ def robot_row(plant_seed: int, *, seed: int = 0, fidelity: Any = DEFAULT_FIDELIT
         path = calib.save(Path(tmp) / "calibration.yaml")
         pred = calib.prediction
         row["ekf2_states"] = list(calib.ekf2_states)
-        chosen = "+".join(("ekf2", *calib.ekf2_states))
+        row["ekf3_states"] = list(calib.default_states("ekf3"))
+        chosen = {"+".join((est, *calib.default_states(est))): est for est in ("ekf2", "ekf3")}
         tuned = {"+".join((e.estimator, *e.augment)) for e in calib.noise}  # the filters, as the columns name them
         row["predicted"] = {}  # per column (ekf2: the calibration's EKF2), its first tuned configuration's prediction
         for e in calib.noise:
             if e.label in pred.get("rms", {}):
                 filt = "+".join((e.estimator, *e.augment))
-                for col in ("ekf2+none" if filt == "ekf2" else filt, *(("ekf2",) if filt == chosen else ())):
+                plain = f"{filt}+none" if filt in ("ekf2", "ekf3") else filt
+                for col in (plain, *((chosen[filt],) if filt in chosen else ())):
                     row["predicted"].setdefault(col, pred["rms"][e.label])
         row["well_share"] = pred.get("well_share", {})
         for name in scenes:
@@ -144,8 +154,9 @@ def summarise(rows: list[dict[str, Any]]) -> dict[str, Any]:
                                                               for r in rows if not r.get("calibrated")],
                            "table": table}  # fmt: skip
     # the EKF2 each calibration chose (its optional states; none: plain EKF2), counted over the robots
-    chosen = ["+".join(r["ekf2_states"]) or "none" for r in ok if "ekf2_states" in r]
-    out["ekf2_states"] = {c: chosen.count(c) for c in sorted(set(chosen))}
+    for est in ("ekf2", "ekf3"):
+        chosen = ["+".join(r[f"{est}_states"]) or "none" for r in ok if f"{est}_states" in r]
+        out[f"{est}_states"] = {c: chosen.count(c) for c in sorted(set(chosen))}
     out["resets"] = sum(r[k]["resets"] for r in ok for k in keys if not k.endswith("/model"))
     out["diverged"] = sum(r[k]["diverged"] for r in ok for k in keys if not k.endswith("/model"))
     out["not_accepted"] = {"calibrated": len(other),
@@ -299,9 +310,10 @@ def format_summary(res: dict[str, Any]) -> str:
         cells = "   ".join(f"{d.split('_')[0] if d != 'alpha_deg' else 'alpha'} {t[d]['median']:.3f}/{t[d]['p90']:.3f}"
                            f"/{t[d]['worst']:.3f}" for d in DOFS if t[d]["median"] is not None)  # fmt: skip
         lines.append(f"  {k:24s} {cells}")
-    if sm.get("ekf2_states"):
-        lines.append("  ekf2 is each calibration's EKF2; its optional states: "
-                     + ", ".join(f"{k} on {v}" for k, v in sm["ekf2_states"].items()))  # fmt: skip
+    for est in ("ekf2", "ekf3"):
+        if sm.get(f"{est}_states"):
+            lines.append(f"  {est} is each calibration's {est.upper()}; its optional states: "
+                         + ", ".join(f"{k} on {v}" for k, v in sm[f"{est}_states"].items()))  # fmt: skip
     for r in sm["refused"]:
         lines.append(f"  refused robot {r['plant_seed']}: {r['reason']}")
     lines.append(f"checks: {sm['checks']}; resets {sm['resets']}, diverged {sm['diverged']}")
