@@ -91,7 +91,11 @@ def test_the_calibration_chooses_an_optional_ekf2_state_only_where_it_pays_and_e
     assert "ekf3_states" not in back.noise_info  # one EKF3 entry: nothing to choose, plain EKF3
     ekf3_moment = _entry(("moment",), 0.95, "ekf3")
     assert calmod.choose_states([plain, ekf3, ekf3_moment], "ekf3") == (("moment",), {"ekf3": 1.0, "ekf3+moment": 0.95})
-    assert calmod.choose_states([plain, ekf3, _entry(("moment",), 1.2, "ekf3")], "ekf3")[0] == ()  # plain 17 % lower
+    # EKF3 takes its augmented entry even where plain EKF3 is cheaper on the calibration bag (the study's choice)
+    assert calmod.choose_states([plain, ekf3, _entry(("moment",), 1.2, "ekf3", alpha_deg=0.3)], "ekf3")[0] == (
+        "moment",
+    )
+    assert calmod.choose_states([plain, ekf3], "ekf3") == ((), {"ekf3": 1.0})
     both = (plain, _entry(("moment",), 4.0), ekf3, ekf3_moment)
     again = Calibration.load(Calibration.load().with_sections(noise=both, noise_info=calmod.noise_info(both, "b"))
                              .save(tmp_path / "c3.yaml"))  # fmt: skip

@@ -810,12 +810,19 @@ STATES_MARGIN = 0.10
 STATES_METHOD = ("the augmented entry of the lowest tuned camera cost (tuning.pose_cost) on the calibration "
                  f"bag, unless the plain filter's cost is at least {STATES_MARGIN:.0%} below it and its alpha RMS "
                  "is lower too")  # fmt: skip
+#: EKF3 always takes its augmented entry: the calibration bag has no push, and what the moment state is for
+#: shows only under pushes. The ideal 20-robot study of stop 35 (docs/design-notes.md sec. 14): EKF2's rule
+#: kept plain EKF3 on 7 robots, 3 of which (8, 66, 76) then reset on manual_pushing; EKF3+moment, forced, had
+#: the same p90 on the voltage scenes (alpha 0.154-0.189 deg against plain's 0.152-0.191) and pushing p90
+#: 0.857 deg against 1.155, with 1 reset over the 20 robots against plain's 7.
+STATES_METHOD_EKF3 = "the augmented entry of the lowest tuned camera cost (tuning.pose_cost) on the calibration bag"
 
 
 def choose_states(noise: Sequence[NoiseEntry], estimator: str = "ekf2") -> tuple[tuple[str, ...], dict[str, float]]:
     """The optional states a robot's ``estimator`` needs, from its tuned entries (plain and augmented, same rate).
 
-    Written for EKF2 (below); EKF3 chooses by the same rule: a push is the same missing force to the full model.
+    Written for EKF2 (below). EKF3 takes its augmented entry of the lowest tuned cost whatever plain EKF3's
+    cost (:data:`STATES_METHOD_EKF3`: a choice from the study across robots, not from the calibration bag).
 
     A disturbance the reduced model (4.21)-(4.26) lacks (a backbone that is not the BCM (4.12), a push)
     biases plain EKF2's innovations. An augmented EKF2 (a random-walk moment, force or length bias) takes
@@ -845,7 +852,8 @@ def choose_states(noise: Sequence[NoiseEntry], estimator: str = "ekf2") -> tuple
         return (), costs
     best = min(augmented, key=lambda e: (e.info["cost_after"], len(e.augment)))
     a_plain, a_best = _alpha_rms(base), _alpha_rms(best)  # nan (not recorded): the cost alone decides
-    if base.info["cost_after"] < (1.0 - STATES_MARGIN) * best.info["cost_after"] and not a_plain > a_best:
+    if estimator == "ekf2" and base.info["cost_after"] < (1.0 - STATES_MARGIN) * best.info["cost_after"] \
+            and not a_plain > a_best:  # fmt: skip
         return (), costs
     return best.augment, costs
 
@@ -866,7 +874,8 @@ def noise_info(noise: Sequence[NoiseEntry], bag: str) -> dict[str, Any]:
     for est in MODELS:
         states, costs = choose_states(noise, est)
         if len(costs) > 1:
-            info.update({f"{est}_states": list(states), f"{est}_choice": costs, f"{est}_states_method": STATES_METHOD})
+            method = STATES_METHOD if est == "ekf2" else STATES_METHOD_EKF3
+            info.update({f"{est}_states": list(states), f"{est}_choice": costs, f"{est}_states_method": method})
     return info
 
 
