@@ -395,6 +395,26 @@ def test_ekf3s_sdirk_step_is_the_plants_to_its_newton_tolerance(genb):
     assert len(iters) >= 30 and n_ekf.mean() < 0.7 * n_plant.mean()
 
 
+def test_a_newton_iteration_that_turns_nan_is_a_failed_step_not_a_converged_one(genb):
+    """stiff._stage's convergence test: a NaN correction used to pass ``e > err`` as converged, so a step whose
+    stage went non-finite returned success with a NaN state; EKF3 then reset as implausible (ideal robot 3 of
+    stop 35's study, a flipping push on manual_pushing) instead of retrying in sub-steps. Both SDIRK3 copies, the
+    plant's and EKF3's, now fail the step."""
+    p, w = genb.to_vector(), np.zeros(3)
+    xr, u = random_states(1)
+    x0 = full_states(xr, p)[0]
+    f, A = np.empty(6), np.empty((6, 6))
+    kernels.full_rhs_jacobian(x0, u[0], w, p, f, A)
+    f_nan = f.copy()
+    f_nan[5] = np.nan  # a non-finite slope: every stage's Newton correction is NaN
+    for step, scale in ((stiff.sdirk3_step_linearised, stiff.STATE_SCALE),
+                        (ekf._ekf3_sdirk3_step_linearised, ekf.EKF3_NEWTON_SCALE)):  # fmt: skip
+        x = x0.copy()
+        assert step(x, u[0], np.array([np.nan, 0.0, 0.0]), stiff.NO_STIFFNESS, p, 1e-3, scale, f_nan.copy(), A) < 0
+        x = x0.copy()
+        assert step(x, u[0], w, stiff.NO_STIFFNESS, p, 1e-3, scale, f.copy(), A) > 0 and np.all(np.isfinite(x))
+
+
 def _generic_augmented_rk4(x, P, u, p, Sf, h):
     """The generic ``rk4`` branch of ekf.predict for the augmented model, step by step (before the written-out
     :func:`ekf._predict_augmented_rk4`): _augmented_fA, _f stages, the covariance over all eight rows."""

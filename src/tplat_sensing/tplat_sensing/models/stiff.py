@@ -119,7 +119,7 @@ def _stage(x_base: F64, y: F64, u: F64, w0: F64, K: F64, w: F64, p: F64, hg: flo
         for i in range(6):
             y[i] += r[i]
             e = abs(r[i]) / scale[i]
-            if e > err:
+            if not e <= err:  # a NaN correction counts as not converged (``e > err`` let it pass as converged)
                 err = e
         if err < 1e-3:
             return it + 1
