@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -9,8 +12,6 @@ from mcap.records import SummaryOffset
 from mcap.stream_reader import StreamReader
 
 from tplat_sensing.bag.reader import BagReader, bag_info
-from tplat_sim.offline import simulate_to_bag
-from tplat_sim.scene import load_scene
 
 BAGS = Path(__file__).parents[1] / "bags"
 SCENES = ("sine", "modulated_sine", "steps", "stairs", "manual_pushing")
@@ -35,12 +36,20 @@ def test_reference_bags_present_and_complete():
     assert total < 60e6
 
 
+#: what scripts/make_reference_bags.sh sets: numpy's ufuncs on their AVX2 code paths, also on an AVX-512 host
+#: (there np.tanh / np.exp differ in the last bit: the ground truth's capacitance in 18 of bags/sine's messages)
+AVX2_PATHS = {"NPY_DISABLE_CPU_FEATURES": "X86_V4 AVX512_ICL AVX512_SPR"}
+
+
 @pytest.mark.slow
 def test_sine_bag_regenerates_identically(tmp_path):
     """scripts/make_reference_bags.sh: tplat sim sine --seed 0 --plant-seed 1 --fidelity realistic reproduces
-    bags/sine."""
+    bags/sine, byte for byte (numpy on its AVX2 paths, as the script runs it). Without that, on an AVX-512 host,
+    every message but the ground truth's last-bit capacitance is still the same bytes."""
     out = tmp_path / "sine"
-    simulate_to_bag(load_scene("sine").with_fidelity("realistic"), out, seed=0, plant_seed=1)
+    subprocess.run([sys.executable, "-m", "tplat_sim.cli", "sim", "sine", "--out", str(out), "--seed", "0",
+                    "--plant-seed", "1", "--fidelity", "realistic"], check=True, capture_output=True, timeout=600,
+                   env={**os.environ, **AVX2_PATHS})  # fmt: skip
     a = ((m.topic, m.log_time_ns, m.data) for m in BagReader(BAGS / "sine").messages())
     b = ((m.topic, m.log_time_ns, m.data) for m in BagReader(out).messages())
     for x, y in zip(a, b, strict=True):
