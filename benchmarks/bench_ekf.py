@@ -4,7 +4,9 @@ usage: python benchmarks/bench_ekf.py [--bag bags/sine] [--repeats 5]
 Side by side in one run, on the bag's actuator-stage lengths (computed once):
 microseconds per update and the real-time factor (compute s / data s) of the
 kernel alone (``ekf.run``, the prediction and update of every step) for EKF2 RK4, EKF2+moment
-RK4 (the realistic reference calibration's EKF2, ``noise.ekf2_states``) and EKF3 SDIRK at 1 kHz. Also the whole ``PoseEstimator.run`` (interpolation, start
+RK4 (the realistic reference calibration's EKF2, ``noise.ekf2_states``), EKF3 SDIRK and EKF3+moment SDIRK
+(a study's calibrations' EKF3, ``noise.ekf3_states``; the reference has no such entry: EKF3's noise, the moment's
+default) at 1 kHz. Also the whole ``PoseEstimator.run`` (interpolation, start
 state, pose of the state), the RLS + length map stage, and the chain RLS + EKF2.
 Also the readable numpy reference EKF on a few steps, for scale, and the augmented EKF2's
 covariance transition: the loop version against the generated straight-line one. Targets of
@@ -95,7 +97,12 @@ def main() -> None:
     seconds = data.duration
     res: dict = {"bag": args.bag, "data_seconds": seconds, "rls_length_map_rtf": rls_s / seconds}
     print(f"{args.bag}: {seconds:.1f} s of data; RLS + length map: RTF {rls_s / seconds:.5f}")
-    for est, integ, aug in (("ekf2", "rk4", ()), ("ekf2", "rk4", ("moment",)), ("ekf3", "sdirk", ())):
+    for est, integ, aug in (
+        ("ekf2", "rk4", ()),
+        ("ekf2", "rk4", ("moment",)),
+        ("ekf3", "sdirk", ()),
+        ("ekf3", "sdirk", ("moment",)),
+    ):
         cfg = cal.config_with_noise(EkfConfig(estimator=est, integrator=integ, augment=aug))
         pe = PoseEstimator(params, cfg)
         n_upd = len(dea.stamp_ns)
