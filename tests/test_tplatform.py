@@ -117,6 +117,26 @@ def test_state_jacobians_equal_fd_of_reference(genb, q, u):
     # measurement Jacobian C = dh/dx (5.9) of the reduced model
     C = mk.reduced_length_jacobian(xi[:2])
     assert rel_err_cols(C, fd_jac(lambda z: tp.reduced_lengths(z, genb), xi[:2], STEP[[0, 2]])) < 1e-6
+    assert rel_err_cols(tp.reduced_length_jacobian(xi[:2], genb), C) < 1e-12  # the readable one
+
+
+def test_the_lengths_see_one_pose_direction_at_the_wells_a_hundred_times_less(genb):
+    """The pushing floor (design notes sec. 14): at both wells of Table B.2 the lengths' Jacobian (4.26)
+    has a condition number near 100, and its weak direction is alpha with about -1.8 mm of q_x per deg,
+    so that one sample of the lengths, each with 35 um of noise, fixes alpha only to over a degree."""
+    from tplat_sensing.models.equilibria import reduced_critical_points
+
+    wells = [e for e in reduced_critical_points(genb, 0.0) if e.stable]
+    assert len(wells) == 2
+    for eq in wells:
+        o = tp.length_observability((eq.q[0], eq.q[2]), genb)
+        w = o["weak_direction"]
+        assert 50 < o["condition"] < 200
+        assert -2.2 < w[0] * 1e3 / np.degrees(w[1]) < -1.5  # mm of q_x per deg of alpha
+        sigma = o["pose_sigma"]
+        assert np.degrees(sigma[1]) > 1.0 and sigma[0] > 1.5e-3
+        # the strong direction alone would be 35 um / 0.15 = 0.24 mm
+        assert 0.1 < o["singular_values"][0] < 0.2
 
 
 def test_compiled_and_interpreted_generated_code_agree(genb):

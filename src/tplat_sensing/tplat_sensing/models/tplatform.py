@@ -24,6 +24,7 @@ Readings of printed inconsistencies (details in docs/design-notes.md):
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -298,3 +299,27 @@ def reduced_rhs(xi: ArrayLike, u: ArrayLike, p: TPlatformParams, w: ArrayLike | 
 def reduced_lengths(r: ArrayLike, p: TPlatformParams) -> F64:
     """Reduced measurement model zeta = h_xi(xi) = l_DE(q(r)), eq. (4.26) [m]."""
     return dea_lengths(q_of_r(r, p), p)
+
+
+def reduced_length_jacobian(r: ArrayLike, p: TPlatformParams) -> F64:
+    """d zeta / d r = J(q(r)) J_qr of eqs. (4.16), (4.22) and (4.26), shape (2, 2) [-, m/rad]."""
+    _qy, grad_qy, _h = reduced_qy_derivatives(r, p)
+    Jqr = np.array([[1.0, 0.0], [grad_qy[0], grad_qy[1]], [0.0, 1.0]])
+    return dea_length_jacobian(q_of_r(r, p), p) @ Jqr
+
+
+def length_observability(r: ArrayLike, p: TPlatformParams, length_sigma: float = 35e-6) -> dict[str, Any]:
+    """How well the two lengths (4.26) alone fix the pose r = [q_x, alpha]: the SVD of their Jacobian.
+
+    ``weak_direction`` is the unit pose change [m, rad] the lengths see least. ``pose_sigma`` is the
+    standard deviation of (q_x [m], alpha [rad]) from one sample of both lengths, each with noise
+    ``length_sigma`` [m]: ``length_sigma sqrt(diag((J^T J)^-1))``. Where it is large, the pose along the
+    weak direction comes from the model, not from the lengths: from the equilibrium that the dynamics
+    (4.23) pull the state to. A disturbance the model lacks (a push) moves the platform along it unseen
+    (docs/design-notes.md sec. 14, "the pushing floor").
+    """
+    J = reduced_length_jacobian(r, p)
+    _u, s, vt = np.linalg.svd(J)
+    weak = vt[1] * (1.0 if vt[1][0] >= 0 else -1.0)
+    return {"singular_values": s, "condition": float(s[0] / s[1]) if s[1] > 0 else math.inf,
+            "weak_direction": weak, "pose_sigma": length_sigma * np.sqrt(np.diag(np.linalg.inv(J.T @ J)))}  # fmt: skip
