@@ -16,6 +16,7 @@ import signal
 import subprocess
 import sys
 import time
+from collections import Counter
 
 import numpy as np
 import pytest
@@ -54,12 +55,15 @@ def _count(bag, topic) -> int:
         return 0
 
 
-def _started(bag) -> bool:
-    """Has the controller left its ``waiting`` mode, in a bag that is still being written?"""
+def _driving(bag, volts: float = 1000.0) -> bool:
+    """Is the loop driving, in a bag that is still being written: its newest state neither waiting, stopped nor
+    aborted, and one of its newest 100 commands (0.5 s) above ``volts`` on a DEA?"""
     try:
-        return any(d["mode"] != "waiting" for _t, d in _messages(bag, "controller/state"))
+        states, cmds = _messages(bag, "controller/state"), _messages(bag, "voltage_command")
     except Exception:  # a bag mid-write: a chunk not readable yet
         return False
+    return (bool(states) and states[-1][1]["mode"] not in ("waiting", "stopped", "aborted")
+            and any(max(d["voltage"]) > volts for _t, d in cmds[-100:]))  # fmt: skip
 
 
 def _chain(bag, env, scene, duration, *, record, sensing=None, controller=None):
@@ -163,12 +167,16 @@ def test_sensing_node_killed_mid_run_the_controller_ramps_the_amplifier_to_zero(
     procs = _chain(bag, ros_env, "hold_under_push", 30.0,
                    record=["controller/state", "voltage_command", "amplifier/samples"])  # fmt: skip
     try:
-        deadline = time.monotonic() + 120
-        while time.monotonic() < deadline:  # until the loop has run for a while (the bag is readable as it grows)
+        deadline, driving = time.monotonic() + 120, False
+        # until the loop has run for a while (the bag is readable as it grows), while the scene lasts
+        while not driving and time.monotonic() < deadline and procs["hardware"].poll() is None:
             time.sleep(0.5)
-            # 2.5 s of commands, and the loop has started (it waits at 0 V until the estimate is trusted)
-            if _count(bag, "voltage_command") > 500 and _started(bag):
-                break
+            # 2.5 s of commands, and the loop drives (it waits at 0 V until the estimate is trusted, then ramps up;
+            # a kill just after the start, or just after a resume, under load, came with the output below 400 V)
+            driving = _count(bag, "voltage_command") > 500 and _driving(bag)
+        if not driving:  # a host too loaded for the chain's real time: the watchdog stops it at every stale pose
+            modes = Counter(d["mode"] for _t, d in _messages(bag, "controller/state"))
+            pytest.fail(f"the loop never drove while the scene ran: its states {dict(modes)}")
         for name in ("hardware", "controller"):
             assert procs[name].poll() is None, procs[name].stderr.read()[-3000:]
         procs["sensing"].send_signal(signal.SIGKILL)
