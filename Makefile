@@ -21,7 +21,7 @@ lint:
 	$(VENV)/bin/ruff format --check --quiet src tests benchmarks scripts || { echo "ruff format: run '$(VENV)/bin/ruff format src tests benchmarks scripts'"; exit 1; }
 
 pytest:
-	$(PY) -m pytest
+	$(PY) -m pytest --durations=15
 
 bench: bootstrap
 	$(PY) benchmarks/bench_models.py
