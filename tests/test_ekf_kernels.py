@@ -415,6 +415,27 @@ def test_a_newton_iteration_that_turns_nan_is_a_failed_step_not_a_converged_one(
         assert step(x, u[0], w, stiff.NO_STIFFNESS, p, 1e-3, scale, f.copy(), A) > 0 and np.all(np.isfinite(x))
 
 
+@pytest.mark.parametrize(
+    "model,n,rate", [(0, 4, 2), (ekf.EKF2_AUGMENTED, 8, 2), (1, 6, 3), (ekf.EKF3_AUGMENTED, 10, 3)]
+)
+def test_a_reacquisition_transient_is_plausible_and_a_runaway_is_not(model, n, rate):
+    """state_plausible's rate limit (ekf.RATE_LIMIT): a re-acquisition from a start 34 deg off passes through
+    93-100.5 rad/s (realistic robot 2 of stop 36's study), which the old limit of 100 took for divergence and
+    reset, at the same wrong start each time. 150 rad/s is now plausible; 2000 rad/s, |alpha| > 1.5 rad and NaN
+    are not."""
+    x = np.zeros(n)
+    x[rate] = 150.0  # EKF2 [q_x, alpha, q_x_dot, alpha_dot, ...]; EKF3 [q_x, q_y, alpha, q_x_dot, ...]
+    assert ekf.state_plausible(model, x)
+    x[rate] = 2000.0
+    assert not ekf.state_plausible(model, x)
+    x[rate] = 0.0
+    x[1 if model in (0, ekf.EKF2_AUGMENTED) else 2] = 1.6
+    assert not ekf.state_plausible(model, x)
+    x[:] = 0.0
+    x[0] = np.nan
+    assert not ekf.state_plausible(model, x)
+
+
 def _generic_augmented_rk4(x, P, u, p, Sf, h):
     """The generic ``rk4`` branch of ekf.predict for the augmented model, step by step (before the written-out
     :func:`ekf._predict_augmented_rk4`): _augmented_fA, _f stages, the covariance over all eight rows."""

@@ -1121,9 +1121,19 @@ def _is_pd(P: F64, L: F64, n_required: int) -> bool:
     return True
 
 
+#: [m/s, rad/s] the rates above which a state is implausible (:func:`state_plausible`). A flip of the platform
+#: peaks at about 6 rad/s (360 deg/s), but a re-acquisition (:func:`run`) passes through rates far above
+#: that for a few steps: on realistic robot 2 of the 20-robot study, whose calibrated model has no well on
+#: the side the platform rests in, every filter starts 34 deg off. Plain EKF3's re-acquisition peaked at 93
+#: rad/s and EKF3+moment's at 100.5 rad/s. The old limit of 100 then reset that filter 32-148 times per scene, at
+#: the same wrong start each time. A real divergence grows without bound and meets this limit, the NaN check or
+#: the NIS window within steps (docs/design-notes.md sec. 14, stop 36).
+RATE_LIMIT = 1000.0
+
+
 @numba.njit(cache=True, error_model="numpy", inline="always")
 def state_plausible(model: int, x: F64) -> bool:
-    """Inside the platform's physical range (|q_x|, |q_y| < 0.1 m, |alpha| < 1.5 rad, rates < 100 SI)?
+    """Inside the platform's physical range (|q_x|, |q_y| < 0.1 m, |alpha| < 1.5 rad, rates < :data:`RATE_LIMIT`)?
 
     Outside it the filter has diverged; the model is never evaluated there.
     """
@@ -1133,16 +1143,16 @@ def state_plausible(model: int, x: F64) -> bool:
         if not math.isfinite(x[i]):
             return False
     if model == 0:
-        return abs(x[0]) < 0.1 and abs(x[1]) < 1.5 and abs(x[2]) < 100.0 and abs(x[3]) < 100.0
+        return abs(x[0]) < 0.1 and abs(x[1]) < 1.5 and abs(x[2]) < RATE_LIMIT and abs(x[3]) < RATE_LIMIT
     if model == EKF2_AUGMENTED:  # and a force below 10 N / 1 N m, a length bias below 10 mm
-        return (abs(x[0]) < 0.1 and abs(x[1]) < 1.5 and abs(x[2]) < 100.0 and abs(x[3]) < 100.0
+        return (abs(x[0]) < 0.1 and abs(x[1]) < 1.5 and abs(x[2]) < RATE_LIMIT and abs(x[3]) < RATE_LIMIT
                 and abs(x[4]) < 10.0 and abs(x[5]) < 1.0 and abs(x[6]) < 0.01 and abs(x[7]) < 0.01)  # fmt: skip
     if model == EKF3_AUGMENTED:
         if not (abs(x[6]) < 10.0 and abs(x[7]) < 1.0 and abs(x[8]) < 0.01 and abs(x[9]) < 0.01):
             return False
         half = 3
     for i in range(half):
-        if abs(x[i]) > (1.5 if i == 2 else 0.1) or abs(x[half + i]) > 100.0:
+        if abs(x[i]) > (1.5 if i == 2 else 0.1) or abs(x[half + i]) > RATE_LIMIT:
             return False
     return True
 
