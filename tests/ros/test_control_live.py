@@ -56,14 +56,13 @@ def _count(bag, topic) -> int:
 
 
 def _driving(bag, volts: float = 1000.0) -> bool:
-    """Is the loop driving, in a bag that is still being written: its newest state neither waiting, stopped nor
-    aborted, and one of its newest 100 commands (0.5 s) above ``volts`` on a DEA?"""
+    """Has the loop driven lately, in a bag that is still being written: is one of its newest 100 commands (0.5 s)
+    above ``volts`` on a DEA? (A loop that waits, or has stopped for a stale pose, ramps both DEAs to 0 V.)"""
     try:
-        states, cmds = _messages(bag, "controller/state"), _messages(bag, "voltage_command")
+        cmds = _messages(bag, "voltage_command")
     except Exception:  # a bag mid-write: a chunk not readable yet
         return False
-    return (bool(states) and states[-1][1]["mode"] not in ("waiting", "stopped", "aborted")
-            and any(max(d["voltage"]) > volts for _t, d in cmds[-100:]))  # fmt: skip
+    return any(max(d["voltage"]) > volts for _t, d in cmds[-100:])
 
 
 def _chain(bag, env, scene, duration, *, record, sensing=None, controller=None):
