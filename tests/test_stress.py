@@ -45,8 +45,12 @@ def test_quick_stress_suite_holds_every_invariant():
     slow = next(r for r in res["runs"] if r["scenario"] == "rate 100 Hz" and r["integrator"] == "rk4")
     assert slow["converged"] and slow["resets"] == 0  # the split RK4 steps (before the split: 799 resets)
     tight = next(r for r in ekf2_runs if r["scenario"] == "S_h x0.01")
-    if not tight["converged"]:  # the criterion can fail: over-trusting the lengths, EKF2's error is beyond its P
-        assert tight["resets"] > 10 and tight["reset_within_bound"] and not tight["honest_uncertainty"]
+    if not tight["converged"]:  # the criterion can fail: over-trusting the lengths, EKF2's error is beyond its P,
+        # and the suite must say so. Before ekf.RATE_LIMIT went 100 -> 1000 (realistic robot 2's re-acquisition),
+        # this run also reset more than 10 times at the old limit; now it resets twice and stays 3.2 deg off
+        # at about 20 sigma (docs/design-notes.md sec. 14, stop 36)
+        assert tight["reset_within_bound"] and not tight["honest_uncertainty"]
+        assert max(tight["error_over_sigma_last_s"].values()) > 3.0
     assert any(not r["honest_uncertainty"] for r in res["runs"] if r["scenario"].startswith(("S_", "rate")))
     assert all(r["nonfinite_outputs"] == 0 and r["non_spd_steps"] == 0 for r in res["runs"])
     stale = next(r for r in res["runs"] if r["scenario"] == "stamp +0.5 s")
