@@ -4,9 +4,9 @@ usage: python scripts/length_observability.py [--calib FILE] [--dv-kv 0 3 -3]
 
 For each stable equilibrium of the reduced landscape (4.28) at each Delta v, the SVD of the lengths'
 Jacobian d zeta / d r (4.26) (``models.tplatform.length_observability``): its singular values, the
-pose direction the lengths see least, and the pose change along it that one sample's length noise
-(35 um, sec. 5.1.1's RLS on the rig) leaves in the pose from one sample of the lengths. A push moves the platform along that direction, which
-only the model's equilibrium pins down. ``--calib``: a robot's calibration (kinematics and dynamics
+pose direction the lengths see least, and the sigma of q_x and alpha that one sample of both lengths
+leaves, each with 35 um of noise (sec. 5.1.1's RLS on the rig). A push moves the platform along that
+direction, which only the model's equilibrium pins down. ``--calib``: a robot's calibration (kinematics and dynamics
 applied to Table B.2), default the nominal robot.
 """
 

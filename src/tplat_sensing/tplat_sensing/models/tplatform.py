@@ -255,6 +255,11 @@ def reduced_qy_derivatives(r: ArrayLike, p: TPlatformParams) -> tuple[float, F64
     return qy, grad, hess
 
 
+def _coupling_jacobian(grad_qy: F64) -> F64:
+    """J_qr = d q / d r of q(r) = [q_x, q_y(q_x, alpha), alpha], eq. (4.22), shape (3, 2), from grad q_y."""
+    return np.array([[1.0, 0.0], [grad_qy[0], grad_qy[1]], [0.0, 1.0]])
+
+
 def q_of_r(r: ArrayLike, p: TPlatformParams) -> F64:
     """q(r) = [q_x, q_y(q_x, alpha), alpha], eq. (4.22)."""
     qx, alpha = np.asarray(r, float)
@@ -269,7 +274,7 @@ def reduced_potential(r: ArrayLike, u: ArrayLike, p: TPlatformParams) -> float:
 def reduced_potential_gradient(r: ArrayLike, u: ArrayLike, p: TPlatformParams) -> F64:
     """dV(q(r))/dr = J_qr^T dV/dq, eq. (4.28) [N, N m]."""
     _qy, grad_qy, _h = reduced_qy_derivatives(r, p)
-    Jqr = np.array([[1.0, 0.0], [grad_qy[0], grad_qy[1]], [0.0, 1.0]])
+    Jqr = _coupling_jacobian(grad_qy)
     return Jqr.T @ potential_gradient(q_of_r(r, p), u, p)
 
 
@@ -283,7 +288,7 @@ def reduced_rhs(xi: ArrayLike, u: ArrayLike, p: TPlatformParams, w: ArrayLike | 
     xx = np.asarray(xi, float)
     r, rd = xx[:2], xx[2:]
     _qy, grad_qy, hess_qy = reduced_qy_derivatives(r, p)
-    Jqr = np.array([[1.0, 0.0], [grad_qy[0], grad_qy[1]], [0.0, 1.0]])
+    Jqr = _coupling_jacobian(grad_qy)
     q = q_of_r(r, p)
     M = mass_matrix(p)
     Mr = Jqr.T @ M @ Jqr
@@ -304,7 +309,7 @@ def reduced_lengths(r: ArrayLike, p: TPlatformParams) -> F64:
 def reduced_length_jacobian(r: ArrayLike, p: TPlatformParams) -> F64:
     """d zeta / d r = J(q(r)) J_qr of eqs. (4.16), (4.22) and (4.26), shape (2, 2) [-, m/rad]."""
     _qy, grad_qy, _h = reduced_qy_derivatives(r, p)
-    Jqr = np.array([[1.0, 0.0], [grad_qy[0], grad_qy[1]], [0.0, 1.0]])
+    Jqr = _coupling_jacobian(grad_qy)
     return dea_length_jacobian(q_of_r(r, p), p) @ Jqr
 
 
