@@ -15,7 +15,7 @@ from __future__ import annotations
 import argparse
 import math
 
-from tplat_sensing.calibration import Calibration
+from tplat_sensing.calibration import Calibration, CalibrationError
 from tplat_sensing.models.equilibria import reduced_critical_points
 from tplat_sensing.models.tplatform import length_observability
 from tplat_sensing.params import load_params
@@ -27,9 +27,14 @@ def main() -> None:
     ap.add_argument("--dv-kv", type=float, nargs="+", default=[0.0, 3.0, -3.0], help="Delta v values [kV]")
     ap.add_argument("--length-sigma-um", type=float, default=35.0, help="one sample's length noise [um]")
     args = ap.parse_args()
+    if not (math.isfinite(args.length_sigma_um) and args.length_sigma_um > 0):
+        ap.error(f"--length-sigma-um: a positive number, got {args.length_sigma_um}")
     params = load_params("genb")
     if args.calib:
-        params = Calibration.load(args.calib).apply_to(params)
+        try:
+            params = Calibration.load(args.calib).apply_to(params)
+        except CalibrationError as exc:
+            ap.exit(1, f"length_observability: {exc}\n")
     print(
         "dv kV | well q_x mm, alpha deg | singular values [m/m, m/rad] | condition | weak direction "
         f"(q_x mm per alpha deg) | sigma of q_x mm, alpha deg from {args.length_sigma_um:g} um on each length"
