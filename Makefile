@@ -20,8 +20,11 @@ lint:
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/ruff format --check --quiet src tests benchmarks scripts || { echo "ruff format: run '$(VENV)/bin/ruff format src tests benchmarks scripts'"; exit 1; }
 
+# The core tests on every core (pytest-xdist, at most 4 workers), then the live rclpy tests alone:
+# they run real nodes against wall-clock deadlines, and a loaded host is what they must not measure.
 pytest:
-	$(PY) -m pytest --durations=15
+	$(PY) -m pytest -n auto --maxprocesses 4 --ignore=tests/ros --durations=15
+	$(PY) -m pytest tests/ros --durations=10
 
 bench: bootstrap
 	$(PY) benchmarks/bench_models.py
