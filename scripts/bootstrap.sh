@@ -85,7 +85,7 @@ fi
 # Numba checks a cached function against its own source file only: a caller whose file did
 # not change keeps the machine code of a callee that did (an edited kernel, other fast-math
 # flags). So when any source that uses numba changes, every cache file goes first.
-JIT_HASH="$(cd "$ROOT" && grep -rl --include='*.py' numba src | sort | xargs cat | sha256sum | cut -c1-32)"
+JIT_HASH="$(cd "$ROOT" && grep -rlE --include='*.py' 'numba|njit' src | sort | xargs cat | sha256sum | cut -c1-32)"
 if [[ "$(cat "$VENV/.tplat-jit-sources" 2>/dev/null)" != "$JIT_HASH" ]]; then
   find "$ROOT/src" -path '*/__pycache__/*' \( -name '*.nbi' -o -name '*.nbc' \) -delete
   rm -f "$VENV/.tplat-kernels"  # and they are compiled again below
@@ -96,6 +96,16 @@ if [[ "$(cat "$VENV/.tplat-kernels" 2>/dev/null)" != "$KERN_HASH" ]]; then
   log "compiling the numba kernels into their cache (first run: ~1 min)"
   "$VENV/bin/python" "$ROOT/scripts/warm_kernels.py"
   echo "$KERN_HASH" > "$VENV/.tplat-kernels"
+fi
+# --- 5b. the ahead-of-time build of the replay's and the sensing node's kernels --------------
+# Importing numba and loading its registries is 0.65 s of every process that runs a kernel; with
+# this build (tplat_sensing/aot.py, about 45 s; it carries a digest of its sources and this CPU)
+# a replay or a sensing node never imports numba. A stale build is not used, so this only saves time.
+if AOT_OUT="$("$VENV/bin/python" -m tplat_sensing.aot --if-stale 2>&1)"; then
+  log "$AOT_OUT"
+else
+  printf '%s\n' "$AOT_OUT" | tail -5 >&2
+  log "warning: the ahead-of-time build failed; the kernels run on numba (0.65 s more start-up per process)"
 fi
 # --- 6. byte code ----------------------------------------------------------------------
 # Python does not write .pyc files where PYTHONDONTWRITEBYTECODE is set (as on this project's

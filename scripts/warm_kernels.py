@@ -9,11 +9,16 @@ second per node). Two processes, one per core: the rig's kernels and the estimat
 
 from __future__ import annotations
 
+import os
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
+
+# numba's cache, not the ahead-of-time build (tplat_sensing.aot): a process that loads numba runs every
+# kernel on it from then on (tplat_sensing.jit), so every kernel must be in numba's cache too
+os.environ["TPLAT_NO_AOT"] = "1"
 
 
 def warm_rig() -> str:

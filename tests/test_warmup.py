@@ -10,6 +10,7 @@ that no numba dispatcher gains a signature after ``warm_up``.
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 import textwrap
@@ -57,15 +58,28 @@ PROBE = textwrap.dedent(
             if res is not None:
                 odometry_fields(estimator, ekf.pose(res[0]), res[0], res[1])
     after = signatures()
-    print(json.dumps({"new": sorted(k for k in after if after[k] != before.get(k, 0))}))
+    from tplat_sensing import jit
+    print(json.dumps({"new": sorted(k for k in after if after[k] != before.get(k, 0)), "numba": jit.numba_loaded()}))
     """
 )
 
 
 @pytest.mark.parametrize(("estimator", "integrator"), [("ekf2", "rk4"), ("ekf3", "sdirk")])
-def test_callback_path_loads_no_kernel_after_warm_up(estimator, integrator):
+@pytest.mark.parametrize("build", ["numba", "ahead-of-time"])
+def test_callback_path_loads_no_kernel_after_warm_up(estimator, integrator, build):
+    """On numba, no dispatcher gains a signature after the warm-up; on the ahead-of-time build, numba never loads."""
+    from tplat_sensing import aot
+
+    env = dict(os.environ)
+    if build == "numba":
+        env["TPLAT_NO_AOT"] = "1"
+    else:
+        env.pop("TPLAT_NO_AOT", None)
+        assert aot.status() == "current", f"the ahead-of-time build is {aot.status()}: run make bootstrap"
     bag = Path(__file__).parents[1] / "bags" / "steps"
     proc = subprocess.run([sys.executable, "-c", PROBE, estimator, integrator, str(bag)],
-                          capture_output=True, text=True, timeout=300)  # fmt: skip
+                          capture_output=True, text=True, timeout=300, env=env)  # fmt: skip
     assert proc.returncode == 0, proc.stderr[-3000:]
-    assert json.loads(proc.stdout.strip().splitlines()[-1])["new"] == []
+    out = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert out["new"] == []
+    assert out["numba"] is (build == "numba")

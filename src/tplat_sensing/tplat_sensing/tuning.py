@@ -27,12 +27,12 @@ import time
 from dataclasses import dataclass
 from typing import Any
 
-import numba
 import numpy as np
 from numpy.typing import NDArray
 
 from tplat_sensing.estimators.identifiability import identifiability
 from tplat_sensing.estimators.pose import EkfConfig, PoseEstimator, pose_errors
+from tplat_sensing.jit import njit
 from tplat_sensing.models.kernels import kernels
 from tplat_sensing.models.stiff import STATE_SCALE, sdirk3_step
 from tplat_sensing.params import TPlatformParams
@@ -213,7 +213,7 @@ def identify_tau_y(params: TPlatformParams, cam_q: F64) -> tuple[float, float]:
     return tau, float(np.sqrt(np.mean(resid**2)))
 
 
-@numba.njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def _shoot(x0s: F64, k0s: NDArray[np.int64], n_steps: int, u: F64, p: F64, h: float, out_q: F64) -> int:
     """Open-loop full-model segments from each start state; out_q[s, k] = q after k+1 steps of h."""
     w = np.zeros(3)

@@ -47,10 +47,10 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
-import numba
 import numpy as np
 from numpy.typing import NDArray
 
+from tplat_sensing.jit import njit
 from tplat_sensing.models.kernels import kernels as _kernels
 from tplat_sensing.models.stiff import external_force, lu_factor, lu_solve, sdirk3_step_linearised
 from tplat_sensing.params import PARAM_NAMES, TPlatformParams
@@ -97,7 +97,7 @@ def mechanics_vector(params: TPlatformParams) -> F64:
     return p
 
 
-@numba.njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def _strip_rhs(z: F64, Z: F64, nx: float, ny: float, EI: float, EA: float, dz: F64, dZ: F64) -> None:
     """d/ds of the strip's state z = (x, y, phi, m, U) and of its tangents Z (4, 3) w.r.t. (n_x, n_y, m_0)."""
     s = math.sin(z[2])
@@ -128,7 +128,7 @@ def _strip_rhs(z: F64, Z: F64, nx: float, ny: float, EI: float, EA: float, dz: F
     dZ[3, 1] += c / EA * g + e1 * s
 
 
-@numba.njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def strip_shoot(theta: F64, const: F64, z: F64, Z: F64) -> None:
     """Integrate the strip from its clamped base with theta = (n_x, n_y, m_0): z = (x, y, phi, m, U) and Z at the tip.
 
@@ -167,7 +167,7 @@ def strip_shoot(theta: F64, const: F64, z: F64, Z: F64) -> None:
                 Z[i, j] += w_out[0] * K[0, i, j] + w_out[1] * K[1, i, j] + w_out[2] * K[2, i, j] + w_out[3] * K[3, i, j]
 
 
-@numba.njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def strip_wrench(q: F64, state: F64, const: F64, Q: F64, K: F64) -> int:
     """The strip's generalised force Q (3,) on the plate at pose q and K = dQ/dq (3, 3).
 
@@ -247,7 +247,7 @@ def new_state(theta: F64, q: F64) -> F64:
 
 
 # --------------------------------------------------------------------------- the plant's step
-@numba.njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def sdirk3_step_affine(x: F64, u: F64, w0: F64, K: F64, p: F64, h: float, scale: F64, minv: F64) -> int:
     """One step of :func:`tplat_sensing.models.stiff.sdirk3_step` with the external force w0 + K q, implicit in q.
 
@@ -266,7 +266,7 @@ def sdirk3_step_affine(x: F64, u: F64, w0: F64, K: F64, p: F64, h: float, scale:
     return sdirk3_step_linearised(x, u, w0, K, p, h, scale, f, A)
 
 
-@numba.njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def step_with_strip(x: F64, u: F64, w: F64, p: F64, h: float, scale: F64, strip: F64, state: F64, minv: F64,
                     w0: F64, K: F64, xs: F64) -> int:  # fmt: skip
     """One plant step of h with the strip's wrench linearised near the step's predicted midpoint.
@@ -311,7 +311,7 @@ def step_with_strip(x: F64, u: F64, w: F64, p: F64, h: float, scale: F64, strip:
 
 
 # --------------------------------------------------------------------------- statics on the strip
-@numba.njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def platform_newton(q: F64, u: F64, p_mech: F64, state: F64, const: F64, H: F64) -> int:
     """Newton in place on the platform's statics on the strip: Q_strip(q) = d(m g q_y + V_DE(q, u))/dq.
 

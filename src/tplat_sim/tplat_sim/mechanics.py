@@ -169,9 +169,9 @@ def _verlet_energy_py(x0: F64, u: F64, p: F64, dt: float, n_steps: int, every: i
 
 
 if kernels.jitted:
-    import numba
+    from tplat_sensing.jit import njit
 
-    _verlet_energy = numba.njit(cache=True, error_model="numpy")(_verlet_energy_py)
+    _verlet_energy = njit(cache=True, error_model="numpy")(_verlet_energy_py)
 else:
     _verlet_energy = _verlet_energy_py
 

@@ -43,11 +43,11 @@ from collections import Counter
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
-import numba
 import numpy as np
 from numpy.typing import NDArray
 
 from tplat_sensing.flags import AmpStatus
+from tplat_sensing.jit import njit
 from tplat_sensing.models.equilibria import full_critical_points
 from tplat_sensing.models.kernels import kernels as _kernels
 from tplat_sensing.models.rdea import MaxwellLion
@@ -189,7 +189,7 @@ def _mismatch_draw(nominal: TPlatformParams, cfg: MismatchConfig, plant_seed: in
 
 
 # --------------------------------------------------------------------------- numba kernels
-@numba.njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def _amplifier(cmd: F64, state: F64, slew_step: float, lpf_alpha: float, out: F64) -> None:
     """Slew-rate limiter then first-order low-pass, per sample; state = [slewed, output]."""
     s, y = state[0], state[1]
@@ -205,7 +205,7 @@ def _amplifier(cmd: F64, state: F64, slew_step: float, lpf_alpha: float, out: F6
     state[0], state[1] = s, y
 
 
-@numba.njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def rc_block(v_prev: float, v_act: F64, amp: F64, phase0: F64, omega: float, cap: F64, cap_dot: F64,
              r_s: F64, g_l: float, ts: float, vc0: float, v_a: F64, i_s: F64) -> float:  # fmt: skip
     """Exact solution of the DEA circuit over consecutive sample intervals.
@@ -248,7 +248,7 @@ _full_lengths = _kernels.full_lengths
 _full_length_jacobian = _kernels.full_length_jacobian
 
 
-@numba.njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def advance_hysteretic(x: F64, u_steps: F64, w_steps: F64, p: F64, h: float, scale: F64, states: F64,
                        lengths: F64, length_rates: F64, hyst: F64, xi: F64, L1: F64, forces: F64) -> int:  # fmt: skip
     """:func:`~tplat_sensing.models.stiff.advance` with a Maxwell-Lion force on each DEA, eqs. (3.68)-(3.72).
@@ -293,7 +293,7 @@ def advance_hysteretic(x: F64, u_steps: F64, w_steps: F64, p: F64, h: float, sca
     return retries
 
 
-@numba.njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def advance_sampled(x: F64, u_samples: F64, w_samples: F64, p: F64, ts: float, m: int, scale: F64, hyst: F64,
                     xi: F64, L1: F64, states: F64, lengths: F64, length_rates: F64, forces: F64,
                     strip: F64, strip_state: F64, minv: F64) -> int:  # fmt: skip

@@ -21,11 +21,11 @@ from dataclasses import dataclass
 from io import BytesIO
 from typing import Any
 
-import numba
 import numpy as np
 from numpy.typing import NDArray
 
 from tplat_sensing.bag.cdr import TYPES, CdrError
+from tplat_sensing.jit import njit
 
 __all__ = ["MessageBatch", "decode_many", "chunk_records", "split_messages"]
 
@@ -36,7 +36,7 @@ _OP_SCHEMA, _OP_CHANNEL, _OP_MESSAGE = 0x03, 0x04, 0x05
 _MSG_HEADER = 22  # channel_id u16, sequence u32, log_time u64, publish_time u64
 
 
-@numba.njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True)
 def _walk(buf: U8) -> tuple[NDArray[np.uint8], I64, I64, np.int64]:  # pragma: no cover - compiled
     """Opcode, body start and body length of each record of a chunk's records section; the end reached."""
     n = buf.shape[0]
@@ -214,7 +214,7 @@ def _parse_kind(kind: str) -> tuple[str, str, int, int]:
     return "fixed", dt, int(n), al
 
 
-@numba.njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True)
 def _gather(buf: U8, start: I64, width: int) -> U8:  # pragma: no cover - compiled
     """The payloads at ``start`` (all ``width`` bytes long) as the rows of one matrix."""
     out = np.empty((start.shape[0], width), np.uint8)

@@ -17,10 +17,11 @@ import struct
 import zlib
 from typing import IO
 
-import numba
 import numpy as np
 import zstandard
 from numpy.typing import NDArray
+
+from tplat_sensing.jit import njit
 
 __all__ = ["McapWriter", "MCAP_MAGIC"]
 
@@ -48,7 +49,7 @@ def _record(op: int, body: bytes) -> bytes:
     return struct.pack("<BQ", op, len(body)) + body
 
 
-@numba.njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True)
 def _message_records(channel: NDArray[np.uint16], sequence: NDArray[np.uint32], log_time: I64, publish_time: I64,
                      data: U8, offset: I64, length: I64, out: U8, record_offset: I64) -> None:  # fmt: skip  # pragma: no cover - compiled
     """Message records (opcode 0x05) of each message, back to back into ``out``; their starts into ``record_offset``."""

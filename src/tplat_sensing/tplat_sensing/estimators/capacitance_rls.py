@@ -38,11 +38,11 @@ import math
 import types
 from dataclasses import dataclass
 
-import numba
 import numpy as np
 from numpy.typing import NDArray
 
 from tplat_sensing.flags import DeaHealth
+from tplat_sensing.jit import njit
 
 F64 = NDArray[np.float64]
 
@@ -215,11 +215,11 @@ def _feed(s: F64, v: F64, i: F64, k0: float, par: F64, out: F64) -> int:
     return n_out
 
 
-_step_jit = numba.njit(cache=True, error_model="numpy")(_step)
-_emit_jit = numba.njit(cache=True, error_model="numpy")(_emit)
+_step_jit = njit(cache=True, error_model="numpy")(_step)
+_emit_jit = njit(cache=True, error_model="numpy")(_emit)
 # The kernel is _feed itself, compiled with its helpers bound to their compiled versions: one source
 # for the reference loop and the kernel.
-_feed_jit = numba.njit(cache=True, error_model="numpy")(
+_feed_jit = njit(cache=True, error_model="numpy")(
     types.FunctionType(_feed.__code__, {**globals(), "_step": _step_jit, "_emit": _emit_jit}, "_feed_jit")
 )
 

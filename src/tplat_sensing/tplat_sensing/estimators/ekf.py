@@ -49,11 +49,11 @@ import math
 import types
 from typing import NamedTuple
 
-import numba
 import numpy as np
 from numpy.typing import NDArray
 
 from tplat_sensing.flags import EkfFlag
+from tplat_sensing.jit import njit
 from tplat_sensing.models import stiff
 from tplat_sensing.models.kernels import kernels
 from tplat_sensing.models.stiff import NO_STIFFNESS, STATE_SCALE, lu_factor, lu_solve
@@ -132,10 +132,10 @@ def _for_ekf3(dispatcher, name: str, inline: bool = False, **bindings):
     fn = dispatcher.py_func
     twin = types.FunctionType(fn.__code__, {**fn.__globals__, **bindings}, name, fn.__defaults__)
     twin.__qualname__ = name
-    return numba.njit(cache=True, error_model="numpy", inline="always" if inline else "never")(twin)
+    return njit(cache=True, error_model="numpy", inline="always" if inline else "never")(twin)
 
 
-@numba.njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _second_order_lu_factor(a: F64, piv: NDArray[np.int64]) -> bool:
     """Factor M = I - c A in place for a second-order system, A = [[0, I], [A_21, A_22]] in m = n/2 blocks:
     EKF3's (4.19) (its SDIRK3 stages, c = h gamma, and the covariance transition, c = h) and EKF2's (4.26).
@@ -175,7 +175,7 @@ def _second_order_lu_factor(a: F64, piv: NDArray[np.int64]) -> bool:
     return True
 
 
-@numba.njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _second_order_lu_solve(lu: F64, piv: NDArray[np.int64], b: F64) -> None:
     """b = M^-1 b in place with the factors of :func:`_second_order_lu_factor`: S d_2 = b_2 - M_21 b_1, d_1 = b_1 + c d_2."""
     n = lu.shape[0]
@@ -237,7 +237,7 @@ _DP_B4 = np.array([5179 / 57600, 0, 7571 / 16695, 393 / 640, -92097 / 339200, 18
 # :func:`run` at numba's IR level (inline="always"): as separate compiled functions, each call passed and
 # reference-counted its array arguments, 0.35 us of EKF2's 1.43 us per update (design notes sec. 19).
 # The generated model kernels stay calls (they keep their own fast-math flags).
-@numba.njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def moment_map(p: F64, alpha: float) -> tuple[float, float]:
     """g(alpha) and dg/dalpha of the beam-error moment map in p[N_PARAMS:] (:data:`N_PARAMS`); (0, 0) if none."""
     g = 0.0
@@ -253,7 +253,7 @@ def moment_map(p: F64, alpha: float) -> tuple[float, float]:
     return g, dg
 
 
-@numba.njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def _augmented_fA(x: F64, u: F64, p: F64, f: F64, A: F64) -> None:
     """f and A = df/dx of EKF2 with the random-walk states (:data:`EKF2_AUGMENTED`).
 
@@ -274,7 +274,7 @@ def _augmented_fA(x: F64, u: F64, p: F64, f: F64, A: F64) -> None:
     _force_columns(A, B, dg)
 
 
-@numba.njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def _full_augmented_fA(x: F64, u: F64, p: F64, f: F64, A: F64) -> None:
     """f and A = df/dx of EKF3 with the random-walk states (:data:`EKF3_AUGMENTED`).
 
@@ -295,7 +295,7 @@ def _full_augmented_fA(x: F64, u: F64, p: F64, f: F64, A: F64) -> None:
     A[5, 7] = 1.0 / p[_I_J_H]
 
 
-@numba.njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _force_columns(A: F64, B: F64, dg: float) -> None:
     """A's columns of [d_x, d_alpha] from B = df/d[w_x, w_alpha] (f is affine in w, d enters it as w), and the moment
     map's slope on alpha's column: df/dalpha += df/dd_alpha g'(alpha)."""
@@ -304,7 +304,7 @@ def _force_columns(A: F64, B: F64, dg: float) -> None:
         A[i, 1] += B[i, 1] * dg
 
 
-@numba.njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def _fA(model: int, x: F64, u: F64, w: F64, p: F64, f: F64, A: F64) -> None:
     if model == 0:
         _red_fA(x, u, w, p, f, A)
@@ -316,7 +316,7 @@ def _fA(model: int, x: F64, u: F64, w: F64, p: F64, f: F64, A: F64) -> None:
         _full_augmented_fA(x, u, p, f, A)
 
 
-@numba.njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def _f(model: int, x: F64, u: F64, w: F64, p: F64, f: F64) -> None:
     if model == 0:
         _red_f(x, u, w, p, f)
@@ -337,7 +337,7 @@ def _f(model: int, x: F64, u: F64, w: F64, p: F64, f: F64) -> None:
             f[i] = f4[i] if i < 4 else 0.0
 
 
-@numba.njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def _pdot(A: F64, P: F64, Sf: F64, out: F64) -> None:
     """out = A P + P A^T + S_f (S_f diagonal), eq. (5.6b)."""
     n = P.shape[0]
@@ -350,7 +350,7 @@ def _pdot(A: F64, P: F64, Sf: F64, out: F64) -> None:
         out[i, i] += Sf[i]
 
 
-@numba.njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def _matmul_rows(X: F64, Y: F64, out: F64, m: int) -> None:
     """out = X Y where only the first m rows of X and Y can be nonzero (the rest of out: zero)."""
     n = X.shape[0]
@@ -363,7 +363,7 @@ def _matmul_rows(X: F64, Y: F64, out: F64, m: int) -> None:
             out[i, j] = acc
 
 
-@numba.njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def _rk4_covariance(A: F64, P: F64, Sf: F64, h: float, scratch: F64, m: int) -> None:
     """P+ = Phi P Phi^T + Q_d with Phi = the RK4 transition of x_dot = A x over h.
 
@@ -441,7 +441,7 @@ class Workspace(NamedTuple):
     active: NDArray[np.int64]  # (n,) indices of the active states (the augmented EKF2's update)
 
 
-@numba.njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def workspace(n: int) -> Workspace:
     """The :class:`Workspace` for n states."""
     return Workspace(np.empty(n), np.empty((n, n)), np.empty((7, n)), np.empty((7, n, n)), np.empty(n),
@@ -450,7 +450,7 @@ def workspace(n: int) -> Workspace:
                      np.zeros(n, np.int64))  # fmt: skip
 
 
-@numba.njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def _substeps(x: F64, u: F64, w: F64, p: F64, h: float, n_sub: int) -> bool:
     """The remaining n_sub - 1 SDIRK3 sub-steps of h / n_sub (the first one is done)."""
     for _ in range(n_sub - 1):
@@ -459,7 +459,7 @@ def _substeps(x: F64, u: F64, w: F64, p: F64, h: float, n_sub: int) -> bool:
     return True
 
 
-@numba.njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _second_order_lu_solve_matrix(lu: F64, piv: NDArray[np.int64], B: F64) -> None:
     """B = M^-1 B in place, with M's factors from :func:`_second_order_lu_factor`: :func:`_second_order_lu_solve` on every
     column at once, row by row."""
@@ -494,7 +494,7 @@ def _second_order_lu_solve_matrix(lu: F64, piv: NDArray[np.int64], B: F64) -> No
             B[i, j] += c * B[m + i, j]
 
 
-@numba.njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def _lu_solve_columns(lu: F64, piv: NDArray[np.int64], B: F64) -> None:
     """B = M^-1 B in place, column by column, with M's factors from :func:`~tplat_sensing.models.stiff.lu_factor`
     (any M: the augmented EKF2's sdirk prediction)."""
@@ -508,7 +508,7 @@ def _lu_solve_columns(lu: F64, piv: NDArray[np.int64], B: F64) -> None:
             B[i, j] = v[i]
 
 
-@numba.njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _reduced_rk4_stages(x: F64, u: F64, w: F64, p: F64, h: float, k1: F64, k2: F64, k3: F64, k4: F64,
                         xs: F64) -> None:  # fmt: skip
     """RK4's stages 2-4 and its update of the reduced state x[:4] (4.26), given k1 = f(x); w: the external force.
@@ -524,7 +524,7 @@ def _reduced_rk4_stages(x: F64, u: F64, w: F64, p: F64, h: float, k1: F64, k2: F
         x[i] += h / 6.0 * (k1[i] + 2 * k2[i] + 2 * k3[i] + k4[i])
 
 
-@numba.njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _rk4_stage(x: F64, k: F64, c: float, u: F64, w: F64, p: F64, mapped: bool, xs: F64, out: F64) -> None:
     """out = f(x[:4] + c k) of (4.26); with a moment map, that stage's moment d_alpha + g(alpha)."""
     for i in range(4):
@@ -541,7 +541,7 @@ def _rk4_stage(x: F64, k: F64, c: float, u: F64, w: F64, p: F64, mapped: bool, x
 RK4_STIFF_LIMIT = 2.5
 
 
-@numba.njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def damping_rate(A: F64) -> float:
     """The largest |eigenvalue| of the velocity block A[2:4, 2:4] of the reduced model's A (4.26), (5.7) [1/s].
 
@@ -558,7 +558,7 @@ def damping_rate(A: F64) -> float:
     return math.sqrt(a * d - b * c)
 
 
-@numba.njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def rk4_substeps(A: F64, h: float, limit: float) -> int:
     """1 if :func:`damping_rate` (A) h is within ``limit``, else the sub-steps that bring each to half of it or less."""
     lam_h = damping_rate(A) * h
@@ -567,7 +567,7 @@ def rk4_substeps(A: F64, h: float, limit: float) -> int:
     return min(int(math.ceil(2.0 * lam_h / limit)), 1000)
 
 
-@numba.njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _predict_reduced_rk4(x: F64, P: F64, u: F64, p: F64, Sf: F64, h: float, f: F64, A: F64, kx: F64, xs: F64,
                          w: F64, limit: float) -> int:  # fmt: skip
     """EKF2's RK4 prediction, the ``rk4`` branch of :func:`predict` for the reduced model written out.
@@ -590,7 +590,7 @@ def _predict_reduced_rk4(x: F64, P: F64, u: F64, p: F64, Sf: F64, h: float, f: F
     return 1
 
 
-@numba.njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _predict_augmented_rk4(x: F64, P: F64, u: F64, p: F64, Sf: F64, h: float, f: F64, A: F64, kx: F64,
                            xs: F64, B: F64, limit: float) -> int:  # fmt: skip
     """The augmented EKF2's RK4 prediction (:data:`EKF2_AUGMENTED`), the ``rk4`` branch of :func:`predict` written out.
@@ -622,7 +622,7 @@ def _predict_augmented_rk4(x: F64, P: F64, u: F64, p: F64, Sf: F64, h: float, f:
     return 1
 
 
-@numba.njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def _ekf2_rk4_sub_steps(model: int, x: F64, P: F64, u: F64, p: F64, Sf: F64, h: float, ws: Workspace, k: int) -> None:
     """EKF2's (plain or augmented) written-out RK4 prediction over h as k equal sub-steps, each run as it comes."""
     for _ in range(k):
@@ -632,7 +632,7 @@ def _ekf2_rk4_sub_steps(model: int, x: F64, P: F64, u: F64, p: F64, Sf: F64, h: 
             _predict_augmented_rk4(x, P, u, p, Sf, h / k, ws.f, ws.A, ws.kx, ws.x_stage, ws.PCt, math.inf)
 
 
-@numba.njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def predict(
     model: int, integ: int, x: F64, P: F64, u: F64, p: F64, Sf: F64, h: float, rk45_tol: float, ws: Workspace
 ) -> int:
@@ -654,7 +654,7 @@ def predict(
     return _predict_other(model, integ, x, P, u, p, Sf, h, rk45_tol, ws)
 
 
-@numba.njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def _predict_other(
     model: int, integ: int, x: F64, P: F64, u: F64, p: F64, Sf: F64, h: float, rk45_tol: float, ws: Workspace
 ) -> int:
@@ -807,7 +807,7 @@ def _predict_other(
     return 1
 
 
-@numba.njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def measure(model: int, x: F64, p: F64, z_pred: F64, C: F64) -> None:
     """h(x) and C = dh/dx, eq. (5.9): lengths of the reduced (4.26) or full (4.19) model."""
     n = x.shape[0]
@@ -833,7 +833,7 @@ def measure(model: int, x: F64, p: F64, z_pred: F64, C: F64) -> None:
         C[1, 9] = 1.0
 
 
-@numba.njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _gated_inverse(s00: float, s01: float, s11: float, y0: float, y1: float, sh0: float, sh1: float, gate: float,
                    robust: bool) -> tuple[float, bool, float, float, float, float, float]:  # fmt: skip
     """The gate of :func:`update` on the innovation y and its covariance S = C P C^T + S_h (2x2, symmetric).
@@ -859,7 +859,7 @@ def _gated_inverse(s00: float, s01: float, s11: float, y0: float, y1: float, sh0
     return nis, True, i00, i01, i11, sh0, sh1
 
 
-@numba.njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _update_reduced(x: F64, P: F64, z: F64, Sh: F64, gate: float, robust: bool, p: F64, zp: F64, C: F64, K: F64,
                     T: F64) -> float:  # fmt: skip
     """:func:`update` for EKF2, written out for its C = [C_r, 0] (the lengths depend on r only).
@@ -900,7 +900,7 @@ def _update_reduced(x: F64, P: F64, z: F64, Sh: F64, gate: float, robust: bool, 
     return nis
 
 
-@numba.njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _update_full(x: F64, P: F64, z: F64, Sh: F64, gate: float, robust: bool, p: F64, zp: F64, C: F64, K: F64,
                  T: F64) -> float:  # fmt: skip
     """:func:`update` for EKF3, written out for its C = [C_q, 0] (the lengths (4.7) depend on q only).
@@ -944,7 +944,7 @@ def _update_full(x: F64, P: F64, z: F64, Sh: F64, gate: float, robust: bool, p: 
     return nis
 
 
-@numba.njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _update_augmented(x: F64, P: F64, z: F64, Sh: F64, gate: float, robust: bool, p: F64, zp: F64, C: F64, K: F64,
                       T: F64, CP: F64, active: NDArray[np.int64]) -> float:  # fmt: skip
     """:func:`update` for the augmented EKF2 (:data:`EKF2_AUGMENTED`), written out for its C.
@@ -997,7 +997,7 @@ def _update_augmented(x: F64, P: F64, z: F64, Sh: F64, gate: float, robust: bool
     return nis
 
 
-@numba.njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _update_full_augmented(x: F64, P: F64, z: F64, Sh: F64, gate: float, robust: bool, p: F64, zp: F64, C: F64,
                            K: F64, T: F64, CP: F64, active: NDArray[np.int64]) -> float:  # fmt: skip
     """:func:`update` for the augmented EKF3 (:data:`EKF3_AUGMENTED`): :func:`_update_augmented`'s Joseph form
@@ -1045,7 +1045,7 @@ def _update_full_augmented(x: F64, P: F64, z: F64, Sh: F64, gate: float, robust:
     return nis
 
 
-@numba.njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def update(
     model: int, x: F64, P: F64, z: F64, p: F64, Sh: F64, gate: float, ws: Workspace, robust: bool = False
 ) -> float:
@@ -1061,7 +1061,7 @@ def update(
     return _update_other(model, x, P, z, p, Sh, gate, ws, robust)
 
 
-@numba.njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def _update_other(model: int, x: F64, P: F64, z: F64, p: F64, Sh: F64, gate: float, ws: Workspace,
                   robust: bool) -> float:  # fmt: skip
     """:func:`update` for EKF3 (:func:`_update_full`, model 1; :func:`_update_full_augmented`): a call of its own,
@@ -1076,7 +1076,7 @@ def _update_other(model: int, x: F64, P: F64, z: F64, p: F64, Sh: F64, gate: flo
 PD_PIVOT_MIN = 1e-13
 
 
-@numba.njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _is_pd(P: F64, L: F64, n_required: int) -> bool:
     """Is P symmetric positive definite, judged on its correlation matrix D^-1/2 P D^-1/2?
 
@@ -1131,7 +1131,7 @@ def _is_pd(P: F64, L: F64, n_required: int) -> bool:
 RATE_LIMIT = 1000.0
 
 
-@numba.njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def state_plausible(model: int, x: F64) -> bool:
     """Inside the platform's physical range (|q_x|, |q_y| < 0.1 m, |alpha| < 1.5 rad, rates < :data:`RATE_LIMIT`)?
 
@@ -1170,7 +1170,7 @@ def new_memory(divergence_window: int) -> F64:
     return np.zeros(MEM_HEADER + int(divergence_window))
 
 
-@numba.njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def run(model: int, integ: int, x: F64, P: F64, z: F64, u: F64, valid: NDArray[np.bool_], p: F64,
         Sf: F64, Sh: F64, h: float, gate: float, rk45_tol: float, div_nis: float, mem: F64,
         k_start: int, xs: F64, Ps_diag: F64, nis_out: F64, flags: NDArray[np.uint32], p_cap: F64) -> int:  # fmt: skip
@@ -1263,7 +1263,7 @@ def run(model: int, integ: int, x: F64, P: F64, z: F64, u: F64, valid: NDArray[n
 _red_q = kernels.reduced_q
 
 
-@numba.njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def reduced_poses(xs: F64, p: F64, out: F64) -> None:
     """q(r) of (4.22) for each EKF2 state row (NaN rows stay NaN)."""
     r = np.empty(2)

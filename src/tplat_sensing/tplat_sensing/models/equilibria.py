@@ -152,10 +152,10 @@ def _condensed_newton_py(p: F64, u: F64, q: F64, max_iter: int) -> bool:
 _full_gradient = kernels.full_gradient
 _full_hessian = kernels.full_hessian
 if kernels.jitted:
-    import numba
+    from tplat_sensing.jit import njit
 
-    _condensed = numba.njit(cache=True, error_model="numpy")(_condensed_py)
-    _condensed_newton = numba.njit(cache=True, error_model="numpy")(_condensed_newton_py)
+    _condensed = njit(cache=True, error_model="numpy")(_condensed_py)
+    _condensed_newton = njit(cache=True, error_model="numpy")(_condensed_newton_py)
 else:
     _condensed, _condensed_newton = _condensed_py, _condensed_newton_py
 

@@ -55,16 +55,17 @@ FAST_MATH = frozenset({"contract", "arcp", "reassoc", "nsz"})
 def _compile() -> SimpleNamespace:
     if os.environ.get("TPLAT_NO_JIT"):
         return SimpleNamespace(**{n: getattr(_generated, n) for n in KERNEL_NAMES}, jitted=False)
-    import numba
+    from tplat_sensing.jit import njit, register_namespace
 
     def jit(name: str):  # error_model numpy: inf/nan, never an exception
         fastmath = set(FAST_MATH) if name in FAST_MATH_KERNELS else False
-        return numba.njit(cache=True, fastmath=fastmath, nogil=True, error_model="numpy")(getattr(_generated, name))
+        return njit(cache=True, fastmath=fastmath, nogil=True, error_model="numpy")(getattr(_generated, name))
 
-    return SimpleNamespace(**{n: jit(n) for n in KERNEL_NAMES}, jitted=True)
+    return register_namespace(SimpleNamespace(**{n: jit(n) for n in KERNEL_NAMES}, jitted=True))
 
 
-#: Namespace of the compiled kernels (numba dispatchers; compiled lazily on first call).
+#: Namespace of the compiled kernels (:class:`tplat_sensing.jit.Kernel`: the ahead-of-time build or numba,
+#: compiled lazily on first call).
 kernels = _compile()
 
 _ZERO3 = np.zeros(3)

@@ -24,9 +24,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+
+from tplat_sensing.jit import njit
 
 __all__ = [
     "EPS_0",
@@ -498,7 +499,7 @@ class MaxwellLion:
                 "dissipation": lion + maxw + self.eta_v0 * lam_dot**2 / lam}  # fmt: skip
 
 
-@numba.njit(cache=True)
+@njit(cache=True)
 def branch_states(t: NDArray[np.float64], lam: NDArray[np.float64], a_p: NDArray[np.float64],
                   a_v: NDArray[np.float64], xi_p0: NDArray[np.float64], xi_v0: NDArray[np.float64],
                   xi_p: NDArray[np.float64], xi_v: NDArray[np.float64]) -> None:  # fmt: skip

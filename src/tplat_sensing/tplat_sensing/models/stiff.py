@@ -20,10 +20,10 @@ K_i = (Y_i - base_i) / (h gamma), not from another f(Y_i). The plant keeps the o
 
 from __future__ import annotations
 
-import numba
 import numpy as np
 from numpy.typing import NDArray
 
+from tplat_sensing.jit import njit
 from tplat_sensing.models.kernels import kernels
 
 F64 = NDArray[np.float64]
@@ -47,7 +47,7 @@ STATE_SCALE = np.array([1e-9, 1e-12, 1e-9, 1e-7, 1e-9, 1e-6])
 ESTIMATOR_STEP = False
 
 
-@numba.njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def lu_factor(a: F64, piv: NDArray[np.int64]) -> bool:
     """In-place LU factorisation with partial pivoting (small dense matrices)."""
     n = a.shape[0]
@@ -72,7 +72,7 @@ def lu_factor(a: F64, piv: NDArray[np.int64]) -> bool:
     return True
 
 
-@numba.njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def lu_solve(lu: F64, piv: NDArray[np.int64], b: F64) -> None:
     """Solve in place with the factors of :func:`lu_factor`."""
     n = lu.shape[0]
@@ -93,7 +93,7 @@ def lu_solve(lu: F64, piv: NDArray[np.int64], b: F64) -> None:
 NO_STIFFNESS = np.zeros((0, 3))
 
 
-@numba.njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def external_force(y: F64, w0: F64, K: F64, w: F64) -> None:
     """w = w0 + K y[:3], the affine generalised force of one step (an empty K: w = w0)."""
     if K.shape[0] == 0:
@@ -104,7 +104,7 @@ def external_force(y: F64, w0: F64, K: F64, w: F64) -> None:
         w[i] = w0[i] + K[i, 0] * y[0] + K[i, 1] * y[1] + K[i, 2] * y[2]
 
 
-@numba.njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def _stage(x_base: F64, y: F64, u: F64, w0: F64, K: F64, w: F64, p: F64, hg: float, lu: F64,
            piv: NDArray[np.int64], f: F64, r: F64, scale: F64) -> int:  # fmt: skip
     """Solve y = x_base + h gamma f(y) by simplified Newton, with the force w0 + K y (:func:`external_force`; w:
@@ -126,7 +126,7 @@ def _stage(x_base: F64, y: F64, u: F64, w0: F64, K: F64, w: F64, p: F64, hg: flo
     return -1
 
 
-@numba.njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def sdirk3_step(x: F64, u: F64, w: F64, p: F64, h: float, scale: F64) -> int:
     """Advance x (in place) by one step h of x_dot = f_x(x, u) + w. Returns Newton iterations or -1.
 
@@ -139,7 +139,7 @@ def sdirk3_step(x: F64, u: F64, w: F64, p: F64, h: float, scale: F64) -> int:
     return sdirk3_step_linearised(x, u, w, NO_STIFFNESS, p, h, scale, f, A)
 
 
-@numba.njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def sdirk3_step_linearised(x: F64, u: F64, w0: F64, K: F64, p: F64, h: float, scale: F64, f: F64, A: F64) -> int:
     """:func:`sdirk3_step` given f(x) and A = df/dx at x (EKF3 has them already); f is overwritten (scratch).
 
@@ -196,7 +196,7 @@ def sdirk3_step_linearised(x: F64, u: F64, w0: F64, K: F64, p: F64, h: float, sc
     return total
 
 
-@numba.njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def step_with_retry(x: F64, u: F64, w: F64, p: F64, h: float, scale: F64, xs: F64) -> int:
     """One SDIRK3 step of h in place; if Newton fails, 4 steps of h/4 from the same start.
 
@@ -212,7 +212,7 @@ def step_with_retry(x: F64, u: F64, w: F64, p: F64, h: float, scale: F64, xs: F6
     return 1
 
 
-@numba.njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def record_step(x: F64, p: F64, k: int, states: F64, lengths: F64, length_rates: F64, l: F64, J: F64) -> None:
     """Row k of the outputs of :func:`advance`: the state, the DEA lengths (4.7) and their rates J q_dot (4.16).
 
@@ -226,7 +226,7 @@ def record_step(x: F64, p: F64, k: int, states: F64, lengths: F64, length_rates:
         length_rates[k, j] = J[j, 0] * x[3] + J[j, 1] * x[4] + J[j, 2] * x[5]
 
 
-@numba.njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def advance(x: F64, u_steps: F64, w_steps: F64, p: F64, h: float, scale: F64,
             states: F64, lengths: F64, length_rates: F64) -> int:  # fmt: skip
     """Advance over len(u_steps) steps; write the state, DEA lengths and their rates after each step.
