@@ -87,9 +87,9 @@ def test_augmented_ekf3_kernel_equals_the_readable_reference(sine, augment):
 
 
 def test_augmented_ekf3_sdirk_with_its_optional_states_switched_off_is_plain_ekf3(sine, monkeypatch):
-    """EKF3's SDIRK3 step with the force held from the state (the random walk's mean over the step) and the general
-    LU of the 10 x 10 I - h A: with every optional state's noise and start variance zero, the plain EKF3 of the
-    block LU (to rounding), over 4 s of the default rig's sine, no reset in either."""
+    """EKF3's SDIRK3 step with the force held from the state (the random walk's mean over the step) and the
+    covariance through I - h A's 6 x 6 block: with every optional state's noise and start variance zero, plain
+    EKF3 (to rounding), over 4 s of the default rig's sine, no reset in either."""
     _data, dea, _valid, p = sine
     plain = Calibration.load().config_with_noise(EkfConfig(estimator="ekf3", integrator="sdirk"))
     off = EkfConfig(**{**plain.__dict__, "augment": ("force", "moment", "bias"), "s_d": (0.0, 0.0), "s_b": (0.0, 0.0)})

@@ -40,6 +40,8 @@ def full_states(x: np.ndarray, p: np.ndarray) -> np.ndarray:
 
 def random_covariance(n: int) -> np.ndarray:
     scale = np.array([1e-5, 1e-3, 1e-3, 0.1, 1e-5, 1e-3, 1e-5, 1e-5][:n])  # 8: EKF2's, then d_x, d_alpha, b_1, b_2
+    if n == 10:  # EKF3's six, then d_x, d_alpha, b_1, b_2
+        scale = np.array([1e-5, 1e-6, 1e-3, 1e-3, 1e-4, 0.1, 1.0, 1e-2, 1e-5, 1e-5])
     m = RNG.normal(size=(n, n + 2))
     return (m @ m.T) * np.outer(scale, scale)
 
@@ -299,18 +301,27 @@ def test_augmented_update_equals_the_joseph_form(genb):
         assert np.max((np.abs(P - P_rob) / d)[np.ix_(on, on)]) < 1e-7
 
 
-@pytest.mark.parametrize("model", [0, 1])
+@pytest.mark.parametrize("model", [0, 1, ekf.EKF3_AUGMENTED])
 def test_sdirk_prediction_covariance_is_the_implicit_euler_transition(genb, model):
-    """P+ = (I - h A)^-1 (P + h S_f) (I - h A)^-T, from one LU of I - h A; EKF2's x by that LU too."""
+    """P+ = (I - h A)^-1 (P + h S_f) (I - h A)^-T, from one LU of I - h A; EKF2's x by that LU too.
+
+    EKF3 with the random-walk states solves only I - h A's 6 x 6 block of (4.19) (its d and b rows of A are
+    zero): the full inverse all the same (d_x and d_alpha of 1 N and 0.01 N m, the biases' columns zero in A).
+    """
     p, w = genb.to_vector(), np.zeros(3)
-    n = 4 if model == 0 else 6
+    n = {0: 4, 1: 6, ekf.EKF3_AUGMENTED: 10}[model]
     x_r, u = random_states(10)
     h = 1e-3
     ws = ekf.workspace(n)
     for xr, uk in zip(x_r, u, strict=True):
         x0 = xr if model == 0 else np.array([xr[0], -2e-4, xr[1], xr[2], 0.0, xr[3]])
         f, A = np.empty(n), np.empty((n, n))
-        (kernels.reduced_rhs_jacobian if model == 0 else kernels.full_rhs_jacobian)(x0, uk, w, p, f, A)
+        if model == ekf.EKF3_AUGMENTED:
+            x0 = np.r_[x0, RNG.uniform(-1.0, 1.0), RNG.uniform(-0.01, 0.01), 1e-4, -1e-4]
+            ekf._full_augmented_fA(x0, uk, p, f, A)
+            assert A[3, 6] != 0.0 and A[5, 7] != 0.0 and not A[6:].any()
+        else:
+            (kernels.reduced_rhs_jacobian if model == 0 else kernels.full_rhs_jacobian)(x0, uk, w, p, f, A)
         P0, Sf = random_covariance(n), 10.0 ** RNG.uniform(-9, -1, n)
         x, P = x0.copy(), P0.copy()
         assert ekf.predict(model, 3, x, P, uk, p, Sf, h, 1e-6, ws) == 1

@@ -81,41 +81,33 @@ def _split_args(sig: str) -> list[str]:
 def argument_check(key: str) -> Any:
     """A function args -> bool: whether ``args`` have exactly the types of kernel ``key``'s build.
 
-    Arrays: dtype, number of dimensions, C order, and writable unless the argument is in
-    :data:`READ_ONLY`; scalars: a float for f8, an int for i8, a bool for b1.
+    Arrays: dtype, number of dimensions, C order (and aligned), and writable unless the argument is
+    in :data:`READ_ONLY`; scalars: a float or int for f8, an int for i8, a bool for b1. The check is
+    generated as one expression per kernel (about 2 us for ``ekf.run``'s 21 arguments).
     """
     import numpy as np
 
-    spec = []
-    for i, a in enumerate(_split_args(EXPORTS[key])):
+    conds, env = [], {"ndarray": np.ndarray, "integer": (int, np.integer), "bool_": (bool, np.bool_),
+                      "number": (float, int, np.floating, np.integer)}  # fmt: skip
+    args = _split_args(EXPORTS[key])
+    for i, a in enumerate(args):
+        x = f"a{i}"
         if "[" in a:
-            spec.append(
-                (np.dtype(_DTYPES[a[: a.index("[")]]), a.count(":") - a.count("::"), i in READ_ONLY.get(key, ()))
-            )
+            env[f"D{i}"] = np.dtype(_DTYPES[a[: a.index("[")]])
+            layout = "c_contiguous and {x}.flags.aligned" if i in READ_ONLY.get(key, ()) else "carray"
+            conds.append(f"type({x}) is ndarray and ({x}.dtype is D{i} or {x}.dtype == D{i}) "
+                         f"and {x}.ndim == {a.count(':') - a.count('::')} and {x}.flags.{layout.format(x=x)}")  # fmt: skip
+        elif a == "f8":
+            conds.append(f"(type({x}) is float or (isinstance({x}, number) and not isinstance({x}, bool_)))")
+        elif a == "i8":
+            conds.append(f"(type({x}) is int or (isinstance({x}, integer) and not isinstance({x}, bool_)))")
         else:
-            spec.append((a, 0, False))
-    spec_t = tuple(spec)
-    ndarray, integer, floating = np.ndarray, (int, np.integer), (float, int, np.floating, np.integer)
-
-    def check(args: tuple) -> bool:
-        if len(args) != len(spec_t):
-            return False
-        for x, (kind, ndim, read_only) in zip(args, spec_t, strict=True):
-            if ndim:
-                if (type(x) is not ndarray or x.dtype != kind or x.ndim != ndim or not x.flags.c_contiguous
-                        or not (read_only or x.flags.writeable)):  # fmt: skip
-                    return False
-            elif kind == "f8":
-                if not isinstance(x, floating) or isinstance(x, bool):
-                    return False
-            elif kind == "i8":
-                if not isinstance(x, integer) or isinstance(x, bool):
-                    return False
-            elif not isinstance(x, (bool, np.bool_)):
-                return False
-        return True
-
-    return check
+            conds.append(f"isinstance({x}, bool_)")
+    names = "".join(f"a{i}, " for i in range(len(args)))
+    code = (f"def check(args):\n    if len(args) != {len(args)}:\n        return False\n"
+            f"    {names}= args\n    return bool({' and '.join(conds) or 'True'})\n")  # fmt: skip
+    exec(compile(code, f"<argument check of {key}>", "exec"), env)  # generated from EXPORTS
+    return env["check"]
 
 
 #: the modules whose code or constants the exported kernels compile in (a test checks the imports' closure)

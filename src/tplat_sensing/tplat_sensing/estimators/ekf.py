@@ -494,6 +494,24 @@ def _second_order_lu_solve_matrix(lu: F64, piv: NDArray[np.int64], B: F64) -> No
             B[i, j] += c * B[m + i, j]
 
 
+@njit(cache=True, error_model="numpy", inline="always")
+def _augmented_lu_solve_matrix(lu: F64, piv: NDArray[np.int64], B: F64) -> None:
+    """B = M^-1 B in place for EKF3 with the random-walk states (:data:`EKF3_AUGMENTED`), whose d and b rows of A are 0.
+
+    M = I - h A = [[N, M_12], [0, I]]: N = I - h A_11 (6 x 6, second order) factorised by
+    :func:`_second_order_lu_factor` in ``lu[:6, :6]``, M_12 = -h A_12 in ``lu[:6, 6:]``. So B_2 stays and
+    B_1 = N^-1 (B_1 - M_12 B_2): the 3 x 3 block LU of plain EKF3 instead of a 10 x 10 one (stop 37).
+    """
+    n, ncol = B.shape
+    for i in range(6):
+        for k in range(6, n):
+            g = lu[i, k]
+            if g != 0.0:  # A_12 holds 2 of its 24 entries (d's force and moment)
+                for j in range(ncol):
+                    B[i, j] -= g * B[k, j]
+    _second_order_lu_solve_matrix(lu[:6, :6], piv, B[:6, :])
+
+
 @njit(cache=True, error_model="numpy")
 def _lu_solve_columns(lu: F64, piv: NDArray[np.int64], B: F64) -> None:
     """B = M^-1 B in place, column by column, with M's factors from :func:`~tplat_sensing.models.stiff.lu_factor`
@@ -754,7 +772,14 @@ def _predict_other(
             lu[i, j] = -h * A[i, j]
         lu[i, i] += 1.0
     second_order = model < EKF2_AUGMENTED  # A = [[0, I], [A_21, A_22]]: the block LU of _second_order_lu_factor
-    if not (_second_order_lu_factor(lu, piv) if second_order else lu_factor(lu, piv)):
+    blocked = model == EKF3_AUGMENTED  # [[N, M_12], [0, I]], N second order: _augmented_lu_solve_matrix
+    if second_order:
+        factored = _second_order_lu_factor(lu, piv)
+    elif blocked:
+        factored = _second_order_lu_factor(lu[:6, :6], piv)
+    else:
+        factored = lu_factor(lu, piv)
+    if not factored:
         return -1
     if model == 1 or model == EKF3_AUGMENTED:
         # a step whose Newton iteration fails (fast snap-through near alpha = 0) is
@@ -792,6 +817,8 @@ def _predict_other(
         X[i, i] += h * Sf[i]
     if second_order:
         _second_order_lu_solve_matrix(lu, piv, X)
+    elif blocked:
+        _augmented_lu_solve_matrix(lu, piv, X)
     else:
         _lu_solve_columns(lu, piv, X)
     for i in range(n):
@@ -799,6 +826,8 @@ def _predict_other(
             Y[i, j] = X[j, i]
     if second_order:
         _second_order_lu_solve_matrix(lu, piv, Y)
+    elif blocked:
+        _augmented_lu_solve_matrix(lu, piv, Y)
     else:
         _lu_solve_columns(lu, piv, Y)
     for i in range(n):
