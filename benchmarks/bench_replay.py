@@ -5,7 +5,8 @@ Side by side in one run, per bag:
   * decoding the estimators' topics: the bulk path (load_bag: whole chunks, numpy per layout)
     against the per-message path (mcap's record reader and cdr.decode per message), and the ratio;
   * `tplat replay BAG --json` in a fresh process: wall clock from process start (the JSON's
-    real_time_factor), its stages, and the peak RSS of the process.
+    real_time_factor), its stages, and the peak RSS of the process, on the ahead-of-time kernels
+    and on numba alone (TPLAT_NO_AOT=1), alternating, and the ratio.
 Make a long bag first for the issue's targets, e.g. `tplat sim sine --duration 300 --out out/sine300`.
 """
 
@@ -13,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import subprocess
 import sys
 import time
@@ -41,10 +43,14 @@ sys.exit(rc)
 """
 
 
-def replay_process(bag: str) -> dict:
+def replay_process(bag: str, *, numba_only: bool = False) -> dict:
+    """``tplat replay BAG --json`` in a fresh process; ``numba_only``: without the ahead-of-time kernels."""
+    env = {k: v for k, v in os.environ.items() if k != "TPLAT_NO_AOT"}
+    if numba_only:
+        env["TPLAT_NO_AOT"] = "1"
     t0 = time.perf_counter()
     proc = subprocess.run([sys.executable, "-c", _CHILD, "replay", bag, "--json", "--no-progress"],
-                          capture_output=True, text=True, check=True)  # fmt: skip
+                          capture_output=True, text=True, check=True, env=env)  # fmt: skip
     wall = time.perf_counter() - t0
     res = json.loads(proc.stdout)
     hwm = [int(line.split()[1]) for line in proc.stderr.splitlines() if line.startswith("VMHWM_KB")]
@@ -66,8 +72,12 @@ def main() -> None:
         t0 = time.perf_counter()
         n = per_message_decode(bag)
         per = time.perf_counter() - t0
-        runs = [replay_process(bag) for _ in range(args.repeat)]
+        runs, numba_runs = [], []
+        for _ in range(args.repeat):  # alternating, so that the host's drift falls on both
+            runs.append(replay_process(bag))
+            numba_runs.append(replay_process(bag, numba_only=True))
         best = min(runs, key=lambda r: r["wall_s"])
+        best_numba = min(numba_runs, key=lambda r: r["wall_s"])
         st = best["stages_s"]
         print(f"{bag}: {data.duration:.0f} s of data, {n} messages of the estimators' topics, {Path(bag).stat().st_size / 1e6 if Path(bag).is_file() else sum(f.stat().st_size for f in Path(bag).glob('*.mcap')) / 1e6:.0f} MB")  # fmt: skip
         print(f"  decode: bulk {bulk:7.3f} s   per-message {per:7.3f} s   ratio {per / bulk:5.1f}x")
@@ -75,6 +85,9 @@ def main() -> None:
               f"{1 / best['real_time_factor']:.0f}x faster than real time; peak RSS {max(r['peak_rss_mb'] for r in runs):.0f} MB")  # fmt: skip
         print(f"    start-up {st['startup']:.2f}  io {st['io']:.2f}  RLS {st['actuator']:.2f}  EKF {st['estimator']:.2f}  "
               f"scoring {st['evaluation']:.2f} s; estimators alone {1 / best['compute_real_time_factor']:.0f}x")  # fmt: skip
+        print(f"  on numba alone (TPLAT_NO_AOT=1): wall {best_numba['wall_s']:.2f} s, start-up "
+              f"{best_numba['stages_s']['startup']:.2f} s, peak RSS {max(r['peak_rss_mb'] for r in numba_runs):.0f} MB; "
+              f"the ahead-of-time kernels {best_numba['wall_s'] / best['wall_s']:.2f}x faster")  # fmt: skip
 
 
 if __name__ == "__main__":

@@ -328,6 +328,12 @@ def test_measured_statics_recover_a_known_map_and_stop_before_the_platform_left(
     assert all(abs(v) <= V_MAX for _a, v in noisy.leave.values())
     one = fit_well_statics(t[:200], dv[:200], alpha[:200])
     assert -1 not in one.wells and "left_out" in one.info["wells"]["-1"]
+    # wells that empty before Delta v is back at 0 V (control study robot 16, realistic: the positive one left from
+    # -200 V): left to the model, and the reason says so (it used to read "measured over 2800 V only")
+    t3, dv3, alpha3, _ = _synthetic_sine(fold_v=-400.0)
+    early = fit_well_statics(t3, dv3, alpha3)
+    assert not early.wells
+    assert all("without 0 V" in early.info["wells"][w]["left_out"] for w in ("1", "-1"))
 
 
 def test_the_well_map_takes_measured_statics_only_inside_the_model_usable_range():

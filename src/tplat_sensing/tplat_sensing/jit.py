@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import os
 import sys
+import threading
 from collections.abc import Callable
 from typing import Any
 
@@ -28,6 +29,7 @@ __all__ = ["Kernel", "njit", "materialize", "register_namespace", "kernel", "num
 _KERNELS: dict[str, Kernel] = {}
 _NAMESPACES: list[Any] = []
 _UNRESOLVED = object()
+_LOCK = threading.RLock()
 _state: dict[str, Any] = {"numba": None, "aot": _UNRESOLVED}
 
 
@@ -87,7 +89,7 @@ class Kernel:
     @property
     def dispatcher(self) -> Any:
         """numba's dispatcher of this kernel (all kernels' are made on the first need)."""
-        if self._dispatcher is None:
+        if _state["numba"] is None:  # set once every dispatcher is made and every global rebound
             materialize()
         return self._dispatcher
 
@@ -121,12 +123,14 @@ def njit(**options: Any) -> Callable[[Callable], Any]:
     """``numba.njit(**options)``, compiled when first needed; a :class:`Kernel` (a dispatcher once numba is loaded)."""
 
     def wrap(fn: Callable) -> Any:
-        if _state["numba"] is not None:  # numba already loaded: the dispatcher itself
-            return _state["numba"].njit(**options)(fn)
         k = Kernel(fn, options)
         if k.key in _KERNELS and _KERNELS[k.key].py_func is not fn:
             raise ValueError(f"two kernels named {k.key}")
         _KERNELS[k.key] = k
+        with _LOCK:
+            if _state["numba"] is not None:  # numba already loaded: the dispatcher itself (registered for kernel())
+                k._dispatcher = _state["numba"].njit(**options)(fn)
+                return k._dispatcher
         return k
 
     return wrap
@@ -146,13 +150,19 @@ def _rebind(d: dict[str, Any]) -> None:
 
 def materialize() -> None:
     """Import numba, make every kernel's dispatcher, and rebind the globals kernels' code reads to them."""
-    if _state["numba"] is not None:
-        return
-    import numba
+    with _LOCK:  # a node's callbacks may need their first kernel on two threads at once
+        if _state["numba"] is not None:
+            return
+        import numba
 
-    for k in _KERNELS.values():
-        k._dispatcher = numba.njit(**k.options)(k.py_func)
-    _state["numba"] = numba
+        for k in _KERNELS.values():
+            if k._dispatcher is None:
+                k._dispatcher = numba.njit(**k.options)(k.py_func)
+        _rebind_all()
+        _state["numba"] = numba
+
+
+def _rebind_all() -> None:
     spaces = {id(k.py_func.__globals__): k.py_func.__globals__ for k in _KERNELS.values()}
     for name, mod in list(sys.modules.items()):
         if mod is not None and name.partition(".")[0] in ("tplat_sensing", "tplat_sim"):

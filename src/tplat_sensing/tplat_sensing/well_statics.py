@@ -95,8 +95,10 @@ def fit_well_statics(t: F64, dv: F64, alpha: F64) -> WellStatics:
                 g_end = min(left_from[sd]) if sd > 0 else max(left_from[sd])
                 inside = g <= g_end + 1e-9 if sd > 0 else g >= g_end - 1e-9
                 g, m = g[inside], m[inside]
-            if len(g) < 3 or g[-1] - g[0] < STATICS_MIN_SPAN_V or not (g[0] <= 0.0 <= g[-1]):
-                why = f"measured over {g[-1] - g[0] if len(g) else 0:.0f} V only"
+            if len(g) < 3 or g[-1] - g[0] < STATICS_MIN_SPAN_V:
+                why = f"measured over {g[-1] - g[0] if len(g) else 0:.0f} V only (at least {STATICS_MIN_SPAN_V:.0f} V)"
+            elif not (g[0] <= 0.0 <= g[-1]):  # a stay left the well from the far side of 0 V (the leaving cut)
+                why = f"measured on {g[0]:+.0f}..{g[-1]:+.0f} V, without 0 V (a stay left the well beyond it)"
             else:
                 for degree in range(min(STATICS_DEGREE, len(g) - 1), 0, -1):  # the highest that is monotone
                     c = np.polyfit(g / 1000.0, m, degree)
