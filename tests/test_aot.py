@@ -47,6 +47,17 @@ def _replay(args: list[str], *, no_aot: bool) -> dict:
     return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
+def _close(a, b, path: str = "") -> list[str]:
+    """Where two replay JSONs differ beyond rounding: floats to 1e-12 relative, the smallest eigenvalue of P (a
+    nearly singular direction, computed at rounding level) to 1e-2; everything else exactly."""
+    if isinstance(a, dict):
+        return [d for k in a if k not in _TIMING for d in _close(a[k], b.get(k), f"{path}.{k}")]
+    if isinstance(a, float) and isinstance(b, float) and not isinstance(a, bool):
+        rel = 1e-2 if path.endswith("min_p_eigenvalue") else 1e-12
+        return [] if a == b or abs(a - b) <= rel * max(abs(a), abs(b)) else [f"{path}: {a} != {b}"]
+    return [] if a == b else [f"{path}: {a} != {b}"]
+
+
 def test_the_build_is_current():
     assert aot.status() == "current", f"the ahead-of-time build is {aot.status()}: run make bootstrap"
 
@@ -62,6 +73,16 @@ def test_a_replay_on_the_build_never_imports_numba_and_equals_numba(args):
     a = {k: v for k, v in built["res"].items() if k not in _TIMING}
     b = {k: v for k, v in jitted["res"].items() if k not in _TIMING}
     assert a == b  # every figure, bit for bit (JSON floats round-trip exactly)
+
+
+def test_ekf3_with_the_moment_state_on_the_build_equals_numba_to_rounding():
+    """Not bit for bit: EKF3 + moment's figures move by about 1e-15 between the build and numba (the fast-math
+    model kernels compiled into other surroundings), the same 6 rejected updates and no reset either way."""
+    args = [str(BAGS / "manual_pushing"), "--estimator", "ekf3", "--augment", "moment"]
+    built, jitted = _replay(args, no_aot=False), _replay(args, no_aot=True)
+    assert not built["numba"] and jitted["numba"]
+    assert _close(built["res"], jitted["res"]) == []
+    assert built["res"]["resets"] == 0 and built["res"]["rms"]["alpha_deg"] < 1.0
 
 
 def test_arguments_of_other_types_go_to_numba_not_to_the_build():

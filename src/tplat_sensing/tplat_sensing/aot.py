@@ -4,8 +4,9 @@
 :data:`EXPORTS` with the signatures they are called with into one extension module,
 ``tplat_sensing/_aot_kernels*.so`` (not committed: it is built for this CPU, like numba's cache).
 :mod:`tplat_sensing.jit` calls it instead of numba's dispatcher where it is usable. Each kernel is
-compiled with its own numba options (error model, fast-math flags) for the host CPU, so its results
-are those of the jitted kernel, bit for bit (``tests/test_aot.py``).
+compiled with its own numba options (error model, fast-math flags) for the host CPU. Its results are
+those of the jitted kernel, bit for bit for EKF2 and plain EKF3, and to rounding (1e-15) for EKF3 with
+its random-walk states, whose fast-math kernels are compiled into other surroundings (``tests/test_aot.py``).
 
 The build carries a digest of :data:`SOURCES` (every module whose code or constants the exported
 kernels compile in), numba's version and this CPU. A build whose digest differs is not used:
@@ -152,11 +153,7 @@ def status() -> str:
     """'current', 'stale' (sources, numba or CPU changed since the build) or 'missing'."""
     if _built() is None:
         return "missing"
-    try:
-        mod = importlib.import_module(f"tplat_sensing.{MODULE}")
-    except ImportError:
-        return "stale"
-    return "current" if mod.aot_digest() == digest() else "stale"
+    return "stale" if load() is None else "current"
 
 
 def load() -> Any:

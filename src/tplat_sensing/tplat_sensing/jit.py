@@ -12,7 +12,7 @@ replay or a sensing node whose kernels are all in the build never imports numba.
 When the first dispatcher is made, every kernel gets its dispatcher at once, and the globals of
 the package's modules are rebound from :class:`Kernel` to the dispatchers, so numba compiles calls
 between kernels as it always did (:func:`materialize`). From then on the process runs on numba
-(same bits: ``tests/test_aot.py``). Set ``TPLAT_NO_AOT=1`` to run on numba alone (the tests of the
+(the same results, to rounding: ``tests/test_aot.py``). Set ``TPLAT_NO_AOT=1`` to run on numba alone (the tests of the
 jitted path, debugging).
 """
 

@@ -527,6 +527,18 @@ def _lu_solve_columns(lu: F64, piv: NDArray[np.int64], B: F64) -> None:
 
 
 @njit(cache=True, error_model="numpy", inline="always")
+def _transition_solve(model: int, lu: F64, piv: NDArray[np.int64], B: F64) -> None:
+    """B = (I - h A)^-1 B with the factors of the sdirk prediction, by the structure of ``model``'s A: second
+    order (EKF2, EKF3), EKF3's second order with zero random-walk rows, or any (the augmented EKF2)."""
+    if model < EKF2_AUGMENTED:
+        _second_order_lu_solve_matrix(lu, piv, B)
+    elif model == EKF3_AUGMENTED:
+        _augmented_lu_solve_matrix(lu, piv, B)
+    else:
+        _lu_solve_columns(lu, piv, B)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
 def _reduced_rk4_stages(x: F64, u: F64, w: F64, p: F64, h: float, k1: F64, k2: F64, k3: F64, k4: F64,
                         xs: F64) -> None:  # fmt: skip
     """RK4's stages 2-4 and its update of the reduced state x[:4] (4.26), given k1 = f(x); w: the external force.
@@ -815,21 +827,11 @@ def _predict_other(
         for j in range(n):
             X[i, j] = P[i, j]
         X[i, i] += h * Sf[i]
-    if second_order:
-        _second_order_lu_solve_matrix(lu, piv, X)
-    elif blocked:
-        _augmented_lu_solve_matrix(lu, piv, X)
-    else:
-        _lu_solve_columns(lu, piv, X)
+    _transition_solve(model, lu, piv, X)
     for i in range(n):
         for j in range(n):
             Y[i, j] = X[j, i]
-    if second_order:
-        _second_order_lu_solve_matrix(lu, piv, Y)
-    elif blocked:
-        _augmented_lu_solve_matrix(lu, piv, Y)
-    else:
-        _lu_solve_columns(lu, piv, Y)
+    _transition_solve(model, lu, piv, Y)
     for i in range(n):
         for j in range(i, n):
             P[i, j] = P[j, i] = 0.5 * (Y[i, j] + Y[j, i])
