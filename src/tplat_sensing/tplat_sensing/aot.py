@@ -210,11 +210,17 @@ def build(out_dir: Path = PACKAGE) -> Path:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = sys.argv[1:] if argv is None else argv
-    if args == ["--status"]:
+    import argparse
+
+    ap = argparse.ArgumentParser(prog="python -m tplat_sensing.aot", description=__doc__.splitlines()[0])
+    what = ap.add_mutually_exclusive_group()
+    what.add_argument("--status", action="store_true", help="print current, stale or missing; build nothing")
+    what.add_argument("--if-stale", action="store_true", help="build only if the build is not current")
+    args = ap.parse_args(argv)
+    if args.status:
         print(status())
         return 0
-    if args == ["--if-stale"] and status() == "current":
+    if args.if_stale and status() == "current":
         print("ahead-of-time kernels: current")
         return 0
     t0 = time.perf_counter()
