@@ -89,6 +89,12 @@ def test_bulk_decode_equals_the_per_message_decoder(case, pad):
             else:
                 got = fields[name][i]
             assert _same(got, value), (msgtype, name, got, value)
+    # without frame ids (the replay's read): the same fields and refusals, less header.frame_id
+    lean, lean_bad = bulk.decode_many(msgtype, np.frombuffer(bytes(buf), np.uint8), np.array(starts),
+                                      np.array([len(p) for p in payloads]), frame_ids=False)  # fmt: skip
+    assert np.array_equal(lean_bad, bad) and set(lean) == set(fields) - {"header.frame_id"}
+    for name, value in lean.items():
+        assert all(_same(value[i], fields[name][i]) for i in np.flatnonzero(~bad)), (msgtype, name)
 
 
 def test_unknown_type_is_a_cdr_error():

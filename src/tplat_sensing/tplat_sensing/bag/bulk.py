@@ -216,19 +216,29 @@ def _parse_kind(kind: str) -> tuple[str, str, int, int]:
 
 @njit(cache=True, nogil=True)
 def _gather(buf: U8, start: I64, width: int) -> U8:  # pragma: no cover - compiled
-    """The payloads at ``start`` (all ``width`` bytes long) as the rows of one matrix."""
-    out = np.empty((start.shape[0], width), np.uint8)
-    for i in range(start.shape[0]):
-        out[i, :] = buf[start[i] : start[i] + width]
-    return out
+    """The payloads at ``start`` (all ``width`` bytes long) as the rows of one matrix.
+
+    Unsigned indices: with signed ones numba checks each for a negative (wrap-around) index,
+    which keeps LLVM from vectorising the copy (3x slower). The offsets come from the walker,
+    inside ``buf``.
+    """
+    n = start.shape[0]
+    out = np.empty(n * width, np.uint8)
+    w = np.uint64(width)
+    for i in range(n):
+        at, to = np.uint64(start[i]), np.uint64(i) * w
+        for j in range(w):
+            out[to + j] = buf[at + j]
+    return out.reshape((n, width))
 
 
 class _Decoder:
     """Decodes payloads of one length: their bytes are the rows of ``rows_bytes`` (global indices ``index``)."""
 
     def __init__(self, fields: list, rows_bytes: U8, index: I64, bad: NDArray[np.bool_],
-                 pieces: dict[str, list[tuple[I64, np.ndarray]]]) -> None:  # fmt: skip
+                 pieces: dict[str, list[tuple[I64, np.ndarray]]], frame_ids: bool) -> None:  # fmt: skip
         self.fields, self.P, self.index, self.bad, self.pieces = fields, rows_bytes, index, bad, pieces
+        self.frame_ids = frame_ids
         self.size = rows_bytes.shape[1]
 
     def _view(self, loc: I64, pos: int, width: int, dt: str) -> np.ndarray:
@@ -257,20 +267,21 @@ class _Decoder:
                 lens = self._view(loc, pos + head - 4, 4, "<u4")[:, 0].astype(np.int64)
                 limit = {"header": 4096, "string": 64_000_000, "seq": 50_000_000}[form]
                 plaus = (lens <= limit) & ((lens > 0) | (form == "seq"))
-                self.bad[self.index[loc[~plaus]]] = True
-                loc, lens = loc[plaus], lens[plaus]
+                if not plaus.all():
+                    self.bad[self.index[loc[~plaus]]] = True
+                    loc, lens = loc[plaus], lens[plaus]
                 if form == "header" and len(loc):
                     sec = self._view(loc, pos, 4, "<i4")[:, 0].astype(np.int64)
                     nsec = self._view(loc, pos + 4, 4, "<u4")[:, 0].astype(np.int64)
                     self._put(f"{name}.stamp_ns", loc, sec * 1_000_000_000 + nsec)
-                for n_item in np.unique(lens) if len(lens) else ():
-                    grp = loc[lens == n_item]
+                for n_item, at in _groups(lens):
+                    grp = loc if at is None else loc[at]
                     width = int(n_item) * (4 if form == "seq" else 1)
                     if not self._fits(grp, pos + head + width):
                         continue
                     if form == "seq":
                         self._put(name, grp, self._view(grp, pos + head, width, dt).reshape(len(grp), int(n_item)))
-                    else:
+                    elif form == "string" or self.frame_ids:
                         self._put(f"{name}.frame_id" if form == "header" else name, grp,
                                   self._strings(grp, pos + head, width))  # fmt: skip
                     self.run(grp, pos + head + width, k + 1)
@@ -297,6 +308,15 @@ class _Decoder:
         return text[inv.reshape(-1)]
 
 
+def _groups(values: I64) -> list[tuple[int, I64 | None]]:
+    """(value, positions) per distinct value, ascending; positions None when all are equal (the usual case)."""
+    if not len(values):
+        return []
+    if values.min() == values.max():
+        return [(int(values[0]), None)]
+    return [(int(v), np.flatnonzero(values == v)) for v in np.unique(values)]
+
+
 def _assemble(n: int, pieces: dict[str, list[tuple[I64, np.ndarray]]]) -> dict[str, np.ndarray]:
     out: dict[str, np.ndarray] = {}
     for key, parts in pieces.items():
@@ -319,13 +339,15 @@ def _assemble(n: int, pieces: dict[str, list[tuple[I64, np.ndarray]]]) -> dict[s
     return out
 
 
-def decode_many(msgtype: str, buf: U8, start: I64, length: I64) -> tuple[dict[str, np.ndarray], NDArray[np.bool_]]:
+def decode_many(msgtype: str, buf: U8, start: I64, length: I64, *,
+                frame_ids: bool = True) -> tuple[dict[str, np.ndarray], NDArray[np.bool_]]:  # fmt: skip
     """Decode the payloads ``buf[start[i]:start[i] + length[i]]`` of one type at once.
 
     Returns ``(fields, bad)``: per field an array with one row per payload (``header`` as
     ``header.stamp_ns`` and ``header.frame_id``), and the mask of the payloads that
     :func:`tplat_sensing.bag.cdr.decode` refuses (their rows hold zeros). Raises
-    :class:`CdrError` for a type without a layout.
+    :class:`CdrError` for a type without a layout. ``frame_ids=False`` leaves out
+    ``header.frame_id`` (its length is still checked).
     """
     if msgtype not in TYPES:
         raise CdrError(f"no CDR layout for {msgtype}")
@@ -334,13 +356,13 @@ def decode_many(msgtype: str, buf: U8, start: I64, length: I64) -> tuple[dict[st
     n = len(start)
     bad = np.zeros(n, bool)
     pieces: dict[str, list[tuple[I64, np.ndarray]]] = {}
-    for size in np.unique(length) if n else ():
-        index = np.flatnonzero(length == size)
+    for size, at in _groups(length):
+        index = np.arange(n) if at is None else at
         if size < 4:
             bad[index] = True
             continue
         rows_bytes = _gather(buf, start[index], int(size))
         good = (rows_bytes[:, 0] == 0) & (rows_bytes[:, 1] == 1)  # bytes 00 01: little-endian CDR
         bad[index[~good]] = True
-        _Decoder(fields, rows_bytes, index, bad, pieces).run(np.flatnonzero(good), 4, 0)
+        _Decoder(fields, rows_bytes, index, bad, pieces, frame_ids).run(np.flatnonzero(good), 4, 0)
     return _assemble(n, pieces), bad

@@ -123,11 +123,17 @@ class _Parts:
         """One BagData; blocks in sequence order (stable: equal sequences keep their file order)."""
         cat = lambda parts, key, shape: np.concatenate([p[key] for p in parts]) if parts else np.zeros(shape)  # noqa: E731
         seq = cat(self.blocks, "sequence", (0,)).astype(np.int64)
-        order = np.argsort(seq, kind="stable")
+        in_order = bool(np.all(seq[1:] >= seq[:-1]))  # the usual case: no block to move
+        order = slice(None) if in_order else np.argsort(seq, kind="stable")
 
         def samples(key: str) -> F64:  # (n_blocks, 2, n_per) float32 -> (2, n_blocks * n_per) float64
-            blk = cat(self.blocks, key, (0,)).reshape(-1, 2, n_per)[order]
-            return blk.transpose(1, 0, 2).reshape(2, -1).astype(np.float64)
+            out = np.empty((2, len(seq), n_per))
+            at = 0
+            for p in self.blocks:  # one pass per piece: the strided float32 rows straight into float64
+                blk = p[key].reshape(-1, 2, n_per)
+                out[:, at : at + len(blk)] = blk.transpose(1, 0, 2)
+                at += len(blk)
+            return (out if in_order else out[:, order]).reshape(2, -1)
 
         orient = cat(self.cam_pose, "orientation", (0, 4))
         return BagData(
@@ -156,14 +162,21 @@ class _Decoding:
         self.undecodable: list[str] = []
         self.n_per = 0
         self.parts = _Parts()
+        self.flush_blocks = 5000  # amplifier blocks per decode (10 s at 20 samples per block)
 
     def _wanted(self, topic: str) -> bool:
         return _prefix(topic, self.ns) is not None and (self.truth or not topic.endswith(_TRUTH))
 
     def feed(self) -> Iterator[None]:
-        """Decode batch after batch into :attr:`parts`; yields after each (the caller may swap ``parts`` then)."""
+        """Decode the messages into :attr:`parts`; yields after each batch read (the caller may swap ``parts`` then).
+
+        Batches wait until ``flush_blocks`` amplifier blocks have come (about a window; a chunk
+        holds about 2 s), and the waiting batches of each topic are decoded as one: the decoder's
+        cost per call is paid once per window, not once per chunk and topic.
+        """
+        pending: list[tuple[bulk.MessageBatch, int]] = []
+        pending_blocks = 0
         for batch in self.reader.batches(select=self._wanted):
-            parts = self.parts
             topic = batch.topic
             this_pre = _prefix(topic, self.ns)
             if self.pre is None and topic.endswith(_BLOCKS):
@@ -172,33 +185,66 @@ class _Decoding:
             self.seen[topic] = first + len(batch)
             if self.pre is None or this_pre != self.pre:
                 continue
-            f, bad = bulk.decode_many(batch.msgtype, batch.buf, batch.start, batch.length)
-            _per_message(batch, np.flatnonzero(bad), first, None, self.undecodable)
-            if topic.endswith(_BLOCKS):
-                spc = f.get("samples_per_channel", np.zeros(len(batch), np.uint32)).astype(np.int64)
-                if not self.n_per and (~bad).any():
-                    self.n_per = int(spc[np.flatnonzero(~bad)[0]])
-                n = self.n_per
-                shape_ok = all(k in f and f[k].dtype.kind != "O" and f[k].ndim == 2 and f[k].shape[1] == (2 * n if k != "status" else 2)
-                               for k in ("voltage", "current", "status"))  # fmt: skip
-                use = ~bad & (spc == n) & shape_ok
-                _per_message(batch, np.flatnonzero(~use & ~bad), first, f"not {n} samples per channel in 2 channels",
-                             self.undecodable)  # fmt: skip
-                if use.any():
-                    parts.blocks.append(
-                        {k: f[k][use] for k in ("sequence", "header.stamp_ns", "voltage", "current", "status")}
-                    )
-                    parts.n_blocks += int(use.sum())
-            else:
-                kind = (
-                    parts.truth
-                    if topic.endswith(_TRUTH)
-                    else parts.cam_len
-                    if topic.endswith(_CAM_LENGTHS)
-                    else parts.cam_pose
-                )
-                kind.append({k: v[~bad] for k, v in f.items() if k != "header.frame_id"})
+            pending.append((batch, first))
+            pending_blocks += len(batch) if topic.endswith(_BLOCKS) else 0
+            if pending_blocks >= self.flush_blocks:
+                self._decode(pending)
+                pending, pending_blocks = [], 0
             yield
+        if pending:
+            self._decode(pending)
+            yield
+
+    def _decode(self, pending: list[tuple[bulk.MessageBatch, int]]) -> None:
+        """Decode waiting batches (file order), each topic's as one batch over their chunks end to end."""
+        at: dict[int, int] = {}  # chunk buffer -> its offset in the joined buffer
+        bufs: list[np.ndarray] = []
+        for batch, _ in pending:
+            if id(batch.buf) not in at:
+                at[id(batch.buf)] = sum(len(b) for b in bufs)
+                bufs.append(batch.buf)
+        joined = bufs[0] if len(bufs) == 1 else np.concatenate(bufs)
+        topics = dict.fromkeys(b.topic for b, _ in pending)  # in order of first appearance
+        for topic in topics:
+            mine = [b for b, _ in pending if b.topic == topic]
+            first = next(f for b, f in pending if b.topic == topic)
+            batch = bulk.MessageBatch(topic, mine[0].msgtype, joined,
+                                      np.concatenate([b.start + at[id(b.buf)] for b in mine]),
+                                      *(np.concatenate([getattr(b, key) for b in mine])
+                                        for key in ("length", "log_time_ns", "publish_time_ns")))  # fmt: skip
+            self._decode_batch(batch, first)
+
+    def _decode_batch(self, batch: bulk.MessageBatch, first: int) -> None:
+        """Decode one topic's batch (its first message is the topic's message ``first`` + 1) into :attr:`parts`."""
+        parts = self.parts
+        topic = batch.topic
+        f, bad = bulk.decode_many(batch.msgtype, batch.buf, batch.start, batch.length, frame_ids=False)
+        _per_message(batch, np.flatnonzero(bad), first, None, self.undecodable)
+        if topic.endswith(_BLOCKS):
+            spc = f.get("samples_per_channel", np.zeros(len(batch), np.uint32)).astype(np.int64)
+            if not self.n_per and (~bad).any():
+                self.n_per = int(spc[np.flatnonzero(~bad)[0]])
+            n = self.n_per
+            shape_ok = all(k in f and f[k].dtype.kind != "O" and f[k].ndim == 2 and f[k].shape[1] == (2 * n if k != "status" else 2)
+                           for k in ("voltage", "current", "status"))  # fmt: skip
+            use = ~bad & (spc == n) & shape_ok
+            _per_message(batch, np.flatnonzero(~use & ~bad), first, f"not {n} samples per channel in 2 channels",
+                         self.undecodable)  # fmt: skip
+            if use.any():
+                keep = slice(None) if use.all() else use  # (all used: views, no copy)
+                parts.blocks.append(
+                    {k: f[k][keep] for k in ("sequence", "header.stamp_ns", "voltage", "current", "status")}
+                )
+                parts.n_blocks += int(use.sum())
+        else:
+            kind = (
+                parts.truth
+                if topic.endswith(_TRUTH)
+                else parts.cam_len
+                if topic.endswith(_CAM_LENGTHS)
+                else parts.cam_pose
+            )
+            kind.append({k: v[~bad] for k, v in f.items()} if bad.any() else f)
 
     def problems(self) -> list[str]:
         """What is wrong with the bag, once it has been read to its end."""
@@ -259,6 +305,7 @@ def iter_bag(path: str | Path, ns: str | None = None, *, window_s: float = 10.0,
     dec = _Decoding(path, ns, truth)
     custom = dec.reader.peek_custom_data()
     min_blocks = max(1, int(window_s * 10_000 / 20))  # blocks of 20 samples until the first block says otherwise
+    dec.flush_blocks = min_blocks  # a decode per window
     t_read, any_blocks, done_blocks = 0.0, False, 0
     t0 = time.perf_counter()
     for _ in dec.feed():
@@ -266,6 +313,7 @@ def iter_bag(path: str | Path, ns: str | None = None, *, window_s: float = 10.0,
             progress("reading the bag", dec.reader.fraction_read)
         if dec.n_per:
             min_blocks = max(1, int(window_s * 10_000 / dec.n_per))
+        dec.flush_blocks = min_blocks
         if dec.parts.n_blocks >= min_blocks:
             t_read += time.perf_counter() - t0
             rest = dec.parts.take_unpaired_camera()
