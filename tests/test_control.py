@@ -227,7 +227,8 @@ def test_control_study_accepts_only_bistable_switchable_robots_and_summarises():
         r = {"plant_seed": ps, "calibrated": True}
         for s in SCENES:
             for c in CONTROLLERS:
-                r[f"{s}/{c}"] = {"tracking_rms": {"alpha_deg": rms if c == "sensorless" else 3 * rms},
+                track = {"sensorless": rms, "camera": 0.25, "openloop": 4 * rms}[c]
+                r[f"{s}/{c}"] = {"tracking_rms": {"alpha_deg": track},
                                  "switches": {"commanded": 3, "achieved": 3 if ps != 9 else 2, "uncommanded": 0},
                                  "peak_push_deviation_deg": rms if c == "sensorless" else 2 * rms,
                                  "recovered_after_flip_s": 0.8 if ps != 8 else None, "safe_stops": 0,
@@ -248,6 +249,22 @@ def test_control_study_accepts_only_bistable_switchable_robots_and_summarises():
     # the sine's well (positive): how much of it the controller reports reachable, the narrowest named
     assert sm["track_sine_well_reachable_deg"]["median"] == pytest.approx(3.0)
     assert sm["track_sine_well_reachable_deg"]["narrowest"] == pytest.approx(2.0)
+    # issue 11's targets, robot by robot: 8 tracks at 0.4 deg (1.6x its camera loop's 0.25) and is not back
+    # after the flip; 9 misses a switch; 5 meets every target
+    assert sm["track_steps_ratio_to_camera"]["worst"] == pytest.approx(1.6)
+    assert sm["track_steps_ratio_to_openloop"]["median"] == pytest.approx(0.25)
+    assert sm["failing"] == {"track_steps_rms_le_0.3_deg": [8], "track_steps_le_1.5x_camera": [8],
+                             "track_steps_le_third_of_openloop": [], "switches_all_achieved_none_uncommanded": [9],
+                             "track_sine_rms_le_0.3_deg": [8], "push_peak_le_half_of_openloop": [],
+                             "back_in_well_within_3_s": [8], "no_safe_stop": []}  # fmt: skip
+    assert sm["meet_every_target"] == [5] and sm["not_measured"] == {}
+    # a row of a study without the camera loop: that target is not measured, and the robot is not called good
+    old = row(5, 0.2)
+    for s in SCENES:
+        del old[f"{s}/camera"]
+    sm = summarise([old])
+    assert sm["not_measured"] == {"track_steps_le_1.5x_camera": [5]} and sm["meet_every_target"] == []
+    assert sm["track_steps_camera_rms_deg"]["median"] is None
 
 
 def test_run_with_a_controller_refuses_what_cannot_work_before_starting_anything():

@@ -7,8 +7,11 @@ on the drawn parameters). Each accepted robot:
 
 1. simulates the calibration scene ``sine`` (30 s) and runs ``calibrate all`` on it (EKF2 rk4 1 kHz
    only), as a user would; a refused calibration is reported, and the robot is not controlled;
-2. runs ``track_steps``, ``track_sine`` and ``hold_under_push`` in closed loop with the sensorless
-   and the open-loop controller on its own calibration.
+2. runs ``track_steps``, ``track_sine`` and ``hold_under_push`` in closed loop with the sensorless,
+   the camera and the open-loop controller on its own calibration.
+
+The summary gives each figure's median / p90 / worst and, under ``failing``, the robots that miss each of
+issue 11's targets (:data:`TARGETS`).
 
 Every task is deterministic given its seeds. Robots run in a process pool (``workers``).
 """
@@ -27,7 +30,19 @@ import numpy as np
 from tplat_sim.rig_config import DEFAULT_FIDELITY
 
 SCENES = ("track_steps", "track_sine", "hold_under_push")
-CONTROLLERS = ("sensorless", "openloop")
+CONTROLLERS = ("sensorless", "camera", "openloop")
+
+#: Issue 11's targets per robot, in the order of the issue (the summary's ``failing`` names the robots that miss each)
+TARGETS = (
+    "track_steps_rms_le_0.3_deg",
+    "track_steps_le_1.5x_camera",
+    "track_steps_le_third_of_openloop",
+    "switches_all_achieved_none_uncommanded",
+    "track_sine_rms_le_0.3_deg",
+    "push_peak_le_half_of_openloop",
+    "back_in_well_within_3_s",
+    "no_safe_stop",
+)
 
 
 def accepted(plant_seed: int, fidelity: Any = DEFAULT_FIDELITY) -> tuple[bool, str]:
@@ -124,17 +139,52 @@ def _q(values: list[float], q: float) -> float | None:
     return float(np.percentile(v, q)) if v else None
 
 
+def _alpha_rms(r: dict[str, Any], scene: str, controller: str) -> float | None:
+    """A robot's tracking RMS of alpha [deg] (None: that loop was not run, e.g. a row of an older study)."""
+    m = r.get(f"{scene}/{controller}")
+    return None if m is None else m["tracking_rms"]["alpha_deg"]
+
+
+def _ratio(a: float | None, b: float | None) -> float | None:
+    return None if a is None or b is None or not b > 0 else a / b
+
+
+def _misses(r: dict[str, Any]) -> dict[str, bool | None]:
+    """Which of :data:`TARGETS` one calibrated robot misses (None: not measured in this row)."""
+    steps, push = r["track_steps/sensorless"], r["hold_under_push/sensorless"]
+    sw = [r[f"{s}/sensorless"]["switches"] for s in SCENES]
+    cam = _ratio(steps["tracking_rms"]["alpha_deg"], _alpha_rms(r, "track_steps", "camera"))
+    ol = _ratio(steps["tracking_rms"]["alpha_deg"], _alpha_rms(r, "track_steps", "openloop"))
+    push_ratio = _ratio(push["peak_push_deviation_deg"], r["hold_under_push/openloop"]["peak_push_deviation_deg"])
+    back = push["recovered_after_flip_s"]
+    return {
+        "track_steps_rms_le_0.3_deg": not steps["tracking_rms"]["alpha_deg"] <= 0.3,
+        "track_steps_le_1.5x_camera": None if cam is None else not cam <= 1.5,
+        "track_steps_le_third_of_openloop": None if ol is None else not ol <= 1 / 3,
+        "switches_all_achieved_none_uncommanded": any(s["achieved"] < s["commanded"] or s["uncommanded"] for s in sw),
+        "track_sine_rms_le_0.3_deg": not r["track_sine/sensorless"]["tracking_rms"]["alpha_deg"] <= 0.3,
+        "push_peak_le_half_of_openloop": None if push_ratio is None else not push_ratio <= 0.5,
+        "back_in_well_within_3_s": back is None or not back <= 3.0,
+        "no_safe_stop": any(r[f"{s}/sensorless"]["safe_stops"] for s in SCENES),
+    }
+
+
 def summarise(rows: list[dict[str, Any]]) -> dict[str, Any]:
-    """Median / p90 / worst of each figure over the calibrated robots, and the issue's checks per robot."""
+    """Median / p90 / worst of each figure over the calibrated robots, and the robots that miss each target."""
     ok = [r for r in rows if r.get("calibrated")]
     out: dict[str, Any] = {"robots": len(rows), "calibrated": len(ok)}
+    steps = [_alpha_rms(r, "track_steps", "sensorless") for r in ok]
     figs = {
-        "track_steps_rms_deg": [r["track_steps/sensorless"]["tracking_rms"]["alpha_deg"] for r in ok],
-        "track_steps_openloop_rms_deg": [r["track_steps/openloop"]["tracking_rms"]["alpha_deg"] for r in ok],
-        "track_sine_rms_deg": [r["track_sine/sensorless"]["tracking_rms"]["alpha_deg"] for r in ok],
-        "track_sine_openloop_rms_deg": [r["track_sine/openloop"]["tracking_rms"]["alpha_deg"] for r in ok],
-        "push_ratio_to_openloop": [r["hold_under_push/sensorless"]["peak_push_deviation_deg"]
-                                   / r["hold_under_push/openloop"]["peak_push_deviation_deg"] for r in ok],
+        "track_steps_rms_deg": steps,
+        "track_steps_camera_rms_deg": [_alpha_rms(r, "track_steps", "camera") for r in ok],
+        "track_steps_openloop_rms_deg": [_alpha_rms(r, "track_steps", "openloop") for r in ok],
+        "track_steps_ratio_to_camera": [_ratio(a, _alpha_rms(r, "track_steps", "camera")) for a, r in zip(steps, ok, strict=True)],
+        "track_steps_ratio_to_openloop": [_ratio(a, _alpha_rms(r, "track_steps", "openloop")) for a, r in zip(steps, ok, strict=True)],
+        "track_sine_rms_deg": [_alpha_rms(r, "track_sine", "sensorless") for r in ok],
+        "track_sine_camera_rms_deg": [_alpha_rms(r, "track_sine", "camera") for r in ok],
+        "track_sine_openloop_rms_deg": [_alpha_rms(r, "track_sine", "openloop") for r in ok],
+        "push_ratio_to_openloop": [_ratio(r["hold_under_push/sensorless"]["peak_push_deviation_deg"],
+                                          r["hold_under_push/openloop"]["peak_push_deviation_deg"]) for r in ok],
         "recovered_after_flip_s": [r["hold_under_push/sensorless"]["recovered_after_flip_s"] for r in ok],
     }  # fmt: skip
     for name, vals in figs.items():
@@ -158,8 +208,13 @@ def summarise(rows: list[dict[str, Any]]) -> dict[str, Any]:
     out["switches_missed"] = sum(s["commanded"] - s["achieved"] for s in sw if s["commanded"] > s["achieved"])
     out["uncommanded_switches"] = sum(s["uncommanded"] for s in sw)
     out["safe_stops"] = sum(r[f"{s}/sensorless"]["safe_stops"] for r in ok for s in SCENES)
-    out["max_voltage_v"] = max((r[f"{s}/{c}"]["max_voltage_v"] for r in ok for s in SCENES for c in CONTROLLERS),
-                               default=None)  # fmt: skip
+    out["max_voltage_v"] = max((r[f"{s}/{c}"]["max_voltage_v"] for r in ok for s in SCENES for c in CONTROLLERS
+                                if f"{s}/{c}" in r), default=None)  # fmt: skip
+    misses = {r["plant_seed"]: _misses(r) for r in ok}
+    out["failing"] = {t: [ps for ps, m in misses.items() if m[t]] for t in TARGETS}
+    out["not_measured"] = {t: [ps for ps, m in misses.items() if m[t] is None] for t in TARGETS
+                           if any(m[t] is None for m in misses.values())}  # fmt: skip
+    out["meet_every_target"] = [ps for ps, m in misses.items() if all(v is False for v in m.values())]
     return out
 
 

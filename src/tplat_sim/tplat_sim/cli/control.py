@@ -63,7 +63,7 @@ def cmd_control_study(args: argparse.Namespace) -> int:
     sm = res["summary"]
     print(f"control study: {sm['calibrated']} of {sm['robots']} accepted robots calibrated, {res['wall_s']:.0f} s")
     for name, q in sm.items():
-        if isinstance(q, dict):
+        if isinstance(q, dict) and name not in ("failing", "not_measured"):
             f = lambda x: "-" if x is None else f"{x:.3f}"  # noqa: E731
             print(f"  {name:32s} " + "  ".join(f"{k} {f(v)}" for k, v in q.items()))
     print(f"  switches missed {sm['switches_missed']}, uncommanded {sm['uncommanded_switches']}, "
@@ -71,6 +71,13 @@ def cmd_control_study(args: argparse.Namespace) -> int:
     print(
         f"  not back in the commanded well after the flip by the scene's end: robots {sm['not_back_after_flip'] or 'none'}"
     )
+    print(
+        f"  issue 11's targets: {len(sm['meet_every_target'])} of {sm['calibrated']} robots meet every one; missed by:"
+    )
+    for target, seeds in sm["failing"].items():
+        unmeasured = sm["not_measured"].get(target)
+        print(f"    {target:40s} {', '.join(map(str, seeds)) or 'none'}"
+              + (f" (not measured: {', '.join(map(str, unmeasured))})" if unmeasured else ""))  # fmt: skip
     return 0
 
 
