@@ -123,3 +123,20 @@ def test_a_closed_pipe_ends_the_command_quietly():
     proc.stdout.close()  # nobody reads: the first print hits a closed pipe
     err = proc.stderr.read()
     assert proc.wait(timeout=120) == 141 and "Traceback" not in err, err
+
+
+def test_tplat_sensings_own_verbs_run_without_loading_other_packages_verbs():
+    """``tplat replay`` and the other verbs no package extends skip the entry-point scan; ``bag`` and ``--help`` do not."""
+    from tplat_sensing.cli import SELF_CONTAINED_VERBS, build_parser
+
+    own = build_parser(load_plugins=False)._subparsers._group_actions[0].choices  # tplat_sensing's verbs alone
+    assert SELF_CONTAINED_VERBS == set(own) - {"bag"}  # bag is the one group other packages add to (bag plot)
+    probe = ("import sys, io, contextlib; from tplat_sensing.cli import main\n"
+             "with contextlib.redirect_stdout(io.StringIO()) as out: rc = main(sys.argv[1:])\n"
+             "print(rc, 'tplat_sim.cli' in sys.modules, 'plot' in out.getvalue())")  # fmt: skip
+    run = lambda *a: subprocess.run([sys.executable, "-c", probe, *a], capture_output=True, text=True,  # noqa: E731
+                                    check=True, cwd=Path(__file__).parents[1]).stdout.split()  # fmt: skip
+    assert run("replay", "bags/stairs", "--json") == ["0", "False", "False"]
+    out = subprocess.run([sys.executable, "-m", "tplat_sensing.cli", "bag", "--help"], capture_output=True, text=True,
+                         cwd=Path(__file__).parents[1])  # fmt: skip
+    assert out.returncode == 0 and "plot" in out.stdout  # tplat_sim's bag plot: the plugins were loaded

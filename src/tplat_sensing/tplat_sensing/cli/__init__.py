@@ -26,6 +26,11 @@ __all__ = ["COMMAND_GROUP", "build_parser", "main"]
 
 COMMAND_GROUP = "tplat.commands"
 
+#: tplat_sensing's verbs that no other package's verb group extends (only ``bag`` is shared, through
+#: ``groups``): their command lines are parsed without the entry-point scan and the plugins' imports
+#: (60-100 ms of every such command; a test holds the set to the parser's)
+SELF_CONTAINED_VERBS = frozenset({"replay", "calibrate", "tune", "lifecycle"})
+
 Register = Callable[[Any, dict[str, Any]], None]
 
 
@@ -44,9 +49,9 @@ def _plugins(extra: Sequence[Register]) -> tuple[list[Register], list[str]]:
     return found, broken
 
 
-def build_parser(extra: Sequence[Register] = ()) -> argparse.ArgumentParser:
-    """tplat_sensing's verbs, then every group of ``extra`` and of the ``tplat.commands`` entry points."""
-    plugins, broken = _plugins(extra)
+def build_parser(extra: Sequence[Register] = (), *, load_plugins: bool = True) -> argparse.ArgumentParser:
+    """tplat_sensing's verbs, then every group of ``extra`` and (``load_plugins``) of the ``tplat.commands`` entry points."""
+    plugins, broken = _plugins(extra) if load_plugins else (list(extra), [])
     epilog = None
     if not plugins:
         epilog = "only tplat_sensing's verbs are installed (tplat_sim adds sim, run, analyze, ...)"
@@ -64,7 +69,9 @@ def build_parser(extra: Sequence[Register] = ()) -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None, extra: Sequence[Register] = ()) -> int:
     """The ``tplat`` console script: parse, run the verb, report a known error in one line with its exit status."""
-    args = build_parser(extra).parse_args(argv)
+    argv = sys.argv[1:] if argv is None else list(argv)
+    own = bool(argv) and argv[0] in SELF_CONTAINED_VERBS  # (``tplat replay ...``: no other package's verbs needed)
+    args = build_parser(extra, load_plugins=not own).parse_args(argv)
     try:
         return int(args.func(args))
     except KeyboardInterrupt:
