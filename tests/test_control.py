@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from tplat_sensing.calibration import Calibration, reference_path
-from tplat_sensing.control import SWITCH_MAX_S, V_MAX, Estimate, WellController, dv_to_voltages
+from tplat_sensing.control import NIS_TAU_S, SWITCH_MAX_S, V_MAX, Estimate, WellController, dv_to_voltages
 from tplat_sensing.params import load_params
 
 TPLAT = [sys.executable, "-m", "tplat_sim.cli"]
@@ -49,7 +49,7 @@ def test_safe_stop_on_a_stale_nan_or_reset_pose_and_never_a_bad_command():
     }
     for name, fault in faults.items():
         ctrl = _controller()
-        for k in range(400):  # 0.05 s waiting (NIS_TAU_S), then regulation in the positive well
+        for k in range(400):  # 0.2 s waiting (NIS_TAU_S), then regulation in the positive well
             v = ctrl.update(k * 1e-3, Estimate(t=k * 1e-3, alpha=ref, alpha_dot=0.0), ref)
         assert ctrl.state.mode == "regulate" and max(v) > 0, name
         volts = [ctrl.update(0.4 + k * 1e-3, fault(0.4 + k * 1e-3), ref) for k in range(1, 151)]
@@ -71,9 +71,36 @@ def test_the_loop_starts_once_the_estimate_is_trusted_and_a_converging_start_is_
     ev = ctrl.state.events
     assert not any(e["event"] == "safe_stop" for e in ev)
     start = next(e["t"] for e in ev if e["event"] == "start")
-    assert 0.1 < start < 0.2  # the mean NIS (50 ms time constant) falls below NIS_MAX about 0.07 s after 0.05 s
+    assert NIS_TAU_S <= start < NIS_TAU_S + 0.01  # by NIS_TAU_S the clipped mean NIS is below NIS_MAX again
     assert all(v == (0.0, 0.0) for v in volts[: int(start * 1e3)]) and max(volts[-1]) > 0
     assert ctrl.state.mode == "regulate"
+
+
+def test_a_flips_burst_of_rejections_or_inflated_variance_is_no_safe_stop_but_a_lasting_one_is():
+    """The NIS and the alpha variance of a flip (the gate rejects for tens of ms, the filter re-acquires with P
+    inflated for a few updates) do not stop the loop (robots 7 and 18 of the control study, design notes sec. 13);
+    an estimator whose updates stay rejected, or whose variance stays high (lost, robot 12), does."""
+    big = math.radians(2.5) ** 2
+    cases = {  # (NIS, alpha variance) after t = 0.5 s -> the reason it stops for, or None
+        "flip NIS": (lambda t: 600.0 if t < 0.03 else (40.0 if t < 0.1 else 2.0), lambda t: 0.0, None),
+        "flip variance": (lambda t: 2.0, lambda t: big if t < 0.005 else 0.0, None),
+        "rejected": (lambda t: 300.0, lambda t: 0.0, "mean NIS"),
+        "lost": (lambda t: 0.4, lambda t: big, "alpha variance"),
+        "nan variance": (lambda t: 2.0, lambda t: math.nan, "not finite"),
+    }
+    for name, (nis_of, var_of, reason) in cases.items():
+        ctrl = _controller()
+        ref = 0.5 * sum(ctrl.map.wells[1].reachable_alpha())
+        for k in range(500):  # started, regulating
+            ctrl.update(k * 1e-3, Estimate(t=k * 1e-3, alpha=ref, alpha_dot=0.0, nis=1.0), ref)
+        for k in range(1, 401):
+            t = 0.5 + k * 1e-3
+            ctrl.update(t, Estimate(t=t, alpha=ref, alpha_dot=0.0, nis=nis_of(t - 0.5),
+                                    alpha_var=var_of(t - 0.5)), ref)  # fmt: skip
+        ev = [e for e in ctrl.state.events if e["event"] == "safe_stop"]
+        assert bool(ev) == (reason is not None), name
+        if ev:
+            assert ev[0]["t"] - 0.5 <= 0.1 and reason in ev[0]["reason"], (name, ev[0])
 
 
 def _switch_events(alpha_of_t, duration: float) -> tuple[WellController, list[dict]]:

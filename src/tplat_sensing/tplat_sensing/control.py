@@ -49,8 +49,8 @@ alpha and alpha_dot with the estimator's health and returns the DEA voltages.
   that is monostable on a bistable robot, after a push that flipped it), the controller reports
   ``unmapped_well`` and tries the way back as a switch, with the Delta v that empties that well;
   if that is aborted it holds 0 V there (it has no map of that well to regulate on).
-* **Safe stop**: the pose older than ``STALE_S`` (20 ms), an estimator reset, the NIS (averaged
-  over ``NIS_TAU_S``) above ``NIS_MAX``, or the alpha variance above ``ALPHA_VAR_MAX``: both DEAs ramp to 0 V
+* **Safe stop**: the pose older than ``STALE_S`` (20 ms), an estimator reset, the NIS (each clipped at
+  ``NIS_CLIP``, averaged over ``NIS_TAU_S``) above ``NIS_MAX``, or the alpha variance above ``ALPHA_VAR_MAX`` for ``ALPHA_VAR_HOLD_S``: both DEAs ramp to 0 V
   (``STOP_RAMP_V_PER_S``) and the reason is reported; control resumes when the estimate is
   trusted again for ``RESUME_S``. It starts at the first trusted estimate once its mean NIS has
   seen ``NIS_TAU_S`` of estimates (0 V and mode ``waiting`` until then; an estimator converging from
@@ -93,8 +93,19 @@ CAPTURE_MAX_S = 1.5  # a capture that has stayed in the new well this long is ac
 CONTROL_RATE_HZ = 200.0  # controller ticks per second: at each, it acts on the newest estimate (node and simulation)
 STALE_S = 0.020
 NIS_MAX = 60.0  # on the NIS averaged over NIS_TAU_S (one update's NIS, chi^2 with 2 dof, is too noisy to stop on)
-NIS_TAU_S = 0.05
+#: The mean's time constant and each update's clip. A push that flips the platform makes the gate reject
+#: updates for some 20-50 ms until the filter re-acquires: with 50 ms and no clip that burst stopped the loop
+#: on robots 7 and 18 of the control study (mean NIS 78 and 138), in the middle of the flip it was about to
+#: answer. With 0.2 s and each NIS at most 200 (4x the EKF's gate, as its own divergence test clips at 10x)
+#: their peaks are 34 and 34. An estimator whose every update is rejected still stops the loop within 70 ms,
+#: one whose NIS stays at 100 within 0.2 s.
+NIS_TAU_S = 0.2
+NIS_CLIP = 200.0
 ALPHA_VAR_MAX = math.radians(2.0) ** 2
+#: ... for this long: the filter's re-acquisition after a burst of rejections inflates P on purpose for a few
+#: updates (robot 18 of the control study: 2.2 deg for 5 ms in a flip), a filter that has lost the pose keeps
+#: it high (robot 12: 4.7 deg for the 6.3 s to the scene's end)
+ALPHA_VAR_HOLD_S = 0.05
 STOP_RAMP_V_PER_S = 30_000.0  # 3 kV to 0 in 0.1 s
 RESUME_S = 0.2
 DV_RATE_MAX = 20_000.0  # [V/s] slew limit of each DEA (controller and, in the control scenes, the amplifier)
@@ -300,6 +311,7 @@ class WellController:
         self.last_t: float | None = None
         self.switch_impossible = not self.map.bistable
         self.nis_mean = 0.0
+        self.var_high_since: float | None = None  # since when the alpha variance has been above ALPHA_VAR_MAX
         self.started = False  # no safe stop before the first trusted estimate after NIS_TAU_S: the loop has not started
         self.first_estimate_t: float | None = None
 
@@ -324,8 +336,15 @@ class WellController:
             return "estimator reset"
         if not self.nis_mean <= NIS_MAX:
             return f"mean NIS {self.nis_mean:.0f} above {NIS_MAX:g}"
-        if not est.alpha_var <= ALPHA_VAR_MAX:
-            return f"alpha variance {math.degrees(math.sqrt(max(est.alpha_var, 0.0))):.1f} deg above 2 deg"
+        if not math.isfinite(est.alpha_var):
+            return "alpha variance not finite"
+        if est.alpha_var > ALPHA_VAR_MAX:
+            self.var_high_since = t if self.var_high_since is None else self.var_high_since
+            if t - self.var_high_since >= ALPHA_VAR_HOLD_S:
+                return (f"alpha variance {math.degrees(math.sqrt(est.alpha_var)):.1f} deg above "
+                        f"{math.degrees(math.sqrt(ALPHA_VAR_MAX)):g} deg for {1e3 * (t - self.var_high_since):.0f} ms")  # fmt: skip
+        else:
+            self.var_high_since = None
         return ""
 
     def update(self, t: float, est: Estimate | None, alpha_ref: float) -> tuple[float, float]:
@@ -347,7 +366,7 @@ class WellController:
         self.last_t = t
         if est is not None and math.isfinite(est.nis):
             w = min(1.0, h / NIS_TAU_S) if h > 0 else 1.0
-            self.nis_mean += w * (est.nis - self.nis_mean)
+            self.nis_mean += w * (min(est.nis, NIS_CLIP) - self.nis_mean)
         why = self._trusted(est, t)
         if not self.started:
             # the loop starts at the first trusted estimate once its mean NIS has seen NIS_TAU_S of estimates
