@@ -501,7 +501,7 @@ def test_an_ekf2_rk4_step_beyond_rk4s_stability_is_split_into_sub_steps(genb):
     """Where the reduced model's fast damping mode puts lambda h beyond RK4's stability (|lambda h| > 2.785 on the
     real axis; drawn realistic robots pushed past alpha = 19.5 deg at 1 kHz), one RK4 step amplifies that mode and
     the filter's alpha_dot runs away (their resets on manual_pushing, design notes sec. 14). The step is then k
-    equal sub-steps: bit for bit k kernel steps of h / k, the readable reference's split to rounding, and bounded
+    equal sub-steps: k kernel steps of h / k to rounding, the readable reference's split to rounding, and bounded
     where the unsplit step runs away. Elsewhere it is the single step it always was."""
     from tplat_sensing.estimators.ekf_reference import ReferenceEkf
 
@@ -524,8 +524,11 @@ def test_an_ekf2_rk4_step_beyond_rk4s_stability_is_split_into_sub_steps(genb):
     xk, Pk = x0.copy(), P0.copy()
     for _ in range(k):
         assert ekf.predict(0, 1, xk, Pk, u0, p, Sf, h / k, 1e-6, ws) == 1
-    np.testing.assert_array_equal(x, xk)
-    np.testing.assert_array_equal(P, Pk)
+    # k steps of h / k to rounding: bit for bit alone, but 1 ulp apart (4e-16 relative) in one run of the
+    # parallel suite at stop 38, cause not isolated (the fast-math model kernels' code depends on where
+    # they are compiled in; docs/design-notes.md sec. 15, "Stop 37")
+    np.testing.assert_allclose(x, xk, rtol=1e-14, atol=0)
+    np.testing.assert_allclose(P, Pk, rtol=1e-14, atol=1e-300)
     ref = ReferenceEkf(stiff, "ekf2", Sf, np.array([1e-8, 1e-8]))
     x_ref, P_ref = ref.predict(x0.copy(), P0.copy(), u0, h, "rk4")
     np.testing.assert_allclose(x, x_ref, rtol=1e-12, atol=1e-15)
