@@ -91,6 +91,19 @@ def test_bag_windows_hold_the_whole_bag():
     assert BagReader(BAGS / "steps").peek_custom_data() == whole.custom
 
 
+def test_a_decode_per_chunk_reads_what_a_decode_per_window_reads(monkeypatch):
+    """The chunks held for one decode are bounded in bytes too (a bag with few amplifier blocks): decoding
+    after every chunk gives the same bag as decoding once per window (bag.data.FLUSH_BYTES)."""
+    from tplat_sensing.bag import data
+
+    per_window = load_bag(BAGS / "steps")
+    monkeypatch.setattr(data, "FLUSH_BYTES", 1)
+    per_chunk = load_bag(BAGS / "steps")
+    for name in ("sequence", "block_stamp", "status", "voltage", "current", "camera_stamp", "camera_q", "truth_stamp"):
+        assert np.array_equal(getattr(per_chunk, name), getattr(per_window, name)), name
+    assert all(np.array_equal(per_chunk.truth[k], per_window.truth[k]) for k in per_window.truth)
+
+
 @pytest.mark.parametrize("estimator", ["ekf2", "ekf3", "model"])
 def test_streaming_replay_equals_the_whole_bag_replay(estimator):
     """Windows of 1.7 s against the bag in memory (one window): every figure to 1e-12."""

@@ -67,6 +67,7 @@ _BLOCKS, _TRUTH, _CAM_LENGTHS, _CAM_POSE = (
     "camera/pose",
 )
 _TRUTH_FIELDS = ("q", "q_dot", "dea_length", "capacitance", "actuation_voltage")
+FLUSH_BYTES = 64 << 20  # decompressed chunk bytes held for one decode at most
 
 
 def _prefix(topic: str, ns: str | None) -> str | None:
@@ -175,7 +176,7 @@ class _Decoding:
         cost per call is paid once per window, not once per chunk and topic.
         """
         pending: list[tuple[bulk.MessageBatch, int]] = []
-        pending_blocks = 0
+        pending_blocks, pending_bytes, last_buf = 0, 0, None
         for batch in self.reader.batches(select=self._wanted):
             topic = batch.topic
             this_pre = _prefix(topic, self.ns)
@@ -187,9 +188,12 @@ class _Decoding:
                 continue
             pending.append((batch, first))
             pending_blocks += len(batch) if topic.endswith(_BLOCKS) else 0
-            if pending_blocks >= self.flush_blocks:
+            if batch.buf is not last_buf:  # (a chunk's topics share its buffer)
+                pending_bytes, last_buf = pending_bytes + len(batch.buf), batch.buf
+            # a window's blocks, or at most FLUSH_BYTES of chunks (a bag with few blocks stays in bounded memory)
+            if pending_blocks >= self.flush_blocks or pending_bytes >= FLUSH_BYTES:
                 self._decode(pending)
-                pending, pending_blocks = [], 0
+                pending, pending_blocks, pending_bytes = [], 0, 0
             yield
         if pending:
             self._decode(pending)
