@@ -50,9 +50,9 @@ alpha and alpha_dot with the estimator's health and returns the DEA voltages.
   ``unmapped_well`` and tries the way back as a switch, with the Delta v that empties that well;
   if that is aborted it holds 0 V there (it has no map of that well to regulate on).
 * **Safe stop**: the pose older than ``STALE_S`` (20 ms), an estimator reset, the NIS (each clipped at
-  ``NIS_CLIP``, averaged over ``NIS_TAU_S``) above ``NIS_MAX``, or the alpha variance above ``ALPHA_VAR_MAX`` for ``ALPHA_VAR_HOLD_S``: both DEAs ramp to 0 V
-  (``STOP_RAMP_V_PER_S``) and the reason is reported; control resumes when the estimate is
-  trusted again for ``RESUME_S``. It starts at the first trusted estimate once its mean NIS has
+  ``NIS_CLIP``, averaged over ``NIS_TAU_S``) above ``NIS_MAX``, or the alpha variance above ``ALPHA_VAR_MAX``
+  for ``ALPHA_VAR_HOLD_S``: both DEAs ramp to 0 V (``STOP_RAMP_V_PER_S``) and the reason is reported;
+  control resumes when the estimate is trusted again for ``RESUME_S``. It starts at the first trusted estimate once its mean NIS has
   seen ``NIS_TAU_S`` of estimates (0 V and mode ``waiting`` until then; an estimator converging from
   its start state does not count as a safe stop).
 """
