@@ -30,6 +30,7 @@ MODULE = "_aot_kernels"
 EXPORTS: dict[str, str] = {
     "tplat_sensing.bag.bulk._walk": "Tuple((u1[::1], i8[::1], i8[::1], i8))(u1[::1])",
     "tplat_sensing.bag.bulk._gather": "u1[:, ::1](u1[::1], i8[::1], i8)",
+    "tplat_sensing.bag.bulk._messages": "Tuple((i8[::1], i8[::1], i8[::1], i8[::1], i8[::1]))(u1[::1], u1[::1], i8[::1], i8[::1])",
     "tplat_sensing.estimators.capacitance_rls._feed_jit": "i8(f8[::1], f8[::1], f8[::1], f8, f8[::1], f8[:, ::1])",
     "tplat_sensing.estimators.ekf.run": (
         "i8(i8, i8, f8[::1], f8[:, ::1], f8[:, ::1], f8[:, ::1], b1[::1], f8[::1], f8[::1], f8[::1], f8, f8, f8, f8,"
@@ -55,7 +56,11 @@ EXPORTS.update({f"tplat_sensing.models._generated.{name}": sig for name, sig in 
 
 #: arguments the kernel only reads, which may be read-only arrays (a bag's bytes); the build's unboxing
 #: checks neither dtype nor writability, so :func:`argument_check` does, before every call
-READ_ONLY: dict[str, tuple[int, ...]] = {"tplat_sensing.bag.bulk._walk": (0,), "tplat_sensing.bag.bulk._gather": (0,)}
+READ_ONLY: dict[str, tuple[int, ...]] = {
+    "tplat_sensing.bag.bulk._walk": (0,),
+    "tplat_sensing.bag.bulk._gather": (0,),
+    "tplat_sensing.bag.bulk._messages": (0,),
+}
 
 _DTYPES = {"f8": "float64", "i8": "int64", "u1": "uint8", "u4": "uint32", "b1": "bool"}
 

@@ -60,17 +60,42 @@ def _walk(buf: U8) -> tuple[NDArray[np.uint8], I64, I64, np.int64]:  # pragma: n
     return ops[:k], starts[:k], lens[:k], pos
 
 
+@njit(cache=True, nogil=True)
+def _messages(
+    buf: U8, ops: NDArray[np.uint8], starts: I64, lens: I64
+) -> tuple[I64, I64, I64, I64, I64]:  # pragma: no cover - compiled
+    """Channel id, record start, record length, log time and publish time of each message record of a chunk.
+
+    One pass over the records (opcode 0x05 with the 22-byte message header), little-endian fields read
+    byte by byte with unsigned offsets (see :func:`_gather`); the times as int64, as ``_le`` casts them.
+    """
+    n = 0
+    for k in range(ops.shape[0]):
+        if ops[k] == _OP_MESSAGE and lens[k] >= _MSG_HEADER:
+            n += 1
+    chan, start, length = np.empty(n, np.int64), np.empty(n, np.int64), np.empty(n, np.int64)
+    log_time, publish_time = np.empty(n, np.int64), np.empty(n, np.int64)
+    j = 0
+    for k in range(ops.shape[0]):
+        if ops[k] == _OP_MESSAGE and lens[k] >= _MSG_HEADER:
+            at = np.uint64(starts[k])
+            chan[j] = np.int64(buf[at]) | (np.int64(buf[at + np.uint64(1)]) << 8)
+            lt = np.int64(0)
+            pt = np.int64(0)
+            for b in range(8):
+                lt |= np.int64(buf[at + np.uint64(6 + b)]) << (8 * b)
+                pt |= np.int64(buf[at + np.uint64(14 + b)]) << (8 * b)
+            start[j], length[j], log_time[j], publish_time[j] = starts[k], lens[k], lt, pt
+            j += 1
+    return chan, start, length, log_time, publish_time
+
+
 def chunk_records(buf: U8) -> tuple[NDArray[np.uint8], I64, I64]:
     """The records of a decompressed chunk: opcode, body start, body length. Raises on a cut-off record."""
     ops, starts, lens, end = _walk(buf)
     if end != len(buf):
         raise CdrError(f"chunk records end at byte {int(end)} of {len(buf)}: a record is cut off")
     return ops, starts, lens
-
-
-def _le(buf: U8, at: I64, width: int) -> I64:
-    """Little-endian unsigned integers of ``width`` bytes at each offset (vectorised)."""
-    return _gather(buf, at, width).view({2: "<u2", 4: "<u4", 8: "<u8"}[width])[:, 0].astype(np.int64)
 
 
 @dataclass
@@ -98,11 +123,9 @@ def split_messages(buf: U8, ops: NDArray[np.uint8], starts: I64, lens: I64, chan
 
     ``counts`` gains the number of messages of every topic in the chunk, wanted or not.
     """
-    sel = (ops == _OP_MESSAGE) & (lens >= _MSG_HEADER)
-    m_start, m_len = starts[sel], lens[sel]
-    if not len(m_start):
+    chan, m_start, m_len, log_time, publish_time = _messages(buf, ops, starts, lens)
+    if not len(chan):
         return {}
-    chan = _le(buf, m_start, 2)
     out: dict[str, MessageBatch] = {}
     ids, n_of = np.unique(chan, return_counts=True)
     for cid, n in zip(ids, n_of, strict=True):
@@ -112,10 +135,9 @@ def split_messages(buf: U8, ops: NDArray[np.uint8], starts: I64, lens: I64, chan
         counts[topic] = counts.get(topic, 0) + int(n)
         if wanted is not None and not wanted(topic):
             continue
-        rows = np.flatnonzero(chan == cid)
-        s = m_start[rows]
-        out[topic] = MessageBatch(topic, msgtype, buf, s + _MSG_HEADER, m_len[rows] - _MSG_HEADER,
-                                  _le(buf, s + 6, 8), _le(buf, s + 14, 8))  # fmt: skip
+        rows = slice(None) if len(ids) == 1 else np.flatnonzero(chan == cid)
+        out[topic] = MessageBatch(topic, msgtype, buf, m_start[rows] + _MSG_HEADER, m_len[rows] - _MSG_HEADER,
+                                  log_time[rows], publish_time[rows])  # fmt: skip
     return out
 
 
