@@ -67,7 +67,8 @@ def _messages(
     """Channel id, record start, record length, log time and publish time of each message record of a chunk.
 
     One pass over the records (opcode 0x05 with the 22-byte message header), little-endian fields read
-    byte by byte with unsigned offsets (see :func:`_gather`); the times as int64, as ``_le`` casts them.
+    byte by byte with unsigned offsets (see :func:`_gather`); the times as int64 (a uint64 above 2^63 wraps,
+    as numpy's cast of it does).
     """
     n = 0
     for k in range(ops.shape[0]):
