@@ -149,21 +149,47 @@ def _ratio(a: float | None, b: float | None) -> float | None:
     return None if a is None or b is None or not b > 0 else a / b
 
 
-def _misses(r: dict[str, Any]) -> dict[str, bool | None]:
-    """Which of :data:`TARGETS` one calibrated robot misses (None: not measured in this row)."""
-    steps, push = r["track_steps/sensorless"], r["hold_under_push/sensorless"]
-    sw = [r[f"{s}/sensorless"]["switches"] for s in SCENES]
-    cam = _ratio(steps["tracking_rms"]["alpha_deg"], _alpha_rms(r, "track_steps", "camera"))
-    ol = _ratio(steps["tracking_rms"]["alpha_deg"], _alpha_rms(r, "track_steps", "openloop"))
-    push_ratio = _ratio(push["peak_push_deviation_deg"], r["hold_under_push/openloop"]["peak_push_deviation_deg"])
-    back = push["recovered_after_flip_s"]
+#: the per-robot figures of :func:`_figures`, whose median / p90 / worst the summary gives
+FIGURES = (
+    "track_steps_rms_deg", "track_steps_camera_rms_deg", "track_steps_openloop_rms_deg", "track_steps_ratio_to_camera",
+    "track_steps_ratio_to_openloop", "track_sine_rms_deg", "track_sine_camera_rms_deg", "track_sine_openloop_rms_deg",
+    "push_ratio_to_openloop", "recovered_after_flip_s",
+)  # fmt: skip
+
+
+def _figures(r: dict[str, Any]) -> dict[str, float | None]:
+    """One calibrated robot's :data:`FIGURES`, which the summary takes percentiles of and the targets check."""
+    steps = _alpha_rms(r, "track_steps", "sensorless")
+    push = r["hold_under_push/sensorless"]
     return {
-        "track_steps_rms_le_0.3_deg": not steps["tracking_rms"]["alpha_deg"] <= 0.3,
+        "track_steps_rms_deg": steps,
+        "track_steps_camera_rms_deg": _alpha_rms(r, "track_steps", "camera"),
+        "track_steps_openloop_rms_deg": _alpha_rms(r, "track_steps", "openloop"),
+        "track_steps_ratio_to_camera": _ratio(steps, _alpha_rms(r, "track_steps", "camera")),
+        "track_steps_ratio_to_openloop": _ratio(steps, _alpha_rms(r, "track_steps", "openloop")),
+        "track_sine_rms_deg": _alpha_rms(r, "track_sine", "sensorless"),
+        "track_sine_camera_rms_deg": _alpha_rms(r, "track_sine", "camera"),
+        "track_sine_openloop_rms_deg": _alpha_rms(r, "track_sine", "openloop"),
+        "push_ratio_to_openloop": _ratio(
+            push["peak_push_deviation_deg"], r["hold_under_push/openloop"]["peak_push_deviation_deg"]
+        ),  # fmt: skip
+        "recovered_after_flip_s": push["recovered_after_flip_s"],
+    }
+
+
+def _misses(r: dict[str, Any], f: dict[str, float | None]) -> dict[str, bool | None]:
+    """Which of :data:`TARGETS` one calibrated robot (its row ``r``, its :func:`_figures` ``f``) misses (None: not
+    measured in this row)."""
+    cam, ol, push, back = (f[k] for k in ("track_steps_ratio_to_camera", "track_steps_ratio_to_openloop",
+                                          "push_ratio_to_openloop", "recovered_after_flip_s"))  # fmt: skip
+    sw = [r[f"{s}/sensorless"]["switches"] for s in SCENES]
+    return {
+        "track_steps_rms_le_0.3_deg": not f["track_steps_rms_deg"] <= 0.3,
         "track_steps_le_1.5x_camera": None if cam is None else not cam <= 1.5,
         "track_steps_le_third_of_openloop": None if ol is None else not ol <= 1 / 3,
         "switches_all_achieved_none_uncommanded": any(s["achieved"] < s["commanded"] or s["uncommanded"] for s in sw),
-        "track_sine_rms_le_0.3_deg": not r["track_sine/sensorless"]["tracking_rms"]["alpha_deg"] <= 0.3,
-        "push_peak_le_half_of_openloop": None if push_ratio is None else not push_ratio <= 0.5,
+        "track_sine_rms_le_0.3_deg": not f["track_sine_rms_deg"] <= 0.3,
+        "push_peak_le_half_of_openloop": None if push is None else not push <= 0.5,
         "back_in_well_within_3_s": back is None or not back <= 3.0,
         "no_safe_stop": any(r[f"{s}/sensorless"]["safe_stops"] for s in SCENES),
     }
@@ -173,20 +199,8 @@ def summarise(rows: list[dict[str, Any]]) -> dict[str, Any]:
     """Median / p90 / worst of each figure over the calibrated robots, and the robots that miss each target."""
     ok = [r for r in rows if r.get("calibrated")]
     out: dict[str, Any] = {"robots": len(rows), "calibrated": len(ok)}
-    steps = [_alpha_rms(r, "track_steps", "sensorless") for r in ok]
-    figs = {
-        "track_steps_rms_deg": steps,
-        "track_steps_camera_rms_deg": [_alpha_rms(r, "track_steps", "camera") for r in ok],
-        "track_steps_openloop_rms_deg": [_alpha_rms(r, "track_steps", "openloop") for r in ok],
-        "track_steps_ratio_to_camera": [_ratio(a, _alpha_rms(r, "track_steps", "camera")) for a, r in zip(steps, ok, strict=True)],
-        "track_steps_ratio_to_openloop": [_ratio(a, _alpha_rms(r, "track_steps", "openloop")) for a, r in zip(steps, ok, strict=True)],
-        "track_sine_rms_deg": [_alpha_rms(r, "track_sine", "sensorless") for r in ok],
-        "track_sine_camera_rms_deg": [_alpha_rms(r, "track_sine", "camera") for r in ok],
-        "track_sine_openloop_rms_deg": [_alpha_rms(r, "track_sine", "openloop") for r in ok],
-        "push_ratio_to_openloop": [_ratio(r["hold_under_push/sensorless"]["peak_push_deviation_deg"],
-                                          r["hold_under_push/openloop"]["peak_push_deviation_deg"]) for r in ok],
-        "recovered_after_flip_s": [r["hold_under_push/sensorless"]["recovered_after_flip_s"] for r in ok],
-    }  # fmt: skip
+    per_robot = [_figures(r) for r in ok]
+    figs = {name: [f[name] for f in per_robot] for name in FIGURES}
     for name, vals in figs.items():
         worst = max((v for v in vals if v is not None), default=None) if vals else None
         out[name] = {"median": _q(vals, 50), "p90": _q(vals, 90), "worst": worst}
@@ -210,7 +224,7 @@ def summarise(rows: list[dict[str, Any]]) -> dict[str, Any]:
     out["safe_stops"] = sum(r[f"{s}/sensorless"]["safe_stops"] for r in ok for s in SCENES)
     out["max_voltage_v"] = max((r[f"{s}/{c}"]["max_voltage_v"] for r in ok for s in SCENES for c in CONTROLLERS
                                 if f"{s}/{c}" in r), default=None)  # fmt: skip
-    misses = {r["plant_seed"]: _misses(r) for r in ok}
+    misses = {r["plant_seed"]: _misses(r, f) for r, f in zip(ok, per_robot, strict=True)}
     out["failing"] = {t: [ps for ps, m in misses.items() if m[t]] for t in TARGETS}
     out["not_measured"] = {t: [ps for ps, m in misses.items() if m[t] is None] for t in TARGETS
                            if any(m[t] is None for m in misses.values())}  # fmt: skip
